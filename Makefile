@@ -1,0 +1,32 @@
+# Set-up and the two README commands. `make demo` and `make test` create .venv when missing.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+SHARED ?= ../shared
+export ROS_LOG_DIR ?= $(CURDIR)/.ros_log
+export PYTHONDONTWRITEBYTECODE = 1
+
+.PHONY: setup demo test lint bench clean
+
+$(BIN)/.installed: setup.py
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e '.[core,ros,test]'
+	touch $@
+
+setup: $(BIN)/.installed
+
+demo: setup
+	$(BIN)/python -m rcbht_monitor.demo --shared $(SHARED)
+
+test: setup
+	$(BIN)/python -m pytest
+
+lint: setup
+	$(BIN)/ruff check rcbht_monitor test scripts launch
+
+bench: setup
+	$(BIN)/rcbht bench $(SHARED)/data/hiro_snap/*
+
+clean:
+	rm -rf $(VENV) .ros_log .pytest_cache *.egg-info

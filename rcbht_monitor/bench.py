@@ -1,0 +1,116 @@
+"""``rcbht bench``: offline vs streaming encoding speed, and the online == offline check."""
+
+from __future__ import annotations
+
+import platform
+import time
+from collections.abc import Iterable
+from itertools import islice
+
+import numpy as np
+
+from .taxonomy.config import load_config
+from .taxonomy.encoder import Encoder, Encoding, encode
+from .trials import Trial, iter_trials
+
+
+def encodings_equal(a: Encoding, b: Encoding) -> bool:
+    """Same layers (every field, exactly), same state vector and HLB vector."""
+    if a.state_vector != b.state_vector or a.hlb != b.hlb or a.axes.keys() != b.axes.keys():
+        return False
+    for ax, la in a.axes.items():
+        lb = b.axes[ax]
+        if (la.segments != lb.segments or la.primitives != lb.primitives
+                or la.composites != lb.composites or la.behaviors != lb.behaviors):
+            return False
+    return True
+
+
+def stream_checkpoints(trial: Trial, profile: str | None = None,
+                       timings: list[int] | None = None) -> list[tuple[int, int, Encoding]]:
+    """Stream a trial sample by sample; snapshot just before each state start and at the end.
+
+    Returns ``(n_samples, n_states, snapshot)`` per checkpoint. Per-sample push times (ns) are
+    appended to ``timings`` when given.
+    """
+    cfg = load_config(profile)
+    enc = Encoder(cfg)
+    states = trial.reached_states()
+    out = []
+    j = 0
+    clock = time.perf_counter_ns
+    for k in range(len(trial.t)):
+        t = float(trial.t[k])
+        while j < len(states) and states[j][1] <= t:
+            if k > 0:
+                out.append((k, j, enc.snapshot()))
+            enc.push_state(*states[j])
+            j += 1
+        row = trial.wrench[k]
+        if timings is None:
+            enc.push(t, row)
+        else:
+            t0 = clock()
+            enc.push(t, row)
+            timings.append(clock() - t0)
+    out.append((len(trial.t), j, enc.finish()))
+    return out
+
+
+def check_online_offline(trial: Trial, profile: str | None = None,
+                         timings: list[int] | None = None) -> bool:
+    """True when every streaming checkpoint equals the offline encoding of its prefix."""
+    cfg = load_config(profile)
+    states = trial.reached_states()
+    for n, j, snap in stream_checkpoints(trial, profile, timings):
+        offline = encode(trial.t[:n], trial.wrench[:n], states[:j], config=cfg)
+        if not encodings_equal(snap, offline):
+            return False
+    return True
+
+
+def _offline_seconds(trials: list[Trial], profile: str | None, repeat: int) -> float:
+    cfg = load_config(profile)
+    best = float("inf")
+    for _ in range(max(1, repeat)):
+        t0 = time.perf_counter()
+        for tr in trials:
+            encode(tr.t, tr.wrench, tr.states(), config=cfg)
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def run_bench(paths: Iterable[str], profile: str | None = "online", limit: int | None = None,
+              repeat: int = 3, progress: bool = True) -> dict:
+    """Measure offline samples/s and online µs/sample; check online == offline on all trials."""
+    from tqdm import tqdm
+
+    warnings: list[str] = []
+    trials = list(islice(iter_trials(list(paths), report=lambda w: warnings.append(str(w))),
+                         limit))
+    if not trials:
+        raise ValueError("no trials found in the given paths")
+    n_samples = sum(len(t.t) for t in trials)
+    offline_s = _offline_seconds(trials, profile, repeat)
+    timings: list[int] = []
+    mismatched = []
+    for tr in tqdm(trials, desc="online vs offline", disable=not progress, unit="trial"):
+        if not check_online_offline(tr, profile, timings):
+            mismatched.append(tr.id)
+    us = np.asarray(timings) / 1000.0
+    return {
+        "profile": load_config(profile).profile.name,
+        "trials": len(trials),
+        "samples": n_samples,
+        "offline_seconds": round(offline_s, 4),
+        "offline_samples_per_s": round(n_samples / offline_s),
+        "speedup_vs_original": round(n_samples / offline_s / 940.0, 1),
+        "online_us_per_sample": {"median": round(float(np.median(us)), 2),
+                                 "p99": round(float(np.percentile(us, 99)), 2),
+                                 "max": round(float(us.max()), 2)},
+        "online_equals_offline": not mismatched,
+        "mismatched_trials": mismatched,
+        "warnings": len(warnings),
+        "machine": {"python": platform.python_version(), "cpu": platform.processor() or
+                    platform.machine()},
+    }

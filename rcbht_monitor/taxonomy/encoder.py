@@ -1,0 +1,281 @@
+"""Streaming multi-axis RCBHT encoder: push samples and state transitions, snapshot any time.
+
+Offline encoding is "push the whole trial, then finish": the same code path as online.
+Samples are grouped into chunks of ``W`` (the segmenter's step); a full chunk is processed
+at once, so the per-sample cost is O(1) amortised and blocks are vectorised with numpy.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .behaviors import Behavior, behaviors
+from .composites import MotionComposite, compose
+from .config import TaxonomyConfig, load_config
+from .hlb import high_level
+from .primitives import AxisSegmenter, Primitive, chunk_stats, clean_primitives, gradient_label
+
+STATES = ("approach", "rotation", "insertion", "mating")
+
+
+class EncoderInputError(ValueError):
+    """A sample or state the encoder refuses (non-finite values, time going backwards...)."""
+
+
+@dataclass
+class AxisLayers:
+    """Every layer of one axis: raw segments, cleaned primitives, MCs and LLBs."""
+
+    segments: list[Primitive]
+    primitives: list[Primitive]
+    composites: list[MotionComposite]
+    behaviors: list[Behavior]
+    thresholds: tuple[float, float, float, float]
+
+
+@dataclass
+class Encoding:
+    """A snapshot of the taxonomy of a trial (or of its prefix)."""
+
+    axes: dict[str, AxisLayers]
+    states: list[tuple[str, float]]
+    state_vector: list[float]
+    hlb: list[int]
+    n_samples: int
+    t_start: float
+    t_end: float
+    profile: str
+    finished: bool = False
+    notes: list[str] = field(default_factory=list)
+
+    def intervals(self) -> list[tuple[str, float, float]]:
+        """``(state, start, end)`` for every interval of the state vector."""
+        sd = self.state_vector
+        names = [s for s, _ in self.states] + [f"state{k}" for k in range(len(sd))]
+        return [(names[k], sd[k], sd[k + 1]) for k in range(len(sd) - 1)]
+
+
+class _OrderStats:
+    """The k largest and k smallest samples seen so far, per axis (reference profile)."""
+
+    def __init__(self, k: int, n_axes: int) -> None:
+        self.k = k
+        self.top = np.empty((0, n_axes))
+        self.bottom = np.empty((0, n_axes))
+
+    def add(self, ys: np.ndarray) -> None:
+        k = self.k
+        top = np.concatenate([self.top, ys])
+        bottom = np.concatenate([self.bottom, ys])
+        if len(top) > k:
+            top = -np.partition(-top, k - 1, axis=0)[:k]
+            bottom = np.partition(bottom, k - 1, axis=0)[:k]
+        self.top, self.bottom = top, bottom
+
+    def kth(self) -> tuple[np.ndarray, np.ndarray]:
+        """The k-th largest and k-th smallest per axis (fewer samples: the extreme seen)."""
+        top = -np.sort(-self.top, axis=0)
+        bottom = np.sort(self.bottom, axis=0)
+        j = min(self.k, len(top)) - 1
+        return top[j], bottom[j]
+
+
+class Encoder:
+    """Streaming RCBHT encoder for the six wrench axes."""
+
+    def __init__(self, config: TaxonomyConfig | None = None, profile: str | None = None) -> None:
+        self.config = config or load_config(profile)
+        cfg = self.config
+        self.axes = cfg.axes
+        self.w = cfg.window
+        self._segs = [AxisSegmenter(self.w, float(cfg.prim["r2_threshold"]),
+                                    float(cfg.prim["ss_cutoff"])) for _ in self.axes]
+        switch = cfg.profile.domain_switch
+        self._order = _OrderStats(switch.order_statistic, len(self.axes)) if switch else None
+        self._pend_t: list[float] = []
+        self._pend_y: list[list[float]] = []
+        self.states: list[tuple[str, float]] = []
+        self.n = 0
+        self.t_first = math.nan
+        self.t_last = -math.inf
+        self.finished = False
+
+    # ------------------------------------------------------------------ input
+    def push(self, t: float, wrench: Sequence[float]) -> None:
+        """Add one sample ``(t, [Fx, Fy, Fz, Mx, My, Mz])``."""
+        t = float(t)
+        y = [float(v) for v in wrench]
+        self._check(t, y)
+        if self._order is not None:
+            self._order.add(np.asarray([y]))
+        if self.n == 0:
+            self._start(t, y)
+            return
+        self.n += 1
+        self.t_last = t
+        self._pend_t.append(t)
+        self._pend_y.append(y)
+        if len(self._pend_t) == self.w:
+            ts, ys = self._pend_t, self._pend_y
+            self._pend_t, self._pend_y = [], []
+            for a, seg in enumerate(self._segs):
+                seg.push_chunk(chunk_stats(ts, [row[a] for row in ys], max, min))
+
+    def push_block(self, t: np.ndarray, wrench: np.ndarray) -> None:
+        """Add many samples at once: ``t`` shape (n,), ``wrench`` shape (n, 6)."""
+        t = np.asarray(t, dtype=float).reshape(-1)
+        y = np.asarray(wrench, dtype=float).reshape(len(t), len(self.axes))
+        if len(t) == 0:
+            return
+        self._check_block(t, y)
+        if self._order is not None:
+            self._order.add(y)
+        if self.n == 0:
+            self._start(float(t[0]), y[0].tolist())
+            t, y = t[1:], y[1:]
+        if self._pend_t:
+            t = np.concatenate([np.asarray(self._pend_t), t])
+            y = np.concatenate([np.asarray(self._pend_y).reshape(-1, len(self.axes)), y])
+            self.n -= len(self._pend_t)
+        w = self.w
+        n_chunks = len(t) // w
+        rest = n_chunks * w
+        self._pend_t = t[rest:].tolist()
+        self._pend_y = y[rest:].tolist()
+        self.n += len(t)
+        if len(t):
+            self.t_last = float(t[-1])
+        if n_chunks == 0:
+            return
+        tt = t[:rest].reshape(n_chunks, w, 1)
+        yy = y[:rest].reshape(n_chunks, w, len(self.axes))
+        stats = chunk_stats([tt[:, j] for j in range(w)], [yy[:, j] for j in range(w)],
+                            np.maximum, np.minimum)
+        cols = [s.tolist() for s in stats]
+        tc = [v[0] for v in cols[0]]
+        tl = [v[0] for v in cols[1]]
+        st = [v[0] for v in cols[2]]
+        stt = [v[0] for v in cols[3]]
+        for a, seg in enumerate(self._segs):
+            sy, syy, sty = (cols[4], cols[5], cols[6])
+            ymax, ymin, yl = cols[7], cols[8], cols[9]
+            push = seg.push_chunk
+            for k in range(n_chunks):
+                push((tc[k], tl[k], st[k], stt[k], sy[k][a], syy[k][a], sty[k][a],
+                      ymax[k][a], ymin[k][a], yl[k][a]))
+
+    def push_state(self, name: str, t: float) -> None:
+        """Record that controller state ``name`` started at time ``t``."""
+        if name not in STATES:
+            raise EncoderInputError(f"unknown controller state {name!r}; expected one of "
+                                    f"{list(STATES)}")
+        t = float(t)
+        if not math.isfinite(t):
+            raise EncoderInputError(f"state {name!r} has a non-finite start time {t}")
+        self.states.append((name, t))
+
+    def _start(self, t: float, y: list[float]) -> None:
+        self.n = 1
+        self.t_first = self.t_last = t
+        for a, seg in enumerate(self._segs):
+            seg.start(t, y[a])
+
+    def _check(self, t: float, y: list[float]) -> None:
+        if self.finished:
+            raise EncoderInputError("the encoder has finished; start a new one for a new trial")
+        if len(y) != len(self.axes):
+            raise EncoderInputError(f"a wrench sample needs {len(self.axes)} values, got {len(y)}")
+        if not (math.isfinite(t) and all(math.isfinite(v) for v in y)):
+            raise EncoderInputError(f"non-finite sample at t={t}: {y} (NaN/inf samples are "
+                                    "rejected, never encoded)")
+        if t <= self.t_last:
+            raise EncoderInputError(f"sample time {t} does not increase (last {self.t_last})")
+
+    def _check_block(self, t: np.ndarray, y: np.ndarray) -> None:
+        if self.finished:
+            raise EncoderInputError("the encoder has finished; start a new one for a new trial")
+        bad = ~(np.isfinite(t) & np.isfinite(y).all(axis=1))
+        if bad.any():
+            j = int(np.argmax(bad))
+            raise EncoderInputError(f"non-finite sample {j} of the block at t={t[j]} (NaN/inf "
+                                    "samples are rejected, never encoded)")
+        steps = np.diff(np.concatenate([[self.t_last], t]))
+        if (steps <= 0).any():
+            j = int(np.argmax(steps <= 0))
+            raise EncoderInputError(f"sample time {t[j]} does not increase (sample {j} of the "
+                                    "block)")
+
+    # ----------------------------------------------------------------- output
+    def thresholds(self) -> dict[str, tuple[float, float, float, float]]:
+        """Gradient thresholds per axis now (reference profile: from the samples so far)."""
+        prof = self.config.profile
+        out = {ax: prof.thresholds[ax] for ax in self.axes}
+        switch = prof.domain_switch
+        if switch is None or self.n == 0:
+            return out
+        hi, lo = self._order.kth()
+        m_hi, m_lo = switch.margins
+        for a, ax in enumerate(self.axes):
+            domain = abs(m_hi * hi[a]) + abs(m_lo * lo[a])
+            if ax in switch.axes and domain < switch.below:
+                out[ax] = tuple(v * switch.scale for v in out[ax])
+        return out
+
+    def state_vector(self) -> list[float]:
+        """State start times with the last sample time appended when it differs (spec §1)."""
+        sd = [t for _, t in self.states] or [self.t_first]
+        if self.n and sd[-1] != self.t_last:
+            sd.append(self.t_last)
+        return sd
+
+    def raw_segments(self) -> dict[str, list[Primitive]]:
+        """Closed segments plus the open final one, labelled, per axis."""
+        thr = self.thresholds()
+        tol = float(self.config.prim["tie_tolerance"])
+        out = {}
+        for a, (ax, seg) in enumerate(zip(self.axes, self._segs)):
+            final = seg.final_segment(self._pend_t, [row[a] for row in self._pend_y])
+            rows = [p.copy() for p in seg.segments] + ([final] if final else [])
+            for p in rows:
+                p.label = gradient_label(p.gradient, thr[ax], tol)
+            out[ax] = rows
+        return out
+
+    def snapshot(self) -> Encoding:
+        """Encode everything pushed so far (equal to the offline encoding of this prefix)."""
+        cfg = self.config
+        raw = self.raw_segments()
+        thr = self.thresholds()
+        sd = self.state_vector()
+        rotation = sd[1] if len(sd) > 1 else None
+        layers = {}
+        for ax in self.axes:
+            prims = clean_primitives(raw[ax], cfg.prim["merge_amp_ratio"],
+                                     cfg.prim["merge_dur_ratio"])
+            mcs = compose(prims, rotation, cfg.mc)
+            llbs = behaviors(mcs, cfg.llb)
+            layers[ax] = AxisLayers(raw[ax], prims, mcs, llbs, thr[ax])
+        hlb = []
+        if self.n > 1:
+            hlb = high_level({ax: lay.behaviors for ax, lay in layers.items()}, sd)
+        return Encoding(layers, list(self.states), sd, hlb, self.n, self.t_first, self.t_last,
+                        cfg.profile.name, self.finished)
+
+    def finish(self) -> Encoding:
+        """End the trial: no more samples; returns the final encoding."""
+        self.finished = True
+        return self.snapshot()
+
+
+def encode(t: np.ndarray, wrench: np.ndarray, states: Sequence[tuple[str, float]] = (),
+           config: TaxonomyConfig | None = None, profile: str | None = None) -> Encoding:
+    """Offline encoding: push the whole trial, then finish."""
+    enc = Encoder(config, profile)
+    for name, ts in states:
+        enc.push_state(name, ts)
+    enc.push_block(t, wrench)
+    return enc.finish()
