@@ -266,16 +266,22 @@ def load_trial(path: str | Path, dataset: str | None = None,
 
 
 def find_trials(root: str | Path) -> tuple[list[Path], list[TrialWarning]]:
-    """Trial folders of a dataset folder (sorted), and a warning for each folder skipped."""
+    """Trial folders under ``root`` (a trial, a dataset, or a folder of datasets), sorted,
+    and a warning for each folder skipped."""
     root = Path(root)
     if not root.is_dir():
-        raise FileNotFoundError(f"dataset folder not found: {root}")
+        raise FileNotFoundError(f"trial or dataset folder not found: {root}")
     if (root / TORQUES).is_file():
         return [root], []
-    found, skipped = [], []
+    found: list[Path] = []
+    skipped: list[TrialWarning] = []
     for sub in sorted(p for p in root.iterdir() if p.is_dir()):
         if (sub / TORQUES).is_file():
             found.append(sub)
+        elif any((d / TORQUES).is_file() for d in sub.iterdir() if d.is_dir()):
+            more, skip = find_trials(sub)
+            found += more
+            skipped += skip
         else:
             names = ", ".join(sorted(p.name for p in sub.iterdir())) or "nothing"
             skipped.append(TrialWarning(f"{root.name}/{sub.name}", "no-torques",

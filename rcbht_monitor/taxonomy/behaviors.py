@@ -52,7 +52,8 @@ class Behavior:
 
     @property
     def is_zero(self) -> bool:
-        return self.label == "" and self.mc2 == 0 and self.t2_end == 0.0
+        """A row deleted by a merge (live rows always carry a label)."""
+        return not self.label
 
     @property
     def span(self) -> tuple[float, float]:
@@ -148,7 +149,7 @@ def _merge(rows: list[Behavior], i: int, label: str | None = None) -> None:
 
 
 def _drop_zero(rows: list[Behavior]) -> list[Behavior]:
-    return [b for b in rows if not b.is_zero]
+    return [b for b in rows if b.label]
 
 
 def _duration_context(rows: list[Behavior], cfg: Mapping[str, Any]) -> list[Behavior]:

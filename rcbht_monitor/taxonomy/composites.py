@@ -37,7 +37,8 @@ class MotionComposite:
 
     @property
     def is_zero(self) -> bool:
-        return self.label == "" and self.t2_end == 0.0 and self.amp == 0.0
+        """A row deleted by a merge (live rows always carry a label)."""
+        return not self.label
 
     @property
     def duration(self) -> float:
@@ -138,7 +139,7 @@ def pair_primitives(prims: list[Primitive], cfg: Mapping[str, Any]) -> list[Moti
 # ------------------------------------------------------------------------------- clean-up
 
 def _drop_zero(mcs: list[MotionComposite]) -> list[MotionComposite]:
-    return [m for m in mcs if not m.is_zero]
+    return [m for m in mcs if m.label]
 
 
 def _merge_into_first(a: MotionComposite, b: MotionComposite, label: str | None = None) -> None:
@@ -228,18 +229,23 @@ def _relabel_from(grad_label: str) -> str:
     return _RELABEL.get(grad_label, grad_label)
 
 
-def _amp_skip(a: MotionComposite, b: MotionComposite, cfg: Mapping[str, Any]) -> bool:
-    lo, hi = cfg["duration_amp_ratio"]
-    return outside(div(abs(b.amp), abs(a.amp)), lo, hi)
+def _amp_skip(a: MotionComposite, b: MotionComposite, lo: float, hi: float) -> bool:
+    """True when the amplitude ratio |b|/|a| is 0, inf or outside [lo, hi] (NaN: False)."""
+    den, num = abs(a.amp), abs(b.amp)
+    if den == 0.0:
+        return num != 0.0
+    q = num / den
+    return q == 0.0 or q > hi or q < lo or math.isinf(q)
 
 
 def _duration_relabel(mcs: list[MotionComposite], start: int, cfg: Mapping[str, Any]) -> float:
     """Step 3 [S]: relabel an MC whose one primitive dominates its duration; returns maxAmp."""
     ratio = cfg["duration_ratio"]
+    lo, hi = cfg["duration_amp_ratio"]
     max_amp = 0.0
     for i in range(start, len(mcs) - 1):
         m = mcs[i]
-        if m.label in CONTACT or _amp_skip(m, mcs[i + 1], cfg):
+        if m.label in CONTACT or _amp_skip(m, mcs[i + 1], lo, hi):
             continue
         p1, p2 = m.t1_end - m.t1_start, m.t2_end - m.t2_start
         if p1 == 0 or p2 == 0:
@@ -256,9 +262,10 @@ def _duration_relabel(mcs: list[MotionComposite], start: int, cfg: Mapping[str, 
 def _duration_merge(mcs: list[MotionComposite], start: int, cfg: Mapping[str, Any]) -> None:
     """Step 4 [S]: absorb a much shorter neighbouring MC."""
     ratio = cfg["duration_ratio"]
+    lo, hi = cfg["duration_amp_ratio"]
     for i in range(start, len(mcs) - 1):
         m, nxt = mcs[i], mcs[i + 1]
-        if m.label in CONTACT or _amp_skip(m, nxt, cfg):
+        if m.label in CONTACT or _amp_skip(m, nxt, lo, hi):
             continue
         c1, c2 = m.t2_end - m.t1_start, nxt.t2_end - nxt.t1_start
         if c1 == 0 or c2 == 0:

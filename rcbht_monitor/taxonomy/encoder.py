@@ -15,7 +15,7 @@ import numpy as np
 
 from .behaviors import Behavior, behaviors
 from .composites import MotionComposite, compose
-from .config import TaxonomyConfig, load_config
+from .config import DomainSwitch, TaxonomyConfig, load_config
 from .hlb import high_level
 from .primitives import AxisSegmenter, Primitive, chunk_stats, clean_primitives, gradient_label
 
@@ -84,6 +84,20 @@ class _OrderStats:
         return top[j], bottom[j]
 
 
+def domain(kth_largest: float, kth_smallest: float, switch: DomainSwitch) -> float:
+    """The original's moment "domain": plot limits with 2 % margins, |1.02·y4| + |0.98·x4|."""
+    m_hi, m_lo = switch.margins
+    return abs(m_hi * kth_largest) + abs(m_lo * kth_smallest)
+
+
+def trial_domains(wrench: np.ndarray, switch: DomainSwitch) -> np.ndarray:
+    """The domain of every axis of a whole trial (``wrench`` shape (n, 6))."""
+    stats = _OrderStats(switch.order_statistic, wrench.shape[1])
+    stats.add(np.asarray(wrench, dtype=float))
+    hi, lo = stats.kth()
+    return np.array([domain(h, low, switch) for h, low in zip(hi, lo)])
+
+
 class Encoder:
     """Streaming RCBHT encoder for the six wrench axes."""
 
@@ -123,7 +137,7 @@ class Encoder:
             ts, ys = self._pend_t, self._pend_y
             self._pend_t, self._pend_y = [], []
             for a, seg in enumerate(self._segs):
-                seg.push_chunk(chunk_stats(ts, [row[a] for row in ys], max, min))
+                seg.push_chunks(*([v] for v in chunk_stats(ts, [row[a] for row in ys], max, min)))
 
     def push_block(self, t: np.ndarray, wrench: np.ndarray) -> None:
         """Add many samples at once: ``t`` shape (n,), ``wrench`` shape (n, 6)."""
@@ -155,18 +169,10 @@ class Encoder:
         yy = y[:rest].reshape(n_chunks, w, len(self.axes))
         stats = chunk_stats([tt[:, j] for j in range(w)], [yy[:, j] for j in range(w)],
                             np.maximum, np.minimum)
-        cols = [s.tolist() for s in stats]
-        tc = [v[0] for v in cols[0]]
-        tl = [v[0] for v in cols[1]]
-        st = [v[0] for v in cols[2]]
-        stt = [v[0] for v in cols[3]]
+        shared = [stats[i][:, 0].tolist() for i in range(4)]
+        per_axis = [stats[i].T.tolist() for i in range(4, 10)]
         for a, seg in enumerate(self._segs):
-            sy, syy, sty = (cols[4], cols[5], cols[6])
-            ymax, ymin, yl = cols[7], cols[8], cols[9]
-            push = seg.push_chunk
-            for k in range(n_chunks):
-                push((tc[k], tl[k], st[k], stt[k], sy[k][a], syy[k][a], sty[k][a],
-                      ymax[k][a], ymin[k][a], yl[k][a]))
+            seg.push_chunks(*shared, *(col[a] for col in per_axis))
 
     def push_state(self, name: str, t: float) -> None:
         """Record that controller state ``name`` started at time ``t``."""
@@ -218,10 +224,8 @@ class Encoder:
         if switch is None or self.n == 0:
             return out
         hi, lo = self._order.kth()
-        m_hi, m_lo = switch.margins
         for a, ax in enumerate(self.axes):
-            domain = abs(m_hi * hi[a]) + abs(m_lo * lo[a])
-            if ax in switch.axes and domain < switch.below:
+            if ax in switch.axes and domain(hi[a], lo[a], switch) < switch.below:
                 out[ax] = tuple(v * switch.scale for v in out[ax])
         return out
 

@@ -43,8 +43,8 @@ class Primitive:
 
     @property
     def is_zero(self) -> bool:
-        return (self.label == "" and self.avg == 0.0 and self.max == 0.0 and self.min == 0.0
-                and self.t_start == 0.0 and self.t_end == 0.0 and self.gradient == 0.0)
+        """A row deleted by a merge (labelled rows always carry a label)."""
+        return not self.label
 
     @property
     def amplitude(self) -> float:
@@ -101,8 +101,8 @@ class Fit:
 class AxisSegmenter:
     """Growing-window segmenter of one axis, fed one chunk of ``W`` samples at a time."""
 
-    __slots__ = ("w", "thr", "cut", "segments", "ta", "ya", "n", "sx", "sxx", "sy", "syy",
-                 "sxy", "wmax", "wmin", "first", "last_slope", "last_t", "last_y")
+    __slots__ = ("w", "thr", "cut", "segments", "ta", "n", "sx", "sxx", "sy", "syy",
+                 "sxy", "wmax", "wmin", "first", "last_t", "last_y")
 
     def __init__(self, window: int, r2_threshold: float, ss_cutoff: float) -> None:
         self.w = window
@@ -111,39 +111,19 @@ class AxisSegmenter:
         self.segments: list[Primitive] = []
         self.n = 0
         self.first = True
-        self.last_slope = math.nan
-        self.ta = self.ya = self.last_t = self.last_y = 0.0
+        self.ta = self.last_t = self.last_y = 0.0
         self.sx = self.sxx = self.sy = self.syy = self.sxy = 0.0
         self.wmax = self.wmin = 0.0
 
     # -- window bookkeeping
     def start(self, t: float, y: float) -> None:
         """Take the trial's first sample as the anchor of the first window."""
-        self._anchor(t, y)
-
-    def _anchor(self, t: float, y: float) -> None:
-        self.ta, self.ya = t, y
+        self.ta = t
         self.n = 1
         self.sx = self.sxx = self.sxy = 0.0
         self.sy, self.syy = y, y * y
         self.wmax = self.wmin = y
         self.last_t, self.last_y = t, y
-
-    def _add(self, c: tuple) -> None:
-        tc, tl, st, stt, sy, syy, sty, ymax, ymin, yl = c
-        k = self.w
-        d = tc - self.ta
-        self.sx += st + k * d
-        self.sxx += stt + 2.0 * d * st + k * d * d
-        self.sxy += sty + d * sy
-        self.sy += sy
-        self.syy += syy
-        self.n += k
-        if ymax > self.wmax:
-            self.wmax = ymax
-        if ymin < self.wmin:
-            self.wmin = ymin
-        self.last_t, self.last_y = tl, yl
 
     def _fit(self, n: float, sx: float, sxx: float, sy: float, syy: float, sxy: float) -> Fit:
         sxx_c = sxx - sx * sx / n
@@ -163,32 +143,80 @@ class AxisSegmenter:
     def _window_fit(self) -> Fit:
         return self._fit(self.n, self.sx, self.sxx, self.sy, self.syy, self.sxy)
 
-    def _close(self, fit: Fit, t_end: float) -> None:
-        a, b = fit.at(0.0), fit.at(t_end - self.ta)
-        hi, lo = (a, b) if a >= b else (b, a)
-        t0 = self.ta
-        if t_end == t0:
-            t_end += t_end / 20
-        self.segments.append(Primitive((hi + lo) / 2, hi, lo, t0, t_end, fit.slope))
+    # -- the original loop, one iteration per chunk
+    def push_chunks(self, tc, tl, st, stt, sy, syy, sty, ymax, ymin, yl) -> None:
+        """Add full chunks (columns of :func:`chunk_stats`), testing the grown window after each.
 
-    # -- one step of the original loop
-    def push_chunk(self, c: tuple) -> None:
-        """Add a full chunk and test the grown window (one iteration of the original loop)."""
-        prev_t, prev_y = self.last_t, self.last_y
-        self._add(c)
-        fit = self._window_fit()
-        self.last_slope = fit.slope
-        if fit.r2 > self.thr:
-            self.first = False
-            return
-        if self.first:  # the very first window closes as a whole (samples 0..W)
-            self.first = False
-            self._close(fit, self.last_t)
-            self._anchor(self.last_t, self.last_y)
-            return
-        self._close(fit, prev_t)
-        self._anchor(prev_t, prev_y)
-        self._add(c)
+        This is the hot loop: the window sums live in locals, the fit is inlined.
+        """
+        k, thr, cut = self.w, self.thr, self.cut
+        n, sx, sxx, ssy, ssyy, sxy = self.n, self.sx, self.sxx, self.sy, self.syy, self.sxy
+        ta, wmax, wmin, first = self.ta, self.wmax, self.wmin, self.first
+        last_t, last_y = self.last_t, self.last_y
+        segments = self.segments
+        for j in range(len(tc)):
+            prev_t, prev_y = last_t, last_y
+            cst, csy = st[j], sy[j]
+            d = tc[j] - ta
+            sx += cst + k * d
+            sxx += stt[j] + 2.0 * d * cst + k * d * d
+            sxy += sty[j] + d * csy
+            ssy += csy
+            ssyy += syy[j]
+            n += k
+            if ymax[j] > wmax:
+                wmax = ymax[j]
+            if ymin[j] < wmin:
+                wmin = ymin[j]
+            last_t, last_y = tl[j], yl[j]
+            # least-squares fit and R² of the window (spec §2.1 cut-offs, NaN/inf -> 1)
+            sxx_c = sxx - sx * sx / n
+            sxy_c = sxy - sx * ssy / n
+            sstot = ssyy - ssy * ssy / n
+            slope = sxy_c / sxx_c if sxx_c != 0.0 else div(sxy_c, sxx_c)
+            ssres = sstot - slope * sxy_c
+            if ssres < cut:
+                ssres = 0.0
+            if sstot < cut:
+                sstot = 0.0
+            if sstot != 0.0:
+                r2 = 1.0 - ssres / sstot
+            else:
+                r2 = 1.0  # 0/0 (NaN) or x/0 (inf) count as a perfect fit
+            if r2 > thr or r2 != r2:
+                first = False
+                continue
+            # close a segment with the failing fit's slope and line
+            ybar, xbar = ssy / n, sx / n
+            t_end = last_t if first else prev_t
+            a = ybar + slope * (0.0 - xbar)
+            b = ybar + slope * ((t_end - ta) - xbar)
+            hi, lo = (a, b) if a >= b else (b, a)
+            if t_end == ta:
+                t_end += t_end / 20
+            segments.append(Primitive((hi + lo) / 2, hi, lo, ta, t_end, slope))
+            if first:  # the very first window closes as a whole (samples 0..W)
+                first = False
+                ta, n, sx, sxx, sxy = last_t, 1, 0.0, 0.0, 0.0
+                ssy, ssyy, wmax, wmin = last_y, last_y * last_y, last_y, last_y
+                continue
+            # the new window: the boundary sample plus this chunk
+            ta, n, sx, sxx, sxy = prev_t, 1, 0.0, 0.0, 0.0
+            ssy, ssyy, wmax, wmin = prev_y, prev_y * prev_y, prev_y, prev_y
+            d = tc[j] - ta
+            sx += cst + k * d
+            sxx += stt[j] + 2.0 * d * cst + k * d * d
+            sxy += sty[j] + d * csy
+            ssy += csy
+            ssyy += syy[j]
+            n += k
+            if ymax[j] > wmax:
+                wmax = ymax[j]
+            if ymin[j] < wmin:
+                wmin = ymin[j]
+        self.n, self.sx, self.sxx, self.sy, self.syy, self.sxy = n, sx, sxx, ssy, ssyy, sxy
+        self.ta, self.wmax, self.wmin, self.first = ta, wmax, wmin, first
+        self.last_t, self.last_y = last_t, last_y
 
     def final_segment(self, tail_t: Sequence[float], tail_y: Sequence[float]) -> Primitive | None:
         """The segment still open at the end of the data (raw max/min), without mutating."""
@@ -312,7 +340,7 @@ def duration_pass(prims: list[Primitive], amp_window: Sequence[float],
             _absorb(p, q, p.label)
         elif ratio < lo_d:
             _absorb(p, q, q.label)
-    return [p for p in prims if not p.is_zero]
+    return [p for p in prims if p.label]
 
 
 def clean_primitives(raw: list[Primitive], amp_window: Sequence[float],

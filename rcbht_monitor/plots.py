@@ -1,0 +1,275 @@
+"""The thesis Fig. A.5 view of a trial: signal, primitives, MC/LLB labels, states and HLB.
+
+One panel per axis (Fx..Mz) on a shared time axis. Drawn on a bare
+:class:`matplotlib.figure.Figure` rendered by Agg, so no pyplot state is touched.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
+
+from .taxonomy import Encoding, encode
+from .taxonomy.primitives import Primitive
+from .trials import Trial
+
+FIGSIZE = (16.0, 14.0)
+DPI = 110
+LABEL_FONT = 7.0  # pt, MC and LLB labels
+STATE_FONT = 9.0
+UNITS = {"Fx": "N", "Fy": "N", "Fz": "N", "Mx": "N·m", "My": "N·m", "Mz": "N·m"}
+GRAD_COLORS = {
+    "pimp": "#d100d1", "bpos": "#8b0000", "mpos": "#e0301e", "spos": "#f4a582",
+    "cons": "#1a9850",
+    "sneg": "#92c5de", "mneg": "#2166ac", "bneg": "#08306b", "nimp": "#00b3b3",
+    "none": "#000000", "": "#000000",
+}
+BAND_COLORS = ("#e8eef8", "#fbf3e0")
+LLB_COLORS = ("#b2182b", "#f08a8a")  # alternating span bars, so neighbours stay apart
+PASS, FAIL = "#1a7f37", "#cf222e"
+# signal occupies this fraction of a panel's height; text rows sit above / below it
+SIGNAL_BAND = (0.27, 0.76)
+MC_ROWS = (0.80, 0.87, 0.94)
+LLB_ROWS = (0.04, 0.12)
+LLB_BAR = 0.21
+STATE_ROWS = (1.03, 1.13)
+
+
+@dataclass
+class _Shown:
+    """How many labels of a kind were drawn out of how many exist."""
+
+    shown: int = 0
+    total: int = 0
+
+    def add(self, other: _Shown) -> None:
+        self.shown += other.shown
+        self.total += other.total
+
+    @property
+    def hidden(self) -> int:
+        return self.total - self.shown
+
+
+class _Rows:
+    """Greedy placement of labels on a few text rows: a label goes on the first free row."""
+
+    def __init__(self, n_rows: int, px_per_s: float, span: tuple[float, float],
+                 pad_px: float = 3.0) -> None:
+        self.right = [-np.inf] * n_rows
+        self.px_per_s = px_per_s
+        self.span = span
+        self.pad = pad_px
+
+    def place(self, t: float, width_px: float) -> tuple[int | None, float]:
+        """Row for a label centred at ``t`` (None: it overlaps on every row) and its centre.
+
+        The centre is pulled inside the time axis so that no label is cut at an edge.
+        """
+        half = width_px / 2 / self.px_per_s
+        lo, hi = self.span
+        t = min(max(t, lo + half), hi - half) if hi - lo > 2 * half else (lo + hi) / 2
+        x = t * self.px_per_s
+        for row, edge in enumerate(self.right):
+            if x - width_px / 2 >= edge + self.pad:
+                self.right[row] = x + width_px / 2
+                return row, t
+        return None, t
+
+
+def plot_trial(trial: Trial, output: str | Path, profile: str | None = "reference",
+               encoding: Encoding | None = None) -> Path:
+    """Draw the Fig. A.5 view of ``trial`` into the PNG ``output``; returns its path."""
+    enc = encoding or encode(trial.t, trial.wrench, trial.states(), profile=profile)
+    fig = Figure(figsize=FIGSIZE, dpi=DPI)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(len(enc.axes), 1, sharex=True)
+    fig.subplots_adjust(left=0.065, right=0.985, top=0.905, bottom=0.075, hspace=0.12)
+    t = np.asarray(trial.t, dtype=float)
+    px_per_s = _px_per_second(fig, axes[0], float(t[0]), float(t[-1]))
+    mc_count, llb_count = _Shown(), _Shown()
+    for a, (name, ax) in enumerate(zip(enc.axes, axes)):
+        layers = enc.axes[name]
+        _draw_bands(ax, enc)
+        _draw_signal(ax, t, np.asarray(trial.wrench, dtype=float)[:, a], layers.segments)
+        mc_count.add(_draw_labels(ax, [(m.t_avg, m.label) for m in layers.composites],
+                                  MC_ROWS, "black", px_per_s))
+        _draw_llb_bars(ax, [b.span for b in layers.behaviors])
+        llb_count.add(_draw_labels(ax, [(b.t_avg, b.label) for b in layers.behaviors],
+                                   LLB_ROWS, LLB_COLORS[0], px_per_s, weight="bold"))
+        _style_panel(ax, name, layers.thresholds)
+    axes[0].set_xlim(float(t[0]), float(t[-1]))
+    axes[-1].set_xlabel("time [s]")
+    _draw_state_names(axes[0], enc, px_per_s)
+    _title(fig, trial, enc, mc_count, llb_count)
+    _legend(fig)
+    out = Path(output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=DPI)
+    return out
+
+
+# ----------------------------------------------------------------------------- geometry
+
+def _px_per_second(fig: Figure, ax: Axes, t0: float, t1: float) -> float:
+    width_px = ax.get_position().width * fig.get_figwidth() * fig.dpi
+    return width_px / max(t1 - t0, 1e-9)
+
+
+def _text_px(text: str, fontsize: float, dpi: float = DPI) -> float:
+    """Rough rendered width of ``text`` (DejaVu Sans averages ~0.62 em per character)."""
+    return 0.62 * fontsize * len(text) * dpi / 72.0
+
+
+def _segment_lines(segs: Sequence[Primitive]) -> np.ndarray:
+    """``(n, 2, 2)`` line ends: min -> max for a rising segment, max -> min for a falling one."""
+    out = np.empty((len(segs), 2, 2))
+    for i, p in enumerate(segs):
+        y0, y1 = (p.min, p.max) if p.gradient >= 0 else (p.max, p.min)
+        out[i] = ((p.t_start, y0), (p.t_end, y1))
+    return out
+
+
+def _ylim(y: np.ndarray, segs: Sequence[Primitive]) -> tuple[float, float]:
+    """Limits that put the signal in ``SIGNAL_BAND`` and leave room for the text rows."""
+    lo, hi = float(np.min(y)), float(np.max(y))
+    if segs:
+        lo = min(lo, min(p.min for p in segs))
+        hi = max(hi, max(p.max for p in segs))
+    span = hi - lo if hi > lo else max(abs(hi), 1.0) * 0.1
+    b0, b1 = SIGNAL_BAND
+    scale = span / (b1 - b0)
+    return lo - b0 * scale, hi + (1.0 - b1) * scale
+
+
+# ------------------------------------------------------------------------------ drawing
+
+def _clipped_intervals(enc: Encoding) -> list[tuple[int, str, float, float]]:
+    """``(k, state, start, end)`` of the state intervals that lie inside the encoded data."""
+    out = []
+    for k, (name, lo, hi) in enumerate(enc.intervals()):
+        lo_c, hi_c = max(lo, enc.t_start), min(hi, enc.t_end)
+        if lo <= enc.t_end and lo_c <= hi_c:
+            out.append((k, name, lo_c, hi_c))
+    return out
+
+
+def _draw_bands(ax: Axes, enc: Encoding) -> None:
+    for j, (_, _, lo, hi) in enumerate(_clipped_intervals(enc)):
+        ax.axvspan(lo, hi, color=BAND_COLORS[j % 2], zorder=0, lw=0)
+        ax.axvline(lo, color="#9aa5b1", lw=0.6, ls="--", zorder=0.5)
+
+
+def _draw_signal(ax: Axes, t: np.ndarray, y: np.ndarray, segs: Sequence[Primitive]) -> None:
+    ax.plot(t, y, color="#8c8c8c", lw=0.6, zorder=1)
+    colors = [GRAD_COLORS.get(p.label, "black") for p in segs]
+    ax.add_collection(LineCollection(_segment_lines(segs), colors=colors, linewidths=1.3,
+                                     zorder=2))
+    ax.set_ylim(*_ylim(y, segs))
+
+
+def _draw_labels(ax: Axes, items: Sequence[tuple[float, str]], rows: Sequence[float],
+                 color: str, px_per_s: float, weight: str = "normal") -> _Shown:
+    """Write labels at their times on the first row where they overlap nothing; count them."""
+    placer = _Rows(len(rows), px_per_s)
+    trans = ax.get_xaxis_transform()
+    shown = 0
+    for t, label in sorted(items):
+        row = placer.place(t, _text_px(label, LABEL_FONT))
+        if row is None:
+            continue
+        ax.text(t, rows[row], label, transform=trans, ha="center", va="center", color=color,
+                fontsize=LABEL_FONT, fontweight=weight, clip_on=True, zorder=4)
+        shown += 1
+    return _Shown(shown, len(items))
+
+
+def _draw_llb_bars(ax: Axes, spans: Sequence[tuple[float, float]]) -> None:
+    trans = ax.get_xaxis_transform()
+    for i, (lo, hi) in enumerate(spans):
+        ax.plot([lo, hi], [LLB_BAR, LLB_BAR], transform=trans, color=LLB_COLORS[i % 2], lw=2.2,
+                solid_capstyle="butt", zorder=3)
+
+
+def _style_panel(ax: Axes, name: str, thresholds: Sequence[float]) -> None:
+    ax.set_ylabel(f"{name} [{UNITS.get(name, '?')}]")
+    ax.grid(True, axis="x", color="#d0d0d0", lw=0.4)
+    thr = "/".join(f"{v:g}" for v in thresholds)
+    ax.text(1.0, 1.0, f"thresholds pimp/bpos/mpos/spos {thr} per s", transform=ax.transAxes,
+            ha="right", va="bottom", fontsize=6.5, color="#555555")
+
+
+def _hlb_mark(enc: Encoding, k: int) -> tuple[str, str]:
+    if k >= len(enc.hlb):
+        return "", "black"
+    return (" ✓ pass", PASS) if enc.hlb[k] == 1 else (" ✗ fail", FAIL)
+
+
+def _draw_state_names(ax: Axes, enc: Encoding, px_per_s: float) -> None:
+    """State names with their HLB result above the first panel (two rows if crowded)."""
+    placer = _Rows(len(STATE_ROWS), px_per_s, pad_px=6.0)
+    trans = ax.get_xaxis_transform()
+    for k, name, lo, hi in _clipped_intervals(enc):
+        mark, color = _hlb_mark(enc, k)
+        text = name + mark
+        mid = (lo + hi) / 2
+        row = placer.place(mid, _text_px(text, STATE_FONT) + 8)
+        ax.text(mid, STATE_ROWS[row or 0], text, transform=trans, ha="center", va="bottom",
+                fontsize=STATE_FONT, fontweight="bold", color=color, clip_on=False,
+                bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": color, "lw": 0.6})
+
+
+# ------------------------------------------------------------------------- title, legend
+
+def _unreached(enc: Encoding) -> list[str]:
+    """States whose start lies after the encoded data (no band is drawn for them)."""
+    inside = {k for k, *_ in _clipped_intervals(enc)}
+    out = []
+    for k, (name, lo, _) in enumerate(enc.intervals()):
+        if k not in inside:
+            mark = _hlb_mark(enc, k)[0].strip()
+            out.append(f"{name} (starts {lo:g} s{', HLB ' + mark if mark else ''})")
+    return out
+
+
+def _title(fig: Figure, trial: Trial, enc: Encoding, mcs: _Shown, llbs: _Shown) -> None:
+    head = (f"{trial.id}    outcome: {trial.outcome or 'unknown'}    profile: {enc.profile}"
+            f"    {enc.n_samples} samples, {enc.t_end - enc.t_start:.2f} s")
+    notes = []
+    if mcs.hidden or llbs.hidden:
+        notes.append(f"labels thinned to avoid overlap: {mcs.shown}/{mcs.total} MC and "
+                     f"{llbs.shown}/{llbs.total} LLB labels shown")
+    else:
+        notes.append(f"all {mcs.total} MC and {llbs.total} LLB labels shown")
+    unreached = _unreached(enc)
+    if unreached:
+        notes.append("not reached in the data: " + ", ".join(unreached))
+    if not enc.finished or enc.t_end < trial.t_end:
+        notes.append(f"encoding snapshot up to {enc.t_end:g} s")
+    fig.suptitle(head, fontsize=13, fontweight="bold", y=0.985)
+    fig.text(0.5, 0.955, "    |    ".join(notes), ha="center", va="center", fontsize=9.5,
+             color="#333333")
+
+
+def _legend(fig: Figure) -> None:
+    handles = [Line2D([], [], color="#8c8c8c", lw=0.8, label="raw signal")]
+    handles += [Line2D([], [], color=c, lw=2, label=f"primitive {g}")
+                for g, c in GRAD_COLORS.items() if g not in ("", "none")]
+    handles += [
+        Line2D([], [], ls="", marker="$a$", color="black", label="MC label (above)"),
+        Line2D([], [], color=LLB_COLORS[0], lw=2.2, label="LLB span + label (below)"),
+        Patch(fc=BAND_COLORS[0], ec="#9aa5b1", label="state interval"),
+        Line2D([], [], ls="", marker="$✓$", color=PASS, label="HLB pass"),
+        Line2D([], [], ls="", marker="$✗$", color=FAIL, label="HLB fail"),
+    ]
+    fig.legend(handles=handles, loc="lower center", ncol=8, fontsize=8, frameon=False,
+               bbox_to_anchor=(0.5, 0.0))

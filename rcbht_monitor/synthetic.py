@@ -1,0 +1,157 @@
+"""Synthetic trials for tests and demos that need no recorded data.
+
+Two generators:
+
+- :func:`piecewise_linear`: one axis made of straight pieces of given slopes (the shape the
+  segmenter is built to find), optionally with gaussian noise;
+- :func:`synthetic_trial`: a six-axis :class:`~rcbht_monitor.trials.Trial` at 200 Hz loosely
+  shaped like a HIRO side-approach (forces of a few N up to ~20 N, moments ~0.1-2 N·m).
+
+Both are deterministic for a given seed (a :class:`numpy.random.Generator`). The signals are
+*plausible*, not a model of the robot: nothing here is calibrated against the real data.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from .trials import Trial
+
+RATE = 200.0
+KINDS = ("success", "failure")
+
+# Default length (s) and controller state starts (s) of each kind.
+_DURATION = {"success": 10.0, "failure": 4.5}
+_STATES = {"success": (0.0, 3.8, 8.3, 9.0), "failure": (0.0,)}
+
+
+def _times(t_end: float, rate: float) -> np.ndarray:
+    """``k / rate`` for k = 0 .. round(t_end * rate) (exact grid, no accumulated steps)."""
+    n = int(round(t_end * rate)) + 1
+    return np.arange(n) / rate
+
+
+def piecewise_linear(breaks: Sequence[float], slopes: Sequence[float], y0: float = 0.0,
+                     rate: float = 200.0, noise: float = 0.0,
+                     seed: int | None = 0) -> tuple[np.ndarray, np.ndarray]:
+    """A continuous piecewise-linear signal on ``t = 0, 1/rate, ... , breaks[-1]``.
+
+    ``breaks`` are the *end* times of the pieces (strictly increasing, > 0) and ``slopes`` their
+    slopes (units per second), one per piece: piece ``k`` spans ``[breaks[k-1], breaks[k]]``
+    (piece 0 starts at 0) and the signal starts at ``y0``. ``noise`` is the standard deviation
+    of gaussian noise added to every sample, drawn from ``numpy.random.default_rng(seed)``
+    (``seed=None``: not reproducible). Returns ``(t, y)``.
+    """
+    b = np.asarray(breaks, dtype=float).reshape(-1)
+    s = np.asarray(slopes, dtype=float).reshape(-1)
+    if len(b) == 0 or len(b) != len(s):
+        raise ValueError(f"need one break (piece end) per slope, got {len(b)} breaks and "
+                         f"{len(s)} slopes")
+    if not (np.isfinite(b).all() and np.isfinite(s).all()):
+        raise ValueError("breaks and slopes must be finite")
+    if b[0] <= 0 or (np.diff(b) <= 0).any():
+        raise ValueError(f"breaks must be strictly increasing and > 0, got {list(b)}")
+    if not rate > 0:
+        raise ValueError(f"rate must be > 0, got {rate}")
+    if noise < 0:
+        raise ValueError(f"noise must be >= 0, got {noise}")
+    t = _times(float(b[-1]), rate)
+    starts = np.concatenate([[0.0], b[:-1]])
+    # value at the start of every piece, then y = y_start + slope * (t - start) per sample
+    y_start = y0 + np.concatenate([[0.0], np.cumsum(s * (b - starts))[:-1]])
+    k = np.minimum(np.searchsorted(b, t, side="left"), len(b) - 1)
+    y = y_start[k] + s[k] * (t - starts[k])
+    if noise > 0:
+        y = y + np.random.default_rng(seed).normal(0.0, noise, len(t))
+    return t, y
+
+
+# Knots (time, value) of every axis, times in seconds of the default-length trial.
+# Columns: Fx, Fy, Fz (N), Mx, My, Mz (N·m). The noise std per axis is in _NOISE.
+_SUCCESS_KNOTS = {
+    "Fx": [(0, 0.0), (0.3, 2.0), (3.8, 2.2), (3.9, -4.5), (4.2, -2.5), (8.3, -2.6), (8.7, 11.0),
+           (9.0, 3.0), (9.2, 2.2), (10, 2.1)],
+    "Fy": [(0, 0.0), (0.3, -0.09), (3.8, -0.10), (3.9, 1.6), (4.2, 0.8), (8.3, 0.5), (8.7, -0.2),
+           (9.0, 1.5), (9.2, 0.6), (10, 0.6)],
+    "Fz": [(0, 0.0), (0.3, -1.6), (3.8, -1.8), (3.9, 9.7), (4.2, 9.9), (8.3, 9.4), (8.7, 17.0),
+           (9.0, 12.0), (9.2, 13.3), (10, 13.4)],
+    "Mx": [(0, 0.0), (0.3, 0.001), (3.8, 0.0), (3.9, -0.12), (4.2, 0.02), (8.3, -0.03),
+           (8.7, 0.08), (9.0, -0.2), (9.2, -0.05), (10, -0.05)],
+    "My": [(0, 0.0), (0.3, -0.10), (3.8, -0.12), (3.9, 0.39), (4.2, 0.47), (8.3, 0.30),
+           (8.7, 2.3), (9.0, 0.9), (9.2, 1.05), (10, 1.05)],
+    "Mz": [(0, 0.0), (0.3, 0.004), (3.8, 0.002), (3.9, -0.004), (4.2, 0.013), (8.3, 0.08),
+           (8.7, -0.03), (9.0, 0.13), (9.2, 0.06), (10, 0.06)],
+}
+_FAILURE_KNOTS = {
+    "Fx": [(0, 0.0), (0.3, 2.0), (1.4, 2.1), (1.5, 8.5), (1.8, 6.0), (3.0, 5.2), (4.5, 5.0)],
+    "Fy": [(0, 0.0), (0.3, -0.09), (1.4, -0.09), (1.5, -1.2), (1.8, -0.7), (4.5, -0.6)],
+    "Fz": [(0, 0.0), (0.3, -1.6), (1.4, -1.7), (1.5, 12.0), (1.8, 10.0), (3.0, 9.0), (4.5, 9.2)],
+    "Mx": [(0, 0.0), (0.3, 0.001), (1.4, 0.0), (1.5, 0.15), (1.8, 0.08), (4.5, 0.06)],
+    "My": [(0, 0.0), (0.3, -0.10), (1.4, -0.11), (1.5, 0.6), (1.8, 0.45), (4.5, 0.5)],
+    "Mz": [(0, 0.0), (0.3, 0.004), (1.4, 0.003), (1.5, -0.05), (1.8, -0.02), (4.5, -0.02)],
+}
+_NOISE = {"Fx": 0.02, "Fy": 0.01, "Fz": 0.02, "Mx": 0.002, "My": 0.002, "Mz": 0.001}
+_AXES = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
+
+
+def _axis(knots: list[tuple[float, float]], t: np.ndarray, scale: float,
+          rng: np.random.Generator) -> np.ndarray:
+    """Interpolate knots (times stretched by ``scale``, values jittered by ±10 %)."""
+    kt = np.array([k[0] for k in knots], dtype=float) * scale
+    kv = np.array([k[1] for k in knots], dtype=float)
+    kv = kv * rng.uniform(0.9, 1.1, len(kv))
+    kv[0] = 0.0
+    return np.interp(t, kt, kv)
+
+
+def synthetic_trial(kind: str = "success", seed: int = 0, duration: float | None = None) -> Trial:
+    """A six-axis synthetic trial at 200 Hz, loosely shaped like a HIRO side approach.
+
+    ``kind="success"`` (~10 s): states approach 0, rotation ~3.8, insertion ~8.3, mating ~9.0 s;
+    forces and moments ramp up during approach, jump when rotation starts, wobble during
+    rotation, spike at insertion (Fx ~11 N, Fz ~17 N, My ~2.3 N·m) and go flat during mating.
+
+    ``kind="failure"`` (~4.5 s): never leaves approach (``state_entries == [0.0]``); an early
+    strong contact at ~1.5 s (Fx ~8.5 N, Fz ~12 N) then a strongly wobbling My moment.
+
+    ``duration`` stretches the whole profile (states included) to that length in seconds.
+    Deterministic for a given ``seed``: knot values are jittered by ±10 %, the state times by
+    ±50 ms (on the 5 ms sample grid), and gaussian noise is added to every axis.
+    """
+    if kind not in KINDS:
+        raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+    base = _DURATION[kind]
+    duration = base if duration is None else float(duration)
+    if not (np.isfinite(duration) and duration >= 1.0 / RATE):
+        raise ValueError(f"duration must be a finite number >= {1.0 / RATE} s, got {duration}")
+    scale = duration / base
+    rng = np.random.default_rng(seed)
+    t = _times(duration, RATE)
+    knots = _SUCCESS_KNOTS if kind == "success" else _FAILURE_KNOTS
+    cols = [_axis(knots[ax], t, scale, rng) for ax in _AXES]
+    wrench = np.column_stack(cols)
+
+    states = [0.0]
+    for s in _STATES[kind][1:]:
+        v = (s + rng.uniform(-0.05, 0.05)) * scale
+        states.append(round(round(v * RATE) / RATE, 3))
+
+    # wobble: rotation (success) or after the contact (failure), random phase and frequency
+    if kind == "success":
+        lo, hi = states[1], states[2]
+        amp = {"Fx": 0.8, "Fy": 0.4, "Fz": 0.4, "Mx": 0.06, "My": 0.05, "Mz": 0.05}
+    else:
+        lo, hi = 1.8 * scale, duration
+        amp = {"Fx": 0.3, "Fy": 0.2, "Fz": 0.3, "Mx": 0.05, "My": 0.35, "Mz": 0.02}
+    inside = (t >= lo) & (t <= hi)
+    for a, ax in enumerate(_AXES):
+        freq = rng.uniform(1.0, 3.0)
+        phase = rng.uniform(0.0, 2 * np.pi)
+        wobble = amp[ax] * np.sin(2 * np.pi * freq * (t - lo) + phase) * np.sin(
+            np.pi * np.clip((t - lo) / max(hi - lo, 1e-9), 0.0, 1.0))
+        wrench[:, a] += np.where(inside, wobble, 0.0)
+        wrench[:, a] += rng.normal(0.0, _NOISE[ax], len(t))
+    return Trial(name=f"synthetic-{kind}-{seed}", dataset="SYNTHETIC", path=None, t=t,
+                 wrench=wrench, state_entries=states, outcome=kind)
