@@ -24,8 +24,9 @@ setup(
     # the extras below (pip install .[core,ros,test]).
     install_requires=["setuptools"],
     extras_require={
-        "core": ["numpy>=1.24", "pyyaml>=6", "scikit-learn>=1.3", "joblib>=1.3",
-                 "matplotlib>=3.7", "tqdm>=4.60", "rosbags>=0.9"],
+        # numpy / scipy / scikit-learn / joblib pinned: the shipped model bundle is a pickle
+        "core": ["numpy==2.4.6", "scipy==1.17.1", "scikit-learn==1.9.1", "joblib==1.6.0",
+                 "pyyaml>=6", "matplotlib>=3.7", "tqdm>=4.60", "rosbags>=0.9"],
         "ros": ["ros-jazzy-rclpy[fastrtps]==7.1.6", "ros-jazzy-geometry-msgs==5.3.6",
                 "ros-jazzy-std-msgs==5.3.6", "ros-jazzy-diagnostic-msgs==5.3.6",
                 "ros-jazzy-rosgraph-msgs==2.0.3"],

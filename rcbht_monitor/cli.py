@@ -4,17 +4,38 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
 from .taxonomy.config import PROFILES
 
-VERBOSE = False
+
+class WarningReport:
+    """Collects trial warnings; prints each one (``-v``) or a summary per kind at the end."""
+
+    def __init__(self) -> None:
+        self.verbose = False
+        self.seen: dict[str, list] = {}
+
+    def __call__(self, w) -> None:
+        if self.verbose:
+            print(f"{getattr(w, 'severity', 'warning')}: {w}", file=sys.stderr)
+        elif getattr(w, "severity", "warning") != "info":
+            self.seen.setdefault(getattr(w, "code", "warning"), []).append(w)
+
+    def flush(self) -> None:
+        for code, items in self.seen.items():
+            if len(items) <= 3:
+                for w in items:
+                    print(f"warning: {w}", file=sys.stderr)
+            else:
+                print(f"warning: {len(items)} trials [{code}], e.g. {items[0]} "
+                      "(rcbht -v lists them all)", file=sys.stderr)
+        self.seen.clear()
 
 
-def _warn(w) -> None:
-    if getattr(w, "severity", "warning") != "info" or VERBOSE:
-        print(f"{getattr(w, 'severity', 'warning')}: {w}", file=sys.stderr)
+_warn = WarningReport()
 
 
 def _load(path: str, outcome: str | None = None):
@@ -63,13 +84,60 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0 if result["online_equals_offline"] else 1
 
 
+def cmd_train(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from .model import encode_trials, train_bundle
+    from .taxonomy import load_config
+
+    cfg = load_config(args.profile)
+    encoded = encode_trials(args.datasets, cfg, args.outcome, _warn, progress=not args.quiet)
+    if not encoded:
+        raise ValueError("no trials found under the given folders")
+    bundle = train_bundle(encoded, cfg, seed=args.seed, search=not args.no_search,
+                          progress=lambda it: tqdm(list(it), desc="training", unit="checkpoint",
+                                                   disable=args.quiet))
+    sha = bundle.save(args.output)
+    meta = bundle.meta
+    print(f"trained on {meta['training']['trials']} trials "
+          f"({', '.join(f'{k}: {v}' for k, v in meta['training']['datasets'].items())}), "
+          f"taxonomy profile {meta['taxonomy_profile']}, seed {args.seed}")
+    for name, info in meta["checkpoints"].items():
+        c = info["trained_on"]
+        how = ("falls back to the end classifier" if info["fallback"] else
+               f"{info['params'].get('svc__kernel')} SVM {info['params']}")
+        print(f"  {name:<10} {c['success']:>4} successes {c['failure']:>4} failures  {how}")
+    if meta["failure_classes"]:
+        print(f"  failure patterns: {len(meta['failure_classes']['classes'])} classes")
+    print(f"wrote {args.output} (sha256 {sha})")
+    return 0
+
+
+def cmd_predict(args: argparse.Namespace) -> int:
+    from .model import encode_trials, load_bundle
+
+    bundle = load_bundle(args.model)
+    encoded = encode_trials(args.paths, bundle.config, args.outcome, _warn)
+    if not encoded:
+        raise ValueError("no trials found under the given paths")
+    for et in encoded:
+        for v in bundle.predict_trial(et):
+            if args.json:
+                print(json.dumps(v), flush=True)
+            else:
+                why = f"  ({v['failure_class']})" if v["failure_class"] else ""
+                print(f"{v['trial']:<60} {v['checkpoint']:<10} {v['verdict']:<8} "
+                      f"p_failure={v['p_failure']:.3f}{why}", flush=True)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="rcbht",
         description="RCBHT force/torque taxonomy and failure monitor for snap assemblies.",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("-v", "--verbose", action="store_true",
-                   help="also print informational notes about the input files")
+                   help="print every input warning and note (default: a summary per kind)")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def profile_arg(sp, default="online"):
@@ -110,18 +178,49 @@ def build_parser() -> argparse.ArgumentParser:
                    help="offline timing repetitions (best of; default 3)")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(func=cmd_bench)
+
+    tr = sub.add_parser("train", help="train a model bundle (one SVM per checkpoint)",
+                        description="Encode the trials of the given dataset folders and train "
+                        "one classifier per checkpoint (approach, rotation, insertion, mating, "
+                        "end; hyper-parameters by inner CV) plus the failure-pattern model; "
+                        "write a model bundle. The outcome comes from the dataset name "
+                        "(*_SUCCESS* / *_ERROR* / *FAIL*) unless --outcome is given.")
+    tr.add_argument("datasets", nargs="+", help="dataset folders (or a folder of datasets)")
+    tr.add_argument("-o", "--output", required=True, help="bundle file to write (.joblib)")
+    profile_arg(tr)
+    tr.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    tr.add_argument("--outcome", choices=("success", "failure"),
+                    help="outcome of every trial given (overrides the dataset names)")
+    tr.add_argument("--no-search", action="store_true",
+                    help="skip the inner-CV hyper-parameter search (linear SVM, C=1)")
+    tr.add_argument("--quiet", action="store_true", help="no progress bars")
+    tr.set_defaults(func=cmd_train)
+
+    pr = sub.add_parser("predict", help="verdicts per checkpoint for trials or datasets",
+                        description="Print one verdict per trial and checkpoint reached. With "
+                        "--json, one JSON line each: {trial, checkpoint, verdict, p_failure, "
+                        "failure_class}.")
+    pr.add_argument("paths", nargs="+", help="trial or dataset folders")
+    pr.add_argument("--model", help="model bundle (default: the shipped one)")
+    pr.add_argument("--json", action="store_true", help="JSON lines instead of a table")
+    pr.add_argument("--outcome", choices=("success", "failure"), help=argparse.SUPPRESS)
+    pr.set_defaults(func=cmd_predict)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    global VERBOSE
     args = build_parser().parse_args(argv)
-    VERBOSE = args.verbose
+    _warn.verbose = args.verbose
     try:
         return args.func(args)
-    except (FileNotFoundError, ValueError) as exc:
+    except BrokenPipeError:  # e.g. `rcbht predict ... | head`
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+    except (FileNotFoundError, ValueError, OSError) as exc:
         print(f"rcbht {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    finally:
+        _warn.flush()
 
 
 if __name__ == "__main__":

@@ -93,23 +93,26 @@ def plot_trial(trial: Trial, output: str | Path, profile: str | None = "referenc
     fig = Figure(figsize=FIGSIZE, dpi=DPI)
     FigureCanvasAgg(fig)
     axes = fig.subplots(len(enc.axes), 1, sharex=True)
-    fig.subplots_adjust(left=0.065, right=0.985, top=0.905, bottom=0.075, hspace=0.12)
+    fig.subplots_adjust(left=0.06, right=0.972, top=0.905, bottom=0.075, hspace=0.12)
     t = np.asarray(trial.t, dtype=float)
-    px_per_s = _px_per_second(fig, axes[0], float(t[0]), float(t[-1]))
+    span = (float(t[0]), float(t[-1]))
+    px_per_s = _px_per_second(fig, axes[0], *span)
     mc_count, llb_count = _Shown(), _Shown()
     for a, (name, ax) in enumerate(zip(enc.axes, axes)):
         layers = enc.axes[name]
         _draw_bands(ax, enc)
         _draw_signal(ax, t, np.asarray(trial.wrench, dtype=float)[:, a], layers.segments)
-        mc_count.add(_draw_labels(ax, [(m.t_avg, m.label) for m in layers.composites],
-                                  MC_ROWS, "black", px_per_s))
+        mcs = _draw_labels(ax, [(m.t_avg, m.label) for m in layers.composites], MC_ROWS,
+                           "black", _Rows(len(MC_ROWS), px_per_s, span))
         _draw_llb_bars(ax, [b.span for b in layers.behaviors])
-        llb_count.add(_draw_labels(ax, [(b.t_avg, b.label) for b in layers.behaviors],
-                                   LLB_ROWS, LLB_COLORS[0], px_per_s, weight="bold"))
-        _style_panel(ax, name, layers.thresholds)
-    axes[0].set_xlim(float(t[0]), float(t[-1]))
+        llbs = _draw_labels(ax, [(b.t_avg, b.label) for b in layers.behaviors], LLB_ROWS,
+                            LLB_COLORS[0], _Rows(len(LLB_ROWS), px_per_s, span), weight="bold")
+        _style_panel(ax, name, layers.thresholds, mcs, llbs)
+        mc_count.add(mcs)
+        llb_count.add(llbs)
+    axes[0].set_xlim(*span)
     axes[-1].set_xlabel("time [s]")
-    _draw_state_names(axes[0], enc, px_per_s)
+    _draw_state_names(axes[0], enc, _Rows(len(STATE_ROWS), px_per_s, span, pad_px=6.0))
     _title(fig, trial, enc, mc_count, llb_count)
     _legend(fig)
     out = Path(output)
@@ -166,7 +169,7 @@ def _clipped_intervals(enc: Encoding) -> list[tuple[int, str, float, float]]:
 def _draw_bands(ax: Axes, enc: Encoding) -> None:
     for j, (_, _, lo, hi) in enumerate(_clipped_intervals(enc)):
         ax.axvspan(lo, hi, color=BAND_COLORS[j % 2], zorder=0, lw=0)
-        ax.axvline(lo, color="#9aa5b1", lw=0.6, ls="--", zorder=0.5)
+        ax.axvline(lo, color="#7b8794", lw=0.8, zorder=0.5)
 
 
 def _draw_signal(ax: Axes, t: np.ndarray, y: np.ndarray, segs: Sequence[Primitive]) -> None:
@@ -178,16 +181,15 @@ def _draw_signal(ax: Axes, t: np.ndarray, y: np.ndarray, segs: Sequence[Primitiv
 
 
 def _draw_labels(ax: Axes, items: Sequence[tuple[float, str]], rows: Sequence[float],
-                 color: str, px_per_s: float, weight: str = "normal") -> _Shown:
+                 color: str, placer: _Rows, weight: str = "normal") -> _Shown:
     """Write labels at their times on the first row where they overlap nothing; count them."""
-    placer = _Rows(len(rows), px_per_s)
     trans = ax.get_xaxis_transform()
     shown = 0
     for t, label in sorted(items):
-        row = placer.place(t, _text_px(label, LABEL_FONT))
+        row, x = placer.place(t, _text_px(label, LABEL_FONT))
         if row is None:
             continue
-        ax.text(t, rows[row], label, transform=trans, ha="center", va="center", color=color,
+        ax.text(x, rows[row], label, transform=trans, ha="center", va="center", color=color,
                 fontsize=LABEL_FONT, fontweight=weight, clip_on=True, zorder=4)
         shown += 1
     return _Shown(shown, len(items))
@@ -200,12 +202,16 @@ def _draw_llb_bars(ax: Axes, spans: Sequence[tuple[float, float]]) -> None:
                 solid_capstyle="butt", zorder=3)
 
 
-def _style_panel(ax: Axes, name: str, thresholds: Sequence[float]) -> None:
-    ax.set_ylabel(f"{name} [{UNITS.get(name, '?')}]")
-    ax.grid(True, axis="x", color="#d0d0d0", lw=0.4)
-    thr = "/".join(f"{v:g}" for v in thresholds)
-    ax.text(1.0, 1.0, f"thresholds pimp/bpos/mpos/spos {thr} per s", transform=ax.transAxes,
-            ha="right", va="bottom", fontsize=6.5, color="#555555")
+def _style_panel(ax: Axes, name: str, thresholds: Sequence[float], mcs: _Shown,
+                 llbs: _Shown) -> None:
+    """Axis label, a light time grid, and the thresholds and label counts in the margin."""
+    unit = UNITS.get(name, "?")
+    ax.set_ylabel(f"{name} [{unit}]", fontsize=11)
+    ax.grid(True, axis="x", color="#c8c8c8", lw=0.4, ls=":")
+    thr = "/".join(f"{v:.3g}" for v in thresholds)
+    lines = [f"thr {thr} {unit}/s", f"MC {mcs.shown}/{mcs.total}  LLB {llbs.shown}/{llbs.total}"]
+    ax.text(1.004, 0.5, "\n".join(lines), transform=ax.transAxes, rotation=90, ha="left",
+            va="center", fontsize=6.5, color="#555555", linespacing=1.3)
 
 
 def _hlb_mark(enc: Encoding, k: int) -> tuple[str, str]:
@@ -214,16 +220,14 @@ def _hlb_mark(enc: Encoding, k: int) -> tuple[str, str]:
     return (" ✓ pass", PASS) if enc.hlb[k] == 1 else (" ✗ fail", FAIL)
 
 
-def _draw_state_names(ax: Axes, enc: Encoding, px_per_s: float) -> None:
+def _draw_state_names(ax: Axes, enc: Encoding, placer: _Rows) -> None:
     """State names with their HLB result above the first panel (two rows if crowded)."""
-    placer = _Rows(len(STATE_ROWS), px_per_s, pad_px=6.0)
     trans = ax.get_xaxis_transform()
     for k, name, lo, hi in _clipped_intervals(enc):
         mark, color = _hlb_mark(enc, k)
         text = name + mark
-        mid = (lo + hi) / 2
-        row = placer.place(mid, _text_px(text, STATE_FONT) + 8)
-        ax.text(mid, STATE_ROWS[row or 0], text, transform=trans, ha="center", va="bottom",
+        row, x = placer.place((lo + hi) / 2, _text_px(text, STATE_FONT) + 8)
+        ax.text(x, STATE_ROWS[row or 0], text, transform=trans, ha="center", va="bottom",
                 fontsize=STATE_FONT, fontweight="bold", color=color, clip_on=False,
                 bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": color, "lw": 0.6})
 

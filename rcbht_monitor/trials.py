@@ -130,8 +130,8 @@ class Trial:
         return out
 
     def reached_states(self) -> list[tuple[str, float]]:
-        """The transitions that lie inside the data (what a live controller would publish)."""
-        return [(n, v) for n, v in self.states() if v <= self.t_end]
+        """The transitions before the last sample (what a live controller would publish)."""
+        return [(n, v) for n, v in self.states() if v < self.t_end]
 
 
 # ------------------------------------------------------------------------------- parsing

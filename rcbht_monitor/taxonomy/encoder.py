@@ -8,6 +8,7 @@ at once, so the per-sample cost is O(1) amortised and blocks are vectorised with
 from __future__ import annotations
 
 import math
+from bisect import insort
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -64,24 +65,61 @@ class _OrderStats:
 
     def __init__(self, k: int, n_axes: int) -> None:
         self.k = k
-        self.top = np.empty((0, n_axes))
-        self.bottom = np.empty((0, n_axes))
+        self.top: list[list[float]] = [[] for _ in range(n_axes)]  # ascending, k largest
+        self.bottom: list[list[float]] = [[] for _ in range(n_axes)]  # ascending, k smallest
+
+    def add_row(self, y: Sequence[float]) -> None:
+        k = self.k
+        for v, top, bottom in zip(y, self.top, self.bottom):
+            if len(top) < k or v > top[0]:
+                insort(top, v)
+                if len(top) > k:
+                    del top[0]
+            if len(bottom) < k or v < bottom[-1]:
+                insort(bottom, v)
+                if len(bottom) > k:
+                    del bottom[-1]
 
     def add(self, ys: np.ndarray) -> None:
         k = self.k
-        top = np.concatenate([self.top, ys])
-        bottom = np.concatenate([self.bottom, ys])
-        if len(top) > k:
-            top = -np.partition(-top, k - 1, axis=0)[:k]
-            bottom = np.partition(bottom, k - 1, axis=0)[:k]
-        self.top, self.bottom = top, bottom
+        for a in range(ys.shape[1]):
+            col = np.concatenate([self.top[a], self.bottom[a], ys[:, a]])
+            if len(col) > 2 * k:
+                hi = np.partition(col, len(col) - k)[len(col) - k:]
+                lo = np.partition(col, k - 1)[:k]
+            else:
+                hi = lo = col
+            self.top[a] = sorted(hi.tolist())[-k:]
+            self.bottom[a] = sorted(lo.tolist())[:k]
 
-    def kth(self) -> tuple[np.ndarray, np.ndarray]:
+    def kth(self) -> tuple[list[float], list[float]]:
         """The k-th largest and k-th smallest per axis (fewer samples: the extreme seen)."""
-        top = -np.sort(-self.top, axis=0)
-        bottom = np.sort(self.bottom, axis=0)
-        j = min(self.k, len(top)) - 1
-        return top[j], bottom[j]
+        return [t[0] for t in self.top], [b[-1] for b in self.bottom]
+
+
+def _chunk_of_rows(ts: list[float], rows: list[list[float]]) -> tuple:
+    """:func:`chunk_stats` of one chunk of sample rows, all axes (same operation order)."""
+    t0 = ts[0]
+    dts = [t - t0 for t in ts]
+    st = dts[0]
+    stt = dts[0] * dts[0]
+    for dt in dts[1:]:
+        st = st + dt
+        stt = stt + dt * dt
+    first = rows[0]
+    sy, syy = list(first), [v * v for v in first]
+    sty = [dts[0] * v for v in first]
+    ymax, ymin = list(first), list(first)
+    for dt, row in zip(dts[1:], rows[1:]):
+        for a, v in enumerate(row):
+            sy[a] = sy[a] + v
+            syy[a] = syy[a] + v * v
+            sty[a] = sty[a] + dt * v
+            if v > ymax[a]:
+                ymax[a] = v
+            if v < ymin[a]:
+                ymin[a] = v
+    return t0, ts[-1], st, stt, sy, syy, sty, ymax, ymin, rows[-1]
 
 
 def domain(kth_largest: float, kth_smallest: float, switch: DomainSwitch) -> float:
@@ -125,7 +163,7 @@ class Encoder:
         y = [float(v) for v in wrench]
         self._check(t, y)
         if self._order is not None:
-            self._order.add(np.asarray([y]))
+            self._order.add_row(y)
         if self.n == 0:
             self._start(t, y)
             return
@@ -134,10 +172,11 @@ class Encoder:
         self._pend_t.append(t)
         self._pend_y.append(y)
         if len(self._pend_t) == self.w:
-            ts, ys = self._pend_t, self._pend_y
+            tc, tl, st, stt, sy, syy, sty, hi, lo, yl = _chunk_of_rows(self._pend_t, self._pend_y)
             self._pend_t, self._pend_y = [], []
+            shared = ([tc], [tl], [st], [stt])
             for a, seg in enumerate(self._segs):
-                seg.push_chunks(*([v] for v in chunk_stats(ts, [row[a] for row in ys], max, min)))
+                seg.push_chunks(*shared, [sy[a]], [syy[a]], [sty[a]], [hi[a]], [lo[a]], [yl[a]])
 
     def push_block(self, t: np.ndarray, wrench: np.ndarray) -> None:
         """Add many samples at once: ``t`` shape (n,), ``wrench`` shape (n, 6)."""

@@ -1,0 +1,79 @@
+"""The per-checkpoint classifier: scaled SVM chosen by inner CV, with balanced probabilities.
+
+``p_failure`` is a Platt sigmoid fitted on out-of-fold SVM decision values with balanced class
+weights, so 0.5 sits where the balanced error is smallest; the verdict is ``p_failure >= 0.5``
+and the two never disagree.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from sklearn.base import BaseEstimator, ClassifierMixin, clone
+from sklearn.linear_model import LogisticRegression
+from sklearn.model_selection import GridSearchCV, StratifiedKFold, cross_val_predict
+from sklearn.pipeline import Pipeline
+from sklearn.preprocessing import StandardScaler
+from sklearn.svm import SVC
+
+PARAM_GRID = [
+    {"svc__kernel": ["linear"], "svc__C": [0.01, 0.1, 1.0, 10.0]},
+    {"svc__kernel": ["rbf"], "svc__C": [1.0, 10.0, 100.0], "svc__gamma": ["scale", 0.01, 0.001]},
+]
+DEFAULT_PARAMS = {"svc__kernel": "linear", "svc__C": 1.0}
+
+
+def svm_pipeline(seed: int = 0) -> Pipeline:
+    """Standardise the features, then a class-balanced SVC."""
+    return Pipeline([("scale", StandardScaler()),
+                     ("svc", SVC(class_weight="balanced", random_state=seed))])
+
+
+def _folds(y: np.ndarray, seed: int, most: int = 5) -> StratifiedKFold | None:
+    smallest = int(np.bincount(y).min()) if len(np.unique(y)) == 2 else 0
+    if smallest < 2:
+        return None
+    return StratifiedKFold(min(most, smallest), shuffle=True, random_state=seed)
+
+
+class CheckpointClassifier(BaseEstimator, ClassifierMixin):
+    """Binary failure classifier: inner-CV SVM + balanced Platt scaling (1 = failure)."""
+
+    def __init__(self, seed: int = 0, search: bool = True) -> None:
+        self.seed = seed
+        self.search = search
+
+    def fit(self, X: np.ndarray, y: np.ndarray) -> CheckpointClassifier:
+        X, y = np.asarray(X, float), np.asarray(y, int)
+        if len(np.unique(y)) != 2:
+            raise ValueError("a checkpoint classifier needs both successes and failures")
+        folds = _folds(y, self.seed)
+        base = svm_pipeline(self.seed)
+        params = dict(DEFAULT_PARAMS)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            if self.search and folds is not None and len(y) >= 10:
+                grid = GridSearchCV(base, PARAM_GRID, cv=folds, scoring="balanced_accuracy")
+                grid.fit(X, y)
+                params = grid.best_params_
+            model = clone(base).set_params(**params)
+            if folds is not None:
+                oof = cross_val_predict(model, X, y, cv=folds, method="decision_function")
+            else:
+                oof = clone(model).fit(X, y).decision_function(X)
+            model.fit(X, y)
+        self.params_ = params
+        self.model_ = model
+        self.platt_ = LogisticRegression(class_weight="balanced").fit(oof.reshape(-1, 1), y)
+        self.classes_ = np.array([0, 1])
+        return self
+
+    def decision_function(self, X: np.ndarray) -> np.ndarray:
+        return self.model_.decision_function(np.asarray(X, float))
+
+    def predict_proba(self, X: np.ndarray) -> np.ndarray:
+        return self.platt_.predict_proba(self.decision_function(X).reshape(-1, 1))
+
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        return (self.predict_proba(X)[:, 1] >= 0.5).astype(int)

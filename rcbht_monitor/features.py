@@ -1,0 +1,156 @@
+"""Feature vectors: label counts per layer and axis over a time window (thesis §3.1).
+
+Label order per layer is the thesis's Table 3.1 order, i.e. the original's label codes:
+primitives ``bpos mpos spos bneg mneg sneg cons pimp nimp`` (9), motion composites
+``a i d k pc nc c`` (7), low-level behaviours ``FX CT PS PL AL SH N`` (7). Axis order
+``Fx Fy Fz Mx My Mz``; layers are concatenated in the order asked for.
+
+**Window membership.** An element (segment, primitive, MC or LLB) counts in a window
+``[w0, w1]`` when its time span overlaps it: ``start < w1 and end > w0`` (an element of zero
+length counts where it lies). An element that straddles a state boundary therefore counts in
+both states, as in the original's high-level layer. Features of a checkpoint are always taken
+from the encoding of the trial *up to that checkpoint* (the prefix), never from a later one, so
+online and offline features are the same numbers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .taxonomy.encoder import STATES, Encoding
+
+LAYER_LABELS: dict[str, tuple[str, ...]] = {
+    "segments": ("bpos", "mpos", "spos", "bneg", "mneg", "sneg", "cons", "pimp", "nimp"),
+    "primitives": ("bpos", "mpos", "spos", "bneg", "mneg", "sneg", "cons", "pimp", "nimp"),
+    "composites": ("a", "i", "d", "k", "pc", "nc", "c"),
+    "behaviors": ("FX", "CT", "PS", "PL", "AL", "SH", "N"),
+}
+NORMALISATIONS = ("count", "rate", "share")
+WINDOWS = ("state", "trial", "per_state")
+
+
+def _span(layer: str, row) -> tuple[float, float]:
+    if layer in ("segments", "primitives"):
+        return row.t_start, row.t_end
+    if layer == "composites":
+        return row.t1_start, row.t2_end
+    return row.span
+
+
+def _overlaps(s: float, e: float, w0: float, w1: float) -> bool:
+    if e <= s:
+        return w0 <= s <= w1
+    return s < w1 and e > w0
+
+
+def count_labels(enc: Encoding, layer: str, w0: float, w1: float) -> np.ndarray:
+    """Counts of each label of ``layer`` per axis in ``[w0, w1]``: shape (axes, labels)."""
+    labels = LAYER_LABELS[layer]
+    index = {lab: j for j, lab in enumerate(labels)}
+    out = np.zeros((len(enc.axes), len(labels)))
+    for a, lay in enumerate(enc.axes.values()):
+        for row in getattr(lay, layer):
+            j = index.get(row.label)
+            if j is not None and _overlaps(*_span(layer, row), w0, w1):
+                out[a, j] += 1
+    return out
+
+
+def state_windows(enc: Encoding) -> dict[str, tuple[float, float]]:
+    """``state -> [start, end]`` of the states in the encoding (each ends where the next
+    starts, the last at the end of the data; states starting after the data are left out)."""
+    out: dict[str, tuple[float, float]] = {}
+    states = enc.states or [(STATES[0], enc.t_start)]
+    for j, (name, start) in enumerate(states):
+        end = states[j + 1][1] if j + 1 < len(states) else enc.t_end
+        start, end = max(start, enc.t_start), min(end, enc.t_end)
+        if start < enc.t_end or (start == end == enc.t_end and j == 0):
+            out[name] = (start, max(start, end))
+    return out
+
+
+@dataclass(frozen=True)
+class FeatureSpec:
+    """Which layers to count, over which window, and how to normalise the counts.
+
+    ``window``: ``state`` (the last state of the encoding: the one a checkpoint closes),
+    ``trial`` (everything encoded so far), or ``per_state`` (one block per controller state,
+    Approach..Mating, zeros for a state not reached yet).
+    ``normalise``: ``count`` (raw counts, the thesis), ``rate`` (counts per second of the
+    window) or ``share`` (counts divided by the axis's total in that layer and window).
+    ``extras`` adds, per axis and window, the signal range of the primitives (max - min of
+    their line values).
+    """
+
+    layers: tuple[str, ...] = ("segments",)
+    window: str = "state"
+    normalise: str = "count"
+    extras: bool = False
+
+    def __post_init__(self) -> None:
+        bad = [la for la in self.layers if la not in LAYER_LABELS]
+        if bad or not self.layers:
+            raise ValueError(f"unknown feature layers {bad}; choose from {list(LAYER_LABELS)}")
+        if self.window not in WINDOWS:
+            raise ValueError(f"window must be one of {WINDOWS}, got {self.window!r}")
+        if self.normalise not in NORMALISATIONS:
+            raise ValueError(f"normalise must be one of {NORMALISATIONS}, got {self.normalise!r}")
+
+    def _block_names(self, axes: list[str]) -> list[str]:
+        out = [f"{layer}:{ax}:{lab}" for layer in self.layers for ax in axes
+               for lab in LAYER_LABELS[layer]]
+        if self.extras:
+            out += [f"range:{ax}" for ax in axes]
+        return out
+
+    def names(self, axes: Iterable[str]) -> list[str]:
+        """Feature names, ``[state:]layer:axis:label``."""
+        block = self._block_names(list(axes))
+        if self.window != "per_state":
+            return block
+        return [f"{st}:{n}" for st in STATES for n in block]
+
+    def _block(self, enc: Encoding, w0: float, w1: float) -> np.ndarray:
+        parts = []
+        for layer in self.layers:
+            counts = count_labels(enc, layer, w0, w1)
+            if self.normalise == "rate":
+                counts = counts / max(w1 - w0, 1e-3)
+            elif self.normalise == "share":
+                counts = counts / np.maximum(counts.sum(axis=1, keepdims=True), 1.0)
+            parts.append(counts.ravel())
+        if self.extras:
+            parts.append(_ranges(enc, w0, w1))
+        return np.concatenate(parts)
+
+    def vector(self, enc: Encoding) -> np.ndarray:
+        """The feature vector of an encoding (of a whole trial or of a prefix)."""
+        windows = state_windows(enc)
+        if self.window == "trial":
+            return self._block(enc, enc.t_start, enc.t_end)
+        if self.window == "state":
+            return self._block(enc, *list(windows.values())[-1])
+        size = len(self._block_names(list(enc.axes)))
+        return np.concatenate([self._block(enc, *windows[st]) if st in windows
+                               else np.zeros(size) for st in STATES])
+
+    def to_dict(self) -> dict:
+        return {"layers": list(self.layers), "window": self.window,
+                "normalise": self.normalise, "extras": self.extras}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> FeatureSpec:
+        return cls(tuple(d["layers"]), d.get("window", "state"), d.get("normalise", "count"),
+                   bool(d.get("extras", False)))
+
+
+def _ranges(enc: Encoding, w0: float, w1: float) -> np.ndarray:
+    out = np.zeros(len(enc.axes))
+    for a, lay in enumerate(enc.axes.values()):
+        rows = [p for p in lay.segments if _overlaps(p.t_start, p.t_end, w0, w1)]
+        if rows:
+            out[a] = max(p.max for p in rows) - min(p.min for p in rows)
+    return out
