@@ -6,7 +6,7 @@ SHARED ?= ../shared
 export ROS_LOG_DIR ?= $(CURDIR)/.ros_log
 export PYTHONDONTWRITEBYTECODE = 1
 
-.PHONY: setup demo test lint bench clean
+.PHONY: setup demo test lint bench model evaluate clean
 
 $(BIN)/.installed: setup.py
 	$(PY) -m venv $(VENV)
@@ -27,6 +27,14 @@ lint: setup
 
 bench: setup
 	$(BIN)/rcbht bench $(SHARED)/data/hiro_snap/*
+
+# regenerate the shipped default model bundle (bit-for-bit for the same data, seed, versions)
+model: setup
+	$(BIN)/rcbht train $(SHARED)/data/hiro_snap -o rcbht_monitor/data/default_model.joblib --seed 0
+
+# the evaluation the README quotes (about 25 minutes on 2 cores)
+evaluate: setup
+	$(BIN)/rcbht evaluate $(SHARED)/data/hiro_snap --protocol all --out out/evaluation
 
 clean:
 	rm -rf $(VENV) .ros_log .pytest_cache *.egg-info

@@ -18,9 +18,10 @@ from sklearn.preprocessing import StandardScaler
 from sklearn.svm import SVC
 
 PARAM_GRID = [
-    {"svc__kernel": ["linear"], "svc__C": [0.01, 0.1, 1.0, 10.0]},
-    {"svc__kernel": ["rbf"], "svc__C": [1.0, 10.0, 100.0], "svc__gamma": ["scale", 0.01, 0.001]},
+    {"svc__kernel": ["linear"], "svc__C": [0.01, 0.1, 1.0]},
+    {"svc__kernel": ["rbf"], "svc__C": [1.0, 10.0, 100.0], "svc__gamma": ["scale", 0.01]},
 ]
+INNER_FOLDS = 3
 DEFAULT_PARAMS = {"svc__kernel": "linear", "svc__C": 1.0}
 
 
@@ -30,7 +31,7 @@ def svm_pipeline(seed: int = 0) -> Pipeline:
                      ("svc", SVC(class_weight="balanced", random_state=seed))])
 
 
-def _folds(y: np.ndarray, seed: int, most: int = 5) -> StratifiedKFold | None:
+def _folds(y: np.ndarray, seed: int, most: int = INNER_FOLDS) -> StratifiedKFold | None:
     smallest = int(np.bincount(y).min()) if len(np.unique(y)) == 2 else 0
     if smallest < 2:
         return None
@@ -38,11 +39,17 @@ def _folds(y: np.ndarray, seed: int, most: int = 5) -> StratifiedKFold | None:
 
 
 class CheckpointClassifier(BaseEstimator, ClassifierMixin):
-    """Binary failure classifier: inner-CV SVM + balanced Platt scaling (1 = failure)."""
+    """Binary failure classifier: inner-CV SVM + balanced Platt scaling (1 = failure).
 
-    def __init__(self, seed: int = 0, search: bool = True) -> None:
+    ``params`` fixes the SVM hyper-parameters (no search); otherwise they come from a grid
+    search by inner stratified CV on the training data (``search``), or are linear C=1 when
+    the training set is too small for inner CV.
+    """
+
+    def __init__(self, seed: int = 0, search: bool = True, params: dict | None = None) -> None:
         self.seed = seed
         self.search = search
+        self.params = params
 
     def fit(self, X: np.ndarray, y: np.ndarray) -> CheckpointClassifier:
         X, y = np.asarray(X, float), np.asarray(y, int)
@@ -50,10 +57,10 @@ class CheckpointClassifier(BaseEstimator, ClassifierMixin):
             raise ValueError("a checkpoint classifier needs both successes and failures")
         folds = _folds(y, self.seed)
         base = svm_pipeline(self.seed)
-        params = dict(DEFAULT_PARAMS)
+        params = dict(self.params or DEFAULT_PARAMS)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            if self.search and folds is not None and len(y) >= 10:
+            if self.params is None and self.search and folds is not None and len(y) >= 10:
                 grid = GridSearchCV(base, PARAM_GRID, cv=folds, scoring="balanced_accuracy")
                 grid.fit(X, y)
                 params = grid.best_params_

@@ -131,6 +131,39 @@ def cmd_predict(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from collections import Counter
+
+    from tqdm import tqdm
+
+    from . import evaluation as ev
+    from .model import encode_trials
+    from .report import write_report
+    from .taxonomy import load_config
+
+    cfg = load_config(args.profile)
+    encoded = encode_trials(args.datasets, cfg, None, _warn, progress=not args.quiet)
+    if not encoded:
+        raise ValueError("no trials found under the given folders")
+
+    def bar(it, **kw):
+        return tqdm(it, disable=args.quiet, **kw)
+
+    metrics: dict = {"data": {"trials": len(encoded), "profile": cfg.profile.name,
+                              "seed": args.seed, "datasets": dict(sorted(Counter(
+                                  e.trial.dataset for e in encoded).items()))}}
+    if args.protocol in ("cv", "all"):
+        metrics["cv"] = ev.cv_protocol(encoded, args.repeats, args.seed, not args.no_search, bar)
+    if args.protocol in ("thesis", "all"):
+        metrics["thesis"] = ev.thesis_protocol(encoded, args.repetitions, args.seed,
+                                               not args.no_search, bar)
+    command = "rcbht " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("rcbht") else \
+        f"rcbht evaluate ... --protocol {args.protocol}"
+    path = write_report(metrics, args.out, command)
+    print(f"wrote {path} and {Path(args.out) / 'metrics.json'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="rcbht",
@@ -205,6 +238,25 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--json", action="store_true", help="JSON lines instead of a table")
     pr.add_argument("--outcome", choices=("success", "failure"), help=argparse.SUPPRESS)
     pr.set_defaults(func=cmd_predict)
+
+    ev = sub.add_parser("evaluate", help="evaluate the classifier: thesis protocol, repeated CV",
+                        description="'thesis': the thesis's stratified 50/50 split of the SIM "
+                        "trials with training sets grown 1 success per 4 failures, PT and RT, "
+                        "early and late; 'cv': repeated stratified 5-fold CV per domain (SIM, "
+                        "REAL, pooled), SIM->REAL transfer, the majority, HLB-rule and "
+                        "raw-signal SVM baselines, and the failure-pattern model. Writes "
+                        "report.md, metrics.json and learning-curve PNGs.")
+    ev.add_argument("datasets", nargs="+", help="dataset folders (or a folder of datasets)")
+    ev.add_argument("--protocol", choices=("thesis", "cv", "all"), default="cv")
+    ev.add_argument("--out", required=True, help="output folder (created)")
+    profile_arg(ev)
+    ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--repeats", type=int, default=10, help="CV repeats (default 10)")
+    ev.add_argument("--repetitions", type=int, default=100,
+                    help="thesis-protocol repetitions (default 100)")
+    ev.add_argument("--no-search", action="store_true", help="no inner-CV search (faster)")
+    ev.add_argument("--quiet", action="store_true", help="no progress bars")
+    ev.set_defaults(func=cmd_evaluate)
     return p
 
 

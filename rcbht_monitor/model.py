@@ -37,8 +37,8 @@ FORMAT = "rcbht.model/1"
 DEFAULT_MODEL = "default_model.joblib"
 MIN_PER_CLASS = 3
 ALL_LAYERS = ("segments", "composites", "behaviors")
-DEFAULT_SPECS: dict[str, FeatureSpec] = {
-    "approach": FeatureSpec(("segments",), "state"),
+DEFAULT_SPECS: dict[str, FeatureSpec] = {  # chosen by the CV protocol (docs/evaluation.md)
+    "approach": FeatureSpec(ALL_LAYERS, "state", "count", extras=True),
     "rotation": FeatureSpec(ALL_LAYERS, "per_state"),
     "insertion": FeatureSpec(ALL_LAYERS, "per_state"),
     "mating": FeatureSpec(ALL_LAYERS, "per_state"),
@@ -175,7 +175,11 @@ class ModelBundle:
         meta = dict(self.meta, payload_sha256=hashlib.sha256(payload).hexdigest())
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        joblib.dump({"format": FORMAT, "meta": meta, "payload": payload}, path, compress=3)
+        # metadata as canonical JSON: pickling a dict's strings depends on object identity,
+        # which would make the file differ between identical trainings
+        top = {"format": FORMAT, "meta_json": json.dumps(meta, sort_keys=True),
+               "payload": payload}
+        joblib.dump(top, path, compress=3)
         self.meta = meta
         self.file_sha256 = hashlib.sha256(path.read_bytes()).hexdigest()
         return self.file_sha256
@@ -204,7 +208,11 @@ def load_bundle(path: str | Path | None = None) -> ModelBundle:
         found = top.get("format") if isinstance(top, dict) else type(top).__name__
         raise ModelBundleError(f"{path} is not an rcbht model bundle of format {FORMAT} "
                                f"(found {found!r}); train one with `rcbht train`")
-    meta, payload = top["meta"], top["payload"]
+    try:
+        meta, payload = json.loads(top["meta_json"]), top["payload"]
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ModelBundleError(f"model bundle {path} has no readable metadata ({exc}); "
+                               "retrain it with `rcbht train`") from None
     if hashlib.sha256(payload).hexdigest() != meta.get("payload_sha256"):
         raise ModelBundleError(f"model bundle {path} is corrupt: payload SHA-256 does not match "
                                "its metadata; retrain or re-download it")

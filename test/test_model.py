@@ -39,9 +39,14 @@ def bundle_file(small_set, tmp_path_factory):
     return path
 
 
-def _rewrite(src, dst, edit):
+def _rewrite(src, dst, edit, meta=False):
     top = joblib.load(src)
-    edit(top)
+    if meta:
+        m = json.loads(top["meta_json"])
+        edit(m)
+        top["meta_json"] = json.dumps(m)
+    else:
+        edit(top)
     joblib.dump(top, dst)
     return dst
 
@@ -100,10 +105,8 @@ def test_missing_truncated_corrupt(bundle_file, tmp_path):
      "feature layout of checkpoint 'approach'"),
 ])
 def test_refuses_bundle_that_does_not_fit(bundle_file, tmp_path, edit, message):
-    def change(top):
-        edit(top["meta"])
     with pytest.raises(ModelBundleError, match=message):
-        load_bundle(_rewrite(bundle_file, tmp_path / "bad.joblib", change))
+        load_bundle(_rewrite(bundle_file, tmp_path / "bad.joblib", edit, meta=True))
 
 
 def test_predict_cli_json_lines(data_dir, bundle_file, capsys):

@@ -83,14 +83,14 @@ class _OrderStats:
     def add(self, ys: np.ndarray) -> None:
         k = self.k
         for a in range(ys.shape[1]):
-            col = np.concatenate([self.top[a], self.bottom[a], ys[:, a]])
-            if len(col) > 2 * k:
-                hi = np.partition(col, len(col) - k)[len(col) - k:]
-                lo = np.partition(col, k - 1)[:k]
-            else:
-                hi = lo = col
-            self.top[a] = sorted(hi.tolist())[-k:]
-            self.bottom[a] = sorted(lo.tolist())[:k]
+            col = ys[:, a]
+            top = np.concatenate([self.top[a], col])
+            bottom = np.concatenate([self.bottom[a], col])
+            if len(top) > k:
+                top = np.partition(top, len(top) - k)[len(top) - k:]
+                bottom = np.partition(bottom, k - 1)[:k]
+            self.top[a] = sorted(top.tolist())
+            self.bottom[a] = sorted(bottom.tolist())
 
     def kth(self) -> tuple[list[float], list[float]]:
         """The k-th largest and k-th smallest per axis (fewer samples: the extreme seen)."""

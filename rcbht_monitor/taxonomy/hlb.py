@@ -7,13 +7,21 @@ from collections.abc import Mapping, Sequence
 from .behaviors import Behavior
 
 
-def _state_of(t: float, sd: Sequence[float], stale: int | None) -> int | None:
-    """Last interval [sd[k], sd[k+1]] containing ``t`` (later state wins a tie)."""
+def _state_of(t: float, sd: Sequence[float], stale: int | None) -> int:
+    """Last interval [sd[k], sd[k+1]] containing ``t`` (later state wins a tie).
+
+    A time in no interval reuses the previous LLB's state (the original's stale index); with
+    nothing to reuse (the original stops there) it takes the first or the last interval.
+    """
     found = None
     for k in range(len(sd) - 1):
         if sd[k] <= t <= sd[k + 1]:
             found = k
-    return stale if found is None else found
+    if found is not None:
+        return found
+    if stale is not None:
+        return stale
+    return 0 if t < sd[0] else max(len(sd) - 2, 0)
 
 
 def labels_per_state(llbs: Mapping[str, list[Behavior]], sd: Sequence[float]) -> list[dict]:
@@ -31,8 +39,6 @@ def labels_per_state(llbs: Mapping[str, list[Behavior]], sd: Sequence[float]) ->
                 t1 = min(t1, clip)
                 lower = _state_of(t0, sd, lower)
                 upper = _state_of(t1, sd, upper)
-                if lower is None or upper is None:
-                    raise ValueError(f"LLB at t={t0:.5f}s lies in no state interval of {list(sd)}")
                 if lower <= k <= upper:
                     labels.add(b.label)
             per_axis[axis] = labels

@@ -102,7 +102,7 @@ class AxisSegmenter:
     """Growing-window segmenter of one axis, fed one chunk of ``W`` samples at a time."""
 
     __slots__ = ("w", "thr", "cut", "segments", "ta", "n", "sx", "sxx", "sy", "syy",
-                 "sxy", "wmax", "wmin", "first", "last_t", "last_y")
+                 "sxy", "wmax", "wmin", "first", "last_t", "last_y", "origin")
 
     def __init__(self, window: int, r2_threshold: float, ss_cutoff: float) -> None:
         self.w = window
@@ -111,14 +111,19 @@ class AxisSegmenter:
         self.segments: list[Primitive] = []
         self.n = 0
         self.first = True
-        self.ta = self.last_t = self.last_y = 0.0
+        self.ta = self.last_t = self.last_y = self.origin = 0.0
         self.sx = self.sxx = self.sy = self.syy = self.sxy = 0.0
         self.wmax = self.wmin = 0.0
 
     # -- window bookkeeping
     def start(self, t: float, y: float) -> None:
-        """Take the trial's first sample as the anchor of the first window."""
-        self.ta = t
+        """Take the trial's first sample as the anchor of the first window.
+
+        A one-sample segment is padded by (t - origin)/20 as the original pads it by t/20
+        (its trials start at 0); measuring from the trial's first sample keeps the pad inside
+        the data for any clock (e.g. ROS stamps).
+        """
+        self.ta = self.origin = t
         self.n = 1
         self.sx = self.sxx = self.sxy = 0.0
         self.sy, self.syy = y, y * y
@@ -192,8 +197,8 @@ class AxisSegmenter:
             a = ybar + slope * (0.0 - xbar)
             b = ybar + slope * ((t_end - ta) - xbar)
             hi, lo = (a, b) if a >= b else (b, a)
-            if t_end == ta:
-                t_end += t_end / 20
+            if t_end == ta:  # a one-sample segment: the original pads it by t/20
+                t_end += (t_end - self.origin) / 20
             segments.append(Primitive((hi + lo) / 2, hi, lo, ta, t_end, slope))
             if first:  # the very first window closes as a whole (samples 0..W)
                 first = False
@@ -242,7 +247,7 @@ class AxisSegmenter:
             return None
         t0 = self.ta
         if t_end == t0:
-            t_end += t_end / 20
+            t_end += (t_end - self.origin) / 20
         return Primitive((hi + lo) / 2, hi, lo, t0, t_end, slope)
 
 
