@@ -62,8 +62,11 @@ class FailurePatternModel:
         clf.fit(np.array(X), np.array(y))
         return cls(clf, dict(sorted(Counter(y).items())))
 
+    def predict_features(self, x: np.ndarray) -> str:
+        return str(self.classifier.predict(np.asarray(x, float).reshape(1, -1))[0])
+
     def predict_encoding(self, enc: Encoding) -> str:
-        return str(self.classifier.predict(pattern_features(enc).reshape(1, -1))[0])
+        return self.predict_features(pattern_features(enc))
 
     def summary(self) -> dict[str, Any]:
         return {"features": FEATURES, "classes": self.counts}

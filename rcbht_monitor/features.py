@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -113,29 +114,33 @@ class FeatureSpec:
             return block
         return [f"{st}:{n}" for st in STATES for n in block]
 
-    def _block(self, enc: Encoding, w0: float, w1: float) -> np.ndarray:
+    def _block(self, window: dict[str, Any]) -> np.ndarray:
         parts = []
         for layer in self.layers:
-            counts = count_labels(enc, layer, w0, w1)
+            counts = np.asarray(window["counts"][layer], float)
             if self.normalise == "rate":
-                counts = counts / max(w1 - w0, 1e-3)
+                counts = counts / max(window["duration"], 1e-3)
             elif self.normalise == "share":
                 counts = counts / np.maximum(counts.sum(axis=1, keepdims=True), 1.0)
             parts.append(counts.ravel())
         if self.extras:
-            parts.append(_ranges(enc, w0, w1))
+            parts.append(np.asarray(window["range"], float))
         return np.concatenate(parts)
+
+    def from_summary(self, summary: dict[str, Any]) -> np.ndarray:
+        """The feature vector from a :func:`summarise` result (what the monitor node gets)."""
+        windows = summary["windows"]
+        if self.window == "trial":
+            return self._block(windows["trial"])
+        if self.window == "state":
+            return self._block(windows[summary["last_state"]])
+        size = len(self._block_names(summary["axes"]))
+        return np.concatenate([self._block(windows[st]) if st in windows else np.zeros(size)
+                               for st in STATES])
 
     def vector(self, enc: Encoding) -> np.ndarray:
         """The feature vector of an encoding (of a whole trial or of a prefix)."""
-        windows = state_windows(enc)
-        if self.window == "trial":
-            return self._block(enc, enc.t_start, enc.t_end)
-        if self.window == "state":
-            return self._block(enc, *list(windows.values())[-1])
-        size = len(self._block_names(list(enc.axes)))
-        return np.concatenate([self._block(enc, *windows[st]) if st in windows
-                               else np.zeros(size) for st in STATES])
+        return self.from_summary(summarise(enc))
 
     def to_dict(self) -> dict:
         return {"layers": list(self.layers), "window": self.window,
@@ -147,10 +152,28 @@ class FeatureSpec:
                    bool(d.get("extras", False)))
 
 
-def _ranges(enc: Encoding, w0: float, w1: float) -> np.ndarray:
-    out = np.zeros(len(enc.axes))
-    for a, lay in enumerate(enc.axes.values()):
+def _ranges(enc: Encoding, w0: float, w1: float) -> list[float]:
+    out = []
+    for lay in enc.axes.values():
         rows = [p for p in lay.segments if _overlaps(p.t_start, p.t_end, w0, w1)]
-        if rows:
-            out[a] = max(p.max for p in rows) - min(p.min for p in rows)
+        out.append(max(p.max for p in rows) - min(p.min for p in rows) if rows else 0.0)
+    return out
+
+
+def _window(enc: Encoding, w0: float, w1: float) -> dict[str, Any]:
+    return {"start": w0, "end": w1, "duration": w1 - w0, "range": _ranges(enc, w0, w1),
+            "counts": {layer: count_labels(enc, layer, w0, w1).astype(int).tolist()
+                       for layer in LAYER_LABELS}}
+
+
+def summarise(enc: Encoding) -> dict[str, Any]:
+    """Label counts of every layer per axis, and the signal range per axis, for the whole
+    encoding and for each state window: everything a :class:`FeatureSpec` needs, as plain
+    JSON types (schema ``rcbht.summary/1``, the payload of ``rcbht/state_summary``)."""
+    windows = state_windows(enc)
+    out = {"schema": "rcbht.summary/1", "axes": list(enc.axes),
+           "last_state": list(windows)[-1], "hlb": list(enc.hlb),
+           "windows": {"trial": _window(enc, enc.t_start, enc.t_end)}}
+    for name, (w0, w1) in windows.items():
+        out["windows"][name] = _window(enc, w0, w1)
     return out

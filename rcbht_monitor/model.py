@@ -28,8 +28,8 @@ import sklearn
 from . import __version__
 from .checkpoints import CHECKPOINTS, Checkpoint, trial_checkpoints
 from .classifier import CheckpointClassifier
-from .failure_class import FailurePatternModel
-from .features import FeatureSpec
+from .failure_class import FailurePatternModel, pattern_features
+from .features import FeatureSpec, summarise
 from .taxonomy.config import TaxonomyConfig, load_config
 from .trials import Trial
 
@@ -75,6 +75,12 @@ def label_of(trial: Trial) -> int:
         raise ValueError(f"{trial.id}: unknown outcome; name the dataset *_SUCCESS*/*_ERROR* or "
                          "pass --outcome")
     return int(trial.outcome == "failure")
+
+
+def checkpoint_summary(enc) -> dict[str, Any]:
+    """Everything a bundle needs to decide at a checkpoint, as JSON types: the label-count
+    summary plus the failure-pattern features (the online composer sends exactly this)."""
+    return {**summarise(enc), "pattern": pattern_features(enc).tolist()}
 
 
 @dataclass
@@ -146,17 +152,21 @@ class ModelBundle:
         return info.get("fallback") or checkpoint
 
     # ------------------------------------------------------------------ predict
-    def predict_checkpoint(self, checkpoint: str, enc) -> dict[str, Any]:
-        """Verdict for one checkpoint from its (prefix) encoding."""
+    def predict_summary(self, checkpoint: str, summary: dict[str, Any]) -> dict[str, Any]:
+        """Verdict for one checkpoint from its summary (see :func:`checkpoint_summary`)."""
         name = self.model_for(checkpoint)
-        x = self.spec(name).vector(enc).reshape(1, -1)
+        x = self.spec(name).from_summary(summary).reshape(1, -1)
         p = float(self.models[name].predict_proba(x)[0, 1])
         failure = p >= 0.5
         pattern = None
-        if failure and self.failure_model is not None:
-            pattern = self.failure_model.predict_encoding(enc)
+        if failure and self.failure_model is not None and summary.get("pattern") is not None:
+            pattern = self.failure_model.predict_features(np.asarray(summary["pattern"]))
         return {"checkpoint": checkpoint, "verdict": "failure" if failure else "success",
                 "p_failure": round(p, 6), "failure_class": pattern}
+
+    def predict_checkpoint(self, checkpoint: str, enc) -> dict[str, Any]:
+        """Verdict for one checkpoint from its (prefix) encoding."""
+        return self.predict_summary(checkpoint, checkpoint_summary(enc))
 
     def predict_trial(self, trial: Trial | EncodedTrial) -> list[dict[str, Any]]:
         """One verdict per checkpoint reached, in time order (``end`` last)."""

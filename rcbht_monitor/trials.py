@@ -130,8 +130,15 @@ class Trial:
         return out
 
     def reached_states(self) -> list[tuple[str, float]]:
-        """The transitions before the last sample (what a live controller would publish)."""
-        return [(n, v) for n, v in self.states() if v < self.t_end]
+        """The states a live controller would announce: those starting at or before the last
+        sample, each at the time of its first sample (the first sample at or after the
+        recorded start), so offline and online agree on which samples a state holds."""
+        out = []
+        for name, v in self.states():
+            if v <= self.t_end:
+                k = int(np.searchsorted(self.t, v, side="left"))
+                out.append((name, float(self.t[k])))
+        return out
 
 
 # ------------------------------------------------------------------------------- parsing
@@ -175,7 +182,9 @@ def read_torques(path: Path) -> tuple[np.ndarray, np.ndarray, list[str]]:
     if trailing:
         notes.append("trailing blanks at line ends")
     data = np.asarray(rows)
-    return data[:, 0].copy(), data[:, 1:].copy(), notes
+    # times on the nanosecond grid of ROS stamps, so replayed stamps give back the same floats
+    t = np.round(data[:, 0] * 1e9) / 1e9
+    return t, data[:, 1:].copy(), notes
 
 
 def read_states(path: Path) -> tuple[list[float], bool]:

@@ -270,48 +270,78 @@ class Encoder:
 
     def state_vector(self) -> list[float]:
         """State start times with the last sample time appended when it differs (spec §1)."""
-        sd = [t for _, t in self.states] or [self.t_first]
-        if self.n and sd[-1] != self.t_last:
-            sd.append(self.t_last)
-        return sd
+        return state_vector(self.states, self.t_first, self.t_last, self.n)
 
     def raw_segments(self) -> dict[str, list[Primitive]]:
         """Closed segments plus the open final one, labelled, per axis."""
-        thr = self.thresholds()
-        tol = float(self.config.prim["tie_tolerance"])
-        out = {}
-        for a, (ax, seg) in enumerate(zip(self.axes, self._segs)):
-            final = seg.final_segment(self._pend_t, [row[a] for row in self._pend_y])
-            rows = [p.copy() for p in seg.segments] + ([final] if final else [])
-            for p in rows:
-                p.label = gradient_label(p.gradient, thr[ax], tol)
-            out[ax] = rows
-        return out
+        opened = self.open_segments()
+        raw = {ax: seg.segments + ([opened[ax]] if opened[ax] else [])
+               for ax, seg in zip(self.axes, self._segs)}
+        return label_segments(raw, self.thresholds(), float(self.config.prim["tie_tolerance"]))
 
     def snapshot(self) -> Encoding:
         """Encode everything pushed so far (equal to the offline encoding of this prefix)."""
-        cfg = self.config
-        raw = self.raw_segments()
-        thr = self.thresholds()
-        sd = self.state_vector()
-        rotation = sd[1] if len(sd) > 1 else None
-        layers = {}
-        for ax in self.axes:
-            prims = clean_primitives(raw[ax], cfg.prim["merge_amp_ratio"],
-                                     cfg.prim["merge_dur_ratio"])
-            mcs = compose(prims, rotation, cfg.mc)
-            llbs = behaviors(mcs, cfg.llb)
-            layers[ax] = AxisLayers(raw[ax], prims, mcs, llbs, thr[ax])
-        hlb = []
-        if self.n > 1:
-            hlb = high_level({ax: lay.behaviors for ax, lay in layers.items()}, sd)
-        return Encoding(layers, list(self.states), sd, hlb, self.n, self.t_first, self.t_last,
-                        cfg.profile.name, self.finished)
+        return build_encoding(self.raw_segments(), self.thresholds(), self.states, self.n,
+                              self.t_first, self.t_last, self.config, self.finished)
+
+    def open_segments(self) -> dict[str, Primitive | None]:
+        """The segment still open on each axis (unlabelled), as a snapshot would close it."""
+        return {ax: seg.final_segment(self._pend_t, [row[a] for row in self._pend_y])
+                for a, (ax, seg) in enumerate(zip(self.axes, self._segs))}
+
+    def closed_count(self) -> dict[str, int]:
+        """How many segments each axis has closed so far."""
+        return {ax: len(seg.segments) for ax, seg in zip(self.axes, self._segs)}
+
+    def closed_segments(self, axis: str) -> list[Primitive]:
+        """The closed (unlabelled) segments of an axis; do not modify them."""
+        return self._segs[self.axes.index(axis)].segments
 
     def finish(self) -> Encoding:
         """End the trial: no more samples; returns the final encoding."""
         self.finished = True
         return self.snapshot()
+
+
+def state_vector(states: Sequence[tuple[str, float]], t_first: float, t_last: float,
+                 n: int) -> list[float]:
+    """State start times with the last sample time appended when it differs (spec §1)."""
+    sd = [t for _, t in states] or [t_first]
+    if n and sd[-1] != t_last:
+        sd.append(t_last)
+    return sd
+
+
+def build_encoding(raw: dict[str, list[Primitive]], thresholds: dict[str, tuple],
+                   states: Sequence[tuple[str, float]], n: int, t_first: float, t_last: float,
+                   config: TaxonomyConfig, finished: bool = False) -> Encoding:
+    """Every layer above the raw segments (labelled per axis), and the HLB vector.
+
+    The streaming encoder's snapshot and the online composer node both end here, so they
+    cannot disagree.
+    """
+    cfg = config
+    sd = state_vector(states, t_first, t_last, n)
+    rotation = sd[1] if len(sd) > 1 else None
+    layers = {}
+    for ax, segs in raw.items():
+        prims = clean_primitives(segs, cfg.prim["merge_amp_ratio"], cfg.prim["merge_dur_ratio"])
+        mcs = compose(prims, rotation, cfg.mc)
+        llbs = behaviors(mcs, cfg.llb)
+        layers[ax] = AxisLayers(segs, prims, mcs, llbs, tuple(thresholds[ax]))
+    hlb = high_level({ax: lay.behaviors for ax, lay in layers.items()}, sd) if n > 1 else []
+    return Encoding(layers, list(states), sd, hlb, n, t_first, t_last, cfg.profile.name, finished)
+
+
+def label_segments(raw: dict[str, list[Primitive]], thresholds: dict[str, tuple],
+                   tol: float) -> dict[str, list[Primitive]]:
+    """Copies of the raw segments labelled with the given per-axis thresholds."""
+    out = {}
+    for ax, rows in raw.items():
+        out[ax] = [p.copy() for p in rows]
+        for p in out[ax]:
+            p.label = gradient_label(p.gradient, thresholds[ax], tol)
+    return out
 
 
 def encode(t: np.ndarray, wrench: np.ndarray, states: Sequence[tuple[str, float]] = (),

@@ -1,0 +1,316 @@
+"""The logic of the online nodes, free of ROS: segmenter, composer and monitor cores.
+
+Messages between them are plain dicts (sent as JSON in ``std_msgs/String``), schemas in
+docs/messages.md. The nodes only convert ROS messages to calls of these classes.
+
+Ordering. A state message marks the transition between the last wrench sample *published*
+before it and the first one after. The segmenter keeps the newest ``reorder`` samples in a
+queue before encoding them; when a state message arrives, the queued samples published before
+it (by DDS source timestamp) are encoded first. So a state message that overtakes up to
+``reorder`` samples on the way still lands exactly; a later one is applied late and its
+checkpoint is flagged ``state-late``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+from .model import ModelBundle, checkpoint_summary
+from .taxonomy.config import TaxonomyConfig
+from .taxonomy.encoder import (
+    STATES,
+    Encoder,
+    EncoderInputError,
+    build_encoding,
+    label_segments,
+)
+from .taxonomy.primitives import Primitive
+
+PRIMITIVE_SCHEMA = "rcbht.primitive/1"
+SUMMARY_SCHEMA = "rcbht.state_summary/1"
+END_STATES = ("end", "idle")
+
+
+def _prim_dict(p: Primitive) -> dict[str, float]:
+    return {"t_start": p.t_start, "t_end": p.t_end, "gradient": p.gradient, "avg": p.avg,
+            "max": p.max, "min": p.min}
+
+
+def _prim(d: dict[str, Any]) -> Primitive:
+    return Primitive(d["avg"], d["max"], d["min"], d["t_start"], d["t_end"], d["gradient"])
+
+
+@dataclass
+class _Trial:
+    trial: str
+    encoder: Encoder
+    t0_ns: int | None = None
+    current: str | None = None
+    pending: list[str] = field(default_factory=list)
+    published: dict[str, int] = field(default_factory=dict)
+    flags: list[str] = field(default_factory=list)
+    last_source_ns: int = 0
+    state_wall: float | None = None
+    checkpoints: int = 0
+
+
+class SegmenterCore:
+    """Streams wrench samples and state messages into the encoder; emits closed primitives
+    and a checkpoint message at the end of every state and of the trial."""
+
+    def __init__(self, config: TaxonomyConfig, reorder: int = 20) -> None:
+        self.config = config
+        self.reorder = reorder
+        self.queue: deque[tuple[int, int, list[float]]] = deque()
+        self.trial: _Trial | None = None
+        self.trial_name: str | None = None
+        self.count = 0
+        self.rejected = 0
+        self.last_wall = 0.0
+
+    # ----------------------------------------------------------------------- input
+    def set_trial_name(self, name: str) -> None:
+        """Name for the next trial (from the player's ``rcbht/trial`` topic)."""
+        self.trial_name = name or None
+
+    def wrench(self, stamp_ns: int, values: list[float], source_ns: int = 0) -> list[dict]:
+        """One WrenchStamped sample (stamp in ns)."""
+        self.last_wall = time.monotonic()
+        out: list[dict] = []
+        if self.trial is None:
+            out += self._start()
+        self.queue.append((source_ns, stamp_ns, values))
+        while len(self.queue) > self.reorder:
+            out += self._feed(*self.queue.popleft())
+        return out
+
+    def state(self, name: str, source_ns: int = 0) -> list[dict]:
+        """One controller-state message."""
+        name = name.strip().lower()
+        out: list[dict] = []
+        if name in END_STATES:
+            return self.end(f"state {name}")
+        if name not in STATES:
+            if self.trial:
+                self.trial.flags.append(f"unknown-state:{name}")
+            return out
+        if name == STATES[0] and self.trial is not None and self.trial.current is not None:
+            out += self.end("approach restarts")
+        if self.trial is None:
+            out += self._start()
+        tr = self.trial
+        late = 0
+        while self.queue and (not source_ns or self.queue[0][0] <= source_ns):
+            out += self._feed(*self.queue.popleft())
+        if source_ns and tr.last_source_ns > source_ns:
+            late = 1
+            tr.flags.append(f"state-late:{name}")
+        last = tr.pending[-1] if tr.pending else tr.current
+        if name == last:
+            tr.flags.append(f"repeated-state:{name}")
+            return out
+        tr.state_wall = time.time()
+        if tr.current is not None and not tr.pending:
+            out.append(self._checkpoint(tr.current, final=False, late=late))
+        tr.pending.append(name)
+        return out
+
+    def tick(self, timeout: float) -> list[dict]:
+        """Call periodically: ends the trial after ``timeout`` s (wall) without a sample."""
+        if self.trial is not None and time.monotonic() - self.last_wall > timeout:
+            return self.end("wrench timeout")
+        return []
+
+    def end(self, why: str) -> list[dict]:
+        """End the trial: checkpoints of the running state and of the trial end."""
+        tr = self.trial
+        if tr is None:
+            return []
+        out: list[dict] = []
+        while self.queue:
+            out += self._feed(*self.queue.popleft())
+        if tr.pending:
+            tr.flags.append("states-without-samples:" + ",".join(tr.pending))
+        tr.state_wall = time.time()
+        if tr.encoder.n:
+            tr.encoder.finished = True
+            out += self._closed()
+            if tr.current is not None:
+                out.append(self._checkpoint(tr.current, final=True))
+            out.append(self._checkpoint("end", final=True, why=why))
+        self.trial = None
+        return out
+
+    # -------------------------------------------------------------------- internals
+    def _start(self) -> list[dict]:
+        self.count += 1
+        name = self.trial_name or f"trial-{self.count}"
+        self.trial = _Trial(name, Encoder(self.config))
+        self.queue.clear()
+        return [{"schema": PRIMITIVE_SCHEMA, "kind": "trial_start", "trial": name,
+                 "profile": self.config.profile.name}]
+
+    def _feed(self, source_ns: int, stamp_ns: int, values: list[float]) -> list[dict]:
+        tr = self.trial
+        if tr.t0_ns is None:
+            tr.t0_ns = stamp_ns
+        t = (stamp_ns - tr.t0_ns) / 1e9
+        out: list[dict] = []
+        try:
+            if tr.pending:  # states that start with this sample
+                for name in tr.pending[:-1]:
+                    tr.encoder.push_state(name, t)
+                    out.append(self._checkpoint(name, final=False))
+                tr.encoder.push_state(tr.pending[-1], t)
+                tr.current = tr.pending[-1]
+                tr.pending = []
+            elif tr.current is None:
+                tr.encoder.push_state(STATES[0], t)
+                tr.current = STATES[0]
+            tr.encoder.push(t, values)
+        except EncoderInputError as exc:
+            self.rejected += 1
+            if len(tr.flags) < 50:
+                tr.flags.append(f"sample-rejected: {exc}")
+            return out
+        tr.last_source_ns = max(tr.last_source_ns, source_ns)
+        return out + self._closed()
+
+    def _closed(self) -> list[dict]:
+        tr = self.trial
+        out = []
+        thr = None
+        for ax, n in tr.encoder.closed_count().items():
+            done = tr.published.get(ax, 0)
+            if n <= done:
+                continue
+            thr = thr or tr.encoder.thresholds()
+            rows = label_segments({ax: tr.encoder.closed_segments(ax)[done:n]}, thr,
+                                  float(self.config.prim["tie_tolerance"]))[ax]
+            for k, p in enumerate(rows):
+                out.append({"schema": PRIMITIVE_SCHEMA, "kind": "primitive", "trial": tr.trial,
+                            "axis": ax, "index": done + k, "label": p.label,
+                            "state": tr.current, **_prim_dict(p)})
+            tr.published[ax] = n
+        return out
+
+    def _checkpoint(self, name: str, final: bool, late: int = 0, why: str = "") -> dict:
+        tr = self.trial
+        enc = tr.encoder
+        tr.checkpoints += 1
+        opened = enc.open_segments()
+        return {"schema": PRIMITIVE_SCHEMA, "kind": "checkpoint", "trial": tr.trial,
+                "checkpoint": name, "final": final, "profile": self.config.profile.name,
+                "states": [list(s) for s in enc.states], "n_samples": enc.n,
+                "t_first": enc.t_first if enc.n else 0.0, "t_last": enc.t_last if enc.n else 0.0,
+                "thresholds": {ax: list(v) for ax, v in enc.thresholds().items()},
+                "n_closed": enc.closed_count(),
+                "open": {ax: (_prim_dict(p) if p else None) for ax, p in opened.items()},
+                "flags": list(tr.flags) + (["state-late"] if late else []), "why": why,
+                "state_wall": tr.state_wall, "rejected": self.rejected}
+
+
+class ComposerCore:
+    """Collects the closed primitives of a trial; at each checkpoint rebuilds every layer
+    exactly as the encoder's snapshot does and emits the state summary."""
+
+    def __init__(self, config: TaxonomyConfig) -> None:
+        self.config = config
+        self.trial: str | None = None
+        self.closed: dict[str, dict[int, Primitive]] = {}
+        self.labels: dict[str, dict[int, str]] = {}
+
+    def primitive(self, msg: dict[str, Any]) -> None:
+        if msg.get("kind") == "trial_start":
+            self._reset(msg["trial"])
+            return
+        if msg["trial"] != self.trial:
+            self._reset(msg["trial"], incomplete=True)
+        p = _prim(msg)
+        p.label = msg["label"]
+        self.closed.setdefault(msg["axis"], {})[int(msg["index"])] = p
+
+    def layers(self) -> dict[str, list[Primitive]]:
+        """The closed primitives so far, per axis, in order (for the composites topics)."""
+        return {ax: [rows[k] for k in sorted(rows)] for ax, rows in self.closed.items()}
+
+    def checkpoint(self, msg: dict[str, Any]) -> dict[str, Any]:
+        """The state summary for a checkpoint message."""
+        flags = list(msg.get("flags", []))
+        if msg["trial"] != self.trial:
+            flags.append("primitives-missing: composer joined mid-trial")
+            self._reset(msg["trial"], incomplete=True)
+        if msg.get("profile") != self.config.profile.name:
+            flags.append(f"profile-mismatch: segmenter {msg.get('profile')} composer "
+                         f"{self.config.profile.name}")
+        raw: dict[str, list[Primitive]] = {}
+        complete = True
+        for ax, n in msg["n_closed"].items():
+            rows = self.closed.get(ax, {})
+            have = [rows[k] for k in range(n) if k in rows]
+            if len(have) != n:
+                complete = False
+            opened = msg["open"].get(ax)
+            raw[ax] = have + ([_prim(opened)] if opened else [])
+        if not complete:
+            flags.append("primitives-missing")
+        raw = label_segments(raw, {ax: tuple(v) for ax, v in msg["thresholds"].items()},
+                             float(self.config.prim["tie_tolerance"]))
+        states = [(s, float(t)) for s, t in msg["states"]]
+        enc = build_encoding(raw, msg["thresholds"], states, msg["n_samples"], msg["t_first"],
+                             msg["t_last"], self.config, msg["final"])
+        return {"schema": SUMMARY_SCHEMA, "trial": msg["trial"], "checkpoint": msg["checkpoint"],
+                "complete": complete and not any(f.startswith("state-late") for f in flags),
+                "flags": flags, "profile": self.config.profile.name,
+                "state_wall": msg.get("state_wall"), "summary": checkpoint_summary(enc)}
+
+    def _reset(self, trial: str, incomplete: bool = False) -> None:
+        self.trial = trial
+        self.closed = {}
+        self.labels = {}
+
+
+class MonitorCore:
+    """Turns state summaries into verdicts; one per (trial, checkpoint); latches the alarm."""
+
+    def __init__(self, bundle: ModelBundle) -> None:
+        self.bundle = bundle
+        self.trial: str | None = None
+        self.done: set[str] = set()
+        self.alarm = False
+
+    def summary(self, msg: dict[str, Any]) -> dict[str, Any] | None:
+        if msg["trial"] != self.trial:
+            self.trial, self.done, self.alarm = msg["trial"], set(), False
+        cp = msg["checkpoint"]
+        if cp in self.done:
+            return None
+        self.done.add(cp)
+        t0 = time.perf_counter()
+        verdict = {"trial": msg["trial"], **self.bundle.predict_summary(cp, msg["summary"])}
+        if msg.get("profile") != self.bundle.profile:
+            verdict.update(verdict="unknown", p_failure=math.nan)
+            msg.setdefault("flags", []).append(
+                f"profile-mismatch: summaries use {msg.get('profile')}, model {self.bundle.profile}")
+        verdict["complete"] = bool(msg.get("complete", True))
+        verdict["flags"] = list(msg.get("flags", []))
+        verdict["decision_ms"] = round(1000 * (time.perf_counter() - t0), 3)
+        if msg.get("state_wall"):
+            verdict["latency_ms"] = round(1000 * (time.time() - msg["state_wall"]), 3)
+        if verdict["verdict"] == "failure":
+            self.alarm = True
+        return verdict
+
+
+def verdict_record(v: dict[str, Any]) -> dict[str, Any]:
+    """The ``rcbht predict`` schema of a verdict (plus latency when known)."""
+    out = {k: v[k] for k in ("trial", "checkpoint", "verdict", "p_failure", "failure_class")}
+    if "latency_ms" in v:
+        out["latency_ms"] = v["latency_ms"]
+    return out
+
+
