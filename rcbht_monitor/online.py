@@ -294,8 +294,9 @@ class MonitorCore:
         verdict = {"trial": msg["trial"], **self.bundle.predict_summary(cp, msg["summary"])}
         if msg.get("profile") != self.bundle.profile:
             verdict.update(verdict="unknown", p_failure=math.nan)
+            theirs, ours = msg.get("profile"), self.bundle.profile
             msg.setdefault("flags", []).append(
-                f"profile-mismatch: summaries use {msg.get('profile')}, model {self.bundle.profile}")
+                f"profile-mismatch: summaries use {theirs}, model {ours}")
         verdict["complete"] = bool(msg.get("complete", True))
         verdict["flags"] = list(msg.get("flags", []))
         verdict["decision_ms"] = round(1000 * (time.perf_counter() - t0), 3)

@@ -73,7 +73,7 @@ def test_state_overtaking_samples_lands_exactly(data_dir, cores):
         if t in states:
             delayed.append((k + 5, states[t], 2 * k))
         msgs = seg.wrench(round(t * 1e9), row.tolist(), 2 * k + 1)
-        for when, name, src in [d for d in delayed if d[0] == k]:
+        for _when, name, src in [d for d in delayed if d[0] == k]:
             msgs += seg.state(name, src)
         for m in msgs:
             if m["kind"] == "checkpoint":
