@@ -164,6 +164,31 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_replay(args: argparse.Namespace) -> int:
+    from .replay import replay
+
+    for v in replay(args.trials, args.model, args.rate, args.domain):
+        if args.json:
+            rec = {k: v[k] for k in ("trial", "checkpoint", "verdict", "p_failure",
+                                     "failure_class")}
+            rec["latency_ms"] = v.get("latency_ms")
+            print(json.dumps(rec), flush=True)
+        else:
+            why = f" ({v['failure_class']})" if v["failure_class"] else ""
+            print(f"{v['trial']:<58} {v['checkpoint']:<10} {v['verdict']:<8} "
+                  f"p_failure={v['p_failure']:.3f}{why}  [{v.get('latency_ms', 0):.1f} ms]",
+                  flush=True)
+    return 0
+
+
+def cmd_convert(args: argparse.Namespace) -> int:
+    from .bags import convert
+
+    out = convert(args.trial, args.output)
+    print(f"wrote {out} (topics /wrench, /controller_state, /rcbht/trial; MCAP)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="rcbht",
@@ -257,6 +282,27 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--no-search", action="store_true", help="no inner-CV search (faster)")
     ev.add_argument("--quiet", action="store_true", help="no progress bars")
     ev.set_defaults(func=cmd_evaluate)
+
+    rp = sub.add_parser("replay", help="replay trials through the ROS 2 node graph",
+                        description="Start the wrench player, segmenter, composer and failure "
+                        "monitor in this process on a private ROS domain, replay the trials "
+                        "(folders or bags) and print every verdict as it arrives over DDS, "
+                        "with its wall-clock latency from the state message.")
+    rp.add_argument("trials", nargs="+", help="trial folders or rosbag2 bags")
+    rp.add_argument("--model", help="model bundle (default: the shipped one)")
+    rp.add_argument("--json", action="store_true", help="JSON lines (rcbht predict schema + "
+                    "latency_ms)")
+    rp.add_argument("--rate", type=float, default=5.0, help="real-time factor (default 5)")
+    rp.add_argument("--domain", type=int, help="ROS domain id (default: private, 100-199)")
+    rp.set_defaults(func=cmd_replay)
+
+    cv = sub.add_parser("convert", help="write a trial as a rosbag2 MCAP bag",
+                        description="Write a trial folder as a rosbag2 bag (MCAP) with "
+                        "/wrench (WrenchStamped), /controller_state (String) and /rcbht/trial, "
+                        "which `ros2 bag play` and the wrench player accept.")
+    cv.add_argument("trial", help="trial folder")
+    cv.add_argument("-o", "--output", required=True, help="bag folder to create")
+    cv.set_defaults(func=cmd_convert)
     return p
 
 

@@ -53,86 +53,69 @@ class _Trial:
     pending: list[str] = field(default_factory=list)
     published: dict[str, int] = field(default_factory=dict)
     flags: list[str] = field(default_factory=list)
-    last_source_ns: int = 0
     state_wall: float | None = None
     checkpoints: int = 0
 
 
 class SegmenterCore:
     """Streams wrench samples and state messages into the encoder; emits closed primitives
-    and a checkpoint message at the end of every state and of the trial."""
+    and a checkpoint message at the end of every state and of the trial.
 
-    def __init__(self, config: TaxonomyConfig, reorder: int = 20) -> None:
+    Samples and announcements (states, trial names) are merged by DDS source timestamp: an
+    announcement takes effect once a sample published after it has arrived (samples of one
+    writer arrive in order), or once no sample has arrived for ``hold`` s (the end of a
+    stream); samples
+    wait in a queue of ``reorder`` samples for announcements that arrive late.
+    """
+
+    def __init__(self, config: TaxonomyConfig, reorder: int = 20, hold: float = 0.05) -> None:
         self.config = config
         self.reorder = reorder
+        self.hold = hold
         self.queue: deque[tuple[int, int, list[float]]] = deque()
+        self.pending: list[tuple[int, str, str, float]] = []
         self.trial: _Trial | None = None
         self.trial_name: str | None = None
         self.count = 0
         self.rejected = 0
-        self.last_wall = 0.0
+        self.last_wall = time.monotonic()
+        self.last_fed_source = 0
 
     # ----------------------------------------------------------------------- input
-    def set_trial_name(self, name: str) -> None:
-        """Name for the next trial (from the player's ``rcbht/trial`` topic)."""
-        self.trial_name = name or None
-
     def wrench(self, stamp_ns: int, values: list[float], source_ns: int = 0) -> list[dict]:
         """One WrenchStamped sample (stamp in ns)."""
         self.last_wall = time.monotonic()
-        out: list[dict] = []
-        if self.trial is None:
-            out += self._start()
         self.queue.append((source_ns, stamp_ns, values))
-        while len(self.queue) > self.reorder:
-            out += self._feed(*self.queue.popleft())
-        return out
+        return self._drain()
 
     def state(self, name: str, source_ns: int = 0) -> list[dict]:
-        """One controller-state message."""
-        name = name.strip().lower()
-        out: list[dict] = []
-        if name in END_STATES:
-            return self.end(f"state {name}")
-        if name not in STATES:
-            if self.trial:
-                self.trial.flags.append(f"unknown-state:{name}")
-            return out
-        if name == STATES[0] and self.trial is not None and self.trial.current is not None:
-            out += self.end("approach restarts")
-        if self.trial is None:
-            out += self._start()
-        tr = self.trial
-        late = 0
-        while self.queue and (not source_ns or self.queue[0][0] <= source_ns):
-            out += self._feed(*self.queue.popleft())
-        if source_ns and tr.last_source_ns > source_ns:
-            late = 1
-            tr.flags.append(f"state-late:{name}")
-        last = tr.pending[-1] if tr.pending else tr.current
-        if name == last:
-            tr.flags.append(f"repeated-state:{name}")
-            return out
-        tr.state_wall = time.time()
-        if tr.current is not None and not tr.pending:
-            out.append(self._checkpoint(tr.current, final=False, late=late))
-        tr.pending.append(name)
-        return out
+        """One controller-state message (approach ... mating, end, idle)."""
+        return self._announce(source_ns, "state", name.strip().lower())
+
+    def set_trial_name(self, name: str, source_ns: int = 0) -> list[dict]:
+        """A new trial is announced (the player's ``rcbht/trial`` topic)."""
+        return self._announce(source_ns, "trial", name.strip())
 
     def tick(self, timeout: float) -> list[dict]:
-        """Call periodically: ends the trial after ``timeout`` s (wall) without a sample."""
-        if self.trial is not None and time.monotonic() - self.last_wall > timeout:
-            return self.end("wrench timeout")
-        return []
+        """Call periodically: applies held announcements, ends a trial after ``timeout`` s
+        (wall) without a sample."""
+        out: list[dict] = []
+        now = time.monotonic()
+        if self.pending and now - max(self.last_wall, self.pending[0][3]) > self.hold:
+            out += self._drain(force=True)  # the stream went quiet: no later sample coming
+        if self.trial is not None and now - self.last_wall > timeout:
+            out += self.end("wrench timeout")
+        return out
 
-    def end(self, why: str) -> list[dict]:
+    def end(self, why: str, flush: bool = True) -> list[dict]:
         """End the trial: checkpoints of the running state and of the trial end."""
+        out: list[dict] = []
+        if flush:
+            while self.queue:
+                out += self._feed(*self.queue.popleft())
         tr = self.trial
         if tr is None:
-            return []
-        out: list[dict] = []
-        while self.queue:
-            out += self._feed(*self.queue.popleft())
+            return out
         if tr.pending:
             tr.flags.append("states-without-samples:" + ",".join(tr.pending))
         tr.state_wall = time.time()
@@ -145,21 +128,94 @@ class SegmenterCore:
         self.trial = None
         return out
 
+    # ---------------------------------------------------------------- ordering
+    def _announce(self, source_ns: int, kind: str, value: str) -> list[dict]:
+        item = (source_ns, kind, value, time.monotonic())
+        k = len(self.pending)
+        while k and source_ns and self.pending[k - 1][0] > source_ns:
+            k -= 1
+        self.pending.insert(k, item)
+        return self._drain()
+
+    def _drain(self, force: bool = False) -> list[dict]:
+        out: list[dict] = []
+        while self.pending:
+            src = self.pending[0][0]
+            while self.queue and (not src or self.queue[0][0] <= src):
+                out += self._feed(*self.queue.popleft())
+            seen_later = bool(self.queue) or self.last_fed_source > src
+            if not (src == 0 or seen_later or force):
+                return out
+            _, kind, value, _ = self.pending.pop(0)
+            late = bool(src) and self.last_fed_source > src
+            out += self._apply(kind, value, late)
+        while len(self.queue) > self.reorder:
+            out += self._feed(*self.queue.popleft())
+        return out
+
+    def _apply(self, kind: str, value: str, late: bool) -> list[dict]:
+        if kind == "trial":
+            return self._new_trial_name(value)
+        if value in END_STATES:
+            return self.end(f"state {value}", flush=False)
+        tr = self.trial
+        if value not in STATES:
+            if tr:
+                tr.flags.append(f"unknown-state:{value}")
+            return []
+        out: list[dict] = []
+        if value == STATES[0] and tr is not None and tr.current is not None:
+            if late:
+                tr.flags.append("state-late:approach")  # the start of this very trial
+                return out
+            out += self.end("approach restarts", flush=False)
+            tr = None
+        if tr is None:
+            out += self._start()
+            tr = self.trial
+        last = tr.pending[-1] if tr.pending else tr.current
+        if value == last:
+            tr.flags.append(f"repeated-state:{value}")
+            return out
+        if late:
+            tr.flags.append(f"state-late:{value}")
+        tr.state_wall = time.time()
+        if tr.current is not None and not tr.pending:
+            out.append(self._checkpoint(tr.current, final=False))
+        tr.pending.append(value)
+        return out
+
+    def _new_trial_name(self, name: str) -> list[dict]:
+        tr = self.trial
+        out: list[dict] = []
+        if tr is not None and tr.encoder.n == 0 and not tr.published:
+            tr.trial = name or tr.trial  # nothing was sent under the old name
+            return [self._start_msg()]
+        if tr is not None:
+            out += self.end("next trial announced", flush=False)
+        self.trial_name = name or None
+        return out
+
     # -------------------------------------------------------------------- internals
     def _start(self) -> list[dict]:
         self.count += 1
         name = self.trial_name or f"trial-{self.count}"
+        self.trial_name = None
         self.trial = _Trial(name, Encoder(self.config))
-        self.queue.clear()
-        return [{"schema": PRIMITIVE_SCHEMA, "kind": "trial_start", "trial": name,
-                 "profile": self.config.profile.name}]
+        return [self._start_msg()]
+
+    def _start_msg(self) -> dict:
+        return {"schema": PRIMITIVE_SCHEMA, "kind": "trial_start", "trial": self.trial.trial,
+                "profile": self.config.profile.name}
 
     def _feed(self, source_ns: int, stamp_ns: int, values: list[float]) -> list[dict]:
+        out: list[dict] = []
+        if self.trial is None:
+            out += self._start()
         tr = self.trial
         if tr.t0_ns is None:
             tr.t0_ns = stamp_ns
         t = (stamp_ns - tr.t0_ns) / 1e9
-        out: list[dict] = []
         try:
             if tr.pending:  # states that start with this sample
                 for name in tr.pending[:-1]:
@@ -177,7 +233,7 @@ class SegmenterCore:
             if len(tr.flags) < 50:
                 tr.flags.append(f"sample-rejected: {exc}")
             return out
-        tr.last_source_ns = max(tr.last_source_ns, source_ns)
+        self.last_fed_source = max(self.last_fed_source, source_ns)
         return out + self._closed()
 
     def _closed(self) -> list[dict]:

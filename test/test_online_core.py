@@ -30,16 +30,20 @@ def replay(trial, cores, shuffle_state=0, source=True):
 
     for k, (t, row) in enumerate(zip(trial.t, trial.wrench)):
         while j < len(states) and states[j][1] == t:
-            route(seg.state(states[j][0], (2 * k) if source else 0))
+            route(seg.state(states[j][0], (2 * k + 1) if source else 0))
             j += 1
-        route(seg.wrench(round(t * 1e9), row.tolist(), 2 * k + 1))
+        route(seg.wrench(round(t * 1e9), row.tolist(), 2 * k + 2))
     route(seg.state("end"))
     return verdicts
 
 
 @pytest.fixture(scope="module")
-def cores():
-    bundle = load_bundle()
+def bundle():
+    return load_bundle()
+
+
+@pytest.fixture
+def cores(bundle):
     return SegmenterCore(bundle.config), ComposerCore(bundle.config), MonitorCore(bundle)
 
 
@@ -71,8 +75,8 @@ def test_state_overtaking_samples_lands_exactly(data_dir, cores):
     delayed, verdicts = [], []
     for k, (t, row) in enumerate(zip(trial.t, trial.wrench)):
         if t in states:
-            delayed.append((k + 5, states[t], 2 * k))
-        msgs = seg.wrench(round(t * 1e9), row.tolist(), 2 * k + 1)
+            delayed.append((k + 5, states[t], 2 * k + 1))
+        msgs = seg.wrench(round(t * 1e9), row.tolist(), 2 * k + 2)
         for _when, name, src in [d for d in delayed if d[0] == k]:
             msgs += seg.state(name, src)
         for m in msgs:
@@ -88,4 +92,4 @@ def test_state_overtaking_samples_lands_exactly(data_dir, cores):
     offline = mon.bundle.predict_trial(trial)
     assert [(v["checkpoint"], v["p_failure"]) for v in verdicts] == \
         [(v["checkpoint"], v["p_failure"]) for v in offline]
-    assert all(v["complete"] for v in verdicts)
+    assert all(v["complete"] for v in verdicts), [v["flags"] for v in verdicts]

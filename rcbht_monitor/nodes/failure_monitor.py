@@ -1,0 +1,83 @@
+"""failure_monitor: state summaries in; verdicts, /diagnostics and the failure alarm out."""
+
+from __future__ import annotations
+
+import math
+import sys
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from std_msgs.msg import Bool, String
+
+from ..model import load_bundle
+from ..online import MonitorCore
+from .common import TOPICS, declare, from_json, latched, run
+
+PARAMS = {
+    "model": "",   # model bundle path ("" = the bundle shipped with the package)
+}
+
+
+def status(v: dict, model: str) -> DiagnosticStatus:
+    """One REP 107 status per checkpoint: OK success, ERROR failure, WARN incomplete."""
+    if v["verdict"] == "unknown":
+        level = DiagnosticStatus.STALE
+    elif not v["complete"]:
+        level = DiagnosticStatus.WARN
+    else:
+        level = DiagnosticStatus.ERROR if v["verdict"] == "failure" else DiagnosticStatus.OK
+    p = v["p_failure"]
+    values = {"p_failure": "nan" if math.isnan(p) else f"{p:.6f}",
+              "failure_class": v["failure_class"] or "", "trial": v["trial"], "model": model,
+              "decision_ms": f"{v['decision_ms']:.3f}", "complete": str(v["complete"]).lower(),
+              "flags": "; ".join(v["flags"])}
+    if "latency_ms" in v:
+        values["latency_ms"] = f"{v['latency_ms']:.3f}"
+    message = v["verdict"] + ("" if v["complete"] else " (incomplete)")
+    return DiagnosticStatus(level=level, name=f"rcbht: {v['checkpoint']}", message=message,
+                            hardware_id=v["trial"],
+                            values=[KeyValue(key=k, value=str(x)) for k, x in values.items()])
+
+
+class FailureMonitor(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("failure_monitor", **kwargs)
+        p = declare(self, PARAMS)
+        bundle = load_bundle(p["model"] or None)  # refuses a bundle that does not fit
+        self.model = f"{bundle.path} sha256:{bundle.file_sha256}"
+        self.core = MonitorCore(bundle)
+        self.pub_verdict = self.create_publisher(DiagnosticStatus, TOPICS["verdict"], latched(10))
+        self.pub_diag = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], 10)
+        self.pub_alarm = self.create_publisher(Bool, TOPICS["alarm"], latched(1))
+        self.create_subscription(String, TOPICS["summary"], self.on_summary, latched(20))
+        self.alarm: bool | None = None
+        self.get_logger().info(f"model {self.model}")
+
+    def on_summary(self, msg: String) -> None:
+        data = from_json(msg)
+        new_trial = data["trial"] != self.core.trial
+        v = self.core.summary(data)
+        if new_trial:
+            self.set_alarm(False)
+        if v is None:
+            return
+        st = status(v, self.model)
+        self.pub_verdict.publish(st)
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(arr)
+        if self.core.alarm:
+            self.set_alarm(True)
+
+    def set_alarm(self, on: bool) -> None:
+        if on != self.alarm:
+            self.alarm = on
+            self.pub_alarm.publish(Bool(data=on))
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(lambda: [FailureMonitor()], args if args is not None else sys.argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,77 @@
+"""primitive_segmenter: wrench + controller state in, closed primitives and checkpoints out."""
+
+from __future__ import annotations
+
+import sys
+import time
+
+from geometry_msgs.msg import WrenchStamped
+from rclpy.node import Node
+from std_msgs.msg import String
+
+from ..online import SegmenterCore
+from ..taxonomy import load_config
+from .common import TOPICS, declare, latched, reliable, run, stamp_ns, to_json, wrench_qos
+
+PARAMS = {
+    "profile": "online",          # taxonomy threshold profile (online | reference)
+    "wrench_qos": "sensor_data",  # sensor_data (best effort) | reliable
+    "wrench_depth": 1000,         # subscription queue depth of the wrench topic
+    "reorder_samples": 20,        # samples held back to place a late state message exactly
+    "wrench_timeout": 1.0,        # s without a sample that end the trial
+}
+
+
+class PrimitiveSegmenter(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("primitive_segmenter", **kwargs)
+        p = declare(self, PARAMS)
+        self.timeout = float(p["wrench_timeout"])
+        self.core = SegmenterCore(load_config(p["profile"]), int(p["reorder_samples"]))
+        self.out = self.create_publisher(String, TOPICS["primitives"], reliable())
+        self.create_subscription(WrenchStamped, TOPICS["wrench"], self.on_wrench,
+                                 wrench_qos(p["wrench_qos"], int(p["wrench_depth"])))
+        self.create_subscription(String, TOPICS["state"], self.on_state, latched(10))
+        self.create_subscription(String, TOPICS["trial"], self.on_trial, latched(1))
+        self.create_timer(0.02, self.on_tick)
+        self.started_ns = time.time_ns()
+        self.history: str | None = None
+
+    def send(self, msgs: list[dict]) -> None:
+        for m in msgs:
+            self.out.publish(to_json(m))
+
+    def on_wrench(self, msg: WrenchStamped, info) -> None:
+        f, m = msg.wrench.force, msg.wrench.torque
+        self.send(self.core.wrench(stamp_ns(msg.header.stamp), [f.x, f.y, f.z, m.x, m.y, m.z],
+                                   int(info.get("source_timestamp", 0))))
+
+    def on_state(self, msg: String, info) -> None:
+        source = int(info.get("source_timestamp", 0))
+        if source and source < self.started_ns:  # history of a latched topic
+            self.history = msg.data
+            return
+        self.send(self.core.state(msg.data, source))
+
+    def on_trial(self, msg: String, info) -> None:
+        self.send(self.core.set_trial_name(msg.data, int(info.get("source_timestamp", 0))))
+
+    def on_tick(self) -> None:
+        if self.history is not None:  # joined while a trial ran: start in its current state
+            state, self.history = self.history, None
+            if state not in ("end", "idle"):
+                self.send(self.core.state(state, 0))
+                if self.core.trial is not None:
+                    self.core.trial.flags.append("joined-mid-trial")
+        self.send(self.core.tick(self.timeout))
+
+    def close(self) -> None:
+        self.send(self.core.end("shutdown"))
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(lambda: [PrimitiveSegmenter()], args if args is not None else sys.argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,80 @@
+"""``rcbht replay``: replay trials through the real node graph (one process, private ROS
+domain) and yield every verdict as it arrives over DDS."""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Iterator
+
+from .bags import load_replay
+
+
+def parse_status(st) -> dict:
+    """A ``rcbht/verdict`` DiagnosticStatus back to the ``rcbht predict`` schema."""
+    values = {kv.key: kv.value for kv in st.values}
+    p = float(values.get("p_failure", "nan"))
+    out = {"trial": values.get("trial", st.hardware_id),
+           "checkpoint": st.name.split(": ", 1)[-1],
+           "verdict": st.message.split(" ")[0], "p_failure": p,
+           "failure_class": values.get("failure_class") or None}
+    if "latency_ms" in values:
+        out["latency_ms"] = float(values["latency_ms"])
+    out["complete"] = values.get("complete", "true") == "true"
+    return out
+
+
+def private_domain() -> int:
+    """A ROS domain id for this process (100..199), unless ROS_DOMAIN_ID is set."""
+    if os.environ.get("ROS_DOMAIN_ID"):
+        return int(os.environ["ROS_DOMAIN_ID"])
+    return 100 + os.getpid() % 100
+
+
+def replay(paths: list[str], model: str | None = None, rate: float = 5.0,
+           domain: int | None = None, timeout: float | None = None) -> Iterator[dict]:
+    """Run player + segmenter + composer + monitor; yield verdicts in arrival order."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    from .nodes.all_in_one import build
+    from .nodes.common import TOPICS, latched
+
+    replays = [load_replay(p) for p in paths]
+    expected = sum(len({s for v in r.state_at.values() for s in v}) + 1 for r in replays)
+    duration = sum(float(r.t[-1] - r.t[0]) for r in replays) / rate
+    deadline = time.monotonic() + (timeout or duration + 30.0)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=private_domain() if domain is None else domain)
+    executor = SingleThreadedExecutor(context=ctx)
+    got: list[dict] = []
+    nodes = []
+    try:
+        listener = rclpy.create_node("rcbht_replay_listener", context=ctx)
+        listener.create_subscription(DiagnosticStatus, TOPICS["verdict"],
+                                     lambda st: got.append(parse_status(st)), latched(10))
+        nodes = [listener, *build(ctx, {
+            "wrench_player": {"trial": os.pathsep.join(str(p) for p in paths), "rate": rate,
+                              "start_delay": 1.0, "trial_gap": 0.3},
+            "failure_monitor": {"model": model or ""}})]
+        for n in nodes:
+            executor.add_node(n)
+        sent = 0
+        while len(got) < expected and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+            while sent < len(got):
+                yield got[sent]
+                sent += 1
+        if len(got) < expected:
+            raise TimeoutError(f"replay: {len(got)} of {expected} verdicts arrived in time")
+    finally:
+        for n in nodes:
+            close = getattr(n, "close", None)
+            if close:
+                close()
+        executor.shutdown(timeout_sec=1.0)
+        for n in nodes:
+            n.destroy_node()
+        rclpy.shutdown(context=ctx)
