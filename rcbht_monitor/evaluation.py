@@ -212,9 +212,9 @@ def pattern_cv(encoded: list[EncodedTrial], repeats: int = 5, folds: int = 5,
     """Repeated k-fold CV of the failure-pattern model on the named failures."""
     rows = [(e, parse_deviation(e.trial.name)) for e in encoded if e.trial.outcome == "failure"]
     rows = [(e, d) for e, d in rows if d is not None]
-    if len({d.pattern for _, d in rows}) < 2:
+    if len({d.pattern or "XX" for _, d in rows}) < 2:
         return {}
-    y = np.array([d.pattern for _, d in rows])
+    y = np.array([d.pattern or "XX" for _, d in rows])
     classes = sorted(set(y))
     accs, conf = [], np.zeros((len(classes), len(classes)), int)
     for r in range(repeats):

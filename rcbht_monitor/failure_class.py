@@ -55,7 +55,7 @@ class FailurePatternModel:
             if dev is None:
                 continue
             X.append(pattern_features(e.checkpoints["approach"].encoding))
-            y.append(dev.pattern)
+            y.append(dev.pattern or "XX")  # "XX": a failure with no offset recorded
         if len(set(y)) < 2:
             return None
         clf = ExtraTreesClassifier(n_estimators=300, random_state=seed, n_jobs=1)

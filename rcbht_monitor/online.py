@@ -33,6 +33,8 @@ from .taxonomy.primitives import Primitive
 PRIMITIVE_SCHEMA = "rcbht.primitive/1"
 SUMMARY_SCHEMA = "rcbht.state_summary/1"
 END_STATES = ("end", "idle")
+INCOMPLETE = ("state-late", "samples-lost", "sample-rejected", "joined-mid-trial",
+              "primitives-missing")
 
 
 def _prim_dict(p: Primitive) -> dict[str, float]:
@@ -80,11 +82,20 @@ class SegmenterCore:
         self.rejected = 0
         self.last_wall = time.monotonic()
         self.last_fed_source = 0
+        self.last_seq: int | None = None
+        self.lost = 0
+        self.lost_reported = 0
 
     # ----------------------------------------------------------------------- input
-    def wrench(self, stamp_ns: int, values: list[float], source_ns: int = 0) -> list[dict]:
-        """One WrenchStamped sample (stamp in ns)."""
+    def wrench(self, stamp_ns: int, values: list[float], source_ns: int = 0,
+               seq: int | None = None) -> list[dict]:
+        """One WrenchStamped sample (stamp in ns; ``seq``: the publisher's sequence number,
+        used to count samples lost on the way)."""
         self.last_wall = time.monotonic()
+        if seq is not None:
+            if self.last_seq is not None and seq > self.last_seq + 1:
+                self.lost += seq - self.last_seq - 1
+            self.last_seq = seq
         self.queue.append((source_ns, stamp_ns, values))
         return self._drain()
 
@@ -256,6 +267,9 @@ class SegmenterCore:
 
     def _checkpoint(self, name: str, final: bool, late: int = 0, why: str = "") -> dict:
         tr = self.trial
+        if self.lost > self.lost_reported:
+            tr.flags.append(f"samples-lost:{self.lost - self.lost_reported}")
+            self.lost_reported = self.lost
         enc = tr.encoder
         tr.checkpoints += 1
         opened = enc.open_segments()
@@ -320,7 +334,7 @@ class ComposerCore:
         enc = build_encoding(raw, msg["thresholds"], states, msg["n_samples"], msg["t_first"],
                              msg["t_last"], self.config, msg["final"])
         return {"schema": SUMMARY_SCHEMA, "trial": msg["trial"], "checkpoint": msg["checkpoint"],
-                "complete": complete and not any(f.startswith("state-late") for f in flags),
+                "complete": complete and not any(f.startswith(INCOMPLETE) for f in flags),
                 "flags": flags, "profile": self.config.profile.name,
                 "state_wall": msg.get("state_wall"), "summary": checkpoint_summary(enc)}
 

@@ -37,3 +37,59 @@ def golden_trials() -> list[str]:
     if not GOLDEN.is_dir():
         return []
     return sorted(f"{p.parent.name}/{p.name}" for p in GOLDEN.glob("*/*") if p.is_dir())
+
+
+# ------------------------------------------------------------------------------- ROS 2
+import itertools  # noqa: E402
+import time  # noqa: E402
+
+_domains = itertools.count(1)
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ.setdefault("ROS_LOG_DIR", str(Path(os.environ.get("TMPDIR", "/tmp")) / "rcbht_ros_log"))
+
+
+def next_domain() -> int:
+    """A ROS domain id per test (110..209), distinct per xdist worker."""
+    worker = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0")[2:] or 0)
+    return 110 + (worker * 37 + os.getpid() + next(_domains)) % 100
+
+
+@pytest.fixture
+def ros():
+    """rclpy on a private context and domain, a single-threaded executor, clean teardown."""
+    rclpy = pytest.importorskip("rclpy", reason="rclpy is not installed (pip install .[ros])")
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    ctx = Context()
+    domain = next_domain()
+    rclpy.init(context=ctx, domain_id=domain)
+    ex = SingleThreadedExecutor(context=ctx)
+    nodes = []
+
+    class Ros:
+        context, executor, domain_id = ctx, ex, domain
+
+        def add(self, *new):
+            for node in new:
+                nodes.append(node)
+                ex.add_node(node)
+            return new[0] if len(new) == 1 else new
+
+        def spin_until(self, pred, timeout=30.0):
+            end = time.monotonic() + timeout
+            while not pred():
+                if time.monotonic() > end:
+                    return False
+                ex.spin_once(timeout_sec=0.02)
+            return True
+
+    yield Ros()
+    for n in nodes:
+        close = getattr(n, "close", None)
+        if close:
+            close()
+    ex.shutdown(timeout_sec=2)
+    for n in nodes:
+        n.destroy_node()
+    rclpy.shutdown(context=ctx)

@@ -61,7 +61,8 @@ def _yaml_has_trial(path: str) -> bool:
     import yaml
 
     try:
-        data = yaml.safe_load(open(path)) or {}
+        with open(path) as fh:
+            data = yaml.safe_load(fh) or {}
     except OSError:
         return False
     return bool(data.get("wrench_player", {}).get("ros__parameters", {}).get("trial"))

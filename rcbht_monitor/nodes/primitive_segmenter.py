@@ -16,7 +16,7 @@ from .common import TOPICS, declare, latched, reliable, run, stamp_ns, to_json, 
 PARAMS = {
     "profile": "online",          # taxonomy threshold profile (online | reference)
     "wrench_qos": "sensor_data",  # sensor_data (best effort) | reliable
-    "wrench_depth": 1000,         # subscription queue depth of the wrench topic
+    "wrench_depth": 5000,         # subscription queue depth of the wrench topic
     "reorder_samples": 20,        # samples held back to place a late state message exactly
     "wrench_timeout": 1.0,        # s without a sample that end the trial
 }
@@ -44,7 +44,8 @@ class PrimitiveSegmenter(Node):
     def on_wrench(self, msg: WrenchStamped, info) -> None:
         f, m = msg.wrench.force, msg.wrench.torque
         self.send(self.core.wrench(stamp_ns(msg.header.stamp), [f.x, f.y, f.z, m.x, m.y, m.z],
-                                   int(info.get("source_timestamp", 0))))
+                                   int(info.get("source_timestamp", 0)),
+                                   info.get("publication_sequence_number")))
 
     def on_state(self, msg: String, info) -> None:
         source = int(info.get("source_timestamp", 0))

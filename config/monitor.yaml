@@ -1,0 +1,30 @@
+# Parameters of the rcbht_monitor nodes (ros2 run ... --ros-args --params-file config/monitor.yaml).
+# Every parameter has its default here; topic names are relative, so namespaces and remapping work.
+wrench_player:
+  ros__parameters:
+    trial: ""                   # trial folder(s) or rosbag2 bag(s) to replay; several separated by ':'
+    rate: 1.0                   # real-time factor (1.0 = as recorded; 5.0 = 1 kHz for the 200 Hz data)
+    loop: false                 # start again after the last trial
+    start_delay: 1.0            # s to wait before the first sample, after the subscribers matched
+    trial_gap: 0.5              # s between two trials
+    publish_clock: false        # publish /clock with the recorded time (for use_sim_time nodes)
+    frame_id: ft_sensor         # header.frame_id of the published wrench messages
+    exit_when_done: true        # stop the process after the last trial (ignored with loop)
+    wait_for_subscribers: 5.0   # s to wait for a subscriber on wrench, controller_state, rcbht/trial
+
+primitive_segmenter:
+  ros__parameters:
+    profile: online             # taxonomy threshold profile: online (causal) | reference
+    wrench_qos: sensor_data     # wrench subscription: sensor_data (best effort) | reliable
+    wrench_depth: 5000          # wrench subscription queue depth (samples buffered while busy)
+    reorder_samples: 20         # samples held back so a late state message still lands exactly
+    wrench_timeout: 1.0         # s (wall) without a wrench sample that end the running trial
+
+behavior_composer:
+  ros__parameters:
+    profile: online             # taxonomy threshold profile; must match the segmenter's
+    publish_period: 0.2         # s between updates of rcbht/composites and rcbht/behaviors
+
+failure_monitor:
+  ros__parameters:
+    model: ""                   # model bundle path; "" = the bundle shipped with the package

@@ -1,0 +1,994 @@
+"""Anytime failure detection: score the trial *so far* at any moment, and raise one alarm.
+
+ROS-free. The pieces, in the order the online monitor uses them:
+
+**Evaluation grid** (:func:`grid_times`). The monitor evaluates exactly on the grid
+``g_j = t0 + j * eval_period`` (``j = 1, 2, ...``, ``g_j <= t_last``) of *message* time from the
+first sample ``t0``, computed in integer nanoseconds (sample stamps are on the ns grid). The
+prefix evaluated at ``g_j`` holds every sample with ``t <= g_j`` and every controller state
+whose (snapped) start is at or before the last of those samples. Nothing else triggers an
+evaluation: not primitive closures (they would make "k consecutive evaluations" mean a
+different time span in every trial) and not the trial end (at most one period of data, less
+than 0.1 s by default, at the end of a trial is never scored). Training, evaluation and the
+online node therefore see exactly the same prefixes: the node evaluates at ``g_j`` once a
+sample with ``t >= g_j`` arrives (:class:`AnytimeMonitor` is that rule, ready to wrap).
+
+**Prefix features** (:func:`prefix_features`) are a function of the prefix :class:`Encoding`
+alone (an ``Encoder.snapshot()`` at the grid time = ``encode(t[:n], wrench[:n], states so
+far)``), built so that they do not simply grow with elapsed time: label counts of the
+segment, motion-composite and low-level-behaviour layers per axis over three windows,
+
+- the trailing ``trailing`` seconds (1 s), as counts per second of the window,
+- the current controller state so far, as shares of the axis's labels in that layer,
+- the whole prefix, as shares,
+
+plus the signal range (max - min of the segment lines) per axis in each window, the current
+state one-hot, and ``log(1 + time in the current state)``. The first ``warmup`` seconds (0.5
+s) of a trial are outside every window (elements overlapping them only partly still count):
+the SIM sensor starts with a 0.2 s ramp from 0 to ~2.5 N in the successes and in about half
+of the failures but not in the others, a recording artefact that would otherwise separate the
+classes before anything has happened.
+
+**Labelling** (:class:`PrefixModel`). Every prefix of a success trial is a success. A prefix
+of a failure trial is a failure from the trial's *first contact* on (:func:`first_contact`:
+the first sample, after the warm-up, where the 50 ms causal moving mean of ``|F|`` differs by
+more than ``contact_n`` = 2 N from its median over the first 0.5 s); its prefixes before
+contact are left out of training. Before contact the part is still in free motion and the
+force signal of a failing trial is physically the same as that of a succeeding one: labelling
+those prefixes "failure" would only teach the model recording differences between the
+datasets (start transient, sensor offset) and make it alarm on successes that share them.
+A failure with no contact at all contributes nothing. (2 N: the SIM approach drifts by less
+than 0.3 N, the REAL one by up to 1.7 N before contact, and contact forces reach 10-60 N.)
+
+**Model.** Standardised features, a class-balanced L2 logistic regression, and a Platt
+sigmoid (class-balanced) fitted on out-of-fold decision values of an inner 3-fold split *by
+trial* of the training trials, so ``p_failure`` is calibrated on prefixes of trials the
+scoring model did not see. The training rows are subsampled to at most ``max_rows``
+(stratified by trial, deterministic with the seed).
+
+**Alarm policy** (:class:`AlarmPolicy`): alarm when ``p_failure >= threshold`` for ``k``
+consecutive grid evaluations; at most one alarm per trial. The defaults are chosen on the
+training trials only, from the same out-of-fold ``p_failure`` sequences: for each ``k`` in
+``K_CHOICES`` the threshold is the smallest that gives no false alarm on any training success
+plus a margin of ``MARGIN_LOGIT`` in logit space (floor 0.5, cap 0.999); then the ``k`` that
+alarms most training failures, ties broken by the earlier median alarm, then the smaller k.
+
+**Protocol** (:func:`anytime_protocol`): repeated stratified 5-fold CV by trial, on SIM and
+on REAL separately; the scored trial is never in its model's training set.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+import warnings
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import joblib
+import numpy as np
+from sklearn.linear_model import LogisticRegression
+from sklearn.model_selection import StratifiedKFold
+from sklearn.pipeline import Pipeline
+from sklearn.preprocessing import StandardScaler
+
+from .features import LAYER_LABELS
+from .taxonomy.config import TaxonomyConfig, load_config
+from .taxonomy.encoder import STATES, Encoder, Encoding
+from .trials import Trial
+
+EVAL_PERIOD = 0.1  # s of message time between evaluations
+WARMUP = 0.5  # s at the start of a trial outside every feature window
+TRAILING = 1.0  # s, the trailing feature window
+CONTACT_N = 2.0  # N, first-contact threshold on |F| above its start level
+CONTACT_BASE = 0.5  # s, the start level is the median |F| over the first CONTACT_BASE s
+CONTACT_SMOOTH = 0.05  # s, causal moving mean of |F| for the contact test
+LAYERS = ("segments", "composites", "behaviors")
+WINDOW_NAMES = ("trailing", "state", "prefix")
+K_CHOICES = (1, 2, 3, 5)
+MARGIN_LOGIT = 0.5
+MAX_ROWS = 20000
+INNER_FOLDS = 3
+C_REG = 0.1
+FEATURES_VERSION = "anytime-features/1"
+MODEL_FORMAT = "rcbht.anytime_model/1"
+DEFAULT_CACHE = Path("/tmp/rcbht_anytime_cache")
+TARGETS = {"sim_false_alarm_rate": 0.0, "real_false_alarm_rate": 1 / 20,
+           "sim_alarmed_share": 0.95, "sim_median_fraction": 0.5}
+
+
+# ------------------------------------------------------------------------------ grid
+
+def _ns(t: np.ndarray | float) -> np.ndarray:
+    return np.round(np.asarray(t, float) * 1e9).astype(np.int64)
+
+
+def grid_times(t0: float, t_last: float, period: float = EVAL_PERIOD) -> np.ndarray:
+    """The evaluation times ``t0 + j * period`` (j >= 1) up to ``t_last``, on the ns grid."""
+    p_ns = int(round(period * 1e9))
+    if p_ns <= 0:
+        raise ValueError(f"eval_period must be positive, got {period}")
+    t0_ns, last_ns = int(_ns(t0)), int(_ns(t_last))
+    count = (last_ns - t0_ns) // p_ns
+    return (t0_ns + p_ns * np.arange(1, count + 1, dtype=np.int64)) / 1e9
+
+
+def grid_prefixes(t: np.ndarray, period: float = EVAL_PERIOD) -> tuple[np.ndarray, np.ndarray]:
+    """Grid times of a trial and, for each, the number of samples with ``t <= g``."""
+    g = grid_times(float(t[0]), float(t[-1]), period)
+    n = np.searchsorted(_ns(t), _ns(g), side="right")
+    return g, n
+
+
+def states_until(states: Sequence[tuple[str, float]], t_last: float) -> list[tuple[str, float]]:
+    """The states (snapped starts, as :meth:`Trial.reached_states`) started by ``t_last``."""
+    return [(name, s) for name, s in states if s <= t_last]
+
+
+def first_contact(trial: Trial, threshold: float = CONTACT_N, base: float = CONTACT_BASE,
+                  smooth: float = CONTACT_SMOOTH, warmup: float = WARMUP) -> float | None:
+    """Time of the first contact (see the module doc), or None when there is none."""
+    t, f = trial.t, np.linalg.norm(trial.wrench[:, :3], axis=1)
+    t0 = float(t[0])
+    level = float(np.median(f[t <= t0 + base]))
+    k = max(1, int(round(smooth / 0.005)))
+    csum = np.concatenate([[0.0], np.cumsum(f)])
+    idx = np.arange(len(f))
+    lo = np.maximum(0, idx + 1 - k)
+    mean = (csum[idx + 1] - csum[lo]) / (idx + 1 - lo)
+    hit = (np.abs(mean - level) > threshold) & (t >= t0 + warmup)
+    return float(t[int(np.argmax(hit))]) if hit.any() else None
+
+
+# -------------------------------------------------------------------------- features
+
+def feature_names(axes: Sequence[str]) -> list[str]:
+    """Names of :func:`prefix_features`, ``window:layer:axis:label`` and the extras."""
+    out = []
+    for w in WINDOW_NAMES:
+        out += [f"{w}:{layer}:{ax}:{lab}" for layer in LAYERS for ax in axes
+                for lab in LAYER_LABELS[layer]]
+        out += [f"{w}:range:{ax}" for ax in axes]
+    return out + [f"state:{s}" for s in STATES] + ["log1p_time_in_state"]
+
+
+def _spans(enc: Encoding, layer: str) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per axis: start, end, label index (-1: unknown label) of the layer's elements."""
+    index = {lab: j for j, lab in enumerate(LAYER_LABELS[layer])}
+    out = []
+    for lay in enc.axes.values():
+        rows = getattr(lay, layer)
+        if layer == "segments":
+            se = [(r.t_start, r.t_end) for r in rows]
+        elif layer == "composites":
+            se = [(r.t1_start, r.t2_end) for r in rows]
+        else:
+            se = [r.span for r in rows]
+        arr = np.asarray(se, float).reshape(-1, 2)
+        lab = np.array([index.get(r.label, -1) for r in rows], int)
+        out.append((arr[:, 0], arr[:, 1], lab))
+    return out
+
+
+def _in_window(s: np.ndarray, e: np.ndarray, w0: float, w1: float) -> np.ndarray:
+    """The window rule of :mod:`rcbht_monitor.features` (overlap; a point where it lies)."""
+    return np.where(e <= s, (w0 <= s) & (s <= w1), (s < w1) & (e > w0))
+
+
+def current_state(enc: Encoding) -> tuple[str, float]:
+    """The state the prefix is in and its start (Approach at the first sample if none)."""
+    started = [(n, s) for n, s in enc.states if s <= enc.t_end and n in STATES]
+    return started[-1] if started else (STATES[0], enc.t_start)
+
+
+def prefix_features(enc: Encoding, warmup: float = WARMUP,
+                    trailing: float = TRAILING) -> np.ndarray:
+    """The feature vector of a prefix encoding (see the module doc; :func:`feature_names`)."""
+    t_end = enc.t_end
+    floor = enc.t_start + warmup
+    state, s_start = current_state(enc)
+    windows = [max(t_end - trailing, floor), max(s_start, floor), floor]
+    layers = {layer: _spans(enc, layer) for layer in LAYERS}
+    segs = [(lay.segments, np.array([[p.t_start, p.t_end, p.max, p.min]
+                                     for p in lay.segments], float).reshape(-1, 4))
+            for lay in enc.axes.values()]
+    parts = []
+    for wi, w0 in enumerate(windows):
+        active = t_end > w0
+        for layer in LAYERS:
+            n_lab = len(LAYER_LABELS[layer])
+            block = np.zeros((len(enc.axes), n_lab))
+            if active:
+                for a, (s, e, lab) in enumerate(layers[layer]):
+                    m = _in_window(s, e, w0, t_end) & (lab >= 0)
+                    block[a] = np.bincount(lab[m], minlength=n_lab)
+                if wi == 0:
+                    block /= max(t_end - w0, EVAL_PERIOD)
+                else:
+                    block /= np.maximum(block.sum(axis=1, keepdims=True), 1.0)
+            parts.append(block.ravel())
+        ranges = np.zeros(len(enc.axes))
+        if active:
+            for a, (_, arr) in enumerate(segs):
+                m = _in_window(arr[:, 0], arr[:, 1], w0, t_end)
+                if m.any():
+                    ranges[a] = arr[m, 2].max() - arr[m, 3].min()
+        parts.append(ranges)
+    onehot = np.array([float(state == s) for s in STATES])
+    parts += [onehot, np.array([math.log1p(max(t_end - s_start, 0.0))])]
+    return np.concatenate(parts)
+
+
+# ----------------------------------------------------------------------- prefix tables
+
+@dataclass
+class PrefixTable:
+    """Every grid prefix of one trial: times, sample counts, features and the trial facts."""
+
+    trial_id: str
+    dataset: str
+    label: int  # 1 failure, 0 success
+    times: np.ndarray  # (m,) grid times
+    n: np.ndarray  # (m,) samples in each prefix
+    X: np.ndarray  # (m, d) prefix features
+    state: np.ndarray  # (m,) index into STATES of the current state
+    t0: float
+    t_end: float
+    contact: float | None
+    state_starts: list[tuple[str, float]] = field(default_factory=list)
+
+    @property
+    def duration(self) -> float:
+        return self.t_end - self.t0
+
+    def train_mask(self) -> np.ndarray:
+        """The rows used for training (see the module doc: failures from contact on)."""
+        if self.label == 0:
+            return np.ones(len(self.times), bool)
+        if self.contact is None:
+            return np.zeros(len(self.times), bool)
+        return self.times >= self.contact
+
+
+def _label(trial: Trial) -> int:
+    if trial.outcome not in ("success", "failure"):
+        raise ValueError(f"{trial.id}: unknown outcome; the anytime protocol needs labelled "
+                         "trials (*_SUCCESS* / *_ERROR* datasets)")
+    return int(trial.outcome == "failure")
+
+
+def _cache_key(trial: Trial, cfg: TaxonomyConfig, period: float) -> str:
+    h = hashlib.sha256()
+    blob = {"v": FEATURES_VERSION, "id": trial.id, "profile": cfg.profile.name,
+            "thresholds": cfg.profile.thresholds, "period": period, "warmup": WARMUP,
+            "trailing": TRAILING, "contact": [CONTACT_N, CONTACT_BASE, CONTACT_SMOOTH],
+            "states": trial.reached_states()}
+    h.update(json.dumps(blob, sort_keys=True, default=list).encode())
+    h.update(np.ascontiguousarray(trial.t).tobytes())
+    h.update(np.ascontiguousarray(trial.wrench).tobytes())
+    return h.hexdigest()[:32]
+
+
+def stream_prefixes(trial: Trial, cfg: TaxonomyConfig,
+                    period: float = EVAL_PERIOD) -> Iterable[tuple[float, int, Encoding]]:
+    """``(grid time, samples, snapshot)`` of every grid prefix, from one streaming Encoder:
+    samples pushed in order, each state pushed once its first sample is in."""
+    enc = Encoder(cfg)
+    states = trial.reached_states()
+    g, ns = grid_prefixes(trial.t, period)
+    pushed, si = 0, 0
+    for gj, n in zip(g, ns):
+        enc.push_block(trial.t[pushed:n], trial.wrench[pushed:n])
+        pushed = int(n)
+        while si < len(states) and states[si][1] <= trial.t[n - 1]:
+            enc.push_state(*states[si])
+            si += 1
+        yield float(gj), int(n), enc.snapshot()
+
+
+def prefix_table(trial: Trial, cfg: TaxonomyConfig, period: float = EVAL_PERIOD,
+                 cache_dir: str | Path | None = DEFAULT_CACHE) -> PrefixTable:
+    """The :class:`PrefixTable` of a trial (streamed snapshots), cached on disk by content."""
+    path = None
+    if cache_dir is not None:
+        path = Path(cache_dir) / f"{_cache_key(trial, cfg, period)}.joblib"
+        if path.is_file():
+            try:
+                return joblib.load(path)
+            except Exception:  # noqa: BLE001 - a broken cache entry is recomputed
+                pass
+    times, ns, rows, st = [], [], [], []
+    for g, n, enc in stream_prefixes(trial, cfg, period):
+        times.append(g)
+        ns.append(n)
+        rows.append(prefix_features(enc))
+        st.append(STATES.index(current_state(enc)[0]))
+    d = len(feature_names(cfg.axes))
+    table = PrefixTable(trial.id, trial.dataset, _label(trial), np.array(times, float),
+                        np.array(ns, int), np.array(rows, float).reshape(-1, d),
+                        np.array(st, int), float(trial.t[0]), trial.t_end, first_contact(trial),
+                        trial.reached_states())
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{time.time_ns()}.tmp")
+        joblib.dump(table, tmp)
+        tmp.replace(path)
+    return table
+
+
+def _table_job(trial: Trial, profile: str, period: float, cache_dir) -> PrefixTable:
+    return prefix_table(trial, load_config(profile), period, cache_dir)
+
+
+def prefix_tables(trials: Sequence[Trial], profile: str = "online",
+                  period: float = EVAL_PERIOD, cache_dir: str | Path | None = DEFAULT_CACHE,
+                  n_jobs: int = 2, progress: bool = False) -> list[PrefixTable]:
+    """:func:`prefix_table` of many trials, longest first over ``n_jobs`` processes."""
+    from tqdm import tqdm
+
+    order = sorted(range(len(trials)), key=lambda i: -len(trials[i].t))
+    out: list[PrefixTable | None] = [None] * len(trials)
+    if n_jobs == 1:
+        for i in tqdm(order, desc="prefixes", unit="trial", disable=not progress):
+            out[i] = _table_job(trials[i], profile, period, cache_dir)
+        return out  # type: ignore[return-value]
+    par = joblib.Parallel(n_jobs=n_jobs, return_as="generator")
+    jobs = (joblib.delayed(_table_job)(trials[i], profile, period, cache_dir) for i in order)
+    for i, table in tqdm(zip(order, par(jobs)), total=len(order), desc="prefixes",
+                         unit="trial", disable=not progress):
+        out[i] = table
+    return out  # type: ignore[return-value]
+
+
+# ------------------------------------------------------------------------ alarm policy
+
+@dataclass(frozen=True)
+class AlarmPolicy:
+    """Alarm when ``p_failure >= threshold`` for ``k`` consecutive grid evaluations."""
+
+    threshold: float = 0.9
+    k: int = 3
+
+    def first_alarm(self, p: Sequence[float]) -> int | None:
+        """Index of the evaluation at which the (single) alarm fires, or None."""
+        run = 0
+        for j, v in enumerate(p):
+            run = run + 1 if v >= self.threshold else 0
+            if run >= self.k:
+                return j
+        return None
+
+    def start(self) -> AlarmState:
+        """A fresh per-trial policy state for online stepping."""
+        return AlarmState(self)
+
+    def to_dict(self) -> dict:
+        return {"threshold": self.threshold, "k": self.k}
+
+
+@dataclass
+class AlarmState:
+    """Online policy state of one trial: ``step(p)`` once per grid evaluation."""
+
+    policy: AlarmPolicy
+    run: int = 0
+    steps: int = 0
+    fired: bool = False
+    fired_at: int | None = None
+
+    def step(self, p: float) -> bool:
+        """Feed the next ``p_failure``; True exactly once, at the evaluation that alarms."""
+        self.steps += 1
+        if self.fired:
+            return False
+        self.run = self.run + 1 if p >= self.policy.threshold else 0
+        if self.run >= self.policy.k:
+            self.fired, self.fired_at = True, self.steps - 1
+            return True
+        return False
+
+
+def _run_stat(p: np.ndarray, k: int) -> float:
+    """max over windows of k consecutive values of their min (-inf when fewer than k)."""
+    if len(p) < k:
+        return -math.inf
+    if k == 1:
+        return float(p.max())
+    win = np.lib.stride_tricks.sliding_window_view(p, k)
+    return float(win.min(axis=1).max())
+
+
+def _logit(p: float) -> float:
+    p = min(max(p, 1e-9), 1 - 1e-9)
+    return math.log(p / (1 - p))
+
+
+def choose_policy(success_p: Sequence[np.ndarray], failure_p: Sequence[np.ndarray],
+                  failure_times: Sequence[np.ndarray], ks: Sequence[int] = K_CHOICES,
+                  margin: float = MARGIN_LOGIT) -> tuple[AlarmPolicy, list[dict]]:
+    """The policy from (out-of-fold) training p sequences; also the table of candidates."""
+    rows = []
+    for k in ks:
+        top = max((_run_stat(np.asarray(p), k) for p in success_p), default=0.0)
+        top = max(top, 0.5)
+        thr = min(0.999, max(0.5, 1 / (1 + math.exp(-(_logit(top) + margin)))))
+        pol = AlarmPolicy(thr, k)
+        delays = []
+        for p, t in zip(failure_p, failure_times):
+            j = pol.first_alarm(p)
+            delays.append(t[j] - t[0] if j is not None else math.inf)
+        alarmed = float(np.mean(np.isfinite(delays))) if delays else 0.0
+        med = float(np.median(delays)) if delays else math.inf
+        rows.append({"k": k, "threshold": thr, "alarmed": alarmed, "median_delay": med})
+    best = min(rows, key=lambda r: (-round(r["alarmed"], 9), r["median_delay"], r["k"]))
+    return AlarmPolicy(best["threshold"], best["k"]), rows
+
+
+# ---------------------------------------------------------------------------- model
+
+def _pipeline(seed: int) -> Pipeline:
+    return Pipeline([("scale", StandardScaler()),
+                     ("lr", LogisticRegression(C=C_REG, class_weight="balanced", max_iter=2000,
+                                               random_state=seed))])
+
+
+def _rows(tables: Sequence[PrefixTable], max_rows: int, seed: int
+          ) -> tuple[np.ndarray, np.ndarray]:
+    X, y, counts = [], [], []
+    for tb in tables:
+        m = tb.train_mask()
+        if m.any():
+            X.append(tb.X[m])
+            y.append(np.full(int(m.sum()), tb.label))
+            counts.append(int(m.sum()))
+    if not X:
+        return np.empty((0, 0)), np.empty(0, int)
+    X, y = np.concatenate(X), np.concatenate(y)
+    if len(y) > max_rows:  # the same share of every trial's rows, deterministic
+        rng = np.random.default_rng(seed)
+        keep = np.sort(rng.choice(len(y), max_rows, replace=False))
+        X, y = X[keep], y[keep]
+    return X, y
+
+
+def _fit_scorer(tables: Sequence[PrefixTable], seed: int, max_rows: int) -> Pipeline:
+    X, y = _rows(tables, max_rows, seed)
+    if len(np.unique(y)) < 2:
+        raise ValueError("anytime training needs success trials and failure trials with a "
+                         "contact")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return _pipeline(seed).fit(X, y)
+
+
+class PrefixModel:
+    """Scores a prefix: ``p_failure`` of the trial so far, plus its default alarm policy."""
+
+    def __init__(self, seed: int = 0, max_rows: int = MAX_ROWS, profile: str = "online",
+                 eval_period: float = EVAL_PERIOD) -> None:
+        self.seed = seed
+        self.max_rows = max_rows
+        self.profile = profile
+        self.eval_period = eval_period
+
+    def fit(self, tables: Sequence[PrefixTable]) -> PrefixModel:
+        """Train on the prefixes of ``tables`` (their trials only); choose the policy on
+        out-of-fold p sequences of an inner split by trial."""
+        tables = list(tables)
+        y = np.array([tb.label for tb in tables])
+        n_inner = min(INNER_FOLDS, int(np.bincount(y, minlength=2).min()))
+        oof_d: list[np.ndarray | None] = [None] * len(tables)
+        if n_inner >= 2:
+            kf = StratifiedKFold(n_inner, shuffle=True, random_state=self.seed)
+            for tr, te in kf.split(np.zeros(len(y)), y):
+                inner = _fit_scorer([tables[i] for i in tr], self.seed, self.max_rows)
+                for i in te:
+                    oof_d[i] = inner.decision_function(tables[i].X)
+        self.model_ = _fit_scorer(tables, self.seed, self.max_rows)
+        for i, d in enumerate(oof_d):  # too few trials for inner CV: in-sample values
+            if d is None:
+                oof_d[i] = self.model_.decision_function(tables[i].X)
+        d_rows = np.concatenate([d[tb.train_mask()] for d, tb in zip(oof_d, tables)])
+        y_rows = np.concatenate([np.full(int(tb.train_mask().sum()), tb.label)
+                                 for tb in tables])
+        self.platt_ = LogisticRegression(class_weight="balanced").fit(
+            d_rows.reshape(-1, 1), y_rows)
+        oof_p = [self._platt(d) for d in oof_d]
+        self.policy_, self.policy_candidates_ = choose_policy(
+            [p for p, tb in zip(oof_p, tables) if tb.label == 0],
+            [p for p, tb in zip(oof_p, tables) if tb.label == 1],
+            [tb.times for tb in tables if tb.label == 1])
+        self.trained_on_ = {"trials": len(tables), "failures": int(y.sum()),
+                            "rows": int(len(y_rows))}
+        return self
+
+    @property
+    def policy(self) -> AlarmPolicy:
+        return self.policy_
+
+    def _platt(self, d: np.ndarray) -> np.ndarray:
+        return self.platt_.predict_proba(np.asarray(d, float).reshape(-1, 1))[:, 1]
+
+    def p_failure_rows(self, X: np.ndarray) -> np.ndarray:
+        """``p_failure`` of feature rows (:func:`prefix_features`)."""
+        X = np.asarray(X, float).reshape(-1, self.model_.n_features_in_)
+        return self._platt(self.model_.decision_function(X))
+
+    def p_failure(self, enc: Encoding) -> float:
+        """``p_failure`` of a prefix encoding (an ``Encoder.snapshot()`` at a grid time)."""
+        return float(self.p_failure_rows(prefix_features(enc))[0])
+
+    def p_table(self, table: PrefixTable) -> np.ndarray:
+        return self.p_failure_rows(table.X)
+
+    def save(self, path: str | Path) -> None:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        joblib.dump({"format": MODEL_FORMAT, "features": FEATURES_VERSION, "model": self}, path,
+                    compress=3)
+
+    @classmethod
+    def load(cls, path: str | Path) -> PrefixModel:
+        """Load a saved model (joblib runs code: load only files you trust)."""
+        top = joblib.load(path)
+        if not isinstance(top, dict) or top.get("format") != MODEL_FORMAT \
+                or top.get("features") != FEATURES_VERSION:
+            raise ValueError(f"{path} is not an anytime model of format {MODEL_FORMAT} with "
+                             f"features {FEATURES_VERSION}; retrain it")
+        return top["model"]
+
+
+# ------------------------------------------------------------------------ online helper
+
+class AnytimeMonitor:
+    """The online rule in one object: stream samples and states, get the grid evaluations.
+
+    ``push_state(name, t)`` announces a state starting at ``t``; it enters the encoding
+    with the first sample at or after ``t`` (stamped with that sample's time, as
+    :meth:`Trial.reached_states`). ``push(t, wrench)`` returns the evaluations that became
+    due, each ``{"t": grid time, "n": samples, "p_failure": p, "alarm": bool}``.
+    """
+
+    def __init__(self, model: PrefixModel, policy: AlarmPolicy | None = None,
+                 config: TaxonomyConfig | None = None) -> None:
+        self.model = model
+        self.encoder = Encoder(config or load_config(model.profile))
+        self.alarm = (policy or model.policy).start()
+        self.period_ns = int(round(model.eval_period * 1e9))
+        self.next_ns: int | None = None
+        self.pending: list[tuple[str, float]] = []
+        self.history: list[dict] = []
+
+    def push_state(self, name: str, t: float) -> None:
+        self.pending.append((name, float(t)))
+
+    def _evaluate(self) -> dict:
+        enc = self.encoder.snapshot()
+        p = self.model.p_failure(enc)
+        row = {"t": self.next_ns / 1e9, "n": enc.n_samples, "p_failure": p,
+               "alarm": self.alarm.step(p)}
+        self.history.append(row)
+        self.next_ns += self.period_ns
+        return row
+
+    def push(self, t: float, wrench: Sequence[float]) -> list[dict]:
+        t_ns = int(_ns(t))
+        out = []
+        if self.next_ns is None:
+            self.next_ns = t_ns + self.period_ns
+        while self.next_ns < t_ns and self.encoder.n:
+            out.append(self._evaluate())
+        while self.pending and self.pending[0][1] <= t:
+            self.encoder.push_state(self.pending.pop(0)[0], t)
+        self.encoder.push(t, wrench)
+        if t_ns == self.next_ns:
+            out.append(self._evaluate())
+        return out
+
+
+# -------------------------------------------------------------------------- protocol
+
+def _finite(v: float) -> float | None:
+    return float(v) if v is not None and math.isfinite(v) else None
+
+
+def _q(v: Sequence[float], q: float) -> float | None:
+    """Quantile with misses as +inf (None when it lands on a miss or there is no value)."""
+    return _finite(float(np.quantile(np.asarray(v, float), q))) if len(v) else None
+
+
+def _trial_result(tb: PrefixTable, p: np.ndarray, policy: AlarmPolicy) -> dict:
+    j = policy.first_alarm(p)
+    t_alarm = float(tb.times[j]) if j is not None else None
+    out = {"trial": tb.trial_id, "label": tb.label, "duration": tb.duration,
+           "contact": None if tb.contact is None else tb.contact - tb.t0,
+           "alarm": t_alarm is not None, "policy": policy.to_dict()}
+    if t_alarm is not None:
+        out["delay_start"] = t_alarm - tb.t0
+        out["delay_contact"] = None if tb.contact is None else t_alarm - tb.contact
+        out["fraction"] = (t_alarm - tb.t0) / tb.duration
+    return out
+
+
+def _summary(results: list[dict]) -> dict:
+    succ = [r for r in results if r["label"] == 0]
+    fail = [r for r in results if r["label"] == 1]
+    out: dict[str, Any] = {"successes": len(succ), "failures": len(fail)}
+    out["false_alarms"] = sum(r["alarm"] for r in succ)
+    out["false_alarm_rate"] = out["false_alarms"] / len(succ) if succ else None
+    out["alarmed"] = sum(r["alarm"] for r in fail)
+    out["alarmed_share"] = out["alarmed"] / len(fail) if fail else None
+    with_contact = [r for r in fail if r["contact"] is not None]
+    out["failures_with_contact"] = len(with_contact)
+    pre = [r for r in with_contact if r["alarm"] and r["delay_contact"] < 0]
+    out["alarms_before_contact"] = len(pre)
+    for key in ("delay_start", "delay_contact", "fraction"):
+        pool = with_contact if key == "delay_contact" else fail
+        allv = [r[key] if r["alarm"] else math.inf for r in pool]
+        hit = [r[key] for r in pool if r["alarm"]]
+        out[key] = {"median": _q(allv, 0.5), "p90": _q(allv, 0.9),
+                    "median_alarmed": _q(hit, 0.5), "p90_alarmed": _q(hit, 0.9)}
+    return out
+
+
+def _curve(fold_items: list[tuple[PrefixTable, np.ndarray, AlarmPolicy]],
+           thresholds: np.ndarray) -> list[dict]:
+    out = []
+    for thr in thresholds:
+        res = [_trial_result(tb, p, AlarmPolicy(float(thr), pol.k)) for tb, p, pol in fold_items]
+        s = _summary(res)
+        out.append({"threshold": float(thr), "false_alarm_rate": s["false_alarm_rate"],
+                    "alarmed_share": s["alarmed_share"],
+                    "median_delay_start": s["delay_start"]["median"],
+                    "median_delay_contact": s["delay_contact"]["median"],
+                    "median_fraction": s["fraction"]["median"]})
+    return out
+
+
+def _pick_examples(tables: Sequence[PrefixTable]) -> list[int]:
+    succ = [i for i, tb in enumerate(tables) if tb.label == 0]
+    fail = [i for i, tb in enumerate(tables) if tb.label == 1]
+    pick = [succ[int(j)] for j in np.linspace(0, len(succ) - 1, min(2, len(succ))).round()]
+    pick += [fail[int(j)] for j in np.linspace(0, len(fail) - 1, min(3, len(fail))).round()]
+    return list(dict.fromkeys(pick))
+
+
+def _agg(runs: list[dict], key: Sequence[str]) -> dict:
+    vals = []
+    for r in runs:
+        v: Any = r
+        for k in key:
+            v = v[k] if v is not None else None
+        vals.append(np.nan if v is None else v)
+    v = np.array(vals, float)
+    ok = v[np.isfinite(v)]
+    return {"mean": float(ok.mean()) if len(ok) else None,
+            "min": float(ok.min()) if len(ok) else None,
+            "max": float(ok.max()) if len(ok) else None, "undefined": int((~np.isfinite(v)).sum()),
+            "values": [None if not np.isfinite(x) else float(x) for x in v]}
+
+
+def domain_protocol(tables: Sequence[PrefixTable], repeats: int, seed: int = 0,
+                    folds: int = 5, max_rows: int = MAX_ROWS,
+                    progress: Callable = lambda it, **kw: it) -> dict:
+    """Repeated stratified k-fold CV of the prefix model + policy on one domain's tables."""
+    tables = list(tables)
+    y = np.array([tb.label for tb in tables])
+    k = min(folds, int(np.bincount(y, minlength=2).min()))
+    if k < 2:
+        return {"skipped": f"needs 2 trials of each class, got {np.bincount(y, minlength=2)}"}
+    thresholds = np.unique(np.concatenate([np.linspace(0.5, 0.95, 10),
+                                           [0.97, 0.98, 0.99, 0.995, 0.999]]))
+    runs, curves, per_trial, policies, fit_s = [], [], [], [], []
+    examples: dict[str, dict] = {}
+    ex_idx = _pick_examples(tables)
+    for r in progress(range(repeats), desc="repeats", unit="rep"):
+        items: list[tuple[PrefixTable, np.ndarray, AlarmPolicy] | None] = [None] * len(tables)
+        kf = StratifiedKFold(k, shuffle=True, random_state=seed + r)
+        for tr, te in kf.split(np.zeros(len(y)), y):
+            t_fit = time.perf_counter()
+            model = PrefixModel(seed + r, max_rows).fit([tables[i] for i in tr])
+            fit_s.append(time.perf_counter() - t_fit)
+            policies.append({**model.policy.to_dict(), "candidates": model.policy_candidates_})
+            for i in te:
+                items[i] = (tables[i], model.p_table(tables[i]), model.policy)
+        res = [_trial_result(*it) for it in items]
+        runs.append(_summary(res))
+        per_trial.append(res)
+        curves.append(_curve(items, thresholds))
+        if r == 0:
+            for i in ex_idx:
+                tb, p, pol = items[i]
+                examples[tb.trial_id] = {
+                    "label": tb.label, "t": (tb.times - tb.t0).round(4).tolist(),
+                    "p": p.round(5).tolist(), "threshold": pol.threshold, "k": pol.k,
+                    "alarm": next((x["delay_start"] for x in res if x["trial"] == tb.trial_id
+                                   and x["alarm"]), None),
+                    "contact": None if tb.contact is None else tb.contact - tb.t0,
+                    "states": [(n, s - tb.t0) for n, s in tb.state_starts]}
+    curve = []
+    for j, thr in enumerate(thresholds):
+        row = {"threshold": float(thr)}
+        for key in curves[0][0]:
+            if key != "threshold":
+                row[key] = _agg([c[j] for c in curves], [key])["mean"]
+        curve.append(row)
+    keys = [("false_alarm_rate",), ("alarmed_share",), ("alarms_before_contact",),
+            ("delay_start", "median"), ("delay_start", "p90"), ("delay_contact", "median"),
+            ("delay_contact", "p90"), ("fraction", "median"), ("fraction", "p90"),
+            ("delay_start", "median_alarmed"), ("delay_contact", "median_alarmed"),
+            ("fraction", "median_alarmed")]
+    missed = sorted({x["trial"] for res in per_trial for x in res if x["label"] == 1
+                     and not x["alarm"]})
+    false_alarms = sorted({x["trial"] for res in per_trial for x in res
+                           if x["label"] == 0 and x["alarm"]})
+    return {"trials": len(tables), "successes": int((y == 0).sum()),
+            "failures": int(y.sum()), "folds": k, "repeats": repeats,
+            "prefixes": int(sum(len(tb.times) for tb in tables)),
+            "failures_without_contact": sum(tb.contact is None for tb in tables if tb.label),
+            "median_contact_s": _finite(float(np.median(
+                [tb.contact - tb.t0 for tb in tables if tb.contact is not None]))) if any(
+                tb.contact is not None for tb in tables) else None,
+            "median_duration_s": {c: float(np.median([tb.duration for tb in tables
+                                                      if tb.label == lab]))
+                                  for c, lab in (("success", 0), ("failure", 1))},
+            "summary": {"/".join(kk): _agg(runs, kk) for kk in keys},
+            "runs": runs, "curve": curve, "policies": policies, "examples": examples,
+            "missed_failures": missed, "false_alarm_trials": false_alarms,
+            "fit_seconds_mean": float(np.mean(fit_s))}
+
+
+def _domain(dataset: str) -> str:
+    head = dataset.split("_", 1)[0].upper()
+    return head if head in ("SIM", "REAL") else "ALL"
+
+
+def anytime_protocol(encoded_or_trials: Sequence[Any], repeats: int = 3, seed: int = 0,
+                     profile: str = "online", eval_period: float = EVAL_PERIOD,
+                     cache_dir: str | Path | None = DEFAULT_CACHE, n_jobs: int = 2,
+                     folds: int = 5, max_rows: int = MAX_ROWS, progress: bool = False) -> dict:
+    """Repeated stratified CV of anytime detection on SIM and on REAL separately.
+
+    ``encoded_or_trials``: :class:`Trial` or ``EncodedTrial`` objects (only ``.trial`` is
+    used; the prefixes are re-encoded on the grid, cached in ``cache_dir``). Returns a
+    JSON-able dict (see :func:`write_anytime_report`).
+    """
+    from tqdm import tqdm
+
+    trials = [getattr(x, "trial", x) for x in encoded_or_trials]
+    t_start = time.perf_counter()
+    tables = prefix_tables(trials, profile, eval_period, cache_dir, n_jobs, progress)
+    t_tables = time.perf_counter() - t_start
+    domains: dict[str, list[PrefixTable]] = {}
+    for tb in tables:
+        domains.setdefault(_domain(tb.dataset), []).append(tb)
+
+    def bar(it, **kw):
+        return tqdm(it, disable=not progress, **kw)
+
+    out: dict[str, Any] = {"protocol": "anytime", "profile": profile, "seed": seed,
+                           "repeats": repeats, "eval_period": eval_period, "warmup": WARMUP,
+                           "trailing_window": TRAILING, "contact_threshold_n": CONTACT_N,
+                           "k_choices": list(K_CHOICES), "margin_logit": MARGIN_LOGIT,
+                           "max_rows": max_rows, "domains": {}}
+    for dom, items in sorted(domains.items()):
+        t0 = time.perf_counter()
+        out["domains"][dom] = domain_protocol(items, repeats, seed, folds, max_rows, bar)
+        out["domains"][dom]["seconds"] = time.perf_counter() - t0
+    out["timing"] = {"prefix_tables_s": t_tables, "total_s": time.perf_counter() - t_start}
+    out["targets"] = targets(out)
+    return out
+
+
+def targets(metrics: dict) -> list[dict]:
+    """The issue's targets, each with the measured value (mean over repeats) and met/not."""
+    doms = metrics["domains"]
+    rows = []
+
+    def val(dom: str, key: str, stat: str = "mean"):
+        d = doms.get(dom, {}).get("summary", {}).get(key)
+        return None if d is None else d[stat]
+
+    def add(name: str, dom: str, key: str, op: str, ref: float, stat: str = "max") -> None:
+        v = val(dom, key, stat)
+        ok = None if v is None else (v <= ref if op == "<=" else v >= ref)
+        rows.append({"target": name, "measured": v, "statistic": f"{stat} over repeats",
+                     "met": ok})
+
+    add("SIM false-alarm rate = 0", "SIM", "false_alarm_rate", "<=", 0.0)
+    add("REAL false-alarm rate <= 1/20", "REAL", "false_alarm_rate", "<=", 1 / 20)
+    add("SIM failures alarmed before their end >= 95 %", "SIM", "alarmed_share", ">=", 0.95,
+        "min")
+    add("SIM median alarm within the first half of the trial", "SIM", "fraction/median", "<=",
+        0.5)
+    rows.append({"target": "SIM median delay after first contact (stated)",
+                 "measured": val("SIM", "delay_contact/median"), "statistic": "mean over "
+                 "repeats", "met": None})
+    rows.append({"target": "REAL median delay after first contact (stated)",
+                 "measured": val("REAL", "delay_contact/median"), "statistic": "mean over "
+                 "repeats", "met": None})
+    return rows
+
+
+# ---------------------------------------------------------------------------- report
+
+def _fmt(v, pct: bool = False, unit: str = "") -> str:
+    if v is None:
+        return "n/a"
+    return f"{100 * v:.1f} %" if pct else f"{v:.2f}{unit}"
+
+
+def _plot_curve(metrics: dict, path: Path) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    doms = [(d, r) for d, r in metrics["domains"].items() if "curve" in r]
+    fig = Figure(figsize=(5.2 * max(1, len(doms)), 4.2), dpi=110)
+    FigureCanvasAgg(fig)
+    for j, (dom, res) in enumerate(doms):
+        ax = fig.add_subplot(1, len(doms), j + 1)
+        for key, lab in (("median_delay_start", "from trial start"),
+                         ("median_delay_contact", "from first contact")):
+            pts = [(c[key], c["false_alarm_rate"], c["threshold"]) for c in res["curve"]
+                   if c[key] is not None and c["false_alarm_rate"] is not None]
+            if pts:
+                x, fa, thr = zip(*pts)
+                ax.plot(x, np.array(fa) * 100, "o-", ms=3, label=f"median delay {lab}")
+                for xi, fi, ti in list(zip(x, fa, thr))[::3]:
+                    ax.annotate(f"{ti:g}", (xi, fi * 100), fontsize=6, alpha=0.7)
+        ax.set_xlabel("median alarm delay of failures [s] (misses count as never)")
+        ax.set_ylabel("false-alarm rate on successes [%]")
+        ax.set_title(f"{dom}: sweep of the threshold (per-fold models and k)", fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def _plot_examples(dom: str, res: dict, path: Path) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    ex = res["examples"]
+    fig = Figure(figsize=(10, 1.9 * len(ex) + 0.6), dpi=110)
+    FigureCanvasAgg(fig)
+    for j, (tid, e) in enumerate(ex.items()):
+        ax = fig.add_subplot(len(ex), 1, j + 1)
+        ax.plot(e["t"], e["p"], lw=1.2, color="tab:red" if e["label"] else "tab:green")
+        ax.axhline(e["threshold"], color="grey", ls="--", lw=0.8)
+        for name, s in e["states"]:
+            ax.axvline(s, color="tab:blue", lw=0.6, alpha=0.5)
+            ax.text(s, 1.02, name[:3], fontsize=6, color="tab:blue", va="bottom")
+        if e["contact"] is not None:
+            ax.axvline(e["contact"], color="black", ls=":", lw=1)
+        if e["alarm"] is not None:
+            ax.axvline(e["alarm"], color="tab:red", lw=2)
+        outcome = "failure" if e["label"] else "success"
+        alarm = f"alarm at {e['alarm']:.2f} s" if e["alarm"] is not None else "no alarm"
+        ax.set_title(f"{tid} ({outcome}): {alarm}; threshold {e['threshold']:.3f}, "
+                     f"k={e['k']}", fontsize=8, loc="left")
+        ax.set_ylim(-0.03, 1.12)
+        ax.set_ylabel("p_failure", fontsize=7)
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3)
+    ax.set_xlabel("time from trial start [s]  (dotted: first contact; thin blue: state "
+                  "starts; thick red: alarm)", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def _clean(o):
+    if isinstance(o, dict):
+        return {str(k): _clean(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_clean(v) for v in o]
+    if isinstance(o, (np.floating, float)):
+        return float(o) if math.isfinite(o) else None
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.bool_):
+        return bool(o)
+    return o
+
+
+def write_anytime_report(metrics: dict, out_dir: str | Path) -> Path:
+    """Write ``anytime.md``, ``anytime.json``, ``anytime_curve.png`` and one
+    ``anytime_examples_<DOMAIN>.png`` per domain; returns the path of ``anytime.md``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    metrics = _clean(metrics)
+    (out / "anytime.json").write_text(json.dumps(metrics, indent=1, sort_keys=True))
+    _plot_curve(metrics, out / "anytime_curve.png")
+    lines = ["# Anytime failure detection", "",
+             f"Profile `{metrics['profile']}`, evaluation every {metrics['eval_period']} s of "
+             f"message time (grid from the first sample), repeated stratified 5-fold CV by "
+             f"trial, {metrics['repeats']} repeats, seed {metrics['seed']}, SIM and REAL "
+             "separately. Every figure is the mean over repeats [min, max]; medians and p90 "
+             "count a failure that never alarmed as 'never' (n/a when that is where the "
+             "quantile lands). Delay from contact is over the failures that have a contact "
+             f"(|F| {metrics['contact_threshold_n']} N off its start level); negative = the "
+             "alarm came before contact.", "", "## Targets", "",
+             "| target | measured | met |", "|---|---|---|"]
+    for t in metrics["targets"]:
+        met = {True: "yes", False: "**no**", None: "(stated)"}[t["met"]]
+        lines.append(f"| {t['target']} | {_fmt(t['measured'])} ({t['statistic']}) | {met} |")
+    lines += ["", "## Per domain", ""]
+    rows = (("false_alarm_rate", "false-alarm rate on successes", True, ""),
+            ("alarmed_share", "failures alarmed before their end", True, ""),
+            ("alarms_before_contact", "alarms before first contact (failures)", False, ""),
+            ("delay_start/median", "median delay from trial start", False, " s"),
+            ("delay_start/p90", "p90 delay from trial start", False, " s"),
+            ("delay_contact/median", "median delay from first contact", False, " s"),
+            ("delay_contact/p90", "p90 delay from first contact", False, " s"),
+            ("fraction/median", "median alarm time / trial duration", False, ""),
+            ("fraction/p90", "p90 alarm time / trial duration", False, ""),
+            ("delay_start/median_alarmed", "median delay from start, alarmed only", False,
+             " s"),
+            ("delay_contact/median_alarmed", "median delay from contact, alarmed only", False,
+             " s"),
+            ("fraction/median_alarmed", "median fraction, alarmed only", False, ""))
+    doms = [d for d, r in metrics["domains"].items() if "summary" in r]
+    lines += ["| | " + " | ".join(doms) + " |", "|---" * (len(doms) + 1) + "|"]
+    info = [("trials (successes / failures)", lambda r: f"{r['trials']} ({r['successes']} / "
+             f"{r['failures']})"),
+            ("grid prefixes", lambda r: str(r["prefixes"])),
+            ("failures without contact", lambda r: str(r["failures_without_contact"])),
+            ("median duration success / failure", lambda r: "{:.1f} s / {:.1f} s".format(
+                r["median_duration_s"]["success"], r["median_duration_s"]["failure"])),
+            ("median first contact", lambda r: _fmt(r["median_contact_s"], unit=" s"))]
+    for name, fn in info:
+        lines.append(f"| {name} | " + " | ".join(fn(metrics["domains"][d]) for d in doms) + " |")
+    for key, name, pct, unit in rows:
+        cells = []
+        for d in doms:
+            s = metrics["domains"][d]["summary"][key]
+            txt = f"{_fmt(s['mean'], pct, unit)} [{_fmt(s['min'], pct)}, {_fmt(s['max'], pct)}]"
+            if s["undefined"]:
+                txt += f" (n/a in {s['undefined']} repeats)"
+            cells.append(txt)
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += ["", "## Policies chosen on the training folds", ""]
+    for d in doms:
+        r = metrics["domains"][d]
+        ks = sorted({p["k"] for p in r["policies"]})
+        thr = [p["threshold"] for p in r["policies"]]
+        chosen = [p["k"] for p in r["policies"]]
+        lines.append(f"- {d}: k in {ks} (most often {max(ks, key=chosen.count)}), "
+                     f"threshold {min(thr):.3f} - {max(thr):.3f} (median {np.median(thr):.3f}); "
+                     f"model fit {r['fit_seconds_mean']:.1f} s per fold.")
+        if r["false_alarm_trials"]:
+            lines.append(f"  - successes with a false alarm in some repeat: "
+                         f"{', '.join(r['false_alarm_trials'])}")
+        lines.append(f"  - failures missed in some repeat: {len(r['missed_failures'])}")
+    lines += ["", "## Figures", "", "- `anytime_curve.png`: false-alarm rate against median "
+              "delay while sweeping the threshold (each fold keeps its own model and k).", ""]
+    for d in doms:
+        name = f"anytime_examples_{d}.png"
+        _plot_examples(d, metrics["domains"][d], out / name)
+        lines.append(f"- `{name}`: p_failure over time for 2 successes and 3 failures "
+                     "(repeat 0), alarm marked.")
+    timing = metrics.get("timing", {})
+    lines += ["", f"Run time: prefix tables {timing.get('prefix_tables_s', 0):.0f} s (cached "
+              f"after the first run), total {timing.get('total_s', 0):.0f} s."]
+    path = out / "anytime.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def run_anytime(paths: Sequence[str | Path], out: str | Path, profile: str = "online",
+                repeats: int = 3, seed: int = 0, progress: bool = False) -> dict:
+    """Load the trials under ``paths``, run :func:`anytime_protocol`, write the report to
+    ``out``; returns the metrics (what ``rcbht evaluate --protocol anytime`` calls)."""
+    from .trials import iter_trials
+
+    trials = list(iter_trials(list(paths), report=lambda w: None))
+    if not trials:
+        raise ValueError("no trials found under the given folders")
+    metrics = anytime_protocol(trials, repeats=repeats, seed=seed, profile=profile,
+                               progress=progress)
+    write_anytime_report(metrics, out)
+    return metrics

@@ -1,0 +1,168 @@
+"""The node graph over real DDS: verdicts equal `rcbht predict`; console scripts, bags,
+parameters from YAML, remapping, clean exit on SIGINT/SIGTERM."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("rclpy", reason="rclpy is not installed (pip install .[ros])")
+
+from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
+from std_msgs.msg import Bool  # noqa: E402
+
+from rcbht_monitor.bags import convert  # noqa: E402
+from rcbht_monitor.model import load_bundle  # noqa: E402
+from rcbht_monitor.nodes.all_in_one import build  # noqa: E402
+from rcbht_monitor.nodes.common import TOPICS, latched  # noqa: E402
+from rcbht_monitor.replay import parse_status  # noqa: E402
+from rcbht_monitor.trials import find_trials, load_trial  # noqa: E402
+
+from conftest import ROOT  # noqa: E402
+
+BIN = Path(sys.executable).parent
+KEYS = ("trial", "checkpoint", "verdict", "p_failure", "failure_class")
+
+
+@pytest.fixture(scope="module")
+def bundle():
+    return load_bundle()
+
+
+def listen(ros, name="listener"):
+    import rclpy
+
+    got, alarms = [], []
+    node = rclpy.create_node(name, context=ros.context)
+    node.create_subscription(DiagnosticStatus, TOPICS["verdict"],
+                             lambda st: got.append(parse_status(st)), latched(10))
+    node.create_subscription(Bool, TOPICS["alarm"], lambda b: alarms.append(b.data), latched(1))
+    ros.add(node)
+    return got, alarms
+
+
+def expected(bundle, folders):
+    return [{k: v[k] for k in KEYS} for f in folders for v in bundle.predict_trial(load_trial(f))]
+
+
+def pick(data_dir, per_dataset):
+    out = []
+    for ds, n in per_dataset.items():
+        found, _ = find_trials(data_dir / ds)
+        out += found[:: max(1, len(found) // n)][:n]
+    return out
+
+
+def test_graph_verdicts_equal_predict(ros, data_dir, bundle):
+    folders = pick(data_dir, {"SIM_HIRO_ONE_SA_SUCCESS": 3, "SIM_HIRO_ONE_SA_ERROR_CHARAC": 5,
+                              "REAL_HIRO_ONE_SA_ERROR_CHARAC": 3, "REAL_HIRO_ONE_SA_SUCCESS": 1})
+    want = expected(bundle, folders)
+    got, alarms = listen(ros)
+    ros.add(*build(ros.context, {"wrench_player": {
+        "trial": os.pathsep.join(map(str, folders)), "rate": 10.0, "start_delay": 0.5}}))
+    assert ros.spin_until(lambda: len(got) >= len(want), timeout=120), (len(got), len(want))
+    assert [{k: v[k] for k in KEYS} for v in got] == want
+    assert all(v["complete"] for v in got)
+    assert alarms and alarms[-1] == any(v["verdict"] == "failure" for v in want[-5:])
+
+
+def test_bag_replay_equals_folder(ros, data_dir, bundle, tmp_path):
+    folder = data_dir / "SIM_HIRO_ONE_SA_SUCCESS" / "20160911-2207-SideApproach-S"
+    bag = convert(folder, tmp_path / "trial_bag")
+    want = expected(bundle, [folder])
+    got, _ = listen(ros)
+    ros.add(*build(ros.context, {"wrench_player": {"trial": str(bag), "rate": 10.0,
+                                                   "start_delay": 0.5}}))
+    assert ros.spin_until(lambda: len(got) >= len(want), timeout=60)
+    assert [{k: v[k] for k in KEYS} for v in got] == want
+
+
+def _spawn(script, *ros_args, domain):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+    return subprocess.Popen([str(BIN / script), "--ros-args", *ros_args], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def _stop(proc, sig=signal.SIGINT):
+    t0 = time.monotonic()
+    proc.send_signal(sig)
+    try:
+        proc.communicate(timeout=5)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        raise
+    return proc.returncode, time.monotonic() - t0
+
+
+def test_console_scripts_as_processes(ros, data_dir, bundle):
+    folder = data_dir / "SIM_HIRO_ONE_SA_ERROR_CHARAC" / "XX+x0.0074"
+    params = str(ROOT / "config" / "monitor.yaml")
+    procs = [_spawn(s, "--params-file", params, domain=ros.domain_id)
+             for s in ("primitive_segmenter", "behavior_composer", "failure_monitor")]
+    try:
+        got, _ = listen(ros)
+        want = expected(bundle, [folder])
+        player = _spawn("wrench_player", "--params-file", params, "-p", f"trial:={folder}",
+                        "-p", "rate:=5.0", domain=ros.domain_id)
+        procs.append(player)
+        assert ros.spin_until(lambda: len(got) >= len(want), timeout=60), got
+        assert [{k: v[k] for k in KEYS} for v in got] == want
+        assert player.wait(timeout=10) == 0  # exit_when_done
+    finally:
+        results = [_stop(p, sig) for p, sig in zip(procs, (signal.SIGINT, signal.SIGTERM,
+                                                            signal.SIGINT, signal.SIGTERM))
+                   if p.poll() is None]
+    for code, took in results:
+        assert code == 0 and took < 1.5, (code, took)
+
+
+def test_parameters_from_yaml_and_remapping(ros, tmp_path):
+    import rclpy
+    from rclpy.qos import ReliabilityPolicy
+
+    yaml_file = tmp_path / "p.yaml"
+    yaml_file.write_text("primitive_segmenter:\n  ros__parameters:\n    wrench_qos: reliable\n")
+    proc = _spawn("primitive_segmenter", "--params-file", str(yaml_file), "-r", "__ns:=/cell1",
+                  "-r", "wrench:=/ft/wrench", domain=ros.domain_id)
+    try:
+        probe = ros.add(rclpy.create_node("probe", context=ros.context))
+
+        def seen():
+            subs = probe.get_subscriptions_info_by_topic("/ft/wrench")
+            pubs = probe.get_publishers_info_by_topic("/cell1/rcbht/primitives")
+            nodes = probe.get_node_names_and_namespaces()
+            return subs and pubs and ("primitive_segmenter", "/cell1") in nodes
+        assert ros.spin_until(seen, timeout=20)
+        sub = probe.get_subscriptions_info_by_topic("/ft/wrench")[0]
+        assert sub.qos_profile.reliability == ReliabilityPolicy.RELIABLE  # from the YAML
+    finally:
+        code, took = _stop(proc, signal.SIGTERM)
+    assert code == 0 and took < 1.5
+
+
+def test_monitor_refuses_bad_model(tmp_path, ros):
+    bad = tmp_path / "bad.joblib"
+    bad.write_bytes(b"not a bundle")
+    proc = _spawn("failure_monitor", "-p", f"model:={bad}", domain=ros.domain_id)
+    out, _ = proc.communicate(timeout=30)
+    assert proc.returncode != 0
+    assert "truncated or corrupt" in out
+
+
+def test_launch_files_parse():
+    pytest.importorskip("launch", reason="ROS 2 launch is not installed (real ROS only)")
+    pytest.importorskip("launch_ros", reason="launch_ros is not installed (real ROS only)")
+    import importlib.util
+
+    for name in ("monitor.launch.py", "replay.launch.py"):
+        spec = importlib.util.spec_from_file_location(name, ROOT / "launch" / name)
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        assert mod.generate_launch_description().entities
