@@ -1,6 +1,7 @@
 # Parameters of the rcbht_monitor nodes (ros2 run ... --ros-args --params-file config/monitor.yaml).
-# Every parameter has its default here; topic names are relative, so namespaces and remapping work.
-wrench_player:
+# Every parameter has its default here; topic names are relative, so namespaces and remapping work;
+# the keys match the node name in any namespace (/**/<node>).
+/**/wrench_player:
   ros__parameters:
     trial: ""                   # trial folder(s) or rosbag2 bag(s) to replay; several separated by ':'
     rate: 1.0                   # real-time factor (1.0 = as recorded; 5.0 = 1 kHz for the 200 Hz data)
@@ -12,7 +13,7 @@ wrench_player:
     exit_when_done: true        # stop the process after the last trial (ignored with loop)
     wait_for_subscribers: 5.0   # s to wait for a subscriber on wrench, controller_state, rcbht/trial
 
-primitive_segmenter:
+/**/primitive_segmenter:
   ros__parameters:
     profile: online             # taxonomy threshold profile: online (causal) | reference
     wrench_qos: sensor_data     # wrench subscription: sensor_data (best effort) | reliable
@@ -20,11 +21,11 @@ primitive_segmenter:
     reorder_samples: 20         # samples held back so a late state message still lands exactly
     wrench_timeout: 1.0         # s (wall) without a wrench sample that end the running trial
 
-behavior_composer:
+/**/behavior_composer:
   ros__parameters:
     profile: online             # taxonomy threshold profile; must match the segmenter's
     publish_period: 0.2         # s between updates of rcbht/composites and rcbht/behaviors
 
-failure_monitor:
+/**/failure_monitor:
   ros__parameters:
     model: ""                   # model bundle path; "" = the bundle shipped with the package

@@ -598,7 +598,10 @@ def _finite(v: float) -> float | None:
 
 def _q(v: Sequence[float], q: float) -> float | None:
     """Quantile with misses as +inf (None when it lands on a miss or there is no value)."""
-    return _finite(float(np.quantile(np.asarray(v, float), q))) if len(v) else None
+    if not len(v):
+        return None
+    with np.errstate(invalid="ignore"):  # inf - inf between two misses: nan, i.e. None
+        return _finite(float(np.quantile(np.asarray(v, float), q)))
 
 
 def _trial_result(tb: PrefixTable, p: np.ndarray, policy: AlarmPolicy) -> dict:

@@ -128,7 +128,7 @@ def test_parameters_from_yaml_and_remapping(ros, tmp_path):
     from rclpy.qos import ReliabilityPolicy
 
     yaml_file = tmp_path / "p.yaml"
-    yaml_file.write_text("primitive_segmenter:\n  ros__parameters:\n    wrench_qos: reliable\n")
+    yaml_file.write_text("/**/primitive_segmenter:\n  ros__parameters:\n    wrench_qos: reliable\n")
     proc = _spawn("primitive_segmenter", "--params-file", str(yaml_file), "-r", "__ns:=/cell1",
                   "-r", "wrench:=/ft/wrench", domain=ros.domain_id)
     try:

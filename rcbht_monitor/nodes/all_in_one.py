@@ -65,7 +65,8 @@ def _yaml_has_trial(path: str) -> bool:
             data = yaml.safe_load(fh) or {}
     except OSError:
         return False
-    return bool(data.get("wrench_player", {}).get("ros__parameters", {}).get("trial"))
+    return any(key.split("/")[-1] == "wrench_player" and (val or {}).get("ros__parameters", {})
+               .get("trial") for key, val in data.items())
 
 
 if __name__ == "__main__":
