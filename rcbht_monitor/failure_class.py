@@ -58,7 +58,7 @@ class FailurePatternModel:
             y.append(dev.pattern or "XX")  # "XX": a failure with no offset recorded
         if len(set(y)) < 2:
             return None
-        clf = ExtraTreesClassifier(n_estimators=300, random_state=seed, n_jobs=1)
+        clf = ExtraTreesClassifier(n_estimators=60, random_state=seed, n_jobs=1)  # ~3 ms/verdict
         clf.fit(np.array(X), np.array(y))
         return cls(clf, dict(sorted(Counter(y).items())))
 

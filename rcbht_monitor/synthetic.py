@@ -14,6 +14,7 @@ Both are deterministic for a given seed (a :class:`numpy.random.Generator`). The
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -155,3 +156,13 @@ def synthetic_trial(kind: str = "success", seed: int = 0, duration: float | None
         wrench[:, a] += rng.normal(0.0, _NOISE[ax], len(t))
     return Trial(name=f"synthetic-{kind}-{seed}", dataset="SYNTHETIC", path=None, t=t,
                  wrench=wrench, state_entries=states, outcome=kind)
+
+
+def write_trial(trial: Trial, folder: str | Path) -> Path:
+    """Write a trial as a folder the loader and the player read (R_Torques.dat, R_State.dat)."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    rows = np.column_stack([trial.t, trial.wrench])
+    np.savetxt(folder / "R_Torques.dat", rows, fmt="%.9g", delimiter="\t")
+    (folder / "R_State.dat").write_text("".join(f"{v:.9g}\n" for v in trial.state_entries))
+    return folder
