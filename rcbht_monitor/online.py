@@ -13,6 +13,7 @@ checkpoint is flagged ``state-late``.
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections import deque
@@ -290,6 +291,8 @@ class ComposerCore:
 
     def __init__(self, config: TaxonomyConfig) -> None:
         self.config = config
+        self._last_key: str | None = None
+        self._last_summary: dict[str, Any] = {}
         self.trial: str | None = None
         self.closed: dict[str, dict[int, Primitive]] = {}
         self.labels: dict[str, dict[int, str]] = {}
@@ -328,15 +331,19 @@ class ComposerCore:
             raw[ax] = have + ([_prim(opened)] if opened else [])
         if not complete:
             flags.append("primitives-missing")
-        raw = label_segments(raw, {ax: tuple(v) for ax, v in msg["thresholds"].items()},
-                             float(self.config.prim["tie_tolerance"]))
-        states = [(s, float(t)) for s, t in msg["states"]]
-        enc = build_encoding(raw, msg["thresholds"], states, msg["n_samples"], msg["t_first"],
-                             msg["t_last"], self.config, msg["final"])
+        key = json.dumps([msg["trial"], msg["n_samples"], msg["n_closed"], msg["states"],
+                          msg["thresholds"], msg["open"], complete], sort_keys=True)
+        if key != self._last_key:  # the end checkpoint repeats the last state's inputs
+            raw = label_segments(raw, {ax: tuple(v) for ax, v in msg["thresholds"].items()},
+                                 float(self.config.prim["tie_tolerance"]))
+            states = [(s, float(t)) for s, t in msg["states"]]
+            enc = build_encoding(raw, msg["thresholds"], states, msg["n_samples"],
+                                 msg["t_first"], msg["t_last"], self.config, msg["final"])
+            self._last_key, self._last_summary = key, checkpoint_summary(enc)
         return {"schema": SUMMARY_SCHEMA, "trial": msg["trial"], "checkpoint": msg["checkpoint"],
                 "complete": complete and not any(f.startswith(INCOMPLETE) for f in flags),
                 "flags": flags, "profile": self.config.profile.name,
-                "state_wall": msg.get("state_wall"), "summary": checkpoint_summary(enc)}
+                "state_wall": msg.get("state_wall"), "summary": self._last_summary}
 
     def _reset(self, trial: str, incomplete: bool = False) -> None:
         self.trial = trial
