@@ -50,7 +50,7 @@ scoring model did not see. The training rows are subsampled to at most ``max_row
 consecutive grid evaluations; at most one alarm per trial. The defaults are chosen on the
 training trials only, from the same out-of-fold ``p_failure`` sequences: for each ``k`` in
 ``K_CHOICES`` the threshold is the smallest that gives no false alarm on any training success
-plus a margin of ``MARGIN_LOGIT`` in logit space (floor 0.5, cap 0.999); then the ``k`` that
+plus a margin of ``MARGIN_LOGIT`` in logit space (floor 0.5, cap 1 - 1e-6); then the ``k`` that
 alarms most training failures, ties broken by the earlier median alarm, then the smaller k.
 
 **Protocol** (:func:`anytime_protocol`): repeated stratified 5-fold CV by trial, on SIM and
@@ -91,9 +91,10 @@ LAYERS = ("segments", "composites", "behaviors")
 WINDOW_NAMES = ("trailing", "state", "prefix")
 K_CHOICES = (1, 2, 3, 5)
 MARGIN_LOGIT = 0.5
+THRESHOLD_CAP = 1 - 1e-6
 MAX_ROWS = 20000
 INNER_FOLDS = 3
-C_REG = 0.1
+C_REG = 0.01  # chosen among 0.001 / 0.01 / 0.1 on one CV repeat of the dev data
 FEATURES_VERSION = "anytime-features/1"
 MODEL_FORMAT = "rcbht.anytime_model/1"
 DEFAULT_CACHE = Path("/tmp/rcbht_anytime_cache")
@@ -403,7 +404,7 @@ def _run_stat(p: np.ndarray, k: int) -> float:
 
 
 def _logit(p: float) -> float:
-    p = min(max(p, 1e-9), 1 - 1e-9)
+    p = min(max(p, 1e-12), 1 - 1e-12)
     return math.log(p / (1 - p))
 
 
@@ -415,7 +416,7 @@ def choose_policy(success_p: Sequence[np.ndarray], failure_p: Sequence[np.ndarra
     for k in ks:
         top = max((_run_stat(np.asarray(p), k) for p in success_p), default=0.0)
         top = max(top, 0.5)
-        thr = min(0.999, max(0.5, 1 / (1 + math.exp(-(_logit(top) + margin)))))
+        thr = min(THRESHOLD_CAP, max(0.5, 1 / (1 + math.exp(-(_logit(top) + margin)))))
         pol = AlarmPolicy(thr, k)
         delays = []
         for p, t in zip(failure_p, failure_times):
@@ -448,7 +449,7 @@ def _rows(tables: Sequence[PrefixTable], max_rows: int, seed: int
     if not X:
         return np.empty((0, 0)), np.empty(0, int)
     X, y = np.concatenate(X), np.concatenate(y)
-    if len(y) > max_rows:  # the same share of every trial's rows, deterministic
+    if len(y) > max_rows:  # uniform, deterministic with the seed
         rng = np.random.default_rng(seed)
         keep = np.sort(rng.choice(len(y), max_rows, replace=False))
         X, y = X[keep], y[keep]

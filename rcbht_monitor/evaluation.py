@@ -15,7 +15,7 @@ from sklearn.metrics import confusion_matrix
 from sklearn.model_selection import StratifiedKFold, train_test_split
 
 from .classifier import CheckpointClassifier
-from .failure_class import FailurePatternModel, pattern_features
+from .failure_class import N_FEATURES, FailurePatternModel
 from .features import FeatureSpec
 from .model import DEFAULT_SPECS, EncodedTrial, label_of
 from .trials import parse_deviation
@@ -223,8 +223,7 @@ def pattern_cv(encoded: list[EncodedTrial], repeats: int = 5, folds: int = 5,
         strata = np.where(np.isin(y, [c for c in classes if (y == c).sum() >= folds]), y, "rare")
         for tr, te in kf.split(y, strata):
             model = FailurePatternModel.train([rows[i][0] for i in tr], seed + r)
-            pred[te] = [model.predict_encoding(rows[i][0].checkpoints["approach"].encoding)
-                        for i in te]
+            pred[te] = [model.predict_features(rows[i][0].pattern) for i in te]
         accs.append(float((pred == y).mean()))
         conf += confusion_matrix(y, pred.astype(str), labels=classes)
     per_class = {c: float(conf[i, i] / conf[i].sum()) for i, c in enumerate(classes)}
@@ -232,7 +231,7 @@ def pattern_cv(encoded: list[EncodedTrial], repeats: int = 5, folds: int = 5,
                          "worst": float(np.min(accs)), "n": repeats},
             "classes": classes, "counts": {c: int((y == c).sum()) for c in classes},
             "per_class_accuracy": per_class, "confusion": conf.tolist(),
-            "n_features": len(pattern_features(rows[0][0].checkpoints["approach"].encoding))}
+            "n_features": N_FEATURES}
 
 
 # ------------------------------------------------------------------------ protocols

@@ -1,5 +1,20 @@
 """Failure characterisation: predict the deviation pattern (signs of x / y / r) of a failure
-from its Approach state (the thesis's future work 1), so the monitor can say *why*."""
+from its Approach state (the thesis's future work 1), so the monitor can say *why*.
+
+The features are the wrench just *before first contact*, where the deviation shows as a slow
+drift of Fy and Mz and a shifted contact time (label-count features carry little of it: about
+55 % accuracy, against about 83 % for these; scratch study in the session notes):
+
+- offset removal: the mean of each axis over 0.5-1.0 s is subtracted;
+- first contact ``tc``: the first sample after 2.5 s whose force deviates by more than 0.25 N
+  from a straight-line fit of the force over 1.0-2.5 s;
+- 10 ms bin means of the offset-removed wrench on the fixed grid 2.9-3.9 s, using only the
+  samples up to ``tc - 0.02`` s (later bins hold the last value), plus ``tc``.
+
+The grid is in seconds from the trial start and fits the HIRO side approach (contact near
+3.5 s); other set-ups need their own grid. Only Approach samples are used (those before the
+rotation start), so the online segmenter computes the same numbers from its own buffer.
+"""
 
 from __future__ import annotations
 
@@ -9,35 +24,55 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from sklearn.ensemble import ExtraTreesClassifier
 
-from .features import count_labels, state_windows
-from .taxonomy.encoder import Encoding
 from .trials import parse_deviation
 
 if TYPE_CHECKING:
     from .model import EncodedTrial
 
-FEATURES = "approach primitive levels + segment label counts (v1)"
+FEATURES = "pre-contact wrench, 10 ms bins on 2.9-3.9 s, + contact time (v2)"
+OFFSET = (0.5, 1.0)
+BASELINE = (1.0, 2.5)
+CONTACT_N = 0.25
+GRID = np.round(np.arange(2.9, 3.9 + 1e-9, 0.01), 6)
+GAP = 0.02
+N_FEATURES = 6 * (len(GRID) - 1) + 1
 
 
-def approach_window(enc: Encoding) -> tuple[float, float]:
-    windows = state_windows(enc)
-    return windows.get("approach", next(iter(windows.values())))
+def contact_time(t: np.ndarray, w: np.ndarray) -> float:
+    """First sample after the baseline window whose force leaves its baseline line."""
+    m = (t >= BASELINE[0]) & (t <= BASELINE[1])
+    if m.sum() < 2:
+        return float(t[-1])
+    A = np.c_[np.ones(m.sum()), t[m]]
+    coef, *_ = np.linalg.lstsq(A, w[m, :3], rcond=None)
+    dev = np.linalg.norm(w[:, :3] - (coef[0] + np.outer(t, coef[1])), axis=1)
+    idx = np.flatnonzero((t > BASELINE[1]) & (dev > CONTACT_N))
+    return float(t[idx[0]]) if len(idx) else float(t[-1])
 
 
-def pattern_features(enc: Encoding) -> np.ndarray:
-    """Per axis over Approach: duration-weighted mean level, max, min, last level and mean
-    |slope| of the raw segments, then the segment label counts."""
-    w0, w1 = approach_window(enc)
-    out = []
-    for lay in enc.axes.values():
-        rows = [p for p in lay.segments if p.t_end > w0 and p.t_start < w1] or lay.segments[-1:]
-        d = np.array([p.t_end - p.t_start for p in rows])
-        d = d if d.sum() > 0 else np.ones_like(d)
-        lev = np.array([p.avg for p in rows])
-        grad = np.abs([p.gradient for p in rows])
-        out += [float(d @ lev / d.sum()), max(p.max for p in rows), min(p.min for p in rows),
-                rows[-1].avg, float(d @ grad / d.sum())]
-    return np.concatenate([out, count_labels(enc, "segments", w0, w1).ravel()])
+def _bin_means(t: np.ndarray, y: np.ndarray) -> np.ndarray:
+    out = np.empty((len(GRID) - 1, y.shape[1]))
+    for k in range(len(GRID) - 1):
+        m = (t >= GRID[k]) & (t < GRID[k + 1])
+        if m.any():
+            out[k] = y[m].mean(0)
+        else:
+            j = int(np.searchsorted(t, GRID[k])) - 1
+            out[k] = y[max(j, 0)] if GRID[k] < t[-1] else y[-1]
+    return out
+
+
+def signal_features(t: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """The pattern features of the Approach samples ``t`` (s from the trial start), ``w``."""
+    t = np.asarray(t, float)
+    w = np.asarray(w, float).reshape(len(t), 6)
+    if len(t) < 2:
+        return np.zeros(N_FEATURES)
+    off = (t >= OFFSET[0]) & (t <= OFFSET[1])
+    w0 = w - (w[off].mean(0) if off.any() else w[0])
+    tc = contact_time(t, w)
+    n = max(int(np.searchsorted(t, tc - GAP, side="right")), 2)
+    return np.r_[_bin_means(t[:n], w0[:n]).ravel(), tc]
 
 
 class FailurePatternModel:
@@ -54,19 +89,16 @@ class FailurePatternModel:
             dev = parse_deviation(e.trial.name) if e.trial.outcome == "failure" else None
             if dev is None:
                 continue
-            X.append(pattern_features(e.checkpoints["approach"].encoding))
+            X.append(e.pattern)
             y.append(dev.pattern or "XX")  # "XX": a failure with no offset recorded
         if len(set(y)) < 2:
             return None
-        clf = ExtraTreesClassifier(n_estimators=60, random_state=seed, n_jobs=1)  # ~3 ms/verdict
+        clf = ExtraTreesClassifier(n_estimators=100, random_state=seed, n_jobs=1)
         clf.fit(np.array(X), np.array(y))
         return cls(clf, dict(sorted(Counter(y).items())))
 
     def predict_features(self, x: np.ndarray) -> str:
         return str(self.classifier.predict(np.asarray(x, float).reshape(1, -1))[0])
-
-    def predict_encoding(self, enc: Encoding) -> str:
-        return self.predict_features(pattern_features(enc))
 
     def summary(self) -> dict[str, Any]:
         return {"features": FEATURES, "classes": self.counts}

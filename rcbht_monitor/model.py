@@ -28,7 +28,7 @@ import sklearn
 from . import __version__
 from .checkpoints import CHECKPOINTS, Checkpoint, trial_checkpoints
 from .classifier import CheckpointClassifier
-from .failure_class import FailurePatternModel, pattern_features
+from .failure_class import FailurePatternModel, signal_features
 from .features import FeatureSpec, summarise
 from .taxonomy.config import TaxonomyConfig, load_config
 from .trials import Trial
@@ -77,22 +77,32 @@ def label_of(trial: Trial) -> int:
     return int(trial.outcome == "failure")
 
 
-def checkpoint_summary(enc) -> dict[str, Any]:
+def checkpoint_summary(enc, pattern) -> dict[str, Any]:
     """Everything a bundle needs to decide at a checkpoint, as JSON types: the label-count
     summary plus the failure-pattern features (the online composer sends exactly this)."""
-    return {**summarise(enc), "pattern": pattern_features(enc).tolist()}
+    return {**summarise(enc), "pattern": [float(v) for v in pattern]}
+
+
+def approach_samples(trial: Trial) -> tuple[np.ndarray, np.ndarray]:
+    """The samples before the second state's first sample (all of them if it never comes)."""
+    states = trial.reached_states()
+    n = int(np.searchsorted(trial.t, states[1][1], side="left")) if len(states) > 1 \
+        else len(trial.t)
+    return trial.t[:n], trial.wrench[:n]
 
 
 @dataclass
 class EncodedTrial:
-    """A trial with the encodings of all its checkpoints (computed once, reused)."""
+    """A trial with the encodings of all its checkpoints and its pattern features."""
 
     trial: Trial
     checkpoints: dict[str, Checkpoint]
+    pattern: np.ndarray
 
     @classmethod
     def of(cls, trial: Trial, cfg: TaxonomyConfig) -> EncodedTrial:
-        return cls(trial, {c.name: c for c in trial_checkpoints(trial, cfg)})
+        return cls(trial, {c.name: c for c in trial_checkpoints(trial, cfg)},
+                   signal_features(*approach_samples(trial)))
 
 
 def encode_trials(paths: Iterable[str | Path], cfg: TaxonomyConfig, outcome: str | None = None,
@@ -159,21 +169,22 @@ class ModelBundle:
         p = float(self.models[name].predict_proba(x)[0, 1])
         failure = p >= 0.5
         pattern = None
-        if failure and self.failure_model is not None and summary.get("pattern") is not None:
+        if failure and self.failure_model is not None and summary.get("pattern"):
             pattern = self.failure_model.predict_features(np.asarray(summary["pattern"]))
         return {"checkpoint": checkpoint, "verdict": "failure" if failure else "success",
                 "p_failure": round(p, 6), "failure_class": pattern}
 
-    def predict_checkpoint(self, checkpoint: str, enc) -> dict[str, Any]:
-        """Verdict for one checkpoint from its (prefix) encoding."""
-        return self.predict_summary(checkpoint, checkpoint_summary(enc))
+    def predict_checkpoint(self, checkpoint: str, enc, pattern) -> dict[str, Any]:
+        """Verdict for one checkpoint from its (prefix) encoding and the pattern features."""
+        return self.predict_summary(checkpoint, checkpoint_summary(enc, pattern))
 
     def predict_trial(self, trial: Trial | EncodedTrial) -> list[dict[str, Any]]:
         """One verdict per checkpoint reached, in time order (``end`` last)."""
         et = trial if isinstance(trial, EncodedTrial) else EncodedTrial.of(trial, self.config)
         out = []
         for name, cp in et.checkpoints.items():
-            out.append({"trial": et.trial.id, **self.predict_checkpoint(name, cp.encoding)})
+            out.append({"trial": et.trial.id,
+                        **self.predict_checkpoint(name, cp.encoding, et.pattern)})
         return out
 
     # ------------------------------------------------------------------ persistence

@@ -20,6 +20,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
+from .failure_class import signal_features
 from .model import ModelBundle, checkpoint_summary
 from .taxonomy.config import TaxonomyConfig
 from .taxonomy.encoder import (
@@ -34,6 +35,7 @@ from .taxonomy.primitives import Primitive
 PRIMITIVE_SCHEMA = "rcbht.primitive/1"
 SUMMARY_SCHEMA = "rcbht.state_summary/1"
 END_STATES = ("end", "idle")
+APPROACH_BUFFER = 20_000  # Approach samples kept for the failure-pattern features
 INCOMPLETE = ("state-late", "samples-lost", "sample-rejected", "joined-mid-trial",
               "primitives-missing")
 
@@ -58,6 +60,8 @@ class _Trial:
     flags: list[str] = field(default_factory=list)
     state_wall: float | None = None
     checkpoints: int = 0
+    app_t: list[float] = field(default_factory=list)
+    app_w: list[list[float]] = field(default_factory=list)
 
 
 class SegmenterCore:
@@ -71,12 +75,12 @@ class SegmenterCore:
     wait in a queue of ``reorder`` samples for announcements that arrive late.
     """
 
-    def __init__(self, config: TaxonomyConfig, reorder: int = 20, hold: float = 0.05) -> None:
+    def __init__(self, config: TaxonomyConfig, reorder: int = 20, hold: float = 0.25) -> None:
         self.config = config
         self.reorder = reorder
         self.hold = hold
         self.queue: deque[tuple[int, int, list[float]]] = deque()
-        self.pending: list[tuple[int, str, str, float]] = []
+        self.pending: list[tuple[int, str, str, float, float]] = []
         self.trial: _Trial | None = None
         self.trial_name: str | None = None
         self.count = 0
@@ -119,7 +123,7 @@ class SegmenterCore:
             out += self.end("wrench timeout")
         return out
 
-    def end(self, why: str, flush: bool = True) -> list[dict]:
+    def end(self, why: str, flush: bool = True, wall: float | None = None) -> list[dict]:
         """End the trial: checkpoints of the running state and of the trial end."""
         out: list[dict] = []
         if flush:
@@ -130,7 +134,7 @@ class SegmenterCore:
             return out
         if tr.pending:
             tr.flags.append("states-without-samples:" + ",".join(tr.pending))
-        tr.state_wall = time.time()
+        tr.state_wall = wall or time.time()
         if tr.encoder.n:
             tr.encoder.finished = True
             out += self._closed()
@@ -142,7 +146,7 @@ class SegmenterCore:
 
     # ---------------------------------------------------------------- ordering
     def _announce(self, source_ns: int, kind: str, value: str) -> list[dict]:
-        item = (source_ns, kind, value, time.monotonic())
+        item = (source_ns, kind, value, time.monotonic(), time.time())
         k = len(self.pending)
         while k and source_ns and self.pending[k - 1][0] > source_ns:
             k -= 1
@@ -158,18 +162,19 @@ class SegmenterCore:
             seen_later = bool(self.queue) or self.last_fed_source > src
             if not (src == 0 or seen_later or force):
                 return out
-            _, kind, value, _ = self.pending.pop(0)
+            _, kind, value, _, wall = self.pending.pop(0)
             late = bool(src) and self.last_fed_source > src
-            out += self._apply(kind, value, late)
+            out += self._apply(kind, value, late, wall)
         while len(self.queue) > self.reorder:
             out += self._feed(*self.queue.popleft())
         return out
 
-    def _apply(self, kind: str, value: str, late: bool) -> list[dict]:
+    def _apply(self, kind: str, value: str, late: bool, wall: float) -> list[dict]:
+        """Apply an announcement; ``wall`` is when it arrived (the latency reference)."""
         if kind == "trial":
             return self._new_trial_name(value)
         if value in END_STATES:
-            return self.end(f"state {value}", flush=False)
+            return self.end(f"state {value}", flush=False, wall=wall)
         tr = self.trial
         if value not in STATES:
             if tr:
@@ -191,7 +196,7 @@ class SegmenterCore:
             return out
         if late:
             tr.flags.append(f"state-late:{value}")
-        tr.state_wall = time.time()
+        tr.state_wall = wall
         if tr.current is not None and not tr.pending:
             out.append(self._checkpoint(tr.current, final=False))
         tr.pending.append(value)
@@ -240,6 +245,9 @@ class SegmenterCore:
                 tr.encoder.push_state(STATES[0], t)
                 tr.current = STATES[0]
             tr.encoder.push(t, values)
+            if tr.current == STATES[0] and len(tr.app_t) < APPROACH_BUFFER:
+                tr.app_t.append(t)
+                tr.app_w.append(values)
         except EncoderInputError as exc:
             self.rejected += 1
             if len(tr.flags) < 50:
@@ -282,6 +290,7 @@ class SegmenterCore:
                 "n_closed": enc.closed_count(),
                 "open": {ax: (_prim_dict(p) if p else None) for ax, p in opened.items()},
                 "flags": list(tr.flags) + (["state-late"] if late else []), "why": why,
+                "pattern": signal_features(tr.app_t, tr.app_w).tolist() if tr.app_t else [],
                 "state_wall": tr.state_wall, "rejected": self.rejected}
 
 
@@ -339,7 +348,8 @@ class ComposerCore:
             states = [(s, float(t)) for s, t in msg["states"]]
             enc = build_encoding(raw, msg["thresholds"], states, msg["n_samples"],
                                  msg["t_first"], msg["t_last"], self.config, msg["final"])
-            self._last_key, self._last_summary = key, checkpoint_summary(enc)
+            self._last_key = key
+            self._last_summary = checkpoint_summary(enc, msg.get("pattern") or [])
         return {"schema": SUMMARY_SCHEMA, "trial": msg["trial"], "checkpoint": msg["checkpoint"],
                 "complete": complete and not any(f.startswith(INCOMPLETE) for f in flags),
                 "flags": flags, "profile": self.config.profile.name,

@@ -19,6 +19,7 @@ PARAMS = {
     "wrench_depth": 5000,         # subscription queue depth of the wrench topic
     "reorder_samples": 20,        # samples held back to place a late state message exactly
     "wrench_timeout": 1.0,        # s without a sample that end the trial
+    "end_hold": 0.25,             # s of quiet after `end` before the trial's last verdicts
 }
 
 
@@ -27,7 +28,8 @@ class PrimitiveSegmenter(Node):
         super().__init__("primitive_segmenter", **kwargs)
         p = declare(self, PARAMS)
         self.timeout = float(p["wrench_timeout"])
-        self.core = SegmenterCore(load_config(p["profile"]), int(p["reorder_samples"]))
+        self.core = SegmenterCore(load_config(p["profile"]), int(p["reorder_samples"]),
+                                  float(p["end_hold"]))
         self.out = self.create_publisher(String, TOPICS["primitives"], reliable())
         self.create_subscription(WrenchStamped, TOPICS["wrench"], self.on_wrench,
                                  wrench_qos(p["wrench_qos"], int(p["wrench_depth"])))
