@@ -166,3 +166,24 @@ def test_launch_files_parse():
         mod = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(mod)
         assert mod.generate_launch_description().entities
+
+
+def test_use_sim_time_with_player_clock(ros, data_dir, bundle):
+    """The player's /clock drives nodes started with use_sim_time; verdicts are unchanged."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    folder = data_dir / "SIM_HIRO_ONE_SA_ERROR_CHARAC" / "XX"
+    want = expected(bundle, [folder])
+    got, _ = listen(ros)
+    stamps = []
+    probe = ros.add(__import__("rclpy").create_node("diag_probe", context=ros.context))
+    probe.create_subscription(DiagnosticArray, "/diagnostics",
+                              lambda a: stamps.append(a.header.stamp.sec), 10)
+    sim = {"use_sim_time": True}
+    ros.add(*build(ros.context, {
+        "wrench_player": {"trial": str(folder), "rate": 5.0, "start_delay": 0.5,
+                          "publish_clock": True},
+        "primitive_segmenter": sim, "behavior_composer": sim, "failure_monitor": sim}))
+    assert ros.spin_until(lambda: len(got) >= len(want) and stamps, timeout=60)
+    assert [{k: v[k] for k in KEYS} for v in got] == want
+    assert stamps[0] > 0  # the monitor's clock followed /clock (sim time set)

@@ -6,6 +6,7 @@ import sys
 import time
 
 from geometry_msgs.msg import WrenchStamped
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import String
 
@@ -35,7 +36,9 @@ class PrimitiveSegmenter(Node):
                                  wrench_qos(p["wrench_qos"], int(p["wrench_depth"])))
         self.create_subscription(String, TOPICS["state"], self.on_state, latched(10))
         self.create_subscription(String, TOPICS["trial"], self.on_trial, latched(1))
-        self.create_timer(0.02, self.on_tick)
+        # a steady clock: the trial-end hold and the wrench timeout must run even when
+        # use_sim_time is set and /clock has stopped
+        self.create_timer(0.02, self.on_tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.started_ns = time.time_ns()
         self.history: str | None = None
 
