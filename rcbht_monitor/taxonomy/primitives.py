@@ -162,63 +162,55 @@ class AxisSegmenter:
         for j in range(len(tc)):
             prev_t, prev_y = last_t, last_y
             cst, csy = st[j], sy[j]
-            d = tc[j] - ta
-            sx += cst + k * d
-            sxx += stt[j] + 2.0 * d * cst + k * d * d
-            sxy += sty[j] + d * csy
-            ssy += csy
-            ssyy += syy[j]
-            n += k
-            if ymax[j] > wmax:
-                wmax = ymax[j]
-            if ymin[j] < wmin:
-                wmin = ymin[j]
-            last_t, last_y = tl[j], yl[j]
-            # least-squares fit and R² of the window (spec §2.1 cut-offs, NaN/inf -> 1)
-            sxx_c = sxx - sx * sx / n
-            sxy_c = sxy - sx * ssy / n
-            sstot = ssyy - ssy * ssy / n
-            slope = sxy_c / sxx_c if sxx_c != 0.0 else div(sxy_c, sxx_c)
-            ssres = sstot - slope * sxy_c
-            if ssres < cut:
-                ssres = 0.0
-            if sstot < cut:
-                sstot = 0.0
-            if sstot != 0.0:
-                r2 = 1.0 - ssres / sstot
-            else:
-                r2 = 1.0  # 0/0 (NaN) or x/0 (inf) count as a perfect fit
-            if r2 > thr or r2 != r2:
-                first = False
-                continue
-            # close a segment with the failing fit's slope and line
-            ybar, xbar = ssy / n, sx / n
-            t_end = last_t if first else prev_t
-            a = ybar + slope * (0.0 - xbar)
-            b = ybar + slope * ((t_end - ta) - xbar)
-            hi, lo = (a, b) if a >= b else (b, a)
-            if t_end == ta:  # a one-sample segment: the original pads it by t/20
-                t_end += (t_end - self.origin) / 20
-            segments.append(Primitive((hi + lo) / 2, hi, lo, ta, t_end, slope))
-            if first:  # the very first window closes as a whole (samples 0..W)
-                first = False
-                ta, n, sx, sxx, sxy = last_t, 1, 0.0, 0.0, 0.0
-                ssy, ssyy, wmax, wmin = last_y, last_y * last_y, last_y, last_y
-                continue
-            # the new window: the boundary sample plus this chunk
-            ta, n, sx, sxx, sxy = prev_t, 1, 0.0, 0.0, 0.0
-            ssy, ssyy, wmax, wmin = prev_y, prev_y * prev_y, prev_y, prev_y
-            d = tc[j] - ta
-            sx += cst + k * d
-            sxx += stt[j] + 2.0 * d * cst + k * d * d
-            sxy += sty[j] + d * csy
-            ssy += csy
-            ssyy += syy[j]
-            n += k
-            if ymax[j] > wmax:
-                wmax = ymax[j]
-            if ymin[j] < wmin:
-                wmin = ymin[j]
+            test = True  # False: re-adding the chunk to a fresh window, no fit
+            while True:
+                d = tc[j] - ta
+                sx += cst + k * d
+                sxx += stt[j] + 2.0 * d * cst + k * d * d
+                sxy += sty[j] + d * csy
+                ssy += csy
+                ssyy += syy[j]
+                n += k
+                if ymax[j] > wmax:
+                    wmax = ymax[j]
+                if ymin[j] < wmin:
+                    wmin = ymin[j]
+                last_t, last_y = tl[j], yl[j]
+                if not test:
+                    break
+                # least-squares fit and R² of the window (spec §2.1 cut-offs, NaN/inf -> 1)
+                sxx_c = sxx - sx * sx / n
+                sxy_c = sxy - sx * ssy / n
+                sstot = ssyy - ssy * ssy / n
+                slope = sxy_c / sxx_c if sxx_c != 0.0 else div(sxy_c, sxx_c)
+                ssres = sstot - slope * sxy_c
+                if ssres < cut:
+                    ssres = 0.0
+                if sstot < cut:
+                    sstot = 0.0
+                # 0/0 (NaN) or x/0 (inf) count as a perfect fit
+                r2 = 1.0 - ssres / sstot if sstot != 0.0 else 1.0
+                if r2 > thr:
+                    first = False
+                    break
+                # close a segment with the failing fit's slope and line
+                ybar, xbar = ssy / n, sx / n
+                t_end = last_t if first else prev_t
+                a = ybar + slope * (0.0 - xbar)
+                b = ybar + slope * ((t_end - ta) - xbar)
+                hi, lo = (a, b) if a >= b else (b, a)
+                if t_end == ta:  # a one-sample segment: the original pads it by t/20
+                    t_end += (t_end - self.origin) / 20
+                segments.append(Primitive((hi + lo) / 2, hi, lo, ta, t_end, slope))
+                if first:  # the very first window closes as a whole (samples 0..W)
+                    first = False
+                    ta, n, sx, sxx, sxy = last_t, 1, 0.0, 0.0, 0.0
+                    ssy, ssyy, wmax, wmin = last_y, last_y * last_y, last_y, last_y
+                    break
+                # the new window: the boundary sample plus this chunk
+                ta, n, sx, sxx, sxy = prev_t, 1, 0.0, 0.0, 0.0
+                ssy, ssyy, wmax, wmin = prev_y, prev_y * prev_y, prev_y, prev_y
+                test = False
         self.n, self.sx, self.sxx, self.sy, self.syy, self.sxy = n, sx, sxx, ssy, ssyy, sxy
         self.ta, self.wmax, self.wmin, self.first = ta, wmax, wmin, first
         self.last_t, self.last_y = last_t, last_y
