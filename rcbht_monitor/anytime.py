@@ -49,9 +49,14 @@ scoring model did not see. The training rows are subsampled to at most ``max_row
 **Alarm policy** (:class:`AlarmPolicy`): alarm when ``p_failure >= threshold`` for ``k``
 consecutive grid evaluations; at most one alarm per trial. The defaults are chosen on the
 training trials only, from the same out-of-fold ``p_failure`` sequences: for each ``k`` in
-``K_CHOICES`` the threshold is the smallest that gives no false alarm on any training success
-plus a margin of ``MARGIN_LOGIT`` in logit space (floor 0.5, cap 1 - 1e-6); then the ``k`` that
+``K_CHOICES`` the threshold is the smallest that gives at most ``floor(FA_TOLERANCE * n)``
+false alarms on the ``n`` training successes (default ``FA_TOLERANCE`` = 0: none), plus a
+margin of ``MARGIN_LOGIT`` in logit space (floor 0.5, cap 1 - 1e-6); then the ``k`` that
 alarms most training failures, ties broken by the earlier median alarm, then the smaller k.
+One atypical training success (the 2012 SIM success, rotation at 2.65 s instead of 3.77 s)
+pins the SIM threshold near the cap in most folds, so about half of the SIM failures are
+never alarmed; ``FA_TOLERANCE = 1/20`` (1 of the 24-27 training successes of a fold may
+alarm) alarms ~15 % more SIM failures at ~3 % more false alarms (figures in the report).
 
 **Protocol** (:func:`anytime_protocol`): repeated stratified 5-fold CV by trial, on SIM and
 on REAL separately; the scored trial is never in its model's training set.
@@ -92,6 +97,9 @@ WINDOW_NAMES = ("trailing", "state", "prefix")
 K_CHOICES = (1, 2, 3, 5)
 MARGIN_LOGIT = 0.5
 THRESHOLD_CAP = 1 - 1e-6
+FA_TOLERANCE = 0.0  # 1 / 20: more failures alarmed, more false alarms (docstring)
+LABELLINGS = ("after_contact", "evidence")
+LABELLING = "after_contact"
 MAX_ROWS = 20000
 INNER_FOLDS = 3
 C_REG = 0.01  # chosen among 0.001 / 0.01 / 0.1 on one CV repeat of the dev data
@@ -246,13 +254,18 @@ class PrefixTable:
     def duration(self) -> float:
         return self.t_end - self.t0
 
-    def train_mask(self) -> np.ndarray:
-        """The rows used for training (see the module doc: failures from contact on)."""
+    def train_rows(self, labelling: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The rows used for training and their labels (see the module doc, ``LABELLINGS``)."""
+        labelling = labelling or LABELLING
+        if labelling not in LABELLINGS:
+            raise ValueError(f"labelling must be one of {LABELLINGS}, got {labelling!r}")
+        ones = np.ones(len(self.times), bool)
         if self.label == 0:
-            return np.ones(len(self.times), bool)
-        if self.contact is None:
-            return np.zeros(len(self.times), bool)
-        return self.times >= self.contact
+            return ones, np.zeros(len(self.times), int)
+        after = self.times >= self.contact if self.contact is not None else ~ones
+        if labelling == "evidence":
+            return ones, after.astype(int)
+        return after, np.ones(len(self.times), int)
 
 
 def _label(trial: Trial) -> int:
@@ -410,11 +423,18 @@ def _logit(p: float) -> float:
 
 def choose_policy(success_p: Sequence[np.ndarray], failure_p: Sequence[np.ndarray],
                   failure_times: Sequence[np.ndarray], ks: Sequence[int] = K_CHOICES,
-                  margin: float = MARGIN_LOGIT) -> tuple[AlarmPolicy, list[dict]]:
-    """The policy from (out-of-fold) training p sequences; also the table of candidates."""
+                  margin: float = MARGIN_LOGIT, tolerance: float | None = None
+                  ) -> tuple[AlarmPolicy, list[dict]]:
+    """The policy from (out-of-fold) training p sequences; also the table of candidates.
+
+    ``tolerance``: share of training successes allowed to alarm (``floor(tolerance * n)``
+    of them; default ``FA_TOLERANCE``, 0: none)."""
+    tolerance = FA_TOLERANCE if tolerance is None else tolerance
+    allowed = int(math.floor(tolerance * len(success_p) + 1e-9))
     rows = []
     for k in ks:
-        top = max((_run_stat(np.asarray(p), k) for p in success_p), default=0.0)
+        stats = sorted((_run_stat(np.asarray(p), k) for p in success_p), reverse=True)
+        top = stats[allowed] if len(stats) > allowed else 0.0
         top = max(top, 0.5)
         thr = min(THRESHOLD_CAP, max(0.5, 1 / (1 + math.exp(-(_logit(top) + margin)))))
         pol = AlarmPolicy(thr, k)
@@ -439,13 +459,12 @@ def _pipeline(seed: int) -> Pipeline:
 
 def _rows(tables: Sequence[PrefixTable], max_rows: int, seed: int
           ) -> tuple[np.ndarray, np.ndarray]:
-    X, y, counts = [], [], []
+    X, y = [], []
     for tb in tables:
-        m = tb.train_mask()
+        m, lab = tb.train_rows()
         if m.any():
             X.append(tb.X[m])
-            y.append(np.full(int(m.sum()), tb.label))
-            counts.append(int(m.sum()))
+            y.append(lab[m])
     if not X:
         return np.empty((0, 0)), np.empty(0, int)
     X, y = np.concatenate(X), np.concatenate(y)
@@ -493,9 +512,9 @@ class PrefixModel:
         for i, d in enumerate(oof_d):  # too few trials for inner CV: in-sample values
             if d is None:
                 oof_d[i] = self.model_.decision_function(tables[i].X)
-        d_rows = np.concatenate([d[tb.train_mask()] for d, tb in zip(oof_d, tables)])
-        y_rows = np.concatenate([np.full(int(tb.train_mask().sum()), tb.label)
-                                 for tb in tables])
+        rows = [tb.train_rows() for tb in tables]
+        d_rows = np.concatenate([d[m] for d, (m, _) in zip(oof_d, rows)])
+        y_rows = np.concatenate([lab[m] for m, lab in rows])
         self.platt_ = LogisticRegression(class_weight="balanced").fit(
             d_rows.reshape(-1, 1), y_rows)
         oof_p = [self._platt(d) for d in oof_d]
@@ -686,7 +705,8 @@ def domain_protocol(tables: Sequence[PrefixTable], repeats: int, seed: int = 0,
     if k < 2:
         return {"skipped": f"needs 2 trials of each class, got {np.bincount(y, minlength=2)}"}
     thresholds = np.unique(np.concatenate([np.linspace(0.5, 0.95, 10),
-                                           [0.97, 0.98, 0.99, 0.995, 0.999]]))
+                                           [0.97, 0.98, 0.99, 0.995, 0.999, 0.9999,
+                                            0.99999, THRESHOLD_CAP]]))
     runs, curves, per_trial, policies, fit_s = [], [], [], [], []
     examples: dict[str, dict] = {}
     ex_idx = _pick_examples(tables)
@@ -734,6 +754,9 @@ def domain_protocol(tables: Sequence[PrefixTable], repeats: int, seed: int = 0,
             "failures": int(y.sum()), "folds": k, "repeats": repeats,
             "prefixes": int(sum(len(tb.times) for tb in tables)),
             "failures_without_contact": sum(tb.contact is None for tb in tables if tb.label),
+            "failures_scored_after_contact": sum(
+                tb.contact is not None and bool((tb.times >= tb.contact).any())
+                for tb in tables if tb.label),
             "median_contact_s": _finite(float(np.median(
                 [tb.contact - tb.t0 for tb in tables if tb.contact is not None]))) if any(
                 tb.contact is not None for tb in tables) else None,
@@ -778,6 +801,7 @@ def anytime_protocol(encoded_or_trials: Sequence[Any], repeats: int = 3, seed: i
                            "repeats": repeats, "eval_period": eval_period, "warmup": WARMUP,
                            "trailing_window": TRAILING, "contact_threshold_n": CONTACT_N,
                            "k_choices": list(K_CHOICES), "margin_logit": MARGIN_LOGIT,
+                           "fa_tolerance": FA_TOLERANCE, "c_reg": C_REG,
                            "max_rows": max_rows, "domains": {}}
     for dom, items in sorted(domains.items()):
         t0 = time.perf_counter()
@@ -800,8 +824,10 @@ def targets(metrics: dict) -> list[dict]:
     def add(name: str, dom: str, key: str, op: str, ref: float, stat: str = "max") -> None:
         v = val(dom, key, stat)
         ok = None if v is None else (v <= ref if op == "<=" else v >= ref)
+        mean = val(dom, key, "mean")
+        ok_mean = None if mean is None else (mean <= ref if op == "<=" else mean >= ref)
         rows.append({"target": name, "measured": v, "statistic": f"{stat} over repeats",
-                     "met": ok})
+                     "met": ok, "mean": mean, "met_by_mean": ok_mean})
 
     add("SIM false-alarm rate = 0", "SIM", "false_alarm_rate", "<=", 0.0)
     add("REAL false-alarm rate <= 1/20", "REAL", "false_alarm_rate", "<=", 1 / 20)
@@ -843,7 +869,7 @@ def _plot_curve(metrics: dict, path: Path) -> None:
                 x, fa, thr = zip(*pts)
                 ax.plot(x, np.array(fa) * 100, "o-", ms=3, label=f"median delay {lab}")
                 for xi, fi, ti in list(zip(x, fa, thr))[::3]:
-                    ax.annotate(f"{ti:g}", (xi, fi * 100), fontsize=6, alpha=0.7)
+                    ax.annotate(f"{ti:.6g}", (xi, fi * 100), fontsize=6, alpha=0.7)
         ax.set_xlabel("median alarm delay of failures [s] (misses count as never)")
         ax.set_ylabel("false-alarm rate on successes [%]")
         ax.set_title(f"{dom}: sweep of the threshold (per-fold models and k)", fontsize=9)
@@ -873,7 +899,7 @@ def _plot_examples(dom: str, res: dict, path: Path) -> None:
             ax.axvline(e["alarm"], color="tab:red", lw=2)
         outcome = "failure" if e["label"] else "success"
         alarm = f"alarm at {e['alarm']:.2f} s" if e["alarm"] is not None else "no alarm"
-        ax.set_title(f"{tid} ({outcome}): {alarm}; threshold {e['threshold']:.3f}, "
+        ax.set_title(f"{tid} ({outcome}): {alarm}; threshold {e['threshold']:.6g}, "
                      f"k={e['k']}", fontsize=8, loc="left")
         ax.set_ylim(-0.03, 1.12)
         ax.set_ylabel("p_failure", fontsize=7)
@@ -915,11 +941,31 @@ def write_anytime_report(metrics: dict, out_dir: str | Path) -> Path:
              "count a failure that never alarmed as 'never' (n/a when that is where the "
              "quantile lands). Delay from contact is over the failures that have a contact "
              f"(|F| {metrics['contact_threshold_n']} N off its start level); negative = the "
-             "alarm came before contact.", "", "## Targets", "",
-             "| target | measured | met |", "|---|---|---|"]
+             "alarm came before contact.", "", "## Design", "",
+             "- Prefixes: the encoding of exactly the samples up to each grid time (streaming "
+             "`Encoder.snapshot()`), states counted from their first sample.",
+             "- Features: label counts of segments, motion composites and LLBs per axis over "
+             f"the trailing {metrics['trailing_window']} s (per second), the current state and "
+             "the whole prefix (shares), signal range per axis per window, state one-hot, "
+             f"log(1 + time in state); the first {metrics['warmup']} s are outside every "
+             "window (SIM start transient).",
+             "- Labels: success prefixes 0; failure prefixes 1 from first contact on, earlier "
+             "ones left out of training.",
+             f"- Model: standardised L2 logistic regression (C={metrics.get('c_reg')}, "
+             "class-balanced) + Platt sigmoid on out-of-fold decision values (inner 3-fold "
+             "split by trial).",
+             f"- Policy: k consecutive evaluations >= threshold; per k in "
+             f"{metrics['k_choices']} the smallest threshold with at most "
+             f"floor({metrics.get('fa_tolerance', 0):.3g} n) false alarms on the n training "
+             f"successes (out-of-fold), + {metrics['margin_logit']} in logit; then the k with "
+             "most training failures alarmed, then the earliest median alarm.",
+             "", "## Targets", "",
+             "| target | measured | met (worst repeat) | met (mean) |", "|---|---|---|---|"]
+    yes = {True: "yes", False: "**no**", None: "(stated)"}
     for t in metrics["targets"]:
-        met = {True: "yes", False: "**no**", None: "(stated)"}[t["met"]]
-        lines.append(f"| {t['target']} | {_fmt(t['measured'])} ({t['statistic']}) | {met} |")
+        mean = f"mean {_fmt(t['mean'])}, " if t.get("mean") is not None else ""
+        lines.append(f"| {t['target']} | {mean}{t['statistic']} {_fmt(t['measured'])} | "
+                     f"{yes[t['met']]} | {yes[t.get('met_by_mean')]} |")
     lines += ["", "## Per domain", ""]
     rows = (("false_alarm_rate", "false-alarm rate on successes", True, ""),
             ("alarmed_share", "failures alarmed before their end", True, ""),
@@ -941,6 +987,10 @@ def write_anytime_report(metrics: dict, out_dir: str | Path) -> Path:
              f"{r['failures']})"),
             ("grid prefixes", lambda r: str(r["prefixes"])),
             ("failures without contact", lambda r: str(r["failures_without_contact"])),
+            ("failures with a grid evaluation at/after contact (ceiling without "
+             "pre-contact alarms)", lambda r: "{} ({:.1f} %)".format(
+                 r["failures_scored_after_contact"],
+                 100 * r["failures_scored_after_contact"] / max(r["failures"], 1))),
             ("median duration success / failure", lambda r: "{:.1f} s / {:.1f} s".format(
                 r["median_duration_s"]["success"], r["median_duration_s"]["failure"])),
             ("median first contact", lambda r: _fmt(r["median_contact_s"], unit=" s"))]
@@ -962,7 +1012,7 @@ def write_anytime_report(metrics: dict, out_dir: str | Path) -> Path:
         thr = [p["threshold"] for p in r["policies"]]
         chosen = [p["k"] for p in r["policies"]]
         lines.append(f"- {d}: k in {ks} (most often {max(ks, key=chosen.count)}), "
-                     f"threshold {min(thr):.3f} - {max(thr):.3f} (median {np.median(thr):.3f}); "
+                     f"threshold {min(thr):.6g} - {max(thr):.6g} (median {np.median(thr):.6g}); "
                      f"model fit {r['fit_seconds_mean']:.1f} s per fold.")
         if r["false_alarm_trials"]:
             lines.append(f"  - successes with a false alarm in some repeat: "

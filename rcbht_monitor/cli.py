@@ -141,6 +141,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from .report import write_report
     from .taxonomy import load_config
 
+    if args.protocol == "anytime":
+        from .anytime import run_anytime
+
+        run_anytime(args.datasets, args.out, profile=args.profile, repeats=args.repeats,
+                    seed=args.seed, progress=not args.quiet)
+        print(f"wrote {Path(args.out) / 'anytime.md'} and {Path(args.out) / 'anytime.json'}")
+        return 0
     cfg = load_config(args.profile)
     encoded = encode_trials(args.datasets, cfg, None, _warn, progress=not args.quiet)
     if not encoded:
@@ -270,9 +277,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "early and late; 'cv': repeated stratified 5-fold CV per domain (SIM, "
                         "REAL, pooled), SIM->REAL transfer, the majority, HLB-rule and "
                         "raw-signal SVM baselines, and the failure-pattern model. Writes "
-                        "report.md, metrics.json and learning-curve PNGs.")
+                        "report.md, metrics.json and learning-curve PNGs. 'anytime': writes "
+                        "anytime.md, anytime.json and figures.")
     ev.add_argument("datasets", nargs="+", help="dataset folders (or a folder of datasets)")
-    ev.add_argument("--protocol", choices=("thesis", "cv", "all"), default="cv")
+    ev.add_argument("--protocol", choices=("thesis", "cv", "all", "anytime"), default="cv",
+                    help="'anytime': alarms inside a state (prefix model + k-of-threshold "
+                         "policy), detection delay and false-alarm rate by repeated CV")
     ev.add_argument("--out", required=True, help="output folder (created)")
     profile_arg(ev)
     ev.add_argument("--seed", type=int, default=0)
