@@ -6,7 +6,7 @@ SHARED ?= ../shared
 export ROS_LOG_DIR ?= $(CURDIR)/.ros_log
 export PYTHONDONTWRITEBYTECODE = 1
 
-.PHONY: setup demo test lint bench model evaluate clean
+.PHONY: setup demo test lint bench model evaluate anytime clean
 
 $(BIN)/.installed: setup.py
 	$(PY) -m venv $(VENV)
@@ -35,6 +35,10 @@ model: setup
 # the evaluation the README quotes (about 25 minutes on 2 cores)
 evaluate: setup
 	$(BIN)/rcbht evaluate $(SHARED)/data/hiro_snap --protocol all --out out/evaluation
+
+# anytime detection: delay and false-alarm rate by repeated CV (about 6 minutes)
+anytime: setup
+	$(BIN)/rcbht evaluate $(SHARED)/data/hiro_snap --protocol anytime --repeats 10 --out out/anytime
 
 clean:
 	rm -rf $(VENV) .ros_log .pytest_cache *.egg-info
