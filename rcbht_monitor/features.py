@@ -70,6 +70,8 @@ def state_windows(enc: Encoding) -> dict[str, tuple[float, float]]:
         start, end = max(start, enc.t_start), min(end, enc.t_end)
         if start < enc.t_end or (start == end == enc.t_end and j == 0):
             out[name] = (start, max(start, end))
+    if not out:  # every state starts at or after the last sample: one window for all of it
+        out[states[0][0]] = (enc.t_start, enc.t_end)
     return out
 
 

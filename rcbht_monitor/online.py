@@ -37,7 +37,7 @@ SUMMARY_SCHEMA = "rcbht.state_summary/1"
 END_STATES = ("end", "idle")
 APPROACH_BUFFER = 20_000  # Approach samples kept for the failure-pattern features
 INCOMPLETE = ("state-late", "samples-lost", "sample-rejected", "joined-mid-trial",
-              "primitives-missing")
+              "primitives-missing", "profile-mismatch")
 
 
 def _prim_dict(p: Primitive) -> dict[str, float]:
@@ -60,6 +60,9 @@ class _Trial:
     flags: list[str] = field(default_factory=list)
     state_wall: float | None = None
     checkpoints: int = 0
+    rejected: int = 0
+    first_rejection: str = ""
+    run: int = 0
     app_t: list[float] = field(default_factory=list)
     app_w: list[list[float]] = field(default_factory=list)
 
@@ -88,6 +91,7 @@ class SegmenterCore:
         self.last_wall = time.monotonic()
         self.last_fed_source = 0
         self.last_seq: int | None = None
+        self.fresh = True  # no trial seen yet: samples now may be the middle of one
         self.lost = 0
         self.lost_reported = 0
 
@@ -119,7 +123,7 @@ class SegmenterCore:
         now = time.monotonic()
         if self.pending and now - max(self.last_wall, self.pending[0][3]) > self.hold:
             out += self._drain(force=True)  # the stream went quiet: no later sample coming
-        if self.trial is not None and now - self.last_wall > timeout:
+        if self.trial is not None and self.trial.encoder.n and now - self.last_wall > timeout:
             out += self.end("wrench timeout")
         return out
 
@@ -181,6 +185,9 @@ class SegmenterCore:
                 tr.flags.append(f"unknown-state:{value}")
             return []
         out: list[dict] = []
+        if value == STATES[0] and tr is not None and STATES[0] in (tr.current, *tr.pending):
+            tr.flags.append(f"repeated-state:{value}")  # a republished state, same trial
+            return out
         if value == STATES[0] and tr is not None and tr.current is not None:
             if late:
                 tr.flags.append("state-late:approach")  # the start of this very trial
@@ -215,25 +222,30 @@ class SegmenterCore:
 
     # -------------------------------------------------------------------- internals
     def _start(self) -> list[dict]:
+        self.fresh = False
         self.count += 1
         name = self.trial_name or f"trial-{self.count}"
         self.trial_name = None
-        self.trial = _Trial(name, Encoder(self.config))
+        self.trial = _Trial(name, Encoder(self.config), run=self.count)
         return [self._start_msg()]
 
     def _start_msg(self) -> dict:
         return {"schema": PRIMITIVE_SCHEMA, "kind": "trial_start", "trial": self.trial.trial,
-                "profile": self.config.profile.name}
+                "run": self.trial.run, "profile": self.config.profile.name}
 
     def _feed(self, source_ns: int, stamp_ns: int, values: list[float]) -> list[dict]:
         out: list[dict] = []
         if self.trial is None:
+            fresh = self.fresh
             out += self._start()
+            if fresh:  # samples before any announcement since this node started
+                self.trial.flags.append("joined-mid-trial")
         tr = self.trial
-        if tr.t0_ns is None:
-            tr.t0_ns = stamp_ns
-        t = (stamp_ns - tr.t0_ns) / 1e9
+        t0 = stamp_ns if tr.t0_ns is None else tr.t0_ns  # the first *accepted* sample is 0
+        t = (stamp_ns - t0) / 1e9
         try:
+            tr.encoder.validate(t, values)  # before any state is pinned to this sample
+            tr.t0_ns = t0
             if tr.pending:  # states that start with this sample
                 for name in tr.pending[:-1]:
                     tr.encoder.push_state(name, t)
@@ -250,8 +262,9 @@ class SegmenterCore:
                 tr.app_w.append(values)
         except EncoderInputError as exc:
             self.rejected += 1
-            if len(tr.flags) < 50:
-                tr.flags.append(f"sample-rejected: {exc}")
+            tr.rejected += 1
+            if tr.rejected == 1:
+                tr.first_rejection = str(exc)
             return out
         self.last_fed_source = max(self.last_fed_source, source_ns)
         return out + self._closed()
@@ -279,6 +292,8 @@ class SegmenterCore:
         if self.lost > self.lost_reported:
             tr.flags.append(f"samples-lost:{self.lost - self.lost_reported}")
             self.lost_reported = self.lost
+        rejected = ([f"sample-rejected:{tr.rejected} (first: {tr.first_rejection})"]
+                    if tr.rejected else [])
         enc = tr.encoder
         tr.checkpoints += 1
         opened = enc.open_segments()
@@ -289,7 +304,8 @@ class SegmenterCore:
                 "thresholds": {ax: list(v) for ax, v in enc.thresholds().items()},
                 "n_closed": enc.closed_count(),
                 "open": {ax: (_prim_dict(p) if p else None) for ax, p in opened.items()},
-                "flags": list(tr.flags) + (["state-late"] if late else []), "why": why,
+                "flags": list(tr.flags) + rejected + (["state-late"] if late else []),
+                "why": why, "run": tr.run,
                 "pattern": signal_features(tr.app_t, tr.app_w).tolist() if tr.app_t else [],
                 "state_wall": tr.state_wall, "rejected": self.rejected}
 
@@ -352,7 +368,7 @@ class ComposerCore:
             self._last_summary = checkpoint_summary(enc, msg.get("pattern") or [])
         return {"schema": SUMMARY_SCHEMA, "trial": msg["trial"], "checkpoint": msg["checkpoint"],
                 "complete": complete and not any(f.startswith(INCOMPLETE) for f in flags),
-                "flags": flags, "profile": self.config.profile.name,
+                "flags": flags, "profile": msg.get("profile"), "run": msg.get("run"),
                 "state_wall": msg.get("state_wall"), "summary": self._last_summary}
 
     def _reset(self, trial: str, incomplete: bool = False) -> None:
@@ -366,13 +382,15 @@ class MonitorCore:
 
     def __init__(self, bundle: ModelBundle) -> None:
         self.bundle = bundle
+        self.key: tuple | None = None
         self.trial: str | None = None
         self.done: set[str] = set()
         self.alarm = False
 
     def summary(self, msg: dict[str, Any]) -> dict[str, Any] | None:
-        if msg["trial"] != self.trial:
-            self.trial, self.done, self.alarm = msg["trial"], set(), False
+        key = (msg["trial"], msg.get("run"))
+        if key != self.key:
+            self.key, self.trial, self.done, self.alarm = key, msg["trial"], set(), False
         cp = msg["checkpoint"]
         if cp in self.done:
             return None

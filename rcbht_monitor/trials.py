@@ -135,10 +135,10 @@ class Trial:
         recorded start), so offline and online agree on which samples a state holds."""
         out = []
         for name, v in self.states():
-            if v <= self.t_end:
+            if name in STATES and v <= self.t_end:
                 k = int(np.searchsorted(self.t, v, side="left"))
                 out.append((name, float(self.t[k])))
-        return out
+        return sorted(out, key=lambda s: s[1])  # the order a live controller announces them
 
 
 # ------------------------------------------------------------------------------- parsing
@@ -196,9 +196,12 @@ def read_states(path: Path) -> tuple[list[float], bool]:
         if not s:
             continue
         try:
-            out.append(float(s))
+            v = float(s)
         except ValueError:
             raise TrialFormatError(f"{path}:{lineno}: not a time in seconds: {s!r}") from None
+        if not np.isfinite(v):
+            raise TrialFormatError(f"{path}:{lineno}: not a finite time: {s!r}")
+        out.append(v)
     return out, crlf
 
 
@@ -219,10 +222,18 @@ def _state_warnings(trial: Trial) -> list[TrialWarning]:
             out.append(TrialWarning(trial.id, "state-not-monotonic",
                                     f"state times go backwards: {entries}"))
             break
+        if entries[k] == entries[k - 1]:
+            out.append(TrialWarning(trial.id, "state-zero-length",
+                                    f"{names[k - 1]} and {names[k]} start at the same time "
+                                    f"({entries[k]:g} s): {names[k - 1]} has no samples"))
         if 0 < entries[k] - entries[k - 1] <= 0.0051 and entries[k] <= end:
             ms = 1000 * (entries[k] - entries[k - 1])
             out.append(TrialWarning(trial.id, "short-state",
                                     f"{names[k - 1]} lasts {ms:.0f} ms (a degenerate transition)"))
+    if len(entries) > len(STATES):
+        out.append(TrialWarning(trial.id, "extra-states",
+                                f"{len(entries)} state entries: only the first {len(STATES)} "
+                                "(approach, rotation, insertion, mating) are used"))
     if entries and entries[0] != 0.0:
         out.append(TrialWarning(trial.id, "approach-not-at-zero",
                                 f"the first state starts at {entries[0]:g} s, not 0"))

@@ -55,7 +55,7 @@ class FailureMonitor(Node):
 
     def on_summary(self, msg: String) -> None:
         data = from_json(msg)
-        new_trial = data["trial"] != self.core.trial
+        new_trial = (data["trial"], data.get("run")) != self.core.key
         v = self.core.summary(data)
         if new_trial:
             self.set_alarm(False)

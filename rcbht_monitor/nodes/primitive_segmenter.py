@@ -60,12 +60,16 @@ class PrimitiveSegmenter(Node):
         self.send(self.core.state(msg.data, source))
 
     def on_trial(self, msg: String, info) -> None:
-        self.send(self.core.set_trial_name(msg.data, int(info.get("source_timestamp", 0))))
+        source = int(info.get("source_timestamp", 0))
+        if source and source < self.started_ns:  # history: the trial that is running now
+            self.core.trial_name = msg.data or None
+            return
+        self.send(self.core.set_trial_name(msg.data, source))
 
     def on_tick(self) -> None:
         if self.history is not None:  # joined while a trial ran: start in its current state
             state, self.history = self.history, None
-            if state not in ("end", "idle"):
+            if state not in ("end", "idle") and self.core.trial is None:
                 self.send(self.core.state(state, 0))
                 if self.core.trial is not None:
                     self.core.trial.flags.append("joined-mid-trial")

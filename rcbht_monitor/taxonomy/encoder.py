@@ -21,6 +21,7 @@ from .hlb import high_level
 from .primitives import AxisSegmenter, Primitive, chunk_stats, clean_primitives, gradient_label
 
 STATES = ("approach", "rotation", "insertion", "mating")
+MAX_ABS = 1e6  # N or N·m: larger samples are rejected as out of range
 
 
 class EncoderInputError(ValueError):
@@ -178,6 +179,10 @@ class Encoder:
             for a, seg in enumerate(self._segs):
                 seg.push_chunks(*shared, [sy[a]], [syy[a]], [sty[a]], [hi[a]], [lo[a]], [yl[a]])
 
+    def validate(self, t: float, wrench: Sequence[float]) -> None:
+        """Raise :class:`EncoderInputError` if ``push(t, wrench)`` would refuse the sample."""
+        self._check(float(t), [float(v) for v in wrench])
+
     def push_block(self, t: np.ndarray, wrench: np.ndarray) -> None:
         """Add many samples at once: ``t`` shape (n,), ``wrench`` shape (n, 6)."""
         t = np.asarray(t, dtype=float).reshape(-1)
@@ -237,6 +242,9 @@ class Encoder:
         if not (math.isfinite(t) and all(math.isfinite(v) for v in y)):
             raise EncoderInputError(f"non-finite sample at t={t}: {y} (NaN/inf samples are "
                                     "rejected, never encoded)")
+        if any(abs(v) > MAX_ABS for v in y):
+            raise EncoderInputError(f"sample out of range at t={t}: {y} (|value| > {MAX_ABS:g}, "
+                                    "no force/torque sensor reads that)")
         if t <= self.t_last:
             raise EncoderInputError(f"sample time {t} does not increase (last {self.t_last})")
 
@@ -248,6 +256,11 @@ class Encoder:
             j = int(np.argmax(bad))
             raise EncoderInputError(f"non-finite sample {j} of the block at t={t[j]} (NaN/inf "
                                     "samples are rejected, never encoded)")
+        big = (np.abs(y) > MAX_ABS).any(axis=1)
+        if big.any():
+            j = int(np.argmax(big))
+            raise EncoderInputError(f"sample {j} of the block out of range at t={t[j]} "
+                                    f"(|value| > {MAX_ABS:g})")
         steps = np.diff(np.concatenate([[self.t_last], t]))
         if (steps <= 0).any():
             j = int(np.argmax(steps <= 0))
