@@ -91,7 +91,7 @@ class SegmenterCore:
         self.last_wall = time.monotonic()
         self.last_fed_source = 0
         self.last_seq: int | None = None
-        self.fresh = True  # no trial seen yet: samples now may be the middle of one
+        self.joined = False  # set by the node when latched history shows a running trial
         self.lost = 0
         self.lost_reported = 0
 
@@ -222,7 +222,7 @@ class SegmenterCore:
 
     # -------------------------------------------------------------------- internals
     def _start(self) -> list[dict]:
-        self.fresh = False
+        self.joined = False
         self.count += 1
         name = self.trial_name or f"trial-{self.count}"
         self.trial_name = None
@@ -236,9 +236,9 @@ class SegmenterCore:
     def _feed(self, source_ns: int, stamp_ns: int, values: list[float]) -> list[dict]:
         out: list[dict] = []
         if self.trial is None:
-            fresh = self.fresh
+            joined = self.joined
             out += self._start()
-            if fresh:  # samples before any announcement since this node started
+            if joined:  # the node came up while a trial ran (latched history seen)
                 self.trial.flags.append("joined-mid-trial")
         tr = self.trial
         t0 = stamp_ns if tr.t0_ns is None else tr.t0_ns  # the first *accepted* sample is 0

@@ -56,6 +56,7 @@ class PrimitiveSegmenter(Node):
         source = int(info.get("source_timestamp", 0))
         if source and source < self.started_ns:  # history of a latched topic
             self.history = msg.data
+            self.core.joined = msg.data.strip().lower() not in ("end", "idle")
             return
         self.send(self.core.state(msg.data, source))
 
@@ -63,6 +64,7 @@ class PrimitiveSegmenter(Node):
         source = int(info.get("source_timestamp", 0))
         if source and source < self.started_ns:  # history: the trial that is running now
             self.core.trial_name = msg.data or None
+            self.core.joined = True
             return
         self.send(self.core.set_trial_name(msg.data, source))
 
