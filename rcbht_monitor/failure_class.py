@@ -75,6 +75,11 @@ def signal_features(t: np.ndarray, w: np.ndarray) -> np.ndarray:
     return np.r_[_bin_means(t[:n], w0[:n]).ravel(), tc]
 
 
+def pattern_or_empty(t, w) -> list[float]:
+    """:func:`signal_features` as a list, or ``[]`` (no characterisation) with < 2 samples."""
+    return signal_features(t, w).tolist() if len(t) >= 2 else []
+
+
 class FailurePatternModel:
     """Multi-class pattern classifier trained on the named failures (``XX+x..-y..+r..``)."""
 
@@ -87,7 +92,7 @@ class FailurePatternModel:
         X, y = [], []
         for e in encoded:
             dev = parse_deviation(e.trial.name) if e.trial.outcome == "failure" else None
-            if dev is None:
+            if dev is None or len(e.pattern) == 0:
                 continue
             X.append(e.pattern)
             y.append(dev.pattern or "XX")  # "XX": a failure with no offset recorded

@@ -28,7 +28,7 @@ import sklearn
 from . import __version__
 from .checkpoints import CHECKPOINTS, Checkpoint, trial_checkpoints
 from .classifier import CheckpointClassifier
-from .failure_class import FailurePatternModel, signal_features
+from .failure_class import FailurePatternModel, pattern_or_empty
 from .features import FeatureSpec, summarise
 from .taxonomy.config import TaxonomyConfig, load_config
 from .trials import Trial
@@ -102,7 +102,7 @@ class EncodedTrial:
     @classmethod
     def of(cls, trial: Trial, cfg: TaxonomyConfig) -> EncodedTrial:
         return cls(trial, {c.name: c for c in trial_checkpoints(trial, cfg)},
-                   signal_features(*approach_samples(trial)))
+                   np.asarray(pattern_or_empty(*approach_samples(trial))))
 
 
 def encode_trials(paths: Iterable[str | Path], cfg: TaxonomyConfig, outcome: str | None = None,

@@ -20,7 +20,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
-from .failure_class import signal_features
+from .failure_class import pattern_or_empty
 from .model import ModelBundle, checkpoint_summary
 from .taxonomy.config import TaxonomyConfig
 from .taxonomy.encoder import (
@@ -37,7 +37,7 @@ SUMMARY_SCHEMA = "rcbht.state_summary/1"
 END_STATES = ("end", "idle")
 APPROACH_BUFFER = 20_000  # Approach samples kept for the failure-pattern features
 INCOMPLETE = ("state-late", "samples-lost", "sample-rejected", "joined-mid-trial",
-              "primitives-missing", "profile-mismatch")
+              "primitives-missing", "profile-mismatch", "too-few-samples")
 
 
 def _prim_dict(p: Primitive) -> dict[str, float]:
@@ -294,6 +294,8 @@ class SegmenterCore:
             self.lost_reported = self.lost
         rejected = ([f"sample-rejected:{tr.rejected} (first: {tr.first_rejection})"]
                     if tr.rejected else [])
+        if tr.encoder.n < 2:
+            rejected.append(f"too-few-samples:{tr.encoder.n}")  # no line can be fitted
         enc = tr.encoder
         tr.checkpoints += 1
         opened = enc.open_segments()
@@ -306,7 +308,7 @@ class SegmenterCore:
                 "open": {ax: (_prim_dict(p) if p else None) for ax, p in opened.items()},
                 "flags": list(tr.flags) + rejected + (["state-late"] if late else []),
                 "why": why, "run": tr.run,
-                "pattern": signal_features(tr.app_t, tr.app_w).tolist() if tr.app_t else [],
+                "pattern": pattern_or_empty(tr.app_t, tr.app_w),
                 "state_wall": tr.state_wall, "rejected": self.rejected}
 
 

@@ -485,12 +485,6 @@ def test_state_long_before_any_wrench_keeps_the_trial(data_dir, bundle, clock):
     assert {v["trial"] for v in chain.verdicts} == {trial.id}
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: a checkpoint of fewer than 2 samples - two states before the first sample of a trial "
-    "(the first state has 0 samples) or a one-sample trial - gets a complete, confident "
-    "verdict (at 2d1f2ed ComposerCore.checkpoint raised ValueError instead: the composer "
-    "died). Repro: seg.state('approach'); seg.state('rotation'); seg.wrench(0, [1.0]*6) -> "
-    "an 'approach' checkpoint with n_samples=0 -> a complete verdict"))
 @pytest.mark.parametrize("first, n", [(("approach", "rotation"), None),
                                       (("rotation", "insertion"), None), ((), 1)])
 def test_tiny_checkpoint_gives_no_confident_verdict(data_dir, bundle, first, n):
@@ -663,13 +657,10 @@ def test_nan_state_time_is_an_error_or_warning(data_dir, tmp_path):
     assert any("nan" in w.message.lower() for w in trial.warnings), trial.warnings
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: a state file with a repeated time (zero-length first state, '0\\n0\\n...') loads "
-    "without a warning, then `rcbht predict` crashes with IndexError in features.summarise "
-    "(an empty prefix encoding); the CLI shows a traceback"))
 def test_zero_length_first_state(data_dir, bundle, tmp_path):
     folder = _copy_trial(data_dir / SIM_S, tmp_path, "zero", "0.0\n0.0\n3.77\n")
     trial = load_trial(folder)
+    assert "state-zero-length" in {w.code for w in trial.warnings}
     want = offline(bundle, trial)
     assert want[-1][0] == "end"
     assert _online_replay(bundle, folder) == want
@@ -1307,11 +1298,10 @@ def test_composer_killed_mid_trial(ros, data_dir, bundle):
 
 @pytest.mark.ros
 @pytest.mark.xfail(strict=False, reason=(
-    "BUG (a race, 7 of 9 runs here): the restarted primitive_segmenter sends a checkpoint for "
-    "the mid-trial fragment before it applies the latched state (and without the "
-    "joined-mid-trial flag); when samples overtake the latched trial name the fragment is "
-    "'trial-1' and gets confident ERROR verdicts, then the real trial gets a second, "
-    "confident 'approach' verdict. Deterministic version: test_segmenter_restart_order"))
+    "BUG (a race, 9 of 11 runs here): when live samples reach the restarted "
+    "primitive_segmenter before the latched trial name and state, they form an unflagged "
+    "'trial-1' that gets complete, confident ERROR verdicts (approach, end). Deterministic "
+    "version: test_segmenter_restart_order[samples-first]"))
 def test_segmenter_killed_mid_trial(ros, data_dir, bundle):
     first, after, long_trial, short = _kill_and_restart(ros, bundle, data_dir,
                                                         "primitive_segmenter")
@@ -1319,10 +1309,8 @@ def test_segmenter_killed_mid_trial(ros, data_dir, bundle):
 
 
 _RESTART_BUG = (
-    "BUG: a restarted primitive_segmenter applies the latched controller state with source "
-    "0 at its next tick: the samples received before are flushed into a new trial in Approach "
-    "and a checkpoint for that fragment is published before 'joined-mid-trial' is added: "
-    "{}")
+    "BUG: a restarted primitive_segmenter feeds live samples that arrive before the latched "
+    "rcbht/trial and controller_state history into a new, unflagged trial in Approach: {}")
 
 
 @pytest.mark.ros
@@ -1331,7 +1319,8 @@ _RESTART_BUG = (
     pytest.param("history-first"),
     pytest.param("samples-first", marks=pytest.mark.xfail(strict=True, reason=_RESTART_BUG.format(
         "more than reorder_samples samples before the latched trial name -> they form "
-        "'trial-1', which the name then ends: confident approach/end verdicts for a fragment"))),
+        "'trial-1', which the name then ends: complete, confident approach/end verdicts "
+        "(failure, p 0.95-1.0) for a mid-Mating fragment of a success trial"))),
 ])
 def test_segmenter_restart_order(ros, data_dir, bundle, order):
     """The restarted segmenter's callbacks driven in-process in the orders DDS can deliver
