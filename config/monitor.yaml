@@ -20,7 +20,7 @@
     wrench_depth: 5000          # wrench subscription queue depth (samples buffered while busy)
     reorder_samples: 20         # samples held back so a late state message still lands exactly
     wrench_timeout: 1.0         # s (wall) without a wrench sample that end the running trial
-    end_hold: 0.25              # s without a later sample before an announcement (e.g. end) is applied
+    end_hold: 1.0               # s without a later sample before an announcement (e.g. end) is applied
 
 /**/behavior_composer:
   ros__parameters:

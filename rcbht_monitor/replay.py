@@ -40,7 +40,7 @@ def replay(paths: list[str], model: str | None = None, rate: float = 5.0,
     from rclpy.executors import SingleThreadedExecutor
 
     from .nodes.all_in_one import build
-    from .nodes.common import TOPICS, latched
+    from .nodes.common import TOPICS, latched, teardown
 
     replays = [load_replay(p) for p in paths]
     expected = sum(len({s for v in r.state_at.values() for s in v}) + 1 for r in replays)
@@ -70,11 +70,4 @@ def replay(paths: list[str], model: str | None = None, rate: float = 5.0,
         if len(got) < expected:
             raise TimeoutError(f"replay: {len(got)} of {expected} verdicts arrived in time")
     finally:
-        for n in nodes:
-            close = getattr(n, "close", None)
-            if close:
-                close()
-        executor.shutdown(timeout_sec=1.0)
-        for n in nodes:
-            n.destroy_node()
-        rclpy.shutdown(context=ctx)
+        teardown(executor, nodes, ctx)

@@ -85,11 +85,6 @@ def ros():
             return True
 
     yield Ros()
-    for n in nodes:
-        close = getattr(n, "close", None)
-        if close:
-            close()
-    ex.shutdown(timeout_sec=2)
-    for n in nodes:
-        n.destroy_node()
-    rclpy.shutdown(context=ctx)
+    from rcbht_monitor.nodes.common import teardown
+
+    teardown(ex, nodes, ctx)

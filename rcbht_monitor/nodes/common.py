@@ -93,13 +93,18 @@ def run(make_nodes: Callable[[], Sequence[Node]], args: list[str] | None = None,
         while not stop and rclpy.ok() and not (until and until()):
             executor.spin_once(timeout_sec=0.1)
     finally:
-        for n in nodes:
-            close = getattr(n, "close", None)
-            if close:
-                close()
-        executor.shutdown(timeout_sec=1.0)
-        for n in nodes:
-            n.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        teardown(executor, nodes)
     return 0
+
+
+def teardown(executor, nodes: Sequence[Node], context=None) -> None:
+    """Close the nodes (``close()`` where they have one), stop the executor, shut rclpy down."""
+    for n in nodes:
+        close = getattr(n, "close", None)
+        if close:
+            close()
+    executor.shutdown(timeout_sec=1.0)
+    for n in nodes:
+        n.destroy_node()
+    if rclpy.ok(context=context):
+        rclpy.shutdown(context=context)

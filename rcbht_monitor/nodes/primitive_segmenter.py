@@ -20,7 +20,7 @@ PARAMS = {
     "wrench_depth": 5000,         # subscription queue depth of the wrench topic
     "reorder_samples": 20,        # samples held back to place a late state message exactly
     "wrench_timeout": 1.0,        # s without a sample that end the trial
-    "end_hold": 0.25,             # s of quiet after `end` before the trial's last verdicts
+    "end_hold": 1.0,              # s of quiet after `end` before the trial's last verdicts
 }
 
 
