@@ -1243,8 +1243,9 @@ def _kill_and_restart(ros, bundle, data_dir, victim: str):
     Returns (verdicts before the kill, verdicts after, long trial, short trial)."""
     long_trial, short = load_trial(data_dir / REAL_LONG), load_trial(data_dir / SIM_S)
     node, got = _listen(ros)
+    args = {"primitive_segmenter": ("-p", "wrench_qos:=reliable")}  # no drops on a busy host
     scripts = ("primitive_segmenter", "behavior_composer", "failure_monitor")
-    procs = {s: _spawn(s, domain=ros.domain_id) for s in scripts}
+    procs = {s: _spawn(s, *args.get(s, ()), domain=ros.domain_id) for s in scripts}
     extra: list[subprocess.Popen] = []
     try:
         assert ros.spin_until(lambda: _graph_ready(node), timeout=40), "graph did not start"
@@ -1257,7 +1258,7 @@ def _kill_and_restart(ros, bundle, data_dir, victim: str):
         procs[victim].kill()  # SIGKILL: no clean shutdown, nothing flushed
         procs[victim].wait(timeout=5)
         extra.append(procs[victim])
-        procs[victim] = _spawn(victim, domain=ros.domain_id)
+        procs[victim] = _spawn(victim, *args.get(victim, ()), domain=ros.domain_id)
         assert ros.spin_until(lambda: any(v["trial"] == short.id and v["checkpoint"] == "end"
                                           for v in got), timeout=60), got
         ros.spin_until(lambda: False, timeout=0.5)
@@ -1280,7 +1281,8 @@ def _check_restart(bundle, first, after, long_trial, short, flag):
     seen = [(v["trial"], v["checkpoint"]) for v in first + after]
     assert len(seen) == len(set(seen)), seen
     nxt = [v for v in after if v["trial"] == short.id]
-    assert [tuple(v[k] for k in KEYS) for v in nxt] == offline(bundle, short)
+    assert [tuple(v[k] for k in KEYS) for v in nxt] == offline(bundle, short), \
+        [(v["checkpoint"], v["p_failure"], v["complete"], v["flags"]) for v in nxt]
     assert all(v["complete"] and v["level"] in (DiagnosticStatus.OK, DiagnosticStatus.ERROR)
                for v in nxt)
     assert all(f"sha256:{bundle.file_sha256}" in v["model"] for v in first + after)
@@ -1298,7 +1300,7 @@ def test_composer_killed_mid_trial(ros, data_dir, bundle):
 
 @pytest.mark.ros
 @pytest.mark.xfail(strict=False, reason=(
-    "BUG (a race, 9 of 11 runs here): when live samples reach the restarted "
+    "BUG (a race, 11 of 14 runs here): when live samples reach the restarted "
     "primitive_segmenter before the latched trial name and state, they form an unflagged "
     "'trial-1' that gets complete, confident ERROR verdicts (approach, end). Deterministic "
     "version: test_segmenter_restart_order[samples-first]"))
