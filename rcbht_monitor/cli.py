@@ -122,13 +122,19 @@ def cmd_predict(args: argparse.Namespace) -> int:
         raise ValueError("no trials found under the given paths")
     for et in encoded:
         for v in bundle.predict_trial(et):
-            if args.json:
-                print(json.dumps(v), flush=True)
-            else:
-                why = f"  ({v['failure_class']})" if v["failure_class"] else ""
-                print(f"{v['trial']:<60} {v['checkpoint']:<10} {v['verdict']:<8} "
-                      f"p_failure={v['p_failure']:.3f}{why}", flush=True)
+            _print_verdict(v, args.json)
     return 0
+
+
+def _print_verdict(v: dict, as_json: bool, latency: bool = False) -> None:
+    """One verdict: a JSON line (``rcbht predict`` schema) or a table row."""
+    if as_json:
+        print(json.dumps(v), flush=True)
+        return
+    why = f"  ({v['failure_class']})" if v["failure_class"] else ""
+    tail = f"  [{v.get('latency_ms') or 0:.1f} ms]" if latency else ""
+    print(f"{v['trial']:<60} {v['checkpoint']:<10} {v['verdict']:<8} "
+          f"p_failure={v['p_failure']:.3f}{why}{tail}", flush=True)
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -172,19 +178,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
+    from .online import verdict_record
     from .replay import replay
 
     for v in replay(args.trials, args.model, args.rate, args.domain):
-        if args.json:
-            rec = {k: v[k] for k in ("trial", "checkpoint", "verdict", "p_failure",
-                                     "failure_class")}
-            rec["latency_ms"] = v.get("latency_ms")
-            print(json.dumps(rec), flush=True)
-        else:
-            why = f" ({v['failure_class']})" if v["failure_class"] else ""
-            print(f"{v['trial']:<58} {v['checkpoint']:<10} {v['verdict']:<8} "
-                  f"p_failure={v['p_failure']:.3f}{why}  [{v.get('latency_ms', 0):.1f} ms]",
-                  flush=True)
+        rec = verdict_record(v)
+        rec.setdefault("latency_ms", None)
+        _print_verdict(rec, args.json, latency=True)
     return 0
 
 

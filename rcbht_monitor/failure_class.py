@@ -2,8 +2,8 @@
 from its Approach state (the thesis's future work 1), so the monitor can say *why*.
 
 The features are the wrench just *before first contact*, where the deviation shows as a slow
-drift of Fy and Mz and a shifted contact time (label-count features carry little of it: about
-55 % accuracy, against about 83 % for these; scratch study in the session notes):
+drift of Fy and Mz and a shifted contact time (label-count features carry little of it; the
+accuracy of these is in the ``rcbht evaluate --protocol cv`` report):
 
 - offset removal: the mean of each axis over 0.5-1.0 s is subtracted;
 - first contact ``tc``: the first sample after 2.5 s whose force deviates by more than 0.25 N

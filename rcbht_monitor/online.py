@@ -59,7 +59,6 @@ class _Trial:
     published: dict[str, int] = field(default_factory=dict)
     flags: list[str] = field(default_factory=list)
     state_wall: float | None = None
-    checkpoints: int = 0
     rejected: int = 0
     first_rejection: str = ""
     run: int = 0
@@ -297,7 +296,6 @@ class SegmenterCore:
         if tr.encoder.n < 2:
             rejected.append(f"too-few-samples:{tr.encoder.n}")  # no line can be fitted
         enc = tr.encoder
-        tr.checkpoints += 1
         opened = enc.open_segments()
         return {"schema": PRIMITIVE_SCHEMA, "kind": "checkpoint", "trial": tr.trial,
                 "checkpoint": name, "final": final, "profile": self.config.profile.name,
@@ -322,14 +320,13 @@ class ComposerCore:
         self._last_summary: dict[str, Any] = {}
         self.trial: str | None = None
         self.closed: dict[str, dict[int, Primitive]] = {}
-        self.labels: dict[str, dict[int, str]] = {}
 
     def primitive(self, msg: dict[str, Any]) -> None:
         if msg.get("kind") == "trial_start":
             self._reset(msg["trial"])
             return
         if msg["trial"] != self.trial:
-            self._reset(msg["trial"], incomplete=True)
+            self._reset(msg["trial"])
         p = _prim(msg)
         p.label = msg["label"]
         self.closed.setdefault(msg["axis"], {})[int(msg["index"])] = p
@@ -343,7 +340,7 @@ class ComposerCore:
         flags = list(msg.get("flags", []))
         if msg["trial"] != self.trial:
             flags.append("primitives-missing: composer joined mid-trial")
-            self._reset(msg["trial"], incomplete=True)
+            self._reset(msg["trial"])
         if msg.get("profile") != self.config.profile.name:
             flags.append(f"profile-mismatch: segmenter {msg.get('profile')} composer "
                          f"{self.config.profile.name}")
@@ -373,10 +370,9 @@ class ComposerCore:
                 "flags": flags, "profile": msg.get("profile"), "run": msg.get("run"),
                 "state_wall": msg.get("state_wall"), "summary": self._last_summary}
 
-    def _reset(self, trial: str, incomplete: bool = False) -> None:
+    def _reset(self, trial: str) -> None:
         self.trial = trial
         self.closed = {}
-        self.labels = {}
 
 
 class MonitorCore:

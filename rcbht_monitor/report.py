@@ -146,14 +146,11 @@ def _headline(metrics: dict) -> list[str]:
             need = _smallest_size(r, 0.99)
             lines.append(f"| training trials for 99 % late accuracy (RT mean) | "
                          f"{THESIS['late_99_needs']} | {need} |")
-    real = cv.get("REAL", {}).get("approach")
-    if real:
-        lines.append(f"| REAL early balanced accuracy (CV) | — | "
-                     f"{_pct(real['rows']['rcbht svm']['balanced_accuracy'])} |")
-    real = cv.get("REAL", {}).get("end")
-    if real:
-        lines.append(f"| REAL late balanced accuracy (CV) | — | "
-                     f"{_pct(real['rows']['rcbht svm']['balanced_accuracy'])} |")
+    for cp, when in (("approach", "early"), ("end", "late")):
+        real = cv.get("REAL", {}).get(cp)
+        if real:
+            lines.append(f"| REAL {when} balanced accuracy (CV) | — | "
+                         f"{_pct(real['rows']['rcbht svm']['balanced_accuracy'])} |")
     pat = metrics.get("cv", {}).get("failure_pattern")
     if pat:
         lines.append(f"| failure pattern accuracy | {100 * THESIS['pattern_rule_based']:.0f} "

@@ -99,7 +99,15 @@ def run_rate(trials: list[Path], rate: float, domain: int) -> dict:
     rclpy.shutdown()
     encoded = sum(c["n_samples"] for c in checkpoints if c.get("checkpoint") == "end")
     lost = [f for c in checkpoints for f in c.get("flags", []) if f.startswith("samples-lost")]
-    lat = np.array([v["latency_ms"] for v in got if "latency_ms" in v])
+    # a verdict closed by the next state's message, and the trial's last two (last state and
+    # end), which wait `end_hold` for stragglers after the end message
+    last = {}
+    for k, v in enumerate(got):
+        last.setdefault(v["trial"], []).append(k)
+    tail = {k for ks in last.values() for k in ks[-2:]}
+    lat = np.array([v["latency_ms"] for k, v in enumerate(got)
+                    if "latency_ms" in v and k not in tail])
+    end_lat = np.array([got[k]["latency_ms"] for k in tail if "latency_ms" in got[k]])
     return {"rate": rate, "sample_rate_hz": 200 * rate, "trials": len(trials),
             "verdicts": len(got), "expected_verdicts": expected,
             "samples_published": published, "samples_encoded": encoded,
@@ -107,6 +115,8 @@ def run_rate(trials: list[Path], rate: float, domain: int) -> dict:
             "latency_ms": {"p50": round(float(np.percentile(lat, 50)), 2) if len(lat) else None,
                            "p99": round(float(np.percentile(lat, 99)), 2) if len(lat) else None,
                            "max": round(float(lat.max()), 2) if len(lat) else None},
+            "end_latency_ms": {"p50": round(float(np.percentile(end_lat, 50)), 2)
+                               if len(end_lat) else None},
             "cpu_percent_of_a_core": cpu, "wall_s": round(wall, 1), "got": got}
 
 
