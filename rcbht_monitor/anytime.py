@@ -81,7 +81,7 @@ from sklearn.model_selection import StratifiedKFold
 from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import StandardScaler
 
-from .features import LAYER_LABELS
+from .features import LAYER_LABELS, in_window, layer_spans
 from .taxonomy.config import TaxonomyConfig, load_config
 from .taxonomy.encoder import STATES, Encoder, Encoding
 from .trials import Trial
@@ -167,25 +167,7 @@ def feature_names(axes: Sequence[str]) -> list[str]:
 
 def _spans(enc: Encoding, layer: str) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Per axis: start, end, label index (-1: unknown label) of the layer's elements."""
-    index = {lab: j for j, lab in enumerate(LAYER_LABELS[layer])}
-    out = []
-    for lay in enc.axes.values():
-        rows = getattr(lay, layer)
-        if layer == "segments":
-            se = [(r.t_start, r.t_end) for r in rows]
-        elif layer == "composites":
-            se = [(r.t1_start, r.t2_end) for r in rows]
-        else:
-            se = [r.span for r in rows]
-        arr = np.asarray(se, float).reshape(-1, 2)
-        lab = np.array([index.get(r.label, -1) for r in rows], int)
-        out.append((arr[:, 0], arr[:, 1], lab))
-    return out
-
-
-def _in_window(s: np.ndarray, e: np.ndarray, w0: float, w1: float) -> np.ndarray:
-    """The window rule of :mod:`rcbht_monitor.features` (overlap; a point where it lies)."""
-    return np.where(e <= s, (w0 <= s) & (s <= w1), (s < w1) & (e > w0))
+    return [layer_spans(lay, layer) for lay in enc.axes.values()]
 
 
 def current_state(enc: Encoding) -> tuple[str, float]:
@@ -213,7 +195,7 @@ def prefix_features(enc: Encoding, warmup: float = WARMUP,
             block = np.zeros((len(enc.axes), n_lab))
             if active:
                 for a, (s, e, lab) in enumerate(layers[layer]):
-                    m = _in_window(s, e, w0, t_end) & (lab >= 0)
+                    m = in_window(s, e, w0, t_end) & (lab >= 0)
                     block[a] = np.bincount(lab[m], minlength=n_lab)
                 if wi == 0:
                     block /= max(t_end - w0, EVAL_PERIOD)
@@ -223,7 +205,7 @@ def prefix_features(enc: Encoding, warmup: float = WARMUP,
         ranges = np.zeros(len(enc.axes))
         if active:
             for a, (_, arr) in enumerate(segs):
-                m = _in_window(arr[:, 0], arr[:, 1], w0, t_end)
+                m = in_window(arr[:, 0], arr[:, 1], w0, t_end)
                 if m.any():
                     ranges[a] = arr[m, 2].max() - arr[m, 3].min()
         parts.append(ranges)

@@ -103,7 +103,14 @@ class FailurePatternModel:
         return cls(clf, dict(sorted(Counter(y).items())))
 
     def predict_features(self, x: np.ndarray) -> str:
-        return str(self.classifier.predict(np.asarray(x, float).reshape(1, -1))[0])
+        """The pattern of one feature vector: ``classifier.predict``, summed tree by tree in
+        the same order (a tenth of the time: no joblib dispatch or per-tree input checks)."""
+        clf = self.classifier
+        X = np.asarray(x, float).reshape(1, -1).astype(np.float32)
+        proba = np.zeros((1, clf.n_classes_))
+        for tree in clf.estimators_:
+            proba += tree.predict_proba(X, check_input=False)
+        return str(clf.classes_[int(np.argmax(proba[0]))])
 
     def summary(self) -> dict[str, Any]:
         return {"features": FEATURES, "classes": self.counts}

@@ -41,23 +41,20 @@ def _span(layer: str, row) -> tuple[float, float]:
     return row.span
 
 
-def _overlaps(s: float, e: float, w0: float, w1: float) -> bool:
-    if e <= s:
-        return w0 <= s <= w1
-    return s < w1 and e > w0
+def in_window(s: np.ndarray, e: np.ndarray, w0, w1) -> np.ndarray:
+    """Window membership (see the module doc): overlap, or a zero-length element where it
+    lies. Broadcasts: ``w0``/``w1`` of shape (windows, 1) give a (windows, rows) mask."""
+    return np.where(e <= s, (w0 <= s) & (s <= w1), (s < w1) & (e > w0))
 
 
-def count_labels(enc: Encoding, layer: str, w0: float, w1: float) -> np.ndarray:
-    """Counts of each label of ``layer`` per axis in ``[w0, w1]``: shape (axes, labels)."""
-    labels = LAYER_LABELS[layer]
-    index = {lab: j for j, lab in enumerate(labels)}
-    out = np.zeros((len(enc.axes), len(labels)))
-    for a, lay in enumerate(enc.axes.values()):
-        for row in getattr(lay, layer):
-            j = index.get(row.label)
-            if j is not None and _overlaps(*_span(layer, row), w0, w1):
-                out[a, j] += 1
-    return out
+def layer_spans(lay, layer: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Starts, ends and label indices (-1: a label outside the layer's list) of one axis's
+    elements of ``layer`` (``lay``: its :class:`~.taxonomy.encoder.AxisLayers`)."""
+    rows = getattr(lay, layer)
+    index = {lab: j for j, lab in enumerate(LAYER_LABELS[layer])}
+    spans = np.array([_span(layer, r) for r in rows], float).reshape(-1, 2)
+    labels = np.array([index.get(r.label, -1) for r in rows], int)
+    return spans[:, 0], spans[:, 1], labels
 
 
 def state_windows(enc: Encoding) -> dict[str, tuple[float, float]]:
@@ -154,28 +151,35 @@ class FeatureSpec:
                    bool(d.get("extras", False)))
 
 
-def _ranges(enc: Encoding, w0: float, w1: float) -> list[float]:
-    out = []
-    for lay in enc.axes.values():
-        rows = [p for p in lay.segments if _overlaps(p.t_start, p.t_end, w0, w1)]
-        out.append(max(p.max for p in rows) - min(p.min for p in rows) if rows else 0.0)
-    return out
-
-
-def _window(enc: Encoding, w0: float, w1: float) -> dict[str, Any]:
-    return {"start": w0, "end": w1, "duration": w1 - w0, "range": _ranges(enc, w0, w1),
-            "counts": {layer: count_labels(enc, layer, w0, w1).astype(int).tolist()
-                       for layer in LAYER_LABELS}}
+def _windows(enc: Encoding, windows: dict[str, tuple[float, float]]) -> dict[str, dict]:
+    """Counts of every layer and the signal range, per axis, for each named window."""
+    names = list(windows)
+    bounds = np.array([windows[n] for n in names], float).reshape(-1, 2)
+    counts = {layer: np.zeros((len(names), len(enc.axes), len(labels)), int)
+              for layer, labels in LAYER_LABELS.items()}
+    ranges = np.zeros((len(names), len(enc.axes)))
+    for a, lay in enumerate(enc.axes.values()):
+        for layer in LAYER_LABELS:
+            s, e, labels = layer_spans(lay, layer)
+            mask = in_window(s, e, bounds[:, :1], bounds[:, 1:])
+            onehot = np.eye(len(LAYER_LABELS[layer]) + 1)[labels][:, :-1]  # -1: no column
+            counts[layer][:, a] = np.rint(mask @ onehot).astype(int)
+            if layer == "segments" and len(s):
+                hi = np.array([p.max for p in lay.segments])
+                lo = np.array([p.min for p in lay.segments])
+                top = np.where(mask, hi, -np.inf).max(axis=1)
+                bottom = np.where(mask, lo, np.inf).min(axis=1)
+                ranges[:, a] = np.where(mask.any(axis=1), top - bottom, 0.0)
+    return {n: {"start": w0, "end": w1, "duration": w1 - w0, "range": ranges[k].tolist(),
+                "counts": {layer: c[k].tolist() for layer, c in counts.items()}}
+            for k, (n, (w0, w1)) in enumerate(zip(names, bounds.tolist()))}
 
 
 def summarise(enc: Encoding) -> dict[str, Any]:
     """Label counts of every layer per axis, and the signal range per axis, for the whole
     encoding and for each state window: everything a :class:`FeatureSpec` needs, as plain
     JSON types (schema ``rcbht.summary/1``, the payload of ``rcbht/state_summary``)."""
-    windows = state_windows(enc)
-    out = {"schema": "rcbht.summary/1", "axes": list(enc.axes),
-           "last_state": list(windows)[-1], "hlb": list(enc.hlb),
-           "windows": {"trial": _window(enc, enc.t_start, enc.t_end)}}
-    for name, (w0, w1) in windows.items():
-        out["windows"][name] = _window(enc, w0, w1)
-    return out
+    states = state_windows(enc)
+    windows = _windows(enc, {"trial": (enc.t_start, enc.t_end), **states})
+    return {"schema": "rcbht.summary/1", "axes": list(enc.axes),
+            "last_state": list(states)[-1], "hlb": list(enc.hlb), "windows": windows}

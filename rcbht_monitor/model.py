@@ -139,6 +139,7 @@ class ModelBundle:
     file_sha256: str | None = None
     path: str | None = None
     _config: TaxonomyConfig | None = field(default=None, repr=False)
+    _pattern_cache: dict[tuple, str] = field(default_factory=dict, repr=False)
 
     # ------------------------------------------------------------------ properties
     @property
@@ -170,9 +171,28 @@ class ModelBundle:
         failure = p >= 0.5
         pattern = None
         if failure and self.failure_model is not None and summary.get("pattern"):
-            pattern = self.failure_model.predict_features(np.asarray(summary["pattern"]))
+            pattern = self.failure_pattern(summary["pattern"])
         return {"checkpoint": checkpoint, "verdict": "failure" if failure else "success",
                 "p_failure": round(p, 6), "failure_class": pattern}
+
+    def failure_pattern(self, features: list[float]) -> str:
+        """The failure class of a trial's pattern features (the last few are remembered: a
+        trial's checkpoints share them)."""
+        key = tuple(features)
+        if key not in self._pattern_cache:
+            if len(self._pattern_cache) >= 8:
+                self._pattern_cache.clear()
+            self._pattern_cache[key] = self.failure_model.predict_features(np.asarray(key))
+        return self._pattern_cache[key]
+
+    def warm_up(self) -> None:
+        """Run every classifier once on zeros, so the first verdict does not pay for
+        scikit-learn's lazy set-up (several ms)."""
+        for m in self.models.values():
+            m.predict_proba(np.zeros((1, m.model_.n_features_in_)))
+        if self.failure_model is not None:
+            self.failure_model.predict_features(
+                np.zeros(self.failure_model.classifier.n_features_in_))
 
     def predict_checkpoint(self, checkpoint: str, enc, pattern) -> dict[str, Any]:
         """Verdict for one checkpoint from its (prefix) encoding and the pattern features."""

@@ -64,6 +64,14 @@ class _Trial:
     run: int = 0
     app_t: list[float] = field(default_factory=list)
     app_w: list[list[float]] = field(default_factory=list)
+    _pattern: tuple[int, list[float]] = (-1, [])
+
+    def pattern(self) -> list[float]:
+        """The failure-pattern features of the Approach samples (cached: they only change
+        while Approach runs)."""
+        if self._pattern[0] != len(self.app_t):
+            self._pattern = (len(self.app_t), pattern_or_empty(self.app_t, self.app_w))
+        return self._pattern[1]
 
 
 class SegmenterCore:
@@ -306,7 +314,7 @@ class SegmenterCore:
                 "open": {ax: (_prim_dict(p) if p else None) for ax, p in opened.items()},
                 "flags": list(tr.flags) + rejected + (["state-late"] if late else []),
                 "why": why, "run": tr.run,
-                "pattern": pattern_or_empty(tr.app_t, tr.app_w),
+                "pattern": tr.pattern(),
                 "state_wall": tr.state_wall, "rejected": self.rejected}
 
 
@@ -331,9 +339,10 @@ class ComposerCore:
         p.label = msg["label"]
         self.closed.setdefault(msg["axis"], {})[int(msg["index"])] = p
 
-    def layers(self) -> dict[str, list[Primitive]]:
-        """The closed primitives so far, per axis, in order (for the composites topics)."""
-        return {ax: [rows[k] for k in sorted(rows)] for ax, rows in self.closed.items()}
+    def axis_primitives(self, axis: str) -> list[Primitive]:
+        """The closed primitives of an axis so far, in order (for the composites topics)."""
+        rows = self.closed.get(axis, {})
+        return [rows[k] for k in sorted(rows)]
 
     def checkpoint(self, msg: dict[str, Any]) -> dict[str, Any]:
         """The state summary for a checkpoint message."""

@@ -18,7 +18,7 @@ from .common import TOPICS, declare, from_json, latched, reliable, run, to_json
 
 PARAMS = {
     "profile": "online",     # taxonomy threshold profile; must match the segmenter's
-    "publish_period": 0.2,   # s between updates of rcbht/composites and rcbht/behaviors
+    "publish_period": 0.2,   # s between updates of an axis on rcbht/composites, /behaviors
 }
 
 
@@ -35,7 +35,8 @@ class BehaviorComposer(Node):
         self.pub_sum = self.create_publisher(String, TOPICS["summary"], latched(20))
         self.create_subscription(String, TOPICS["primitives"], self.on_primitive, reliable())
         self.create_subscription(String, TOPICS["state"], self.on_state, latched(1))
-        self.create_timer(float(p["publish_period"]), self.on_timer)
+        # one axis per tick: a state summary never waits behind all six recomputations
+        self.create_timer(float(p["publish_period"]) / 6, self.on_timer)
 
     def on_primitive(self, msg: String) -> None:
         data = from_json(msg)
@@ -50,19 +51,19 @@ class BehaviorComposer(Node):
         self.state = msg.data
 
     def on_timer(self) -> None:
-        """Recompute the layers of the axes that got new primitives (closed ones only)."""
+        """Recompute the layers of the next axis that got new primitives (closed ones only)."""
+        ax = next((a for a in self.core.closed if a in self.dirty), None)
+        if ax is None:
+            return
+        self.dirty.discard(ax)
         cfg = self.config
-        for ax, prims in self.core.layers().items():
-            if ax not in self.dirty:
-                continue
-            cleaned = clean_primitives([p.copy() for p in prims], cfg.prim["merge_amp_ratio"],
-                                       cfg.prim["merge_dur_ratio"])
-            mcs = compose(cleaned, None, cfg.mc)
-            head = {"trial": self.core.trial, "axis": ax, "state": self.state}
-            self.pub_mc.publish(to_json({**head, "composites": [asdict(m) for m in mcs]}))
-            llbs = [behavior_dict(b) for b in behaviors(mcs, cfg.llb)]
-            self.pub_llb.publish(to_json({**head, "behaviors": llbs}))
-        self.dirty.clear()
+        cleaned = clean_primitives([p.copy() for p in self.core.axis_primitives(ax)],
+                                   cfg.prim["merge_amp_ratio"], cfg.prim["merge_dur_ratio"])
+        mcs = compose(cleaned, None, cfg.mc)
+        head = {"trial": self.core.trial, "axis": ax, "state": self.state}
+        self.pub_mc.publish(to_json({**head, "composites": [asdict(m) for m in mcs]}))
+        llbs = [behavior_dict(b) for b in behaviors(mcs, cfg.llb)]
+        self.pub_llb.publish(to_json({**head, "behaviors": llbs}))
 
 
 def main(args: list[str] | None = None) -> int:

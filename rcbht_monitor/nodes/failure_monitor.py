@@ -45,6 +45,7 @@ class FailureMonitor(Node):
         p = declare(self, PARAMS)
         bundle = load_bundle(p["model"] or None)  # refuses a bundle that does not fit
         self.model = f"{bundle.path} sha256:{bundle.file_sha256}"
+        bundle.warm_up()
         self.core = MonitorCore(bundle)
         self.pub_verdict = self.create_publisher(DiagnosticStatus, TOPICS["verdict"], latched(10))
         self.pub_diag = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], 10)
