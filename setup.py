@@ -42,6 +42,7 @@ setup(
             "wrench_player = rcbht_monitor.nodes.wrench_player:main",
             "primitive_segmenter = rcbht_monitor.nodes.primitive_segmenter:main",
             "behavior_composer = rcbht_monitor.nodes.behavior_composer:main",
+            "anytime_composer = rcbht_monitor.nodes.behavior_composer:anytime_main",
             "failure_monitor = rcbht_monitor.nodes.failure_monitor:main",
             "rcbht_all_in_one = rcbht_monitor.nodes.all_in_one:main",
         ],

@@ -5,7 +5,8 @@
   ros__parameters:
     trial: ""                   # trial folder(s) or rosbag2 bag(s) to replay; several separated by ':'
     rate: 1.0                   # real-time factor (1.0 = as recorded; 5.0 = 1 kHz for the 200 Hz data)
-    loop: false                 # start again after the last trial
+    loop: false                 # start again after the last trial, for ever
+    repeat: 1                   # play the list of trials this many times (without loop)
     start_delay: 1.0            # s to wait before the first sample, after the subscribers matched
     trial_gap: 0.5              # s between two trials
     publish_clock: false        # publish /clock with the recorded time (for use_sim_time nodes)
@@ -21,12 +22,25 @@
     reorder_samples: 20         # samples held back so a late state message still lands exactly
     wrench_timeout: 1.0         # s (wall) without a wrench sample that end the running trial
     end_hold: 1.0               # s without a later sample before an announcement (e.g. end) is applied
+    eval_period: 0.1            # s of message time between anytime evaluations (rcbht/prefix); 0 = none
+    startup_hold: 4.0           # s after start that samples wait (unencoded) for the latched state history
+                                # (Fast DDS sends it to a late joiner after a heartbeat: up to 3 s)
 
 /**/behavior_composer:
   ros__parameters:
     profile: online             # taxonomy threshold profile; must match the segmenter's
-    publish_period: 0.2         # s between updates of rcbht/composites and rcbht/behaviors
+    publish_period: 0.2         # s between updates of one axis on rcbht/composites and rcbht/behaviors (0: none)
+    state_summaries: true       # answer checkpoints with rcbht/state_summary
+    anytime_features: false     # answer prefix messages with rcbht/prefix (the anytime_composer's job)
+
+/**/anytime_composer:
+  ros__parameters:
+    profile: online             # taxonomy threshold profile; must match the segmenter's
+    publish_period: 0.0         # no rcbht/composites, rcbht/behaviors from this one
+    state_summaries: false      # the behavior_composer answers checkpoints
+    anytime_features: true      # answer prefix messages with rcbht/prefix (features for rcbht/p_failure)
 
 /**/failure_monitor:
   ros__parameters:
     model: ""                   # model bundle path; "" = the bundle shipped with the package
+                                # (its anytime model, if any, sets the alarm policy)

@@ -11,7 +11,7 @@ from launch.actions import DeclareLaunchArgument
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-NODES = ("primitive_segmenter", "behavior_composer", "failure_monitor")
+NODES = ("primitive_segmenter", "behavior_composer", "anytime_composer", "failure_monitor")
 
 
 def generate_launch_description():

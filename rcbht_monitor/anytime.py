@@ -512,6 +512,12 @@ class PrefixModel:
     def policy(self) -> AlarmPolicy:
         return self.policy_
 
+    def summary(self) -> dict:
+        """What a bundle's metadata says about this model (JSON types)."""
+        return {"features": FEATURES_VERSION, "eval_period": self.eval_period,
+                "profile": self.profile, "policy": self.policy.to_dict(),
+                "trained_on": self.trained_on_, "warmup": WARMUP, "trailing": TRAILING}
+
     def _platt(self, d: np.ndarray) -> np.ndarray:
         return self.platt_.predict_proba(np.asarray(d, float).reshape(-1, 1))[:, 1]
 

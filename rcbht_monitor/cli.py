@@ -95,6 +95,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     if not encoded:
         raise ValueError("no trials found under the given folders")
     bundle = train_bundle(encoded, cfg, seed=args.seed, search=not args.no_search,
+                          anytime=not args.no_anytime, anytime_cache=args.cache,
                           progress=lambda it: tqdm(list(it), desc="training", unit="checkpoint",
                                                    disable=args.quiet))
     sha = bundle.save(args.output)
@@ -109,6 +110,10 @@ def cmd_train(args: argparse.Namespace) -> int:
         print(f"  {name:<10} {c['success']:>4} successes {c['failure']:>4} failures  {how}")
     if meta["failure_classes"]:
         print(f"  failure patterns: {len(meta['failure_classes']['classes'])} classes")
+    if meta["anytime"]:
+        pol = meta["anytime"]["policy"]
+        print(f"  anytime alarm: p_failure >= {pol['threshold']:.4f} for {pol['k']} "
+              f"evaluations, every {meta['anytime']['eval_period']} s")
     print(f"wrote {args.output} (sha256 {sha})")
     return 0
 
@@ -132,6 +137,8 @@ def _print_verdict(v: dict, as_json: bool, latency: bool = False) -> None:
         print(json.dumps(v), flush=True)
         return
     why = f"  ({v['failure_class']})" if v["failure_class"] else ""
+    if v["checkpoint"] == "alarm":
+        why = f"  at t={v['t']:.2f} s"
     tail = f"  [{v.get('latency_ms') or 0:.1f} ms]" if latency else ""
     print(f"{v['trial']:<60} {v['checkpoint']:<10} {v['verdict']:<8} "
           f"p_failure={v['p_failure']:.3f}{why}{tail}", flush=True)
@@ -218,7 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--format", choices=("reference", "json"), default="reference",
                    help="'reference': the original tool's Segments/Composites/llBehaviors/"
                         "hlBehaviors text files (diff them against it); 'json': one "
-                        "encoding.json, schema rcbht.encoding/1 (docs/json_schema.md)")
+                        "encoding.json, schema rcbht.encoding/1 (see rcbht_monitor/serialize.py)")
     e.add_argument("--out", required=True, help="output folder (created)")
     profile_arg(e, "reference")
     e.set_defaults(func=cmd_encode)
@@ -258,13 +265,21 @@ def build_parser() -> argparse.ArgumentParser:
                     help="outcome of every trial given (overrides the dataset names)")
     tr.add_argument("--no-search", action="store_true",
                     help="skip the inner-CV hyper-parameter search (linear SVM, C=1)")
+    tr.add_argument("--no-anytime", action="store_true",
+                    help="no anytime (in-state alarm) model: the monitor then gives only the "
+                         "end-of-state verdicts")
+    tr.add_argument("--cache", metavar="DIR",
+                    help="reuse the anytime prefix features cached in DIR (keyed by content; "
+                         "default: compute them afresh, about a minute for 374 trials)")
     tr.add_argument("--quiet", action="store_true", help="no progress bars")
     tr.set_defaults(func=cmd_train)
 
     pr = sub.add_parser("predict", help="verdicts per checkpoint for trials or datasets",
-                        description="Print one verdict per trial and checkpoint reached. With "
-                        "--json, one JSON line each: {trial, checkpoint, verdict, p_failure, "
-                        "failure_class}.")
+                        description="Print one verdict per trial and checkpoint reached, and "
+                        "the trial's anytime alarm when one fires. With --json, one JSON line "
+                        "each: {trial, checkpoint, verdict, p_failure, failure_class}; an alarm "
+                        "has checkpoint 'alarm' and t, its message time (s from the first "
+                        "sample).")
     pr.add_argument("paths", nargs="+", help="trial or dataset folders")
     pr.add_argument("--model", help="model bundle (default: the shipped one)")
     pr.add_argument("--json", action="store_true", help="JSON lines instead of a table")
@@ -302,7 +317,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--model", help="model bundle (default: the shipped one)")
     rp.add_argument("--json", action="store_true", help="JSON lines (rcbht predict schema + "
                     "latency_ms)")
-    rp.add_argument("--rate", type=float, default=5.0, help="real-time factor (default 5)")
+    rp.add_argument("--rate", type=float, default=3.0,
+                    help="real-time factor (default 3: every node shares this process)")
     rp.add_argument("--domain", type=int, help="ROS domain id (default: private, 100-199)")
     rp.set_defaults(func=cmd_replay)
 

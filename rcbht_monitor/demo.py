@@ -15,7 +15,7 @@ from pathlib import Path
 
 DEMO_TRIALS = ("SIM_HIRO_ONE_SA_ERROR_CHARAC/XX+x0.0074",
                "SIM_HIRO_ONE_SA_SUCCESS/20160911-2207-SideApproach-S")
-NODES = ("primitive_segmenter", "behavior_composer", "failure_monitor")
+NODES = ("primitive_segmenter", "behavior_composer", "anytime_composer", "failure_monitor")
 
 
 def _trials(shared: Path, tmp: Path) -> list[Path]:
@@ -92,6 +92,8 @@ def _listen(trials, procs, bindir, params, env, rate) -> int:
         v = parse_status(st)
         got.append(v)
         why = f"  why: {v['failure_class']}" if v["failure_class"] else ""
+        if v["checkpoint"] == "alarm":
+            why = f"  anytime alarm at t={v['t']:.2f} s, inside the state"
         print(f"verdict  {v['trial']:<54} {v['checkpoint']:<10} {v['verdict'].upper():<8} "
               f"p_failure={v['p_failure']:.3f}  ({v.get('latency_ms', 0):.1f} ms){why}",
               flush=True)
@@ -106,8 +108,11 @@ def _listen(trials, procs, bindir, params, env, rate) -> int:
                                "-p", f"rate:={rate}"], env=env)
     procs.append(player)
     deadline = time.monotonic() + 120
+    def verdicts() -> int:
+        return sum(v["checkpoint"] != "alarm" for v in got)
+
     try:
-        while len(got) < expected and time.monotonic() < deadline:
+        while verdicts() < expected and time.monotonic() < deadline:
             ex.spin_once(timeout_sec=0.1)
             if any(p.poll() not in (None, 0) for p in procs):
                 print("a node exited with an error; see its output above", file=sys.stderr)
@@ -116,8 +121,8 @@ def _listen(trials, procs, bindir, params, env, rate) -> int:
         ex.shutdown()
         node.destroy_node()
         rclpy.shutdown()
-    print(f"{len(got)} of {expected} verdicts received; stopping the nodes", flush=True)
-    return 0 if len(got) == expected else 1
+    print(f"{verdicts()} of {expected} verdicts received; stopping the nodes", flush=True)
+    return 0 if verdicts() == expected else 1
 
 
 if __name__ == "__main__":

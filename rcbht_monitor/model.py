@@ -26,6 +26,7 @@ import numpy as np
 import sklearn
 
 from . import __version__
+from .anytime import FEATURES_VERSION, PrefixModel, prefix_table, prefix_tables
 from .checkpoints import CHECKPOINTS, Checkpoint, trial_checkpoints
 from .classifier import CheckpointClassifier
 from .failure_class import FailurePatternModel, pattern_or_empty
@@ -37,7 +38,7 @@ FORMAT = "rcbht.model/1"
 DEFAULT_MODEL = "default_model.joblib"
 MIN_PER_CLASS = 3
 ALL_LAYERS = ("segments", "composites", "behaviors")
-DEFAULT_SPECS: dict[str, FeatureSpec] = {  # chosen by the CV protocol (docs/evaluation.md)
+DEFAULT_SPECS: dict[str, FeatureSpec] = {  # chosen by the CV protocol (README, Evaluation)
     "approach": FeatureSpec(ALL_LAYERS, "state", "count", extras=True),
     "rotation": FeatureSpec(ALL_LAYERS, "per_state"),
     "insertion": FeatureSpec(ALL_LAYERS, "per_state"),
@@ -136,6 +137,7 @@ class ModelBundle:
     meta: dict[str, Any]
     models: dict[str, CheckpointClassifier]
     failure_model: FailurePatternModel | None = None
+    anytime: PrefixModel | None = None  # the anytime (in-state) scorer and alarm policy
     file_sha256: str | None = None
     path: str | None = None
     _config: TaxonomyConfig | None = field(default=None, repr=False)
@@ -198,20 +200,42 @@ class ModelBundle:
         """Verdict for one checkpoint from its (prefix) encoding and the pattern features."""
         return self.predict_summary(checkpoint, checkpoint_summary(enc, pattern))
 
-    def predict_trial(self, trial: Trial | EncodedTrial) -> list[dict[str, Any]]:
-        """One verdict per checkpoint reached, in time order (``end`` last)."""
+    def predict_trial(self, trial: Trial | EncodedTrial, anytime: bool = True
+                      ) -> list[dict[str, Any]]:
+        """One verdict per checkpoint reached, in time order (``end`` last); with
+        ``anytime`` (and an anytime model in the bundle) the trial's alarm, if one fires, as a
+        record of its own (``"checkpoint": "alarm"``, message time ``t``) placed by time."""
         et = trial if isinstance(trial, EncodedTrial) else EncodedTrial.of(trial, self.config)
         out = []
         for name, cp in et.checkpoints.items():
-            out.append({"trial": et.trial.id,
-                        **self.predict_checkpoint(name, cp.encoding, et.pattern)})
-        return out
+            v = {"trial": et.trial.id, **self.predict_checkpoint(name, cp.encoding, et.pattern)}
+            out.append((float(et.trial.t[cp.n_samples - 1]), v))  # its last sample
+        alarm = self.anytime_alarm(et.trial) if anytime else None
+        if alarm is not None:  # where the monitor raises it: before the verdict of the state
+            # holding its grid time, and before the trial-end pair (last state, end)
+            final = len(out) - 2
+            k = next(j for j, (t, _) in enumerate(out) if t >= alarm["t"] or j >= final)
+            out.insert(k, (alarm["t"], alarm))
+        return [v for _, v in out]
+
+    def anytime_alarm(self, trial: Trial) -> dict[str, Any] | None:
+        """The anytime alarm of a whole trial as the online monitor raises it, or None."""
+        if self.anytime is None:
+            return None
+        table = prefix_table(trial, self.config, self.anytime.eval_period, cache_dir=None)
+        # row by row, as the online monitor scores them (a batch may round differently)
+        p = [float(self.anytime.p_failure_rows(x)[0]) for x in table.X]
+        j = self.anytime.policy.first_alarm(p)
+        if j is None:
+            return None
+        return alarm_record(trial.id, float(table.times[j]), float(p[j]))
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | Path) -> str:
         """Write the bundle; returns the file's SHA-256."""
         buf = io.BytesIO()
-        joblib.dump({"models": self.models, "failure_model": self.failure_model}, buf)
+        joblib.dump({"models": self.models, "failure_model": self.failure_model,
+                     "anytime": self.anytime}, buf)
         payload = buf.getvalue()
         meta = dict(self.meta, payload_sha256=hashlib.sha256(payload).hexdigest())
         path = Path(path)
@@ -224,6 +248,13 @@ class ModelBundle:
         self.meta = meta
         self.file_sha256 = hashlib.sha256(path.read_bytes()).hexdigest()
         return self.file_sha256
+
+
+def alarm_record(trial: str, t: float, p: float) -> dict[str, Any]:
+    """An anytime alarm in the ``rcbht predict`` schema (``t``: message time of the alarm,
+    seconds from the trial's first sample)."""
+    return {"trial": trial, "checkpoint": "alarm", "verdict": "failure",
+            "p_failure": round(p, 6), "failure_class": None, "t": round(t, 9)}
 
 
 def default_model_path() -> Path:
@@ -259,7 +290,7 @@ def load_bundle(path: str | Path | None = None) -> ModelBundle:
                                "its metadata; retrain or re-download it")
     _check_compatible(meta, path)
     inner = joblib.load(io.BytesIO(payload))
-    return ModelBundle(meta, inner["models"], inner["failure_model"],
+    return ModelBundle(meta, inner["models"], inner["failure_model"], inner.get("anytime"),
                        hashlib.sha256(raw).hexdigest(), str(path))
 
 
@@ -282,6 +313,11 @@ def _check_compatible(meta: dict[str, Any], path: Path) -> None:
         raise ModelBundleError(
             f"model bundle {path} was trained with other taxonomy constants for profile "
             f"{profile!r} than config/taxonomy.yaml holds now; retrain it with `rcbht train`")
+    anytime = meta.get("anytime")
+    if anytime and anytime.get("features") != FEATURES_VERSION:
+        raise ModelBundleError(
+            f"model bundle {path}: its anytime model uses features {anytime.get('features')!r}, "
+            f"this version computes {FEATURES_VERSION!r}; retrain it with `rcbht train`")
     for name, info in meta.get("checkpoints", {}).items():
         spec = FeatureSpec.from_dict(info["spec"])
         if info.get("feature_names_sha256") != _names_sha(spec.names(cfg.axes)):
@@ -311,7 +347,8 @@ def _fingerprint(encoded: list[EncodedTrial]) -> str:
 
 def train_bundle(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int = 0,
                  specs: dict[str, FeatureSpec] | None = None, search: bool = True,
-                 failure_classes: bool = True,
+                 failure_classes: bool = True, anytime: bool = True,
+                 anytime_cache: str | Path | None = None,
                  progress: Callable[[Iterable], Iterable] = lambda it: it) -> ModelBundle:
     """Train one classifier per checkpoint (``end`` is required; a checkpoint with fewer than
     ``MIN_PER_CLASS`` trials of a class falls back to the ``end`` classifier)."""
@@ -338,6 +375,7 @@ def train_bundle(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int = 0
             entry["spec"] = info["end"]["spec"]
             entry["feature_names_sha256"] = info["end"]["feature_names_sha256"]
     failure_model = FailurePatternModel.train(encoded, seed) if failure_classes else None
+    prefix_model = _train_anytime(encoded, cfg, seed, anytime_cache) if anytime else None
     meta = {
         "format": FORMAT,
         "taxonomy_profile": cfg.profile.name,
@@ -345,10 +383,18 @@ def train_bundle(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int = 0
         "axes": list(cfg.axes),
         "checkpoints": info,
         "failure_classes": failure_model.summary() if failure_model else None,
+        "anytime": prefix_model.summary() if prefix_model else None,
         "libraries": library_versions(),
         "training": {"trials": len(encoded),
                      "datasets": dict(sorted(Counter(e.trial.dataset for e in encoded).items())),
                      "outcomes": dict(sorted(Counter(e.trial.outcome for e in encoded).items())),
                      "seed": seed, "data_sha256": _fingerprint(encoded)},
     }
-    return ModelBundle(meta, models, failure_model, _config=cfg)
+    return ModelBundle(meta, models, failure_model, prefix_model, _config=cfg)
+
+
+def _train_anytime(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int,
+                   cache: str | Path | None) -> PrefixModel:
+    """The anytime scorer on the prefixes of every training trial (policy by inner CV)."""
+    tables = prefix_tables([e.trial for e in encoded], cfg.profile.name, cache_dir=cache)
+    return PrefixModel(seed=seed, profile=cfg.profile.name).fit(tables)

@@ -20,8 +20,11 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
+from .anytime import EVAL_PERIOD, AlarmState, PrefixModel, current_state, prefix_features
 from .failure_class import pattern_or_empty
-from .model import ModelBundle, checkpoint_summary
+from .model import ModelBundle, alarm_record, checkpoint_summary
 from .taxonomy.config import TaxonomyConfig
 from .taxonomy.encoder import (
     STATES,
@@ -34,10 +37,12 @@ from .taxonomy.primitives import Primitive
 
 PRIMITIVE_SCHEMA = "rcbht.primitive/1"
 SUMMARY_SCHEMA = "rcbht.state_summary/1"
+PREFIX_SCHEMA = "rcbht.prefix/1"
+P_FAILURE_SCHEMA = "rcbht.p_failure/1"
 END_STATES = ("end", "idle")
 APPROACH_BUFFER = 20_000  # Approach samples kept for the failure-pattern features
 INCOMPLETE = ("state-late", "samples-lost", "sample-rejected", "joined-mid-trial",
-              "primitives-missing", "profile-mismatch", "too-few-samples")
+              "primitives-missing", "profile-mismatch", "too-few-samples", "interrupted")
 
 
 def _prim_dict(p: Primitive) -> dict[str, float]:
@@ -62,6 +67,8 @@ class _Trial:
     rejected: int = 0
     first_rejection: str = ""
     run: int = 0
+    stated: bool = False  # a state message started or moved this trial
+    next_eval_ns: int | None = None  # the next anytime grid time (ns from the first sample)
     app_t: list[float] = field(default_factory=list)
     app_w: list[list[float]] = field(default_factory=list)
     _pattern: tuple[int, list[float]] = (-1, [])
@@ -85,10 +92,15 @@ class SegmenterCore:
     wait in a queue of ``reorder`` samples for announcements that arrive late.
     """
 
-    def __init__(self, config: TaxonomyConfig, reorder: int = 20, hold: float = 0.25) -> None:
+    def __init__(self, config: TaxonomyConfig, reorder: int = 20, hold: float = 0.25,
+                 eval_period: float = EVAL_PERIOD, startup_hold: float = 0.0) -> None:
+        if eval_period < 0:
+            raise ValueError(f"eval_period must be >= 0 (0: no anytime evaluation), got "
+                             f"{eval_period}")
         self.config = config
         self.reorder = reorder
         self.hold = hold
+        self.eval_ns = int(round(eval_period * 1e9))
         self.queue: deque[tuple[int, int, list[float]]] = deque()
         self.pending: list[tuple[int, str, str, float, float]] = []
         self.trial: _Trial | None = None
@@ -101,6 +113,10 @@ class SegmenterCore:
         self.joined = False  # set by the node when latched history shows a running trial
         self.lost = 0
         self.lost_reported = 0
+        # samples wait (unencoded) until the first state or trial message, or this instant:
+        # a node (re)started while a trial runs must not take its samples for a new trial
+        # before the latched history says which trial and state they belong to
+        self.hold_until = time.monotonic() + startup_hold if startup_hold > 0 else None
 
     # ----------------------------------------------------------------------- input
     def wrench(self, stamp_ns: int, values: list[float], source_ns: int = 0,
@@ -117,11 +133,22 @@ class SegmenterCore:
 
     def state(self, name: str, source_ns: int = 0) -> list[dict]:
         """One controller-state message (approach ... mating, end, idle)."""
+        self.release()
         return self._announce(source_ns, "state", name.strip().lower())
 
     def set_trial_name(self, name: str, source_ns: int = 0) -> list[dict]:
         """A new trial is announced (the player's ``rcbht/trial`` topic)."""
+        self.release()
         return self._announce(source_ns, "trial", name.strip())
+
+    def release(self) -> None:
+        """End the start-up hold: the controller's (latched) messages have been seen."""
+        self.hold_until = None
+
+    def _holding(self) -> bool:
+        if self.hold_until is not None and time.monotonic() >= self.hold_until:
+            self.hold_until = None  # nothing came: a fresh start, the samples are the trial's
+        return self.hold_until is not None
 
     def tick(self, timeout: float) -> list[dict]:
         """Call periodically: applies held announcements, ends a trial after ``timeout`` s
@@ -130,6 +157,8 @@ class SegmenterCore:
         now = time.monotonic()
         if self.pending and now - max(self.last_wall, self.pending[0][3]) > self.hold:
             out += self._drain(force=True)  # the stream went quiet: no later sample coming
+        elif self.queue and self.hold_until is not None and not self._holding():
+            out += self._drain()  # the start-up hold ran out
         if self.trial is not None and self.trial.encoder.n and now - self.last_wall > timeout:
             out += self.end("wrench timeout")
         return out
@@ -146,6 +175,8 @@ class SegmenterCore:
         if tr.pending:
             tr.flags.append("states-without-samples:" + ",".join(tr.pending))
         tr.state_wall = wall or time.time()
+        if tr.stated and why not in (f"state {s}" for s in END_STATES):
+            tr.flags.append(f"interrupted:{why}")  # no end message: the last state is cut
         if tr.encoder.n:
             tr.encoder.finished = True
             out += self._closed()
@@ -176,7 +207,7 @@ class SegmenterCore:
             _, kind, value, _, wall = self.pending.pop(0)
             late = bool(src) and self.last_fed_source > src
             out += self._apply(kind, value, late, wall)
-        while len(self.queue) > self.reorder:
+        while len(self.queue) > self.reorder and not self._holding():
             out += self._feed(*self.queue.popleft())
         return out
 
@@ -210,6 +241,7 @@ class SegmenterCore:
             return out
         if late:
             tr.flags.append(f"state-late:{value}")
+        tr.stated = True
         tr.state_wall = wall
         if tr.current is not None and not tr.pending:
             out.append(self._checkpoint(tr.current, final=False))
@@ -253,6 +285,7 @@ class SegmenterCore:
         try:
             tr.encoder.validate(t, values)  # before any state is pinned to this sample
             tr.t0_ns = t0
+            out += self._prefixes_due(stamp_ns - t0)
             if tr.pending:  # states that start with this sample
                 for name in tr.pending[:-1]:
                     tr.encoder.push_state(name, t)
@@ -274,7 +307,31 @@ class SegmenterCore:
                 tr.first_rejection = str(exc)
             return out
         self.last_fed_source = max(self.last_fed_source, source_ns)
-        return out + self._closed()
+        out += self._closed()
+        if stamp_ns - t0 == tr.next_eval_ns:  # a grid time on this very sample
+            out.append(self._prefix())
+        return out
+
+    def _prefixes_due(self, t_ns: int) -> list[dict]:
+        """Anytime evaluations whose grid time lies before this sample (the rule of
+        :class:`~rcbht_monitor.anytime.AnytimeMonitor`: grid ``t0 + j * eval_period``)."""
+        tr = self.trial
+        if not self.eval_ns:
+            return []
+        if tr.next_eval_ns is None:
+            tr.next_eval_ns = t_ns + self.eval_ns
+        out = []
+        while tr.next_eval_ns < t_ns and tr.encoder.n:
+            out.append(self._prefix())
+        return out
+
+    def _prefix(self) -> dict:
+        """A prefix message: the encoder's state for an anytime evaluation at the grid time."""
+        tr = self.trial
+        msg = {**self._payload(), "kind": "prefix", "t": tr.next_eval_ns / 1e9,
+               "eval_period": self.eval_ns / 1e9, "wall": time.time()}
+        tr.next_eval_ns += self.eval_ns
+        return msg
 
     def _closed(self) -> list[dict]:
         tr = self.trial
@@ -294,7 +351,8 @@ class SegmenterCore:
             tr.published[ax] = n
         return out
 
-    def _checkpoint(self, name: str, final: bool, late: int = 0, why: str = "") -> dict:
+    def _payload(self) -> dict:
+        """What the composer needs to rebuild every layer of the trial so far."""
         tr = self.trial
         if self.lost > self.lost_reported:
             tr.flags.append(f"samples-lost:{self.lost - self.lost_reported}")
@@ -305,17 +363,20 @@ class SegmenterCore:
             rejected.append(f"too-few-samples:{tr.encoder.n}")  # no line can be fitted
         enc = tr.encoder
         opened = enc.open_segments()
-        return {"schema": PRIMITIVE_SCHEMA, "kind": "checkpoint", "trial": tr.trial,
-                "checkpoint": name, "final": final, "profile": self.config.profile.name,
+        return {"schema": PRIMITIVE_SCHEMA, "trial": tr.trial, "run": tr.run,
+                "profile": self.config.profile.name,
                 "states": [list(s) for s in enc.states], "n_samples": enc.n,
                 "t_first": enc.t_first if enc.n else 0.0, "t_last": enc.t_last if enc.n else 0.0,
                 "thresholds": {ax: list(v) for ax, v in enc.thresholds().items()},
                 "n_closed": enc.closed_count(),
                 "open": {ax: (_prim_dict(p) if p else None) for ax, p in opened.items()},
-                "flags": list(tr.flags) + rejected + (["state-late"] if late else []),
-                "why": why, "run": tr.run,
-                "pattern": tr.pattern(),
-                "state_wall": tr.state_wall, "rejected": self.rejected}
+                "flags": list(tr.flags) + rejected, "final": enc.finished}
+
+    def _checkpoint(self, name: str, final: bool, why: str = "") -> dict:
+        tr = self.trial
+        return {**self._payload(), "kind": "checkpoint", "checkpoint": name, "final": final,
+                "why": why, "pattern": tr.pattern(), "state_wall": tr.state_wall,
+                "rejected": self.rejected}
 
 
 class ComposerCore:
@@ -330,8 +391,11 @@ class ComposerCore:
         self.closed: dict[str, dict[int, Primitive]] = {}
 
     def primitive(self, msg: dict[str, Any]) -> None:
+        """A ``trial_start`` or ``primitive`` message (other kinds are ignored here)."""
         if msg.get("kind") == "trial_start":
             self._reset(msg["trial"])
+            return
+        if msg.get("kind") != "primitive":
             return
         if msg["trial"] != self.trial:
             self._reset(msg["trial"])
@@ -346,6 +410,27 @@ class ComposerCore:
 
     def checkpoint(self, msg: dict[str, Any]) -> dict[str, Any]:
         """The state summary for a checkpoint message."""
+        flags, complete, key = self._check(msg)
+        if key != self._last_key:  # the end checkpoint repeats the last state's inputs
+            self._last_key = key
+            self._last_summary = checkpoint_summary(self._encoding(msg),
+                                                    msg.get("pattern") or [])
+        return {"schema": SUMMARY_SCHEMA, "trial": msg["trial"], "checkpoint": msg["checkpoint"],
+                "complete": complete, "flags": flags, "profile": msg.get("profile"),
+                "run": msg.get("run"), "state_wall": msg.get("state_wall"),
+                "summary": self._last_summary}
+
+    def prefix(self, msg: dict[str, Any]) -> dict[str, Any]:
+        """The anytime features of a prefix message (the trial so far at grid time ``t``)."""
+        flags, complete, _ = self._check(msg)
+        enc = self._encoding(msg)
+        return {"schema": PREFIX_SCHEMA, "trial": msg["trial"], "run": msg.get("run"),
+                "t": msg["t"], "state": current_state(enc)[0], "complete": complete,
+                "flags": flags, "profile": msg.get("profile"), "wall": msg.get("wall"),
+                "eval_period": msg.get("eval_period"), "features": prefix_features(enc).tolist()}
+
+    def _check(self, msg: dict[str, Any]) -> tuple[list[str], bool, str]:
+        """Flags and completeness of a checkpoint/prefix message; its cache key."""
         flags = list(msg.get("flags", []))
         if msg["trial"] != self.trial:
             flags.append("primitives-missing: composer joined mid-trial")
@@ -353,31 +438,31 @@ class ComposerCore:
         if msg.get("profile") != self.config.profile.name:
             flags.append(f"profile-mismatch: segmenter {msg.get('profile')} composer "
                          f"{self.config.profile.name}")
-        raw: dict[str, list[Primitive]] = {}
-        complete = True
+        have = True
         for ax, n in msg["n_closed"].items():
             rows = self.closed.get(ax, {})
-            have = [rows[k] for k in range(n) if k in rows]
-            if len(have) != n:
-                complete = False
-            opened = msg["open"].get(ax)
-            raw[ax] = have + ([_prim(opened)] if opened else [])
-        if not complete:
+            have = have and all(k in rows for k in range(n))
+        if not have:
             flags.append("primitives-missing")
         key = json.dumps([msg["trial"], msg["n_samples"], msg["n_closed"], msg["states"],
-                          msg["thresholds"], msg["open"], complete], sort_keys=True)
-        if key != self._last_key:  # the end checkpoint repeats the last state's inputs
-            raw = label_segments(raw, {ax: tuple(v) for ax, v in msg["thresholds"].items()},
-                                 float(self.config.prim["tie_tolerance"]))
-            states = [(s, float(t)) for s, t in msg["states"]]
-            enc = build_encoding(raw, msg["thresholds"], states, msg["n_samples"],
-                                 msg["t_first"], msg["t_last"], self.config, msg["final"])
-            self._last_key = key
-            self._last_summary = checkpoint_summary(enc, msg.get("pattern") or [])
-        return {"schema": SUMMARY_SCHEMA, "trial": msg["trial"], "checkpoint": msg["checkpoint"],
-                "complete": complete and not any(f.startswith(INCOMPLETE) for f in flags),
-                "flags": flags, "profile": msg.get("profile"), "run": msg.get("run"),
-                "state_wall": msg.get("state_wall"), "summary": self._last_summary}
+                          msg["thresholds"], msg["open"], have, msg["final"]], sort_keys=True)
+        complete = have and not any(f.startswith(INCOMPLETE) for f in flags)
+        return flags, complete, key
+
+    def _encoding(self, msg: dict[str, Any]):
+        """Every layer of the trial so far: the closed primitives received plus the open
+        segments in the message (what the segmenter's ``snapshot()`` would give)."""
+        raw: dict[str, list[Primitive]] = {}
+        for ax, n in msg["n_closed"].items():
+            rows = self.closed.get(ax, {})
+            opened = msg["open"].get(ax)
+            raw[ax] = [rows[k] for k in range(n) if k in rows] + ([_prim(opened)] if opened
+                                                                   else [])
+        raw = label_segments(raw, {ax: tuple(v) for ax, v in msg["thresholds"].items()},
+                             float(self.config.prim["tie_tolerance"]))
+        states = [(s, float(t)) for s, t in msg["states"]]
+        return build_encoding(raw, msg["thresholds"], states, msg["n_samples"], msg["t_first"],
+                              msg["t_last"], self.config, msg["final"])
 
     def _reset(self, trial: str) -> None:
         self.trial = trial
@@ -385,7 +470,9 @@ class ComposerCore:
 
 
 class MonitorCore:
-    """Turns state summaries into verdicts; one per (trial, checkpoint); latches the alarm."""
+    """Turns state summaries into verdicts (one per trial and checkpoint) and prefix
+    features into ``p_failure`` updates and at most one anytime alarm per trial; latches the
+    failure alarm from the first failure verdict or anytime alarm of a trial."""
 
     def __init__(self, bundle: ModelBundle) -> None:
         self.bundle = bundle
@@ -393,11 +480,20 @@ class MonitorCore:
         self.trial: str | None = None
         self.done: set[str] = set()
         self.alarm = False
+        self.alarm_t: float | None = None
+        self.policy: AlarmState | None = None
+        self.last_t = -math.inf
 
-    def summary(self, msg: dict[str, Any]) -> dict[str, Any] | None:
+    def _enter(self, msg: dict[str, Any]) -> None:
         key = (msg["trial"], msg.get("run"))
         if key != self.key:
             self.key, self.trial, self.done, self.alarm = key, msg["trial"], set(), False
+            model: PrefixModel | None = self.bundle.anytime
+            self.policy = model.policy.start() if model is not None else None
+            self.alarm_t, self.last_t = None, -math.inf
+
+    def summary(self, msg: dict[str, Any]) -> dict[str, Any] | None:
+        self._enter(msg)
         cp = msg["checkpoint"]
         if cp in self.done:
             return None
@@ -414,14 +510,52 @@ class MonitorCore:
         verdict["decision_ms"] = round(1000 * (time.perf_counter() - t0), 3)
         if msg.get("state_wall"):
             verdict["latency_ms"] = round(1000 * (time.time() - msg["state_wall"]), 3)
+        if self.alarm_t is not None:
+            verdict["alarm_t"] = self.alarm_t
         if verdict["verdict"] == "failure":
             self.alarm = True
         return verdict
+
+    def prefix(self, msg: dict[str, Any]) -> tuple[dict | None, dict | None]:
+        """``(p_failure update, alarm verdict or None)`` for a prefix-features message;
+        ``(None, None)`` without an anytime model or for a repeated grid time."""
+        self._enter(msg)
+        model = self.bundle.anytime
+        if model is None or self.policy is None or msg["t"] <= self.last_t:
+            return None, None
+        self.last_t = msg["t"]
+        t0 = time.perf_counter()
+        flags = list(msg.get("flags", []))
+        if msg.get("profile") != model.profile:
+            p, fired = math.nan, False  # features of another profile: no score, no alarm
+            flags.append(f"profile-mismatch: features use {msg.get('profile')}, "
+                         f"model {model.profile}")
+        elif msg.get("eval_period") != model.eval_period:
+            p, fired = math.nan, False  # the policy counts evaluations of the model's grid
+            flags.append(f"eval-period-mismatch: segmenter {msg.get('eval_period')} s, model "
+                         f"{model.eval_period} s (set the segmenter's eval_period)")
+        else:
+            p = float(model.p_failure_rows(np.asarray(msg["features"], float))[0])
+            fired = self.policy.step(p)
+        update = {"schema": P_FAILURE_SCHEMA, "trial": msg["trial"], "run": msg.get("run"),
+                  "t": msg["t"], "state": msg.get("state"), "p_failure": p, "alarm": fired,
+                  "complete": bool(msg.get("complete", True))}
+        if not fired:
+            return update, None
+        self.alarm, self.alarm_t = True, msg["t"]
+        alarm = {**alarm_record(msg["trial"], msg["t"], p), "state": msg.get("state"),
+                 "complete": update["complete"], "flags": flags,
+                 "decision_ms": round(1000 * (time.perf_counter() - t0), 3)}
+        if msg.get("wall"):
+            alarm["latency_ms"] = round(1000 * (time.time() - msg["wall"]), 3)
+        return update, alarm
 
 
 def verdict_record(v: dict[str, Any]) -> dict[str, Any]:
     """The ``rcbht predict`` schema of a verdict (plus latency when known)."""
     out = {k: v[k] for k in ("trial", "checkpoint", "verdict", "p_failure", "failure_class")}
+    if v["checkpoint"] == "alarm":
+        out["t"] = v["t"]
     if "latency_ms" in v:
         out["latency_ms"] = v["latency_ms"]
     return out

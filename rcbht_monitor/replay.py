@@ -18,6 +18,8 @@ def parse_status(st) -> dict:
            "checkpoint": st.name.split(": ", 1)[-1],
            "verdict": st.message.split(" ")[0], "p_failure": p,
            "failure_class": values.get("failure_class") or None}
+    if "t" in values:  # the anytime alarm
+        out["t"] = float(values["t"])
     if "latency_ms" in values:
         out["latency_ms"] = float(values["latency_ms"])
     out["complete"] = values.get("complete", "true") == "true"
@@ -31,9 +33,10 @@ def private_domain() -> int:
     return 100 + os.getpid() % 100
 
 
-def replay(paths: list[str], model: str | None = None, rate: float = 5.0,
+def replay(paths: list[str], model: str | None = None, rate: float = 3.0,
            domain: int | None = None, timeout: float | None = None) -> Iterator[dict]:
-    """Run player + segmenter + composer + monitor; yield verdicts in arrival order."""
+    """Run player + segmenter + composer + monitor; yield verdicts (and anytime alarms,
+    ``"checkpoint": "alarm"``) in arrival order."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticStatus
     from rclpy.context import Context
@@ -61,13 +64,20 @@ def replay(paths: list[str], model: str | None = None, rate: float = 5.0,
             "failure_monitor": {"model": model or ""}})]
         for n in nodes:
             executor.add_node(n)
-        sent = 0
-        while len(got) < expected and time.monotonic() < deadline:
+        sent, linger = 0, None
+
+        def verdicts() -> int:
+            return sum(v["checkpoint"] != "alarm" for v in got)
+
+        # after the last verdict, a short linger: an alarm may overtake it on the way
+        while time.monotonic() < (linger or deadline):
             executor.spin_once(timeout_sec=0.05)
             while sent < len(got):
                 yield got[sent]
                 sent += 1
-        if len(got) < expected:
-            raise TimeoutError(f"replay: {len(got)} of {expected} verdicts arrived in time")
+            if linger is None and verdicts() >= expected:
+                linger = time.monotonic() + 0.3
+        if verdicts() < expected:
+            raise TimeoutError(f"replay: {verdicts()} of {expected} verdicts arrived in time")
     finally:
         teardown(executor, nodes, ctx)

@@ -1,4 +1,5 @@
-"""JSON form of an encoding (schema ``rcbht.encoding/1``, documented in docs/json_schema.md)."""
+"""JSON form of an encoding (schema ``rcbht.encoding/1``): per axis the thresholds and every
+layer with every field."""
 
 from __future__ import annotations
 

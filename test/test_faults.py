@@ -37,7 +37,7 @@ from rcbht_monitor.bags import BagError, convert, load_replay
 from rcbht_monitor.model import EncodedTrial, load_bundle
 from rcbht_monitor.online import INCOMPLETE, ComposerCore, MonitorCore, SegmenterCore
 from rcbht_monitor.taxonomy import load_config
-from rcbht_monitor.taxonomy.encoder import STATES
+from rcbht_monitor.taxonomy.encoder import MAX_ABS, STATES
 from rcbht_monitor.trials import Trial, TrialFormatError, load_trial
 
 SIM_S = "SIM_HIRO_ONE_SA_SUCCESS/20160911-2207-SideApproach-S"  # 10 s, all four states
@@ -107,6 +107,8 @@ class Chain:
         self.known: list[dict] = []
         self.emitted: list[dict] = []  # every checkpoint, in order (also those not routed)
         self.verdicts: list[dict] = []
+        self.alarms: list[dict] = []  # anytime alarms
+        self.updates = 0  # p_failure updates
         self.starts: list[str] = []
 
     def route(self, msgs: list[dict]) -> list[dict]:
@@ -124,6 +126,11 @@ class Chain:
                 self.checkpoints.append(m)
                 if v is not None:
                     self.verdicts.append(v)
+            elif m["kind"] == "prefix":
+                update, alarm = self.mon.prefix(_wire(self.comp.prefix(m)))
+                self.updates += update is not None
+                if alarm is not None:
+                    self.alarms.append(alarm)
             else:
                 if m["kind"] == "trial_start":
                     self.starts.append(m["trial"])
@@ -151,8 +158,9 @@ class Chain:
 
 
 def offline(bundle, trial) -> list[tuple]:
-    """``rcbht predict`` of a trial, as (checkpoint, verdict, p_failure, failure_class)."""
-    return [tuple(v[k] for k in KEYS) for v in bundle.predict_trial(trial)]
+    """``rcbht predict`` verdicts of a trial (no anytime alarm: ``Chain.alarms`` has those),
+    as (checkpoint, verdict, p_failure, failure_class)."""
+    return [tuple(v[k] for k in KEYS) for v in bundle.predict_trial(trial, anytime=False)]
 
 
 def with_states(trial: Trial, states: list[tuple[str, float]], cfg) -> EncodedTrial:
@@ -317,7 +325,8 @@ def test_bad_stamps_rejected_and_flagged(data_dir, bundle, kind):
 
 def test_wrench_gap_between_trials_ends_the_trial(data_dir, bundle, clock):
     """No "end" message, then a gap > wrench_timeout: the timeout gives the running state's
-    and the end verdict; the next samples start a new trial."""
+    and the end verdict, WARN ('interrupted': nothing says the state was over); the next
+    samples start a new trial."""
     first, second = load_trial(data_dir / SIM_S), load_trial(data_dir / SIM_F)
     chain = Chain(bundle)
     deliver(chain, publish(first, end=False), clock=clock, period=0.0005)
@@ -331,7 +340,9 @@ def test_wrench_gap_between_trials_ends_the_trial(data_dir, bundle, clock):
     assert (running["checkpoint"], running["final"]) == ("mating", True)
     assert (end["checkpoint"], end["why"]) == ("end", "wrench timeout")
     assert chain.keys(first.id) == offline(bundle, first)
-    assert all(v["complete"] for v in chain.verdicts)
+    assert all(v["complete"] for v in chain.verdicts[:-2])
+    assert all(not v["complete"] and "interrupted:wrench timeout" in v["flags"]
+               for v in chain.verdicts[-2:])
     deliver(chain, publish(second, name=False), clock=clock, period=0.0005)
     new = [v for v in chain.verdicts if v["trial"] != first.id]
     assert {v["trial"] for v in new} == {chain.starts[-1]} and chain.starts[-1] != first.id
@@ -543,6 +554,25 @@ def test_wrench_without_any_state(data_dir, bundle, clock, finish):
     want = offline(bundle, bare)
     assert [w[0] for w in want] == ["approach", "end"]
     assert chain.keys() == want
+    assert all(v["complete"] for v in chain.verdicts)
+
+
+def test_startup_hold_without_history_feeds_a_fresh_trial(data_dir, bundle, clock):
+    """A segmenter that starts while samples flow and no state/trial message ever comes holds
+    the samples for ``startup_hold`` s (no output), then encodes them as one normal trial."""
+    trial = load_trial(data_dir / SIM_S)
+    chain = Chain(bundle)
+    chain.seg = SegmenterCore(bundle.config, 20, startup_hold=1.0)
+    events = publish(trial, states=[], name=False, end=False)
+    half = len(events) // 2
+    deliver(chain, events[:half])
+    assert not chain.starts and not chain.checkpoints  # held, nothing encoded yet
+    clock.advance(1.01)
+    chain.tick(5.0)  # the hold ran out: the queued samples are encoded
+    deliver(chain, events[half:])
+    chain.end("done")
+    bare = Trial(trial.name, trial.dataset, None, trial.t, trial.wrench, [], trial.outcome)
+    assert chain.keys() == offline(bundle, bare)
     assert all(v["complete"] for v in chain.verdicts)
 
 
@@ -1039,7 +1069,7 @@ class _Model:
         if self.t0 is None:
             self.t0 = stamp
         t = (stamp - self.t0) / 1e9
-        if all(math.isfinite(v) for v in row) and t > self.last:
+        if all(math.isfinite(v) and abs(v) <= MAX_ABS for v in row) and t > self.last:
             self.count += 1
             self.last = t
         else:
@@ -1299,34 +1329,60 @@ def test_composer_killed_mid_trial(ros, data_dir, bundle):
 
 
 @pytest.mark.ros
-@pytest.mark.xfail(strict=False, reason=(
-    "BUG (a race, 11 of 14 runs here): when live samples reach the restarted "
-    "primitive_segmenter before the latched trial name and state, they form an unflagged "
-    "'trial-1' that gets complete, confident ERROR verdicts (approach, end). Deterministic "
-    "version: test_segmenter_restart_order[samples-first]"))
 def test_segmenter_killed_mid_trial(ros, data_dir, bundle):
     first, after, long_trial, short = _kill_and_restart(ros, bundle, data_dir,
                                                         "primitive_segmenter")
     _check_restart(bundle, first, after, long_trial, short, "joined-mid-trial")
 
 
-_RESTART_BUG = (
-    "BUG: a restarted primitive_segmenter feeds live samples that arrive before the latched "
-    "rcbht/trial and controller_state history into a new, unflagged trial in Approach: {}")
+@pytest.mark.ros
+def test_player_killed_and_restarted_mid_trial(ros, data_dir, bundle):
+    """SIGKILL the wrench_player in the long trial's Mating and start a new player with the
+    short trial: the interrupted trial's last verdicts are WARN ('interrupted', by the
+    timeout or the next trial's name), never confident; the next trial is exact."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    long_trial, short = load_trial(data_dir / REAL_LONG), load_trial(data_dir / SIM_S)
+    node, got = _listen(ros)
+    scripts = ("primitive_segmenter", "behavior_composer", "failure_monitor")
+    args = {"primitive_segmenter": ("-p", "wrench_qos:=reliable")}
+    procs = [_spawn(s, *args.get(s, ()), domain=ros.domain_id) for s in scripts]
+    try:
+        assert ros.spin_until(lambda: _graph_ready(node), timeout=40), "graph did not start"
+        player = _spawn("wrench_player", "-p", f"trial:={long_trial.path}", "-p", "rate:=5.0",
+                        "-p", "start_delay:=0.5", domain=ros.domain_id)
+        procs.append(player)
+        assert ros.spin_until(lambda: any(v["checkpoint"] == "insertion" for v in got),
+                              timeout=40), got
+        player.kill()
+        player.wait(timeout=5)
+        procs.append(_spawn("wrench_player", "-p", f"trial:={short.path}", "-p", "rate:=5.0",
+                            "-p", "start_delay:=0.5", domain=ros.domain_id))
+        assert ros.spin_until(lambda: any(v["trial"] == short.id and v["checkpoint"] == "end"
+                                          for v in got), timeout=60), got
+    finally:
+        _stop(procs)
+    want_long = {w[0]: w for w in offline(bundle, long_trial)}
+    first = [v for v in got if v["trial"] == long_trial.id]
+    assert [v["checkpoint"] for v in first][:3] == ["approach", "rotation", "insertion"]
+    assert all(v["complete"] and tuple(v[k] for k in KEYS) == want_long[v["checkpoint"]]
+               for v in first[:3])
+    cut = first[3:]
+    assert [v["checkpoint"] for v in cut] == ["mating", "end"], cut
+    for v in cut:
+        assert not v["complete"] and v["level"] == DiagnosticStatus.WARN, v
+        assert "interrupted:" in v["flags"], v
+    nxt = [v for v in got if v["trial"] == short.id]
+    assert [tuple(v[k] for k in KEYS) for v in nxt] == offline(bundle, short)
+    assert all(v["complete"] for v in nxt)
 
 
 @pytest.mark.ros
-@pytest.mark.parametrize("order", [
-    "name-first",
-    pytest.param("history-first"),
-    pytest.param("samples-first", marks=pytest.mark.xfail(strict=True, reason=_RESTART_BUG.format(
-        "more than reorder_samples samples before the latched trial name -> they form "
-        "'trial-1', which the name then ends: complete, confident approach/end verdicts "
-        "(failure, p 0.95-1.0) for a mid-Mating fragment of a success trial"))),
-])
+@pytest.mark.parametrize("order", ["name-first", "history-first", "samples-first"])
 def test_segmenter_restart_order(ros, data_dir, bundle, order):
     """The restarted segmenter's callbacks driven in-process in the orders DDS can deliver
-    them: latched trial name and state (history) versus the first live samples."""
+    them: latched trial name and state (history) versus the first live samples. Samples that
+    come first wait (``startup_hold``) for the history, so the fragment is always flagged."""
     from geometry_msgs.msg import WrenchStamped
     from std_msgs.msg import String
 

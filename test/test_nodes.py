@@ -22,6 +22,7 @@ from rcbht_monitor.model import load_bundle  # noqa: E402
 from rcbht_monitor.nodes.all_in_one import build  # noqa: E402
 from rcbht_monitor.nodes.common import TOPICS, latched  # noqa: E402
 from rcbht_monitor.replay import parse_status  # noqa: E402
+from rcbht_monitor.ros_bench import split  # noqa: E402
 from rcbht_monitor.trials import find_trials, load_trial  # noqa: E402
 
 from conftest import ROOT  # noqa: E402
@@ -48,7 +49,8 @@ def listen(ros, name="listener"):
 
 
 def expected(bundle, folders):
-    return [{k: v[k] for k in KEYS} for f in folders for v in bundle.predict_trial(load_trial(f))]
+    """`rcbht predict` for the folders: verdicts and anytime alarms, in its order."""
+    return [v for f in folders for v in bundle.predict_trial(load_trial(f))]
 
 
 def pick(data_dir, per_dataset):
@@ -65,11 +67,13 @@ def test_graph_verdicts_equal_predict(ros, data_dir, bundle):
     want = expected(bundle, folders)
     got, alarms = listen(ros)
     ros.add(*build(ros.context, {"wrench_player": {
-        "trial": os.pathsep.join(map(str, folders)), "rate": 10.0, "start_delay": 0.5}}))
+        "trial": os.pathsep.join(map(str, folders)), "rate": 4.0, "start_delay": 0.5}}))
     assert ros.spin_until(lambda: len(got) >= len(want), timeout=120), (len(got), len(want))
-    assert [{k: v[k] for k in KEYS} for v in got] == want
+    assert split(got) == split(want)
+    assert split(want)[1], "no anytime alarm among these trials: nothing compared"
     assert all(v["complete"] for v in got)
-    assert alarms and alarms[-1] == any(v["verdict"] == "failure" for v in want[-5:])
+    last = [v for v in want if v["trial"] == want[-1]["trial"]]
+    assert alarms and alarms[-1] == any(v["verdict"] == "failure" for v in last)
 
 
 def test_bag_replay_equals_folder(ros, data_dir, bundle, tmp_path):
@@ -77,10 +81,10 @@ def test_bag_replay_equals_folder(ros, data_dir, bundle, tmp_path):
     bag = convert(folder, tmp_path / "trial_bag")
     want = expected(bundle, [folder])
     got, _ = listen(ros)
-    ros.add(*build(ros.context, {"wrench_player": {"trial": str(bag), "rate": 10.0,
+    ros.add(*build(ros.context, {"wrench_player": {"trial": str(bag), "rate": 4.0,
                                                    "start_delay": 0.5}}))
     assert ros.spin_until(lambda: len(got) >= len(want), timeout=60)
-    assert [{k: v[k] for k in KEYS} for v in got] == want
+    assert split(got) == split(want)
 
 
 def _spawn(script, *ros_args, domain):
@@ -105,7 +109,8 @@ def test_console_scripts_as_processes(ros, data_dir, bundle):
     folder = data_dir / "SIM_HIRO_ONE_SA_ERROR_CHARAC" / "XX+x0.0074"
     params = str(ROOT / "config" / "monitor.yaml")
     procs = [_spawn(s, "--params-file", params, domain=ros.domain_id)
-             for s in ("primitive_segmenter", "behavior_composer", "failure_monitor")]
+             for s in ("primitive_segmenter", "behavior_composer", "anytime_composer",
+                       "failure_monitor")]
     try:
         got, _ = listen(ros)
         want = expected(bundle, [folder])
@@ -113,11 +118,10 @@ def test_console_scripts_as_processes(ros, data_dir, bundle):
                         "-p", "rate:=5.0", domain=ros.domain_id)
         procs.append(player)
         assert ros.spin_until(lambda: len(got) >= len(want), timeout=60), got
-        assert [{k: v[k] for k in KEYS} for v in got] == want
+        assert split(got) == split(want)
         assert player.wait(timeout=10) == 0  # exit_when_done
     finally:
-        results = [_stop(p, sig) for p, sig in zip(procs, (signal.SIGINT, signal.SIGTERM,
-                                                            signal.SIGINT, signal.SIGTERM))
+        results = [_stop(p, sig) for p, sig in zip(procs, (signal.SIGINT, signal.SIGTERM) * 3)
                    if p.poll() is None]
     for code, took in results:
         assert code == 0 and took < 1.5, (code, took)
@@ -183,7 +187,8 @@ def test_use_sim_time_with_player_clock(ros, data_dir, bundle):
     ros.add(*build(ros.context, {
         "wrench_player": {"trial": str(folder), "rate": 5.0, "start_delay": 0.5,
                           "publish_clock": True},
-        "primitive_segmenter": sim, "behavior_composer": sim, "failure_monitor": sim}))
+        "primitive_segmenter": sim, "behavior_composer": sim, "anytime_composer": sim,
+        "failure_monitor": sim}))
     assert ros.spin_until(lambda: len(got) >= len(want) and stamps, timeout=60)
-    assert [{k: v[k] for k in KEYS} for v in got] == want
+    assert split(got) == split(want)
     assert stamps[0] > 0  # the monitor's clock followed /clock (sim time set)

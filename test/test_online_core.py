@@ -11,8 +11,13 @@ from rcbht_monitor.online import ComposerCore, MonitorCore, SegmenterCore
 from rcbht_monitor.trials import find_trials, load_trial
 
 
-def replay(trial, cores, shuffle_state=0, source=True):
-    """Feed a trial as the player publishes it: states just before their first sample."""
+def wire(msg):
+    return json.loads(json.dumps(msg))  # what crosses DDS as a JSON string
+
+
+def replay(trial, cores, shuffle_state=0, source=True, updates=None):
+    """Feed a trial as the player publishes it: states just before their first sample.
+    Returns the verdicts and alarms in the order the monitor emits them."""
     seg, comp, mon = cores
     seg.set_trial_name(trial.id)
     states = trial.reached_states()
@@ -20,11 +25,17 @@ def replay(trial, cores, shuffle_state=0, source=True):
 
     def route(msgs):
         for m in msgs:
-            m = json.loads(json.dumps(m))  # what crosses the wire
+            m = wire(m)
             if m["kind"] == "checkpoint":
-                v = mon.summary(json.loads(json.dumps(comp.checkpoint(m))))
+                v = mon.summary(wire(comp.checkpoint(m)))
                 if v:
                     verdicts.append(v)
+            elif m["kind"] == "prefix":
+                update, alarm = mon.prefix(wire(comp.prefix(m)))
+                if updates is not None:
+                    updates.append(update)
+                if alarm:
+                    verdicts.append(alarm)
             else:
                 comp.primitive(m)
 
@@ -59,11 +70,33 @@ def test_online_verdicts_equal_predict(data_dir, cores):
     bundle = cores[2].bundle
     for folder in _some_trials(data_dir):
         trial = load_trial(folder)
-        online = [(v["checkpoint"], v["verdict"], v["p_failure"], v["failure_class"])
-                  for v in replay(trial, cores)]
-        offline = [(v["checkpoint"], v["verdict"], v["p_failure"], v["failure_class"])
-                   for v in bundle.predict_trial(trial)]
+        online = [(v["checkpoint"], v["verdict"], v["p_failure"], v["failure_class"],
+                   v.get("t")) for v in replay(trial, cores)]
+        offline = [(v["checkpoint"], v["verdict"], v["p_failure"], v["failure_class"],
+                    v.get("t")) for v in bundle.predict_trial(trial)]
         assert online == offline, trial.id
+
+
+def test_online_anytime_scores_equal_offline_prefixes(data_dir, cores):
+    """Every p_failure update equals the offline prefix model's score on the same grid; the
+    alarm fires at the evaluation the offline policy picks (and only there)."""
+    from rcbht_monitor.anytime import prefix_table
+
+    bundle = cores[2].bundle
+    alarms = 0
+    for folder in _some_trials(data_dir, n_per=2):
+        trial = load_trial(folder)
+        updates = []
+        replay(trial, cores, updates=updates)
+        table = prefix_table(trial, bundle.config, bundle.anytime.eval_period, cache_dir=None)
+        offline = [float(bundle.anytime.p_failure_rows(x)[0]) for x in table.X]
+        assert [u["t"] for u in updates] == pytest.approx(table.times.tolist(), abs=1e-9)
+        assert [u["p_failure"] for u in updates] == offline, trial.id
+        first = bundle.anytime.policy.first_alarm(offline)
+        fired = [k for k, u in enumerate(updates) if u["alarm"]]
+        assert fired == ([] if first is None else [first]), trial.id
+        alarms += len(fired)
+    assert alarms, "no trial alarmed: the check above compared nothing but silence"
 
 
 def test_state_overtaking_samples_lands_exactly(data_dir, cores):

@@ -12,7 +12,7 @@ import sys
 
 from rclpy.parameter import Parameter
 
-from .behavior_composer import BehaviorComposer
+from .behavior_composer import ANYTIME, BehaviorComposer
 from .common import run
 from .failure_monitor import FailureMonitor
 from .primitive_segmenter import PrimitiveSegmenter
@@ -32,6 +32,7 @@ def build(context=None, overrides: dict[str, dict] | None = None, with_player: b
 
     nodes = [PrimitiveSegmenter(**kw("primitive_segmenter")),
              BehaviorComposer(**kw("behavior_composer")),
+             BehaviorComposer("anytime_composer", ANYTIME, **kw("anytime_composer")),
              FailureMonitor(**kw("failure_monitor"))]
     if with_player:
         nodes.append(WrenchPlayer(**kw("wrench_player")))

@@ -1,4 +1,11 @@
-"""behavior_composer: closed primitives in; MCs/LLBs as they change and state summaries out."""
+"""behavior_composer: closed primitives in; MCs/LLBs as they change and state summaries out.
+
+The same class runs as ``anytime_composer`` (console script of its own): it answers the
+segmenter's prefix messages with the anytime features on ``rcbht/prefix`` instead. Rebuilding
+every layer of the trial so far at each anytime evaluation (every 0.1 s of message time) costs
+more than all state summaries together and grows with the trial, so it runs in a process of its
+own and never delays a state's verdict.
+"""
 
 from __future__ import annotations
 
@@ -18,14 +25,19 @@ from .common import TOPICS, declare, from_json, latched, reliable, run, to_json
 
 PARAMS = {
     "profile": "online",     # taxonomy threshold profile; must match the segmenter's
-    "publish_period": 0.2,   # s between updates of an axis on rcbht/composites, /behaviors
+    "publish_period": 0.2,   # s between updates of an axis on rcbht/composites, ... (0: none)
+    "state_summaries": True,     # answer checkpoints on rcbht/state_summary
+    "anytime_features": False,   # answer prefix messages on rcbht/prefix (anytime_composer)
 }
+ANYTIME = {"publish_period": 0.0, "state_summaries": False, "anytime_features": True}
 
 
 class BehaviorComposer(Node):
-    def __init__(self, **kwargs) -> None:
-        super().__init__("behavior_composer", **kwargs)
-        p = declare(self, PARAMS)
+    def __init__(self, name: str = "behavior_composer", defaults: dict | None = None,
+                 **kwargs) -> None:
+        super().__init__(name, **kwargs)
+        p = declare(self, {**PARAMS, **(defaults or {})})
+        self.summaries, self.prefixes = bool(p["state_summaries"]), bool(p["anytime_features"])
         self.config = load_config(p["profile"])
         self.core = ComposerCore(self.config)
         self.dirty: set[str] = set()
@@ -33,15 +45,22 @@ class BehaviorComposer(Node):
         self.pub_mc = self.create_publisher(String, TOPICS["composites"], reliable(100))
         self.pub_llb = self.create_publisher(String, TOPICS["behaviors"], reliable(100))
         self.pub_sum = self.create_publisher(String, TOPICS["summary"], latched(20))
+        self.pub_prefix = self.create_publisher(String, TOPICS["prefix"], reliable())
         self.create_subscription(String, TOPICS["primitives"], self.on_primitive, reliable())
         self.create_subscription(String, TOPICS["state"], self.on_state, latched(1))
         # one axis per tick: a state summary never waits behind all six recomputations
-        self.create_timer(float(p["publish_period"]) / 6, self.on_timer)
+        if float(p["publish_period"]) > 0:
+            self.create_timer(float(p["publish_period"]) / 6, self.on_timer)
 
     def on_primitive(self, msg: String) -> None:
         data = from_json(msg)
         if data.get("kind") == "checkpoint":
-            self.pub_sum.publish(to_json(self.core.checkpoint(data)))
+            if self.summaries:
+                self.pub_sum.publish(to_json(self.core.checkpoint(data)))
+            return
+        if data.get("kind") == "prefix":
+            if self.prefixes:
+                self.pub_prefix.publish(to_json(self.core.prefix(data)))
             return
         self.core.primitive(data)
         if data.get("kind") == "primitive":
@@ -68,6 +87,12 @@ class BehaviorComposer(Node):
 
 def main(args: list[str] | None = None) -> int:
     return run(lambda: [BehaviorComposer()], args if args is not None else sys.argv)
+
+
+def anytime_main(args: list[str] | None = None) -> int:
+    """``anytime_composer``: the composer answering prefix messages only."""
+    return run(lambda: [BehaviorComposer("anytime_composer", ANYTIME)],
+               args if args is not None else sys.argv)
 
 
 if __name__ == "__main__":

@@ -28,6 +28,8 @@ TOPICS = {
     "composites": "rcbht/composites",
     "behaviors": "rcbht/behaviors",
     "summary": "rcbht/state_summary",
+    "prefix": "rcbht/prefix",
+    "p_failure": "rcbht/p_failure",
     "verdict": "rcbht/verdict",
     "alarm": "rcbht/failure_alarm",
     "diagnostics": "/diagnostics",

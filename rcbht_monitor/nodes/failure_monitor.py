@@ -11,7 +11,7 @@ from std_msgs.msg import Bool, String
 
 from ..model import load_bundle
 from ..online import MonitorCore
-from .common import TOPICS, declare, from_json, latched, run
+from .common import TOPICS, declare, from_json, latched, reliable, run, to_json
 
 PARAMS = {
     "model": "",   # model bundle path ("" = the bundle shipped with the package)
@@ -19,7 +19,8 @@ PARAMS = {
 
 
 def status(v: dict, model: str) -> DiagnosticStatus:
-    """One REP 107 status per checkpoint: OK success, ERROR failure, WARN incomplete."""
+    """One REP 107 status per checkpoint (and for the anytime alarm, name ``rcbht: alarm``):
+    OK success, ERROR failure, WARN incomplete, STALE when the model cannot judge."""
     if v["verdict"] == "unknown":
         level = DiagnosticStatus.STALE
     elif not v["complete"]:
@@ -33,7 +34,12 @@ def status(v: dict, model: str) -> DiagnosticStatus:
               "flags": "; ".join(v["flags"])}
     if "latency_ms" in v:
         values["latency_ms"] = f"{v['latency_ms']:.3f}"
-    message = v["verdict"] + ("" if v["complete"] else " (incomplete)")
+    if v["checkpoint"] == "alarm":  # the anytime alarm: when (message time) and in which state
+        values.update(t=repr(v["t"]), state=v.get("state") or "")
+    elif v.get("alarm_t") is not None:
+        values["alarm_t"] = repr(v["alarm_t"])
+    message = v["verdict"] + (" (anytime alarm)" if v["checkpoint"] == "alarm" else "") + \
+        ("" if v["complete"] else " (incomplete)")
     return DiagnosticStatus(level=level, name=f"rcbht: {v['checkpoint']}", message=message,
                             hardware_id=v["trial"],
                             values=[KeyValue(key=k, value=str(x)) for k, x in values.items()])
@@ -50,9 +56,14 @@ class FailureMonitor(Node):
         self.pub_verdict = self.create_publisher(DiagnosticStatus, TOPICS["verdict"], latched(10))
         self.pub_diag = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], 10)
         self.pub_alarm = self.create_publisher(Bool, TOPICS["alarm"], latched(1))
+        self.pub_p = self.create_publisher(String, TOPICS["p_failure"], reliable(100))
         self.create_subscription(String, TOPICS["summary"], self.on_summary, latched(20))
+        self.create_subscription(String, TOPICS["prefix"], self.on_prefix, reliable())
         self.alarm: bool | None = None
         self.get_logger().info(f"model {self.model}")
+        if bundle.anytime is None:
+            self.get_logger().warning("the bundle has no anytime model: verdicts at the end of "
+                                      "each state only, no rcbht/p_failure")
 
     def on_summary(self, msg: String) -> None:
         data = from_json(msg)
@@ -60,8 +71,21 @@ class FailureMonitor(Node):
         v = self.core.summary(data)
         if new_trial:
             self.set_alarm(False)
-        if v is None:
-            return
+        if v is not None:
+            self.publish_verdict(v)
+
+    def on_prefix(self, msg: String) -> None:
+        data = from_json(msg)
+        new_trial = (data["trial"], data.get("run")) != self.core.key
+        update, alarm = self.core.prefix(data)
+        if new_trial:
+            self.set_alarm(False)
+        if update is not None:
+            self.pub_p.publish(to_json(update))
+        if alarm is not None:
+            self.publish_verdict(alarm)
+
+    def publish_verdict(self, v: dict) -> None:
         st = status(v, self.model)
         self.pub_verdict.publish(st)
         arr = DiagnosticArray(status=[st])

@@ -21,6 +21,8 @@ PARAMS = {
     "reorder_samples": 20,        # samples held back to place a late state message exactly
     "wrench_timeout": 1.0,        # s without a sample that end the trial
     "end_hold": 1.0,              # s of quiet after `end` before the trial's last verdicts
+    "eval_period": 0.1,           # s of message time between anytime evaluations (0: none)
+    "startup_hold": 4.0,          # s after start that samples wait for the latched state history
 }
 
 
@@ -30,7 +32,8 @@ class PrimitiveSegmenter(Node):
         p = declare(self, PARAMS)
         self.timeout = float(p["wrench_timeout"])
         self.core = SegmenterCore(load_config(p["profile"]), int(p["reorder_samples"]),
-                                  float(p["end_hold"]))
+                                  float(p["end_hold"]), float(p["eval_period"]),
+                                  float(p["startup_hold"]))
         self.out = self.create_publisher(String, TOPICS["primitives"], reliable())
         self.create_subscription(WrenchStamped, TOPICS["wrench"], self.on_wrench,
                                  wrench_qos(p["wrench_qos"], int(p["wrench_depth"])))
@@ -57,6 +60,7 @@ class PrimitiveSegmenter(Node):
         if source and source < self.started_ns:  # history of a latched topic
             self.history = msg.data
             self.core.joined = msg.data.strip().lower() not in ("end", "idle")
+            self.core.release()
             return
         self.send(self.core.state(msg.data, source))
 
@@ -65,6 +69,7 @@ class PrimitiveSegmenter(Node):
         if source and source < self.started_ns:  # history: the trial that is running now
             self.core.trial_name = msg.data or None
             self.core.joined = True
+            self.core.release()
             return
         self.send(self.core.set_trial_name(msg.data, source))
 

@@ -18,7 +18,8 @@ from .common import TOPICS, declare, latched, reliable, run
 PARAMS = {
     "trial": "",          # trial folder(s) or bag(s); several separated by ':'
     "rate": 1.0,          # real-time factor (1.0 = as recorded, 5.0 = five times faster)
-    "loop": False,        # start again after the last trial
+    "loop": False,        # start again after the last trial, for ever
+    "repeat": 1,          # play the list this many times (without loop)
     "start_delay": 1.0,   # s to wait before the first sample (lets subscribers match)
     "trial_gap": 0.5,     # s between trials
     "publish_clock": False,  # publish /clock with the recorded time (for use_sim_time)
@@ -68,12 +69,14 @@ class WrenchPlayer(Node):
             time.sleep(0.05)
         if not self._sleep_until(time.monotonic() + float(self.p["start_delay"])):
             return
+        passes = 0
         while not self.stop.is_set():
             for r in self.replays:
                 if not self._play_one(r, rate):
                     return
                 self._sleep_until(time.monotonic() + float(self.p["trial_gap"]))
-            if not self.p["loop"]:
+            passes += 1
+            if not self.p["loop"] and passes >= int(self.p["repeat"]):
                 break
         self._sleep_until(time.monotonic() + 0.5)  # let the last messages reach subscribers
         self.done.set()

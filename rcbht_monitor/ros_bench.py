@@ -1,0 +1,182 @@
+"""The node graph as separate processes, replaying trials, measured from outside.
+
+Used by ``scripts/bench_ros.py`` (latency, CPU, loss, verdicts equal ``rcbht predict``) and
+``scripts/soak.py`` (the same for an hour of data, with the memory of every node over time).
+Needs rclpy; the nodes are the installed console scripts.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+NODES = ("primitive_segmenter", "behavior_composer", "anytime_composer", "failure_monitor")
+KEYS = ("trial", "checkpoint", "verdict", "p_failure", "failure_class")
+PARAMS = Path(__file__).resolve().parents[1] / "config" / "monitor.yaml"
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process so far."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def rss_mib(pid: int) -> float:
+    """Resident memory of a process, MiB."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return round(int(line.split()[1]) / 1024, 1)
+    return float("nan")
+
+
+def pick(root: Path, n: int) -> list[Path]:
+    """``n`` trials spread over the datasets under ``root`` (all of them for ``n <= 0``)."""
+    from .trials import find_trials
+
+    found, _ = find_trials(root)
+    if n <= 0 or n >= len(found):
+        return found
+    by_ds: dict[str, list[Path]] = {}
+    for f in found:
+        by_ds.setdefault(f.parent.name, []).append(f)
+    per = max(1, n // len(by_ds))
+    return [f for fs in by_ds.values() for f in fs[:: max(1, len(fs) // per)][:per]]
+
+
+def _pct(a: Sequence[float], q: float) -> float | None:
+    return round(float(np.percentile(a, q)), 2) if len(a) else None
+
+
+def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = PARAMS,
+              memory_every: float = 0.0, extra: Sequence[str] = (), repeat: int = 1) -> dict:
+    """Start the three nodes, then the player on ``trials`` (``repeat`` times over); collect
+    every verdict, alarm and end checkpoint until all verdicts arrived; stop everything.
+    ``memory_every`` > 0 samples each node's RSS that often (s). ``extra``: more
+    ``-p name:=value`` for the nodes."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import String
+
+    from .bags import load_replay
+    from .nodes.common import TOPICS, latched, reliable
+    from .replay import parse_status
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    bindir = Path(sys.executable).parent
+    node_args = ["--ros-args", "--params-file", str(params), *[a for p in extra for a in
+                                                               ("-p", p)]]
+    procs = {n: subprocess.Popen([str(bindir / n), *node_args], env=env,
+                                 stderr=subprocess.DEVNULL) for n in NODES}
+    expected, published, duration = 0, 0, 0.0
+    for t in trials:  # one at a time: an hour of trials does not fit in memory at once
+        r = load_replay(t)
+        expected += len({s for v in r.state_at.values() for s in v}) + 1
+        published += len(r.t)
+        duration += float(r.t[-1]) / rate
+    expected, published, duration = expected * repeat, published * repeat, duration * repeat
+    rclpy.init(domain_id=domain)
+    node = rclpy.create_node("rcbht_bench")
+    got: list[dict] = []
+    ends: list[dict] = []
+    node.create_subscription(DiagnosticStatus, TOPICS["verdict"],
+                             lambda st: got.append(parse_status(st)), latched(10))
+
+    def on_primitive(m: String) -> None:
+        if '"checkpoint"' in m.data[:60] and '"end"' in m.data:
+            d = json.loads(m.data)
+            if d.get("checkpoint") == "end":
+                ends.append({"n_samples": d["n_samples"], "flags": d.get("flags", [])})
+
+    node.create_subscription(String, TOPICS["primitives"], on_primitive, reliable())
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    time.sleep(1.0)
+    cpu0 = {n: cpu_seconds(p.pid) for n, p in procs.items()}
+    memory = [{"t": 0.0, **{n: rss_mib(p.pid) for n, p in procs.items()}}]
+    t0 = time.monotonic()
+    player = subprocess.Popen([str(bindir / "wrench_player"), "--ros-args", "--params-file",
+                               str(params), "-p", f"trial:={os.pathsep.join(map(str, trials))}",
+                               "-p", f"rate:={rate}", "-p", "trial_gap:=0.2",
+                               "-p", f"repeat:={repeat}"], env=env,
+                              stderr=subprocess.DEVNULL)
+    deadline = t0 + duration + 60 + 0.3 * len(trials) * repeat
+    next_mem = t0 + memory_every
+
+    def verdicts() -> int:
+        return sum(v["checkpoint"] != "alarm" for v in got)
+
+    died = None
+    while verdicts() < expected and time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.05)
+        if memory_every and time.monotonic() >= next_mem:
+            next_mem += memory_every
+            memory.append({"t": round(time.monotonic() - t0, 1),
+                           **{n: rss_mib(p.pid) for n, p in procs.items()}})
+        died = died or next((n for n, p in procs.items() if p.poll() is not None), None)
+        if died:
+            break
+    end_wait = time.monotonic() + 0.5  # an alarm may overtake its neighbour verdict
+    while time.monotonic() < end_wait:
+        ex.spin_once(timeout_sec=0.05)
+    wall = time.monotonic() - t0
+    cpu = {n: round(100 * (cpu_seconds(p.pid) - cpu0[n]) / wall, 1)
+           for n, p in procs.items() if p.poll() is None}
+    memory.append({"t": round(wall, 1), **{n: rss_mib(p.pid) for n, p in procs.items()
+                                           if p.poll() is None}})
+    _stop([*procs.values(), player])
+    ex.shutdown()
+    node.destroy_node()
+    rclpy.shutdown()
+    return _report(got, ends, expected, published, rate, len(trials), cpu, wall, memory, died)
+
+
+def _stop(procs: Sequence[subprocess.Popen]) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    for p in procs:
+        try:
+            p.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            p.kill()
+
+
+def _report(got, ends, expected, published, rate, n_trials, cpu, wall, memory, died) -> dict:
+    encoded = sum(e["n_samples"] for e in ends)
+    lost = [f for e in ends for f in e["flags"] if f.startswith("samples-lost")]
+    verdicts = [v for v in got if v["checkpoint"] != "alarm"]
+    # a verdict closed by the next state's message, apart from the trial's last two (last
+    # state and end), which wait `end_hold` for stragglers after the end message
+    last: dict[str, list[int]] = {}
+    for k, v in enumerate(verdicts):
+        last.setdefault(v["trial"], []).append(k)
+    tail = {k for ks in last.values() for k in ks[-2:]}
+    lat = [v["latency_ms"] for k, v in enumerate(verdicts) if "latency_ms" in v and k not in tail]
+    end_lat = [verdicts[k]["latency_ms"] for k in tail if "latency_ms" in verdicts[k]]
+    alarm_lat = [v["latency_ms"] for v in got if v["checkpoint"] == "alarm" and "latency_ms" in v]
+    return {"rate": rate, "sample_rate_hz": 200 * rate, "trials": n_trials,
+            "verdicts": len(verdicts), "expected_verdicts": expected,
+            "alarms": len(got) - len(verdicts), "samples_published": published,
+            "samples_encoded": encoded, "lost_samples": published - encoded, "loss_flags": lost,
+            "latency_ms": {"p50": _pct(lat, 50), "p99": _pct(lat, 99),
+                           "max": round(max(lat), 2) if lat else None},
+            "end_latency_ms": {"p50": _pct(end_lat, 50)},
+            "alarm_latency_ms": {"p50": _pct(alarm_lat, 50), "p99": _pct(alarm_lat, 99)},
+            "cpu_percent_of_a_core": cpu, "wall_s": round(wall, 1),
+            "memory_mib": memory, "node_died": died, "got": got}
+
+
+def split(rows: Sequence[dict]) -> tuple[list[dict], list[dict]]:
+    """(verdicts, alarms) in the ``rcbht predict`` schema, each in arrival order: an alarm and
+    the verdict next to it come on two topics, so their relative order over DDS is not fixed."""
+    return ([{k: v[k] for k in KEYS} for v in rows if v["checkpoint"] != "alarm"],
+            [{k: v[k] for k in (*KEYS, "t")} for v in rows if v["checkpoint"] == "alarm"])

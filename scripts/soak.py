@@ -1,0 +1,69 @@
+"""Soak: an hour of 1 kHz wrench through the node graph (separate processes), then a report.
+
+The dev trials are replayed back to back at ``--rate`` (5: the 200 Hz data as 1 kHz), the
+whole list ``--repeat`` times (one pass over the 374 dev trials is 588 134 samples, so 6
+passes are 59 minutes of 1 kHz data). Reports as JSON: samples published vs encoded, verdicts
+vs started states (+ ends), whether every verdict and alarm equals `rcbht predict`, CPU, and
+each node's RSS at the start, every ``--memory-every`` s and at the end. Exit status 0 when
+nothing was lost, every verdict arrived and equals predict.
+
+    .venv/bin/python scripts/soak.py ../shared/data/hiro_snap --repeat 6        # ~65 min
+    .venv/bin/python scripts/soak.py ../shared/data/hiro_snap --trials 8 --repeat 2  # ~1 min
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+
+def memory_summary(memory: list[dict]) -> dict:
+    """Per node: RSS at the start, the end, its maximum and the growth over the run (MiB)."""
+    nodes = [k for k in memory[0] if k != "t"]
+    out = {}
+    for n in nodes:
+        series = [m[n] for m in memory if n in m]
+        out[n] = {"start": series[0], "end": series[-1], "max": max(series),
+                  "growth": round(series[-1] - series[0], 1)}
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("data", help="dataset folder or a folder of datasets")
+    ap.add_argument("--trials", type=int, default=0, help="trials per pass (0 = all)")
+    ap.add_argument("--repeat", type=int, default=6, help="passes over the trials (default 6)")
+    ap.add_argument("--rate", type=float, default=5.0, help="replay rate (default 5 = 1 kHz)")
+    ap.add_argument("--memory-every", type=float, default=30.0, help="s between RSS samples")
+    ap.add_argument("--domain", type=int, default=220, help="ROS domain (tests use 110-209)")
+    ap.add_argument("--out", help="also write the JSON report (with the RSS series) here")
+    args = ap.parse_args(argv)
+    from rcbht_monitor.model import load_bundle
+    from rcbht_monitor.ros_bench import pick, run_graph, split
+    from rcbht_monitor.trials import load_trial
+
+    os.environ.setdefault("ROS_LOG_DIR", "/tmp/rcbht_ros_log")
+    trials = pick(Path(args.data), args.trials)
+    bundle = load_bundle()
+    want = [v for t in trials for v in bundle.predict_trial(load_trial(t))] * args.repeat
+    r = run_graph(trials, args.rate, args.domain, memory_every=args.memory_every,
+                  repeat=args.repeat)
+    got = r.pop("got")
+    r["verdicts_equal_predict"] = split(got) == split(want)
+    r["samples_of_1khz_minutes"] = round(r["samples_published"] / 1000 / 60, 1)
+    r["memory_summary_mib"] = memory_summary(r["memory_mib"])
+    full = {"model_sha256": bundle.file_sha256, "repeat": args.repeat, **r}
+    if args.out:
+        Path(args.out).write_text(json.dumps(full, indent=1))
+    short = {k: v for k, v in full.items() if k != "memory_mib"}
+    print(json.dumps(short, indent=1))
+    ok = (r["lost_samples"] == 0 and r["verdicts"] == r["expected_verdicts"]
+          and r["verdicts_equal_predict"] and not r["node_died"])
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
