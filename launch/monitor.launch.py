@@ -1,4 +1,4 @@
-"""The three processing nodes beside a robot controller (real ROS 2 installs).
+"""The four processing nodes beside a robot controller (real ROS 2 installs).
 
     ros2 launch rcbht_monitor monitor.launch.py [params_file:=...] [namespace:=...]
 """

@@ -1,4 +1,4 @@
-"""Replay a recorded trial through the whole graph (player + the three nodes).
+"""Replay a recorded trial through the whole graph (player + the four processing nodes).
 
     ros2 launch rcbht_monitor replay.launch.py trial:=/path/to/trial [rate:=5.0]
 """

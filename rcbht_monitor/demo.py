@@ -1,12 +1,12 @@
 """The README's main job: replay a SIM failure and a SIM success trial through the real node
-graph (player, segmenter, composer, monitor as separate processes on a private ROS domain)
-and print every verdict as it arrives. Without the dev data it replays synthetic trials."""
+graph (player, segmenter, composer, anytime composer, monitor: separate processes on a private
+ROS domain) and print every verdict and alarm as it arrives. Without the dev data it replays
+synthetic trials."""
 
 from __future__ import annotations
 
 import argparse
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -45,6 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate", type=float, default=5.0, help="replay real-time factor")
     args = ap.parse_args(argv)
     from .replay import private_domain
+    from .ros_bench import stop_processes
 
     domain = private_domain()
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
@@ -62,14 +63,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             return _listen(trials, procs, bindir, params, env, args.rate)
         finally:
-            for p in procs:
-                if p.poll() is None:
-                    p.send_signal(signal.SIGINT)
-            for p in procs:
-                try:
-                    p.wait(timeout=5)
-                except subprocess.TimeoutExpired:
-                    p.kill()
+            stop_processes(procs)
 
 
 def _listen(trials, procs, bindir, params, env, rate) -> int:

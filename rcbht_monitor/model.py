@@ -214,7 +214,8 @@ class ModelBundle:
         if alarm is not None:  # where the monitor raises it: before the verdict of the state
             # holding its grid time, and before the trial-end pair (last state, end)
             final = len(out) - 2
-            k = next(j for j, (t, _) in enumerate(out) if t >= alarm["t"] or j >= final)
+            at = alarm["t"] + float(et.trial.t[0])
+            k = next(j for j, (t, _) in enumerate(out) if t >= at or j >= final)
             out.insert(k, (alarm["t"], alarm))
         return [v for _, v in out]
 
@@ -228,7 +229,7 @@ class ModelBundle:
         j = self.anytime.policy.first_alarm(p)
         if j is None:
             return None
-        return alarm_record(trial.id, float(table.times[j]), float(p[j]))
+        return alarm_record(trial.id, float(table.times[j]) - table.t0, float(p[j]))
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | Path) -> str:

@@ -66,7 +66,7 @@ class _Trial:
     state_wall: float | None = None
     rejected: int = 0
     first_rejection: str = ""
-    run: int = 0
+    run: str = ""  # "<segmenter instance>-<n>": unique across segmenter restarts
     stated: bool = False  # a state message started or moved this trial
     next_eval_ns: int | None = None  # the next anytime grid time (ns from the first sample)
     app_t: list[float] = field(default_factory=list)
@@ -106,17 +106,22 @@ class SegmenterCore:
         self.trial: _Trial | None = None
         self.trial_name: str | None = None
         self.count = 0
+        self.instance = format(time.time_ns() & 0xFFFFFFFF, "08x")  # tells restarts apart
         self.rejected = 0
         self.last_wall = time.monotonic()
         self.last_fed_source = 0
         self.last_seq: int | None = None
-        self.joined = False  # set by the node when latched history shows a running trial
+        self.joined = False  # the next trial is a fragment (set from the latched history)
         self.lost = 0
         self.lost_reported = 0
+        self.last_source = 0  # the newest source timestamp of a received sample
+        self.gaps: deque[int] = deque(maxlen=64)  # recent source intervals between samples
         # samples wait (unencoded) until the first state or trial message, or this instant:
         # a node (re)started while a trial runs must not take its samples for a new trial
         # before the latched history says which trial and state they belong to
         self.hold_until = time.monotonic() + startup_hold if startup_hold > 0 else None
+        self.hist_state: str | None = None
+        self.hist_name: str | None = None
 
     # ----------------------------------------------------------------------- input
     def wrench(self, stamp_ns: int, values: list[float], source_ns: int = 0,
@@ -128,27 +133,56 @@ class SegmenterCore:
             if self.last_seq is not None and seq > self.last_seq + 1:
                 self.lost += seq - self.last_seq - 1
             self.last_seq = seq
+        if source_ns > self.last_source > 0:
+            self.gaps.append(source_ns - self.last_source)
+        self.last_source = max(self.last_source, source_ns)
         self.queue.append((source_ns, stamp_ns, values))
         return self._drain()
 
     def state(self, name: str, source_ns: int = 0) -> list[dict]:
         """One controller-state message (approach ... mating, end, idle)."""
-        self.release()
-        return self._announce(source_ns, "state", name.strip().lower())
+        out = self._resume() if self.hold_until is not None else []  # live: in sync now
+        return out + self._announce(source_ns, "state", name.strip().lower())
 
     def set_trial_name(self, name: str, source_ns: int = 0) -> list[dict]:
         """A new trial is announced (the player's ``rcbht/trial`` topic)."""
-        self.release()
-        return self._announce(source_ns, "trial", name.strip())
+        out = self._resume() if self.hold_until is not None else []
+        return out + self._announce(source_ns, "trial", name.strip())
 
-    def release(self) -> None:
-        """End the start-up hold: the controller's (latched) messages have been seen."""
+    def history(self, kind: str, value: str) -> list[dict]:
+        """A latched ``state`` or ``trial`` message published before this node started: the
+        trial and state that run now. The samples held since the start belong to them (a
+        fragment: flagged ``joined-mid-trial``); applied once both are known, or when the
+        start-up hold runs out."""
+        if kind == "state":
+            self.hist_state = value.strip().lower()
+        else:
+            self.hist_name = value.strip() or None
+        if self.hold_until is None or (self.hist_state and self.hist_name):
+            return self._resume()
+        return []
+
+    def _resume(self) -> list[dict]:
+        """End the start-up hold, applying the history (if any) before the held samples."""
+        state, name = self.hist_state, self.hist_name
         self.hold_until = None
+        self.hist_state = self.hist_name = None
+        running = state is not None and state not in END_STATES
+        tr = self.trial
+        if tr is not None:  # started before the history came: a fragment unless live
+            if (running or name) and not tr.stated and "joined-mid-trial" not in tr.flags:
+                tr.flags.append("joined-mid-trial")
+            return self._drain()
+        if name and state not in END_STATES:  # after an end the name is the finished trial's
+            self.trial_name = name
+        self.joined = running or bool(name and state is None)
+        if not running:
+            return self._drain()
+        # source 1: before every held sample, so the first of them starts this state
+        return self._announce(1, "state", state)
 
     def _holding(self) -> bool:
-        if self.hold_until is not None and time.monotonic() >= self.hold_until:
-            self.hold_until = None  # nothing came: a fresh start, the samples are the trial's
-        return self.hold_until is not None
+        return self.hold_until is not None and time.monotonic() < self.hold_until
 
     def tick(self, timeout: float) -> list[dict]:
         """Call periodically: applies held announcements, ends a trial after ``timeout`` s
@@ -157,8 +191,8 @@ class SegmenterCore:
         now = time.monotonic()
         if self.pending and now - max(self.last_wall, self.pending[0][3]) > self.hold:
             out += self._drain(force=True)  # the stream went quiet: no later sample coming
-        elif self.queue and self.hold_until is not None and not self._holding():
-            out += self._drain()  # the start-up hold ran out
+        elif self.hold_until is not None and not self._holding():
+            out += self._resume()  # the start-up hold ran out
         if self.trial is not None and self.trial.encoder.n and now - self.last_wall > timeout:
             out += self.end("wrench timeout")
         return out
@@ -196,13 +230,15 @@ class SegmenterCore:
         return self._drain()
 
     def _drain(self, force: bool = False) -> list[dict]:
+        if self.hold_until is not None and not self._holding():
+            return self._resume()  # the start-up hold ran out (with or without history)
         out: list[dict] = []
         while self.pending:
             src = self.pending[0][0]
             while self.queue and (not src or self.queue[0][0] <= src):
                 out += self._feed(*self.queue.popleft())
             seen_later = bool(self.queue) or self.last_fed_source > src
-            if not (src == 0 or seen_later or force):
+            if not (src == 0 or seen_later or force or self._nothing_between(self.pending[0])):
                 return out
             _, kind, value, _, wall = self.pending.pop(0)
             late = bool(src) and self.last_fed_source > src
@@ -210,6 +246,17 @@ class SegmenterCore:
         while len(self.queue) > self.reorder and not self._holding():
             out += self._feed(*self.queue.popleft())
         return out
+
+    def _nothing_between(self, item: tuple) -> bool:
+        """An ``end``/``idle`` published less than half a sample interval after the newest
+        sample: no sample of a periodic stream can lie between them, so the trial's last
+        verdicts need not wait ``hold`` s for stragglers (most controllers announce the end
+        right after the last sample)."""
+        src, kind, value = item[:3]
+        if kind != "state" or value not in END_STATES or len(self.gaps) < 8 or not src:
+            return False
+        interval = sorted(self.gaps)[len(self.gaps) // 2]
+        return 0 <= src - self.last_source < interval / 2
 
     def _apply(self, kind: str, value: str, late: bool, wall: float) -> list[dict]:
         """Apply an announcement; ``wall`` is when it arrived (the latency reference)."""
@@ -261,11 +308,13 @@ class SegmenterCore:
 
     # -------------------------------------------------------------------- internals
     def _start(self) -> list[dict]:
-        self.joined = False
+        joined, self.joined = self.joined, False
         self.count += 1
         name = self.trial_name or f"trial-{self.count}"
         self.trial_name = None
-        self.trial = _Trial(name, Encoder(self.config), run=self.count)
+        self.trial = _Trial(name, Encoder(self.config), run=f"{self.instance}-{self.count}")
+        if joined:  # the node came up while a trial ran (latched history seen)
+            self.trial.flags.append("joined-mid-trial")
         return [self._start_msg()]
 
     def _start_msg(self) -> dict:
@@ -275,10 +324,7 @@ class SegmenterCore:
     def _feed(self, source_ns: int, stamp_ns: int, values: list[float]) -> list[dict]:
         out: list[dict] = []
         if self.trial is None:
-            joined = self.joined
             out += self._start()
-            if joined:  # the node came up while a trial ran (latched history seen)
-                self.trial.flags.append("joined-mid-trial")
         tr = self.trial
         t0 = stamp_ns if tr.t0_ns is None else tr.t0_ns  # the first *accepted* sample is 0
         t = (stamp_ns - t0) / 1e9
@@ -469,35 +515,54 @@ class ComposerCore:
         self.closed = {}
 
 
+@dataclass
+class _Judged:
+    """What the monitor remembers of one trial run."""
+
+    done: set[str] = field(default_factory=set)
+    policy: AlarmState | None = None
+    alarm_t: float | None = None
+    last_t: float = -math.inf
+
+
 class MonitorCore:
     """Turns state summaries into verdicts (one per trial and checkpoint) and prefix
     features into ``p_failure`` updates and at most one anytime alarm per trial; latches the
-    failure alarm from the first failure verdict or anytime alarm of a trial."""
+    failure alarm from the first failure verdict or anytime alarm of the current trial.
+
+    Summaries and prefix features come from two composers, so a late message of the previous
+    trial can follow the first of the next: each (trial, run) keeps its own state (the last
+    few of them), and only a (trial, run) not seen before makes a new current trial."""
+
+    KEEP = 4
 
     def __init__(self, bundle: ModelBundle) -> None:
         self.bundle = bundle
-        self.key: tuple | None = None
+        self.key: tuple | None = None  # the current trial run
         self.trial: str | None = None
-        self.done: set[str] = set()
-        self.alarm = False
-        self.alarm_t: float | None = None
-        self.policy: AlarmState | None = None
-        self.last_t = -math.inf
+        self.alarm = False  # the current trial's latch
+        self.runs: dict[tuple, _Judged] = {}
 
-    def _enter(self, msg: dict[str, Any]) -> None:
+    def _enter(self, msg: dict[str, Any]) -> tuple[tuple, _Judged]:
         key = (msg["trial"], msg.get("run"))
-        if key != self.key:
-            self.key, self.trial, self.done, self.alarm = key, msg["trial"], set(), False
+        if key not in self.runs:
             model: PrefixModel | None = self.bundle.anytime
-            self.policy = model.policy.start() if model is not None else None
-            self.alarm_t, self.last_t = None, -math.inf
+            self.runs[key] = _Judged(policy=model.policy.start() if model else None)
+            while len(self.runs) > self.KEEP:
+                self.runs.pop(next(iter(self.runs)))
+            self.key, self.trial, self.alarm = key, msg["trial"], False
+        return key, self.runs[key]
+
+    def _latch(self, key: tuple) -> None:
+        if key == self.key:
+            self.alarm = True
 
     def summary(self, msg: dict[str, Any]) -> dict[str, Any] | None:
-        self._enter(msg)
+        key, run = self._enter(msg)
         cp = msg["checkpoint"]
-        if cp in self.done:
+        if cp in run.done:
             return None
-        self.done.add(cp)
+        run.done.add(cp)
         t0 = time.perf_counter()
         verdict = {"trial": msg["trial"], **self.bundle.predict_summary(cp, msg["summary"])}
         if msg.get("profile") != self.bundle.profile:
@@ -510,41 +575,43 @@ class MonitorCore:
         verdict["decision_ms"] = round(1000 * (time.perf_counter() - t0), 3)
         if msg.get("state_wall"):
             verdict["latency_ms"] = round(1000 * (time.time() - msg["state_wall"]), 3)
-        if self.alarm_t is not None:
-            verdict["alarm_t"] = self.alarm_t
+        if run.alarm_t is not None:
+            verdict["alarm_t"] = run.alarm_t
         if verdict["verdict"] == "failure":
-            self.alarm = True
+            self._latch(key)
         return verdict
 
     def prefix(self, msg: dict[str, Any]) -> tuple[dict | None, dict | None]:
         """``(p_failure update, alarm verdict or None)`` for a prefix-features message;
         ``(None, None)`` without an anytime model or for a repeated grid time."""
-        self._enter(msg)
+        key, run = self._enter(msg)
         model = self.bundle.anytime
-        if model is None or self.policy is None or msg["t"] <= self.last_t:
+        if model is None or run.policy is None or msg["t"] <= run.last_t:
             return None, None
-        self.last_t = msg["t"]
+        run.last_t = msg["t"]
         t0 = time.perf_counter()
         flags = list(msg.get("flags", []))
+        complete = bool(msg.get("complete", True))
         if msg.get("profile") != model.profile:
-            p, fired = math.nan, False  # features of another profile: no score, no alarm
+            p, fired, complete = math.nan, False, False  # no score, no alarm
             flags.append(f"profile-mismatch: features use {msg.get('profile')}, "
                          f"model {model.profile}")
         elif msg.get("eval_period") != model.eval_period:
-            p, fired = math.nan, False  # the policy counts evaluations of the model's grid
+            p, fired, complete = math.nan, False, False  # the policy counts the model's grid
             flags.append(f"eval-period-mismatch: segmenter {msg.get('eval_period')} s, model "
                          f"{model.eval_period} s (set the segmenter's eval_period)")
         else:
             p = float(model.p_failure_rows(np.asarray(msg["features"], float))[0])
-            fired = self.policy.step(p)
+            fired = run.policy.step(p)
         update = {"schema": P_FAILURE_SCHEMA, "trial": msg["trial"], "run": msg.get("run"),
                   "t": msg["t"], "state": msg.get("state"), "p_failure": p, "alarm": fired,
-                  "complete": bool(msg.get("complete", True))}
+                  "complete": complete, "flags": flags}
         if not fired:
             return update, None
-        self.alarm, self.alarm_t = True, msg["t"]
+        run.alarm_t = msg["t"]
+        self._latch(key)
         alarm = {**alarm_record(msg["trial"], msg["t"], p), "state": msg.get("state"),
-                 "complete": update["complete"], "flags": flags,
+                 "complete": complete, "flags": flags,
                  "decision_ms": round(1000 * (time.perf_counter() - t0), 3)}
         if msg.get("wall"):
             alarm["latency_ms"] = round(1000 * (time.time() - msg["wall"]), 3)

@@ -56,9 +56,11 @@ def _pct(a: Sequence[float], q: float) -> float | None:
 
 
 def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = PARAMS,
-              memory_every: float = 0.0, extra: Sequence[str] = (), repeat: int = 1) -> dict:
-    """Start the three nodes, then the player on ``trials`` (``repeat`` times over); collect
-    every verdict, alarm and end checkpoint until all verdicts arrived; stop everything.
+              memory_every: float = 0.0, extra: Sequence[str] = (), repeat: int = 1,
+              alarms: int = 0) -> dict:
+    """Start the processing nodes, then the player on ``trials`` (``repeat`` times over); collect
+    every verdict, alarm and end checkpoint until all verdicts and ``alarms`` alarms arrived
+    (the anytime composer may lag behind on long trials); stop everything.
     ``memory_every`` > 0 samples each node's RSS that often (s). ``extra``: more
     ``-p name:=value`` for the nodes."""
     import rclpy
@@ -91,7 +93,7 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
                              lambda st: got.append(parse_status(st)), latched(10))
 
     def on_primitive(m: String) -> None:
-        if '"checkpoint"' in m.data[:60] and '"end"' in m.data:
+        if '"checkpoint": "end"' in m.data:  # cheap test first: most are primitives
             d = json.loads(m.data)
             if d.get("checkpoint") == "end":
                 ends.append({"n_samples": d["n_samples"], "flags": d.get("flags", [])})
@@ -114,9 +116,16 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
     def verdicts() -> int:
         return sum(v["checkpoint"] != "alarm" for v in got)
 
-    died = None
-    while verdicts() < expected and time.monotonic() < deadline:
+    def alarmed() -> int:
+        return len(got) - verdicts()
+
+    died, warm = None, False
+    while (verdicts() < expected or alarmed() < alarms) and time.monotonic() < deadline:
         ex.spin_once(timeout_sec=0.05)
+        if memory_every and not warm and any(v["checkpoint"] == "end" for v in got):
+            warm = True  # the first trial is through: every code path has run once
+            memory.append({"t": round(time.monotonic() - t0, 1), "warm": True,
+                           **{n: rss_mib(p.pid) for n, p in procs.items()}})
         if memory_every and time.monotonic() >= next_mem:
             next_mem += memory_every
             memory.append({"t": round(time.monotonic() - t0, 1),
@@ -132,14 +141,15 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
            for n, p in procs.items() if p.poll() is None}
     memory.append({"t": round(wall, 1), **{n: rss_mib(p.pid) for n, p in procs.items()
                                            if p.poll() is None}})
-    _stop([*procs.values(), player])
+    stop_processes([*procs.values(), player])
     ex.shutdown()
     node.destroy_node()
     rclpy.shutdown()
     return _report(got, ends, expected, published, rate, len(trials), cpu, wall, memory, died)
 
 
-def _stop(procs: Sequence[subprocess.Popen]) -> None:
+def stop_processes(procs: Sequence[subprocess.Popen]) -> None:
+    """SIGINT every process still running, wait up to 5 s each, kill the stragglers."""
     for p in procs:
         if p.poll() is None:
             p.send_signal(signal.SIGINT)

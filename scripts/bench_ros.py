@@ -33,13 +33,17 @@ def main() -> int:
 
     os.environ.setdefault("ROS_LOG_DIR", "/tmp/rcbht_ros_log")
     trials = pick(Path(args.data), args.trials)
-    bundle = load_bundle()
-    anytime = not any(s.replace(" ", "") in ("eval_period:=0.0", "eval_period:=0")
-                      for s in args.set)
+    bad = [item for item in args.set if ":=" not in item]
+    if bad:
+        ap.error(f"--set takes NAME:=VALUE items, got {bad}")
+    params = dict(item.split(":=", 1) for item in args.set)
+    bundle = load_bundle(params.get("model") or None)
+    anytime = float(params.get("eval_period", 0.1)) > 0
     want = [v for t in trials for v in bundle.predict_trial(load_trial(t), anytime=anytime)]
+    n_alarms = sum(v["checkpoint"] == "alarm" for v in want)
     results = []
     for k, rate in enumerate(args.rates):
-        r = run_graph(trials, rate, args.domain + k, extra=args.set)
+        r = run_graph(trials, rate, args.domain + k, extra=args.set, alarms=n_alarms)
         got = r.pop("got")
         r.pop("memory_mib")
         r["verdicts_equal_predict"] = split(got) == split(want)

@@ -21,13 +21,15 @@ from pathlib import Path
 
 
 def memory_summary(memory: list[dict]) -> dict:
-    """Per node: RSS at the start, the end, its maximum and the growth over the run (MiB)."""
+    """Per node (MiB): RSS at launch, once warm (after the first trial's end verdict), at the
+    end, the maximum, and the growth from warm to the end."""
     nodes = [k for k in memory[0] if k != "t"]
+    warm = next((k for k, m in enumerate(memory) if m.get("warm")), 0)
     out = {}
     for n in nodes:
-        series = [m[n] for m in memory if n in m]
-        out[n] = {"start": series[0], "end": series[-1], "max": max(series),
-                  "growth": round(series[-1] - series[0], 1)}
+        series = [m[n] for m in memory[warm:] if n in m]
+        out[n] = {"launch": memory[0][n], "warm": series[0], "end": series[-1],
+                  "max": max(series), "growth": round(series[-1] - series[0], 1)}
     return out
 
 
@@ -50,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     bundle = load_bundle()
     want = [v for t in trials for v in bundle.predict_trial(load_trial(t))] * args.repeat
     r = run_graph(trials, args.rate, args.domain, memory_every=args.memory_every,
-                  repeat=args.repeat)
+                  repeat=args.repeat, alarms=sum(v["checkpoint"] == "alarm" for v in want))
     got = r.pop("got")
     r["verdicts_equal_predict"] = split(got) == split(want)
     r["samples_of_1khz_minutes"] = round(r["samples_published"] / 1000 / 60, 1)

@@ -40,6 +40,8 @@ from rcbht_monitor.taxonomy import load_config
 from rcbht_monitor.taxonomy.encoder import MAX_ABS, STATES
 from rcbht_monitor.trials import Trial, TrialFormatError, load_trial
 
+from conftest import ROOT
+
 SIM_S = "SIM_HIRO_ONE_SA_SUCCESS/20160911-2207-SideApproach-S"  # 10 s, all four states
 SIM_F = "SIM_HIRO_ONE_SA_ERROR_CHARAC/XX+x0.0074"  # a failure
 REAL_LONG = "REAL_HIRO_ONE_SA_SUCCESS/20121127-HIROSA-S-24"  # 73 s, idle after 11.7 s
@@ -554,6 +556,32 @@ def test_wrench_without_any_state(data_dir, bundle, clock, finish):
     want = offline(bundle, bare)
     assert [w[0] for w in want] == ["approach", "end"]
     assert chain.keys() == want
+    assert all(v["complete"] for v in chain.verdicts)
+
+
+@pytest.mark.parametrize("after_ms, at_once", [(0.1, True), (4.0, False)])
+def test_end_right_after_the_last_sample_applies_at_once(data_dir, bundle, clock, after_ms,
+                                                         at_once):
+    """An ``end`` published within half a sample interval of the last sample gives the
+    trial's last verdicts at once; a later one waits for a sample or ``hold`` s of quiet."""
+    trial = load_trial(data_dir / SIM_S)
+    chain = Chain(bundle)
+    chain.trial(trial.id, 1)
+    states = {t: n for n, t in trial.reached_states()}
+    src = 10**12
+    for k, (t, row) in enumerate(zip(trial.t, trial.wrench)):
+        src = 10**12 + k * 5_000_000  # the 200 Hz publication times
+        if t in states:
+            chain.state(states[t], src - 1000)
+        chain.wrench(round(t * 1e9), row, src, k + 1)
+    out = chain.state("end", src + round(after_ms * 1e6))
+    ends = [m for m in out if m["kind"] == "checkpoint"]
+    assert [m["checkpoint"] for m in ends] == (["mating", "end"] if at_once else [])
+    if not at_once:
+        clock.advance(1.0)
+        ends = [m for m in chain.tick(5.0) if m["kind"] == "checkpoint"]
+        assert [m["checkpoint"] for m in ends] == ["mating", "end"]
+    assert chain.keys() == offline(bundle, trial)
     assert all(v["complete"] for v in chain.verdicts)
 
 
@@ -1216,6 +1244,27 @@ def _stop(procs: list[subprocess.Popen]) -> None:
 
 
 @pytest.mark.ros
+def test_soak_script_short_variant(ros, data_dir, tmp_path):
+    """The CI variant of scripts/soak.py (the hour-long soak through the node graph as
+    processes): 8 trials twice at 1 kHz; nothing lost, every verdict and alarm as predicted,
+    the memory series reported."""
+    out = tmp_path / "soak.json"
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "soak.py"), str(data_dir),
+                           "--trials", "8", "--repeat", "2", "--memory-every", "5",
+                           "--domain", str(ros.domain_id), "--out", str(out)],
+                          capture_output=True, text=True, timeout=300)
+    report = json.loads(out.read_text())
+    assert proc.returncode == 0, (proc.stdout[-2000:], proc.stderr[-2000:])
+    assert report["lost_samples"] == 0 and report["samples_published"] > 0
+    assert report["verdicts"] == report["expected_verdicts"] > 0
+    assert report["verdicts_equal_predict"] and report["node_died"] is None
+    mem = report["memory_summary_mib"]
+    assert set(mem) == {"primitive_segmenter", "behavior_composer", "anytime_composer",
+                        "failure_monitor"}
+    assert all(m["warm"] > 0 and m["end"] > 0 for m in mem.values())
+
+
+@pytest.mark.ros
 @pytest.mark.parametrize("kind, message", [
     ("truncated", "truncated or corrupt"),
     ("sklearn", "was trained with scikit-learn 0.19.2"),
@@ -1434,6 +1483,6 @@ def test_segmenter_restart_order(ros, data_dir, bundle, order):
     finally:
         node.send = lambda msgs: None  # the fixture's close() must not route again
     after = chain.verdicts[before:]
-    assert after
+    assert [v["checkpoint"] for v in after] == ["mating", "end"], after  # in the right state
     assert all(not v["complete"] and "joined-mid-trial" in v["flags"] for v in after), \
         [(v["trial"], v["checkpoint"], v["verdict"], v["complete"]) for v in after]

@@ -126,3 +126,70 @@ def test_state_overtaking_samples_lands_exactly(data_dir, cores):
     assert [(v["checkpoint"], v["p_failure"]) for v in verdicts] == \
         [(v["checkpoint"], v["p_failure"]) for v in offline]
     assert all(v["complete"] for v in verdicts), [v["flags"] for v in verdicts]
+
+
+def _monitor_inputs(trial, config):
+    """The messages the monitor gets for a trial, in composer order: ("summary"|"prefix", msg)."""
+    seg, comp = SegmenterCore(config), ComposerCore(config)
+    seg.set_trial_name(trial.id)
+    out = []
+
+    def route(msgs):
+        for m in map(wire, msgs):
+            if m["kind"] == "checkpoint":
+                out.append(("summary", wire(comp.checkpoint(m))))
+            elif m["kind"] == "prefix":
+                out.append(("prefix", wire(comp.prefix(m))))
+            else:
+                comp.primitive(m)
+
+    states = dict((t, n) for n, t in trial.reached_states())
+    for k, (t, row) in enumerate(zip(trial.t, trial.wrench)):
+        if t in states:
+            route(seg.state(states[t], 2 * k + 1))
+        route(seg.wrench(round(t * 1e9), row.tolist(), 2 * k + 2))
+    route(seg.state("end"))
+    return out
+
+
+def _judge(mon, inputs):
+    got = []
+    for kind, msg in inputs:
+        if kind == "summary":
+            v = mon.summary(msg)
+            got += [v] if v else []
+        else:
+            got += [a for a in mon.prefix(msg)[1:] if a]
+    return got
+
+
+def test_monitor_keeps_each_trial_apart_when_messages_interleave(data_dir, bundle):
+    """The previous trial's end summary arrives after the next trial's first prefix (two
+    composers, two topics): both trials get exactly the verdicts and alarm of the in-order
+    run; the late message does not restart the current trial."""
+    a = load_trial(data_dir / "SIM_HIRO_ONE_SA_ERROR_CHARAC" / "XX+x0.0158-y0.0065+r0.1973")
+    b = load_trial(data_dir / "SIM_HIRO_ONE_SA_ERROR_CHARAC" / "XX+x0.0074")
+    ia, ib = _monitor_inputs(a, bundle.config), _monitor_inputs(b, bundle.config)
+    key = lambda v: (v["trial"], v["checkpoint"], v["p_failure"], v.get("t"))  # noqa: E731
+    want = [key(v) for v in _judge(MonitorCore(bundle), ia + ib)]
+    assert any(v[1] == "alarm" for v in want), "no alarm: the test would compare too little"
+    late = [k for k, (kind, _) in enumerate(ia) if kind == "summary"][-2:]  # last state, end
+    first_b = next(k for k, (kind, _) in enumerate(ib) if kind == "prefix")
+    shuffled = ([m for k, m in enumerate(ia) if k not in late] + ib[:first_b + 3]
+                + [ia[k] for k in late] + ib[first_b + 3:])
+    mon = MonitorCore(bundle)
+    got = [key(v) for v in _judge(mon, shuffled)]
+    assert sorted(got) == sorted(want)
+    assert mon.trial == b.id
+
+
+def test_run_ids_differ_across_segmenter_restarts(bundle):
+    """A restarted segmenter numbers its runs afresh, yet (trial, run) never repeats: the
+    monitor does not take the new fragment for the old run and drop its verdicts."""
+    first, second = SegmenterCore(bundle.config), SegmenterCore(bundle.config)
+    runs = []
+    for seg in (first, second):
+        seg.set_trial_name("same-trial")
+        msgs = seg.state("approach", 0) + seg.wrench(10**9, [0.0] * 6, 1)
+        runs += [m["run"] for m in msgs if m["kind"] == "trial_start"]
+    assert len(runs) == 2 and runs[0] != runs[1]

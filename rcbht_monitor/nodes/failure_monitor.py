@@ -66,19 +66,17 @@ class FailureMonitor(Node):
                                       "each state only, no rcbht/p_failure")
 
     def on_summary(self, msg: String) -> None:
-        data = from_json(msg)
-        new_trial = (data["trial"], data.get("run")) != self.core.key
-        v = self.core.summary(data)
-        if new_trial:
+        before = self.core.key
+        v = self.core.summary(from_json(msg))
+        if self.core.key != before:  # a new trial run: its latch starts false
             self.set_alarm(False)
         if v is not None:
             self.publish_verdict(v)
 
     def on_prefix(self, msg: String) -> None:
-        data = from_json(msg)
-        new_trial = (data["trial"], data.get("run")) != self.core.key
-        update, alarm = self.core.prefix(data)
-        if new_trial:
+        before = self.core.key
+        update, alarm = self.core.prefix(from_json(msg))
+        if self.core.key != before:
             self.set_alarm(False)
         if update is not None:
             self.pub_p.publish(to_json(update))

@@ -43,7 +43,6 @@ class PrimitiveSegmenter(Node):
         # use_sim_time is set and /clock has stopped
         self.create_timer(0.02, self.on_tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.started_ns = time.time_ns()
-        self.history: str | None = None
 
     def send(self, msgs: list[dict]) -> None:
         for m in msgs:
@@ -57,29 +56,19 @@ class PrimitiveSegmenter(Node):
 
     def on_state(self, msg: String, info) -> None:
         source = int(info.get("source_timestamp", 0))
-        if source and source < self.started_ns:  # history of a latched topic
-            self.history = msg.data
-            self.core.joined = msg.data.strip().lower() not in ("end", "idle")
-            self.core.release()
+        if source and source < self.started_ns:  # history of a latched topic: what runs now
+            self.send(self.core.history("state", msg.data))
             return
         self.send(self.core.state(msg.data, source))
 
     def on_trial(self, msg: String, info) -> None:
         source = int(info.get("source_timestamp", 0))
         if source and source < self.started_ns:  # history: the trial that is running now
-            self.core.trial_name = msg.data or None
-            self.core.joined = True
-            self.core.release()
+            self.send(self.core.history("trial", msg.data))
             return
         self.send(self.core.set_trial_name(msg.data, source))
 
     def on_tick(self) -> None:
-        if self.history is not None:  # joined while a trial ran: start in its current state
-            state, self.history = self.history, None
-            if state not in ("end", "idle") and self.core.trial is None:
-                self.send(self.core.state(state, 0))
-                if self.core.trial is not None:
-                    self.core.trial.flags.append("joined-mid-trial")
         self.send(self.core.tick(self.timeout))
 
     def close(self) -> None:
