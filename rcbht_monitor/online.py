@@ -114,8 +114,6 @@ class SegmenterCore:
         self.joined = False  # the next trial is a fragment (set from the latched history)
         self.lost = 0
         self.lost_reported = 0
-        self.last_source = 0  # the newest source timestamp of a received sample
-        self.gaps: deque[int] = deque(maxlen=64)  # recent source intervals between samples
         # samples wait (unencoded) until the first state or trial message, or this instant:
         # a node (re)started while a trial runs must not take its samples for a new trial
         # before the latched history says which trial and state they belong to
@@ -133,9 +131,6 @@ class SegmenterCore:
             if self.last_seq is not None and seq > self.last_seq + 1:
                 self.lost += seq - self.last_seq - 1
             self.last_seq = seq
-        if source_ns > self.last_source > 0:
-            self.gaps.append(source_ns - self.last_source)
-        self.last_source = max(self.last_source, source_ns)
         self.queue.append((source_ns, stamp_ns, values))
         return self._drain()
 
@@ -238,7 +233,7 @@ class SegmenterCore:
             while self.queue and (not src or self.queue[0][0] <= src):
                 out += self._feed(*self.queue.popleft())
             seen_later = bool(self.queue) or self.last_fed_source > src
-            if not (src == 0 or seen_later or force or self._nothing_between(self.pending[0])):
+            if not (src == 0 or seen_later or force):
                 return out
             _, kind, value, _, wall = self.pending.pop(0)
             late = bool(src) and self.last_fed_source > src
@@ -246,17 +241,6 @@ class SegmenterCore:
         while len(self.queue) > self.reorder and not self._holding():
             out += self._feed(*self.queue.popleft())
         return out
-
-    def _nothing_between(self, item: tuple) -> bool:
-        """An ``end``/``idle`` published less than half a sample interval after the newest
-        sample: no sample of a periodic stream can lie between them, so the trial's last
-        verdicts need not wait ``hold`` s for stragglers (most controllers announce the end
-        right after the last sample)."""
-        src, kind, value = item[:3]
-        if kind != "state" or value not in END_STATES or len(self.gaps) < 8 or not src:
-            return False
-        interval = sorted(self.gaps)[len(self.gaps) // 2]
-        return 0 <= src - self.last_source < interval / 2
 
     def _apply(self, kind: str, value: str, late: bool, wall: float) -> list[dict]:
         """Apply an announcement; ``wall`` is when it arrived (the latency reference)."""

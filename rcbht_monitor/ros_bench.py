@@ -166,10 +166,12 @@ def _report(got, ends, expected, published, rate, n_trials, cpu, wall, memory, d
     verdicts = [v for v in got if v["checkpoint"] != "alarm"]
     # a verdict closed by the next state's message, apart from the trial's last two (last
     # state and end), which wait `end_hold` for stragglers after the end message
-    last: dict[str, list[int]] = {}
+    runs: list[list[int]] = []  # the verdicts of each trial run (back to back, in order)
     for k, v in enumerate(verdicts):
-        last.setdefault(v["trial"], []).append(k)
-    tail = {k for ks in last.values() for k in ks[-2:]}
+        if not runs or verdicts[runs[-1][-1]]["trial"] != v["trial"]:
+            runs.append([])
+        runs[-1].append(k)
+    tail = {k for ks in runs for k in ks[-2:]}
     lat = [v["latency_ms"] for k, v in enumerate(verdicts) if "latency_ms" in v and k not in tail]
     end_lat = [verdicts[k]["latency_ms"] for k in tail if "latency_ms" in verdicts[k]]
     alarm_lat = [v["latency_ms"] for v in got if v["checkpoint"] == "alarm" and "latency_ms" in v]

@@ -559,32 +559,6 @@ def test_wrench_without_any_state(data_dir, bundle, clock, finish):
     assert all(v["complete"] for v in chain.verdicts)
 
 
-@pytest.mark.parametrize("after_ms, at_once", [(0.1, True), (4.0, False)])
-def test_end_right_after_the_last_sample_applies_at_once(data_dir, bundle, clock, after_ms,
-                                                         at_once):
-    """An ``end`` published within half a sample interval of the last sample gives the
-    trial's last verdicts at once; a later one waits for a sample or ``hold`` s of quiet."""
-    trial = load_trial(data_dir / SIM_S)
-    chain = Chain(bundle)
-    chain.trial(trial.id, 1)
-    states = {t: n for n, t in trial.reached_states()}
-    src = 10**12
-    for k, (t, row) in enumerate(zip(trial.t, trial.wrench)):
-        src = 10**12 + k * 5_000_000  # the 200 Hz publication times
-        if t in states:
-            chain.state(states[t], src - 1000)
-        chain.wrench(round(t * 1e9), row, src, k + 1)
-    out = chain.state("end", src + round(after_ms * 1e6))
-    ends = [m for m in out if m["kind"] == "checkpoint"]
-    assert [m["checkpoint"] for m in ends] == (["mating", "end"] if at_once else [])
-    if not at_once:
-        clock.advance(1.0)
-        ends = [m for m in chain.tick(5.0) if m["kind"] == "checkpoint"]
-        assert [m["checkpoint"] for m in ends] == ["mating", "end"]
-    assert chain.keys() == offline(bundle, trial)
-    assert all(v["complete"] for v in chain.verdicts)
-
-
 def test_startup_hold_without_history_feeds_a_fresh_trial(data_dir, bundle, clock):
     """A segmenter that starts while samples flow and no state/trial message ever comes holds
     the samples for ``startup_hold`` s (no output), then encodes them as one normal trial."""
