@@ -40,6 +40,7 @@ SUMMARY_SCHEMA = "rcbht.state_summary/1"
 PREFIX_SCHEMA = "rcbht.prefix/1"
 P_FAILURE_SCHEMA = "rcbht.p_failure/1"
 END_STATES = ("end", "idle")
+HISTORY_SETTLE = 0.05  # s after the last latched-history message before it is applied
 APPROACH_BUFFER = 20_000  # Approach samples kept for the failure-pattern features
 INCOMPLETE = ("state-late", "samples-lost", "sample-rejected", "joined-mid-trial",
               "primitives-missing", "profile-mismatch", "too-few-samples", "interrupted")
@@ -120,6 +121,7 @@ class SegmenterCore:
         self.hold_until = time.monotonic() + startup_hold if startup_hold > 0 else None
         self.hist_state: str | None = None
         self.hist_name: str | None = None
+        self.hist_wall = 0.0
 
     # ----------------------------------------------------------------------- input
     def wrench(self, stamp_ns: int, values: list[float], source_ns: int = 0,
@@ -147,13 +149,15 @@ class SegmenterCore:
     def history(self, kind: str, value: str) -> list[dict]:
         """A latched ``state`` or ``trial`` message published before this node started: the
         trial and state that run now. The samples held since the start belong to them (a
-        fragment: flagged ``joined-mid-trial``); applied once both are known, or when the
-        start-up hold runs out."""
+        fragment: flagged ``joined-mid-trial``); applied ``HISTORY_SETTLE`` s after the last
+        of them once both are known (a latched topic replays several), at the first live
+        message, or when the start-up hold runs out."""
         if kind == "state":
             self.hist_state = value.strip().lower()
         else:
             self.hist_name = value.strip() or None
-        if self.hold_until is None or (self.hist_state and self.hist_name):
+        self.hist_wall = time.monotonic()  # several arrive in a burst: the last one counts
+        if self.hold_until is None:
             return self._resume()
         return []
 
@@ -186,8 +190,9 @@ class SegmenterCore:
         now = time.monotonic()
         if self.pending and now - max(self.last_wall, self.pending[0][3]) > self.hold:
             out += self._drain(force=True)  # the stream went quiet: no later sample coming
-        elif self.hold_until is not None and not self._holding():
-            out += self._resume()  # the start-up hold ran out
+        elif self.hold_until is not None and (not self._holding() or (
+                self.hist_state and self.hist_name and now - self.hist_wall > HISTORY_SETTLE)):
+            out += self._resume()  # the hold ran out, or the whole history has come
         if self.trial is not None and self.trial.encoder.n and now - self.last_wall > timeout:
             out += self.end("wrench timeout")
         return out
