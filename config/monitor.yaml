@@ -13,6 +13,7 @@
     frame_id: ft_sensor         # header.frame_id of the published wrench messages
     exit_when_done: true        # stop the process after the last trial (ignored with loop)
     wait_for_subscribers: 5.0   # s to wait for a subscriber on wrench, controller_state, rcbht/trial
+    executor: events            # events (rclpy's C++ events executor) | single (single-threaded)
 
 /**/primitive_segmenter:
   ros__parameters:
@@ -25,22 +26,29 @@
     eval_period: 0.1            # s of message time between anytime evaluations (rcbht/prefix); 0 = none
     startup_hold: 4.0           # s after start that samples wait (unencoded) for the latched state history
                                 # (Fast DDS sends it to a late joiner after a heartbeat: up to 3 s)
+    executor: single            # single only: it orders by message info, which the events executor lacks
 
 /**/behavior_composer:
   ros__parameters:
     profile: online             # taxonomy threshold profile; must match the segmenter's
-    publish_period: 0.2         # s between updates of one axis on rcbht/composites and rcbht/behaviors (0: none)
+    publish_period: 0.2         # s between updates of one axis on rcbht/composites and rcbht/behaviors (0: none);
+                                # computed only while someone subscribes, and then it delays state
+                                # summaries (~5 ms p50): set 0 here and 0.2 on the anytime_composer
     state_summaries: true       # answer checkpoints with rcbht/state_summary
     anytime_features: false     # answer prefix messages with rcbht/prefix (the anytime_composer's job)
+    executor: events            # events (about half the CPU and latency per message) | single
 
 /**/anytime_composer:
   ros__parameters:
     profile: online             # taxonomy threshold profile; must match the segmenter's
-    publish_period: 0.0         # no rcbht/composites, rcbht/behaviors from this one
+    publish_period: 0.0         # > 0: publish rcbht/composites, rcbht/behaviors from each prefix encoding
+                                # (every axis, at most this often; no extra cost; open segments included)
     state_summaries: false      # the behavior_composer answers checkpoints
     anytime_features: true      # answer prefix messages with rcbht/prefix (features for rcbht/p_failure)
+    executor: events            # events | single
 
 /**/failure_monitor:
   ros__parameters:
     model: ""                   # model bundle path; "" = the bundle shipped with the package
                                 # (its anytime model, if any, sets the alarm policy)
+    executor: events            # events | single

@@ -42,8 +42,28 @@ P_FAILURE_SCHEMA = "rcbht.p_failure/1"
 END_STATES = ("end", "idle")
 HISTORY_SETTLE = 0.05  # s after the last latched-history message before it is applied
 APPROACH_BUFFER = 20_000  # Approach samples kept for the failure-pattern features
+STAGES = ("segmenter", "to_composer", "composer", "to_monitor", "monitor")
 INCOMPLETE = ("state-late", "samples-lost", "sample-rejected", "joined-mid-trial",
               "primitives-missing", "profile-mismatch", "too-few-samples", "interrupted")
+
+
+def _walls(start: float | None, emitted: float | None, received: float) -> list[float] | None:
+    """The wall stamps of a summary's or prefix-features' way so far: the state message's
+    arrival at the segmenter (for a prefix: its emission), the checkpoint's emission, its
+    arrival at the composer, and now (the composer's answer is built)."""
+    if not (start and emitted):
+        return None  # a segmenter that does not stamp its messages
+    return [start, emitted, received, time.time()]
+
+
+def latency_stages(walls: list[float] | None, received: float, now: float
+                   ) -> dict[str, float] | None:
+    """Milliseconds per stage (:data:`STAGES`) from a message's ``walls`` plus its arrival at
+    the monitor and the verdict time; they add up to ``latency_ms``."""
+    if not walls or len(walls) != 4:
+        return None
+    marks = [*walls, received, now]
+    return {name: round(1000 * (b - a), 3) for name, a, b in zip(STAGES, marks, marks[1:])}
 
 
 def _prim_dict(p: Primitive) -> dict[str, float]:
@@ -411,7 +431,7 @@ class SegmenterCore:
         tr = self.trial
         return {**self._payload(), "kind": "checkpoint", "checkpoint": name, "final": final,
                 "why": why, "pattern": tr.pattern(), "state_wall": tr.state_wall,
-                "rejected": self.rejected}
+                "rejected": self.rejected, "wall": time.time()}
 
 
 class ComposerCore:
@@ -423,7 +443,9 @@ class ComposerCore:
         self._last_key: str | None = None
         self._last_summary: dict[str, Any] = {}
         self.trial: str | None = None
-        self.closed: dict[str, dict[int, Primitive]] = {}
+        self._tol = float(config.prim["tie_tolerance"])
+        self.last_prefix = None
+        self._reset(None)
 
     def primitive(self, msg: dict[str, Any]) -> None:
         """A ``trial_start`` or ``primitive`` message (other kinds are ignored here)."""
@@ -443,8 +465,10 @@ class ComposerCore:
         rows = self.closed.get(axis, {})
         return [rows[k] for k in sorted(rows)]
 
-    def checkpoint(self, msg: dict[str, Any]) -> dict[str, Any]:
-        """The state summary for a checkpoint message."""
+    def checkpoint(self, msg: dict[str, Any], received: float | None = None) -> dict[str, Any]:
+        """The state summary for a checkpoint message (``received``: the wall time it
+        arrived, for the latency stages)."""
+        received = received or time.time()
         flags, complete, key = self._check(msg)
         if key != self._last_key:  # the end checkpoint repeats the last state's inputs
             self._last_key = key
@@ -453,16 +477,20 @@ class ComposerCore:
         return {"schema": SUMMARY_SCHEMA, "trial": msg["trial"], "checkpoint": msg["checkpoint"],
                 "complete": complete, "flags": flags, "profile": msg.get("profile"),
                 "run": msg.get("run"), "state_wall": msg.get("state_wall"),
-                "summary": self._last_summary}
+                "summary": self._last_summary,
+                "walls": _walls(msg.get("state_wall"), msg.get("wall"), received)}
 
-    def prefix(self, msg: dict[str, Any]) -> dict[str, Any]:
-        """The anytime features of a prefix message (the trial so far at grid time ``t``)."""
+    def prefix(self, msg: dict[str, Any], received: float | None = None) -> dict[str, Any]:
+        """The anytime features of a prefix message (the trial so far at grid time ``t``);
+        its encoding stays in ``last_prefix`` (the node publishes its layers from it)."""
+        received = received or time.time()
         flags, complete, _ = self._check(msg)
-        enc = self._encoding(msg)
+        enc = self.last_prefix = self._encoding(msg)
         return {"schema": PREFIX_SCHEMA, "trial": msg["trial"], "run": msg.get("run"),
                 "t": msg["t"], "state": current_state(enc)[0], "complete": complete,
                 "flags": flags, "profile": msg.get("profile"), "wall": msg.get("wall"),
-                "eval_period": msg.get("eval_period"), "features": prefix_features(enc).tolist()}
+                "eval_period": msg.get("eval_period"), "features": prefix_features(enc).tolist(),
+                "walls": _walls(msg.get("wall"), msg.get("wall"), received)}
 
     def _check(self, msg: dict[str, Any]) -> tuple[list[str], bool, str]:
         """Flags and completeness of a checkpoint/prefix message; its cache key."""
@@ -489,19 +517,35 @@ class ComposerCore:
         segments in the message (what the segmenter's ``snapshot()`` would give)."""
         raw: dict[str, list[Primitive]] = {}
         for ax, n in msg["n_closed"].items():
-            rows = self.closed.get(ax, {})
+            thr = tuple(msg["thresholds"][ax])
             opened = msg["open"].get(ax)
-            raw[ax] = [rows[k] for k in range(n) if k in rows] + ([_prim(opened)] if opened
-                                                                   else [])
-        raw = label_segments(raw, {ax: tuple(v) for ax, v in msg["thresholds"].items()},
-                             float(self.config.prim["tie_tolerance"]))
+            tail = label_segments({ax: [_prim(opened)] if opened else []}, {ax: thr},
+                                  self._tol)[ax]
+            raw[ax] = self._labelled_closed(ax, n, thr) + tail
         states = [(s, float(t)) for s, t in msg["states"]]
         return build_encoding(raw, msg["thresholds"], states, msg["n_samples"], msg["t_first"],
                               msg["t_last"], self.config, msg["final"])
 
-    def _reset(self, trial: str) -> None:
+    def _labelled_closed(self, ax: str, n: int, thr: tuple) -> list[Primitive]:
+        """The first ``n`` closed primitives of an axis (those received), labelled with
+        ``thr``; the labelled copies are kept and extended while the thresholds stay the same
+        (the layers above only read them), so a checkpoint labels only what is new."""
+        rows = self.closed.get(ax, {})
+        done_thr, done = self._labelled.get(ax, (None, []))
+        if done_thr != thr or len(done) > n:
+            done = []  # other thresholds (or a shorter prefix): label them all again
+        if any(k not in rows for k in range(len(done), n)):  # some missing: no cache
+            keys = [k for k in range(n) if k in rows]
+            return label_segments({ax: [rows[k] for k in keys]}, {ax: thr}, self._tol)[ax]
+        done = done + label_segments({ax: [rows[k] for k in range(len(done), n)]}, {ax: thr},
+                                     self._tol)[ax]
+        self._labelled[ax] = (thr, done)
+        return done
+
+    def _reset(self, trial: str | None) -> None:
         self.trial = trial
-        self.closed = {}
+        self.closed: dict[str, dict[int, Primitive]] = {}
+        self._labelled: dict[str, tuple[tuple | None, list[Primitive]]] = {}
 
 
 @dataclass
@@ -546,7 +590,11 @@ class MonitorCore:
         if key == self.key:
             self.alarm = True
 
-    def summary(self, msg: dict[str, Any]) -> dict[str, Any] | None:
+    def summary(self, msg: dict[str, Any], received: float | None = None
+                ) -> dict[str, Any] | None:
+        """The verdict of a state summary (``received``: its arrival, wall time), or None
+        for a checkpoint already judged."""
+        received = received or time.time()
         key, run = self._enter(msg)
         cp = msg["checkpoint"]
         if cp in run.done:
@@ -562,17 +610,23 @@ class MonitorCore:
         verdict["complete"] = bool(msg.get("complete", True))
         verdict["flags"] = list(msg.get("flags", []))
         verdict["decision_ms"] = round(1000 * (time.perf_counter() - t0), 3)
+        now = time.time()
         if msg.get("state_wall"):
-            verdict["latency_ms"] = round(1000 * (time.time() - msg["state_wall"]), 3)
+            verdict["latency_ms"] = round(1000 * (now - msg["state_wall"]), 3)
+        stages = latency_stages(msg.get("walls"), received, now)
+        if stages:
+            verdict["stages_ms"] = stages
         if run.alarm_t is not None:
             verdict["alarm_t"] = run.alarm_t
         if verdict["verdict"] == "failure":
             self._latch(key)
         return verdict
 
-    def prefix(self, msg: dict[str, Any]) -> tuple[dict | None, dict | None]:
+    def prefix(self, msg: dict[str, Any], received: float | None = None
+               ) -> tuple[dict | None, dict | None]:
         """``(p_failure update, alarm verdict or None)`` for a prefix-features message;
         ``(None, None)`` without an anytime model or for a repeated grid time."""
+        received = received or time.time()
         key, run = self._enter(msg)
         model = self.bundle.anytime
         if model is None or run.policy is None or msg["t"] <= run.last_t:
@@ -602,8 +656,12 @@ class MonitorCore:
         alarm = {**alarm_record(msg["trial"], msg["t"], p), "state": msg.get("state"),
                  "complete": complete, "flags": flags,
                  "decision_ms": round(1000 * (time.perf_counter() - t0), 3)}
+        now = time.time()
         if msg.get("wall"):
-            alarm["latency_ms"] = round(1000 * (time.time() - msg["wall"]), 3)
+            alarm["latency_ms"] = round(1000 * (now - msg["wall"]), 3)
+        stages = latency_stages(msg.get("walls"), received, now)
+        if stages:
+            alarm["stages_ms"] = stages
         return update, alarm
 
 
@@ -612,8 +670,9 @@ def verdict_record(v: dict[str, Any]) -> dict[str, Any]:
     out = {k: v[k] for k in ("trial", "checkpoint", "verdict", "p_failure", "failure_class")}
     if v["checkpoint"] == "alarm":
         out["t"] = v["t"]
-    if "latency_ms" in v:
-        out["latency_ms"] = v["latency_ms"]
+    for k in ("latency_ms", "stages_ms"):
+        if k in v:
+            out[k] = v[k]
     return out
 
 

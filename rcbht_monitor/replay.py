@@ -22,6 +22,9 @@ def parse_status(st) -> dict:
         out["t"] = float(values["t"])
     if "latency_ms" in values:
         out["latency_ms"] = float(values["latency_ms"])
+    if values.get("latency_stages_ms"):
+        out["stages_ms"] = {k: float(x) for k, x in
+                            (kv.split("=", 1) for kv in values["latency_stages_ms"].split())}
     out["complete"] = values.get("complete", "true") == "true"
     return out
 

@@ -99,7 +99,12 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
                 ends.append({"n_samples": d["n_samples"], "flags": d.get("flags", [])})
 
     node.create_subscription(String, TOPICS["primitives"], on_primitive, reliable())
-    ex = SingleThreadedExecutor()
+    try:  # the listener must steal as little CPU from the nodes as it can
+        from rclpy.experimental import EventsExecutor
+
+        ex = EventsExecutor()
+    except ImportError:
+        ex = SingleThreadedExecutor()
     ex.add_node(node)
     time.sleep(1.0)
     cpu0 = {n: cpu_seconds(p.pid) for n, p in procs.items()}
@@ -175,16 +180,28 @@ def _report(got, ends, expected, published, rate, n_trials, cpu, wall, memory, d
     lat = [v["latency_ms"] for k, v in enumerate(verdicts) if "latency_ms" in v and k not in tail]
     end_lat = [verdicts[k]["latency_ms"] for k in tail if "latency_ms" in verdicts[k]]
     alarm_lat = [v["latency_ms"] for v in got if v["checkpoint"] == "alarm" and "latency_ms" in v]
+    stages = _stages([v for k, v in enumerate(verdicts) if k not in tail])
+    alarm_stages = _stages([v for v in got if v["checkpoint"] == "alarm"])
     return {"rate": rate, "sample_rate_hz": 200 * rate, "trials": n_trials,
             "verdicts": len(verdicts), "expected_verdicts": expected,
             "alarms": len(got) - len(verdicts), "samples_published": published,
             "samples_encoded": encoded, "lost_samples": published - encoded, "loss_flags": lost,
             "latency_ms": {"p50": _pct(lat, 50), "p99": _pct(lat, 99),
                            "max": round(max(lat), 2) if lat else None},
+            "latency_stages_ms": stages,
             "end_latency_ms": {"p50": _pct(end_lat, 50)},
             "alarm_latency_ms": {"p50": _pct(alarm_lat, 50), "p99": _pct(alarm_lat, 99)},
+            "alarm_latency_stages_ms": alarm_stages,
             "cpu_percent_of_a_core": cpu, "wall_s": round(wall, 1),
             "memory_mib": memory, "node_died": died, "got": got}
+
+
+def _stages(rows: Sequence[dict]) -> dict[str, dict]:
+    """p50 / p99 of each latency stage (``stages_ms`` of the verdicts)."""
+    from .online import STAGES
+
+    per = {name: [v["stages_ms"][name] for v in rows if "stages_ms" in v] for name in STAGES}
+    return {name: {"p50": _pct(x, 50), "p99": _pct(x, 99)} for name, x in per.items()}
 
 
 def split(rows: Sequence[dict]) -> tuple[list[dict], list[dict]]:

@@ -72,6 +72,9 @@ def test_graph_verdicts_equal_predict(ros, data_dir, bundle):
     assert split(got) == split(want)
     assert split(want)[1], "no anytime alarm among these trials: nothing compared"
     assert all(v["complete"] for v in got)
+    timed = [v for v in got if "latency_ms" in v]  # where the latency went, over DDS too
+    assert timed and all(sum(v["stages_ms"].values()) == pytest.approx(v["latency_ms"], abs=0.01)
+                         for v in timed)
     last = [v for v in want if v["trial"] == want[-1]["trial"]]
     assert alarms and alarms[-1] == any(v["verdict"] == "failure" for v in last)
 
@@ -192,3 +195,36 @@ def test_use_sim_time_with_player_clock(ros, data_dir, bundle):
     assert ros.spin_until(lambda: len(got) >= len(want) and stamps, timeout=60)
     assert split(got) == split(want)
     assert stamps[0] > 0  # the monitor's clock followed /clock (sim time set)
+
+
+@pytest.mark.parametrize("owner", ["behavior_composer", "anytime_composer"])
+def test_layer_topics_from_either_composer(ros, data_dir, owner):
+    """rcbht/composites and rcbht/behaviors come from the composer given a publish_period
+    (the other has 0): the behavior_composer (closed primitives, one axis per tick) or the
+    anytime_composer (every axis of its latest prefix encoding)."""
+    import json
+
+    import rclpy
+    from std_msgs.msg import String
+
+    from rcbht_monitor.nodes.common import reliable
+
+    folder = data_dir / "SIM_HIRO_ONE_SA_ERROR_CHARAC" / "XX"
+    got: dict[str, list[dict]] = {"composites": [], "behaviors": []}
+    probe = ros.add(rclpy.create_node("layer_probe", context=ros.context))
+    for topic, rows in got.items():
+        probe.create_subscription(String, TOPICS[topic],
+                                  lambda m, rows=rows: rows.append(json.loads(m.data)),
+                                  reliable(100))
+    other = ({"behavior_composer", "anytime_composer"} - {owner}).pop()
+    verdicts, _ = listen(ros)
+    ros.add(*build(ros.context, {
+        "wrench_player": {"trial": str(folder), "rate": 4.0, "start_delay": 0.5},
+        owner: {"publish_period": 0.2}, other: {"publish_period": 0.0}}))
+    assert ros.spin_until(lambda: any(v["checkpoint"] == "end" for v in verdicts), timeout=60)
+    axes = {m["axis"] for m in got["composites"]}
+    assert axes == {"Fx", "Fy", "Fz", "Mx", "My", "Mz"}, axes
+    assert {m["axis"] for m in got["behaviors"]} == axes
+    assert all(m["trial"] == "SIM_HIRO_ONE_SA_ERROR_CHARAC/XX" for m in got["composites"])
+    labels = {c["label"] for m in got["composites"] for c in m["composites"]}
+    assert labels and labels <= {"a", "i", "d", "k", "pc", "nc", "c", "u", "n", "z"}

@@ -193,3 +193,19 @@ def test_run_ids_differ_across_segmenter_restarts(bundle):
         msgs = seg.state("approach", 0) + seg.wrench(10**9, [0.0] * 6, 1)
         runs += [m["run"] for m in msgs if m["kind"] == "trial_start"]
     assert len(runs) == 2 and runs[0] != runs[1]
+
+
+def test_latency_stages_add_up_to_the_latency(data_dir, cores):
+    """Each verdict says where its latency went: the five stages (wall stamps taken by the
+    segmenter, composer and monitor) are >= 0, in order, and add up to latency_ms; an alarm
+    has them too (its latency runs from the prefix's emission)."""
+    from rcbht_monitor.online import STAGES
+
+    trial = load_trial(data_dir / "SIM_HIRO_ONE_SA_ERROR_CHARAC" / "XX+x0.0158-y0.0065+r0.1973")
+    got = replay(trial, cores)
+    assert any(v["checkpoint"] == "alarm" for v in got), "no alarm: half the check is missing"
+    for v in got:
+        stages = v["stages_ms"]
+        assert list(stages) == list(STAGES)
+        assert all(x >= 0 for x in stages.values()), stages
+        assert sum(stages.values()) == pytest.approx(v["latency_ms"], abs=0.01), v

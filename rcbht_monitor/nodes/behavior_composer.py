@@ -5,11 +5,19 @@ segmenter's prefix messages with the anytime features on ``rcbht/prefix`` instea
 every layer of the trial so far at each anytime evaluation (every 0.1 s of message time) costs
 more than all state summaries together and grows with the trial, so it runs in a process of its
 own and never delays a state's verdict.
+
+``rcbht/composites`` and ``rcbht/behaviors`` (every ``publish_period``, only while someone
+subscribes): the behavior_composer recomputes the layers of the closed primitives of one axis
+per tick, which delays a state summary that arrives meanwhile (~5 ms p50 on the bench); the
+anytime_composer, given a ``publish_period``, publishes the layers of its latest prefix
+encoding instead, at no extra cost. For the lowest state latency with the layers published,
+set ``publish_period`` 0 on the behavior_composer and 0.2 on the anytime_composer.
 """
 
 from __future__ import annotations
 
 import sys
+import time
 from dataclasses import asdict
 
 from rclpy.node import Node
@@ -28,6 +36,7 @@ PARAMS = {
     "publish_period": 0.2,   # s between updates of an axis on rcbht/composites, ... (0: none)
     "state_summaries": True,     # answer checkpoints on rcbht/state_summary
     "anytime_features": False,   # answer prefix messages on rcbht/prefix (anytime_composer)
+    "executor": "events",        # events (less CPU and latency) | single (single-threaded)
 }
 ANYTIME = {"publish_period": 0.0, "state_summaries": False, "anytime_features": True}
 
@@ -48,19 +57,23 @@ class BehaviorComposer(Node):
         self.pub_prefix = self.create_publisher(String, TOPICS["prefix"], reliable())
         self.create_subscription(String, TOPICS["primitives"], self.on_primitive, reliable())
         self.create_subscription(String, TOPICS["state"], self.on_state, latched(1))
+        self.period = float(p["publish_period"])
+        self.published_at = 0.0
         # one axis per tick: a state summary never waits behind all six recomputations
-        if float(p["publish_period"]) > 0:
-            self.create_timer(float(p["publish_period"]) / 6, self.on_timer)
+        if self.period > 0 and not self.prefixes:
+            self.create_timer(self.period / 6, self.on_timer)
 
     def on_primitive(self, msg: String) -> None:
+        received = time.time()
         data = from_json(msg)
         if data.get("kind") == "checkpoint":
             if self.summaries:
-                self.pub_sum.publish(to_json(self.core.checkpoint(data)))
+                self.pub_sum.publish(to_json(self.core.checkpoint(data, received)))
             return
         if data.get("kind") == "prefix":
             if self.prefixes:
-                self.pub_prefix.publish(to_json(self.core.prefix(data)))
+                self.pub_prefix.publish(to_json(self.core.prefix(data, received)))
+                self.publish_prefix_layers()
             return
         self.core.primitive(data)
         if data.get("kind") == "primitive":
@@ -69,20 +82,37 @@ class BehaviorComposer(Node):
     def on_state(self, msg: String) -> None:
         self.state = msg.data
 
+    def watched(self) -> bool:
+        """Someone subscribes to the layer topics (else they are not computed at all)."""
+        return (self.pub_mc.get_subscription_count() + self.pub_llb.get_subscription_count()) > 0
+
     def on_timer(self) -> None:
         """Recompute the layers of the next axis that got new primitives (closed ones only)."""
         ax = next((a for a in self.core.closed if a in self.dirty), None)
-        if ax is None:
+        if ax is None or not self.watched():
             return
         self.dirty.discard(ax)
         cfg = self.config
         cleaned = clean_primitives([p.copy() for p in self.core.axis_primitives(ax)],
                                    cfg.prim["merge_amp_ratio"], cfg.prim["merge_dur_ratio"])
         mcs = compose(cleaned, None, cfg.mc)
+        self.publish_layers(ax, mcs, behaviors(mcs, cfg.llb))
+
+    def publish_prefix_layers(self) -> None:
+        """Every axis's layers of the latest prefix encoding, at most every publish_period
+        (wall time)."""
+        enc, now = self.core.last_prefix, time.monotonic()
+        if self.period <= 0 or enc is None or now - self.published_at < self.period \
+                or not self.watched():
+            return
+        self.published_at = now
+        for ax, lay in enc.axes.items():
+            self.publish_layers(ax, lay.composites, lay.behaviors)
+
+    def publish_layers(self, ax: str, mcs, llbs) -> None:
         head = {"trial": self.core.trial, "axis": ax, "state": self.state}
         self.pub_mc.publish(to_json({**head, "composites": [asdict(m) for m in mcs]}))
-        llbs = [behavior_dict(b) for b in behaviors(mcs, cfg.llb)]
-        self.pub_llb.publish(to_json({**head, "behaviors": llbs}))
+        self.pub_llb.publish(to_json({**head, "behaviors": [behavior_dict(b) for b in llbs]}))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import json
 import signal
 from collections.abc import Callable, Sequence
@@ -79,16 +80,50 @@ def stamp_ns(stamp) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
+EXECUTORS = ("events", "single")
+GC_THRESHOLD = (50_000, 50, 1000)  # objects: a layer rebuild allocates tens of thousands
+
+
+def quiet_gc() -> None:
+    """Keep the cyclic garbage collector out of the message path: what exists after start-up
+    (the model, rclpy) is frozen out of every collection, and young collections come less
+    often (the layers allocate many short-lived objects and free them by reference count)."""
+    gc.collect()
+    gc.freeze()
+    gc.set_threshold(*GC_THRESHOLD)
+
+
+def make_executor(nodes: Sequence[Node], context=None):
+    """The executor the nodes' ``executor`` parameters ask for: ``events`` (rclpy's C++
+    events executor: about half the CPU and latency per message of the single-threaded one)
+    only when every node asks for it, else ``single``; ``single`` where rclpy has no events
+    executor (older Jazzy)."""
+    kinds = {str(n.get_parameter("executor").value) for n in nodes if n.has_parameter("executor")}
+    bad = kinds - set(EXECUTORS)
+    if bad:
+        raise ValueError(f"parameter 'executor' must be one of {EXECUTORS}, got {sorted(bad)}")
+    if kinds == {"events"}:
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:
+            nodes[0].get_logger().warning("this rclpy has no events executor: single-threaded")
+        else:
+            return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
 def run(make_nodes: Callable[[], Sequence[Node]], args: list[str] | None = None,
         until: Callable[[], bool] | None = None) -> int:
-    """Init rclpy without its signal handlers, spin the nodes on a single-threaded executor
-    until SIGINT/SIGTERM (or ``until()``), then shut down cleanly (exit within ~0.1 s)."""
+    """Init rclpy without its signal handlers, spin the nodes on the executor they ask for
+    (:func:`make_executor`) until SIGINT/SIGTERM (or ``until()``), then shut down cleanly
+    (exit within ~0.1 s)."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop: list[int] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(1))
     nodes = list(make_nodes())
-    executor = SingleThreadedExecutor()
+    quiet_gc()
+    executor = make_executor(nodes)
     for n in nodes:
         executor.add_node(n)
     try:

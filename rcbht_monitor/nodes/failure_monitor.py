@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
@@ -15,6 +16,7 @@ from .common import TOPICS, declare, from_json, latched, reliable, run, to_json
 
 PARAMS = {
     "model": "",   # model bundle path ("" = the bundle shipped with the package)
+    "executor": "events",  # events (less CPU and latency) | single (single-threaded)
 }
 
 
@@ -34,6 +36,8 @@ def status(v: dict, model: str) -> DiagnosticStatus:
               "flags": "; ".join(v["flags"])}
     if "latency_ms" in v:
         values["latency_ms"] = f"{v['latency_ms']:.3f}"
+    if "stages_ms" in v:  # where the latency went: name=ms, space-separated
+        values["latency_stages_ms"] = " ".join(f"{k}={x:.3f}" for k, x in v["stages_ms"].items())
     if v["checkpoint"] == "alarm":  # the anytime alarm: when (message time) and in which state
         values.update(t=repr(v["t"]), state=v.get("state") or "")
     elif v.get("alarm_t") is not None:
@@ -66,16 +70,16 @@ class FailureMonitor(Node):
                                       "each state only, no rcbht/p_failure")
 
     def on_summary(self, msg: String) -> None:
-        before = self.core.key
-        v = self.core.summary(from_json(msg))
+        received, before = time.time(), self.core.key
+        v = self.core.summary(from_json(msg), received)
         if self.core.key != before:  # a new trial run: its latch starts false
             self.set_alarm(False)
         if v is not None:
             self.publish_verdict(v)
 
     def on_prefix(self, msg: String) -> None:
-        before = self.core.key
-        update, alarm = self.core.prefix(from_json(msg))
+        received, before = time.time(), self.core.key
+        update, alarm = self.core.prefix(from_json(msg), received)
         if self.core.key != before:
             self.set_alarm(False)
         if update is not None:

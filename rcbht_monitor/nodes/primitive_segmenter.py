@@ -23,6 +23,8 @@ PARAMS = {
     "end_hold": 1.0,              # s of quiet after `end` before the trial's last verdicts
     "eval_period": 0.1,           # s of message time between anytime evaluations (0: none)
     "startup_hold": 4.0,          # s after start that samples wait for the latched state history
+    "executor": "single",         # single only: it orders by message info (source timestamps),
+                                  # which Jazzy's events executor does not pass to callbacks
 }
 
 
@@ -30,6 +32,11 @@ class PrimitiveSegmenter(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("primitive_segmenter", **kwargs)
         p = declare(self, PARAMS)
+        if p["executor"] != "single":
+            raise ValueError("primitive_segmenter: executor must be 'single' (the events "
+                             "executor passes no message info, and the segmenter orders wrench "
+                             f"and state messages by their source timestamps), got "
+                             f"{p['executor']!r}")
         self.timeout = float(p["wrench_timeout"])
         self.core = SegmenterCore(load_config(p["profile"]), int(p["reorder_samples"]),
                                   float(p["end_hold"]), float(p["eval_period"]),

@@ -26,6 +26,7 @@ PARAMS = {
     "frame_id": "ft_sensor",  # header.frame_id of the wrench messages
     "exit_when_done": True,   # stop the process after the last trial (unless loop)
     "wait_for_subscribers": 5.0,  # s to wait for a subscriber on every topic before playing
+    "executor": "events",  # events | single (it publishes from a thread of its own)
 }
 
 
@@ -56,7 +57,7 @@ class WrenchPlayer(Node):
             left = deadline - time.monotonic()
             if left <= 0:
                 return True
-            time.sleep(min(left, 0.05) if left > 0.002 else 0)
+            time.sleep(min(left, 0.05))  # a timed sleep, not a spin: 1 kHz costs little CPU
         return False
 
     def _play(self) -> None:
