@@ -228,3 +228,34 @@ def test_layer_topics_from_either_composer(ros, data_dir, owner):
     assert all(m["trial"] == "SIM_HIRO_ONE_SA_ERROR_CHARAC/XX" for m in got["composites"])
     labels = {c["label"] for m in got["composites"] for c in m["composites"]}
     assert labels and labels <= {"a", "i", "d", "k", "pc", "nc", "c", "u", "n", "z"}
+
+
+def test_executor_parameter(ros, monkeypatch):
+    """`executor` picks the events executor only when every node of the process asks for it,
+    falls back to the single-threaded one where rclpy has none, refuses unknown names; the
+    segmenter refuses the events executor (it needs message info)."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from rcbht_monitor.nodes.behavior_composer import BehaviorComposer
+    from rcbht_monitor.nodes.common import make_executor
+    from rcbht_monitor.nodes.failure_monitor import FailureMonitor
+    from rcbht_monitor.nodes.primitive_segmenter import PrimitiveSegmenter
+
+    def node(cls, **params):
+        return ros.add(cls(context=ros.context, parameter_overrides=[
+            Parameter(k, value=v) for k, v in params.items()]))
+
+    composer, monitor = node(BehaviorComposer), node(FailureMonitor)
+    events = make_executor([composer, monitor], ros.context)
+    assert type(events).__name__ == "EventsExecutor"
+    events.shutdown()
+    single = node(FailureMonitor, executor="single")
+    assert isinstance(make_executor([composer, single], ros.context), SingleThreadedExecutor)
+    monkeypatch.setitem(sys.modules, "rclpy.experimental", None)  # an rclpy without it
+    assert isinstance(make_executor([composer], ros.context), SingleThreadedExecutor)
+    with pytest.raises(ValueError, match="executor"):
+        make_executor([node(BehaviorComposer, executor="multi")], ros.context)
+    with pytest.raises(ValueError, match="must be 'single'"):
+        PrimitiveSegmenter(context=ros.context,
+                           parameter_overrides=[Parameter("executor", value="events")])
