@@ -608,8 +608,9 @@ def _q(v: Sequence[float], q: float) -> float | None:
     """Quantile with misses as +inf (None when it lands on a miss or there is no value)."""
     if not len(v):
         return None
-    with np.errstate(invalid="ignore"):  # inf - inf between two misses: nan, i.e. None
-        return _finite(float(np.quantile(np.asarray(v, float), q)))
+    big = 1e300  # a miss, finite: inf would turn "lands exactly next to a miss" into nan
+    x = float(np.quantile(np.minimum(np.asarray(v, float), big), q))
+    return None if x >= big / 10 else x
 
 
 def _trial_result(tb: PrefixTable, p: np.ndarray, policy: AlarmPolicy) -> dict:
@@ -745,6 +746,7 @@ def domain_protocol(tables: Sequence[PrefixTable], repeats: int, seed: int = 0,
             "failures_scored_after_contact": sum(
                 tb.contact is not None and bool((tb.times >= tb.contact).any())
                 for tb in tables if tb.label),
+            "contact_ceiling": contact_ceiling(tables),
             "median_contact_s": _finite(float(np.median(
                 [tb.contact - tb.t0 for tb in tables if tb.contact is not None]))) if any(
                 tb.contact is not None for tb in tables) else None,
@@ -755,6 +757,29 @@ def domain_protocol(tables: Sequence[PrefixTable], repeats: int, seed: int = 0,
             "runs": runs, "curve": curve, "policies": policies, "examples": examples,
             "missed_failures": missed, "false_alarm_trials": false_alarms,
             "fit_seconds_mean": float(np.mean(fit_s))}
+
+
+def contact_ceiling(tables: Sequence[PrefixTable], short: float = 0.3) -> dict:
+    """What an alarm that waits for evidence of contact can reach on the failure trials: an
+    oracle alarming at the first grid evaluation at or after first contact. Its alarmed share
+    and median alarm time / trial duration bound every such detector; also the share of
+    failures whose contact comes after half the trial and whose recording ends within
+    ``short`` s of contact (misses count as +inf in the median, as in the summary)."""
+    fail = [tb for tb in tables if tb.label == 1]
+    touched = [tb for tb in fail if tb.contact is not None]
+    frac = []
+    for tb in fail:
+        after = tb.times >= tb.contact if tb.contact is not None else np.zeros(0, bool)
+        frac.append((tb.times[int(np.argmax(after))] - tb.t0) / tb.duration if after.any()
+                    else math.inf)
+    share = (lambda xs: float(np.mean(xs)) if len(xs) else None)  # noqa: E731
+    return {"oracle_alarmed_share": share(np.isfinite(frac)) if fail else None,
+            "oracle_fraction_median": _q(frac, 0.5),
+            "contact_after_half_share": share([(tb.contact - tb.t0) / tb.duration > 0.5
+                                               for tb in touched]),
+            "end_soon_after_contact_share": share([tb.t_end - tb.contact <= short
+                                                   for tb in touched]),
+            "end_soon_s": short}
 
 
 def _domain(dataset: str) -> str:
@@ -979,6 +1004,12 @@ def write_anytime_report(metrics: dict, out_dir: str | Path) -> Path:
              "pre-contact alarms)", lambda r: "{} ({:.1f} %)".format(
                  r["failures_scored_after_contact"],
                  100 * r["failures_scored_after_contact"] / max(r["failures"], 1))),
+            ("oracle alarming at the first evaluation at/after contact: median alarm time "
+             "/ duration", lambda r: _fmt(r["contact_ceiling"]["oracle_fraction_median"])),
+            ("failures whose contact comes after half the trial",
+             lambda r: _fmt(r["contact_ceiling"]["contact_after_half_share"], True)),
+            ("failures whose recording ends within 0.3 s of contact",
+             lambda r: _fmt(r["contact_ceiling"]["end_soon_after_contact_share"], True)),
             ("median duration success / failure", lambda r: "{:.1f} s / {:.1f} s".format(
                 r["median_duration_s"]["success"], r["median_duration_s"]["failure"])),
             ("median first contact", lambda r: _fmt(r["median_contact_s"], unit=" s"))]

@@ -85,7 +85,7 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
         published += len(r.t)
         duration += float(r.t[-1]) / rate
     expected, published, duration = expected * repeat, published * repeat, duration * repeat
-    rclpy.init(domain_id=domain)
+    rclpy.init(args=[], domain_id=domain)  # not sys.argv: its NAME:=VALUE would be remaps
     node = rclpy.create_node("rcbht_bench")
     got: list[dict] = []
     ends: list[dict] = []

@@ -166,3 +166,29 @@ def test_small_cross_validation_end_to_end(data_dir, tmp_path):
                                atol=1e-12)
     j = model.policy.first_alarm(model.p_table(table))
     assert [i for i, r in enumerate(rows) if r["alarm"]] == ([] if j is None else [j])
+
+
+def test_contact_ceiling_is_the_oracle_at_contact():
+    """The ceiling alarms at the first grid time at/after contact: a failure without contact,
+    or one whose recording ends before the next grid time, is a miss (+inf in the median)."""
+    import numpy as np
+
+    from rcbht_monitor.anytime import PrefixTable, contact_ceiling
+
+    def table(label, contact, t_end):
+        times = np.arange(0.1, t_end + 1e-9, 0.1)
+        return PrefixTable("t", "SIM_X", label, times, np.arange(len(times)),
+                           np.zeros((len(times), 1)), np.zeros(len(times), int), 0.0, t_end,
+                           contact)
+
+    tables = [table(1, 3.05, 4.0),   # oracle at 3.1: fraction 0.775; contact after half
+              table(1, 1.0, 4.0),    # oracle at 1.0: 0.25; recording goes on 3 s
+              table(1, 3.95, 3.98),  # ends 0.03 s after contact, before any grid time
+              table(1, None, 4.0),   # no contact at all
+              table(1, 2.0, 4.0),    # oracle at 2.0: 0.5, contact not after half
+              table(0, 1.0, 4.0)]    # a success does not count
+    c = contact_ceiling(tables)
+    assert c["oracle_alarmed_share"] == pytest.approx(3 / 5)
+    assert c["oracle_fraction_median"] == pytest.approx(0.775)  # of .25 .5 .775 inf inf
+    assert c["contact_after_half_share"] == pytest.approx(2 / 4)
+    assert c["end_soon_after_contact_share"] == pytest.approx(1 / 4)

@@ -81,7 +81,7 @@ def stamp_ns(stamp) -> int:
 
 
 EXECUTORS = ("events", "single")
-GC_THRESHOLD = (50_000, 50, 1000)  # objects: a layer rebuild allocates tens of thousands
+GC_THRESHOLD = (50_000, 20, 100)  # a layer rebuild allocates tens of thousands of objects
 
 
 def quiet_gc() -> None:
