@@ -36,7 +36,7 @@
                                 # summaries (~5 ms p50): set 0 here and 0.2 on the anytime_composer
     state_summaries: true       # answer checkpoints with rcbht/state_summary
     anytime_features: false     # answer prefix messages with rcbht/prefix (the anytime_composer's job)
-    executor: events            # events (about half the CPU and latency per message) | single
+    executor: events            # events (less CPU and latency than single-threaded) | single
 
 /**/anytime_composer:
   ros__parameters:
