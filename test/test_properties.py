@@ -526,3 +526,33 @@ def test_reference_thresholds_after_a_one_sample_block():
     # 4th largest 0.5, 4th smallest -0.9: domain 1.02*0.5 + 0.98*0.9 = 1.392 < 1.9 -> scaled
     assert blocks.thresholds()["My"] == encode(t, w, profile="reference").axes["My"].thresholds
     assert blocks.thresholds()["My"][3] == pytest.approx(0.1)
+
+
+def _bin_means_by_mask(t, y):
+    """The definition: mask the samples of each GRID bin (an empty bin takes the last sample
+    before it, or the last sample when the bin lies past the data)."""
+    from rcbht_monitor.failure_class import GRID
+
+    out = np.empty((len(GRID) - 1, y.shape[1]))
+    for k in range(len(GRID) - 1):
+        m = (t >= GRID[k]) & (t < GRID[k + 1])
+        if m.any():
+            out[k] = y[m].mean(0)
+        else:
+            j = int(np.searchsorted(t, GRID[k])) - 1
+            out[k] = y[max(j, 0)] if GRID[k] < t[-1] else y[-1]
+    return out
+
+
+@cases(40)
+@given(st.lists(st.floats(2.5, 4.2, allow_nan=False), min_size=1, max_size=300),
+       st.integers(0, 2**32 - 1))
+@example([2.9, 2.9, 2.91, 3.0], 0)  # samples on bin edges, a repeated stamp
+def test_pattern_bins_equal_their_mask_definition(times, seed):
+    """The slice-based bin means equal the mask-by-mask definition bit for bit (sorted
+    times with repeats, empty bins, data ending inside the grid)."""
+    from rcbht_monitor.failure_class import _bin_means
+
+    t = np.sort(np.round(np.asarray(times), 3))
+    y = np.random.default_rng(seed).normal(size=(len(t), 6))
+    assert np.array_equal(_bin_means(t, y), _bin_means_by_mask(t, y))
