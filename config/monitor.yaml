@@ -33,7 +33,7 @@
     profile: online             # taxonomy threshold profile; must match the segmenter's
     publish_period: 0.2         # s between updates of one axis on rcbht/composites and rcbht/behaviors (0: none);
                                 # computed only while someone subscribes, and then it delays state
-                                # summaries (~5 ms p50): set 0 here and 0.2 on the anytime_composer
+                                # summaries (one axis's rebuild per tick): set 0 here and 0.2 on the anytime_composer
     state_summaries: true       # answer checkpoints with rcbht/state_summary
     anytime_features: false     # answer prefix messages with rcbht/prefix (the anytime_composer's job)
     executor: events            # events (less CPU and latency than single-threaded) | single

@@ -53,8 +53,8 @@ def contact_time(t: np.ndarray, w: np.ndarray) -> float:
 def _bin_means(t: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Mean of ``y`` over each ``GRID`` bin ``[g_k, g_k+1)`` of the ascending times ``t``; an
     empty bin takes the last sample before it (the last sample past the data). Each bin is a
-    contiguous slice, so this equals masking ``t`` bin by bin, bit for bit, at a third of the
-    cost (it runs on the segmenter's path at the end of Approach)."""
+    contiguous slice, so this equals masking ``t`` bin by bin, bit for bit, at a fraction of
+    the cost (it runs on the segmenter's path at the end of Approach)."""
     out = np.empty((len(GRID) - 1, y.shape[1]))
     starts = np.searchsorted(t, GRID, side="left")  # first sample at or after each edge
     for k in range(len(GRID) - 1):

@@ -66,6 +66,17 @@ def latency_stages(walls: list[float] | None, received: float, now: float
     return {name: round(1000 * (b - a), 3) for name, a, b in zip(STAGES, marks, marks[1:])}
 
 
+def _timed(out: dict[str, Any], start: float | None, walls: list[float] | None,
+           received: float) -> None:
+    """Add ``latency_ms`` (wall time since ``start``) and ``stages_ms`` to a verdict, now."""
+    now = time.time()
+    if start:
+        out["latency_ms"] = round(1000 * (now - start), 3)
+    stages = latency_stages(walls, received, now)
+    if stages:
+        out["stages_ms"] = stages
+
+
 def _prim_dict(p: Primitive) -> dict[str, float]:
     return {"t_start": p.t_start, "t_end": p.t_end, "gradient": p.gradient, "avg": p.avg,
             "max": p.max, "min": p.min}
@@ -610,12 +621,7 @@ class MonitorCore:
         verdict["complete"] = bool(msg.get("complete", True))
         verdict["flags"] = list(msg.get("flags", []))
         verdict["decision_ms"] = round(1000 * (time.perf_counter() - t0), 3)
-        now = time.time()
-        if msg.get("state_wall"):
-            verdict["latency_ms"] = round(1000 * (now - msg["state_wall"]), 3)
-        stages = latency_stages(msg.get("walls"), received, now)
-        if stages:
-            verdict["stages_ms"] = stages
+        _timed(verdict, msg.get("state_wall"), msg.get("walls"), received)
         if run.alarm_t is not None:
             verdict["alarm_t"] = run.alarm_t
         if verdict["verdict"] == "failure":
@@ -656,12 +662,7 @@ class MonitorCore:
         alarm = {**alarm_record(msg["trial"], msg["t"], p), "state": msg.get("state"),
                  "complete": complete, "flags": flags,
                  "decision_ms": round(1000 * (time.perf_counter() - t0), 3)}
-        now = time.time()
-        if msg.get("wall"):
-            alarm["latency_ms"] = round(1000 * (now - msg["wall"]), 3)
-        stages = latency_stages(msg.get("walls"), received, now)
-        if stages:
-            alarm["stages_ms"] = stages
+        _timed(alarm, msg.get("wall"), msg.get("walls"), received)
         return update, alarm
 
 

@@ -8,7 +8,7 @@ own and never delays a state's verdict.
 
 ``rcbht/composites`` and ``rcbht/behaviors`` (every ``publish_period``, only while someone
 subscribes): the behavior_composer recomputes the layers of the closed primitives of one axis
-per tick, which delays a state summary that arrives meanwhile (~5 ms p50 on the bench); the
+per tick, which delays a state summary that arrives meanwhile by up to one such rebuild; the
 anytime_composer, given a ``publish_period``, publishes the layers of its latest prefix
 encoding instead, at no extra cost. For the lowest state latency with the layers published,
 set ``publish_period`` 0 on the behavior_composer and 0.2 on the anytime_composer.
