@@ -15,8 +15,11 @@ online and offline features are the same numbers.
 
 from __future__ import annotations
 
+from collections import defaultdict
 from collections.abc import Iterable
 from dataclasses import dataclass
+from itertools import chain
+from operator import attrgetter
 from typing import Any
 
 import numpy as np
@@ -33,12 +36,21 @@ NORMALISATIONS = ("count", "rate", "share")
 WINDOWS = ("state", "trial", "per_state")
 
 
-def _span(layer: str, row) -> tuple[float, float]:
-    if layer in ("segments", "primitives"):
-        return row.t_start, row.t_end
-    if layer == "composites":
-        return row.t1_start, row.t2_end
-    return row.span
+# the time span of an element of each layer (an LLB spans the extremes of its four times)
+_TIMES = {"segments": attrgetter("t_start", "t_end"), "primitives": attrgetter("t_start", "t_end"),
+          "composites": attrgetter("t1_start", "t2_end"),
+          "behaviors": attrgetter("t1_start", "t1_end", "t2_start", "t2_end")}
+_LABEL = attrgetter("label")
+_EXTREMES = attrgetter("max", "min")
+# label -> column of the layer's counts; any other label -> -1
+_COLUMN = {layer: defaultdict(lambda: -1, {lab: j for j, lab in enumerate(labels)})
+           for layer, labels in LAYER_LABELS.items()}
+
+
+def _columns(rows: list, getter, width: int) -> np.ndarray:
+    """The ``width`` values ``getter`` reads off every row: shape (len(rows), width)."""
+    flat = np.fromiter(chain.from_iterable(map(getter, rows)), float, width * len(rows))
+    return flat.reshape(len(rows), width)
 
 
 def in_window(s: np.ndarray, e: np.ndarray, w0, w1) -> np.ndarray:
@@ -51,10 +63,12 @@ def layer_spans(lay, layer: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Starts, ends and label indices (-1: a label outside the layer's list) of one axis's
     elements of ``layer`` (``lay``: its :class:`~.taxonomy.encoder.AxisLayers`)."""
     rows = getattr(lay, layer)
-    index = {lab: j for j, lab in enumerate(LAYER_LABELS[layer])}
-    spans = np.array([_span(layer, r) for r in rows], float).reshape(-1, 2)
-    labels = np.array([index.get(r.label, -1) for r in rows], int)
-    return spans[:, 0], spans[:, 1], labels
+    times = _columns(rows, _TIMES[layer], 4 if layer == "behaviors" else 2)
+    column = _COLUMN[layer]
+    labels = np.fromiter(map(column.__getitem__, map(_LABEL, rows)), int, len(rows))
+    if layer == "behaviors":
+        return times.min(axis=1), times.max(axis=1), labels
+    return times[:, 0], times[:, 1], labels
 
 
 def state_windows(enc: Encoding) -> dict[str, tuple[float, float]]:
@@ -152,27 +166,46 @@ class FeatureSpec:
 
 
 def _windows(enc: Encoding, windows: dict[str, tuple[float, float]]) -> dict[str, dict]:
-    """Counts of every layer and the signal range, per axis, for each named window."""
+    """Counts of every layer and the signal range, per axis, for each named window.
+
+    Every element of every axis and layer gets one column number (layer, axis, label), so
+    one window mask and one ``bincount`` count them all."""
     names = list(windows)
     bounds = np.array([windows[n] for n in names], float).reshape(-1, 2)
-    counts = {layer: np.zeros((len(names), len(enc.axes), len(labels)), int)
-              for layer, labels in LAYER_LABELS.items()}
-    ranges = np.zeros((len(names), len(enc.axes)))
-    for a, lay in enumerate(enc.axes.values()):
-        for layer in LAYER_LABELS:
-            s, e, labels = layer_spans(lay, layer)
-            mask = in_window(s, e, bounds[:, :1], bounds[:, 1:])
-            onehot = np.eye(len(LAYER_LABELS[layer]) + 1)[labels][:, :-1]  # -1: no column
-            counts[layer][:, a] = np.rint(mask @ onehot).astype(int)
+    n_axes = len(enc.axes)
+    starts, ends, cols, base, ranges = [], [], [], 0, np.zeros((len(names), n_axes))
+    for layer, labels in LAYER_LABELS.items():
+        for a, lay in enumerate(enc.axes.values()):
+            s, e, lab = layer_spans(lay, layer)
+            starts.append(s)
+            ends.append(e)
+            cols.append(np.where(lab >= 0, base + a * len(labels) + lab, -1))
             if layer == "segments" and len(s):
-                hi = np.array([p.max for p in lay.segments])
-                lo = np.array([p.min for p in lay.segments])
-                top = np.where(mask, hi, -np.inf).max(axis=1)
-                bottom = np.where(mask, lo, np.inf).min(axis=1)
-                ranges[:, a] = np.where(mask.any(axis=1), top - bottom, 0.0)
-    return {n: {"start": w0, "end": w1, "duration": w1 - w0, "range": ranges[k].tolist(),
-                "counts": {layer: c[k].tolist() for layer, c in counts.items()}}
-            for k, (n, (w0, w1)) in enumerate(zip(names, bounds.tolist()))}
+                ranges[:, a] = _ranges(lay.segments, in_window(s, e, bounds[:, :1],
+                                                               bounds[:, 1:]))
+        base += n_axes * len(labels)
+    col = np.concatenate(cols)
+    mask = in_window(np.concatenate(starts), np.concatenate(ends), bounds[:, :1], bounds[:, 1:])
+    win, row = np.nonzero(mask & (col >= 0))
+    flat = np.bincount(win * base + col[row], minlength=len(names) * base).reshape(len(names), -1)
+    out = {}
+    for k, (n, (w0, w1)) in enumerate(zip(names, bounds.tolist())):
+        counts, at = {}, 0
+        for layer, labels in LAYER_LABELS.items():
+            size = n_axes * len(labels)
+            counts[layer] = flat[k, at:at + size].reshape(n_axes, len(labels)).tolist()
+            at += size
+        out[n] = {"start": w0, "end": w1, "duration": w1 - w0, "range": ranges[k].tolist(),
+                  "counts": counts}
+    return out
+
+
+def _ranges(segments: list, mask: np.ndarray) -> np.ndarray:
+    """Per window (rows of ``mask``): max - min of the segments' line values in it (0: none)."""
+    hi, lo = _columns(segments, _EXTREMES, 2).T
+    top = np.where(mask, hi, -np.inf).max(axis=1)
+    bottom = np.where(mask, lo, np.inf).min(axis=1)
+    return np.where(mask.any(axis=1), top - bottom, 0.0)
 
 
 def summarise(enc: Encoding) -> dict[str, Any]:

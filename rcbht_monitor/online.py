@@ -34,6 +34,7 @@ from .taxonomy.encoder import (
     label_segments,
 )
 from .taxonomy.primitives import Primitive
+from .taxonomy.settled import SettledAxis
 
 PRIMITIVE_SCHEMA = "rcbht.primitive/1"
 SUMMARY_SCHEMA = "rcbht.state_summary/1"
@@ -41,6 +42,7 @@ PREFIX_SCHEMA = "rcbht.prefix/1"
 P_FAILURE_SCHEMA = "rcbht.p_failure/1"
 END_STATES = ("end", "idle")
 HISTORY_SETTLE = 0.05  # s after the last latched-history message before it is applied
+SETTLE_EVERY = 8  # closed primitives of an axis between two settle() calls
 APPROACH_BUFFER = 20_000  # Approach samples kept for the failure-pattern features
 STAGES = ("segmenter", "to_composer", "composer", "to_monitor", "monitor")
 INCOMPLETE = ("state-late", "samples-lost", "sample-rejected", "joined-mid-trial",
@@ -469,7 +471,26 @@ class ComposerCore:
             self._reset(msg["trial"])
         p = _prim(msg)
         p.label = msg["label"]
-        self.closed.setdefault(msg["axis"], {})[int(msg["index"])] = p
+        ax = msg["axis"]
+        rows = self.closed.setdefault(ax, {})
+        rows[int(msg["index"])] = p
+        if len(rows) % SETTLE_EVERY == 0:
+            self.settle(ax)
+
+    def settle(self, ax: str) -> None:
+        """Settle the cleaned primitives and MC pairs that the axis's closed primitives fix
+        for good (labelled with the thresholds of the last checkpoint or prefix, else the
+        profile's), so that the next checkpoint does not have to (see
+        :mod:`~.taxonomy.settled`)."""
+        rows = self.closed.get(ax, {})
+        n = len(rows)
+        if any(k not in rows for k in range(n - SETTLE_EVERY, n)):
+            return  # some missing: rows would not be the closed segments in order
+        thr = self._thresholds.get(ax) or tuple(self.config.profile.thresholds[ax])
+        closed = self._labelled_closed(ax, n, thr)
+        if len(closed) == n:
+            cfg = self.config
+            self._settled.setdefault(ax, SettledAxis()).advance(closed, n, thr, cfg.prim, cfg.mc)
 
     def axis_primitives(self, axis: str) -> list[Primitive]:
         """The closed primitives of an axis so far, in order (for the composites topics)."""
@@ -523,19 +544,33 @@ class ComposerCore:
         complete = have and not any(f.startswith(INCOMPLETE) for f in flags)
         return flags, complete, key
 
-    def _encoding(self, msg: dict[str, Any]):
+    def _encoding(self, msg: dict[str, Any], settle: bool = True):
         """Every layer of the trial so far: the closed primitives received plus the open
-        segments in the message (what the segmenter's ``snapshot()`` would give)."""
+        segments in the message (what the segmenter's ``snapshot()`` would give). With
+        ``settle``, the cleaned primitives and MC pairs that can no longer change are kept
+        between calls (see :mod:`~.taxonomy.settled`)."""
+        raw, final = self._raw(msg)
+        settled = {ax: self._settled.setdefault(ax, SettledAxis()) if settle and n else
+                   SettledAxis() for ax, n in final.items()}
+        states = [(s, float(t)) for s, t in msg["states"]]
+        return build_encoding(raw, msg["thresholds"], states, msg["n_samples"], msg["t_first"],
+                              msg["t_last"], self.config, msg["final"], settled, final)
+
+    def _raw(self, msg: dict[str, Any]) -> tuple[dict[str, list[Primitive]], dict[str, int]]:
+        """Per axis: the labelled rows (closed primitives received, then the open segment),
+        and how many of them are closed segments (0 when some are missing: then row k is
+        not closed segment k)."""
         raw: dict[str, list[Primitive]] = {}
+        final: dict[str, int] = {}
         for ax, n in msg["n_closed"].items():
-            thr = tuple(msg["thresholds"][ax])
+            thr = self._thresholds[ax] = tuple(msg["thresholds"][ax])
             opened = msg["open"].get(ax)
             tail = label_segments({ax: [_prim(opened)] if opened else []}, {ax: thr},
                                   self._tol)[ax]
-            raw[ax] = self._labelled_closed(ax, n, thr) + tail
-        states = [(s, float(t)) for s, t in msg["states"]]
-        return build_encoding(raw, msg["thresholds"], states, msg["n_samples"], msg["t_first"],
-                              msg["t_last"], self.config, msg["final"])
+            closed = self._labelled_closed(ax, n, thr)
+            raw[ax] = closed + tail
+            final[ax] = n if len(closed) == n else 0
+        return raw, final
 
     def _labelled_closed(self, ax: str, n: int, thr: tuple) -> list[Primitive]:
         """The first ``n`` closed primitives of an axis (those received), labelled with
@@ -557,6 +592,8 @@ class ComposerCore:
         self.trial = trial
         self.closed: dict[str, dict[int, Primitive]] = {}
         self._labelled: dict[str, tuple[tuple | None, list[Primitive]]] = {}
+        self._settled: dict[str, SettledAxis] = {}  # per axis: what no later row changes
+        self._thresholds: dict[str, tuple] = {}  # per axis: those of the last message
 
 
 @dataclass

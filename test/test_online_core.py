@@ -209,3 +209,40 @@ def test_latency_stages_add_up_to_the_latency(data_dir, cores):
         assert list(stages) == list(STAGES)
         assert all(x >= 0 for x in stages.values()), stages
         assert sum(stages.values()) == pytest.approx(v["latency_ms"], abs=0.01), v
+
+
+def _settled_against_scratch(trial, cfg) -> tuple[int, int]:
+    """Replay a trial through the segmenter and composer cores; at each prefix and
+    checkpoint assert the composer's encoding on its settled rows equals the one from
+    scratch. Returns (encodings compared, rows settled summed over them)."""
+    from rcbht_monitor.bench import encodings_equal
+
+    seg, comp = SegmenterCore(cfg, eval_period=0.5), ComposerCore(cfg)
+    compared = settled = 0
+    msgs = []
+    states, j = trial.reached_states(), 0
+    for k, (t, row) in enumerate(zip(trial.t, trial.wrench)):
+        while j < len(states) and states[j][1] == t:
+            msgs += seg.state(states[j][0], 2 * k + 1)
+            j += 1
+        msgs += seg.wrench(round(t * 1e9), row.tolist(), 2 * k + 2)
+    for m in map(wire, msgs + seg.state("end")):
+        if m["kind"] not in ("checkpoint", "prefix"):
+            comp.primitive(m)
+            continue
+        comp._check(m)
+        assert encodings_equal(comp._encoding(m), comp._encoding(m, settle=False)), \
+            (trial.id, m["kind"], m.get("t"), m.get("checkpoint"))
+        compared += 1
+        settled += sum(s.n_rows for s in comp._settled.values())
+    return compared, settled
+
+
+def test_composer_settled_rows_change_no_layer(data_dir, bundle):
+    """At every prefix and checkpoint of real trials, the composer's encoding built on its
+    settled rows (settled while primitives arrive) equals the one rebuilt from scratch,
+    every layer and field exactly."""
+    counts = [_settled_against_scratch(load_trial(f), bundle.config)
+              for f in _some_trials(data_dir, n_per=1)]
+    assert sum(c for c, _ in counts) > 50 and sum(s for _, s in counts), \
+        f"too little compared or settled: {counts}"

@@ -30,6 +30,11 @@ class MotionComposite:
     t2_end: float
     t_avg: float
 
+    def copy(self) -> MotionComposite:
+        return MotionComposite(self.label, self.avg, self.max, self.amp, self.label1,
+                               self.label2, self.t1_start, self.t1_end, self.t2_start,
+                               self.t2_end, self.t_avg)
+
     def zero(self) -> None:
         self.label = self.label1 = self.label2 = ""
         self.avg = self.max = self.amp = 0.0
@@ -107,9 +112,17 @@ def _amplitude(k1: str, k2: str, p1: Primitive, p2: Primitive) -> float:
 
 def pair_primitives(prims: list[Primitive], cfg: Mapping[str, Any]) -> list[MotionComposite]:
     """Walk the cleaned primitives and pair each with the next (the last with itself)."""
+    return walk_pairs(prims, cfg)[0]
+
+
+def walk_pairs(prims: list[Primitive], cfg: Mapping[str, Any], start: int = 0,
+               stop: int | None = None) -> tuple[list[MotionComposite], int]:
+    """The pairing walk from primitive ``start``: its MCs and where it stopped. With
+    ``stop`` it takes only the steps that read no primitive at or after ``stop`` (so they
+    stay the same whatever follows ``prims[:stop]``)."""
     out: list[MotionComposite] = []
-    idx, n = 0, len(prims)
-    while idx < n:
+    idx, n = start, len(prims)
+    while idx < n and (stop is None or idx + 1 < stop):
         p1 = prims[idx]
         p2 = prims[idx + 1] if idx + 1 < n else p1
         k1, k2 = _kind(p1.label), _kind(p2.label)
@@ -133,7 +146,7 @@ def pair_primitives(prims: list[Primitive], cfg: Mapping[str, Any]) -> list[Moti
                                    l2, p1.t_start, p1.t_end, p2.t_start, p2.t_end,
                                    (p1.t_start + p2.t_end) / 2))
         idx += 2 if p2 is not p1 else 1
-    return out
+    return out, idx
 
 
 # ------------------------------------------------------------------------------- clean-up
@@ -332,7 +345,12 @@ def cleanup_once(mcs: list[MotionComposite], rotation_start: float | None,
 def compose(prims: list[Primitive], rotation_start: float | None,
             cfg: Mapping[str, Any]) -> list[MotionComposite]:
     """Pair the cleaned primitives and run the clean-up ``cleanup_cycles`` times."""
-    mcs = pair_primitives(prims, cfg)
+    return clean_composites(pair_primitives(prims, cfg), rotation_start, cfg)
+
+
+def clean_composites(mcs: list[MotionComposite], rotation_start: float | None,
+                     cfg: Mapping[str, Any]) -> list[MotionComposite]:
+    """The ``cleanup_cycles`` clean-up calls on the paired MCs (which they modify)."""
     for _ in range(int(cfg["cleanup_cycles"])):
         mcs = cleanup_once(mcs, rotation_start, cfg)
     return mcs

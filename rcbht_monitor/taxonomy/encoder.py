@@ -9,16 +9,17 @@ from __future__ import annotations
 
 import math
 from bisect import insort
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .behaviors import Behavior, behaviors
-from .composites import MotionComposite, compose
+from .composites import MotionComposite, clean_composites
 from .config import DomainSwitch, TaxonomyConfig, load_config
 from .hlb import high_level
-from .primitives import AxisSegmenter, Primitive, chunk_stats, clean_primitives, gradient_label
+from .primitives import AxisSegmenter, Primitive, chunk_stats, gradient_label
+from .settled import SettledAxis
 
 STATES = ("approach", "rotation", "insertion", "mating")
 MAX_ABS = 1e6  # N or N·m: larger samples are rejected as out of range
@@ -327,19 +328,24 @@ def state_vector(states: Sequence[tuple[str, float]], t_first: float, t_last: fl
 
 def build_encoding(raw: dict[str, list[Primitive]], thresholds: dict[str, tuple],
                    states: Sequence[tuple[str, float]], n: int, t_first: float, t_last: float,
-                   config: TaxonomyConfig, finished: bool = False) -> Encoding:
+                   config: TaxonomyConfig, finished: bool = False,
+                   settled: Mapping[str, SettledAxis] | None = None,
+                   n_final: Mapping[str, int] | None = None) -> Encoding:
     """Every layer above the raw segments (labelled per axis), and the HLB vector.
 
     The streaming encoder's snapshot and the online composer node both end here, so they
-    cannot disagree.
+    cannot disagree. The composer passes what it has ``settled`` of each axis (updated
+    here) and how many of each axis's rows are closed segments (``n_final``).
     """
     cfg = config
     sd = state_vector(states, t_first, t_last, n)
     rotation = sd[1] if len(sd) > 1 else None
     layers = {}
     for ax, segs in raw.items():
-        prims = clean_primitives(segs, cfg.prim["merge_amp_ratio"], cfg.prim["merge_dur_ratio"])
-        mcs = compose(prims, rotation, cfg.mc)
+        keep = settled[ax] if settled is not None else SettledAxis(tuple(thresholds[ax]))
+        prims, pairs = keep.lower_layers(segs, n_final[ax] if n_final else 0,
+                                         tuple(thresholds[ax]), cfg.prim, cfg.mc)
+        mcs = clean_composites(pairs, rotation, cfg.mc)
         llbs = behaviors(mcs, cfg.llb)
         layers[ax] = AxisLayers(segs, prims, mcs, llbs, tuple(thresholds[ax]))
     hlb = high_level({ax: lay.behaviors for ax, lay in layers.items()}, sd) if n > 1 else []

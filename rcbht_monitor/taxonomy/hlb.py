@@ -24,26 +24,36 @@ def _state_of(t: float, sd: Sequence[float], stale: int | None) -> int:
     return 0 if t < sd[0] else max(len(sd) - 2, 0)
 
 
+def _scan(llbs: Mapping[str, list[Behavior]], sd: Sequence[float], lower: int | None,
+          upper: int | None) -> tuple[dict[str, list[tuple[str, int, int]]], int | None,
+                                      int | None]:
+    """One round of the original's scan over every LLB of every axis: ``(label, first
+    state, last state)`` of each, and the stale indices the round ends with."""
+    rows_out: dict[str, list[tuple[str, int, int]]] = {}
+    for axis, rows in llbs.items():
+        clip = rows[-1].t2_end if rows else 0.0
+        out = []
+        for b in rows:
+            t0, t1 = b.span
+            lower = _state_of(t0, sd, lower)
+            upper = _state_of(min(t1, clip), sd, upper)
+            out.append((b.label, lower, upper))
+        rows_out[axis] = out
+    return rows_out, lower, upper
+
+
 def labels_per_state(llbs: Mapping[str, list[Behavior]], sd: Sequence[float]) -> list[dict]:
-    """For every state interval, the set of LLB labels of each axis that overlap it."""
+    """For every state interval, the set of LLB labels of each axis that overlap it.
+
+    The original rescans every LLB for each state, carrying its stale indices from one
+    state's scan into the next. Every scan after the first starts from the indices the
+    first ended with, and ends with them again, so two scans give every state's answer."""
     n_states = len(sd) - 1
-    states: list[dict[str, set[str]]] = []
-    lower = upper = None
-    for k in range(n_states):
-        per_axis: dict[str, set[str]] = {}
-        for axis, rows in llbs.items():
-            labels: set[str] = set()
-            clip = rows[-1].t2_end if rows else 0.0
-            for b in rows:
-                t0, t1 = b.span
-                t1 = min(t1, clip)
-                lower = _state_of(t0, sd, lower)
-                upper = _state_of(t1, sd, upper)
-                if lower <= k <= upper:
-                    labels.add(b.label)
-            per_axis[axis] = labels
-        states.append(per_axis)
-    return states
+    first, lower, upper = _scan(llbs, sd, None, None)
+    later = _scan(llbs, sd, lower, upper)[0] if n_states > 1 else first
+    return [{axis: {lab for lab, lo, up in rows if lo <= k <= up}
+             for axis, rows in (first if k == 0 else later).items()}
+            for k in range(n_states)]
 
 
 def high_level(llbs: Mapping[str, list[Behavior]], sd: Sequence[float]) -> list[int]:

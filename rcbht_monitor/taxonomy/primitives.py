@@ -319,24 +319,34 @@ def _absorb(a: Primitive, b: Primitive, label: str) -> None:
     b.zero()
 
 
+def _absorbed_label(p: Primitive, q: Primitive, amp_window: Sequence[float],
+                    dur_window: Sequence[float]) -> str | None:
+    """The label ``p`` keeps when the duration pass absorbs ``q`` into it; None: no merge."""
+    if p.label in IMPULSE:
+        return None
+    if outside(div(abs(q.max - q.min), abs(p.max - p.min)), *amp_window):
+        return None
+    ratio = div(p.t_end - p.t_start, q.t_end - q.t_start)
+    if ratio == 0.0 or math.isinf(ratio):
+        return None
+    if ratio > dur_window[1]:
+        return p.label
+    if ratio < dur_window[0]:
+        return q.label
+    return None
+
+
 def duration_pass(prims: list[Primitive], amp_window: Sequence[float],
                   dur_window: Sequence[float]) -> list[Primitive]:
-    """Absorb a much shorter neighbour of similar amplitude (spec §2.3.2), drop zero rows."""
-    lo_a, hi_a = amp_window
-    lo_d, hi_d = dur_window
+    """Absorb a much shorter neighbour of similar amplitude (spec §2.3.2), drop zero rows.
+
+    A row absorbed by its left neighbour is all-zero and merges with nothing after it; a
+    row that absorbed its right neighbour is not compared again."""
     for i in range(len(prims) - 1):
         p, q = prims[i], prims[i + 1]
-        if p.label in IMPULSE:
-            continue
-        if outside(div(abs(q.max - q.min), abs(p.max - p.min)), lo_a, hi_a):
-            continue
-        ratio = div(p.t_end - p.t_start, q.t_end - q.t_start)
-        if ratio == 0.0 or math.isinf(ratio):
-            continue
-        if ratio > hi_d:
-            _absorb(p, q, p.label)
-        elif ratio < lo_d:
-            _absorb(p, q, q.label)
+        label = _absorbed_label(p, q, amp_window, dur_window)
+        if label is not None:
+            _absorb(p, q, label)
     return [p for p in prims if p.label]
 
 
@@ -344,3 +354,26 @@ def clean_primitives(raw: list[Primitive], amp_window: Sequence[float],
                      dur_window: Sequence[float]) -> list[Primitive]:
     """The primitive clean-up: label-run merging, one duration pass, zero rows removed."""
     return duration_pass(merge_label_runs(raw), amp_window, dur_window)
+
+
+def settled_rows(rows: list[Primitive], n_final: int, amp_window: Sequence[float],
+                 dur_window: Sequence[float]) -> int:
+    """The largest ``j`` such that cleaning ``rows`` gives ``clean(rows[:j]) +
+    clean(rows[j:])`` whatever rows come after the first ``n_final`` (which never change);
+    0 if there is none.
+
+    A split at the start ``j`` of a label run holds when the run before it is not merged
+    with the run at ``j`` by the duration pass. That needs both runs complete: they end
+    before the last of the ``n_final`` rows (whose run may still grow). Whether a run
+    absorbs its right neighbour depends only on the two and on whether it was itself
+    absorbed, so the flags are settled from the left."""
+    starts = [k for k in range(n_final) if k == 0 or rows[k].label != rows[k - 1].label]
+    runs = [merge_label_runs(rows[a:b])[0] for a, b in zip(starts, starts[1:])]
+    best, absorbed = 0, False
+    for k in range(1, len(runs)):
+        merges = not absorbed and _absorbed_label(runs[k - 1], runs[k], amp_window,
+                                                  dur_window) is not None
+        if not merges:
+            best = starts[k]
+        absorbed = merges
+    return best
