@@ -114,3 +114,58 @@ def run_bench(paths: Iterable[str], profile: str | None = "online", limit: int |
         "machine": {"python": platform.python_version(), "cpu": platform.processor() or
                     platform.machine()},
     }
+
+
+def _replay_messages(trial: Trial, cfg) -> list[dict]:
+    """What the segmenter core sends for a trial played as the wrench player does (states
+    just before their first sample), as the JSON that crosses DDS."""
+    import json
+
+    from .online import SegmenterCore
+
+    seg = SegmenterCore(cfg, eval_period=0)
+    seg.set_trial_name(trial.id)
+    states, j, out = trial.reached_states(), 0, []
+    for k, (t, row) in enumerate(zip(trial.t, trial.wrench)):
+        while j < len(states) and states[j][1] == t:
+            out += seg.state(states[j][0], 2 * k + 1)
+            j += 1
+        out += seg.wrench(round(t * 1e9), row.tolist(), 2 * k + 2)
+    out += seg.state("end")
+    return [json.loads(json.dumps(m)) for m in out]
+
+
+def composer_bench(trials: list[Trial], profile: str | None = "online") -> dict:
+    """The composer core's time per state checkpoint (rebuilding every layer and counting),
+    on its settled rows and from scratch, in one run: both cores get the same messages, in
+    turn; every pair of summaries must be equal."""
+    from .online import ComposerCore
+
+    cfg = load_config(profile)
+    times: dict[str, list[float]] = {"settled": [], "scratch": []}
+    equal = True
+    for tr in trials:
+        cores = {"settled": ComposerCore(cfg), "scratch": ComposerCore(cfg, settle=False)}
+        for m in _replay_messages(tr, cfg):
+            if m["kind"] != "checkpoint" or m["checkpoint"] == "end":
+                for core in cores.values():
+                    if m["kind"] != "checkpoint":
+                        core.primitive(m)
+                continue
+            got = {}
+            for name, core in cores.items():
+                t0 = time.perf_counter()
+                got[name] = core.checkpoint(m)["summary"]
+                times[name].append(1000 * (time.perf_counter() - t0))
+            equal = equal and got["settled"] == got["scratch"]
+
+    def pct(a: list[float]) -> dict:
+        return {"p50": round(float(np.percentile(a, 50)), 2),
+                "p99": round(float(np.percentile(a, 99)), 2), "max": round(max(a), 2)}
+
+    ms = {name: pct(a) for name, a in times.items()}
+    return {"profile": cfg.profile.name, "trials": len(trials),
+            "state_checkpoints": len(times["settled"]), "checkpoint_ms": ms,
+            "scratch_over_settled": {k: round(ms["scratch"][k] / ms["settled"][k], 2)
+                                     for k in ("p50", "p99", "max")},
+            "summaries_equal": equal}

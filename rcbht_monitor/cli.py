@@ -76,8 +76,19 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from .bench import run_bench
+    from .bench import composer_bench, run_bench
 
+    if args.composer:
+        from itertools import islice
+
+        from .trials import iter_trials
+
+        trials = list(islice(iter_trials(args.datasets), args.limit))
+        if not trials:
+            raise SystemExit("rcbht bench: no trials found in the given paths")
+        result = composer_bench(trials, args.profile)
+        print(json.dumps(result, indent=1))
+        return 0 if result["summaries_equal"] else 1
     result = run_bench(args.datasets, profile=args.profile, limit=args.limit,
                        repeat=args.repeat, progress=not args.quiet)
     print(json.dumps(result, indent=1))
@@ -249,6 +260,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--repeat", type=int, default=3,
                    help="offline timing repetitions (best of; default 3)")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
+    b.add_argument("--composer", action="store_true",
+                   help="instead: the composer core's time per state checkpoint, on its "
+                   "settled rows and from scratch (p50/p99/max ms and their ratio)")
     b.set_defaults(func=cmd_bench)
 
     tr = sub.add_parser("train", help="train a model bundle (one SVM per checkpoint)",

@@ -451,8 +451,9 @@ class ComposerCore:
     """Collects the closed primitives of a trial; at each checkpoint rebuilds every layer
     exactly as the encoder's snapshot does and emits the state summary."""
 
-    def __init__(self, config: TaxonomyConfig) -> None:
+    def __init__(self, config: TaxonomyConfig, settle: bool = True) -> None:
         self.config = config
+        self.settles = settle  # False: rebuild everything at each checkpoint (benchmarks)
         self._last_key: str | None = None
         self._last_summary: dict[str, Any] = {}
         self.trial: str | None = None
@@ -474,7 +475,7 @@ class ComposerCore:
         ax = msg["axis"]
         rows = self.closed.setdefault(ax, {})
         rows[int(msg["index"])] = p
-        if len(rows) % SETTLE_EVERY == 0:
+        if self.settles and len(rows) % SETTLE_EVERY == 0:
             self.settle(ax)
 
     def settle(self, ax: str) -> None:
@@ -544,12 +545,13 @@ class ComposerCore:
         complete = have and not any(f.startswith(INCOMPLETE) for f in flags)
         return flags, complete, key
 
-    def _encoding(self, msg: dict[str, Any], settle: bool = True):
+    def _encoding(self, msg: dict[str, Any], settle: bool | None = None):
         """Every layer of the trial so far: the closed primitives received plus the open
         segments in the message (what the segmenter's ``snapshot()`` would give). With
-        ``settle``, the cleaned primitives and MC pairs that can no longer change are kept
-        between calls (see :mod:`~.taxonomy.settled`)."""
+        ``settle`` (default: the core's), the cleaned primitives and MC pairs that can no
+        longer change are kept between calls (see :mod:`~.taxonomy.settled`)."""
         raw, final = self._raw(msg)
+        settle = self.settles if settle is None else settle
         settled = {ax: self._settled.setdefault(ax, SettledAxis()) if settle and n else
                    SettledAxis() for ax, n in final.items()}
         states = [(s, float(t)) for s, t in msg["states"]]

@@ -246,3 +246,15 @@ def test_composer_settled_rows_change_no_layer(data_dir, bundle):
               for f in _some_trials(data_dir, n_per=1)]
     assert sum(c for c, _ in counts) > 50 and sum(s for _, s in counts), \
         f"too little compared or settled: {counts}"
+
+
+def test_composer_bench_compares_settled_and_scratch(data_dir):
+    """`rcbht bench --composer`: both composer cores answer every state checkpoint, with
+    equal summaries (the figures themselves are the benchmark's, not asserted)."""
+    from rcbht_monitor.bench import composer_bench
+
+    trials = [load_trial(f) for f in _some_trials(data_dir, n_per=1)]
+    out = composer_bench(trials)
+    expected = sum(len(t.reached_states()) for t in trials)
+    assert out["summaries_equal"] and out["state_checkpoints"] == expected
+    assert set(out["checkpoint_ms"]) == {"settled", "scratch"}
