@@ -26,7 +26,8 @@
     eval_period: 0.1            # s of message time between anytime evaluations (rcbht/prefix); 0 = none
     startup_hold: 4.0           # s after start that samples wait (unencoded) for the latched state history
                                 # (Fast DDS sends it to a late joiner after a heartbeat: up to 3 s)
-    executor: single            # single only: it orders by message info, which the events executor lacks
+    executor: events            # events: a timer polls the inputs (node <name>_input) | single: callbacks
+    poll_period: 0.001          # s between polls of the inputs (events executor)
 
 /**/behavior_composer:
   ros__parameters:

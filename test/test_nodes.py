@@ -233,7 +233,7 @@ def test_layer_topics_from_either_composer(ros, data_dir, owner):
 def test_executor_parameter(ros, monkeypatch):
     """`executor` picks the events executor only when every node of the process asks for it,
     falls back to the single-threaded one where rclpy has none, refuses unknown names; the
-    segmenter refuses the events executor (it needs message info)."""
+    segmenter polls its inputs from a node of their own under the events executor only."""
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
@@ -256,6 +256,23 @@ def test_executor_parameter(ros, monkeypatch):
     assert isinstance(make_executor([composer], ros.context), SingleThreadedExecutor)
     with pytest.raises(ValueError, match="executor"):
         make_executor([node(BehaviorComposer, executor="multi")], ros.context)
-    with pytest.raises(ValueError, match="must be 'single'"):
-        PrimitiveSegmenter(context=ros.context,
-                           parameter_overrides=[Parameter("executor", value="events")])
+    polled, direct = node(PrimitiveSegmenter), node(PrimitiveSegmenter, executor="single")
+    assert polled.inputs.get_name() == "primitive_segmenter_input" and direct.inputs is None
+    assert [s.topic_name for s in polled.polled] == ["/rcbht/trial", "/controller_state",
+                                                    "/wrench"]
+    assert not list(polled.subscriptions) and len(list(direct.subscriptions)) == 3
+
+
+@pytest.mark.parametrize("executor", ["events", "single"])
+def test_segmenter_input_modes_give_the_verdicts_of_predict(ros, data_dir, bundle, executor):
+    """Polled inputs (the events executor's way) and input callbacks (single-threaded) land
+    every state exactly: the verdicts over DDS equal `rcbht predict`."""
+    folders = pick(data_dir, {"SIM_HIRO_ONE_SA_SUCCESS": 1, "SIM_HIRO_ONE_SA_ERROR_CHARAC": 2})
+    want = expected(bundle, folders)
+    got, _ = listen(ros)
+    ros.add(*build(ros.context, {"primitive_segmenter": {"executor": executor},
+                                 "wrench_player": {"trial": os.pathsep.join(map(str, folders)),
+                                                   "rate": 4.0, "start_delay": 0.5}}))
+    assert ros.spin_until(lambda: len(got) >= len(want), timeout=90), (len(got), len(want))
+    assert split(got) == split(want)
+    assert all(v["complete"] for v in got)

@@ -23,8 +23,8 @@ PARAMS = {
     "end_hold": 1.0,              # s of quiet after `end` before the trial's last verdicts
     "eval_period": 0.1,           # s of message time between anytime evaluations (0: none)
     "startup_hold": 4.0,          # s after start that samples wait for the latched state history
-    "executor": "single",         # single only: it orders by message info (source timestamps),
-                                  # which Jazzy's events executor does not pass to callbacks
+    "executor": "events",         # events: inputs polled (below) | single: input callbacks
+    "poll_period": 0.001,         # s between takes of the input messages (events executor)
 }
 
 
@@ -32,24 +32,48 @@ class PrimitiveSegmenter(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("primitive_segmenter", **kwargs)
         p = declare(self, PARAMS)
-        if p["executor"] != "single":
-            raise ValueError("primitive_segmenter: executor must be 'single' (the events "
-                             "executor passes no message info, and the segmenter orders wrench "
-                             f"and state messages by their source timestamps), got "
-                             f"{p['executor']!r}")
         self.timeout = float(p["wrench_timeout"])
         self.core = SegmenterCore(load_config(p["profile"]), int(p["reorder_samples"]),
                                   float(p["end_hold"]), float(p["eval_period"]),
                                   float(p["startup_hold"]))
         self.out = self.create_publisher(String, TOPICS["primitives"], reliable())
-        self.create_subscription(WrenchStamped, TOPICS["wrench"], self.on_wrench,
-                                 wrench_qos(p["wrench_qos"], int(p["wrench_depth"])))
-        self.create_subscription(String, TOPICS["state"], self.on_state, latched(10))
-        self.create_subscription(String, TOPICS["trial"], self.on_trial, latched(1))
-        # a steady clock: the trial-end hold and the wrench timeout must run even when
-        # use_sim_time is set and /clock has stopped
-        self.create_timer(0.02, self.on_tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        steady = Clock(clock_type=ClockType.STEADY_TIME)  # runs when /clock has stopped too
+        self.inputs = self._input_node() if p["executor"] == "events" else None
+        owner = self.inputs or self
+        # announcements first: a poll takes them before the samples published after them
+        subs = [owner.create_subscription(String, TOPICS["trial"], self.on_trial, latched(1)),
+                owner.create_subscription(String, TOPICS["state"], self.on_state, latched(10)),
+                owner.create_subscription(WrenchStamped, TOPICS["wrench"], self.on_wrench,
+                                          wrench_qos(p["wrench_qos"], int(p["wrench_depth"])))]
+        if self.inputs is not None:
+            self.polled = subs
+            self.batch = max(1, int(p["reorder_samples"]) // 2)
+            self.create_timer(float(p["poll_period"]), self.poll, clock=steady)
+        # the trial-end hold and the wrench timeout must run even with a stopped /clock
+        self.create_timer(0.02, self.on_tick, clock=steady)
         self.started_ns = time.time_ns()
+
+    def _input_node(self) -> Node:
+        """The node that owns the input subscriptions when they are polled. Jazzy's events
+        executor passes no message info to callbacks, and the segmenter orders wrench and
+        state messages by their DDS source timestamps; so no executor spins this node, and
+        :meth:`poll` takes its messages with their info (a third of the single-threaded
+        executor's CPU at 1 kHz, see the README)."""
+        return Node(f"{self.get_name()}_input", namespace=self.get_namespace(),
+                    context=self.context, start_parameter_services=False)
+
+    def poll(self) -> None:
+        """Take every message waiting on the input subscriptions: the announcements, then at
+        most ``batch`` samples, again until no sample waits. An announcement that arrives
+        while a backlog of samples is taken is so overtaken by at most ``batch`` of them,
+        fewer than ``reorder_samples`` (it still lands exactly)."""
+        *announcements, wrench = self.polled
+        while True:
+            for sub in announcements:
+                while _take(sub):
+                    pass
+            if not all(_take(wrench) for _ in range(self.batch)):
+                return
 
     def send(self, msgs: list[dict]) -> None:
         for m in msgs:
@@ -80,6 +104,22 @@ class PrimitiveSegmenter(Node):
 
     def close(self) -> None:
         self.send(self.core.end("shutdown"))
+
+    def destroy_node(self) -> None:
+        if self.inputs is not None:
+            self.inputs.destroy_node()
+        super().destroy_node()
+
+
+def _take(sub) -> bool:
+    """Take one message of a subscription and run its callback with the message info;
+    False when none waits."""
+    with sub.handle:
+        got = sub.handle.take_message(sub.msg_type, sub.raw)
+    if got is None:
+        return False
+    sub.callback(*got)
+    return True
 
 
 def main(args: list[str] | None = None) -> int:
