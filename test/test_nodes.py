@@ -252,15 +252,16 @@ def test_executor_parameter(ros, monkeypatch):
     events.shutdown()
     single = node(FailureMonitor, executor="single")
     assert isinstance(make_executor([composer, single], ros.context), SingleThreadedExecutor)
-    monkeypatch.setitem(sys.modules, "rclpy.experimental", None)  # an rclpy without it
-    assert isinstance(make_executor([composer], ros.context), SingleThreadedExecutor)
-    with pytest.raises(ValueError, match="executor"):
-        make_executor([node(BehaviorComposer, executor="multi")], ros.context)
     polled, direct = node(PrimitiveSegmenter), node(PrimitiveSegmenter, executor="single")
     assert polled.inputs.get_name() == "primitive_segmenter_input" and direct.inputs is None
     assert [s.topic_name for s in polled.polled] == ["/rcbht/trial", "/controller_state",
                                                     "/wrench"]
     assert not list(polled.subscriptions) and len(list(direct.subscriptions)) == 3
+    monkeypatch.setitem(sys.modules, "rclpy.experimental", None)  # an rclpy without it
+    assert isinstance(make_executor([composer], ros.context), SingleThreadedExecutor)
+    assert node(PrimitiveSegmenter, executor="events").inputs is None  # callbacks there
+    with pytest.raises(ValueError, match="executor"):
+        make_executor([node(BehaviorComposer, executor="multi")], ros.context)
 
 
 @pytest.mark.parametrize("executor", ["events", "single"])

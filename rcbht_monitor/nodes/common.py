@@ -103,13 +103,21 @@ def make_executor(nodes: Sequence[Node], context=None):
     if bad:
         raise ValueError(f"parameter 'executor' must be one of {EXECUTORS}, got {sorted(bad)}")
     if kinds == {"events"}:
-        try:
-            from rclpy.experimental import EventsExecutor
-        except ImportError:
+        events = events_executor()
+        if events is None:
             nodes[0].get_logger().warning("this rclpy has no events executor: single-threaded")
         else:
-            return EventsExecutor(context=context)
+            return events(context=context)
     return SingleThreadedExecutor(context=context)
+
+
+def events_executor():
+    """rclpy's events executor class, or None where this rclpy has none."""
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:
+        return None
+    return EventsExecutor
 
 
 def run(make_nodes: Callable[[], Sequence[Node]], args: list[str] | None = None,

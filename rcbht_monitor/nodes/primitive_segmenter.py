@@ -12,7 +12,17 @@ from std_msgs.msg import String
 
 from ..online import SegmenterCore
 from ..taxonomy import load_config
-from .common import TOPICS, declare, latched, reliable, run, stamp_ns, to_json, wrench_qos
+from .common import (
+    TOPICS,
+    declare,
+    events_executor,
+    latched,
+    reliable,
+    run,
+    stamp_ns,
+    to_json,
+    wrench_qos,
+)
 
 PARAMS = {
     "profile": "online",          # taxonomy threshold profile (online | reference)
@@ -38,7 +48,10 @@ class PrimitiveSegmenter(Node):
                                   float(p["startup_hold"]))
         self.out = self.create_publisher(String, TOPICS["primitives"], reliable())
         steady = Clock(clock_type=ClockType.STEADY_TIME)  # runs when /clock has stopped too
-        self.inputs = self._input_node() if p["executor"] == "events" else None
+        # polled inputs only where the events executor runs (on the single-threaded one a
+        # 1 ms timer would cost more than the callbacks)
+        polled = p["executor"] == "events" and events_executor() is not None
+        self.inputs = self._input_node() if polled else None
         owner = self.inputs or self
         # announcements first: a poll takes them before the samples published after them
         subs = [owner.create_subscription(String, TOPICS["trial"], self.on_trial, latched(1)),
