@@ -116,14 +116,14 @@ def run_bench(paths: Iterable[str], profile: str | None = "online", limit: int |
     }
 
 
-def _replay_messages(trial: Trial, cfg) -> list[dict]:
+def replay_messages(trial: Trial, cfg, eval_period: float = 0.0) -> list[dict]:
     """What the segmenter core sends for a trial played as the wrench player does (states
     just before their first sample), as the JSON that crosses DDS."""
     import json
 
     from .online import SegmenterCore
 
-    seg = SegmenterCore(cfg, eval_period=0)
+    seg = SegmenterCore(cfg, eval_period=eval_period)
     seg.set_trial_name(trial.id)
     states, j, out = trial.reached_states(), 0, []
     for k, (t, row) in enumerate(zip(trial.t, trial.wrench)):
@@ -146,7 +146,7 @@ def composer_bench(trials: list[Trial], profile: str | None = "online") -> dict:
     equal = True
     for tr in trials:
         cores = {"settled": ComposerCore(cfg), "scratch": ComposerCore(cfg, settle=False)}
-        for m in _replay_messages(tr, cfg):
+        for m in replay_messages(tr, cfg):
             if m["kind"] != "checkpoint" or m["checkpoint"] == "end":
                 for core in cores.values():
                     if m["kind"] != "checkpoint":

@@ -215,18 +215,11 @@ def _settled_against_scratch(trial, cfg) -> tuple[int, int]:
     """Replay a trial through the segmenter and composer cores; at each prefix and
     checkpoint assert the composer's encoding on its settled rows equals the one from
     scratch. Returns (encodings compared, rows settled summed over them)."""
-    from rcbht_monitor.bench import encodings_equal
+    from rcbht_monitor.bench import encodings_equal, replay_messages
 
-    seg, comp = SegmenterCore(cfg, eval_period=0.5), ComposerCore(cfg)
+    comp = ComposerCore(cfg)
     compared = settled = 0
-    msgs = []
-    states, j = trial.reached_states(), 0
-    for k, (t, row) in enumerate(zip(trial.t, trial.wrench)):
-        while j < len(states) and states[j][1] == t:
-            msgs += seg.state(states[j][0], 2 * k + 1)
-            j += 1
-        msgs += seg.wrench(round(t * 1e9), row.tolist(), 2 * k + 2)
-    for m in map(wire, msgs + seg.state("end")):
+    for m in replay_messages(trial, cfg, eval_period=0.5):
         if m["kind"] not in ("checkpoint", "prefix"):
             comp.primitive(m)
             continue
