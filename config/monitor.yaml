@@ -38,6 +38,7 @@
     state_summaries: true       # answer checkpoints with rcbht/state_summary
     anytime_features: false     # answer prefix messages with rcbht/prefix (the anytime_composer's job)
     executor: events            # events (less CPU and latency than single-threaded) | single
+    nice: 0                     # added to the process's niceness (as a process of its own; not all-in-one)
 
 /**/anytime_composer:
   ros__parameters:
@@ -47,6 +48,7 @@
     state_summaries: false      # the behavior_composer answers checkpoints
     anytime_features: true      # answer prefix messages with rcbht/prefix (features for rcbht/p_failure)
     executor: events            # events | single
+    nice: 10                    # lower CPU priority: on a busy machine the state verdicts go first
 
 /**/failure_monitor:
   ros__parameters:

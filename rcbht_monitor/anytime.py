@@ -81,6 +81,7 @@ from sklearn.model_selection import StratifiedKFold
 from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import StandardScaler
 
+from .classifier import linear_scores, platt_p, scaled
 from .features import LAYER_LABELS, in_window, layer_spans
 from .taxonomy.config import TaxonomyConfig, load_config
 from .taxonomy.encoder import STATES, Encoder, Encoding
@@ -519,12 +520,14 @@ class PrefixModel:
                 "trained_on": self.trained_on_, "warmup": WARMUP, "trailing": TRAILING}
 
     def _platt(self, d: np.ndarray) -> np.ndarray:
-        return self.platt_.predict_proba(np.asarray(d, float).reshape(-1, 1))[:, 1]
+        return platt_p(self.platt_, d)
 
     def p_failure_rows(self, X: np.ndarray) -> np.ndarray:
-        """``p_failure`` of feature rows (:func:`prefix_features`)."""
-        X = np.asarray(X, float).reshape(-1, self.model_.n_features_in_)
-        return self._platt(self.model_.decision_function(X))
+        """``p_failure`` of feature rows (:func:`prefix_features`): the pipeline's scaler,
+        logistic regression and sigmoid, the same operations as their scikit-learn calls
+        without the per-call input checks (the monitor scores a row at every evaluation)."""
+        z = scaled(self.model_.named_steps["scale"], X)
+        return self._platt(linear_scores(self.model_.named_steps["lr"], z))
 
     def p_failure(self, enc: Encoding) -> float:
         """``p_failure`` of a prefix encoding (an ``Encoder.snapshot()`` at a grid time)."""

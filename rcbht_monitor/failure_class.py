@@ -90,6 +90,14 @@ class FailurePatternModel:
     def __init__(self, classifier: ExtraTreesClassifier, counts: dict[str, int]) -> None:
         self.classifier = classifier
         self.counts = counts
+        self._flat: _FlatForest | None = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        # rebuilt on first use, never pickled (the bundle's bytes stay those of `rcbht train`)
+        return {k: v for k, v in self.__dict__.items() if k != "_flat"}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update({"_flat": None, **state})
 
     @classmethod
     def train(cls, encoded: list[EncodedTrial], seed: int = 0) -> FailurePatternModel | None:
@@ -107,14 +115,44 @@ class FailurePatternModel:
         return cls(clf, dict(sorted(Counter(y).items())))
 
     def predict_features(self, x: np.ndarray) -> str:
-        """The pattern of one feature vector: ``classifier.predict``, summed tree by tree in
-        the same order (a tenth of the time: no joblib dispatch or per-tree input checks)."""
-        clf = self.classifier
-        X = np.asarray(x, float).reshape(1, -1).astype(np.float32)
-        proba = np.zeros((1, clf.n_classes_))
-        for tree in clf.estimators_:
-            proba += tree.predict_proba(X, check_input=False)
-        return str(clf.classes_[int(np.argmax(proba[0]))])
+        """The pattern of one feature vector: ``classifier.predict``, bit for bit, with every
+        tree walked at once (:class:`_FlatForest`, a fifteenth of the time)."""
+        if self._flat is None:
+            self._flat = _FlatForest(self.classifier)
+        return str(self.classifier.classes_[int(np.argmax(self._flat.proba_sum(x)))])
 
     def summary(self) -> dict[str, Any]:
         return {"features": FEATURES, "classes": self.counts}
+
+
+class _FlatForest:
+    """The trees of a fitted forest as one node table, walked level by level for all trees at
+    once. A leaf points to itself, so extra levels keep it; the test ``x <= threshold`` on
+    float32 inputs and the class fractions summed tree by tree in order are scikit-learn's."""
+
+    def __init__(self, forest: ExtraTreesClassifier) -> None:
+        trees = [e.tree_ for e in forest.estimators_]
+        starts = np.cumsum([0] + [t.node_count for t in trees])
+        self.roots = starts[:-1]
+        left, right, feature, threshold, value = [], [], [], [], []
+        for start, t in zip(self.roots, trees):
+            leaf = t.children_left < 0
+            own = np.arange(t.node_count) + start
+            left.append(np.where(leaf, own, t.children_left + start))
+            right.append(np.where(leaf, own, t.children_right + start))
+            feature.append(np.where(leaf, 0, t.feature))
+            threshold.append(np.where(leaf, np.inf, t.threshold))
+            value.append(t.value[:, 0, :])
+        self.left, self.right = np.concatenate(left), np.concatenate(right)
+        self.feature, self.threshold = np.concatenate(feature), np.concatenate(threshold)
+        self.value = np.concatenate(value)
+        self.depth = max(t.max_depth for t in trees)
+
+    def proba_sum(self, x: np.ndarray) -> np.ndarray:
+        """The per-tree class fractions of one input row, summed over the trees in order."""
+        x32 = np.asarray(x, float).astype(np.float32).ravel()
+        nodes = self.roots
+        for _ in range(self.depth):
+            go_left = x32[self.feature[nodes]] <= self.threshold[nodes]
+            nodes = np.where(go_left, self.left[nodes], self.right[nodes])
+        return np.add.reduce(self.value[nodes], axis=0)

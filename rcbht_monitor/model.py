@@ -169,7 +169,7 @@ class ModelBundle:
         """Verdict for one checkpoint from its summary (see :func:`checkpoint_summary`)."""
         name = self.model_for(checkpoint)
         x = self.spec(name).from_summary(summary).reshape(1, -1)
-        p = float(self.models[name].predict_proba(x)[0, 1])
+        p = self.models[name].p_failure(x)
         failure = p >= 0.5
         pattern = None
         if failure and self.failure_model is not None and summary.get("pattern"):
@@ -191,7 +191,7 @@ class ModelBundle:
         """Run every classifier once on zeros, so the first verdict does not pay for
         scikit-learn's lazy set-up (several ms)."""
         for m in self.models.values():
-            m.predict_proba(np.zeros((1, m.model_.n_features_in_)))
+            m.p_failure(np.zeros(m.model_.n_features_in_))
         if self.failure_model is not None:
             self.failure_model.predict_features(
                 np.zeros(self.failure_model.classifier.n_features_in_))

@@ -6,6 +6,7 @@ import io
 import json
 
 import joblib
+import numpy as np
 import pytest
 
 from rcbht_monitor import cli
@@ -125,3 +126,70 @@ def test_cli_reports_bad_model(tmp_path, capsys, data_dir):
     trial = data_dir / "SIM_HIRO_ONE_SA_SUCCESS" / "20160911-2207-SideApproach-S"
     assert cli.main(["predict", "--model", str(tmp_path / "m.joblib"), str(trial)]) == 2
     assert "truncated or corrupt" in capsys.readouterr().err
+
+
+def _rows_near_splits(thresholds, n_features, rng, n=200):
+    """Rows whose values sit on both sides of the given split thresholds (and random ones)."""
+    X = rng.normal(size=(n, n_features))
+    for row in X[: n // 2]:
+        pick = rng.integers(len(thresholds), size=n_features)
+        side = rng.choice(np.array([-np.inf, np.inf], np.float32), n_features)
+        row[:] = np.nextafter(thresholds[pick], side)  # float32 neighbours of the splits
+    return X
+
+
+def _row_to_deepest_leaf(tree, n_features, rng):
+    """A float32 row that walks ``tree`` to its deepest leaf (the other features random)."""
+    depth = np.zeros(tree.node_count, int)
+    parent = {}
+    for node in range(tree.node_count):
+        for child, is_left in ((tree.children_left[node], True),
+                               (tree.children_right[node], False)):
+            if child >= 0:
+                depth[child], parent[child] = depth[node] + 1, (node, is_left)
+    lo, hi = np.full(n_features, -np.inf), np.full(n_features, np.inf)
+    node = int(np.argmax(depth))
+    while node in parent:  # x <= threshold goes left
+        node, is_left = parent[node]
+        f, thr = tree.feature[node], tree.threshold[node]
+        if is_left:
+            hi[f] = min(hi[f], thr)
+        else:
+            lo[f] = max(lo[f], thr)
+    x = rng.normal(size=n_features)
+    both = np.isfinite(lo) & np.isfinite(hi)
+    x[both] = (lo[both] + hi[both]) / 2
+    x[np.isfinite(lo) & ~both] = lo[np.isfinite(lo) & ~both] + 1
+    x[np.isfinite(hi) & ~both] = hi[np.isfinite(hi) & ~both] - 1
+    return x.astype(np.float32)
+
+
+def test_fast_scoring_equals_scikit_learn_bit_for_bit():
+    """The monitor's scoring paths skip scikit-learn's input checks; they must give its very
+    numbers: SVM + Platt per checkpoint, the anytime scorer, the failure-pattern forest."""
+    bundle = load_bundle()
+    rng = np.random.default_rng(7)
+    for name, clf in bundle.models.items():
+        n = clf.model_.n_features_in_
+        X = rng.normal(size=(100, n)) * rng.uniform(0, 4, n)
+        got = [clf.p_failure(x) for x in X]
+        want = [clf.predict_proba(x.reshape(1, -1))[0, 1] for x in X]
+        assert got == want, name
+    prefix = bundle.anytime
+    X = rng.normal(size=(100, prefix.model_.n_features_in_))
+    sk = prefix.platt_.predict_proba(prefix.model_.decision_function(X).reshape(-1, 1))[:, 1]
+    assert np.array_equal(prefix.p_failure_rows(X), sk)
+    assert prefix.p_failure_rows(X[3])[0] == prefix.platt_.predict_proba(
+        prefix.model_.decision_function(X[3:4]).reshape(-1, 1))[0, 1]
+    forest = bundle.failure_model.classifier
+    thresholds = np.concatenate([e.tree_.threshold[e.tree_.children_left >= 0]
+                                 for e in forest.estimators_]).astype(np.float32)
+    X = _rows_near_splits(thresholds, forest.n_features_in_, rng)
+    X = np.r_[X, [_row_to_deepest_leaf(e.tree_, forest.n_features_in_, rng)
+                  for e in forest.estimators_]]
+    want = forest.predict(X.astype(np.float32))
+    assert [bundle.failure_model.predict_features(x) for x in X] == list(want)
+    flat = bundle.failure_model._flat
+    sums = np.array([flat.proba_sum(x) for x in X]) / forest.n_estimators
+    assert np.array_equal(sums, forest.predict_proba(X.astype(np.float32)))
+    assert len(set(want)) > 1  # the rows reach more than one class
