@@ -80,8 +80,10 @@ def label_of(trial: Trial) -> int:
 
 def checkpoint_summary(enc, pattern) -> dict[str, Any]:
     """Everything a bundle needs to decide at a checkpoint, as JSON types: the label-count
-    summary plus the failure-pattern features (the online composer sends exactly this)."""
-    return {**summarise(enc), "pattern": [float(v) for v in pattern]}
+    summary plus the failure-pattern features (the online composer sends exactly this; its
+    ``pattern`` None means: those of the trial run's previous summary)."""
+    return {**summarise(enc),
+            "pattern": None if pattern is None else [float(v) for v in pattern]}
 
 
 def approach_samples(trial: Trial) -> tuple[np.ndarray, np.ndarray]:

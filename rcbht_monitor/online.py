@@ -36,33 +36,43 @@ from .taxonomy.encoder import (
 from .taxonomy.primitives import Primitive
 from .taxonomy.settled import SettledAxis
 
-PRIMITIVE_SCHEMA = "rcbht.primitive/1"
-SUMMARY_SCHEMA = "rcbht.state_summary/1"
+PRIMITIVE_SCHEMA = "rcbht.primitive/2"
+SUMMARY_SCHEMA = "rcbht.state_summary/2"
 PREFIX_SCHEMA = "rcbht.prefix/1"
 P_FAILURE_SCHEMA = "rcbht.p_failure/1"
 END_STATES = ("end", "idle")
 HISTORY_SETTLE = 0.05  # s after the last latched-history message before it is applied
 SETTLE_EVERY = 8  # closed primitives of an axis between two settle() calls
 APPROACH_BUFFER = 20_000  # Approach samples kept for the failure-pattern features
-STAGES = ("segmenter", "to_composer", "composer", "to_monitor", "monitor")
+STAGES = ("to_segmenter", "segmenter", "to_composer", "composer", "to_monitor", "monitor")
+SENT_PLAUSIBLE = 5.0  # s: a source timestamp older than this (or in the future) is a skewed clock
 INCOMPLETE = ("state-late", "samples-lost", "sample-rejected", "joined-mid-trial",
               "primitives-missing", "profile-mismatch", "too-few-samples", "interrupted")
 
 
-def _walls(start: float | None, emitted: float | None, received: float) -> list[float] | None:
+def _walls(sent: float | None, start: float | None, emitted: float | None, received: float
+           ) -> list[float] | None:
     """The wall stamps of a summary's or prefix-features' way so far: the state message's
-    arrival at the segmenter (for a prefix: its emission), the checkpoint's emission, its
-    arrival at the composer, and now (the composer's answer is built)."""
+    publication (its DDS source timestamp; its arrival when unknown) and arrival at the
+    segmenter (for a prefix: both its emission), the checkpoint's emission, its arrival at
+    the composer, and now (the composer's answer is built)."""
     if not (start and emitted):
         return None  # a segmenter that does not stamp its messages
-    return [start, emitted, received, time.time()]
+    return [sent or start, start, emitted, received, time.time()]
+
+
+def sent_wall(source_ns: int, arrived: float) -> float | None:
+    """The wall time a message was published, from its DDS source timestamp (None when
+    unknown or implausible: the publisher's clock is not this machine's)."""
+    sent = source_ns / 1e9
+    return sent if source_ns and 0.0 <= arrived - sent < SENT_PLAUSIBLE else None
 
 
 def latency_stages(walls: list[float] | None, received: float, now: float
                    ) -> dict[str, float] | None:
     """Milliseconds per stage (:data:`STAGES`) from a message's ``walls`` plus its arrival at
     the monitor and the verdict time; they add up to ``latency_ms``."""
-    if not walls or len(walls) != 4:
+    if not walls or len(walls) != len(STAGES) - 1:
         return None
     marks = [*walls, received, now]
     return {name: round(1000 * (b - a), 3) for name, a, b in zip(STAGES, marks, marks[1:])}
@@ -98,6 +108,7 @@ class _Trial:
     published: dict[str, int] = field(default_factory=dict)
     flags: list[str] = field(default_factory=list)
     state_wall: float | None = None
+    state_sent: float | None = None  # the state message's publication (wall), if known
     rejected: int = 0
     first_rejection: str = ""
     run: str = ""  # "<segmenter instance>-<n>": unique across segmenter restarts
@@ -106,6 +117,7 @@ class _Trial:
     app_t: list[float] = field(default_factory=list)
     app_w: list[list[float]] = field(default_factory=list)
     _pattern: tuple[int, list[float]] = (-1, [])
+    _sent_pattern: list[float] | None = None
 
     def pattern(self) -> list[float]:
         """The failure-pattern features of the Approach samples (cached: they only change
@@ -113,6 +125,16 @@ class _Trial:
         if self._pattern[0] != len(self.app_t):
             self._pattern = (len(self.app_t), pattern_or_empty(self.app_t, self.app_w))
         return self._pattern[1]
+
+    def new_pattern(self) -> list[float] | None:
+        """The pattern features for a checkpoint message, or None when they are those the
+        previous checkpoint of this trial run carried (601 numbers, 13 kB of JSON, not sent
+        again on the way of every later verdict)."""
+        pattern = self.pattern()
+        if pattern is self._sent_pattern:
+            return None
+        self._sent_pattern = pattern
+        return pattern
 
 
 class SegmenterCore:
@@ -230,7 +252,8 @@ class SegmenterCore:
             out += self.end("wrench timeout")
         return out
 
-    def end(self, why: str, flush: bool = True, wall: float | None = None) -> list[dict]:
+    def end(self, why: str, flush: bool = True, wall: float | None = None,
+            sent: float | None = None) -> list[dict]:
         """End the trial: checkpoints of the running state and of the trial end."""
         out: list[dict] = []
         if flush:
@@ -241,7 +264,7 @@ class SegmenterCore:
             return out
         if tr.pending:
             tr.flags.append("states-without-samples:" + ",".join(tr.pending))
-        tr.state_wall = wall or time.time()
+        tr.state_wall, tr.state_sent = wall or time.time(), sent
         if tr.stated and why not in (f"state {s}" for s in END_STATES):
             tr.flags.append(f"interrupted:{why}")  # no end message: the last state is cut
         if tr.encoder.n:
@@ -275,17 +298,19 @@ class SegmenterCore:
                 return out
             _, kind, value, _, wall = self.pending.pop(0)
             late = bool(src) and self.last_fed_source > src
-            out += self._apply(kind, value, late, wall)
+            out += self._apply(kind, value, late, wall, sent_wall(src, wall))
         while len(self.queue) > self.reorder and not self._holding():
             out += self._feed(*self.queue.popleft())
         return out
 
-    def _apply(self, kind: str, value: str, late: bool, wall: float) -> list[dict]:
-        """Apply an announcement; ``wall`` is when it arrived (the latency reference)."""
+    def _apply(self, kind: str, value: str, late: bool, wall: float,
+               sent: float | None = None) -> list[dict]:
+        """Apply an announcement; ``wall`` is when it arrived, ``sent`` when it was published
+        (the latency reference, when known)."""
         if kind == "trial":
             return self._new_trial_name(value)
         if value in END_STATES:
-            return self.end(f"state {value}", flush=False, wall=wall)
+            return self.end(f"state {value}", flush=False, wall=wall, sent=sent)
         tr = self.trial
         if value not in STATES:
             if tr:
@@ -311,7 +336,7 @@ class SegmenterCore:
         if late:
             tr.flags.append(f"state-late:{value}")
         tr.stated = True
-        tr.state_wall = wall
+        tr.state_wall, tr.state_sent = wall, sent
         if tr.current is not None and not tr.pending:
             out.append(self._checkpoint(tr.current, final=False))
         tr.pending.append(value)
@@ -443,7 +468,8 @@ class SegmenterCore:
     def _checkpoint(self, name: str, final: bool, why: str = "") -> dict:
         tr = self.trial
         return {**self._payload(), "kind": "checkpoint", "checkpoint": name, "final": final,
-                "why": why, "pattern": tr.pattern(), "state_wall": tr.state_wall,
+                "why": why, "pattern": tr.new_pattern(), "state_wall": tr.state_wall,
+                "state_sent": tr.state_sent,
                 "rejected": self.rejected, "wall": time.time()}
 
 
@@ -505,13 +531,13 @@ class ComposerCore:
         flags, complete, key = self._check(msg)
         if key != self._last_key:  # the end checkpoint repeats the last state's inputs
             self._last_key = key
-            self._last_summary = checkpoint_summary(self._encoding(msg),
-                                                    msg.get("pattern") or [])
+            self._last_summary = checkpoint_summary(self._encoding(msg), msg.get("pattern"))
         return {"schema": SUMMARY_SCHEMA, "trial": msg["trial"], "checkpoint": msg["checkpoint"],
                 "complete": complete, "flags": flags, "profile": msg.get("profile"),
                 "run": msg.get("run"), "state_wall": msg.get("state_wall"),
-                "summary": self._last_summary,
-                "walls": _walls(msg.get("state_wall"), msg.get("wall"), received)}
+                "state_sent": msg.get("state_sent"), "summary": self._last_summary,
+                "walls": _walls(msg.get("state_sent"), msg.get("state_wall"), msg.get("wall"),
+                                received)}
 
     def prefix(self, msg: dict[str, Any], received: float | None = None) -> dict[str, Any]:
         """The anytime features of a prefix message (the trial so far at grid time ``t``);
@@ -523,7 +549,7 @@ class ComposerCore:
                 "t": msg["t"], "state": current_state(enc)[0], "complete": complete,
                 "flags": flags, "profile": msg.get("profile"), "wall": msg.get("wall"),
                 "eval_period": msg.get("eval_period"), "features": prefix_features(enc).tolist(),
-                "walls": _walls(msg.get("wall"), msg.get("wall"), received)}
+                "walls": _walls(None, msg.get("wall"), msg.get("wall"), received)}
 
     def _check(self, msg: dict[str, Any]) -> tuple[list[str], bool, str]:
         """Flags and completeness of a checkpoint/prefix message; its cache key."""
@@ -603,6 +629,7 @@ class _Judged:
     """What the monitor remembers of one trial run."""
 
     done: set[str] = field(default_factory=set)
+    pattern: list[float] | None = None  # the last pattern features a summary carried
     policy: AlarmState | None = None
     alarm_t: float | None = None
     last_t: float = -math.inf
@@ -646,21 +673,28 @@ class MonitorCore:
         for a checkpoint already judged."""
         received = received or time.time()
         key, run = self._enter(msg)
+        summary, flags = msg["summary"], list(msg.get("flags", []))
+        if summary.get("pattern") is not None:
+            run.pattern = summary["pattern"]
         cp = msg["checkpoint"]
         if cp in run.done:
             return None
         run.done.add(cp)
         t0 = time.perf_counter()
-        verdict = {"trial": msg["trial"], **self.bundle.predict_summary(cp, msg["summary"])}
+        if summary.get("pattern") is None:  # "as before": the run's earlier summary had them
+            if run.pattern is None:
+                flags.append("pattern-missing: no earlier summary of this run carried them")
+            summary = {**summary, "pattern": run.pattern or []}
+        verdict = {"trial": msg["trial"], **self.bundle.predict_summary(cp, summary)}
         if msg.get("profile") != self.bundle.profile:
             verdict.update(verdict="unknown", p_failure=math.nan)
             theirs, ours = msg.get("profile"), self.bundle.profile
-            msg.setdefault("flags", []).append(
-                f"profile-mismatch: summaries use {theirs}, model {ours}")
+            flags.append(f"profile-mismatch: summaries use {theirs}, model {ours}")
         verdict["complete"] = bool(msg.get("complete", True))
-        verdict["flags"] = list(msg.get("flags", []))
+        verdict["flags"] = flags
         verdict["decision_ms"] = round(1000 * (time.perf_counter() - t0), 3)
-        _timed(verdict, msg.get("state_wall"), msg.get("walls"), received)
+        _timed(verdict, msg.get("state_sent") or msg.get("state_wall"), msg.get("walls"),
+               received)
         if run.alarm_t is not None:
             verdict["alarm_t"] = run.alarm_t
         if verdict["verdict"] == "failure":

@@ -75,6 +75,8 @@ def test_graph_verdicts_equal_predict(ros, data_dir, bundle):
     timed = [v for v in got if "latency_ms" in v]  # where the latency went, over DDS too
     assert timed and all(sum(v["stages_ms"].values()) == pytest.approx(v["latency_ms"], abs=0.01)
                          for v in timed)
+    # state verdicts count from the state message's publication (its DDS source timestamp)
+    assert all(v["stages_ms"]["to_segmenter"] > 0 for v in timed if v["checkpoint"] != "alarm")
     last = [v for v in want if v["trial"] == want[-1]["trial"]]
     assert alarms and alarms[-1] == any(v["verdict"] == "failure" for v in last)
 

@@ -6,6 +6,7 @@ import json
 
 import pytest
 
+from rcbht_monitor.bench import replay_messages
 from rcbht_monitor.model import load_bundle
 from rcbht_monitor.online import ComposerCore, MonitorCore, SegmenterCore
 from rcbht_monitor.trials import find_trials, load_trial
@@ -196,7 +197,7 @@ def test_run_ids_differ_across_segmenter_restarts(bundle):
 
 
 def test_latency_stages_add_up_to_the_latency(data_dir, cores):
-    """Each verdict says where its latency went: the five stages (wall stamps taken by the
+    """Each verdict says where its latency went: the six stages (wall stamps taken by the
     segmenter, composer and monitor) are >= 0, in order, and add up to latency_ms; an alarm
     has them too (its latency runs from the prefix's emission)."""
     from rcbht_monitor.online import STAGES
@@ -251,3 +252,21 @@ def test_composer_bench_compares_settled_and_scratch(data_dir):
     expected = sum(len(t.reached_states()) for t in trials)
     assert out["summaries_equal"] and out["state_checkpoints"] == expected
     assert set(out["checkpoint_ms"]) == {"settled", "scratch"}
+
+
+def test_pattern_features_cross_once_per_trial_run(data_dir, bundle):
+    """The 601 pattern numbers ride only the first checkpoint after they became final; the
+    monitor fills them in for the later ones, so every failure class equals predict's."""
+    trial = next(load_trial(f) for f in _some_trials(data_dir)
+                 if any(v["failure_class"] and v["checkpoint"] not in ("approach", "alarm")
+                        for v in bundle.predict_trial(load_trial(f), anytime=False)))
+    msgs = [m for m in replay_messages(trial, bundle.config) if m["kind"] == "checkpoint"]
+    assert [m["pattern"] is not None for m in msgs] == [True] + [False] * (len(msgs) - 1)
+    comp, mon = ComposerCore(bundle.config), MonitorCore(bundle)
+    online = [mon.summary(wire(comp.checkpoint(m)))["failure_class"] for m in msgs]
+    offline = [v["failure_class"] for v in bundle.predict_trial(trial, anytime=False)]
+    assert online == offline and online[-1]
+    # a monitor that never saw the run's pattern says so, and names no class
+    later = wire(ComposerCore(bundle.config).checkpoint(msgs[-1]))
+    v = MonitorCore(bundle).summary(later)
+    assert v["failure_class"] is None and any("pattern-missing" in f for f in v["flags"])
