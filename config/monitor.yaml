@@ -28,6 +28,8 @@
                                 # (Fast DDS sends it to a late joiner after a heartbeat: up to 3 s)
     executor: events            # events: a timer polls the inputs (node <name>_input) | single: callbacks
     poll_period: 0.001          # s between polls of the inputs (events executor)
+    nice: 0                     # added to the niceness of the node's process (< 0 needs privileges)
+    realtime_priority: 0        # 1-99: SCHED_FIFO at this priority where allowed (CAP_SYS_NICE / rtprio limit)
 
 /**/behavior_composer:
   ros__parameters:
@@ -38,7 +40,8 @@
     state_summaries: true       # answer checkpoints with rcbht/state_summary
     anytime_features: false     # answer prefix messages with rcbht/prefix (the anytime_composer's job)
     executor: events            # events (less CPU and latency than single-threaded) | single
-    nice: 0                     # added to the process's niceness (as a process of its own; not all-in-one)
+    nice: 0                     # added to the niceness of the node's process (not in rcbht_all_in_one)
+    realtime_priority: 0        # 1-99: SCHED_FIFO at this priority where allowed (CAP_SYS_NICE / rtprio limit)
 
 /**/anytime_composer:
   ros__parameters:
@@ -49,9 +52,12 @@
     anytime_features: true      # answer prefix messages with rcbht/prefix (features for rcbht/p_failure)
     executor: events            # events | single
     nice: 10                    # lower CPU priority: on a busy machine the state verdicts go first
+    realtime_priority: 0        # 1-99: SCHED_FIFO at this priority where allowed (CAP_SYS_NICE / rtprio limit)
 
 /**/failure_monitor:
   ros__parameters:
     model: ""                   # model bundle path; "" = the bundle shipped with the package
                                 # (its anytime model, if any, sets the alarm policy)
     executor: events            # events | single
+    nice: 0                     # added to the niceness of the node's process
+    realtime_priority: 0        # 1-99: SCHED_FIFO at this priority where allowed (CAP_SYS_NICE / rtprio limit)

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 NODES = ("primitive_segmenter", "behavior_composer", "anytime_composer", "failure_monitor")
+STATE_PATH = ("primitive_segmenter", "behavior_composer", "failure_monitor")
 KEYS = ("trial", "checkpoint", "verdict", "p_failure", "failure_class")
 PARAMS = Path(__file__).resolve().parents[1] / "config" / "monitor.yaml"
 
@@ -57,12 +58,12 @@ def _pct(a: Sequence[float], q: float) -> float | None:
 
 def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = PARAMS,
               memory_every: float = 0.0, extra: Sequence[str] = (), repeat: int = 1,
-              alarms: int = 0) -> dict:
+              alarms: int = 0, per_node: dict[str, Sequence[str]] | None = None) -> dict:
     """Start the processing nodes, then the player on ``trials`` (``repeat`` times over); collect
     every verdict, alarm and end checkpoint until all verdicts and ``alarms`` alarms arrived
     (the anytime composer may lag behind on long trials); stop everything.
     ``memory_every`` > 0 samples each node's RSS that often (s). ``extra``: more
-    ``-p name:=value`` for the nodes."""
+    ``-p name:=value`` for the nodes; ``per_node``: more for some of them, by node name."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticStatus
     from rclpy.executors import SingleThreadedExecutor
@@ -76,7 +77,8 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
     bindir = Path(sys.executable).parent
     node_args = ["--ros-args", "--params-file", str(params), *[a for p in extra for a in
                                                                ("-p", p)]]
-    procs = {n: subprocess.Popen([str(bindir / n), *node_args], env=env,
+    mine = {n: [a for p in (per_node or {}).get(n, ()) for a in ("-p", p)] for n in NODES}
+    procs = {n: subprocess.Popen([str(bindir / n), *node_args, *mine[n]], env=env,
                                  stderr=subprocess.DEVNULL) for n in NODES}
     expected, published, duration = 0, 0, 0.0
     for t in trials:  # one at a time: an hour of trials does not fit in memory at once
@@ -115,6 +117,7 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
                                "-p", f"rate:={rate}", "-p", "trial_gap:=0.2",
                                "-p", f"repeat:={repeat}"], env=env,
                               stderr=subprocess.DEVNULL)
+    listener_cpu0 = time.process_time()
     deadline = t0 + duration + 60 + 0.3 * len(trials) * repeat
     next_mem = t0 + memory_every
 
@@ -144,6 +147,7 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
     wall = time.monotonic() - t0
     cpu = {n: round(100 * (cpu_seconds(p.pid) - cpu0[n]) / wall, 1)
            for n, p in procs.items() if p.poll() is None}
+    cpu["listener (this benchmark)"] = round(100 * (time.process_time() - listener_cpu0) / wall, 1)
     memory.append({"t": round(wall, 1), **{n: rss_mib(p.pid) for n, p in procs.items()
                                            if p.poll() is None}})
     stop_processes([*procs.values(), player])

@@ -7,6 +7,7 @@ and model. Prints JSON.
 
     .venv/bin/python scripts/bench_ros.py ../shared/data/hiro_snap --rates 1 5 --trials 12
     .venv/bin/python scripts/bench_ros.py ../shared/data/hiro_snap --rates 5 --trials 0   # all
+    .venv/bin/python scripts/bench_ros.py ../shared/data/hiro_snap --realtime 50  # SCHED_FIFO
 """
 
 from __future__ import annotations
@@ -26,9 +27,12 @@ def main() -> int:
     ap.add_argument("--domain", type=int, default=214, help="ROS domain (tests use 110-209)")
     ap.add_argument("--set", nargs="*", default=[], metavar="NAME:=VALUE",
                     help="node parameters, e.g. eval_period:=0.0 (no anytime evaluation)")
+    ap.add_argument("--realtime", type=int, default=0, metavar="PRIORITY",
+                    help="SCHED_FIFO priority (1-99) for the segmenter, composer and monitor "
+                         "(the state path; needs CAP_SYS_NICE or an rtprio limit)")
     args = ap.parse_args()
     from rcbht_monitor.model import load_bundle
-    from rcbht_monitor.ros_bench import pick, run_graph, split
+    from rcbht_monitor.ros_bench import STATE_PATH, pick, run_graph, split
     from rcbht_monitor.trials import load_trial
 
     os.environ.setdefault("ROS_LOG_DIR", "/tmp/rcbht_ros_log")
@@ -43,7 +47,9 @@ def main() -> int:
     n_alarms = sum(v["checkpoint"] == "alarm" for v in want)
     results = []
     for k, rate in enumerate(args.rates):
-        r = run_graph(trials, rate, args.domain + k, extra=args.set, alarms=n_alarms)
+        rt = [f"realtime_priority:={args.realtime}"] if args.realtime else []
+        r = run_graph(trials, rate, args.domain + k, extra=args.set, alarms=n_alarms,
+                      per_node={n: rt for n in STATE_PATH})
         got = r.pop("got")
         r.pop("memory_mib")
         r["verdicts_equal_predict"] = split(got) == split(want)
@@ -51,6 +57,7 @@ def main() -> int:
             r["differences"] = _differences(split(got), split(want))
         results.append(r)
     print(json.dumps({"model_sha256": bundle.file_sha256, "parameters": args.set,
+                      "realtime_priority": args.realtime,
                       "runs": results}, indent=1))
     return 0 if all(r["verdicts_equal_predict"] for r in results) else 1
 

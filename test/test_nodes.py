@@ -25,7 +25,7 @@ from rcbht_monitor.replay import parse_status  # noqa: E402
 from rcbht_monitor.ros_bench import split  # noqa: E402
 from rcbht_monitor.trials import find_trials, load_trial  # noqa: E402
 
-from conftest import ROOT  # noqa: E402
+from conftest import ROOT, next_domain  # noqa: E402
 
 BIN = Path(sys.executable).parent
 KEYS = ("trial", "checkpoint", "verdict", "p_failure", "failure_class")
@@ -279,3 +279,34 @@ def test_segmenter_input_modes_give_the_verdicts_of_predict(ros, data_dir, bundl
     assert ros.spin_until(lambda: len(got) >= len(want), timeout=90), (len(got), len(want))
     assert split(got) == split(want)
     assert all(v["complete"] for v in got)
+
+
+def _thread_nices(pid):
+    tids = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+    return {t: os.getpriority(os.PRIO_PROCESS, t) for t in tids}
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="needs Linux /proc")
+def test_nice_applies_to_every_thread_of_the_process():
+    """`nice` reaches every thread, DDS's included (os.nice alone would change one), and the
+    anytime composer runs at nice 10 by default; a bad realtime_priority stops the node."""
+    base = os.getpriority(os.PRIO_PROCESS, 0)
+    domain = next_domain()
+    procs = [_spawn("failure_monitor", "-p", "nice:=5", domain=domain),
+             _spawn("anytime_composer", domain=domain)]
+    try:
+        deadline = time.monotonic() + 20
+        nices: list[dict] = [{}, {}]
+        while time.monotonic() < deadline:
+            nices = [_thread_nices(p.pid) for p in procs]
+            if all(len(n) > 3 and set(n.values()) == {base + k} for n, k in zip(nices, (5, 10))):
+                break
+            time.sleep(0.2)
+        assert [set(n.values()) for n in nices] == [{base + 5}, {base + 10}], nices
+        assert all(len(n) > 3 for n in nices)  # the executor's thread and the DDS threads
+    finally:
+        for p in procs:
+            _stop(p)
+    bad = _spawn("failure_monitor", "-p", "realtime_priority:=120", domain=domain)
+    out, _ = bad.communicate(timeout=30)
+    assert bad.returncode != 0 and "realtime_priority" in out and "0-99" in out

@@ -50,7 +50,7 @@ def main(args: list[str] | None = None) -> int:
         players = [n for n in holder if isinstance(n, WrenchPlayer)]
         return bool(players) and players[0].p["exit_when_done"] and players[0].done.is_set()
 
-    return run(make, args if args is not None else sys.argv, until=finished)
+    return run(make, args if args is not None else sys.argv, until=finished, own_process=False)
 
 
 def _player_requested(argv: list[str]) -> bool:

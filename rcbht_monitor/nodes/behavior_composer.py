@@ -16,7 +16,6 @@ set ``publish_period`` 0 on the behavior_composer and 0.2 on the anytime_compose
 
 from __future__ import annotations
 
-import os
 import sys
 import time
 from dataclasses import asdict
@@ -30,7 +29,7 @@ from ..taxonomy import load_config
 from ..taxonomy.behaviors import behaviors
 from ..taxonomy.composites import compose
 from ..taxonomy.primitives import clean_primitives
-from .common import TOPICS, declare, from_json, latched, reliable, run, to_json
+from .common import PRIORITY, TOPICS, declare, from_json, latched, reliable, run, to_json
 
 PARAMS = {
     "profile": "online",     # taxonomy threshold profile; must match the segmenter's
@@ -38,7 +37,7 @@ PARAMS = {
     "state_summaries": True,     # answer checkpoints on rcbht/state_summary
     "anytime_features": False,   # answer prefix messages on rcbht/prefix (anytime_composer)
     "executor": "events",        # events (less CPU and latency) | single (single-threaded)
-    "nice": 0,                   # added to the process's niceness when it runs on its own
+    **PRIORITY,
 }
 # the anytime work yields the CPU to the state path: a state's verdict never waits for it
 ANYTIME = {"publish_period": 0.0, "state_summaries": False, "anytime_features": True,
@@ -119,23 +118,14 @@ class BehaviorComposer(Node):
         self.pub_llb.publish(to_json({**head, "behaviors": [behavior_dict(b) for b in llbs]}))
 
 
-def own_process(node: BehaviorComposer) -> list[BehaviorComposer]:
-    """The node of a process of its own: its ``nice`` applies (to the whole process, so the
-    all-in-one entry point ignores it)."""
-    nice = int(node.get_parameter("nice").value)
-    if nice:
-        os.nice(nice)
-    return [node]
-
-
 def main(args: list[str] | None = None) -> int:
-    return run(lambda: own_process(BehaviorComposer()), args if args is not None else sys.argv)
+    return run(lambda: [BehaviorComposer()], args if args is not None else sys.argv)
 
 
 def anytime_main(args: list[str] | None = None) -> int:
     """``anytime_composer``: the composer answering prefix messages only, at a lower CPU
     priority (``nice`` 10 by default)."""
-    return run(lambda: own_process(BehaviorComposer("anytime_composer", ANYTIME)),
+    return run(lambda: [BehaviorComposer("anytime_composer", ANYTIME)],
                args if args is not None else sys.argv)
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gc
 import json
+import os
 import signal
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -120,16 +121,52 @@ def events_executor():
     return EventsExecutor
 
 
+PRIORITY = {
+    "nice": 0,               # added to the niceness of the node's process (< 0 needs privileges)
+    "realtime_priority": 0,  # 1-99: SCHED_FIFO at this priority, where allowed (0: normal)
+}
+
+
+def set_priority(node: Node) -> None:
+    """Apply the node's ``nice`` and ``realtime_priority`` to every thread of its process
+    (DDS's included; threads started later inherit them). A priority the process may not
+    take (no CAP_SYS_NICE, no rtprio limit) is a warning, and scheduling stays normal."""
+    nice, rt = (int(node.get_parameter(k).value) if node.has_parameter(k) else 0
+                for k in PRIORITY)
+    if not 0 <= rt <= 99:
+        raise ValueError(f"parameter 'realtime_priority' must be 0-99, got {rt}")
+    tasks = "/proc/self/task"
+    tids = [int(t) for t in os.listdir(tasks)] if os.path.isdir(tasks) else [0]
+    try:
+        for tid in tids:
+            try:
+                if nice:
+                    os.setpriority(os.PRIO_PROCESS, tid,
+                                   os.getpriority(os.PRIO_PROCESS, tid) + nice)
+                if rt:
+                    os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(rt))
+            except ProcessLookupError:
+                continue  # the thread ended meanwhile
+    except (OSError, AttributeError) as e:  # PermissionError; no such call on this system
+        node.get_logger().warning(
+            f"nice {nice} / realtime_priority {rt} not applied ({e}): a negative nice or "
+            "SCHED_FIFO needs CAP_SYS_NICE or limits (limits.conf: '@realtime - rtprio 99', "
+            "'@realtime - nice -10')")
+
+
 def run(make_nodes: Callable[[], Sequence[Node]], args: list[str] | None = None,
-        until: Callable[[], bool] | None = None) -> int:
+        until: Callable[[], bool] | None = None, own_process: bool = True) -> int:
     """Init rclpy without its signal handlers, spin the nodes on the executor they ask for
     (:func:`make_executor`) until SIGINT/SIGTERM (or ``until()``), then shut down cleanly
-    (exit within ~0.1 s)."""
+    (exit within ~0.1 s). A node alone in its process gets its priority
+    (:func:`set_priority`); nodes that share one keep the process's."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop: list[int] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(1))
     nodes = list(make_nodes())
+    if own_process and len(nodes) == 1:
+        set_priority(nodes[0])
     quiet_gc()
     executor = make_executor(nodes)
     for n in nodes:

@@ -12,11 +12,12 @@ from std_msgs.msg import Bool, String
 
 from ..model import load_bundle
 from ..online import MonitorCore
-from .common import TOPICS, declare, from_json, latched, reliable, run, to_json
+from .common import PRIORITY, TOPICS, declare, from_json, latched, reliable, run, to_json
 
 PARAMS = {
     "model": "",   # model bundle path ("" = the bundle shipped with the package)
     "executor": "events",  # events (less CPU and latency) | single (single-threaded)
+    **PRIORITY,
 }
 
 

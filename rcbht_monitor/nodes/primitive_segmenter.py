@@ -13,6 +13,7 @@ from std_msgs.msg import String
 from ..online import SegmenterCore
 from ..taxonomy import load_config
 from .common import (
+    PRIORITY,
     TOPICS,
     declare,
     events_executor,
@@ -35,6 +36,7 @@ PARAMS = {
     "startup_hold": 4.0,          # s after start that samples wait for the latched state history
     "executor": "events",         # events: inputs polled (below) | single: input callbacks
     "poll_period": 0.001,         # s between takes of the input messages (events executor)
+    **PRIORITY,
 }
 
 
