@@ -20,7 +20,8 @@
     profile: online             # taxonomy threshold profile: online (causal) | reference
     wrench_qos: sensor_data     # wrench subscription: sensor_data (best effort) | reliable
     wrench_depth: 5000          # wrench subscription queue depth (samples buffered while busy)
-    reorder_samples: 20         # samples held back so a late state message still lands exactly
+    reorder_samples: 4          # samples held back so a late state message still lands exactly (4 ms at 1 kHz;
+                                # each costs ~0.05 ms of encoding on the way of a state verdict)
     wrench_timeout: 1.0         # s (wall) without a wrench sample that end the running trial
     end_hold: 1.0               # s without a later sample before an announcement (e.g. end) is applied
     eval_period: 0.1            # s of message time between anytime evaluations (rcbht/prefix); 0 = none
@@ -28,6 +29,7 @@
                                 # (Fast DDS sends it to a late joiner after a heartbeat: up to 3 s)
     executor: events            # events: a timer polls the inputs (node <name>_input) | single: callbacks
     poll_period: 0.001          # s between polls of the inputs (events executor)
+    await_sample: 0.01          # s a poll waits for the first sample after a state message (applies it at once)
     nice: 0                     # added to the niceness of the node's process (< 0 needs privileges)
     realtime_priority: 0        # 1-99: SCHED_FIFO at this priority where allowed (CAP_SYS_NICE / rtprio limit)
 

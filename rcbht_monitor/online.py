@@ -148,7 +148,7 @@ class SegmenterCore:
     wait in a queue of ``reorder`` samples for announcements that arrive late.
     """
 
-    def __init__(self, config: TaxonomyConfig, reorder: int = 20, hold: float = 0.25,
+    def __init__(self, config: TaxonomyConfig, reorder: int = 4, hold: float = 0.25,
                  eval_period: float = EVAL_PERIOD, startup_hold: float = 0.0) -> None:
         if eval_period < 0:
             raise ValueError(f"eval_period must be >= 0 (0: no anytime evaluation), got "
@@ -234,6 +234,13 @@ class SegmenterCore:
             return self._drain()
         # source 1: before every held sample, so the first of them starts this state
         return self._announce(1, "state", state)
+
+    def awaiting_since(self) -> float | None:
+        """When (monotonic) the oldest announcement still waiting for a later sample arrived,
+        or None."""
+        if not self.pending or self.hold_until is not None:
+            return None
+        return self.pending[0][3]
 
     def _holding(self) -> bool:
         return self.hold_until is not None and time.monotonic() < self.hold_until

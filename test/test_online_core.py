@@ -101,15 +101,17 @@ def test_online_anytime_scores_equal_offline_prefixes(data_dir, cores):
 
 
 def test_state_overtaking_samples_lands_exactly(data_dir, cores):
-    """The state message arrives after 5 samples published after it: still exact."""
+    """The state message arrives after samples published after it (as many as the default
+    reorder_samples allows): still exact."""
     trial = load_trial(data_dir / "SIM_HIRO_ONE_SA_SUCCESS" / "20160911-2207-SideApproach-S")
     seg, comp, mon = cores
     seg.set_trial_name(trial.id)
     states = dict((t, n) for n, t in trial.reached_states())
     delayed, verdicts = [], []
+    assert seg.reorder >= 4
     for k, (t, row) in enumerate(zip(trial.t, trial.wrench)):
         if t in states:
-            delayed.append((k + 5, states[t], 2 * k + 1))
+            delayed.append((k + seg.reorder - 1, states[t], 2 * k + 1))  # overtaken by 4
         msgs = seg.wrench(round(t * 1e9), row.tolist(), 2 * k + 2)
         for _when, name, src in [d for d in delayed if d[0] == k]:
             msgs += seg.state(name, src)

@@ -29,13 +29,14 @@ PARAMS = {
     "profile": "online",          # taxonomy threshold profile (online | reference)
     "wrench_qos": "sensor_data",  # sensor_data (best effort) | reliable
     "wrench_depth": 5000,         # subscription queue depth of the wrench topic
-    "reorder_samples": 20,        # samples held back to place a late state message exactly
+    "reorder_samples": 4,         # samples held back to place a late state message exactly
     "wrench_timeout": 1.0,        # s without a sample that end the trial
     "end_hold": 1.0,              # s of quiet after `end` before the trial's last verdicts
     "eval_period": 0.1,           # s of message time between anytime evaluations (0: none)
     "startup_hold": 4.0,          # s after start that samples wait for the latched state history
     "executor": "events",         # events: inputs polled (below) | single: input callbacks
     "poll_period": 0.001,         # s between takes of the input messages (events executor)
+    "await_sample": 0.01,         # s a poll waits for the sample that lets a state apply
     **PRIORITY,
 }
 
@@ -63,6 +64,7 @@ class PrimitiveSegmenter(Node):
         if self.inputs is not None:
             self.polled = subs
             self.batch = max(1, int(p["reorder_samples"]) // 2)
+            self.await_sample = float(p["await_sample"])
             self.create_timer(float(p["poll_period"]), self.poll, clock=steady)
         # the trial-end hold and the wrench timeout must run even with a stopped /clock
         self.create_timer(0.02, self.on_tick, clock=steady)
@@ -88,7 +90,20 @@ class PrimitiveSegmenter(Node):
                 while _take(sub):
                     pass
             if not all(_take(wrench) for _ in range(self.batch)):
-                return
+                break
+        self.await_next_sample(wrench)
+
+    def await_next_sample(self, wrench) -> None:
+        """A state message applies at the first sample published after it, which may come
+        just after this poll: take it as it arrives (0.1 ms naps, up to ``await_sample`` s
+        after the state came) instead of a poll period later. Costs nothing between states."""
+        since = self.core.awaiting_since()
+        if since is None:
+            return
+        deadline = since + self.await_sample
+        while self.core.awaiting_since() == since and time.monotonic() < deadline:
+            if not _take(wrench):
+                time.sleep(0.0001)
 
     def send(self, msgs: list[dict]) -> None:
         for m in msgs:
