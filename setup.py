@@ -45,6 +45,7 @@ setup(
             "anytime_composer = rcbht_monitor.nodes.behavior_composer:anytime_main",
             "failure_monitor = rcbht_monitor.nodes.failure_monitor:main",
             "rcbht_all_in_one = rcbht_monitor.nodes.all_in_one:main",
+            "rcbht_container = rcbht_monitor.nodes.all_in_one:container_main",
         ],
     },
 )

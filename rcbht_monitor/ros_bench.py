@@ -58,12 +58,14 @@ def _pct(a: Sequence[float], q: float) -> float | None:
 
 def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = PARAMS,
               memory_every: float = 0.0, extra: Sequence[str] = (), repeat: int = 1,
-              alarms: int = 0, per_node: dict[str, Sequence[str]] | None = None) -> dict:
+              alarms: int = 0, per_node: dict[str, Sequence[str]] | None = None,
+              together: Sequence[str] = ()) -> dict:
     """Start the processing nodes, then the player on ``trials`` (``repeat`` times over); collect
     every verdict, alarm and end checkpoint until all verdicts and ``alarms`` alarms arrived
     (the anytime composer may lag behind on long trials); stop everything.
     ``memory_every`` > 0 samples each node's RSS that often (s). ``extra``: more
-    ``-p name:=value`` for the nodes; ``per_node``: more for some of them, by node name."""
+    ``-p name:=value`` for the nodes; ``per_node``: more for some of them, by node name;
+    ``together``: nodes hosted in one ``rcbht_container`` process (named ``a+b``)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticStatus
     from rclpy.executors import SingleThreadedExecutor
@@ -77,9 +79,12 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
     bindir = Path(sys.executable).parent
     node_args = ["--ros-args", "--params-file", str(params), *[a for p in extra for a in
                                                                ("-p", p)]]
-    mine = {n: [a for p in (per_node or {}).get(n, ()) for a in ("-p", p)] for n in NODES}
-    procs = {n: subprocess.Popen([str(bindir / n), *node_args, *mine[n]], env=env,
-                                 stderr=subprocess.DEVNULL) for n in NODES}
+    mine = [a for n, ps in (per_node or {}).items() for p in ps for a in ("-p", f"{n}:{p}")]
+    groups = [[n] for n in NODES if n not in together] + ([list(together)] if together else [])
+    procs = {"+".join(g): subprocess.Popen(
+        [str(bindir / g[0]), *node_args, *mine] if len(g) == 1 else
+        [str(bindir / "rcbht_container"), *g, *node_args, *mine],
+        env=env, stderr=subprocess.DEVNULL) for g in groups}
     expected, published, duration = 0, 0, 0.0
     for t in trials:  # one at a time: an hour of trials does not fit in memory at once
         r = load_replay(t)

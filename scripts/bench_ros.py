@@ -8,6 +8,8 @@ and model. Prints JSON.
     .venv/bin/python scripts/bench_ros.py ../shared/data/hiro_snap --rates 1 5 --trials 12
     .venv/bin/python scripts/bench_ros.py ../shared/data/hiro_snap --rates 5 --trials 0   # all
     .venv/bin/python scripts/bench_ros.py ../shared/data/hiro_snap --realtime 50  # SCHED_FIFO
+    .venv/bin/python scripts/bench_ros.py ../shared/data/hiro_snap --together behavior_composer \
+        failure_monitor                                       # the two in one process
 """
 
 from __future__ import annotations
@@ -30,6 +32,9 @@ def main() -> int:
     ap.add_argument("--realtime", type=int, default=0, metavar="PRIORITY",
                     help="SCHED_FIFO priority (1-99) for the segmenter, composer and monitor "
                          "(the state path; needs CAP_SYS_NICE or an rtprio limit)")
+    ap.add_argument("--together", nargs="+", default=[], metavar="NODE",
+                    help="host these nodes in one rcbht_container process, e.g. "
+                         "behavior_composer failure_monitor")
     args = ap.parse_args()
     from rcbht_monitor.model import load_bundle
     from rcbht_monitor.ros_bench import STATE_PATH, pick, run_graph, split
@@ -49,7 +54,7 @@ def main() -> int:
     for k, rate in enumerate(args.rates):
         rt = [f"realtime_priority:={args.realtime}"] if args.realtime else []
         r = run_graph(trials, rate, args.domain + k, extra=args.set, alarms=n_alarms,
-                      per_node={n: rt for n in STATE_PATH})
+                      per_node={n: rt for n in STATE_PATH}, together=args.together)
         got = r.pop("got")
         r.pop("memory_mib")
         r["verdicts_equal_predict"] = split(got) == split(want)
@@ -57,7 +62,7 @@ def main() -> int:
             r["differences"] = _differences(split(got), split(want))
         results.append(r)
     print(json.dumps({"model_sha256": bundle.file_sha256, "parameters": args.set,
-                      "realtime_priority": args.realtime,
+                      "realtime_priority": args.realtime, "together": args.together,
                       "runs": results}, indent=1))
     return 0 if all(r["verdicts_equal_predict"] for r in results) else 1
 

@@ -93,9 +93,20 @@ def test_bag_replay_equals_folder(ros, data_dir, bundle, tmp_path):
 
 
 def _spawn(script, *ros_args, domain):
+    return _spawn_args((script,), *ros_args, domain=domain)
+
+
+def _spawn_args(command, *ros_args, domain):
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
-    return subprocess.Popen([str(BIN / script), "--ros-args", *ros_args], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen([str(BIN / command[0]), *command[1:], "--ros-args", *ros_args],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def test_container_refuses_unknown_nodes():
+    for names in ([], ["failure_monitor", "failure_monitor"], ["no_such_node"]):
+        proc = subprocess.run([str(BIN / "rcbht_container"), *names], capture_output=True,
+                              text=True, timeout=30)
+        assert proc.returncode == 2 and "usage: rcbht_container" in proc.stderr, names
 
 
 def _stop(proc, sig=signal.SIGINT):
@@ -110,12 +121,15 @@ def _stop(proc, sig=signal.SIGINT):
     return proc.returncode, time.monotonic() - t0
 
 
-def test_console_scripts_as_processes(ros, data_dir, bundle):
+@pytest.mark.parametrize("layout", ["separate", "container"])
+def test_console_scripts_as_processes(ros, data_dir, bundle, layout):
+    """Each node its own process, or the composer and the monitor in one rcbht_container."""
     folder = data_dir / "SIM_HIRO_ONE_SA_ERROR_CHARAC" / "XX+x0.0074"
     params = str(ROOT / "config" / "monitor.yaml")
-    procs = [_spawn(s, "--params-file", params, domain=ros.domain_id)
-             for s in ("primitive_segmenter", "behavior_composer", "anytime_composer",
-                       "failure_monitor")]
+    scripts = [("primitive_segmenter",), ("anytime_composer",)]
+    scripts += ([("behavior_composer",), ("failure_monitor",)] if layout == "separate" else
+                [("rcbht_container", "behavior_composer", "failure_monitor")])
+    procs = [_spawn_args(s, "--params-file", params, domain=ros.domain_id) for s in scripts]
     try:
         got, _ = listen(ros)
         want = expected(bundle, [folder])

@@ -1,9 +1,14 @@
-"""All nodes in one process (player optional), for users without `ros2 launch`.
+"""Several nodes in one process, on one executor.
 
     rcbht_all_in_one --ros-args --params-file config/monitor.yaml -p trial:=DIR
+    rcbht_container behavior_composer failure_monitor --ros-args --params-file config/monitor.yaml
 
-Parameters are per node (``<node>.<param>``, or a params file keyed by node name); the player
-runs only when a ``trial`` is given (``-p trial:=...`` or in the params file).
+``rcbht_all_in_one``: all nodes (the player only when a ``trial`` is given, ``-p trial:=...`` or
+in the params file), for users without `ros2 launch`. ``rcbht_container``: the nodes named on
+the command line (as a ROS 2 component container would host them): messages between nodes of
+one process skip the wake-up of another process (Fast DDS delivers them in-process). Parameters
+are per node (a params file keyed by node name). The process takes the lowest ``nice`` and the
+highest ``realtime_priority`` of its nodes.
 """
 
 from __future__ import annotations
@@ -11,6 +16,7 @@ from __future__ import annotations
 import sys
 
 from rclpy.parameter import Parameter
+from rclpy.utilities import remove_ros_args
 
 from .behavior_composer import ANYTIME, BehaviorComposer
 from .common import run
@@ -18,10 +24,22 @@ from .failure_monitor import FailureMonitor
 from .primitive_segmenter import PrimitiveSegmenter
 from .wrench_player import WrenchPlayer
 
+FACTORIES = {
+    "primitive_segmenter": PrimitiveSegmenter,
+    "behavior_composer": BehaviorComposer,
+    "anytime_composer": lambda **kw: BehaviorComposer("anytime_composer", ANYTIME, **kw),
+    "failure_monitor": FailureMonitor,
+    "wrench_player": WrenchPlayer,
+}
 
-def build(context=None, overrides: dict[str, dict] | None = None, with_player: bool = True):
-    """The node graph; ``overrides`` maps node name -> {param: value}."""
+
+def build(context=None, overrides: dict[str, dict] | None = None, with_player: bool = True,
+          names: list[str] | None = None):
+    """The node graph (or its ``names`` nodes); ``overrides`` maps node name ->
+    {param: value}."""
     overrides = overrides or {}
+    if names is None:
+        names = [n for n in FACTORIES if with_player or n != "wrench_player"]
 
     def kw(name: str) -> dict:
         out = {"parameter_overrides": [Parameter(k, value=v) for k, v in
@@ -30,27 +48,37 @@ def build(context=None, overrides: dict[str, dict] | None = None, with_player: b
             out["context"] = context
         return out
 
-    nodes = [PrimitiveSegmenter(**kw("primitive_segmenter")),
-             BehaviorComposer(**kw("behavior_composer")),
-             BehaviorComposer("anytime_composer", ANYTIME, **kw("anytime_composer")),
-             FailureMonitor(**kw("failure_monitor"))]
-    if with_player:
-        nodes.append(WrenchPlayer(**kw("wrench_player")))
-    return nodes
+    return [FACTORIES[n](**kw(n)) for n in names]
 
 
-def main(args: list[str] | None = None) -> int:
+def _host(names: list[str] | None, argv: list[str]) -> int:
     holder: list = []
 
     def make():
-        holder.extend(build(with_player=_player_requested(args or sys.argv)))
+        holder.extend(build(with_player=_player_requested(argv), names=names))
         return holder
 
     def finished() -> bool:
         players = [n for n in holder if isinstance(n, WrenchPlayer)]
         return bool(players) and players[0].p["exit_when_done"] and players[0].done.is_set()
 
-    return run(make, args if args is not None else sys.argv, until=finished, own_process=False)
+    return run(make, argv, until=finished)
+
+
+def main(args: list[str] | None = None) -> int:
+    return _host(None, args if args is not None else sys.argv)
+
+
+def container_main(args: list[str] | None = None) -> int:
+    """``rcbht_container NODE... [--ros-args ...]``: the named nodes in this process."""
+    argv = args if args is not None else sys.argv
+    names = remove_ros_args(argv)[1:]
+    bad = [n for n in names if n not in FACTORIES]
+    if not names or bad or len(set(names)) != len(names):
+        print(f"usage: rcbht_container NODE... [--ros-args ...]; NODE one of {list(FACTORIES)}, "
+              f"each at most once (got {names})", file=sys.stderr)
+        return 2
+    return _host(names, argv)
 
 
 def _player_requested(argv: list[str]) -> bool:

@@ -127,14 +127,20 @@ PRIORITY = {
 }
 
 
-def set_priority(node: Node) -> None:
-    """Apply the node's ``nice`` and ``realtime_priority`` to every thread of its process
-    (DDS's included; threads started later inherit them). A priority the process may not
-    take (no CAP_SYS_NICE, no rtprio limit) is a warning, and scheduling stays normal."""
-    nice, rt = (int(node.get_parameter(k).value) if node.has_parameter(k) else 0
-                for k in PRIORITY)
-    if not 0 <= rt <= 99:
-        raise ValueError(f"parameter 'realtime_priority' must be 0-99, got {rt}")
+def set_priority(nodes: Sequence[Node]) -> None:
+    """Apply the nodes' ``nice`` and ``realtime_priority`` to every thread of their process
+    (DDS's included; threads started later inherit them); nodes sharing a process give it
+    the lowest nice and the highest realtime priority among them. A priority the process
+    may not take (no CAP_SYS_NICE, no rtprio limit) is a warning; scheduling stays normal."""
+    asked = [{k: int(n.get_parameter(k).value) for k in PRIORITY if n.has_parameter(k)}
+             for n in nodes]
+    bad = [a["realtime_priority"] for a in asked if not 0 <= a.get("realtime_priority", 0) <= 99]
+    if bad:
+        raise ValueError(f"parameter 'realtime_priority' must be 0-99, got {bad[0]}")
+    nice = min((a["nice"] for a in asked if "nice" in a), default=0)
+    rt = max((a.get("realtime_priority", 0) for a in asked), default=0)
+    if not (nice or rt):
+        return
     tasks = "/proc/self/task"
     tids = [int(t) for t in os.listdir(tasks)] if os.path.isdir(tasks) else [0]
     try:
@@ -148,25 +154,23 @@ def set_priority(node: Node) -> None:
             except ProcessLookupError:
                 continue  # the thread ended meanwhile
     except (OSError, AttributeError) as e:  # PermissionError; no such call on this system
-        node.get_logger().warning(
+        nodes[0].get_logger().warning(
             f"nice {nice} / realtime_priority {rt} not applied ({e}): a negative nice or "
             "SCHED_FIFO needs CAP_SYS_NICE or limits (limits.conf: '@realtime - rtprio 99', "
             "'@realtime - nice -10')")
 
 
 def run(make_nodes: Callable[[], Sequence[Node]], args: list[str] | None = None,
-        until: Callable[[], bool] | None = None, own_process: bool = True) -> int:
-    """Init rclpy without its signal handlers, spin the nodes on the executor they ask for
-    (:func:`make_executor`) until SIGINT/SIGTERM (or ``until()``), then shut down cleanly
-    (exit within ~0.1 s). A node alone in its process gets its priority
-    (:func:`set_priority`); nodes that share one keep the process's."""
+        until: Callable[[], bool] | None = None) -> int:
+    """Init rclpy without its signal handlers, set the process priority the nodes ask for
+    (:func:`set_priority`), spin them on the executor they ask for (:func:`make_executor`)
+    until SIGINT/SIGTERM (or ``until()``), then shut down cleanly (exit within ~0.1 s)."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop: list[int] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(1))
     nodes = list(make_nodes())
-    if own_process and len(nodes) == 1:
-        set_priority(nodes[0])
+    set_priority(nodes)
     quiet_gc()
     executor = make_executor(nodes)
     for n in nodes:
