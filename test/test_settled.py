@@ -4,15 +4,12 @@ the settling runs. No recorded data needed (real trials: ``test_online_core.py``
 
 from __future__ import annotations
 
-from dataclasses import astuple
-
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from rcbht_monitor.taxonomy import load_config
-from rcbht_monitor.taxonomy.behaviors import behaviors, pair_composites, refine_once
-from rcbht_monitor.taxonomy.composites import clean_composites, cleanup_once, pair_primitives
+from rcbht_monitor.taxonomy.composites import pair_primitives
 from rcbht_monitor.taxonomy.primitives import Primitive, clean_primitives, settled_rows
 from rcbht_monitor.taxonomy.settled import SettledAxis
 
@@ -109,25 +106,3 @@ def test_too_few_fixed_rows_settle_nothing(n_final):
     rows_ = [Primitive(0.5, 1.0, 0.0, k * 0.01, (k + 1) * 0.01, 0.0, "cons" if k else "bpos")
              for k in range(4)]
     assert settled_rows(rows_, n_final, AMP, DUR) == 0
-
-
-def _every_cycle(mcs, rotation, cfg):
-    for _ in range(int(cfg.mc["cleanup_cycles"])):
-        mcs = cleanup_once(mcs, rotation, cfg.mc)
-    rows_ = pair_composites(mcs, cfg.llb)
-    for _ in range(int(cfg.llb["refinement_cycles"])):
-        rows_ = refine_once(rows_, cfg.llb)
-    return mcs, rows_
-
-
-@given(rows(), st.one_of(st.none(), st.floats(0.0, 3.0)))
-@cases(300)
-def test_cycles_stop_at_a_fixed_point_without_changing_the_layers(rows_, rotation):
-    """The MC clean-up and the LLB refinement skip their remaining cycles once one changes
-    nothing; every cycle run to the end gives the very same rows."""
-    _, pairs = scratch(rows_)
-    mcs = clean_composites([m.copy() for m in pairs], rotation, CFG.mc)
-    got = (mcs, behaviors(mcs, CFG.llb))
-    want = _every_cycle([m.copy() for m in pairs], rotation, CFG)
-    assert [[astuple(r) for r in layer] for layer in got] == \
-        [[astuple(r) for r in layer] for layer in want]

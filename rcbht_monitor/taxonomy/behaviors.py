@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
-from operator import attrgetter
+from dataclasses import dataclass
 from typing import Any
 
 from .composites import CONTACT, MC_LABELS, MotionComposite
@@ -209,7 +208,6 @@ def _merge_equal(rows: list[Behavior]) -> list[Behavior]:
 _PS_PL = frozenset(("PS", "PL"))
 _AL_SH = frozenset(("AL", "SH"))
 _MOVES = frozenset(("PS", "PL", "AL", "SH"))
-_VALUES = attrgetter(*(f.name for f in fields(Behavior)))
 _FX = frozenset(("FX",))
 
 
@@ -241,13 +239,8 @@ def _pairwise_either(rows: list[Behavior], test) -> list[Behavior]:
 
 
 def behaviors(mcs: list[MotionComposite], cfg: Mapping[str, Any]) -> list[Behavior]:
-    """Pair the cleaned MCs into LLBs and refine them ``refinement_cycles`` times; a
-    refinement that changes no value is a fixed point, and the ones left are skipped (as in
-    :func:`~.composites.clean_composites`)."""
+    """Pair the cleaned MCs into LLBs and refine them ``refinement_cycles`` times."""
     rows = pair_composites(mcs, cfg)
     for _ in range(int(cfg["refinement_cycles"])):
-        before = [_VALUES(b) for b in rows]
         rows = refine_once(rows, cfg)
-        if [_VALUES(b) for b in rows] == before:
-            break
     return rows

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
-from operator import attrgetter
+from dataclasses import dataclass
 from typing import Any
 
 from .ieee import div, outside, sim
@@ -49,9 +48,6 @@ class MotionComposite:
     @property
     def duration(self) -> float:
         return self.t2_end - self.t1_start
-
-
-_VALUES = attrgetter(*(f.name for f in fields(MotionComposite)))
 
 
 def _kind(label: str) -> str:
@@ -354,12 +350,7 @@ def compose(prims: list[Primitive], rotation_start: float | None,
 
 def clean_composites(mcs: list[MotionComposite], rotation_start: float | None,
                      cfg: Mapping[str, Any]) -> list[MotionComposite]:
-    """The ``cleanup_cycles`` clean-up calls on the paired MCs (which they modify). A call that
-    changes no value is a fixed point: each call is a function of the rows' values alone, so
-    the calls left would change nothing either and are skipped (often 3 of the 4)."""
+    """The ``cleanup_cycles`` clean-up calls on the paired MCs (which they modify)."""
     for _ in range(int(cfg["cleanup_cycles"])):
-        before = [_VALUES(m) for m in mcs]
         mcs = cleanup_once(mcs, rotation_start, cfg)
-        if [_VALUES(m) for m in mcs] == before:
-            break
     return mcs
