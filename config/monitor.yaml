@@ -23,7 +23,8 @@
     reorder_samples: 4          # samples held back so a late state message still lands exactly (4 ms at 1 kHz;
                                 # each costs ~0.05 ms of encoding on the way of a state verdict)
     wrench_timeout: 1.0         # s (wall) without a wrench sample that end the running trial
-    end_hold: 1.0               # s without a later sample before an announcement (e.g. end) is applied
+    end_hold: 0.05              # s without a later sample before an announcement (e.g. end) is applied;
+                                # a sample published before an end that comes later still is dropped (logged)
     eval_period: 0.1            # s of message time between anytime evaluations (rcbht/prefix); 0 = none
     startup_hold: 4.0           # s after start that samples wait (unencoded) for the latched state history
                                 # (Fast DDS sends it to a late joiner after a heartbeat: up to 3 s)

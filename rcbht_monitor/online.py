@@ -148,7 +148,7 @@ class SegmenterCore:
     wait in a queue of ``reorder`` samples for announcements that arrive late.
     """
 
-    def __init__(self, config: TaxonomyConfig, reorder: int = 4, hold: float = 0.25,
+    def __init__(self, config: TaxonomyConfig, reorder: int = 4, hold: float = 0.05,
                  eval_period: float = EVAL_PERIOD, startup_hold: float = 0.0) -> None:
         if eval_period < 0:
             raise ValueError(f"eval_period must be >= 0 (0: no anytime evaluation), got "
@@ -166,6 +166,8 @@ class SegmenterCore:
         self.rejected = 0
         self.last_wall = time.monotonic()
         self.last_fed_source = 0
+        self.end_source = 0  # source stamp of the last end/idle applied
+        self.after_end = 0  # samples published before it that came after it was applied
         self.last_seq: int | None = None
         self.joined = False  # the next trial is a fragment (set from the latched history)
         self.lost = 0
@@ -188,6 +190,9 @@ class SegmenterCore:
             if self.last_seq is not None and seq > self.last_seq + 1:
                 self.lost += seq - self.last_seq - 1
             self.last_seq = seq
+        if source_ns and source_ns < self.end_source:
+            self.after_end += 1  # its trial has ended (after end_hold of quiet): dropped
+            return []
         self.queue.append((source_ns, stamp_ns, values))
         return self._drain()
 
@@ -305,6 +310,8 @@ class SegmenterCore:
                 return out
             _, kind, value, _, wall = self.pending.pop(0)
             late = bool(src) and self.last_fed_source > src
+            if kind == "state" and value in END_STATES:
+                self.end_source = max(self.end_source, src)
             out += self._apply(kind, value, late, wall, sent_wall(src, wall))
         while len(self.queue) > self.reorder and not self._holding():
             out += self._feed(*self.queue.popleft())

@@ -198,7 +198,7 @@ def _report(got, ends, expected, published, rate, n_trials, cpu, wall, memory, d
             "latency_ms": {"p50": _pct(lat, 50), "p99": _pct(lat, 99),
                            "max": round(max(lat), 2) if lat else None},
             "latency_stages_ms": stages,
-            "end_latency_ms": {"p50": _pct(end_lat, 50)},
+            "end_latency_ms": {"p50": _pct(end_lat, 50), "p99": _pct(end_lat, 99)},
             "alarm_latency_ms": {"p50": _pct(alarm_lat, 50), "p99": _pct(alarm_lat, 99)},
             "alarm_latency_stages_ms": alarm_stages,
             "cpu_percent_of_a_core": cpu, "wall_s": round(wall, 1),

@@ -1460,3 +1460,22 @@ def test_segmenter_restart_order(ros, data_dir, bundle, order):
     assert [v["checkpoint"] for v in after] == ["mating", "end"], after  # in the right state
     assert all(not v["complete"] and "joined-mid-trial" in v["flags"] for v in after), \
         [(v["trial"], v["checkpoint"], v["verdict"], v["complete"]) for v in after]
+
+
+def test_sample_later_than_end_hold_is_dropped_not_a_new_trial(data_dir, bundle, clock):
+    """The end applies after end_hold of quiet; a sample published before it that arrives
+    later still belongs to the ended trial: dropped and counted, no fragment trial starts."""
+    trial = load_trial(data_dir / SIM_S)
+    events = publish(trial, end=False)
+    *head, straggler = events  # the last sample arrives after the end was applied
+    deliver(chain := Chain(bundle), head)
+    chain.state("end", straggler[3] + 1)  # published after the straggler
+    clock.advance(chain.seg.hold + 0.01)
+    chain.tick()
+    assert chain.seg.trial is None and chain.starts == [trial.id]
+    n = len(chain.checkpoints)
+    chain.wrench(straggler[1], straggler[2], straggler[3], straggler[4])
+    clock.advance(5.0)
+    chain.tick()
+    assert chain.seg.after_end == 1 and chain.starts == [trial.id]
+    assert len(chain.checkpoints) == n and chain.seg.trial is None

@@ -237,9 +237,12 @@ def test_layer_topics_from_either_composer(ros, data_dir, owner):
     ros.add(*build(ros.context, {
         "wrench_player": {"trial": str(folder), "rate": 4.0, "start_delay": 0.5},
         owner: {"publish_period": 0.2}, other: {"publish_period": 0.0}}))
-    assert ros.spin_until(lambda: any(v["checkpoint"] == "end" for v in verdicts), timeout=60)
+    six = {"Fx", "Fy", "Fz", "Mx", "My", "Mz"}
+    # one axis per tick (period / 6): the last ones may follow the trial's end verdict
+    assert ros.spin_until(lambda: any(v["checkpoint"] == "end" for v in verdicts) and all(
+        {m["axis"] for m in rows} == six for rows in got.values()), timeout=60)
     axes = {m["axis"] for m in got["composites"]}
-    assert axes == {"Fx", "Fy", "Fz", "Mx", "My", "Mz"}, axes
+    assert axes == six, axes
     assert {m["axis"] for m in got["behaviors"]} == axes
     assert all(m["trial"] == "SIM_HIRO_ONE_SA_ERROR_CHARAC/XX" for m in got["composites"])
     labels = {c["label"] for m in got["composites"] for c in m["composites"]}

@@ -31,7 +31,7 @@ PARAMS = {
     "wrench_depth": 5000,         # subscription queue depth of the wrench topic
     "reorder_samples": 4,         # samples held back to place a late state message exactly
     "wrench_timeout": 1.0,        # s without a sample that end the trial
-    "end_hold": 1.0,              # s of quiet after `end` before the trial's last verdicts
+    "end_hold": 0.05,             # s of quiet after `end` before the trial's last verdicts
     "eval_period": 0.1,           # s of message time between anytime evaluations (0: none)
     "startup_hold": 4.0,          # s after start that samples wait for the latched state history
     "executor": "events",         # events: inputs polled (below) | single: input callbacks
@@ -66,8 +66,11 @@ class PrimitiveSegmenter(Node):
             self.batch = max(1, int(p["reorder_samples"]) // 2)
             self.await_sample = float(p["await_sample"])
             self.create_timer(float(p["poll_period"]), self.poll, clock=steady)
-        # the trial-end hold and the wrench timeout must run even with a stopped /clock
-        self.create_timer(0.02, self.on_tick, clock=steady)
+        # the trial-end hold and the wrench timeout must run even with a stopped /clock (a poll
+        # runs them after its takes, so a stalled node takes the waiting samples first)
+        if self.inputs is None:
+            self.create_timer(0.02, self.on_tick, clock=steady)
+        self.after_end = 0
         self.started_ns = time.time_ns()
 
     def _input_node(self) -> Node:
@@ -92,6 +95,7 @@ class PrimitiveSegmenter(Node):
             if not all(_take(wrench) for _ in range(self.batch)):
                 break
         self.await_next_sample(wrench)
+        self.on_tick()
 
     def await_next_sample(self, wrench) -> None:
         """A state message applies at the first sample published after it, which may come
@@ -131,6 +135,11 @@ class PrimitiveSegmenter(Node):
 
     def on_tick(self) -> None:
         self.send(self.core.tick(self.timeout))
+        if self.core.after_end > self.after_end:
+            self.get_logger().warning(
+                f"{self.core.after_end - self.after_end} sample(s) published before an end "
+                f"message came more than end_hold after it was applied: dropped")
+            self.after_end = self.core.after_end
 
     def close(self) -> None:
         self.send(self.core.end("shutdown"))
