@@ -26,7 +26,7 @@ lint: setup
 	$(BIN)/ruff check rcbht_monitor test scripts launch
 
 bench: setup
-	$(BIN)/rcbht bench $(SHARED)/data/hiro_snap/*
+	$(BIN)/rcbht bench $(SHARED)/data/hiro_snap
 
 # regenerate the shipped default model bundle (bit-for-bit for the same data, seed, versions)
 model: setup
