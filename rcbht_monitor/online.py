@@ -114,16 +114,20 @@ class _Trial:
     run: str = ""  # "<segmenter instance>-<n>": unique across segmenter restarts
     stated: bool = False  # a state message started or moved this trial
     next_eval_ns: int | None = None  # the next anytime grid time (ns from the first sample)
-    app_t: list[float] = field(default_factory=list)
-    app_w: list[list[float]] = field(default_factory=list)
+    # the Approach samples, in arrays filled as they come (no list-to-array conversion on the
+    # way of the Approach verdict)
+    app_t: np.ndarray = field(default_factory=lambda: np.empty(APPROACH_BUFFER))
+    app_w: np.ndarray = field(default_factory=lambda: np.empty((APPROACH_BUFFER, 6)))
+    app_n: int = 0
     _pattern: tuple[int, list[float]] = (-1, [])
     _sent_pattern: list[float] | None = None
 
     def pattern(self) -> list[float]:
         """The failure-pattern features of the Approach samples (cached: they only change
         while Approach runs)."""
-        if self._pattern[0] != len(self.app_t):
-            self._pattern = (len(self.app_t), pattern_or_empty(self.app_t, self.app_w))
+        n = self.app_n
+        if self._pattern[0] != n:
+            self._pattern = (n, pattern_or_empty(self.app_t[:n], self.app_w[:n]))
         return self._pattern[1]
 
     def new_pattern(self) -> list[float] | None:
@@ -404,9 +408,10 @@ class SegmenterCore:
                 tr.encoder.push_state(STATES[0], t)
                 tr.current = STATES[0]
             tr.encoder.push(t, values)
-            if tr.current == STATES[0] and len(tr.app_t) < APPROACH_BUFFER:
-                tr.app_t.append(t)
-                tr.app_w.append(values)
+            if tr.current == STATES[0] and tr.app_n < APPROACH_BUFFER:
+                tr.app_t[tr.app_n] = t
+                tr.app_w[tr.app_n] = values
+                tr.app_n += 1
         except EncoderInputError as exc:
             self.rejected += 1
             tr.rejected += 1
