@@ -80,8 +80,10 @@ def latency_stages(walls: list[float] | None, received: float, now: float
 
 def _timed(out: dict[str, Any], start: float | None, walls: list[float] | None,
            received: float) -> None:
-    """Add ``latency_ms`` (wall time since ``start``) and ``stages_ms`` to a verdict, now."""
+    """Add ``latency_ms`` (wall time since the first of the ``walls``, else since ``start``)
+    and ``stages_ms`` to a verdict, now."""
     now = time.time()
+    start = walls[0] if walls else start
     if start:
         out["latency_ms"] = round(1000 * (now - start), 3)
     stages = latency_stages(walls, received, now)
@@ -712,8 +714,7 @@ class MonitorCore:
         verdict["complete"] = bool(msg.get("complete", True))
         verdict["flags"] = flags
         verdict["decision_ms"] = round(1000 * (time.perf_counter() - t0), 3)
-        _timed(verdict, msg.get("state_sent") or msg.get("state_wall"), msg.get("walls"),
-               received)
+        _timed(verdict, msg.get("state_wall"), msg.get("walls"), received)
         if run.alarm_t is not None:
             verdict["alarm_t"] = run.alarm_t
         if verdict["verdict"] == "failure":

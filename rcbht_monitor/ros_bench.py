@@ -79,11 +79,11 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
     bindir = Path(sys.executable).parent
     node_args = ["--ros-args", "--params-file", str(params), *[a for p in extra for a in
                                                                ("-p", p)]]
-    mine = [a for n, ps in (per_node or {}).items() for p in ps for a in ("-p", f"{n}:{p}")]
+    own = [a for n, ps in (per_node or {}).items() for p in ps for a in ("-p", f"{n}:{p}")]
     groups = [[n] for n in NODES if n not in together] + ([list(together)] if together else [])
     procs = {"+".join(g): subprocess.Popen(
-        [str(bindir / g[0]), *node_args, *mine] if len(g) == 1 else
-        [str(bindir / "rcbht_container"), *g, *node_args, *mine],
+        [str(bindir / g[0]), *node_args, *own] if len(g) == 1 else
+        [str(bindir / "rcbht_container"), *g, *node_args, *own],
         env=env, stderr=subprocess.DEVNULL) for g in groups}
     expected, published, duration = 0, 0, 0.0
     for t in trials:  # one at a time: an hour of trials does not fit in memory at once

@@ -51,8 +51,8 @@ def main() -> int:
     want = [v for t in trials for v in bundle.predict_trial(load_trial(t), anytime=anytime)]
     n_alarms = sum(v["checkpoint"] == "alarm" for v in want)
     results = []
+    rt = [f"realtime_priority:={args.realtime}"] if args.realtime else []
     for k, rate in enumerate(args.rates):
-        rt = [f"realtime_priority:={args.realtime}"] if args.realtime else []
         r = run_graph(trials, rate, args.domain + k, extra=args.set, alarms=n_alarms,
                       per_node={n: rt for n in STATE_PATH}, together=args.together)
         got = r.pop("got")

@@ -66,9 +66,8 @@ class PrimitiveSegmenter(Node):
             self.batch = max(1, int(p["reorder_samples"]) // 2)
             self.await_sample = float(p["await_sample"])
             self.create_timer(float(p["poll_period"]), self.poll, clock=steady)
-        # the trial-end hold and the wrench timeout must run even with a stopped /clock (a poll
-        # runs them after its takes, so a stalled node takes the waiting samples first)
-        if self.inputs is None:
+        else:  # the trial-end hold and the wrench timeout run even with a stopped /clock (a
+            # poll runs them after its takes, so a stalled node takes the waiting samples first)
             self.create_timer(0.02, self.on_tick, clock=steady)
         self.after_end = 0
         self.started_ns = time.time_ns()
