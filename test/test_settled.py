@@ -9,7 +9,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from rcbht_monitor.taxonomy import load_config
-from rcbht_monitor.taxonomy.composites import pair_primitives
+from rcbht_monitor.taxonomy.behaviors import behaviors, pair_composites, refine_once
+from rcbht_monitor.taxonomy.composites import clean_composites, cleanup_once, pair_primitives
 from rcbht_monitor.taxonomy.primitives import Primitive, clean_primitives, settled_rows
 from rcbht_monitor.taxonomy.settled import SettledAxis
 
@@ -106,3 +107,29 @@ def test_too_few_fixed_rows_settle_nothing(n_final):
     rows_ = [Primitive(0.5, 1.0, 0.0, k * 0.01, (k + 1) * 0.01, 0.0, "cons" if k else "bpos")
              for k in range(4)]
     assert settled_rows(rows_, n_final, AMP, DUR) == 0
+
+
+def all_cycles(pairs, rotation_start):
+    """Every clean-up and refinement cycle run, none skipped (the original's loops)."""
+    mcs = [m.copy() for m in pairs]
+    for _ in range(int(CFG.mc["cleanup_cycles"])):
+        mcs = cleanup_once(mcs, rotation_start, CFG.mc)
+    llbs = pair_composites(mcs, CFG.llb)
+    for _ in range(int(CFG.llb["refinement_cycles"])):
+        llbs = refine_once(llbs, CFG.llb)
+    return mcs, llbs
+
+
+@given(rows(120), st.data())
+@cases(400)
+def test_cycles_stopped_at_a_fixed_point_give_what_every_cycle_gives(rows_, data):
+    """clean_composites / behaviors stop cycling once a cycle changes nothing; the MCs and
+    LLBs equal those of all cycles run (the relabelling, the contact demotion and every
+    merge count as changes)."""
+    _, pairs = scratch(rows_)
+    t_end = rows_[-1].t_end
+    rotation = data.draw(st.one_of(st.none(), st.floats(0.0, t_end)))
+    want_mcs, want_llbs = all_cycles(pairs, rotation)
+    mcs = clean_composites([m.copy() for m in pairs], rotation, CFG.mc)
+    assert mcs == want_mcs
+    assert behaviors(mcs, CFG.llb) == want_llbs

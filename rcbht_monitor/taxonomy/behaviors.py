@@ -239,8 +239,13 @@ def _pairwise_either(rows: list[Behavior], test) -> list[Behavior]:
 
 
 def behaviors(mcs: list[MotionComposite], cfg: Mapping[str, Any]) -> list[Behavior]:
-    """Pair the cleaned MCs into LLBs and refine them ``refinement_cycles`` times."""
+    """Pair the cleaned MCs into LLBs and refine them ``refinement_cycles`` times. Every
+    change a refinement makes is a merge, which drops a row: a cycle that keeps them all
+    changed nothing, and neither would the later ones, so the cycles stop there."""
     rows = pair_composites(mcs, cfg)
     for _ in range(int(cfg["refinement_cycles"])):
+        n = len(rows)
         rows = refine_once(rows, cfg)
+        if len(rows) == n:
+            break
     return rows

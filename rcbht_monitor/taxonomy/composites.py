@@ -251,11 +251,13 @@ def _amp_skip(a: MotionComposite, b: MotionComposite, lo: float, hi: float) -> b
     return q == 0.0 or q > hi or q < lo or math.isinf(q)
 
 
-def _duration_relabel(mcs: list[MotionComposite], start: int, cfg: Mapping[str, Any]) -> float:
-    """Step 3 [S]: relabel an MC whose one primitive dominates its duration; returns maxAmp."""
+def _duration_relabel(mcs: list[MotionComposite], start: int, cfg: Mapping[str, Any]
+                      ) -> tuple[float, int]:
+    """Step 3 [S]: relabel an MC whose one primitive dominates its duration; returns maxAmp
+    and how many labels changed."""
     ratio = cfg["duration_ratio"]
     lo, hi = cfg["duration_amp_ratio"]
-    max_amp = 0.0
+    max_amp, changed = 0.0, 0
     for i in range(start, len(mcs) - 1):
         m = mcs[i]
         if m.label in CONTACT or _amp_skip(m, mcs[i + 1], lo, hi):
@@ -264,12 +266,15 @@ def _duration_relabel(mcs: list[MotionComposite], start: int, cfg: Mapping[str, 
         if p1 == 0 or p2 == 0:
             continue
         q = p1 / p2
+        label = m.label
         if q > ratio:
-            m.label = _relabel_from(m.label1)
+            label = _relabel_from(m.label1)
         elif q < 1 / ratio:
-            m.label = _relabel_from(m.label2)
+            label = _relabel_from(m.label2)
+        changed += label != m.label
+        m.label = label
         max_amp = max(max_amp, m.amp)
-    return max_amp
+    return max_amp, changed
 
 
 def _duration_merge(mcs: list[MotionComposite], start: int, cfg: Mapping[str, Any]) -> None:
@@ -325,21 +330,33 @@ def _start_index(mcs: list[MotionComposite], rotation_start: float | None) -> in
 def cleanup_once(mcs: list[MotionComposite], rotation_start: float | None,
                  cfg: Mapping[str, Any]) -> list[MotionComposite]:
     """One call of the original ``cleanUp`` (7 steps; [S] steps start at the Rotation start)."""
+    return _cleanup_once(mcs, rotation_start, cfg)[0]
+
+
+def _cleanup_once(mcs: list[MotionComposite], rotation_start: float | None,
+                  cfg: Mapping[str, Any]) -> tuple[list[MotionComposite], bool]:
+    """:func:`cleanup_once`, and whether it changed anything. Every merge zeroes a row that
+    is then dropped, so the rows come out fewer; the other changes are the relabelling of
+    step 3 and the contact demotion, which are counted."""
+    n_in = len(mcs)
     start = _start_index(mcs, rotation_start)
     _adjustment_runs(mcs, start, cfg)
     mcs = _drop_zero(mcs)
     mcs = _merge_repeats(mcs)
-    max_amp = _duration_relabel(mcs, start, cfg)
+    max_amp, relabelled = _duration_relabel(mcs, start, cfg)
     _duration_merge(mcs, start, cfg)
     mcs = _drop_zero(mcs)
     demote = cfg["contact_demotion"]
+    demoted = 0
     for m in mcs:
         if m.label in ("pc", "nc") and abs(m.amp) < demote * abs(max_amp):
             m.label = "i" if m.label == "pc" else "d"
+            demoted += 1
     _pair_merge(mcs, start, _ADJUST_PAIRS, "a", *cfg["adjust_merge"])
     mcs = _drop_zero(mcs)
     _pair_merge(mcs, start, _CONST_PAIRS, "k", *cfg["constant_merge"])
-    return _drop_zero(mcs)
+    mcs = _drop_zero(mcs)
+    return mcs, bool(relabelled or demoted or len(mcs) != n_in)
 
 
 def compose(prims: list[Primitive], rotation_start: float | None,
@@ -350,7 +367,11 @@ def compose(prims: list[Primitive], rotation_start: float | None,
 
 def clean_composites(mcs: list[MotionComposite], rotation_start: float | None,
                      cfg: Mapping[str, Any]) -> list[MotionComposite]:
-    """The ``cleanup_cycles`` clean-up calls on the paired MCs (which they modify)."""
+    """The ``cleanup_cycles`` clean-up calls on the paired MCs (which they modify). A call
+    that changes nothing returns its input as it was, and so would every later call: the
+    cycles stop there."""
     for _ in range(int(cfg["cleanup_cycles"])):
-        mcs = cleanup_once(mcs, rotation_start, cfg)
+        mcs, changed = _cleanup_once(mcs, rotation_start, cfg)
+        if not changed:
+            break
     return mcs
