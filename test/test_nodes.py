@@ -66,10 +66,14 @@ def test_graph_verdicts_equal_predict(ros, data_dir, bundle):
                               "REAL_HIRO_ONE_SA_ERROR_CHARAC": 3, "REAL_HIRO_ONE_SA_SUCCESS": 1})
     want = expected(bundle, folders)
     got, alarms = listen(ros)
-    ros.add(*build(ros.context, {"wrench_player": {
-        "trial": os.pathsep.join(map(str, folders)), "rate": 4.0, "start_delay": 0.5}}))
+    nodes = build(ros.context, {"wrench_player": {
+        "trial": os.pathsep.join(map(str, folders)), "rate": 4.0, "start_delay": 0.5}})
+    ros.add(*nodes)
     assert ros.spin_until(lambda: len(got) >= len(want), timeout=120), (len(got), len(want))
     assert split(got) == split(want)
+    # the monitor took every state summary from the composer beside it, not from the topic
+    monitor = next(n for n in nodes if n.get_name() == "failure_monitor")
+    assert monitor.handed == sum(v["checkpoint"] != "alarm" for v in want)
     assert split(want)[1], "no anytime alarm among these trials: nothing compared"
     assert all(v["complete"] for v in got)
     timed = [v for v in got if "latency_ms" in v]  # where the latency went, over DDS too

@@ -6,7 +6,9 @@
 ``rcbht_all_in_one``: all nodes (the player only when a ``trial`` is given, ``-p trial:=...`` or
 in the params file), for users without `ros2 launch`. ``rcbht_container``: the nodes named on
 the command line (as a ROS 2 component container would host them): messages between nodes of
-one process skip the wake-up of another process (Fast DDS delivers them in-process). Parameters
+one process skip the wake-up of another process (Fast DDS delivers them in-process), and a
+failure monitor takes the state summaries of a composer beside it directly (see
+:func:`connect_in_process`). Parameters
 are per node (a params file keyed by node name). The process takes the lowest ``nice`` and the
 highest ``realtime_priority`` of its nodes.
 """
@@ -48,7 +50,19 @@ def build(context=None, overrides: dict[str, dict] | None = None, with_player: b
             out["context"] = context
         return out
 
-    return [FACTORIES[n](**kw(n)) for n in names]
+    nodes = [FACTORIES[n](**kw(n)) for n in names]
+    connect_in_process(nodes)
+    return nodes
+
+
+def connect_in_process(nodes: list) -> None:
+    """Hand each state summary of a composer in this process straight to the failure
+    monitor in it: no serialisation, no executor round, no primitives queued in between
+    (the topic still carries it, for everyone else; the monitor skips that copy)."""
+    monitors = [n for n in nodes if isinstance(n, FailureMonitor)]
+    for n in nodes:
+        if isinstance(n, BehaviorComposer) and n.summaries:
+            n.local_monitors += [m.judge for m in monitors]
 
 
 def _host(names: list[str] | None, argv: list[str]) -> int:

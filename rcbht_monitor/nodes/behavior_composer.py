@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict
 
 from rclpy.node import Node
@@ -53,6 +54,8 @@ class BehaviorComposer(Node):
         self.config = load_config(p["profile"])
         self.core = ComposerCore(self.config)
         self.dirty: set[str] = set()
+        # failure monitors hosted in this process take each state summary directly
+        self.local_monitors: list[Callable[[dict], None]] = []
         self.state = ""
         self.pub_mc = self.create_publisher(String, TOPICS["composites"], reliable(100))
         self.pub_llb = self.create_publisher(String, TOPICS["behaviors"], reliable(100))
@@ -71,7 +74,10 @@ class BehaviorComposer(Node):
         data = from_json(msg)
         if data.get("kind") == "checkpoint":
             if self.summaries:
-                self.pub_sum.publish(to_json(self.core.checkpoint(data, received)))
+                summary = self.core.checkpoint(data, received)
+                for judge in self.local_monitors:  # before the topic: the verdict waits less
+                    judge(summary)
+                self.pub_sum.publish(to_json(summary))
             return
         if data.get("kind") == "prefix":
             if self.prefixes:

@@ -65,14 +65,22 @@ class FailureMonitor(Node):
         self.create_subscription(String, TOPICS["summary"], self.on_summary, latched(20))
         self.create_subscription(String, TOPICS["prefix"], self.on_prefix, reliable())
         self.alarm: bool | None = None
+        self.handed = 0  # state summaries handed over in-process (see all_in_one)
         self.get_logger().info(f"model {self.model}")
         if bundle.anytime is None:
             self.get_logger().warning("the bundle has no anytime model: verdicts at the end of "
                                       "each state only, no rcbht/p_failure")
 
     def on_summary(self, msg: String) -> None:
-        received, before = time.time(), self.core.key
-        v = self.core.summary(from_json(msg), received)
+        self.judge(from_json(msg), time.time())
+
+    def judge(self, summary: dict, received: float | None = None) -> None:
+        """Publish the verdict of a state summary (from ``rcbht/state_summary``, or handed
+        over by a composer in this process: the copy that arrives later is already judged)."""
+        if received is None:
+            self.handed += 1
+        before = self.core.key
+        v = self.core.summary(summary, received or time.time())
         if self.core.key != before:  # a new trial run: its latch starts false
             self.set_alarm(False)
         if v is not None:
