@@ -8,8 +8,9 @@ export PYTHONDONTWRITEBYTECODE = 1
 
 .PHONY: setup demo test lint bench model evaluate anytime clean
 
-$(BIN)/.installed: setup.py
-	$(PY) -m venv $(VENV)
+# re-installed when a taxonomy source changes: pip compiles its rule layers with mypyc (setup.py)
+$(BIN)/.installed: setup.py pyproject.toml $(wildcard rcbht_monitor/taxonomy/*.py)
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e '.[core,ros,test]'
 	touch $@
@@ -41,4 +42,5 @@ anytime: setup
 	$(BIN)/rcbht evaluate $(SHARED)/data/hiro_snap --protocol anytime --repeats 10 --out out/anytime
 
 clean:
-	rm -rf $(VENV) .ros_log .pytest_cache *.egg-info
+	rm -rf $(VENV) .ros_log .pytest_cache *.egg-info build *.so rcbht_monitor/taxonomy/*.so \
+		rcbht_monitor/taxonomy/_built_from.json

@@ -1,10 +1,40 @@
 """ament_python package rcbht_monitor (pip-installable off ROS; colcon on a ROS machine)."""
 
+import json
+import os
+import runpy
 from glob import glob
+from pathlib import Path
 
 from setuptools import setup
 
 PACKAGE = "rcbht_monitor"
+TAXONOMY = Path(__file__).parent / PACKAGE / "taxonomy"
+
+
+def compiled_layers() -> list:
+    """The taxonomy's rule layers compiled by mypyc, where it is installed (pip's build
+    environment has it: pyproject.toml); pure Python without it or with RCBHT_COMPILE=0.
+    Records the sources they were built from (see rcbht_monitor/taxonomy/compiled.py)."""
+    info = runpy.run_path(str(TAXONOMY / "compiled.py"))
+    (TAXONOMY / info["BUILT_FROM"]).unlink(missing_ok=True)
+    if os.environ.get("RCBHT_COMPILE", "1") == "0":
+        return []
+    try:
+        from mypyc.build import mypycify
+    except ImportError:
+        return []
+    flags = ["--ignore-missing-imports", "--follow-imports=silent"]
+    files = [f"{PACKAGE}/taxonomy/{m}.py" for m in info["COMPILED"]]
+    try:
+        ext = mypycify(flags + files, opt_level="3")
+    except (Exception, SystemExit) as e:  # a mypy that rejects the code: stay pure Python
+        print(f"rcbht_monitor: not compiled ({e!r}); the taxonomy runs as pure Python")
+        return []
+    digests = info["source_digests"](TAXONOMY)
+    (TAXONOMY / info["BUILT_FROM"]).write_text(json.dumps(digests, indent=1) + "\n")
+    return ext
+
 
 setup(
     name=PACKAGE,
@@ -12,7 +42,9 @@ setup(
     description="RCBHT force/torque failure monitor for cantilever-snap assembly (ROS 2)",
     packages=[PACKAGE, f"{PACKAGE}.taxonomy", f"{PACKAGE}.nodes", f"{PACKAGE}._config"],
     package_dir={f"{PACKAGE}._config": "config"},
-    package_data={f"{PACKAGE}._config": ["*.yaml"], PACKAGE: ["data/*.joblib"]},
+    package_data={f"{PACKAGE}._config": ["*.yaml"], PACKAGE: ["data/*.joblib"],
+                  f"{PACKAGE}.taxonomy": ["_built_from.json"]},
+    ext_modules=compiled_layers(),
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
@@ -32,7 +64,7 @@ setup(
                 "ros-jazzy-rosgraph-msgs==2.0.3"],
         "test": ["pytest>=7", "hypothesis>=6", "ruff>=0.4", "pytest-timeout>=2"],
     },
-    zip_safe=True,
+    zip_safe=False,
     maintainer="rcbht_monitor developers",
     maintainer_email="dev@rcbht.invalid",
     license="Apache-2.0",

@@ -111,9 +111,17 @@ def run_bench(paths: Iterable[str], profile: str | None = "online", limit: int |
         "online_equals_offline": not mismatched,
         "mismatched_trials": mismatched,
         "warnings": len(warnings),
-        "machine": {"python": platform.python_version(), "cpu": platform.processor() or
-                    platform.machine()},
+        "machine": machine(),
     }
+
+
+def machine() -> dict:
+    """What the figures were measured on, the build of the taxonomy layers included."""
+    from .taxonomy import COMPILED
+
+    return {"python": platform.python_version(),
+            "cpu": platform.processor() or platform.machine(),
+            "taxonomy": "compiled (mypyc)" if COMPILED else "Python sources"}
 
 
 def replay_messages(trial: Trial, cfg, eval_period: float = 0.0) -> list[dict]:
@@ -164,7 +172,7 @@ def composer_bench(trials: list[Trial], profile: str | None = "online") -> dict:
                 "p99": round(float(np.percentile(a, 99)), 2), "max": round(max(a), 2)}
 
     ms = {name: pct(a) for name, a in times.items()}
-    return {"profile": cfg.profile.name, "trials": len(trials),
+    return {"profile": cfg.profile.name, "trials": len(trials), "machine": machine(),
             "state_checkpoints": len(times["settled"]), "checkpoint_ms": ms,
             "scratch_over_settled": {k: round(ms["scratch"][k] / ms["settled"][k], 2)
                                      for k in ("p50", "p99", "max")},

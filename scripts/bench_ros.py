@@ -36,6 +36,7 @@ def main() -> int:
                     help="host these nodes in one rcbht_container process, e.g. "
                          "behavior_composer failure_monitor")
     args = ap.parse_args()
+    from rcbht_monitor.bench import machine
     from rcbht_monitor.model import load_bundle
     from rcbht_monitor.ros_bench import STATE_PATH, pick, run_graph, split
     from rcbht_monitor.trials import load_trial
@@ -61,7 +62,8 @@ def main() -> int:
         if not r["verdicts_equal_predict"]:
             r["differences"] = _differences(split(got), split(want))
         results.append(r)
-    print(json.dumps({"model_sha256": bundle.file_sha256, "parameters": args.set,
+    print(json.dumps({"model_sha256": bundle.file_sha256, "machine": machine(),
+                      "parameters": args.set,
                       "realtime_priority": args.realtime, "together": args.together,
                       "runs": results}, indent=1))
     return 0 if all(r["verdicts_equal_predict"] for r in results) else 1

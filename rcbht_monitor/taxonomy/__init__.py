@@ -1,10 +1,17 @@
-"""The Relative-Change-Based Hierarchical Taxonomy: pure Python + numpy, no ROS, no I/O."""
+"""The Relative-Change-Based Hierarchical Taxonomy: pure Python + numpy, no ROS, no I/O
+(its rule layers compiled by mypyc where the install could: see :mod:`.compiled`)."""
 
-from .behaviors import Behavior
-from .composites import MotionComposite
-from .config import TaxonomyConfig, load_config
-from .encoder import Encoder, Encoding, encode
-from .primitives import Primitive
+from pathlib import Path
 
-__all__ = ["Behavior", "Encoder", "Encoding", "MotionComposite", "Primitive", "TaxonomyConfig",
-           "encode", "load_config"]
+from .compiled import select
+
+COMPILED = select(__name__, Path(__file__).parent)  # True: the mypyc-compiled layers run
+
+from .behaviors import Behavior  # noqa: E402
+from .composites import MotionComposite  # noqa: E402
+from .config import TaxonomyConfig, load_config  # noqa: E402
+from .encoder import Encoder, Encoding, encode  # noqa: E402
+from .primitives import Primitive  # noqa: E402
+
+__all__ = ["COMPILED", "Behavior", "Encoder", "Encoding", "MotionComposite", "Primitive",
+           "TaxonomyConfig", "encode", "load_config"]

@@ -37,7 +37,7 @@ class SettledAxis:
         change, labelled with ``thresholds``) fix for good. Called when idle, it takes that
         work off the path of the next snapshot."""
         if not self._valid(n_final, thresholds):
-            self.__init__(thresholds)
+            self._restart(thresholds)
         amp, dur = prim_cfg["merge_amp_ratio"], prim_cfg["merge_dur_ratio"]
         rest = rows[self.n_rows:n_final]
         j = settled_rows(rest, len(rest), amp, dur)
@@ -47,6 +47,10 @@ class SettledAxis:
         more, self.n_paired = walk_pairs(self.prims, mc_cfg, self.n_paired,
                                          stop=len(self.prims))
         self.pairs += more
+
+    def _restart(self, thresholds: tuple) -> None:
+        self.thresholds, self.n_rows, self.prims, self.n_paired, self.pairs = \
+            thresholds, 0, [], 0, []
 
     def lower_layers(self, rows: list[Primitive], n_final: int, thresholds: tuple,
                      prim_cfg: Mapping[str, Any], mc_cfg: Mapping[str, Any]
