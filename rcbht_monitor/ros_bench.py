@@ -218,3 +218,15 @@ def split(rows: Sequence[dict]) -> tuple[list[dict], list[dict]]:
     the verdict next to it come on two topics, so their relative order over DDS is not fixed."""
     return ([{k: v[k] for k in KEYS} for v in rows if v["checkpoint"] != "alarm"],
             [{k: v[k] for k in (*KEYS, "t")} for v in rows if v["checkpoint"] == "alarm"])
+
+
+def differences(got: tuple, want: tuple, most: int = 10) -> list[dict]:
+    """The first verdicts and alarms (of :func:`split`) that differ from `rcbht predict`, or
+    are missing."""
+    out = []
+    for kind, g, w in zip(("verdict", "alarm"), got, want):
+        for k in range(max(len(g), len(w))):
+            a, b = (g[k] if k < len(g) else None), (w[k] if k < len(w) else None)
+            if a != b:
+                out.append({"kind": kind, "index": k, "got": a, "predict": b})
+    return out[:most]

@@ -38,7 +38,7 @@ def main() -> int:
     args = ap.parse_args()
     from rcbht_monitor.bench import machine
     from rcbht_monitor.model import load_bundle
-    from rcbht_monitor.ros_bench import STATE_PATH, pick, run_graph, split
+    from rcbht_monitor.ros_bench import STATE_PATH, differences, pick, run_graph, split
     from rcbht_monitor.trials import load_trial
 
     os.environ.setdefault("ROS_LOG_DIR", "/tmp/rcbht_ros_log")
@@ -60,24 +60,13 @@ def main() -> int:
         r.pop("memory_mib")
         r["verdicts_equal_predict"] = split(got) == split(want)
         if not r["verdicts_equal_predict"]:
-            r["differences"] = _differences(split(got), split(want))
+            r["differences"] = differences(split(got), split(want))
         results.append(r)
     print(json.dumps({"model_sha256": bundle.file_sha256, "machine": machine(),
                       "parameters": args.set,
                       "realtime_priority": args.realtime, "together": args.together,
                       "runs": results}, indent=1))
     return 0 if all(r["verdicts_equal_predict"] for r in results) else 1
-
-
-def _differences(got: tuple, want: tuple, most: int = 10) -> list[dict]:
-    """The first verdicts and alarms that differ from `rcbht predict` (or are missing)."""
-    out = []
-    for kind, g, w in zip(("verdict", "alarm"), got, want):
-        for k in range(max(len(g), len(w))):
-            a, b = (g[k] if k < len(g) else None), (w[k] if k < len(w) else None)
-            if a != b:
-                out.append({"kind": kind, "index": k, "got": a, "predict": b})
-    return out[:most]
 
 
 if __name__ == "__main__":

@@ -44,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", help="also write the JSON report (with the RSS series) here")
     args = ap.parse_args(argv)
     from rcbht_monitor.model import load_bundle
-    from rcbht_monitor.ros_bench import pick, run_graph, split
+    from rcbht_monitor.ros_bench import differences, pick, run_graph, split
     from rcbht_monitor.trials import load_trial
 
     os.environ.setdefault("ROS_LOG_DIR", "/tmp/rcbht_ros_log")
@@ -55,6 +55,10 @@ def main(argv: list[str] | None = None) -> int:
                   repeat=args.repeat, alarms=sum(v["checkpoint"] == "alarm" for v in want))
     got = r.pop("got")
     r["verdicts_equal_predict"] = split(got) == split(want)
+    if not r["verdicts_equal_predict"]:  # which ones, and those judged on incomplete data
+        r["differences"] = differences(split(got), split(want))
+        r["incomplete"] = [f"{v['trial']} {v['checkpoint']}" for v in got
+                           if not v.get("complete", True)]
     r["samples_of_1khz_minutes"] = round(r["samples_published"] / 1000 / 60, 1)
     r["memory_summary_mib"] = memory_summary(r["memory_mib"])
     full = {"model_sha256": bundle.file_sha256, "repeat": args.repeat, **r}
