@@ -75,8 +75,9 @@ class FailureMonitor(Node):
         self.judge(from_json(msg), time.time())
 
     def judge(self, summary: dict, received: float | None = None) -> None:
-        """Publish the verdict of a state summary (from ``rcbht/state_summary``, or handed
-        over by a composer in this process: the copy that arrives later is already judged)."""
+        """Publish the verdict of a state summary that arrived at ``received`` on
+        ``rcbht/state_summary``, or (``received`` None) that a composer in this process hands
+        over as it is built; the topic's copy of that one comes later and is already judged."""
         if received is None:
             self.handed += 1
         before = self.core.key
