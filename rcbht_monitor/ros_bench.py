@@ -230,3 +230,19 @@ def differences(got: tuple, want: tuple, most: int = 10) -> list[dict]:
             if a != b:
                 out.append({"kind": kind, "index": k, "got": a, "predict": b})
     return out[:most]
+
+
+def add_layout_arguments(ap) -> None:
+    """``--realtime`` and ``--together`` for the benchmark scripts (see :func:`layout`)."""
+    ap.add_argument("--realtime", type=int, default=0, metavar="PRIORITY",
+                    help="SCHED_FIFO priority (1-99) for the segmenter, composer and monitor "
+                         "(the state path; needs CAP_SYS_NICE or an rtprio limit)")
+    ap.add_argument("--together", nargs="+", default=[], metavar="NODE",
+                    help="host these nodes in one rcbht_container process, e.g. "
+                         "behavior_composer failure_monitor")
+
+
+def layout(args) -> dict:
+    """The :func:`run_graph` keywords for ``--realtime`` and ``--together``."""
+    rt = [f"realtime_priority:={args.realtime}"] if args.realtime else []
+    return {"per_node": {n: rt for n in STATE_PATH}, "together": args.together}

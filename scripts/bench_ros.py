@@ -29,16 +29,13 @@ def main() -> int:
     ap.add_argument("--domain", type=int, default=214, help="ROS domain (tests use 110-209)")
     ap.add_argument("--set", nargs="*", default=[], metavar="NAME:=VALUE",
                     help="node parameters, e.g. eval_period:=0.0 (no anytime evaluation)")
-    ap.add_argument("--realtime", type=int, default=0, metavar="PRIORITY",
-                    help="SCHED_FIFO priority (1-99) for the segmenter, composer and monitor "
-                         "(the state path; needs CAP_SYS_NICE or an rtprio limit)")
-    ap.add_argument("--together", nargs="+", default=[], metavar="NODE",
-                    help="host these nodes in one rcbht_container process, e.g. "
-                         "behavior_composer failure_monitor")
+    from rcbht_monitor.ros_bench import add_layout_arguments
+
+    add_layout_arguments(ap)
     args = ap.parse_args()
     from rcbht_monitor.bench import machine
     from rcbht_monitor.model import load_bundle
-    from rcbht_monitor.ros_bench import STATE_PATH, differences, pick, run_graph, split
+    from rcbht_monitor.ros_bench import differences, layout, pick, run_graph, split
     from rcbht_monitor.trials import load_trial
 
     os.environ.setdefault("ROS_LOG_DIR", "/tmp/rcbht_ros_log")
@@ -52,10 +49,9 @@ def main() -> int:
     want = [v for t in trials for v in bundle.predict_trial(load_trial(t), anytime=anytime)]
     n_alarms = sum(v["checkpoint"] == "alarm" for v in want)
     results = []
-    rt = [f"realtime_priority:={args.realtime}"] if args.realtime else []
     for k, rate in enumerate(args.rates):
         r = run_graph(trials, rate, args.domain + k, extra=args.set, alarms=n_alarms,
-                      per_node={n: rt for n in STATE_PATH}, together=args.together)
+                      **layout(args))
         got = r.pop("got")
         r.pop("memory_mib")
         r["verdicts_equal_predict"] = split(got) == split(want)

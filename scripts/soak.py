@@ -1,4 +1,4 @@
-"""Soak: an hour of 1 kHz wrench through the node graph (separate processes), then a report.
+"""Soak: an hour of 1 kHz wrench through the node graph (processes), then a report.
 
 The dev trials are replayed back to back at ``--rate`` (5: the 200 Hz data as 1 kHz), the
 whole list ``--repeat`` times (one pass over the 374 dev trials is 588 134 samples, so 6
@@ -9,6 +9,8 @@ nothing was lost, every verdict arrived and equals predict.
 
     .venv/bin/python scripts/soak.py ../shared/data/hiro_snap --repeat 6        # ~65 min
     .venv/bin/python scripts/soak.py ../shared/data/hiro_snap --trials 8 --repeat 2  # ~1 min
+    .venv/bin/python scripts/soak.py ../shared/data/hiro_snap --repeat 1 --together \
+        behavior_composer failure_monitor --realtime 50   # the low-latency layout, ~11 min
 """
 
 from __future__ import annotations
@@ -42,9 +44,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--memory-every", type=float, default=30.0, help="s between RSS samples")
     ap.add_argument("--domain", type=int, default=220, help="ROS domain (tests use 110-209)")
     ap.add_argument("--out", help="also write the JSON report (with the RSS series) here")
+    from rcbht_monitor.ros_bench import add_layout_arguments
+
+    add_layout_arguments(ap)
     args = ap.parse_args(argv)
+    from rcbht_monitor.bench import machine
     from rcbht_monitor.model import load_bundle
-    from rcbht_monitor.ros_bench import differences, pick, run_graph, split
+    from rcbht_monitor.ros_bench import differences, layout, pick, run_graph, split
     from rcbht_monitor.trials import load_trial
 
     os.environ.setdefault("ROS_LOG_DIR", "/tmp/rcbht_ros_log")
@@ -52,7 +58,8 @@ def main(argv: list[str] | None = None) -> int:
     bundle = load_bundle()
     want = [v for t in trials for v in bundle.predict_trial(load_trial(t))] * args.repeat
     r = run_graph(trials, args.rate, args.domain, memory_every=args.memory_every,
-                  repeat=args.repeat, alarms=sum(v["checkpoint"] == "alarm" for v in want))
+                  repeat=args.repeat, alarms=sum(v["checkpoint"] == "alarm" for v in want),
+                  **layout(args))
     got = r.pop("got")
     r["verdicts_equal_predict"] = split(got) == split(want)
     if not r["verdicts_equal_predict"]:  # which ones, and those judged on incomplete data
@@ -61,7 +68,8 @@ def main(argv: list[str] | None = None) -> int:
                            if not v.get("complete", True)]
     r["samples_of_1khz_minutes"] = round(r["samples_published"] / 1000 / 60, 1)
     r["memory_summary_mib"] = memory_summary(r["memory_mib"])
-    full = {"model_sha256": bundle.file_sha256, "repeat": args.repeat, **r}
+    full = {"model_sha256": bundle.file_sha256, "machine": machine(), "repeat": args.repeat,
+            "realtime_priority": args.realtime, "together": args.together, **r}
     if args.out:
         Path(args.out).write_text(json.dumps(full, indent=1))
     short = {k: v for k, v in full.items() if k != "memory_mib"}
