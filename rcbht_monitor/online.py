@@ -523,6 +523,10 @@ class ComposerCore:
         ax = msg["axis"]
         rows = self.closed.setdefault(ax, {})
         rows[int(msg["index"])] = p
+        got = self._gapless.get(ax, 0)
+        while got in rows:  # how many of the first rows are all there
+            got += 1
+        self._gapless[ax] = got
         if self.settles and len(rows) % SETTLE_EVERY == 0:
             self.settle(ax)
 
@@ -583,10 +587,7 @@ class ComposerCore:
         if msg.get("profile") != self.config.profile.name:
             flags.append(f"profile-mismatch: segmenter {msg.get('profile')} composer "
                          f"{self.config.profile.name}")
-        have = True
-        for ax, n in msg["n_closed"].items():
-            rows = self.closed.get(ax, {})
-            have = have and all(k in rows for k in range(n))
+        have = all(self._gapless.get(ax, 0) >= n for ax, n in msg["n_closed"].items())
         if not have:
             flags.append("primitives-missing")
         key = json.dumps([msg["trial"], msg["n_samples"], msg["n_closed"], msg["states"],
@@ -646,6 +647,7 @@ class ComposerCore:
         self._settled: dict[str, SettledAxis] = {}  # per axis: what no later row changes
         self._thresholds: dict[str, tuple] = {}  # per axis: those of the last message
         self._spans = SpanCache()  # the summary's row tables of the closed rows
+        self._gapless: dict[str, int] = {}  # per axis: rows 0 .. this - 1 all received
 
 
 @dataclass
