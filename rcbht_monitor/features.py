@@ -84,8 +84,7 @@ def _table(rows: list, layer: str) -> tuple[np.ndarray, np.ndarray, np.ndarray |
 def _same_leading(rows: list, old: list) -> int:
     """How many leading ``rows`` are the very objects of ``old`` (compared in C)."""
     n = min(len(rows), len(old))
-    same = list(map(is_, rows[:n], old[:n]))
-    return same.index(False) if False in same else n
+    return [*map(is_, rows[:n], old[:n]), False].index(False)
 
 
 class SpanCache:

@@ -535,9 +535,8 @@ class ComposerCore:
         for good (labelled with the thresholds of the last checkpoint or prefix, else the
         profile's), so that the next checkpoint does not have to (see
         :mod:`~.taxonomy.settled`)."""
-        rows = self.closed.get(ax, {})
-        n = len(rows)
-        if any(k not in rows for k in range(n - SETTLE_EVERY, n)):
+        n = len(self.closed.get(ax, {}))
+        if self._gapless.get(ax, 0) < n:
             return  # some missing: rows would not be the closed segments in order
         thr = self._thresholds.get(ax) or tuple(self.config.profile.thresholds[ax])
         closed = self._labelled_closed(ax, n, thr)
@@ -632,7 +631,7 @@ class ComposerCore:
         done_thr, done = self._labelled.get(ax, (None, []))
         if done_thr != thr or len(done) > n:
             done = []  # other thresholds (or a shorter prefix): label them all again
-        if any(k not in rows for k in range(len(done), n)):  # some missing: no cache
+        if self._gapless.get(ax, 0) < n:  # some missing: no cache
             keys = [k for k in range(n) if k in rows]
             return label_segments({ax: [rows[k] for k in keys]}, {ax: thr}, self._tol)[ax]
         done = done + label_segments({ax: [rows[k] for k in range(len(done), n)]}, {ax: thr},

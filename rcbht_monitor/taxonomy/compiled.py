@@ -3,7 +3,8 @@
 ``setup.py`` compiles the modules of :data:`COMPILED` with mypyc where it is installed (the
 default ``pip install``; ``RCBHT_COMPILE=0`` or no mypyc: nothing is compiled). The compiled
 modules are the same code run as C: the same results (the golden tests run on whichever build
-is installed; ``test_compiled.py`` compares the two), the layers in about a third of the time.
+is installed; ``test_compiled.py`` compares the two), in less time (``rcbht bench --composer``
+with and without ``RCBHT_PURE=1``).
 
 A compiled module is used only while its source is the one it was built from (``setup.py``
 records their sha256 in :data:`BUILT_FROM`): after an edit without a rebuild, or with
