@@ -16,7 +16,8 @@ from sklearn.linear_model import LogisticRegression
 from sklearn.model_selection import GridSearchCV, StratifiedKFold, cross_val_predict
 from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import StandardScaler
-from sklearn.svm import SVC
+from sklearn.svm import SVC, _libsvm
+from sklearn.svm._base import LIBSVM_IMPL
 
 PARAM_GRID = [
     {"svc__kernel": ["linear"], "svc__C": [0.01, 0.1, 1.0]},
@@ -109,12 +110,22 @@ class CheckpointClassifier(BaseEstimator, ClassifierMixin):
         return (self.predict_proba(X)[:, 1] >= 0.5).astype(int)
 
     def p_failure(self, x: np.ndarray) -> float:
-        """``predict_proba(x)[0, 1]`` of one feature row, bit for bit, in a sixth of the time:
+        """``predict_proba(x)[0, 1]`` of one feature row, bit for bit, in a tenth of the time:
         the scaler, libsvm and the sigmoid are called directly, without scikit-learn's
         per-call input checks (the monitor runs this for every verdict)."""
         svc = self.model_.named_steps["svc"]
         if callable(svc.kernel) or svc._sparse or len(svc.classes_) != 2:
             return float(self.predict_proba(np.asarray(x, float).reshape(1, -1))[0, 1])
-        z = scaled(self.model_.named_steps["scale"], x)
-        d = -svc._dense_decision_function(z).ravel()  # the sign BaseSVC gives binary problems
+        z = scaled(self.model_.named_steps["scale"], x)  # float64, C order: as libsvm takes it
+        d = -_svm_decision(svc, z).ravel()  # the sign BaseSVC gives binary problems
         return float(platt_p(self.platt_, d)[0])
+
+
+def _svm_decision(svc: SVC, z: np.ndarray) -> np.ndarray:
+    """``svc._dense_decision_function(z)`` without its input check (scikit-learn pinned; the
+    bit-for-bit test in test_model.py holds it to the checked call)."""
+    return _libsvm.decision_function(
+        z, svc.support_, svc.support_vectors_, svc._n_support, svc._dual_coef_,
+        svc._intercept_, svc._probA, svc._probB, svm_type=LIBSVM_IMPL.index(svc._impl),
+        kernel=svc.kernel, degree=svc.degree, cache_size=svc.cache_size, coef0=svc.coef0,
+        gamma=svc._gamma)

@@ -15,16 +15,21 @@ online and offline features are the same numbers.
 
 from __future__ import annotations
 
-from collections import defaultdict
 from collections.abc import Iterable
 from dataclasses import dataclass
 from itertools import chain
-from operator import attrgetter, is_
+from operator import attrgetter
 from typing import Any
 
 import numpy as np
 
 from .taxonomy.encoder import STATES, Encoding
+from .taxonomy.windows import (
+    count_behaviors,
+    count_composites,
+    count_primitives,
+    segment_ranges,
+)
 
 LAYER_LABELS: dict[str, tuple[str, ...]] = {
     "segments": ("bpos", "mpos", "spos", "bneg", "mneg", "sneg", "cons", "pimp", "nimp"),
@@ -41,10 +46,11 @@ _TIMES = {"segments": attrgetter("t_start", "t_end"), "primitives": attrgetter("
           "composites": attrgetter("t1_start", "t2_end"),
           "behaviors": attrgetter("t1_start", "t1_end", "t2_start", "t2_end")}
 _LABEL = attrgetter("label")
-_EXTREMES = attrgetter("max", "min")
 # label -> column of the layer's counts; any other label -> -1
-_COLUMN = {layer: defaultdict(lambda: -1, {lab: j for j, lab in enumerate(labels)})
-           for layer, labels in LAYER_LABELS.items()}
+_COLUMNS = {layer: {lab: j for j, lab in enumerate(labels)}
+            for layer, labels in LAYER_LABELS.items()}
+_COUNTERS = {"segments": count_primitives, "primitives": count_primitives,
+             "composites": count_composites, "behaviors": count_behaviors}
 
 
 def _columns(rows: list, getter, width: int) -> np.ndarray:
@@ -62,55 +68,13 @@ def in_window(s: np.ndarray, e: np.ndarray, w0, w1) -> np.ndarray:
 def layer_spans(lay, layer: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Starts, ends and label indices (-1: a label outside the layer's list) of one axis's
     elements of ``layer`` (``lay``: its :class:`~.taxonomy.encoder.AxisLayers`)."""
-    return _spans(_table(getattr(lay, layer), layer), layer)
-
-
-def _spans(table: tuple, layer: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    times, labels = table[0], table[1]
+    rows = getattr(lay, layer)
+    times = _columns(rows, _TIMES[layer], 4 if layer == "behaviors" else 2)
+    cols = _COLUMNS[layer]
+    labels = np.fromiter((cols.get(lab, -1) for lab in map(_LABEL, rows)), int, len(rows))
     if layer == "behaviors":
         return times.min(axis=1), times.max(axis=1), labels
     return times[:, 0], times[:, 1], labels
-
-
-def _table(rows: list, layer: str) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """The times (2 per row, 4 for LLBs) and label indices of a layer's rows, and for
-    segments their line values' (max, min)."""
-    times = _columns(rows, _TIMES[layer], 4 if layer == "behaviors" else 2)
-    labels = np.fromiter(map(_COLUMN[layer].__getitem__, map(_LABEL, rows)), int, len(rows))
-    extremes = _columns(rows, _EXTREMES, 2) if layer == "segments" else None
-    return times, labels, extremes
-
-
-def _same_leading(rows: list, old: list) -> int:
-    """How many leading ``rows`` are the very objects of ``old`` (compared in C)."""
-    n = min(len(rows), len(old))
-    return [*map(is_, rows[:n], old[:n]), False].index(False)
-
-
-class SpanCache:
-    """The row tables of one trial's earlier encodings, per axis and layer, so that a later
-    encoding reads only its new rows: the composer's closed segments and settled primitives
-    are the same objects from one checkpoint to the next (and are never modified; the MC and
-    LLB rows are rebuilt every time, so those layers are always read whole)."""
-
-    LAYERS = ("segments", "primitives")
-
-    def __init__(self) -> None:
-        self._kept: dict[tuple[str, str], tuple[list, tuple]] = {}
-
-    def table(self, axis: str, rows: list, layer: str
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-        """:func:`_table` of an axis's ``rows`` of ``layer``: the kept part for its leading
-        rows that are the same objects as last time, the rest read now."""
-        if layer not in self.LAYERS:
-            return _table(rows, layer)
-        old, kept = self._kept.get((axis, layer), ([], None))
-        k = _same_leading(rows, old)
-        new = _table(rows[k:], layer)
-        out = new if not k else tuple(None if n is None else np.concatenate([o[:k], n])
-                                      for o, n in zip(kept, new))
-        self._kept[(axis, layer)] = (list(rows), out)
-        return out
 
 
 def state_windows(enc: Encoding) -> dict[str, tuple[float, float]]:
@@ -207,64 +171,31 @@ class FeatureSpec:
                    bool(d.get("extras", False)))
 
 
-def _windows(enc: Encoding, windows: dict[str, tuple[float, float]],
-             cache: SpanCache | None = None) -> dict[str, dict]:
-    """Counts of every layer and the signal range, per axis, for each named window.
-
-    Every element of every axis and layer gets one column number (layer, axis, label), so
-    one window mask and one ``bincount`` count them all. ``cache``: the row tables of the
-    same trial's earlier encodings (see :class:`SpanCache`)."""
+def _windows(enc: Encoding, windows: dict[str, tuple[float, float]]) -> dict[str, dict]:
+    """Counts of every layer and the signal range, per axis, for each named window (the
+    rows of every axis and layer counted in all windows at once: :mod:`~.taxonomy.windows`)."""
     names = list(windows)
-    bounds = np.array([windows[n] for n in names], float).reshape(-1, 2)
-    n_axes = len(enc.axes)
-    starts, ends, cols, extremes, base = [], [], [], [], 0
-    for layer, labels in LAYER_LABELS.items():
-        for a, (ax, lay) in enumerate(enc.axes.items()):
-            rows = getattr(lay, layer)
-            table = cache.table(ax, rows, layer) if cache else _table(rows, layer)
-            s, e, lab = _spans(table, layer)
-            starts.append(s)
-            ends.append(e)
-            cols.append(np.where(lab >= 0, base + a * len(labels) + lab, -1))
-            if layer == "segments":
-                extremes.append(table[2])
-        base += n_axes * len(labels)
-    col = np.concatenate(cols)
-    mask = in_window(np.concatenate(starts), np.concatenate(ends), bounds[:, :1], bounds[:, 1:])
-    ranges = np.zeros((len(names), n_axes))
-    at = 0
-    for a, ext in enumerate(extremes):  # the segments come first in the mask's columns
-        if len(ext):
-            ranges[:, a] = _ranges(ext, mask[:, at:at + len(ext)])
-        at += len(ext)
-    win, row = np.nonzero(mask & (col >= 0))
-    flat = np.bincount(win * base + col[row], minlength=len(names) * base).reshape(len(names), -1)
-    out = {}
-    for k, (n, (w0, w1)) in enumerate(zip(names, bounds.tolist())):
-        counts, at = {}, 0
-        for layer, labels in LAYER_LABELS.items():
-            size = n_axes * len(labels)
-            counts[layer] = flat[k, at:at + size].reshape(n_axes, len(labels)).tolist()
-            at += size
-        out[n] = {"start": w0, "end": w1, "duration": w1 - w0, "range": ranges[k].tolist(),
-                  "counts": counts}
-    return out
+    w0 = [float(windows[n][0]) for n in names]
+    w1 = [float(windows[n][1]) for n in names]
+    axes = list(enc.axes.values())
+    counts = {layer: [[[0] * len(labels) for _ in axes] for _ in names]
+              for layer, labels in LAYER_LABELS.items()}
+    for layer, count in _COUNTERS.items():
+        for a, lay in enumerate(axes):
+            count(getattr(lay, layer), _COLUMNS[layer], w0, w1,
+                  [per_axis[a] for per_axis in counts[layer]])
+    ranges = [segment_ranges(lay.segments, w0, w1) for lay in axes]
+    return {n: {"start": w0[k], "end": w1[k], "duration": w1[k] - w0[k],
+                "range": [r[k] for r in ranges],
+                "counts": {layer: counts[layer][k] for layer in LAYER_LABELS}}
+            for k, n in enumerate(names)}
 
 
-def _ranges(extremes: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Per window (rows of ``mask``): max - min of the segments' line values in it (0: none);
-    ``extremes``: each segment's (max, min)."""
-    hi, lo = extremes.T
-    top = np.where(mask, hi, -np.inf).max(axis=1)
-    bottom = np.where(mask, lo, np.inf).min(axis=1)
-    return np.where(mask.any(axis=1), top - bottom, 0.0)
-
-
-def summarise(enc: Encoding, cache: SpanCache | None = None) -> dict[str, Any]:
+def summarise(enc: Encoding) -> dict[str, Any]:
     """Label counts of every layer per axis, and the signal range per axis, for the whole
     encoding and for each state window: everything a :class:`FeatureSpec` needs, as plain
     JSON types (schema ``rcbht.summary/1``, the payload of ``rcbht/state_summary``)."""
     states = state_windows(enc)
-    windows = _windows(enc, {"trial": (enc.t_start, enc.t_end), **states}, cache)
+    windows = _windows(enc, {"trial": (enc.t_start, enc.t_end), **states})
     return {"schema": "rcbht.summary/1", "axes": list(enc.axes),
             "last_state": list(states)[-1], "hlb": list(enc.hlb), "windows": windows}

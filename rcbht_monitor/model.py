@@ -30,7 +30,7 @@ from .anytime import FEATURES_VERSION, PrefixModel, prefix_table, prefix_tables
 from .checkpoints import CHECKPOINTS, Checkpoint, trial_checkpoints
 from .classifier import CheckpointClassifier
 from .failure_class import FailurePatternModel, pattern_or_empty
-from .features import FeatureSpec, SpanCache, summarise
+from .features import FeatureSpec, summarise
 from .taxonomy.config import TaxonomyConfig, load_config
 from .trials import Trial
 
@@ -78,12 +78,11 @@ def label_of(trial: Trial) -> int:
     return int(trial.outcome == "failure")
 
 
-def checkpoint_summary(enc, pattern, cache: SpanCache | None = None) -> dict[str, Any]:
+def checkpoint_summary(enc, pattern) -> dict[str, Any]:
     """Everything a bundle needs to decide at a checkpoint, as JSON types: the label-count
     summary plus the failure-pattern features (the online composer sends exactly this; its
-    ``pattern`` None means: those of the trial run's previous summary). ``cache``: see
-    :class:`~.features.SpanCache`."""
-    return {**summarise(enc, cache),
+    ``pattern`` None means: those of the trial run's previous summary)."""
+    return {**summarise(enc),
             "pattern": None if pattern is None else [float(v) for v in pattern]}
 
 

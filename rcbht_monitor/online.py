@@ -24,7 +24,6 @@ import numpy as np
 
 from .anytime import EVAL_PERIOD, AlarmState, PrefixModel, current_state, prefix_features
 from .failure_class import pattern_or_empty
-from .features import SpanCache
 from .model import ModelBundle, alarm_record, checkpoint_summary
 from .taxonomy.config import TaxonomyConfig
 from .taxonomy.encoder import (
@@ -556,8 +555,7 @@ class ComposerCore:
         flags, complete, key = self._check(msg)
         if key != self._last_key:  # the end checkpoint repeats the last state's inputs
             self._last_key = key
-            self._last_summary = checkpoint_summary(self._encoding(msg), msg.get("pattern"),
-                                                    self._spans)
+            self._last_summary = checkpoint_summary(self._encoding(msg), msg.get("pattern"))
         return {"schema": SUMMARY_SCHEMA, "trial": msg["trial"], "checkpoint": msg["checkpoint"],
                 "complete": complete, "flags": flags, "profile": msg.get("profile"),
                 "run": msg.get("run"), "state_wall": msg.get("state_wall"),
@@ -645,7 +643,6 @@ class ComposerCore:
         self._labelled: dict[str, tuple[tuple | None, list[Primitive]]] = {}
         self._settled: dict[str, SettledAxis] = {}  # per axis: what no later row changes
         self._thresholds: dict[str, tuple] = {}  # per axis: those of the last message
-        self._spans = SpanCache()  # the summary's row tables of the closed rows
         self._gapless: dict[str, int] = {}  # per axis: rows 0 .. this - 1 all received
 
 

@@ -272,26 +272,3 @@ def test_pattern_features_cross_once_per_trial_run(data_dir, bundle):
     later = wire(ComposerCore(bundle.config).checkpoint(msgs[-1]))
     v = MonitorCore(bundle).summary(later)
     assert v["failure_class"] is None and any("pattern-missing" in f for f in v["flags"])
-
-
-def test_summary_from_kept_row_tables_equals_a_fresh_count(data_dir, monkeypatch):
-    """The composer's summaries read the row tables of its closed segments and settled
-    primitives from its span cache; at every checkpoint they equal a count of the same
-    encoding read from scratch, and the cache did serve rows."""
-    from rcbht_monitor import features
-    from rcbht_monitor.taxonomy import load_config
-
-    served = []
-    same_leading = features._same_leading
-    monkeypatch.setattr(features, "_same_leading",
-                        lambda rows, old: served.append(same_leading(rows, old)) or served[-1])
-    cfg = load_config("online")
-    for f in _some_trials(data_dir, n_per=1):
-        core = ComposerCore(cfg)
-        for m in replay_messages(load_trial(f), cfg):
-            if m["kind"] != "checkpoint":
-                core.primitive(m)
-                continue
-            got = {k: v for k, v in core.checkpoint(m)["summary"].items() if k != "pattern"}
-            assert got == features.summarise(core._encoding(m)), (f, m["checkpoint"])
-    assert sum(served) > 1000, sum(served)  # rows taken from the cache, not read again

@@ -556,3 +556,48 @@ def test_pattern_bins_equal_their_mask_definition(times, seed):
     t = np.sort(np.round(np.asarray(times), 3))
     y = np.random.default_rng(seed).normal(size=(len(t), 6))
     assert np.array_equal(_bin_means(t, y), _bin_means_by_mask(t, y))
+
+
+_TIMES = st.sampled_from([0.0, 0.5, 1.0, 1.5, 2.0, -0.0, math.nan])  # ties on window edges
+_VALUES = st.one_of(st.floats(-5, 5), st.just(math.nan))
+
+
+@cases(60)
+@given(st.lists(st.tuples(_TIMES, _TIMES, _TIMES, _TIMES, _VALUES, _VALUES,
+                          st.sampled_from(["bpos", "cons", "a", "k", "FX", "N", "other"])),
+                max_size=40),
+       st.lists(st.tuples(_TIMES, _TIMES), min_size=1, max_size=5))
+def test_window_counts_equal_the_mask_definition(rows, bounds):
+    """The summary's counts and ranges (compiled loops of ``taxonomy/windows.py``) equal
+    the window-membership rule as numpy masks (``features.in_window``), rows of zero length,
+    on window edges and with NaN times or values included."""
+    from rcbht_monitor.features import _COLUMNS, _COUNTERS, LAYER_LABELS, in_window
+    from rcbht_monitor.taxonomy import Behavior, MotionComposite, Primitive
+    from rcbht_monitor.taxonomy.windows import segment_ranges
+
+    w0, w1 = [float(a) for a, _ in bounds], [float(b) for _, b in bounds]
+    a, b = np.array(w0)[:, None], np.array(w1)[:, None]
+    prims = [Primitive(0.0, hi, lo, t1, t2, 0.0, lab) for t1, t2, _, _, hi, lo, lab in rows]
+    mcs = [MotionComposite(lab, 0.0, 0.0, 0.0, "", "", t1, t2, t3, t4, 0.0)
+           for t1, t2, t3, t4, _, _, lab in rows]
+    llbs = [Behavior(lab, *[0.0] * 9, 0, 0, t1, t2, t3, t4, 0.0)
+            for t1, t2, t3, t4, _, _, lab in rows]
+    spans = {"primitives": (prims, [(r[0], r[1]) for r in rows]),
+             "composites": (mcs, [(r[0], r[3]) for r in rows]),
+             "behaviors": (llbs, [(min(r[:4]), max(r[:4])) if not any(map(math.isnan, r[:4]))
+                                  else (math.nan, math.nan) for r in rows])}
+    for layer, (objs, se) in spans.items():
+        got = [[0] * len(LAYER_LABELS[layer]) for _ in bounds]
+        _COUNTERS[layer](objs, _COLUMNS[layer], w0, w1, got)
+        s, e = (np.array([x[k] for x in se], float) for k in (0, 1))
+        mask = in_window(s, e, a, b).reshape(len(bounds), len(rows))
+        cols = np.array([_COLUMNS[layer].get(r[6], -1) for r in rows], int)
+        want = [np.bincount(cols[m & (cols >= 0)], minlength=len(LAYER_LABELS[layer])).tolist()
+                for m in mask]
+        assert got == want, layer
+    hi, lo = np.array([r[4] for r in rows], float), np.array([r[5] for r in rows], float)
+    mask = in_window(np.array([r[0] for r in rows], float),
+                     np.array([r[1] for r in rows], float), a, b).reshape(len(bounds), -1)
+    want = np.where(mask.any(1), np.where(mask, hi, -np.inf).max(1, initial=-np.inf)
+                    - np.where(mask, lo, np.inf).min(1, initial=np.inf), 0.0)
+    np.testing.assert_array_equal(segment_ranges(prims, w0, w1), want)

@@ -22,7 +22,8 @@ import warnings
 from importlib.machinery import EXTENSION_SUFFIXES
 from pathlib import Path
 
-COMPILED = ("ieee", "primitives", "composites", "behaviors", "hlb", "settled")  # import order
+# in import order
+COMPILED = ("ieee", "primitives", "composites", "behaviors", "hlb", "settled", "windows")
 BUILT_FROM = "_built_from.json"
 
 
