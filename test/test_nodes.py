@@ -279,12 +279,58 @@ def test_executor_parameter(ros, monkeypatch):
     assert polled.inputs.get_name() == "primitive_segmenter_input" and direct.inputs is None
     assert [s.topic_name for s in polled.polled] == ["/rcbht/trial", "/controller_state",
                                                     "/wrench"]
-    assert not list(polled.subscriptions) and len(list(direct.subscriptions)) == 3
+    # the executor spins only the announcements' wake-ups (test_announcements_wake_the_poll)
+    assert [s.topic_name for s in polled.subscriptions] == ["/rcbht/trial", "/controller_state"]
+    assert len(list(direct.subscriptions)) == 3
     monkeypatch.setitem(sys.modules, "rclpy.experimental", None)  # an rclpy without it
     assert isinstance(make_executor([composer], ros.context), SingleThreadedExecutor)
     assert node(PrimitiveSegmenter, executor="events").inputs is None  # callbacks there
     with pytest.raises(ValueError, match="executor"):
         make_executor([node(BehaviorComposer, executor="multi")], ros.context)
+
+
+def test_announcements_wake_the_poll(ros):
+    """A state message wakes the segmenter's poll at once: with a poll period of an hour
+    only those wake-ups take the inputs, and every state still gets its checkpoint."""
+    import json
+
+    import rclpy
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.parameter import Parameter
+    from std_msgs.msg import String
+
+    from rcbht_monitor.nodes.common import reliable, wrench_qos
+    from rcbht_monitor.nodes.primitive_segmenter import PrimitiveSegmenter
+
+    seg = ros.add(PrimitiveSegmenter(context=ros.context, parameter_overrides=[
+        Parameter("poll_period", value=3600.0), Parameter("startup_hold", value=0.0)]))
+    assert seg.inputs is not None, "no events executor in this rclpy: nothing polled"
+    driver = ros.add(rclpy.create_node("driver", context=ros.context))
+    got: list[str] = []
+    driver.create_subscription(String, TOPICS["primitives"], lambda m: got.append(
+        json.loads(m.data).get("checkpoint", "")), reliable())
+    wrench = driver.create_publisher(WrenchStamped, TOPICS["wrench"], wrench_qos("reliable", 100))
+    state = driver.create_publisher(String, TOPICS["state"], latched(10))
+    assert ros.spin_until(lambda: wrench.get_subscription_count() == 1
+                          and state.get_subscription_count() == 2, timeout=10)
+    k = 0
+
+    def samples(n: int) -> None:
+        nonlocal k
+        for _ in range(n):
+            msg = WrenchStamped()
+            msg.header.stamp.nanosec = 5_000_000 * k
+            msg.wrench.force.x = 0.1 * k
+            wrench.publish(msg)
+            k += 1
+
+    for name, n in (("approach", 20), ("rotation", 5), ("end", 0)):
+        state.publish(String(data=name))
+        samples(n)
+        ros.spin_until(lambda: False, timeout=0.2)
+    state.publish(String(data="approach"))  # a wake-up applies the end after end_hold
+    assert ros.spin_until(lambda: "end" in got, timeout=10), got
+    assert [c for c in got if c] == ["approach", "rotation", "end"]
 
 
 @pytest.mark.parametrize("executor", ["events", "single"])

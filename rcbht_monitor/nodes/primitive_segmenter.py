@@ -35,7 +35,7 @@ PARAMS = {
     "eval_period": 0.1,           # s of message time between anytime evaluations (0: none)
     "startup_hold": 4.0,          # s after start that samples wait for the latched state history
     "executor": "events",         # events: inputs polled (below) | single: input callbacks
-    "poll_period": 0.001,         # s between takes of the input messages (events executor)
+    "poll_period": 0.001,         # s between polls of the inputs (events; a state wakes one)
     "await_sample": 0.01,         # s a poll waits for the sample that lets a state apply
     **PRIORITY,
 }
@@ -66,6 +66,10 @@ class PrimitiveSegmenter(Node):
             self.batch = max(1, int(p["reorder_samples"]) // 2)
             self.await_sample = float(p["await_sample"])
             self.create_timer(float(p["poll_period"]), self.poll, clock=steady)
+            # an announcement wakes a poll at once (its copy here carries no info, the
+            # poll takes the input node's): a state does not wait for the next period
+            for topic, depth in ((TOPICS["trial"], 1), (TOPICS["state"], 10)):
+                self.create_subscription(String, topic, self.wake, latched(depth))
         else:  # the trial-end hold and the wrench timeout run even with a stopped /clock (a
             # poll runs them after its takes, so a stalled node takes the waiting samples first)
             self.create_timer(0.02, self.on_tick, clock=steady)
@@ -95,6 +99,9 @@ class PrimitiveSegmenter(Node):
                 break
         self.await_next_sample(wrench)
         self.on_tick()
+
+    def wake(self, _msg: String) -> None:
+        self.poll()
 
     def await_next_sample(self, wrench) -> None:
         """A state message applies at the first sample published after it, which may come
