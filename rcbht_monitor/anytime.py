@@ -82,7 +82,7 @@ from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import StandardScaler
 
 from .classifier import linear_scores, platt_p, scaled
-from .features import LAYER_LABELS, in_window, layer_spans
+from .features import LAYER_LABELS, window_counts
 from .taxonomy.config import TaxonomyConfig, load_config
 from .taxonomy.encoder import STATES, Encoder, Encoding
 from .trials import Trial
@@ -166,11 +166,6 @@ def feature_names(axes: Sequence[str]) -> list[str]:
     return out + [f"state:{s}" for s in STATES] + ["log1p_time_in_state"]
 
 
-def _spans(enc: Encoding, layer: str) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """Per axis: start, end, label index (-1: unknown label) of the layer's elements."""
-    return [layer_spans(lay, layer) for lay in enc.axes.values()]
-
-
 def current_state(enc: Encoding) -> tuple[str, float]:
     """The state the prefix is in and its start (Approach at the first sample if none)."""
     started = [(n, s) for n, s in enc.states if s <= enc.t_end and n in STATES]
@@ -184,32 +179,22 @@ def prefix_features(enc: Encoding, warmup: float = WARMUP,
     floor = enc.t_start + warmup
     state, s_start = current_state(enc)
     windows = [max(t_end - trailing, floor), max(s_start, floor), floor]
-    layers = {layer: _spans(enc, layer) for layer in LAYERS}
-    segs = [(lay.segments, np.array([[p.t_start, p.t_end, p.max, p.min]
-                                     for p in lay.segments], float).reshape(-1, 4))
-            for lay in enc.axes.values()]
+    counts, ranges = window_counts(enc, LAYERS, [float(w) for w in windows],
+                                   [float(t_end)] * len(windows))
     parts = []
     for wi, w0 in enumerate(windows):
         active = t_end > w0
         for layer in LAYERS:
-            n_lab = len(LAYER_LABELS[layer])
-            block = np.zeros((len(enc.axes), n_lab))
+            block = np.zeros((len(enc.axes), len(LAYER_LABELS[layer])))
             if active:
-                for a, (s, e, lab) in enumerate(layers[layer]):
-                    m = in_window(s, e, w0, t_end) & (lab >= 0)
-                    block[a] = np.bincount(lab[m], minlength=n_lab)
+                block[:] = counts[layer][wi]
                 if wi == 0:
                     block /= max(t_end - w0, EVAL_PERIOD)
                 else:
                     block /= np.maximum(block.sum(axis=1, keepdims=True), 1.0)
             parts.append(block.ravel())
-        ranges = np.zeros(len(enc.axes))
-        if active:
-            for a, (_, arr) in enumerate(segs):
-                m = in_window(arr[:, 0], arr[:, 1], w0, t_end)
-                if m.any():
-                    ranges[a] = arr[m, 2].max() - arr[m, 3].min()
-        parts.append(ranges)
+        parts.append(np.array([r[wi] for r in ranges], float) if active
+                     else np.zeros(len(enc.axes)))
     onehot = np.array([float(state == s) for s in STATES])
     parts += [onehot, np.array([math.log1p(max(t_end - s_start, 0.0))])]
     return np.concatenate(parts)

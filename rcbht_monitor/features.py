@@ -17,8 +17,6 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
-from itertools import chain
-from operator import attrgetter
 from typing import Any
 
 import numpy as np
@@ -41,40 +39,11 @@ NORMALISATIONS = ("count", "rate", "share")
 WINDOWS = ("state", "trial", "per_state")
 
 
-# the time span of an element of each layer (an LLB spans the extremes of its four times)
-_TIMES = {"segments": attrgetter("t_start", "t_end"), "primitives": attrgetter("t_start", "t_end"),
-          "composites": attrgetter("t1_start", "t2_end"),
-          "behaviors": attrgetter("t1_start", "t1_end", "t2_start", "t2_end")}
-_LABEL = attrgetter("label")
 # label -> column of the layer's counts; any other label -> -1
 _COLUMNS = {layer: {lab: j for j, lab in enumerate(labels)}
             for layer, labels in LAYER_LABELS.items()}
 _COUNTERS = {"segments": count_primitives, "primitives": count_primitives,
              "composites": count_composites, "behaviors": count_behaviors}
-
-
-def _columns(rows: list, getter, width: int) -> np.ndarray:
-    """The ``width`` values ``getter`` reads off every row: shape (len(rows), width)."""
-    flat = np.fromiter(chain.from_iterable(map(getter, rows)), float, width * len(rows))
-    return flat.reshape(len(rows), width)
-
-
-def in_window(s: np.ndarray, e: np.ndarray, w0, w1) -> np.ndarray:
-    """Window membership (see the module doc): overlap, or a zero-length element where it
-    lies. Broadcasts: ``w0``/``w1`` of shape (windows, 1) give a (windows, rows) mask."""
-    return np.where(e <= s, (w0 <= s) & (s <= w1), (s < w1) & (e > w0))
-
-
-def layer_spans(lay, layer: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Starts, ends and label indices (-1: a label outside the layer's list) of one axis's
-    elements of ``layer`` (``lay``: its :class:`~.taxonomy.encoder.AxisLayers`)."""
-    rows = getattr(lay, layer)
-    times = _columns(rows, _TIMES[layer], 4 if layer == "behaviors" else 2)
-    cols = _COLUMNS[layer]
-    labels = np.fromiter((cols.get(lab, -1) for lab in map(_LABEL, rows)), int, len(rows))
-    if layer == "behaviors":
-        return times.min(axis=1), times.max(axis=1), labels
-    return times[:, 0], times[:, 1], labels
 
 
 def state_windows(enc: Encoding) -> dict[str, tuple[float, float]]:
@@ -171,20 +140,27 @@ class FeatureSpec:
                    bool(d.get("extras", False)))
 
 
+def window_counts(enc: Encoding, layers: Iterable[str], w0: list[float], w1: list[float]
+                  ) -> tuple[dict[str, list[list[list[int]]]], list[list[float]]]:
+    """Label counts of ``layers`` (``[layer][window][axis][label]``) and the segments' signal
+    range (``[axis][window]``) in the windows ``[w0[k], w1[k]]``, every axis's rows counted
+    in all windows at once (compiled loops: :mod:`~.taxonomy.windows`)."""
+    axes = list(enc.axes.values())
+    counts = {}
+    for layer in layers:
+        count, cols = _COUNTERS[layer], _COLUMNS[layer]
+        counts[layer] = [[[0] * len(cols) for _ in axes] for _ in w0]
+        for a, lay in enumerate(axes):
+            count(getattr(lay, layer), cols, w0, w1, [per_axis[a] for per_axis in counts[layer]])
+    return counts, [segment_ranges(lay.segments, w0, w1) for lay in axes]
+
+
 def _windows(enc: Encoding, windows: dict[str, tuple[float, float]]) -> dict[str, dict]:
-    """Counts of every layer and the signal range, per axis, for each named window (the
-    rows of every axis and layer counted in all windows at once: :mod:`~.taxonomy.windows`)."""
+    """Counts of every layer and the signal range, per axis, for each named window."""
     names = list(windows)
     w0 = [float(windows[n][0]) for n in names]
     w1 = [float(windows[n][1]) for n in names]
-    axes = list(enc.axes.values())
-    counts = {layer: [[[0] * len(labels) for _ in axes] for _ in names]
-              for layer, labels in LAYER_LABELS.items()}
-    for layer, count in _COUNTERS.items():
-        for a, lay in enumerate(axes):
-            count(getattr(lay, layer), _COLUMNS[layer], w0, w1,
-                  [per_axis[a] for per_axis in counts[layer]])
-    ranges = [segment_ranges(lay.segments, w0, w1) for lay in axes]
+    counts, ranges = window_counts(enc, LAYER_LABELS, w0, w1)
     return {n: {"start": w0[k], "end": w1[k], "duration": w1[k] - w0[k],
                 "range": [r[k] for r in ranges],
                 "counts": {layer: counts[layer][k] for layer in LAYER_LABELS}}

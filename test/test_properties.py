@@ -558,6 +558,11 @@ def test_pattern_bins_equal_their_mask_definition(times, seed):
     assert np.array_equal(_bin_means(t, y), _bin_means_by_mask(t, y))
 
 
+def in_window(s, e, w0, w1):
+    """The membership rule: overlap, or a zero-length element where it lies."""
+    return np.where(e <= s, (w0 <= s) & (s <= w1), (s < w1) & (e > w0))
+
+
 _TIMES = st.sampled_from([0.0, 0.5, 1.0, 1.5, 2.0, -0.0, math.nan])  # ties on window edges
 _VALUES = st.one_of(st.floats(-5, 5), st.just(math.nan))
 
@@ -569,9 +574,9 @@ _VALUES = st.one_of(st.floats(-5, 5), st.just(math.nan))
        st.lists(st.tuples(_TIMES, _TIMES), min_size=1, max_size=5))
 def test_window_counts_equal_the_mask_definition(rows, bounds):
     """The summary's counts and ranges (compiled loops of ``taxonomy/windows.py``) equal
-    the window-membership rule as numpy masks (``features.in_window``), rows of zero length,
-    on window edges and with NaN times or values included."""
-    from rcbht_monitor.features import _COLUMNS, _COUNTERS, LAYER_LABELS, in_window
+    the window-membership rule of ``features.py`` as numpy masks, rows of zero length, on
+    window edges and with NaN times or values included."""
+    from rcbht_monitor.features import _COLUMNS, _COUNTERS, LAYER_LABELS
     from rcbht_monitor.taxonomy import Behavior, MotionComposite, Primitive
     from rcbht_monitor.taxonomy.windows import segment_ranges
 
