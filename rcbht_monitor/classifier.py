@@ -110,9 +110,9 @@ class CheckpointClassifier(BaseEstimator, ClassifierMixin):
         return (self.predict_proba(X)[:, 1] >= 0.5).astype(int)
 
     def p_failure(self, x: np.ndarray) -> float:
-        """``predict_proba(x)[0, 1]`` of one feature row, bit for bit, in a tenth of the time:
-        the scaler, libsvm and the sigmoid are called directly, without scikit-learn's
-        per-call input checks (the monitor runs this for every verdict)."""
+        """``predict_proba(x)[0, 1]`` of one feature row, bit for bit: the scaler, libsvm
+        and the sigmoid are called directly, without scikit-learn's per-call input checks
+        (the monitor runs this for every verdict)."""
         svc = self.model_.named_steps["svc"]
         if callable(svc.kernel) or svc._sparse or len(svc.classes_) != 2:
             return float(self.predict_proba(np.asarray(x, float).reshape(1, -1))[0, 1])

@@ -578,7 +578,7 @@ def test_window_counts_equal_the_mask_definition(rows, bounds):
     window edges and with NaN times or values included."""
     from rcbht_monitor.features import _COLUMNS, _COUNTERS, LAYER_LABELS
     from rcbht_monitor.taxonomy import Behavior, MotionComposite, Primitive
-    from rcbht_monitor.taxonomy.windows import segment_ranges
+    from rcbht_monitor.taxonomy.windows import count_segments
 
     w0, w1 = [float(a) for a, _ in bounds], [float(b) for _, b in bounds]
     a, b = np.array(w0)[:, None], np.array(w1)[:, None]
@@ -587,13 +587,17 @@ def test_window_counts_equal_the_mask_definition(rows, bounds):
            for t1, t2, t3, t4, _, _, lab in rows]
     llbs = [Behavior(lab, *[0.0] * 9, 0, 0, t1, t2, t3, t4, 0.0)
             for t1, t2, t3, t4, _, _, lab in rows]
-    spans = {"primitives": (prims, [(r[0], r[1]) for r in rows]),
+    spans = {"segments": (prims, [(r[0], r[1]) for r in rows]),
+             "primitives": (prims, [(r[0], r[1]) for r in rows]),
              "composites": (mcs, [(r[0], r[3]) for r in rows]),
              "behaviors": (llbs, [(min(r[:4]), max(r[:4])) if not any(map(math.isnan, r[:4]))
                                   else (math.nan, math.nan) for r in rows])}
     for layer, (objs, se) in spans.items():
         got = [[0] * len(LAYER_LABELS[layer]) for _ in bounds]
-        _COUNTERS[layer](objs, _COLUMNS[layer], w0, w1, got)
+        if layer == "segments":
+            ranges = count_segments(objs, _COLUMNS[layer], w0, w1, got)
+        else:
+            _COUNTERS[layer](objs, _COLUMNS[layer], w0, w1, got)
         s, e = (np.array([x[k] for x in se], float) for k in (0, 1))
         mask = in_window(s, e, a, b).reshape(len(bounds), len(rows))
         cols = np.array([_COLUMNS[layer].get(r[6], -1) for r in rows], int)
@@ -605,4 +609,4 @@ def test_window_counts_equal_the_mask_definition(rows, bounds):
                      np.array([r[1] for r in rows], float), a, b).reshape(len(bounds), -1)
     want = np.where(mask.any(1), np.where(mask, hi, -np.inf).max(1, initial=-np.inf)
                     - np.where(mask, lo, np.inf).min(1, initial=np.inf), 0.0)
-    np.testing.assert_array_equal(segment_ranges(prims, w0, w1), want)
+    np.testing.assert_array_equal(ranges, want)

@@ -62,7 +62,7 @@ def connect_in_process(nodes: list) -> None:
     monitors = [n for n in nodes if isinstance(n, FailureMonitor)]
     for n in nodes:
         if isinstance(n, BehaviorComposer) and n.summaries:
-            n.local_monitors += [m.judge for m in monitors]
+            n.local_monitors += [m.handed_over for m in monitors]
 
 
 def _host(names: list[str] | None, argv: list[str]) -> int:

@@ -75,8 +75,8 @@ class BehaviorComposer(Node):
         if data.get("kind") == "checkpoint":
             if self.summaries:
                 summary = self.core.checkpoint(data, received)
-                for judge in self.local_monitors:  # before the topic: the verdict waits less
-                    judge(summary)
+                for hand_over in self.local_monitors:  # before the topic: less to wait
+                    hand_over(summary)
                 self.pub_sum.publish(to_json(summary))
             return
         if data.get("kind") == "prefix":

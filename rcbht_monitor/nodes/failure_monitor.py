@@ -74,14 +74,16 @@ class FailureMonitor(Node):
     def on_summary(self, msg: String) -> None:
         self.judge(from_json(msg), time.time())
 
-    def judge(self, summary: dict, received: float | None = None) -> None:
-        """Publish the verdict of a state summary that arrived at ``received`` on
-        ``rcbht/state_summary``, or (``received`` None) that a composer in this process hands
-        over as it is built; the topic's copy of that one comes later and is already judged."""
-        if received is None:
-            self.handed += 1
+    def handed_over(self, summary: dict) -> None:
+        """A state summary that a composer in this process hands over as it is built (see
+        ``all_in_one``); the topic's copy of it comes later and is skipped as judged."""
+        self.handed += 1
+        self.judge(summary, time.time())
+
+    def judge(self, summary: dict, received: float) -> None:
+        """Publish the verdict of a state summary that arrived at ``received`` (wall time)."""
         before = self.core.key
-        v = self.core.summary(summary, received or time.time())
+        v = self.core.summary(summary, received)
         if self.core.key != before:  # a new trial run: its latch starts false
             self.set_alarm(False)
         if v is not None:

@@ -1,9 +1,8 @@
 """Label counts of a layer's rows per time window: what the feature vectors read.
 
 The rows of one axis and layer are counted in every window at once, with the membership
-rule of :func:`rcbht_monitor.features.in_window` (an element counts where its time span
-overlaps the window; one of zero length where it lies). Compiled by mypyc with the rule
-layers, a checkpoint's counts cost tens of microseconds.
+rule of :mod:`rcbht_monitor.features` (an element counts where its time span overlaps the
+window; one of zero length where it lies). Compiled by mypyc with the rule layers.
 """
 
 from __future__ import annotations
@@ -24,52 +23,59 @@ def inside(s: float, e: float, w0: float, w1: float) -> bool:
 
 def _add(s: float, e: float, col: int, w0: list[float], w1: list[float],
          out: list[list[int]]) -> None:
-    if col < 0:
-        return
     for k in range(len(w0)):
         if inside(s, e, w0[k], w1[k]):
             out[k][col] += 1
 
 
+def count_segments(rows: list[Primitive], columns: dict[str, int], w0: list[float],
+                   w1: list[float], out: list[list[int]]) -> list[float]:
+    """Add each segment to ``out[k][column of its label]`` of every window ``k`` it counts
+    in (labels not in ``columns`` are not counted); return per window the range of the line
+    values of the segments in it, any label (max - min; 0.0 for none, NaN when one of them
+    has a NaN value)."""
+    n = len(w0)
+    top, bottom = [-math.inf] * n, [math.inf] * n
+    seen, nan = [False] * n, [False] * n
+    for p in rows:
+        col = columns.get(p.label, -1)
+        s, e, hi, lo = p.t_start, p.t_end, p.max, p.min
+        for k in range(n):
+            if not inside(s, e, w0[k], w1[k]):
+                continue
+            if col >= 0:
+                out[k][col] += 1
+            seen[k] = True
+            if math.isnan(hi) or math.isnan(lo):
+                nan[k] = True
+            top[k], bottom[k] = max(top[k], hi), min(bottom[k], lo)
+    return [math.nan if nan[k] else (top[k] - bottom[k] if seen[k] else 0.0) for k in range(n)]
+
+
 def count_primitives(rows: list[Primitive], columns: dict[str, int], w0: list[float],
                      w1: list[float], out: list[list[int]]) -> None:
-    """Add each row (segment or primitive) to ``out[k][column of its label]`` of every
-    window ``k`` it counts in (labels not in ``columns`` are not counted)."""
+    """:func:`count_segments` for cleaned primitives, without the ranges."""
     for p in rows:
-        _add(p.t_start, p.t_end, columns.get(p.label, -1), w0, w1, out)
+        col = columns.get(p.label, -1)
+        if col >= 0:
+            _add(p.t_start, p.t_end, col, w0, w1, out)
 
 
 def count_composites(rows: list[MotionComposite], columns: dict[str, int], w0: list[float],
                      w1: list[float], out: list[list[int]]) -> None:
     """:func:`count_primitives` for MCs (span: first start to second end)."""
     for m in rows:
-        _add(m.t1_start, m.t2_end, columns.get(m.label, -1), w0, w1, out)
+        col = columns.get(m.label, -1)
+        if col >= 0:
+            _add(m.t1_start, m.t2_end, col, w0, w1, out)
 
 
 def count_behaviors(rows: list[Behavior], columns: dict[str, int], w0: list[float],
                     w1: list[float], out: list[list[int]]) -> None:
-    """:func:`count_primitives` for LLBs (span: the extremes of their four times; NaN if
-    any is NaN)."""
+    """:func:`count_primitives` for LLBs (span: the extremes of their four times; one of
+    them NaN: counted nowhere)."""
     for b in rows:
+        col = columns.get(b.label, -1)
         times = [b.t1_start, b.t1_end, b.t2_start, b.t2_end]
-        if any(math.isnan(t) for t in times):
-            continue  # a NaN span counts nowhere
-        _add(min(times), max(times), columns.get(b.label, -1), w0, w1, out)
-
-
-def segment_ranges(rows: list[Primitive], w0: list[float], w1: list[float]) -> list[float]:
-    """Per window: max - min of the line values of the segments that count in it (0.0 for
-    none; NaN when one of them has a NaN value)."""
-    out = []
-    for k in range(len(w0)):
-        a, b = w0[k], w1[k]
-        top, bottom, seen, nan = -math.inf, math.inf, False, False
-        for p in rows:
-            if not inside(p.t_start, p.t_end, a, b):
-                continue
-            seen = True
-            if math.isnan(p.max) or math.isnan(p.min):
-                nan = True
-            top, bottom = max(top, p.max), min(bottom, p.min)
-        out.append(math.nan if nan else (top - bottom if seen else 0.0))
-    return out
+        if col >= 0 and not any(math.isnan(t) for t in times):
+            _add(min(times), max(times), col, w0, w1, out)
