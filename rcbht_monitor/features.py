@@ -26,7 +26,7 @@ from .taxonomy.windows import (
     count_behaviors,
     count_composites,
     count_primitives,
-    count_segments,
+    segment_ranges,
 )
 
 LAYER_LABELS: dict[str, tuple[str, ...]] = {
@@ -42,8 +42,8 @@ WINDOWS = ("state", "trial", "per_state")
 # label -> column of the layer's counts; any other label -> -1
 _COLUMNS = {layer: {lab: j for j, lab in enumerate(labels)}
             for layer, labels in LAYER_LABELS.items()}
-_COUNTERS = {"primitives": count_primitives, "composites": count_composites,
-             "behaviors": count_behaviors}  # the segments': count_segments, with the ranges
+_COUNTERS = {"segments": count_primitives, "primitives": count_primitives,
+             "composites": count_composites, "behaviors": count_behaviors}
 
 
 def state_windows(enc: Encoding) -> dict[str, tuple[float, float]]:
@@ -146,17 +146,13 @@ def window_counts(enc: Encoding, layers: Iterable[str], w0: list[float], w1: lis
     range (``[axis][window]``) in the windows ``[w0[k], w1[k]]``, every axis's rows counted
     in all windows at once (compiled loops: :mod:`~.taxonomy.windows`)."""
     axes = list(enc.axes.values())
-    counts, ranges = {}, []
-    for layer in ("segments", *(la for la in layers if la != "segments")):
-        cols = _COLUMNS[layer]
+    counts = {}
+    for layer in layers:
+        count, cols = _COUNTERS[layer], _COLUMNS[layer]
         counts[layer] = [[[0] * len(cols) for _ in axes] for _ in w0]
         for a, lay in enumerate(axes):
-            out = [per_axis[a] for per_axis in counts[layer]]
-            if layer == "segments":
-                ranges.append(count_segments(lay.segments, cols, w0, w1, out))
-            else:
-                _COUNTERS[layer](getattr(lay, layer), cols, w0, w1, out)
-    return {la: counts[la] for la in layers}, ranges
+            count(getattr(lay, layer), cols, w0, w1, [per_axis[a] for per_axis in counts[layer]])
+    return counts, [segment_ranges(lay.segments, w0, w1) for lay in axes]
 
 
 def _windows(enc: Encoding, windows: dict[str, tuple[float, float]]) -> dict[str, dict]:

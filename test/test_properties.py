@@ -578,7 +578,7 @@ def test_window_counts_equal_the_mask_definition(rows, bounds):
     window edges and with NaN times or values included."""
     from rcbht_monitor.features import _COLUMNS, _COUNTERS, LAYER_LABELS
     from rcbht_monitor.taxonomy import Behavior, MotionComposite, Primitive
-    from rcbht_monitor.taxonomy.windows import count_segments
+    from rcbht_monitor.taxonomy.windows import segment_ranges
 
     w0, w1 = [float(a) for a, _ in bounds], [float(b) for _, b in bounds]
     a, b = np.array(w0)[:, None], np.array(w1)[:, None]
@@ -594,10 +594,7 @@ def test_window_counts_equal_the_mask_definition(rows, bounds):
                                   else (math.nan, math.nan) for r in rows])}
     for layer, (objs, se) in spans.items():
         got = [[0] * len(LAYER_LABELS[layer]) for _ in bounds]
-        if layer == "segments":
-            ranges = count_segments(objs, _COLUMNS[layer], w0, w1, got)
-        else:
-            _COUNTERS[layer](objs, _COLUMNS[layer], w0, w1, got)
+        _COUNTERS[layer](objs, _COLUMNS[layer], w0, w1, got)
         s, e = (np.array([x[k] for x in se], float) for k in (0, 1))
         mask = in_window(s, e, a, b).reshape(len(bounds), len(rows))
         cols = np.array([_COLUMNS[layer].get(r[6], -1) for r in rows], int)
@@ -609,4 +606,4 @@ def test_window_counts_equal_the_mask_definition(rows, bounds):
                      np.array([r[1] for r in rows], float), a, b).reshape(len(bounds), -1)
     want = np.where(mask.any(1), np.where(mask, hi, -np.inf).max(1, initial=-np.inf)
                     - np.where(mask, lo, np.inf).min(1, initial=np.inf), 0.0)
-    np.testing.assert_array_equal(ranges, want)
+    np.testing.assert_array_equal(segment_ranges(prims, w0, w1), want)

@@ -2,7 +2,8 @@
 
 The rows of one axis and layer are counted in every window at once, with the membership
 rule of :mod:`rcbht_monitor.features` (an element counts where its time span overlaps the
-window; one of zero length where it lies). Compiled by mypyc with the rule layers.
+window; one of zero length where it lies). Compiled by mypyc with the rule layers (so the
+accumulators are locals: a float kept in a list would be boxed at every update).
 """
 
 from __future__ import annotations
@@ -28,33 +29,10 @@ def _add(s: float, e: float, col: int, w0: list[float], w1: list[float],
             out[k][col] += 1
 
 
-def count_segments(rows: list[Primitive], columns: dict[str, int], w0: list[float],
-                   w1: list[float], out: list[list[int]]) -> list[float]:
-    """Add each segment to ``out[k][column of its label]`` of every window ``k`` it counts
-    in (labels not in ``columns`` are not counted); return per window the range of the line
-    values of the segments in it, any label (max - min; 0.0 for none, NaN when one of them
-    has a NaN value)."""
-    n = len(w0)
-    top, bottom = [-math.inf] * n, [math.inf] * n
-    seen, nan = [False] * n, [False] * n
-    for p in rows:
-        col = columns.get(p.label, -1)
-        s, e, hi, lo = p.t_start, p.t_end, p.max, p.min
-        for k in range(n):
-            if not inside(s, e, w0[k], w1[k]):
-                continue
-            if col >= 0:
-                out[k][col] += 1
-            seen[k] = True
-            if math.isnan(hi) or math.isnan(lo):
-                nan[k] = True
-            top[k], bottom[k] = max(top[k], hi), min(bottom[k], lo)
-    return [math.nan if nan[k] else (top[k] - bottom[k] if seen[k] else 0.0) for k in range(n)]
-
-
 def count_primitives(rows: list[Primitive], columns: dict[str, int], w0: list[float],
                      w1: list[float], out: list[list[int]]) -> None:
-    """:func:`count_segments` for cleaned primitives, without the ranges."""
+    """Add each row (segment or primitive) to ``out[k][column of its label]`` of every
+    window ``k`` it counts in (labels not in ``columns`` are not counted)."""
     for p in rows:
         col = columns.get(p.label, -1)
         if col >= 0:
@@ -79,3 +57,21 @@ def count_behaviors(rows: list[Behavior], columns: dict[str, int], w0: list[floa
         times = [b.t1_start, b.t1_end, b.t2_start, b.t2_end]
         if col >= 0 and not any(math.isnan(t) for t in times):
             _add(min(times), max(times), col, w0, w1, out)
+
+
+def segment_ranges(rows: list[Primitive], w0: list[float], w1: list[float]) -> list[float]:
+    """Per window: max - min of the line values of the segments that count in it (0.0 for
+    none; NaN when one of them has a NaN value)."""
+    out = []
+    for k in range(len(w0)):
+        a, b = w0[k], w1[k]
+        top, bottom, seen, nan = -math.inf, math.inf, False, False
+        for p in rows:
+            if not inside(p.t_start, p.t_end, a, b):
+                continue
+            seen = True
+            if math.isnan(p.max) or math.isnan(p.min):
+                nan = True
+            top, bottom = max(top, p.max), min(bottom, p.min)
+        out.append(math.nan if nan else (top - bottom if seen else 0.0))
+    return out
