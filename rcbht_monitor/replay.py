@@ -26,6 +26,7 @@ def parse_status(st) -> dict:
         out["stages_ms"] = {k: float(x) for k, x in
                             (kv.split("=", 1) for kv in values["latency_stages_ms"].split())}
     out["complete"] = values.get("complete", "true") == "true"
+    out["flags"] = values["flags"].split("; ") if values.get("flags") else []
     return out
 
 

@@ -113,7 +113,8 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
     except ImportError:
         ex = SingleThreadedExecutor()
     ex.add_node(node)
-    time.sleep(1.0)
+    ready = wait_for_graph(node)
+    time.sleep(1.0)  # the nodes' own discovery of each other may trail this view of it
     cpu0 = {n: cpu_seconds(p.pid) for n, p in procs.items()}
     memory = [{"t": 0.0, **{n: rss_mib(p.pid) for n, p in procs.items()}}]
     t0 = time.monotonic()
@@ -159,7 +160,27 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
     ex.shutdown()
     node.destroy_node()
     rclpy.shutdown()
-    return _report(got, ends, expected, published, rate, len(trials), cpu, wall, memory, died)
+    out = _report(got, ends, expected, published, rate, len(trials), cpu, wall, memory, died)
+    return {**out, "graph_ready_s": ready}
+
+
+# subscribers each topic has once every node is up (the segmenter counts once or twice on
+# the states; this benchmark listens to the primitives too)
+READY = {"wrench": 1, "state": 3, "primitives": 3, "summary": 1, "prefix": 1}
+
+
+def wait_for_graph(node, timeout: float = 30.0) -> float | None:
+    """Wait until every node of the graph subscribes to its inputs (seen from ``node``):
+    a node still joining when the player starts misses the start of the first trial, and
+    its verdicts or alarm would be a fragment's. Seconds waited; None after ``timeout``."""
+    from .nodes.common import TOPICS
+
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if all(node.count_subscribers(TOPICS[k]) >= n for k, n in READY.items()):
+            return round(time.monotonic() - t0, 2)
+        time.sleep(0.05)
+    return None
 
 
 def stop_processes(procs: Sequence[subprocess.Popen]) -> None:
@@ -232,6 +253,16 @@ def differences(got: tuple, want: tuple, most: int = 10) -> list[dict]:
             if a != b:
                 out.append({"kind": kind, "index": k, "got": a, "predict": b})
     return out[:most]
+
+
+def compare(got: list[dict], want: list[dict]) -> dict:
+    """Whether the verdicts and alarms that arrived equal `rcbht predict`'s; if not, the
+    first differences and every one judged on incomplete data, with its flags."""
+    if split(got) == split(want):
+        return {"verdicts_equal_predict": True}
+    return {"verdicts_equal_predict": False, "differences": differences(split(got), split(want)),
+            "incomplete": [f"{v['trial']} {v['checkpoint']}: {'; '.join(v['flags'])}"
+                           for v in got if not v["complete"]]}
 
 
 def add_layout_arguments(ap) -> None:

@@ -35,7 +35,7 @@ def main() -> int:
     args = ap.parse_args()
     from rcbht_monitor.bench import machine
     from rcbht_monitor.model import load_bundle
-    from rcbht_monitor.ros_bench import differences, layout, pick, run_graph, split
+    from rcbht_monitor.ros_bench import compare, layout, pick, run_graph
     from rcbht_monitor.trials import load_trial
 
     os.environ.setdefault("ROS_LOG_DIR", "/tmp/rcbht_ros_log")
@@ -52,11 +52,8 @@ def main() -> int:
     for k, rate in enumerate(args.rates):
         r = run_graph(trials, rate, args.domain + k, extra=args.set, alarms=n_alarms,
                       **layout(args))
-        got = r.pop("got")
+        r.update(compare(r.pop("got"), want))
         r.pop("memory_mib")
-        r["verdicts_equal_predict"] = split(got) == split(want)
-        if not r["verdicts_equal_predict"]:
-            r["differences"] = differences(split(got), split(want))
         results.append(r)
     print(json.dumps({"model_sha256": bundle.file_sha256, "machine": machine(),
                       "parameters": args.set,

@@ -50,7 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     from rcbht_monitor.bench import machine
     from rcbht_monitor.model import load_bundle
-    from rcbht_monitor.ros_bench import differences, layout, pick, run_graph, split
+    from rcbht_monitor.ros_bench import compare, layout, pick, run_graph
     from rcbht_monitor.trials import load_trial
 
     os.environ.setdefault("ROS_LOG_DIR", "/tmp/rcbht_ros_log")
@@ -60,12 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     r = run_graph(trials, args.rate, args.domain, memory_every=args.memory_every,
                   repeat=args.repeat, alarms=sum(v["checkpoint"] == "alarm" for v in want),
                   **layout(args))
-    got = r.pop("got")
-    r["verdicts_equal_predict"] = split(got) == split(want)
-    if not r["verdicts_equal_predict"]:  # which ones, and those judged on incomplete data
-        r["differences"] = differences(split(got), split(want))
-        r["incomplete"] = [f"{v['trial']} {v['checkpoint']}" for v in got
-                           if not v.get("complete", True)]
+    r.update(compare(r.pop("got"), want))
     r["samples_of_1khz_minutes"] = round(r["samples_published"] / 1000 / 60, 1)
     r["memory_summary_mib"] = memory_summary(r["memory_mib"])
     full = {"model_sha256": bundle.file_sha256, "machine": machine(), "repeat": args.repeat,

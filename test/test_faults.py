@@ -1232,6 +1232,7 @@ def test_soak_script_short_variant(ros, data_dir, tmp_path):
     assert report["lost_samples"] == 0 and report["samples_published"] > 0
     assert report["verdicts"] == report["expected_verdicts"] > 0
     assert report["verdicts_equal_predict"] and report["node_died"] is None
+    assert report["graph_ready_s"] is not None  # every node listened before the first sample
     mem = report["memory_summary_mib"]
     assert set(mem) == {"primitive_segmenter", "behavior_composer", "anytime_composer",
                         "failure_monitor"}
