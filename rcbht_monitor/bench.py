@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import platform
 import time
 from collections.abc import Iterable
@@ -116,12 +117,25 @@ def run_bench(paths: Iterable[str], profile: str | None = "online", limit: int |
 
 
 def machine() -> dict:
-    """What the figures were measured on, the build of the taxonomy layers included."""
+    """What the figures were measured on, the build of the taxonomy layers included, and how
+    fast this machine runs a fixed loop right now (:func:`cpu_probe_ms`)."""
     from .taxonomy import COMPILED
 
     return {"python": platform.python_version(),
             "cpu": platform.processor() or platform.machine(),
-            "taxonomy": "compiled (mypyc)" if COMPILED else "Python sources"}
+            "taxonomy": "compiled (mypyc)" if COMPILED else "Python sources",
+            "cpu_probe_ms": cpu_probe_ms()}
+
+
+def cpu_probe_ms() -> float:
+    """Milliseconds a fixed pure-Python loop takes now (best of 3): on a shared or throttled
+    host the same run of a benchmark is slower when this is, so it is reported with it."""
+    best = math.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        sum(i * i for i in range(300_000))
+        best = min(best, time.perf_counter() - t0)
+    return round(1000 * best, 1)
 
 
 def replay_messages(trial: Trial, cfg, eval_period: float = 0.0) -> list[dict]:

@@ -72,6 +72,7 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
     from std_msgs.msg import String
 
     from .bags import load_replay
+    from .bench import cpu_probe_ms
     from .nodes.common import TOPICS, latched, reliable
     from .replay import parse_status
 
@@ -113,6 +114,7 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
     except ImportError:
         ex = SingleThreadedExecutor()
     ex.add_node(node)
+    probe = [cpu_probe_ms()]
     ready = wait_for_graph(node)
     time.sleep(1.0)  # the nodes' own discovery of each other may trail this view of it
     cpu0 = {n: cpu_seconds(p.pid) for n, p in procs.items()}
@@ -157,11 +159,12 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
     memory.append({"t": round(wall, 1), **{n: rss_mib(p.pid) for n, p in procs.items()
                                            if p.poll() is None}})
     stop_processes([*procs.values(), player])
+    probe.append(cpu_probe_ms())
     ex.shutdown()
     node.destroy_node()
     rclpy.shutdown()
     out = _report(got, ends, expected, published, rate, len(trials), cpu, wall, memory, died)
-    return {**out, "graph_ready_s": ready}
+    return {**out, "graph_ready_s": ready, "cpu_probe_ms_before_after": probe}
 
 
 # subscribers each topic has once every node is up (the segmenter counts once or twice on
