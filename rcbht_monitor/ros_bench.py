@@ -167,8 +167,9 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
     return {**out, "graph_ready_s": ready, "cpu_probe_ms_before_after": probe}
 
 
-# subscribers each topic has once every node is up (the segmenter counts once or twice on
-# the states; this benchmark listens to the primitives too)
+# the fewest subscribers each topic has once every node is up: the primitives' are both
+# composers and this benchmark; the states' the segmenter (once, or twice where a state
+# wakes its poll) and both composers
 READY = {"wrench": 1, "state": 3, "primitives": 3, "summary": 1, "prefix": 1}
 
 
