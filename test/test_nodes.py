@@ -125,6 +125,21 @@ def _stop(proc, sig=signal.SIGINT):
     return proc.returncode, time.monotonic() - t0
 
 
+def _outputs(procs, names) -> str:
+    """What each process printed (stopped first), for a failure message."""
+    out = []
+    for name, p in zip(names, procs):
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+        try:
+            text = p.communicate(timeout=5)[0]
+        except subprocess.TimeoutExpired:
+            p.kill()
+            text = p.communicate()[0]
+        out.append(f"--- {name} (exit {p.returncode}):\n{text[-1500:]}")
+    return "\n".join(out)
+
+
 @pytest.mark.parametrize("layout", ["separate", "container"])
 def test_console_scripts_as_processes(ros, data_dir, bundle, layout):
     """Each node its own process, or the composer and the monitor in one rcbht_container."""
@@ -140,7 +155,8 @@ def test_console_scripts_as_processes(ros, data_dir, bundle, layout):
         player = _spawn("wrench_player", "--params-file", params, "-p", f"trial:={folder}",
                         "-p", "rate:=5.0", domain=ros.domain_id)
         procs.append(player)
-        assert ros.spin_until(lambda: len(got) >= len(want), timeout=60), got
+        assert ros.spin_until(lambda: len(got) >= len(want), timeout=60), (
+            got, _outputs(procs, [s[0] for s in scripts] + ["wrench_player"]))
         assert split(got) == split(want)
         assert player.wait(timeout=10) == 0  # exit_when_done
     finally:
