@@ -29,9 +29,9 @@ lint: setup
 bench: setup
 	$(BIN)/rcbht bench $(SHARED)/data/hiro_snap
 
-# regenerate the shipped default model bundle (bit-for-bit for the same data, seed, versions)
+# regenerate the shipped default model bundle (same verdicts, p_failure within 1e-9, on any CPU)
 model: setup
-	$(BIN)/rcbht train $(SHARED)/data/hiro_snap -o rcbht_monitor/data/default_model.joblib --seed 0
+	$(BIN)/rcbht train $(SHARED)/data/hiro_snap -o rcbht_monitor/data/default_model.npz --seed 0
 
 # the evaluation the README quotes (about 25 minutes on 2 cores)
 evaluate: setup

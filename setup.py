@@ -42,7 +42,7 @@ setup(
     description="RCBHT force/torque failure monitor for cantilever-snap assembly (ROS 2)",
     packages=[PACKAGE, f"{PACKAGE}.taxonomy", f"{PACKAGE}.nodes", f"{PACKAGE}._config"],
     package_dir={f"{PACKAGE}._config": "config"},
-    package_data={f"{PACKAGE}._config": ["*.yaml"], PACKAGE: ["data/*.joblib"],
+    package_data={f"{PACKAGE}._config": ["*.yaml"], PACKAGE: ["data/*.npz"],
                   f"{PACKAGE}.taxonomy": ["_built_from.json"]},
     ext_modules=compiled_layers(),
     data_files=[

@@ -2,7 +2,9 @@
 
 ``p_failure`` is a Platt sigmoid fitted on out-of-fold SVM decision values with balanced class
 weights, so 0.5 sits where the balanced error is smallest; the verdict is ``p_failure >= 0.5``
-and the two never disagree.
+and the two never disagree. The fitted model is exported as a
+:class:`~rcbht_monitor.scoring.SvmScorer` (``scorer_``), which computes every probability
+here and in the shipped bundle.
 """
 
 from __future__ import annotations
@@ -10,14 +12,14 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
-from scipy.special import expit
 from sklearn.base import BaseEstimator, ClassifierMixin, clone
 from sklearn.linear_model import LogisticRegression
 from sklearn.model_selection import GridSearchCV, StratifiedKFold, cross_val_predict
 from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import StandardScaler
-from sklearn.svm import SVC, _libsvm
-from sklearn.svm._base import LIBSVM_IMPL
+from sklearn.svm import SVC
+
+from .scoring import SvmScorer
 
 PARAM_GRID = [
     {"svc__kernel": ["linear"], "svc__C": [0.01, 0.1, 1.0]},
@@ -25,28 +27,6 @@ PARAM_GRID = [
 ]
 INNER_FOLDS = 3
 DEFAULT_PARAMS = {"svc__kernel": "linear", "svc__C": 1.0}
-
-
-def scaled(scaler: StandardScaler, X: np.ndarray) -> np.ndarray:
-    """``scaler.transform(X)`` of rows (a single row becomes shape (1, n)), the same
-    operations without the input checks."""
-    z = np.array(X, float).reshape(-1, scaler.n_features_in_)
-    if scaler.with_mean:
-        z -= scaler.mean_
-    if scaler.with_std:
-        z /= scaler.scale_
-    return z
-
-
-def linear_scores(model: LogisticRegression, X: np.ndarray) -> np.ndarray:
-    """``model.decision_function(X)`` of a binary linear model, without the input checks."""
-    return (X @ model.coef_.T + model.intercept_).reshape(-1)
-
-
-def platt_p(platt: LogisticRegression, d: np.ndarray) -> np.ndarray:
-    """``platt.predict_proba(d.reshape(-1, 1))[:, 1]``, the same operations without the
-    input checks."""
-    return expit(linear_scores(platt, np.asarray(d, float).reshape(-1, 1)))
 
 
 def svm_pipeline(seed: int = 0) -> Pipeline:
@@ -98,34 +78,20 @@ class CheckpointClassifier(BaseEstimator, ClassifierMixin):
         self.model_ = model
         self.platt_ = LogisticRegression(class_weight="balanced").fit(oof.reshape(-1, 1), y)
         self.classes_ = np.array([0, 1])
+        self.scorer_ = SvmScorer.from_sklearn(model, self.platt_)
         return self
 
     def decision_function(self, X: np.ndarray) -> np.ndarray:
         return self.model_.decision_function(np.asarray(X, float))
 
     def predict_proba(self, X: np.ndarray) -> np.ndarray:
-        return self.platt_.predict_proba(self.decision_function(X).reshape(-1, 1))
+        """``[p_success, p_failure]`` per row, as the shipped scorer computes them."""
+        p = self.scorer_.p_failure_rows(X)
+        return np.c_[1 - p, p]
 
     def predict(self, X: np.ndarray) -> np.ndarray:
-        return (self.predict_proba(X)[:, 1] >= 0.5).astype(int)
+        return (self.scorer_.p_failure_rows(X) >= 0.5).astype(int)
 
     def p_failure(self, x: np.ndarray) -> float:
-        """``predict_proba(x)[0, 1]`` of one feature row, bit for bit: the scaler, libsvm
-        and the sigmoid are called directly, without scikit-learn's per-call input checks
-        (the monitor runs this for every verdict)."""
-        svc = self.model_.named_steps["svc"]
-        if callable(svc.kernel) or svc._sparse or len(svc.classes_) != 2:
-            return float(self.predict_proba(np.asarray(x, float).reshape(1, -1))[0, 1])
-        z = scaled(self.model_.named_steps["scale"], x)  # float64, C order: as libsvm takes it
-        d = -_svm_decision(svc, z).ravel()  # the sign BaseSVC gives binary problems
-        return float(platt_p(self.platt_, d)[0])
-
-
-def _svm_decision(svc: SVC, z: np.ndarray) -> np.ndarray:
-    """``svc._dense_decision_function(z)`` without its input check (scikit-learn pinned; the
-    bit-for-bit test in test_model.py holds it to the checked call)."""
-    return _libsvm.decision_function(
-        z, svc.support_, svc.support_vectors_, svc._n_support, svc._dual_coef_,
-        svc._intercept_, svc._probA, svc._probB, svm_type=LIBSVM_IMPL.index(svc._impl),
-        kernel=svc.kernel, degree=svc.degree, cache_size=svc.cache_size, coef0=svc.coef0,
-        gamma=svc._gamma)
+        """``p_failure`` of one feature row."""
+        return self.scorer_.p_failure(x)

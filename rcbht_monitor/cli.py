@@ -98,8 +98,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
 def cmd_train(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from .model import encode_trials, train_bundle
+    from .model import encode_trials
     from .taxonomy import load_config
+    from .training import train_bundle
 
     cfg = load_config(args.profile)
     encoded = encode_trials(args.datasets, cfg, args.outcome, _warn, progress=not args.quiet)
@@ -272,7 +273,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "write a model bundle. The outcome comes from the dataset name "
                         "(*_SUCCESS* / *_ERROR* / *FAIL*) unless --outcome is given.")
     tr.add_argument("datasets", nargs="+", help="dataset folders (or a folder of datasets)")
-    tr.add_argument("-o", "--output", required=True, help="bundle file to write (.joblib)")
+    tr.add_argument("-o", "--output", required=True, help="bundle file to write (.npz)")
     profile_arg(tr)
     tr.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     tr.add_argument("--outcome", choices=("success", "failure"),

@@ -15,9 +15,11 @@ from sklearn.metrics import confusion_matrix
 from sklearn.model_selection import StratifiedKFold, train_test_split
 
 from .classifier import CheckpointClassifier
-from .failure_class import N_FEATURES, FailurePatternModel
+from .failure_class import FailurePatternModel
 from .features import FeatureSpec
-from .model import DEFAULT_SPECS, EncodedTrial, label_of
+from .model import EncodedTrial, label_of
+from .pattern_features import N_FEATURES
+from .training import DEFAULT_SPECS
 from .trials import parse_deviation
 
 THESIS = {  # the thesis's own figures (ch. 4 and its raw results), for the report

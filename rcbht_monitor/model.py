@@ -1,11 +1,14 @@
-"""The model bundle: one classifier per checkpoint, the feature layout, the taxonomy profile,
-library versions and a SHA-256 of the payload; saved with joblib, validated on load.
+"""The model bundle: one classifier per checkpoint, the failure-pattern model and the anytime
+model as plain arrays, plus the feature layout, the taxonomy profile, versions and SHA-256s.
 
-**Trust model.** Loading a joblib/pickle file runs code. Only load bundles you made or got from
-a source you trust (the shipped default lives inside the installed package). The payload's
-SHA-256 is recorded in the metadata and checked on load (it catches corruption, not an
-attacker who rewrites both); the SHA-256 of the whole file is reported with every verdict so a
-verdict can be traced to the exact bundle.
+A bundle file is a zip of ``meta.json`` and one ``.npy`` array per fitted field (numpy's own
+format, read with ``allow_pickle=False``): loading runs no code, and scoring needs numpy alone
+(:mod:`rcbht_monitor.scoring`); scikit-learn is needed only to train
+(:mod:`rcbht_monitor.training`). ``meta.json`` holds the schema version (``format``), every
+scorer's parameters (``scorers``), a SHA-256 of the arrays (``payload_sha256``, checked on
+load: it catches corruption) and what the bundle was trained on; the SHA-256 of the whole file
+is reported with every verdict, so a verdict can be traced to the exact bundle. Loading
+refuses a bundle that does not fit this code and says which field differs.
 """
 
 from __future__ import annotations
@@ -13,38 +16,28 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import platform
-from collections import Counter
-from collections.abc import Callable, Iterable
+import zipfile
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import joblib
 import numpy as np
-import sklearn
 
-from . import __version__
-from .anytime import FEATURES_VERSION, PrefixModel, prefix_table, prefix_tables
-from .checkpoints import CHECKPOINTS, Checkpoint, trial_checkpoints
-from .classifier import CheckpointClassifier
-from .failure_class import FailurePatternModel, pattern_or_empty
+from .checkpoints import Checkpoint, trial_checkpoints
 from .features import FeatureSpec, summarise
+from .pattern_features import pattern_or_empty
+from .prefix import FEATURES_VERSION, PrefixScorer, prefix_table
+from .scoring import Arrays, ForestScorer, SvmScorer
 from .taxonomy.config import TaxonomyConfig, load_config
 from .trials import Trial
 
-FORMAT = "rcbht.model/1"
-DEFAULT_MODEL = "default_model.joblib"
-MIN_PER_CLASS = 3
-ALL_LAYERS = ("segments", "composites", "behaviors")
-DEFAULT_SPECS: dict[str, FeatureSpec] = {  # chosen by the CV protocol (README, Evaluation)
-    "approach": FeatureSpec(ALL_LAYERS, "state", "count", extras=True),
-    "rotation": FeatureSpec(ALL_LAYERS, "per_state"),
-    "insertion": FeatureSpec(ALL_LAYERS, "per_state"),
-    "mating": FeatureSpec(ALL_LAYERS, "per_state"),
-    "end": FeatureSpec(ALL_LAYERS, "per_state"),
-}
+FORMAT = "rcbht.model/2"
+DEFAULT_MODEL = "default_model.npz"
+META = "meta.json"
+MAX_BYTES = 256 * 2**20  # a bundle larger than this once unpacked is refused
+_ZIP_TIME = (1980, 1, 1, 0, 0, 0)  # fixed member times: the same bundle, the same bytes
 
 
 class ModelBundleError(ValueError):
@@ -60,14 +53,9 @@ def taxonomy_fingerprint(cfg: TaxonomyConfig) -> str:
     return hashlib.sha256(json.dumps(blob, sort_keys=True, default=list).encode()).hexdigest()
 
 
-def _names_sha(names: list[str]) -> str:
+def feature_names_sha(names: list[str]) -> str:
+    """SHA-256 of a feature layout (the names, in order)."""
     return hashlib.sha256("\n".join(names).encode()).hexdigest()
-
-
-def library_versions() -> dict[str, str]:
-    return {"python": platform.python_version(), "numpy": np.__version__,
-            "scikit-learn": sklearn.__version__, "joblib": joblib.__version__,
-            "rcbht_monitor": __version__}
 
 
 def label_of(trial: Trial) -> int:
@@ -134,12 +122,13 @@ def encode_trials(paths: Iterable[str | Path], cfg: TaxonomyConfig, outcome: str
 
 @dataclass
 class ModelBundle:
-    """Per-checkpoint classifiers plus everything needed to check they fit this code."""
+    """Per-checkpoint classifiers, the pattern and anytime models, and everything needed to
+    check they fit this code."""
 
     meta: dict[str, Any]
-    models: dict[str, CheckpointClassifier]
-    failure_model: FailurePatternModel | None = None
-    anytime: PrefixModel | None = None  # the anytime (in-state) scorer and alarm policy
+    models: dict[str, SvmScorer]
+    failure_model: ForestScorer | None = None
+    anytime: PrefixScorer | None = None  # the anytime (in-state) scorer and alarm policy
     file_sha256: str | None = None
     path: str | None = None
     _config: TaxonomyConfig | None = field(default=None, repr=False)
@@ -170,8 +159,7 @@ class ModelBundle:
     def predict_summary(self, checkpoint: str, summary: dict[str, Any]) -> dict[str, Any]:
         """Verdict for one checkpoint from its summary (see :func:`checkpoint_summary`)."""
         name = self.model_for(checkpoint)
-        x = self.spec(name).from_summary(summary).reshape(1, -1)
-        p = self.models[name].p_failure(x)
+        p = self.models[name].p_failure(self.spec(name).from_summary(summary))
         failure = p >= 0.5
         pattern = None
         if failure and self.failure_model is not None and summary.get("pattern"):
@@ -186,17 +174,17 @@ class ModelBundle:
         if key not in self._pattern_cache:
             if len(self._pattern_cache) >= 8:
                 self._pattern_cache.clear()
-            self._pattern_cache[key] = self.failure_model.predict_features(np.asarray(key))
+            self._pattern_cache[key] = self.failure_model.predict(np.asarray(key))
         return self._pattern_cache[key]
 
     def warm_up(self) -> None:
-        """Run every classifier once on zeros, so the first verdict does not pay for
-        scikit-learn's lazy set-up (several ms)."""
+        """Run every scorer once on zeros, so the first verdict pays no first-call costs."""
         for m in self.models.values():
-            m.p_failure(np.zeros(m.model_.n_features_in_))
+            m.p_failure(np.zeros(m.n_features))
         if self.failure_model is not None:
-            self.failure_model.predict_features(
-                np.zeros(self.failure_model.classifier.n_features_in_))
+            self.failure_model.predict(np.zeros(self.failure_model.n_features))
+        if self.anytime is not None:
+            self.anytime.p_failure_rows(np.zeros(self.anytime.model.n_features))
 
     def predict_checkpoint(self, checkpoint: str, enc, pattern) -> dict[str, Any]:
         """Verdict for one checkpoint from its (prefix) encoding and the pattern features."""
@@ -234,23 +222,52 @@ class ModelBundle:
         return alarm_record(trial.id, float(table.times[j]) - table.t0, float(p[j]))
 
     # ------------------------------------------------------------------ persistence
+    def parts(self) -> tuple[dict[str, Any], Arrays]:
+        """Every scorer's parameters (by array prefix) and arrays."""
+        params: dict[str, Any] = {}
+        arrays: Arrays = {}
+        named: list[tuple[str, Any]] = [(f"checkpoint/{k}", m) for k, m in self.models.items()]
+        named += [("pattern", self.failure_model), ("anytime", self.anytime)]
+        for prefix, scorer in named:
+            if scorer is not None:
+                params[prefix], a = scorer.parts(prefix)
+                arrays.update(a)
+        return params, arrays
+
     def save(self, path: str | Path) -> str:
         """Write the bundle; returns the file's SHA-256."""
-        buf = io.BytesIO()
-        joblib.dump({"models": self.models, "failure_model": self.failure_model,
-                     "anytime": self.anytime}, buf)
-        payload = buf.getvalue()
-        meta = dict(self.meta, payload_sha256=hashlib.sha256(payload).hexdigest())
+        params, arrays = self.parts()
+        blobs = {f"{k}.npy": _npy(v) for k, v in sorted(arrays.items())}
+        meta = dict(self.meta, format=FORMAT, scorers=params,
+                    payload_sha256=_payload_sha(blobs))
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        # metadata as canonical JSON: pickling a dict's strings depends on object identity,
-        # which would make the file differ between identical trainings
-        top = {"format": FORMAT, "meta_json": json.dumps(meta, sort_keys=True),
-               "payload": payload}
-        joblib.dump(top, path, compress=3)
+        with zipfile.ZipFile(path, "w") as zf:
+            for name, data in [(META, json.dumps(meta, indent=1, sort_keys=True).encode()),
+                               *blobs.items()]:
+                info = zipfile.ZipInfo(name, _ZIP_TIME)
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.external_attr = 0o644 << 16
+                zf.writestr(info, data)
         self.meta = meta
         self.file_sha256 = hashlib.sha256(path.read_bytes()).hexdigest()
         return self.file_sha256
+
+
+def _npy(a: np.ndarray) -> bytes:
+    """An array as ``.npy`` bytes, little-endian, no object dtype."""
+    a = np.asarray(a)
+    a = a.astype(a.dtype.newbyteorder("<")) if a.dtype.byteorder == ">" else a
+    buf = io.BytesIO()
+    np.save(buf, np.ascontiguousarray(a), allow_pickle=False)
+    return buf.getvalue()
+
+
+def _payload_sha(blobs: Mapping[str, bytes]) -> str:
+    h = hashlib.sha256()
+    for name in sorted(blobs):
+        h.update(name.encode() + b"\0" + hashlib.sha256(blobs[name]).digest())
+    return h.hexdigest()
 
 
 def alarm_record(trial: str, t: float, p: float) -> dict[str, Any]:
@@ -266,51 +283,79 @@ def default_model_path() -> Path:
 
 
 def load_bundle(path: str | Path | None = None) -> ModelBundle:
-    """Load and validate a bundle (``None``: the shipped default). Refuses a bundle that does
-    not fit this code, with a message that says which check failed and how to fix it."""
+    """Load and validate a bundle (``None``: the shipped default).
+
+    Raises :class:`ModelBundleError` for a bundle that is missing, corrupt, of another
+    schema, or does not fit this code; the message names the check or field and how to fix
+    it.
+    """
     path = Path(path) if path else default_model_path()
     if not path.is_file():
-        raise ModelBundleError(f"model bundle not found: {path} (train one with `rcbht train "
-                               "DATASET... -o MODEL`, or leave the model unset for the default)")
+        what = "is a folder, not a" if path.is_dir() else "not found:"
+        raise ModelBundleError(f"model bundle {what} {path} (train one with `rcbht train "
+                               "DATASET... -o MODEL.npz`, or leave the model unset for the "
+                               "default)")
     raw = path.read_bytes()
+    meta, arrays = _read(path, raw)
+    _check_compatible(meta, arrays, path)
     try:
-        top = joblib.load(io.BytesIO(raw))
-    except Exception as exc:  # noqa: BLE001 - any unpickling failure means a broken file
+        bundle = _scorers(meta, arrays)
+    except ValueError as exc:
+        raise ModelBundleError(f"model bundle {path}: {exc}; retrain it with `rcbht train`"
+                               ) from None
+    bundle.file_sha256, bundle.path = hashlib.sha256(raw).hexdigest(), str(path)
+    return bundle
+
+
+def _read(path: Path, raw: bytes) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """The metadata and arrays of a bundle file, their integrity checked."""
+    if raw[:1] == b"\x80" or raw[:2] in (b"x\x9c", b"x\x01", b"x\xda"):
+        raise ModelBundleError(f"{path} is a pickled bundle of an older rcbht_monitor (format "
+                               f"rcbht.model/1); this version reads {FORMAT} (plain arrays, "
+                               "no pickle): retrain it with `rcbht train`")
+    try:
+        with zipfile.ZipFile(io.BytesIO(raw)) as zf:
+            infos = zf.infolist()
+            if sum(i.file_size for i in infos) > MAX_BYTES:
+                raise ModelBundleError(f"model bundle {path} unpacks to more than "
+                                       f"{MAX_BYTES >> 20} MiB; refused")
+            blobs = {i.filename: zf.read(i) for i in infos}
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, OSError, ValueError) as exc:
+        if isinstance(exc, ModelBundleError):
+            raise
         why = f"{type(exc).__name__}: {exc}"
         raise ModelBundleError(f"model bundle {path} is truncated or corrupt ({why}); retrain "
                                "or re-download it") from None
-    if not isinstance(top, dict) or top.get("format") != FORMAT:
-        found = top.get("format") if isinstance(top, dict) else type(top).__name__
+    try:
+        meta = json.loads(blobs.pop(META))
+    except (KeyError, ValueError) as exc:
+        raise ModelBundleError(f"{path} is not an rcbht model bundle: no readable {META} "
+                               f"({type(exc).__name__}); train one with `rcbht train`") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        found = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
         raise ModelBundleError(f"{path} is not an rcbht model bundle of format {FORMAT} "
                                f"(found {found!r}); train one with `rcbht train`")
-    try:
-        meta, payload = json.loads(top["meta_json"]), top["payload"]
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ModelBundleError(f"model bundle {path} has no readable metadata ({exc}); "
-                               "retrain it with `rcbht train`") from None
-    if hashlib.sha256(payload).hexdigest() != meta.get("payload_sha256"):
+    if _payload_sha(blobs) != meta.get("payload_sha256"):
         raise ModelBundleError(f"model bundle {path} is corrupt: payload SHA-256 does not match "
                                "its metadata; retrain or re-download it")
-    _check_compatible(meta, path)
-    inner = joblib.load(io.BytesIO(payload))
-    return ModelBundle(meta, inner["models"], inner["failure_model"], inner.get("anytime"),
-                       hashlib.sha256(raw).hexdigest(), str(path))
+    arrays = {}
+    for name, data in blobs.items():
+        if not name.endswith(".npy"):
+            raise ModelBundleError(f"model bundle {path}: unexpected member {name!r}")
+        try:
+            arrays[name[:-4]] = np.load(io.BytesIO(data), allow_pickle=False)
+        except ValueError as exc:
+            raise ModelBundleError(f"model bundle {path}: field {name[:-4]!r} is not a plain "
+                                   f"array ({exc})") from None
+    return meta, arrays
 
 
-def _check_compatible(meta: dict[str, Any], path: Path) -> None:
-    libs = meta.get("libraries", {})
-    mine = library_versions()
-    for lib in ("scikit-learn", "numpy"):
-        theirs, ours = libs.get(lib, "?"), mine[lib]
-        if theirs.split(".")[:2] != ours.split(".")[:2]:
-            raise ModelBundleError(
-                f"model bundle {path} was trained with {lib} {theirs}, this is {ours}: pickled "
-                f"models are not portable across versions; retrain it with `rcbht train` here "
-                f"or install {lib}=={theirs}")
+def _check_compatible(meta: dict[str, Any], arrays: Mapping[str, np.ndarray],
+                      path: Path) -> None:
     profile = meta.get("taxonomy_profile")
     try:
         cfg = load_config(profile)
-    except ValueError as exc:
+    except (ValueError, TypeError) as exc:
         raise ModelBundleError(f"model bundle {path}: {exc}") from None
     if meta.get("taxonomy_sha256") != taxonomy_fingerprint(cfg):
         raise ModelBundleError(
@@ -321,83 +366,42 @@ def _check_compatible(meta: dict[str, Any], path: Path) -> None:
         raise ModelBundleError(
             f"model bundle {path}: its anytime model uses features {anytime.get('features')!r}, "
             f"this version computes {FEATURES_VERSION!r}; retrain it with `rcbht train`")
-    for name, info in meta.get("checkpoints", {}).items():
-        spec = FeatureSpec.from_dict(info["spec"])
-        if info.get("feature_names_sha256") != _names_sha(spec.names(cfg.axes)):
+    checkpoints = meta.get("checkpoints")
+    if not isinstance(checkpoints, dict) or "end" not in checkpoints:
+        raise ModelBundleError(f"model bundle {path}: field 'checkpoints' must map each "
+                               "checkpoint (at least 'end') to its classifier")
+    for name, info in checkpoints.items():
+        try:
+            names = FeatureSpec.from_dict(info["spec"]).names(cfg.axes)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ModelBundleError(f"model bundle {path}: checkpoint {name!r} has no valid "
+                                   f"feature spec ({exc!r}); retrain it") from None
+        if info.get("feature_names_sha256") != feature_names_sha(names):
             raise ModelBundleError(
                 f"model bundle {path}: the feature layout of checkpoint {name!r} differs from "
                 "this version's; retrain it with `rcbht train`")
+        mean = arrays.get(f"checkpoint/{info.get('fallback') or name}/scaler/mean")
+        if mean is not None and mean.shape != (len(names),):
+            raise ModelBundleError(
+                f"model bundle {path}: field 'checkpoint/{name}/scaler/mean' has shape "
+                f"{mean.shape}, checkpoint {name!r} has {len(names)} features; retrain it")
 
 
-# ---------------------------------------------------------------------------- training
-
-def _xy(encoded: list[EncodedTrial], checkpoint: str, spec: FeatureSpec
-        ) -> tuple[np.ndarray, np.ndarray]:
-    rows = [(spec.vector(e.checkpoints[checkpoint].encoding), label_of(e.trial))
-            for e in encoded if checkpoint in e.checkpoints]
-    if not rows:
-        return np.empty((0, 0)), np.empty(0, int)
-    return np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
-
-
-def _fingerprint(encoded: list[EncodedTrial]) -> str:
-    h = hashlib.sha256()
-    for e in encoded:
-        h.update(e.trial.id.encode())
-        h.update(np.ascontiguousarray(e.trial.wrench).tobytes())
-    return h.hexdigest()
-
-
-def train_bundle(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int = 0,
-                 specs: dict[str, FeatureSpec] | None = None, search: bool = True,
-                 failure_classes: bool = True, anytime: bool = True,
-                 anytime_cache: str | Path | None = None,
-                 progress: Callable[[Iterable], Iterable] = lambda it: it) -> ModelBundle:
-    """Train one classifier per checkpoint (``end`` is required; a checkpoint with fewer than
-    ``MIN_PER_CLASS`` trials of a class falls back to the ``end`` classifier)."""
-    specs = specs or DEFAULT_SPECS
-    models: dict[str, CheckpointClassifier] = {}
-    info: dict[str, dict[str, Any]] = {}
-    for name in progress(CHECKPOINTS):
-        spec = specs[name]
-        X, y = _xy(encoded, name, spec)
-        counts = {"success": int((y == 0).sum()), "failure": int((y == 1).sum())}
-        entry = {"spec": spec.to_dict(), "trained_on": counts,
-                 "feature_names_sha256": _names_sha(spec.names(cfg.axes)), "fallback": None}
-        if min(counts.values()) >= MIN_PER_CLASS or (name == "end" and min(counts.values())):
-            clf = CheckpointClassifier(seed, search).fit(X, y)
-            models[name] = clf
-            entry["params"] = {k: v for k, v in clf.params_.items()}
-        elif name == "end":
-            raise ValueError(f"training needs successes and failures; got {counts}")
-        else:
-            entry["fallback"] = "end"
-        info[name] = entry
-    for entry in info.values():  # a fallback uses the end checkpoint's spec
-        if entry["fallback"]:
-            entry["spec"] = info["end"]["spec"]
-            entry["feature_names_sha256"] = info["end"]["feature_names_sha256"]
-    failure_model = FailurePatternModel.train(encoded, seed) if failure_classes else None
-    prefix_model = _train_anytime(encoded, cfg, seed, anytime_cache) if anytime else None
-    meta = {
-        "format": FORMAT,
-        "taxonomy_profile": cfg.profile.name,
-        "taxonomy_sha256": taxonomy_fingerprint(cfg),
-        "axes": list(cfg.axes),
-        "checkpoints": info,
-        "failure_classes": failure_model.summary() if failure_model else None,
-        "anytime": prefix_model.summary() if prefix_model else None,
-        "libraries": library_versions(),
-        "training": {"trials": len(encoded),
-                     "datasets": dict(sorted(Counter(e.trial.dataset for e in encoded).items())),
-                     "outcomes": dict(sorted(Counter(e.trial.outcome for e in encoded).items())),
-                     "seed": seed, "data_sha256": _fingerprint(encoded)},
-    }
-    return ModelBundle(meta, models, failure_model, prefix_model, _config=cfg)
-
-
-def _train_anytime(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int,
-                   cache: str | Path | None) -> PrefixModel:
-    """The anytime scorer on the prefixes of every training trial (policy by inner CV)."""
-    tables = prefix_tables([e.trial for e in encoded], cfg.profile.name, cache_dir=cache)
-    return PrefixModel(seed=seed, profile=cfg.profile.name).fit(tables)
+def _scorers(meta: dict[str, Any], arrays: Mapping[str, np.ndarray]) -> ModelBundle:
+    """The bundle's scorers built from its arrays (``ValueError`` naming a bad field)."""
+    params = meta.get("scorers")
+    if not isinstance(params, dict):
+        raise ValueError("field 'scorers' is missing")
+    models = {}
+    for name, info in meta["checkpoints"].items():
+        if info.get("fallback"):
+            if info["fallback"] not in meta["checkpoints"]:
+                raise ValueError(f"checkpoint {name!r} falls back to an unknown checkpoint")
+            continue
+        prefix = f"checkpoint/{name}"
+        models[name] = SvmScorer.from_parts(params.get(prefix, {}), arrays, prefix)
+    pattern = ForestScorer.from_parts(params["pattern"], arrays, "pattern") \
+        if "pattern" in params else None
+    anytime = PrefixScorer.from_parts(params["anytime"], arrays, "anytime") \
+        if "anytime" in params else None
+    return ModelBundle(meta, models, pattern, anytime)

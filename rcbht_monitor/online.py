@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from .anytime import EVAL_PERIOD, AlarmState, PrefixModel, current_state, prefix_features
-from .failure_class import pattern_or_empty
 from .model import ModelBundle, alarm_record, checkpoint_summary
+from .pattern_features import pattern_or_empty
+from .prefix import EVAL_PERIOD, AlarmState, PrefixScorer, current_state, prefix_features
 from .taxonomy.config import TaxonomyConfig
 from .taxonomy.encoder import (
     STATES,
@@ -678,7 +678,7 @@ class MonitorCore:
     def _enter(self, msg: dict[str, Any]) -> tuple[tuple, _Judged]:
         key = (msg["trial"], msg.get("run"))
         if key not in self.runs:
-            model: PrefixModel | None = self.bundle.anytime
+            model: PrefixScorer | None = self.bundle.anytime
             self.runs[key] = _Judged(policy=model.policy.start() if model else None)
             while len(self.runs) > self.KEEP:
                 self.runs.pop(next(iter(self.runs)))

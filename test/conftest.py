@@ -88,3 +88,29 @@ def ros():
     from rcbht_monitor.nodes.common import teardown
 
     teardown(ex, nodes, ctx)
+
+
+# -------------------------------------------------------------------------- trained models
+
+@pytest.fixture(scope="session")
+def small_set(data_dir):
+    """A few trials of each dev dataset, encoded once (online profile)."""
+    from rcbht_monitor.model import encode_trials
+    from rcbht_monitor.taxonomy import load_config
+    from rcbht_monitor.trials import find_trials
+
+    folders = []
+    for ds, n in (("SIM_HIRO_ONE_SA_SUCCESS", 8), ("SIM_HIRO_ONE_SA_ERROR_CHARAC", 24),
+                  ("REAL_HIRO_ONE_SA_SUCCESS", 4), ("REAL_HIRO_ONE_SA_ERROR_CHARAC", 4)):
+        found, _ = find_trials(data_dir / ds)
+        folders += found[:: max(1, len(found) // n)][:n]
+    return encode_trials(folders, load_config("online"))
+
+
+@pytest.fixture(scope="session")
+def all_encoded(data_dir):
+    """Every dev trial, encoded once (online profile)."""
+    from rcbht_monitor.model import encode_trials
+    from rcbht_monitor.taxonomy import load_config
+
+    return encode_trials([data_dir], load_config("online"), report=lambda w: None)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from rcbht_monitor import anytime as at
+from rcbht_monitor import prefix as px
 from rcbht_monitor.taxonomy import encode, load_config
 from rcbht_monitor.trials import Trial, find_trials, load_trial
 
@@ -25,29 +26,29 @@ def _pick(data_dir, dataset, n):
 # ------------------------------------------------------------------------------ grid
 
 def test_grid_is_every_period_from_the_first_sample():
-    assert np.allclose(at.grid_times(0.0, 1.0, 0.1), np.arange(1, 11) / 10)
-    assert len(at.grid_times(0.0, 0.995, 0.1)) == 9  # the end itself is not a grid point
-    assert len(at.grid_times(0.0, 0.05, 0.1)) == 0
-    g = at.grid_times(2.3, 3.0, 0.25)
+    assert np.allclose(px.grid_times(0.0, 1.0, 0.1), np.arange(1, 11) / 10)
+    assert len(px.grid_times(0.0, 0.995, 0.1)) == 9  # the end itself is not a grid point
+    assert len(px.grid_times(0.0, 0.05, 0.1)) == 0
+    g = px.grid_times(2.3, 3.0, 0.25)
     assert np.allclose(g, [2.55, 2.8])
     with pytest.raises(ValueError):
-        at.grid_times(0.0, 1.0, 0.0)
+        px.grid_times(0.0, 1.0, 0.0)
 
 
 def test_grid_prefixes_hold_the_samples_up_to_the_grid_time():
     t = np.round(np.arange(0, 401) * 0.005 * 1e9) / 1e9  # 0 .. 2.0 s at 200 Hz
-    g, n = at.grid_prefixes(t, 0.1)
+    g, n = px.grid_prefixes(t, 0.1)
     assert len(g) == 20 and g[-1] == pytest.approx(2.0)
     assert n[0] == 21 and n[-1] == 401  # t <= 0.1 is 21 samples; the sample at g counts
     assert all(t[k - 1] <= gj < (t[k] if k < len(t) else np.inf) for gj, k in zip(g, n))
-    g2, n2 = at.grid_prefixes(t + 7.0, 0.1)  # grid from the first sample, not from 0
+    g2, n2 = px.grid_prefixes(t + 7.0, 0.1)  # grid from the first sample, not from 0
     assert np.allclose(g2 - 7.0, g) and (n2 == n).all()
 
 
 def test_states_until_and_current_state():
     states = [("approach", 0.0), ("rotation", 1.0), ("insertion", 1.005)]
-    assert at.states_until(states, 0.999) == [("approach", 0.0)]
-    assert at.states_until(states, 1.005) == states
+    assert px.states_until(states, 0.999) == [("approach", 0.0)]
+    assert px.states_until(states, 1.005) == states
 
 
 # ---------------------------------------------------------------- online == offline
@@ -55,10 +56,10 @@ def test_states_until_and_current_state():
 def test_prefix_features_equal_offline_encoding_of_the_prefix(data_dir):
     cfg = load_config("online")
     trial = load_trial(data_dir / SIM_S / "20160911-2207-SideApproach-S")
-    table = at.prefix_table(trial, cfg, cache_dir=None)
-    g, n = at.grid_prefixes(trial.t)
+    table = px.prefix_table(trial, cfg, cache_dir=None)
+    g, n = px.grid_prefixes(trial.t)
     assert np.allclose(table.times, g) and (table.n == n).all()
-    assert table.X.shape == (len(g), len(at.feature_names(cfg.axes)))
+    assert table.X.shape == (len(g), len(px.feature_names(cfg.axes)))
     states = trial.reached_states()
     # around the state changes, and a few others
     picks = {0, 5, len(g) - 1}
@@ -67,18 +68,18 @@ def test_prefix_features_equal_offline_encoding_of_the_prefix(data_dir):
         picks |= {max(j - 1, 0), min(j, len(g) - 1)}
     for j in sorted(picks):
         k = int(n[j])
-        enc = encode(trial.t[:k], trial.wrench[:k], at.states_until(states, trial.t[k - 1]),
+        enc = encode(trial.t[:k], trial.wrench[:k], px.states_until(states, trial.t[k - 1]),
                      config=cfg)
-        np.testing.assert_array_equal(at.prefix_features(enc), table.X[j], err_msg=f"grid {j}")
-        assert at.STATES[table.state[j]] == at.current_state(enc)[0]
+        np.testing.assert_array_equal(px.prefix_features(enc), table.X[j], err_msg=f"grid {j}")
+        assert px.STATES[table.state[j]] == px.current_state(enc)[0]
 
 
 def test_features_do_not_see_the_warmup_and_are_bounded(data_dir):
     cfg = load_config("online")
     trial = load_trial(data_dir / SIM_F / "XX-y0.0100")
-    table = at.prefix_table(trial, cfg, cache_dir=None)
-    names = at.feature_names(cfg.axes)
-    before = table.times - table.t0 <= at.WARMUP
+    table = px.prefix_table(trial, cfg, cache_dir=None)
+    names = px.feature_names(cfg.axes)
+    before = table.times - table.t0 <= px.WARMUP
     data_cols = [i for i, nm in enumerate(names) if not nm.startswith(("state:", "log1p"))]
     assert (table.X[before][:, data_cols] == 0).all()
     share = [i for i, nm in enumerate(names) if nm.startswith(("state:", "prefix:"))
@@ -88,20 +89,20 @@ def test_features_do_not_see_the_warmup_and_are_bounded(data_dir):
 
 def test_first_contact(data_dir):
     trial = load_trial(data_dir / SIM_S / "20160911-2207-SideApproach-S")
-    c = at.first_contact(trial)
+    c = px.first_contact(trial)
     assert c is not None and 3.0 < c < trial.reached_states()[1][1] + 0.2
     flat = Trial("flat", "X", None, np.arange(400) * 0.005, np.ones((400, 6)), [0.0])
-    assert at.first_contact(flat) is None
+    assert px.first_contact(flat) is None
 
 
 # ------------------------------------------------------------------------ alarm policy
 
 def test_policy_needs_k_consecutive_and_fires_once():
-    pol = at.AlarmPolicy(0.8, 3)
+    pol = px.AlarmPolicy(0.8, 3)
     assert pol.first_alarm([0.9, 0.9, 0.1, 0.9, 0.9, 0.1]) is None
     assert pol.first_alarm([0.1, 0.8, 0.85, 0.9, 0.95, 0.99]) == 3
     assert pol.first_alarm([0.9, 0.9]) is None
-    assert at.AlarmPolicy(0.8, 1).first_alarm([0.2, 0.81]) == 1
+    assert px.AlarmPolicy(0.8, 1).first_alarm([0.2, 0.81]) == 1
     seq = [0.9, 0.9, 0.9, 0.1, 0.9, 0.9, 0.9, 0.9]
     state = pol.start()
     fired = [state.step(p) for p in seq]
@@ -152,7 +153,7 @@ def test_small_cross_validation_end_to_end(data_dir, tmp_path):
 
     # the online rule: streaming sample by sample gives the offline grid scores
     cfg = load_config("online")
-    tables = [at.prefix_table(t, cfg, cache_dir=tmp_path) for t in trials]
+    tables = [px.prefix_table(t, cfg, cache_dir=tmp_path) for t in trials]
     model = at.PrefixModel(seed=0).fit(tables[1:])
     trial, table = trials[0], tables[0]
     mon = at.AnytimeMonitor(model)
@@ -173,7 +174,8 @@ def test_contact_ceiling_is_the_oracle_at_contact():
     or one whose recording ends before the next grid time, is a miss (+inf in the median)."""
     import numpy as np
 
-    from rcbht_monitor.anytime import PrefixTable, contact_ceiling
+    from rcbht_monitor.anytime import contact_ceiling
+    from rcbht_monitor.prefix import PrefixTable
 
     def table(label, contact, t_end):
         times = np.arange(0.1, t_end + 1e-9, 0.1)
@@ -192,3 +194,19 @@ def test_contact_ceiling_is_the_oracle_at_contact():
     assert c["oracle_fraction_median"] == pytest.approx(0.775)  # of .25 .5 .775 inf inf
     assert c["contact_after_half_share"] == pytest.approx(2 / 4)
     assert c["end_soon_after_contact_share"] == pytest.approx(1 / 4)
+
+
+def test_prefix_table_cache_round_trips_without_pickle(data_dir, tmp_path):
+    trial = _pick(data_dir, SIM_S, 1)[0]
+    cfg = load_config("online")
+    fresh = px.prefix_table(trial, cfg, cache_dir=tmp_path)
+    (entry,) = tmp_path.glob("*.npz")
+    with np.load(entry, allow_pickle=False) as z:  # plain arrays only
+        assert set(z.files) == {"facts", "times", "n", "X", "state"}
+    cached = px.prefix_table(trial, cfg, cache_dir=tmp_path)
+    for k in ("times", "n", "X", "state"):
+        assert np.array_equal(getattr(cached, k), getattr(fresh, k))
+    for k in ("trial_id", "dataset", "label", "t0", "t_end", "contact", "state_starts"):
+        assert getattr(cached, k) == getattr(fresh, k), k
+    entry.write_bytes(b"broken")  # a broken entry is recomputed, not an error
+    assert np.array_equal(px.prefix_table(trial, cfg, cache_dir=tmp_path).X, fresh.X)

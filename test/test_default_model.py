@@ -1,11 +1,19 @@
-"""The shipped default bundle loads, and `make model` regenerates it bit for bit."""
+"""The shipped default bundle loads, and `make model` regenerates it: the same verdicts and
+p_failure within 1e-9 on every dev trial (not the same bytes: another CPU's BLAS takes other
+paths, which moves the last bits of the fitted numbers)."""
 
 from __future__ import annotations
 
 import subprocess
 import sys
 
-from rcbht_monitor.model import default_model_path, load_bundle
+import numpy as np
+import pytest
+
+from rcbht_monitor.model import checkpoint_summary, default_model_path, load_bundle
+from rcbht_monitor.prefix import prefix_tables
+
+TOL = 1e-9
 
 
 def test_default_bundle_loads_and_describes_itself():
@@ -14,14 +22,49 @@ def test_default_bundle_loads_and_describes_itself():
     assert bundle.profile == "online"
     assert bundle.meta["training"]["trials"] == 374
     assert bundle.meta["training"]["seed"] == 0
+    assert bundle.anytime is not None and bundle.failure_model is not None
 
 
-def test_default_bundle_regenerates_bit_for_bit(data_dir, tmp_path):
-    # a fresh process, as `make model` runs it (pickle bytes depend on object identities, so
-    # a process that already loaded a bundle may write the same models differently)
-    out = tmp_path / "again.joblib"
+def _p(bundle, checkpoint, summary):
+    name = bundle.model_for(checkpoint)
+    return bundle.models[name].p_failure(bundle.spec(name).from_summary(summary))
+
+
+@pytest.fixture(scope="module")
+def retrained(data_dir, tmp_path_factory):
+    """The default bundle trained again as `make model` does, in a fresh process, and the
+    prefix-feature cache it filled."""
+    tmp = tmp_path_factory.mktemp("retrain")
+    out, cache = tmp / "again.npz", tmp / "cache"
     cmd = [sys.executable, "-m", "rcbht_monitor.cli", "train", str(data_dir), "-o", str(out),
-           "--seed", "0", "--quiet"]
+           "--seed", "0", "--quiet", "--cache", str(cache)]
     subprocess.run(cmd, check=True, capture_output=True)
-    assert out.read_bytes() == default_model_path().read_bytes(), (
-        "the shipped bundle is stale: run `make model` and commit rcbht_monitor/data/")
+    return load_bundle(out), cache
+
+
+def test_checkpoint_verdicts_regenerate(retrained, all_encoded):
+    shipped, (again, _) = load_bundle(), retrained
+    assert again.meta["training"]["data_sha256"] == shipped.meta["training"]["data_sha256"], (
+        "the dev data differs from what the shipped bundle was trained on")
+    worst = 0.0
+    for e in all_encoded:
+        for name, cp in e.checkpoints.items():
+            summary = checkpoint_summary(cp.encoding, e.pattern)
+            a, b = _p(shipped, name, summary), _p(again, name, summary)
+            worst = max(worst, abs(a - b))
+            assert (a >= 0.5) == (b >= 0.5), (e.trial.id, name, a, b)
+    assert worst <= TOL, f"p_failure differs by {worst:.3g}: run `make model` and commit it"
+    patterns = [e.pattern for e in all_encoded if len(e.pattern)]
+    assert [shipped.failure_model.predict(x) for x in patterns] == \
+        [again.failure_model.predict(x) for x in patterns]
+
+
+def test_anytime_alarms_regenerate(retrained, all_encoded):
+    shipped, (again, cache) = load_bundle(), retrained
+    a, b = shipped.anytime, again.anytime
+    assert a.policy.k == b.policy.k and abs(a.policy.threshold - b.policy.threshold) <= TOL
+    tables = prefix_tables([e.trial for e in all_encoded], cache_dir=cache)
+    for tb in tables:
+        pa, pb = a.p_failure_rows(tb.X), b.p_failure_rows(tb.X)
+        np.testing.assert_allclose(pa, pb, rtol=0, atol=TOL, err_msg=tb.trial_id)
+        assert a.policy.first_alarm(list(pa)) == b.policy.first_alarm(list(pb)), tb.trial_id

@@ -25,7 +25,6 @@ from collections import defaultdict
 from contextlib import contextmanager, redirect_stderr
 from pathlib import Path
 
-import joblib
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, event, given, settings
@@ -914,17 +913,22 @@ def test_profile_mismatch_gives_no_confident_verdict(data_dir, bundle, seg_profi
 
 
 def _bad_bundle(tmp_path: Path, kind: str) -> Path:
+    import zipfile
+
     src = load_bundle().path
-    out = tmp_path / f"{kind}.joblib"
+    out = tmp_path / f"{kind}.npz"
     raw = Path(src).read_bytes()
     if kind == "truncated":
         out.write_bytes(raw[: len(raw) // 2])
-    else:
-        top = joblib.load(src)
-        meta = json.loads(top["meta_json"])
-        meta["libraries"]["scikit-learn"] = "0.19.2"
-        top["meta_json"] = json.dumps(meta, sort_keys=True)
-        joblib.dump(top, out)
+    else:  # a valid bundle of other taxonomy constants
+        with zipfile.ZipFile(src) as zin, zipfile.ZipFile(out, "w") as zout:
+            for info in zin.infolist():
+                data = zin.read(info)
+                if info.filename == "meta.json":
+                    meta = json.loads(data)
+                    meta["taxonomy_sha256"] = "0" * 64
+                    data = json.dumps(meta).encode()
+                zout.writestr(info, data)
     return out
 
 
@@ -1242,11 +1246,11 @@ def test_soak_script_short_variant(ros, data_dir, tmp_path):
 @pytest.mark.ros
 @pytest.mark.parametrize("kind, message", [
     ("truncated", "truncated or corrupt"),
-    ("sklearn", "was trained with scikit-learn 0.19.2"),
+    ("taxonomy", "was trained with other taxonomy constants"),
 ])
 def test_failure_monitor_refuses_bad_bundle(ros, tmp_path, kind, message):
     bad = _bad_bundle(tmp_path, kind)
-    if kind == "sklearn":  # only the version differs: the library check refuses it
+    if kind == "taxonomy":  # only the fingerprint differs: the taxonomy check refuses it
         from rcbht_monitor.model import ModelBundleError
 
         with pytest.raises(ModelBundleError, match="retrain it"):

@@ -4,51 +4,49 @@ from __future__ import annotations
 
 import io
 import json
+import pickle
+import subprocess
+import sys
+import zipfile
 
-import joblib
 import numpy as np
 import pytest
 
 from rcbht_monitor import cli
-from rcbht_monitor.model import (
-    FORMAT,
-    ModelBundleError,
-    encode_trials,
-    load_bundle,
-    train_bundle,
-)
+from rcbht_monitor.model import FORMAT, ModelBundleError, default_model_path, load_bundle
 from rcbht_monitor.taxonomy import load_config
-from rcbht_monitor.trials import find_trials
-
-
-@pytest.fixture(scope="module")
-def small_set(data_dir):
-    """A few trials of each dev dataset, encoded once."""
-    folders = []
-    for ds, n in (("SIM_HIRO_ONE_SA_SUCCESS", 8), ("SIM_HIRO_ONE_SA_ERROR_CHARAC", 24),
-                  ("REAL_HIRO_ONE_SA_SUCCESS", 4), ("REAL_HIRO_ONE_SA_ERROR_CHARAC", 4)):
-        found, _ = find_trials(data_dir / ds)
-        folders += found[:: max(1, len(found) // n)][:n]
-    return encode_trials(folders, load_config("online"))
+from rcbht_monitor.training import train_bundle
 
 
 @pytest.fixture(scope="module")
 def bundle_file(small_set, tmp_path_factory):
     bundle = train_bundle(small_set, load_config("online"), seed=0, search=False)
-    path = tmp_path_factory.mktemp("model") / "m.joblib"
+    path = tmp_path_factory.mktemp("model") / "m.npz"
     bundle.save(path)
     return path
 
 
-def _rewrite(src, dst, edit, meta=False):
-    top = joblib.load(src)
+def _rewrite(src, dst, meta=None, arrays=None, drop=()):
+    """A copy of bundle ``src`` with ``meta(m)`` / ``arrays(name, a) -> a`` applied and the
+    members in ``drop`` left out; the payload SHA-256 is recomputed unless ``meta`` edits it."""
+    from rcbht_monitor.model import _npy, _payload_sha
+
+    with zipfile.ZipFile(src) as zf:
+        blobs = {i.filename: zf.read(i) for i in zf.infolist()}
+    m = json.loads(blobs.pop("meta.json"))
+    if arrays:  # the edit returns an array, or the member's raw bytes
+        for name in list(blobs):
+            a = arrays(name[:-4], np.load(io.BytesIO(blobs[name])))
+            blobs[name] = a if isinstance(a, bytes) else _npy(a)
+    for name in drop:
+        blobs.pop(name)
+    m["payload_sha256"] = _payload_sha(blobs)
     if meta:
-        m = json.loads(top["meta_json"])
-        edit(m)
-        top["meta_json"] = json.dumps(m)
-    else:
-        edit(top)
-    joblib.dump(top, dst)
+        meta(m)
+    with zipfile.ZipFile(dst, "w") as zf:
+        zf.writestr("meta.json", json.dumps(m))
+        for name, data in blobs.items():
+            zf.writestr(name, data)
     return dst
 
 
@@ -70,44 +68,132 @@ def test_bundle_round_trip_and_predict(small_set, bundle_file):
     assert not wrong
 
 
-def test_training_is_deterministic(small_set, bundle_file, tmp_path):
+def test_bundle_is_plain_arrays(bundle_file):
+    """Every member is JSON or a .npy array that loads without pickle."""
+    with zipfile.ZipFile(bundle_file) as zf:
+        names = zf.namelist()
+        assert names[0] == "meta.json" and len(names) > 10
+        json.loads(zf.read("meta.json"))
+        for name in names[1:]:
+            assert name.endswith(".npy")
+            a = np.load(zf.open(name), allow_pickle=False)
+            assert a.dtype.kind in "fi", name
+
+
+def test_same_training_gives_the_same_file(small_set, bundle_file, tmp_path):
     again = train_bundle(small_set, load_config("online"), seed=0, search=False)
-    again.save(tmp_path / "again.joblib")
-    assert (tmp_path / "again.joblib").read_bytes() == bundle_file.read_bytes()
+    again.save(tmp_path / "again.npz")
+    assert (tmp_path / "again.npz").read_bytes() == bundle_file.read_bytes()
 
 
 def test_missing_truncated_corrupt(bundle_file, tmp_path):
     with pytest.raises(ModelBundleError, match="not found"):
-        load_bundle(tmp_path / "nope.joblib")
+        load_bundle(tmp_path / "nope.npz")
+    with pytest.raises(ModelBundleError, match="is a folder"):
+        load_bundle(tmp_path)
     raw = bundle_file.read_bytes()
-    (tmp_path / "cut.joblib").write_bytes(raw[: len(raw) // 2])
+    (tmp_path / "cut.npz").write_bytes(raw[: len(raw) // 2])
     with pytest.raises(ModelBundleError, match="truncated or corrupt"):
-        load_bundle(tmp_path / "cut.joblib")
-    (tmp_path / "junk.joblib").write_bytes(b"\x00" * 100)
+        load_bundle(tmp_path / "cut.npz")
+    (tmp_path / "junk.npz").write_bytes(b"\x00" * 100)
     with pytest.raises(ModelBundleError, match="truncated or corrupt"):
-        load_bundle(tmp_path / "junk.joblib")
-    buf = io.BytesIO()
-    joblib.dump({"something": "else"}, buf)
-    (tmp_path / "other.joblib").write_bytes(buf.getvalue())
+        load_bundle(tmp_path / "junk.npz")
+    (tmp_path / "old.joblib").write_bytes(pickle.dumps({"format": "rcbht.model/1"}))
+    with pytest.raises(ModelBundleError, match="pickled bundle of an older"):
+        load_bundle(tmp_path / "old.joblib")
+    with zipfile.ZipFile(tmp_path / "other.npz", "w") as zf:
+        zf.writestr("something.npy", b"")
     with pytest.raises(ModelBundleError, match="not an rcbht model bundle"):
-        load_bundle(tmp_path / "other.joblib")
+        load_bundle(tmp_path / "other.npz")
 
-    def flip(top):
-        top["payload"] = top["payload"][:-1] + bytes([top["payload"][-1] ^ 1])
+    def flip(name, a):
+        return a + 1e-9 if name == "checkpoint/end/dual_coef" else a
+    bad = _rewrite(bundle_file, tmp_path / "flip.npz", arrays=flip,
+                   meta=lambda m: m.update(payload_sha256=json.loads(
+                       zipfile.ZipFile(bundle_file).read("meta.json"))["payload_sha256"]))
     with pytest.raises(ModelBundleError, match="payload SHA-256"):
-        load_bundle(_rewrite(bundle_file, tmp_path / "flip.joblib", flip))
+        load_bundle(bad)
+
+
+def test_a_pickled_array_is_refused(bundle_file, tmp_path):
+    """An object array (which np.load would unpickle) is refused, not loaded."""
+    def objects(name, a):
+        if name != "checkpoint/end/dual_coef":
+            return a
+        buf = io.BytesIO()
+        np.save(buf, np.array([{"any": "object"}], dtype=object), allow_pickle=True)
+        return buf.getvalue()
+    bad = _rewrite(bundle_file, tmp_path / "obj.npz", arrays=objects)
+    with pytest.raises(ModelBundleError, match="'checkpoint/end/dual_coef' is not a plain array"):
+        load_bundle(bad)
 
 
 @pytest.mark.parametrize("edit, message", [
-    (lambda m: m["libraries"].update({"scikit-learn": "0.19.2"}), "scikit-learn 0.19.2"),
+    (lambda m: m.update(format="rcbht.model/9"), "found 'rcbht.model/9'"),
     (lambda m: m.update({"taxonomy_sha256": "0" * 64}), "other taxonomy constants"),
     (lambda m: m.update({"taxonomy_profile": "nonexistent"}), "unknown taxonomy profile"),
     (lambda m: m["checkpoints"]["approach"].update({"feature_names_sha256": "x"}),
      "feature layout of checkpoint 'approach'"),
+    (lambda m: m["scorers"]["checkpoint/end"].update(kernel="poly"), "kernel 'poly'"),
+    (lambda m: m["scorers"]["checkpoint/end"].update(gamma="scale"), "'gamma' is 'scale'"),
+    (lambda m: m["scorers"]["anytime"]["policy"].update(k=0), "'policy'"),
+    (lambda m: m["scorers"]["anytime"].update(features="anytime-features/0"),
+     "anytime-features/0"),
+    (lambda m: m.pop("scorers"), "field 'scorers' is missing"),
 ])
-def test_refuses_bundle_that_does_not_fit(bundle_file, tmp_path, edit, message):
+def test_refuses_meta_that_does_not_fit(bundle_file, tmp_path, edit, message):
     with pytest.raises(ModelBundleError, match=message):
-        load_bundle(_rewrite(bundle_file, tmp_path / "bad.joblib", edit, meta=True))
+        load_bundle(_rewrite(bundle_file, tmp_path / "bad.npz", meta=edit))
+
+
+@pytest.mark.parametrize("edit, drop, message", [
+    (None, ["checkpoint/end/support_vectors.npy"],
+     "field 'checkpoint/end/support_vectors' is missing"),
+    (lambda n, a: a[:-1] if n == "checkpoint/end/dual_coef" else a, [],
+     "'checkpoint/end/dual_coef' has .* entries"),
+    (lambda n, a: a[:, :-1] if n == "checkpoint/end/support_vectors" else a, [],
+     "'checkpoint/end/support_vectors' has .* columns"),
+    (lambda n, a: a[:-1] if n == "checkpoint/approach/scaler/mean" else a, [],
+     "checkpoint/approach/scaler/mean' has shape"),
+    (lambda n, a: a * 0 if n == "anytime/scaler/scale" else a, [], "scale <= 0"),
+    (lambda n, a: a + 10**6 if n == "pattern/left" else a, [], "outside the node table"),
+    (lambda n, a: a.astype(np.float32).astype(float) if n == "pattern/feature" else a, [],
+     "'pattern/feature' has dtype float64"),
+])
+def test_refuses_arrays_that_do_not_fit(bundle_file, tmp_path, edit, drop, message):
+    with pytest.raises(ModelBundleError, match=message):
+        load_bundle(_rewrite(bundle_file, tmp_path / "bad.npz", arrays=edit, drop=drop))
+
+
+def test_loads_and_predicts_without_scikit_learn(data_dir):
+    """The shipped bundle loads and scores with numpy alone: scikit-learn and scipy cannot be
+    imported in this process."""
+    trial = data_dir / "SIM_HIRO_ONE_SA_ERROR_CHARAC" / "XX+x0.0074"
+    code = f"""
+import sys
+class Block:
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in ("sklearn", "scipy"):
+            raise ImportError("blocked: " + name)
+sys.meta_path.insert(0, Block())
+from rcbht_monitor.model import load_bundle
+from rcbht_monitor.online import MonitorCore
+from rcbht_monitor.trials import load_trial
+bundle = load_bundle()
+bundle.warm_up()
+MonitorCore(bundle)
+verdicts = bundle.predict_trial(load_trial({str(trial)!r}))
+assert verdicts[-1]["verdict"] == "failure", verdicts
+assert not [m for m in sys.modules if m.split(".")[0] in ("sklearn", "scipy")]
+print("ok", len(verdicts))
+"""
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert res.returncode == 0 and res.stdout.startswith("ok"), res.stderr[-3000:]
+
+
+def test_shipped_bundle_is_of_this_format():
+    with zipfile.ZipFile(default_model_path()) as zf:
+        assert json.loads(zf.read("meta.json"))["format"] == FORMAT
 
 
 def test_predict_cli_json_lines(data_dir, bundle_file, capsys):
@@ -122,74 +208,7 @@ def test_predict_cli_json_lines(data_dir, bundle_file, capsys):
 
 
 def test_cli_reports_bad_model(tmp_path, capsys, data_dir):
-    (tmp_path / "m.joblib").write_bytes(b"garbage")
+    (tmp_path / "m.npz").write_bytes(b"garbage")
     trial = data_dir / "SIM_HIRO_ONE_SA_SUCCESS" / "20160911-2207-SideApproach-S"
-    assert cli.main(["predict", "--model", str(tmp_path / "m.joblib"), str(trial)]) == 2
+    assert cli.main(["predict", "--model", str(tmp_path / "m.npz"), str(trial)]) == 2
     assert "truncated or corrupt" in capsys.readouterr().err
-
-
-def _rows_near_splits(thresholds, n_features, rng, n=200):
-    """Rows whose values sit on both sides of the given split thresholds (and random ones)."""
-    X = rng.normal(size=(n, n_features))
-    for row in X[: n // 2]:
-        pick = rng.integers(len(thresholds), size=n_features)
-        side = rng.choice(np.array([-np.inf, np.inf], np.float32), n_features)
-        row[:] = np.nextafter(thresholds[pick], side)  # float32 neighbours of the splits
-    return X
-
-
-def _row_to_deepest_leaf(tree, n_features, rng):
-    """A float32 row that walks ``tree`` to its deepest leaf (the other features random)."""
-    depth = np.zeros(tree.node_count, int)
-    parent = {}
-    for node in range(tree.node_count):
-        for child, is_left in ((tree.children_left[node], True),
-                               (tree.children_right[node], False)):
-            if child >= 0:
-                depth[child], parent[child] = depth[node] + 1, (node, is_left)
-    lo, hi = np.full(n_features, -np.inf), np.full(n_features, np.inf)
-    node = int(np.argmax(depth))
-    while node in parent:  # x <= threshold goes left
-        node, is_left = parent[node]
-        f, thr = tree.feature[node], tree.threshold[node]
-        if is_left:
-            hi[f] = min(hi[f], thr)
-        else:
-            lo[f] = max(lo[f], thr)
-    x = rng.normal(size=n_features)
-    both = np.isfinite(lo) & np.isfinite(hi)
-    x[both] = (lo[both] + hi[both]) / 2
-    x[np.isfinite(lo) & ~both] = lo[np.isfinite(lo) & ~both] + 1
-    x[np.isfinite(hi) & ~both] = hi[np.isfinite(hi) & ~both] - 1
-    return x.astype(np.float32)
-
-
-def test_fast_scoring_equals_scikit_learn_bit_for_bit():
-    """The monitor's scoring paths skip scikit-learn's input checks; they must give its very
-    numbers: SVM + Platt per checkpoint, the anytime scorer, the failure-pattern forest."""
-    bundle = load_bundle()
-    rng = np.random.default_rng(7)
-    for name, clf in bundle.models.items():
-        n = clf.model_.n_features_in_
-        X = rng.normal(size=(100, n)) * rng.uniform(0, 4, n)
-        got = [clf.p_failure(x) for x in X]
-        want = [clf.predict_proba(x.reshape(1, -1))[0, 1] for x in X]
-        assert got == want, name
-    prefix = bundle.anytime
-    X = rng.normal(size=(100, prefix.model_.n_features_in_))
-    sk = prefix.platt_.predict_proba(prefix.model_.decision_function(X).reshape(-1, 1))[:, 1]
-    assert np.array_equal(prefix.p_failure_rows(X), sk)
-    assert prefix.p_failure_rows(X[3])[0] == prefix.platt_.predict_proba(
-        prefix.model_.decision_function(X[3:4]).reshape(-1, 1))[0, 1]
-    forest = bundle.failure_model.classifier
-    thresholds = np.concatenate([e.tree_.threshold[e.tree_.children_left >= 0]
-                                 for e in forest.estimators_]).astype(np.float32)
-    X = _rows_near_splits(thresholds, forest.n_features_in_, rng)
-    X = np.r_[X, [_row_to_deepest_leaf(e.tree_, forest.n_features_in_, rng)
-                  for e in forest.estimators_]]
-    want = forest.predict(X.astype(np.float32))
-    assert [bundle.failure_model.predict_features(x) for x in X] == list(want)
-    flat = bundle.failure_model._flat
-    sums = np.array([flat.proba_sum(x) for x in X]) / forest.n_estimators
-    assert np.array_equal(sums, forest.predict_proba(X.astype(np.float32)))
-    assert len(set(want)) > 1  # the rows reach more than one class

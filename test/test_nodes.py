@@ -191,7 +191,7 @@ def test_parameters_from_yaml_and_remapping(ros, tmp_path):
 
 
 def test_monitor_refuses_bad_model(tmp_path, ros):
-    bad = tmp_path / "bad.joblib"
+    bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a bundle")
     proc = _spawn("failure_monitor", "-p", f"model:={bad}", domain=ros.domain_id)
     out, _ = proc.communicate(timeout=30)

@@ -81,7 +81,7 @@ def test_online_verdicts_equal_predict(data_dir, cores):
 def test_online_anytime_scores_equal_offline_prefixes(data_dir, cores):
     """Every p_failure update equals the offline prefix model's score on the same grid; the
     alarm fires at the evaluation the offline policy picks (and only there)."""
-    from rcbht_monitor.anytime import prefix_table
+    from rcbht_monitor.prefix import prefix_table
 
     bundle = cores[2].bundle
     alarms = 0

@@ -1,0 +1,398 @@
+"""Anytime prefixes: the evaluation grid, first contact, prefix features, prefix tables, the
+alarm policy, and the scorer a bundle ships for them. numpy only (no scikit-learn).
+
+**Evaluation grid** (:func:`grid_times`). The monitor evaluates exactly on the grid
+``g_j = t0 + j * eval_period`` (``j = 1, 2, ...``, ``g_j <= t_last``) of *message* time from the
+first sample ``t0``, computed in integer nanoseconds (sample stamps are on the ns grid). The
+prefix evaluated at ``g_j`` holds every sample with ``t <= g_j`` and every controller state
+whose (snapped) start is at or before the last of those samples. Nothing else triggers an
+evaluation: not primitive closures (they would make "k consecutive evaluations" mean a
+different time span in every trial) and not the trial end (at most one period of data, less
+than 0.1 s by default, at the end of a trial is never scored). Training, evaluation and the
+online node therefore see exactly the same prefixes.
+
+**Prefix features** (:func:`prefix_features`) are a function of the prefix :class:`Encoding`
+alone (an ``Encoder.snapshot()`` at the grid time = ``encode(t[:n], wrench[:n], states so
+far)``), built so that they do not simply grow with elapsed time: label counts of the
+segment, motion-composite and low-level-behaviour layers per axis over three windows,
+
+- the trailing ``trailing`` seconds (1 s), as counts per second of the window,
+- the current controller state so far, as shares of the axis's labels in that layer,
+- the whole prefix, as shares,
+
+plus the signal range (max - min of the segment lines) per axis in each window, the current
+state one-hot, and ``log(1 + time in the current state)``. The first ``warmup`` seconds (0.5
+s) of a trial are outside every window (elements overlapping them only partly still count):
+the SIM sensor starts with a 0.2 s ramp from 0 to ~2.5 N in the successes and in about half
+of the failures but not in the others, a recording artefact that would otherwise separate the
+classes before anything has happened.
+
+**First contact** (:func:`first_contact`): the first sample, after the warm-up, where the
+50 ms causal moving mean of ``|F|`` differs by more than ``contact_n`` = 2 N from its median
+over the first 0.5 s. Training labels a failure trial's prefixes from there on
+(:meth:`PrefixTable.train_rows`; :mod:`rcbht_monitor.anytime` explains why).
+
+**Alarm policy** (:class:`AlarmPolicy`): alarm when ``p_failure >= threshold`` for ``k``
+consecutive grid evaluations; at most one alarm per trial.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+import zipfile
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .features import LAYER_LABELS, window_counts
+from .scoring import Arrays, LogisticScorer, finite_number
+from .taxonomy.config import TaxonomyConfig, load_config
+from .taxonomy.encoder import STATES, Encoder, Encoding
+from .trials import Trial
+
+EVAL_PERIOD = 0.1  # s of message time between evaluations
+WARMUP = 0.5  # s at the start of a trial outside every feature window
+TRAILING = 1.0  # s, the trailing feature window
+CONTACT_N = 2.0  # N, first-contact threshold on |F| above its start level
+CONTACT_BASE = 0.5  # s, the start level is the median |F| over the first CONTACT_BASE s
+CONTACT_SMOOTH = 0.05  # s, causal moving mean of |F| for the contact test
+LAYERS = ("segments", "composites", "behaviors")
+WINDOW_NAMES = ("trailing", "state", "prefix")
+LABELLINGS = ("after_contact", "evidence")
+LABELLING = "after_contact"
+FEATURES_VERSION = "anytime-features/1"
+DEFAULT_CACHE = Path("/tmp/rcbht_anytime_cache")
+
+# ------------------------------------------------------------------------------ grid
+
+def _ns(t: np.ndarray | float) -> np.ndarray:
+    return np.round(np.asarray(t, float) * 1e9).astype(np.int64)
+
+
+def grid_times(t0: float, t_last: float, period: float = EVAL_PERIOD) -> np.ndarray:
+    """The evaluation times ``t0 + j * period`` (j >= 1) up to ``t_last``, on the ns grid."""
+    p_ns = int(round(period * 1e9))
+    if p_ns <= 0:
+        raise ValueError(f"eval_period must be positive, got {period}")
+    t0_ns, last_ns = int(_ns(t0)), int(_ns(t_last))
+    count = (last_ns - t0_ns) // p_ns
+    return (t0_ns + p_ns * np.arange(1, count + 1, dtype=np.int64)) / 1e9
+
+
+def grid_prefixes(t: np.ndarray, period: float = EVAL_PERIOD) -> tuple[np.ndarray, np.ndarray]:
+    """Grid times of a trial and, for each, the number of samples with ``t <= g``."""
+    g = grid_times(float(t[0]), float(t[-1]), period)
+    n = np.searchsorted(_ns(t), _ns(g), side="right")
+    return g, n
+
+
+def states_until(states: Sequence[tuple[str, float]], t_last: float) -> list[tuple[str, float]]:
+    """The states (snapped starts, as :meth:`Trial.reached_states`) started by ``t_last``."""
+    return [(name, s) for name, s in states if s <= t_last]
+
+
+def first_contact(trial: Trial, threshold: float = CONTACT_N, base: float = CONTACT_BASE,
+                  smooth: float = CONTACT_SMOOTH, warmup: float = WARMUP) -> float | None:
+    """Time of the first contact (see the module doc), or None when there is none."""
+    t, f = trial.t, np.linalg.norm(trial.wrench[:, :3], axis=1)
+    t0 = float(t[0])
+    level = float(np.median(f[t <= t0 + base]))
+    k = max(1, int(round(smooth / 0.005)))
+    csum = np.concatenate([[0.0], np.cumsum(f)])
+    idx = np.arange(len(f))
+    lo = np.maximum(0, idx + 1 - k)
+    mean = (csum[idx + 1] - csum[lo]) / (idx + 1 - lo)
+    hit = (np.abs(mean - level) > threshold) & (t >= t0 + warmup)
+    return float(t[int(np.argmax(hit))]) if hit.any() else None
+
+
+# -------------------------------------------------------------------------- features
+
+def feature_names(axes: Sequence[str]) -> list[str]:
+    """Names of :func:`prefix_features`, ``window:layer:axis:label`` and the extras."""
+    out = []
+    for w in WINDOW_NAMES:
+        out += [f"{w}:{layer}:{ax}:{lab}" for layer in LAYERS for ax in axes
+                for lab in LAYER_LABELS[layer]]
+        out += [f"{w}:range:{ax}" for ax in axes]
+    return out + [f"state:{s}" for s in STATES] + ["log1p_time_in_state"]
+
+
+def current_state(enc: Encoding) -> tuple[str, float]:
+    """The state the prefix is in and its start (Approach at the first sample if none)."""
+    started = [(n, s) for n, s in enc.states if s <= enc.t_end and n in STATES]
+    return started[-1] if started else (STATES[0], enc.t_start)
+
+
+def prefix_features(enc: Encoding, warmup: float = WARMUP,
+                    trailing: float = TRAILING) -> np.ndarray:
+    """The feature vector of a prefix encoding (see the module doc; :func:`feature_names`)."""
+    t_end = enc.t_end
+    floor = enc.t_start + warmup
+    state, s_start = current_state(enc)
+    windows = [max(t_end - trailing, floor), max(s_start, floor), floor]
+    counts, ranges = window_counts(enc, LAYERS, [float(w) for w in windows],
+                                   [float(t_end)] * len(windows))
+    parts = []
+    for wi, w0 in enumerate(windows):
+        active = t_end > w0
+        for layer in LAYERS:
+            block = np.zeros((len(enc.axes), len(LAYER_LABELS[layer])))
+            if active:
+                block[:] = counts[layer][wi]
+                if wi == 0:
+                    block /= max(t_end - w0, EVAL_PERIOD)
+                else:
+                    block /= np.maximum(block.sum(axis=1, keepdims=True), 1.0)
+            parts.append(block.ravel())
+        parts.append(np.array([r[wi] for r in ranges], float) if active
+                     else np.zeros(len(enc.axes)))
+    onehot = np.array([float(state == s) for s in STATES])
+    parts += [onehot, np.array([math.log1p(max(t_end - s_start, 0.0))])]
+    return np.concatenate(parts)
+
+
+# ----------------------------------------------------------------------- prefix tables
+
+@dataclass
+class PrefixTable:
+    """Every grid prefix of one trial: times, sample counts, features and the trial facts."""
+
+    trial_id: str
+    dataset: str
+    label: int  # 1 failure, 0 success
+    times: np.ndarray  # (m,) grid times
+    n: np.ndarray  # (m,) samples in each prefix
+    X: np.ndarray  # (m, d) prefix features
+    state: np.ndarray  # (m,) index into STATES of the current state
+    t0: float
+    t_end: float
+    contact: float | None
+    state_starts: list[tuple[str, float]] = field(default_factory=list)
+
+    @property
+    def duration(self) -> float:
+        return self.t_end - self.t0
+
+    def train_rows(self, labelling: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The rows used for training and their labels (see the module doc, ``LABELLINGS``)."""
+        labelling = labelling or LABELLING
+        if labelling not in LABELLINGS:
+            raise ValueError(f"labelling must be one of {LABELLINGS}, got {labelling!r}")
+        ones = np.ones(len(self.times), bool)
+        if self.label == 0:
+            return ones, np.zeros(len(self.times), int)
+        after = self.times >= self.contact if self.contact is not None else ~ones
+        if labelling == "evidence":
+            return ones, after.astype(int)
+        return after, np.ones(len(self.times), int)
+
+
+def _label(trial: Trial) -> int:
+    if trial.outcome not in ("success", "failure"):
+        raise ValueError(f"{trial.id}: unknown outcome; the anytime protocol needs labelled "
+                         "trials (*_SUCCESS* / *_ERROR* datasets)")
+    return int(trial.outcome == "failure")
+
+
+def _cache_key(trial: Trial, cfg: TaxonomyConfig, period: float) -> str:
+    h = hashlib.sha256()
+    blob = {"v": FEATURES_VERSION, "id": trial.id, "profile": cfg.profile.name,
+            "thresholds": cfg.profile.thresholds, "period": period, "warmup": WARMUP,
+            "trailing": TRAILING, "contact": [CONTACT_N, CONTACT_BASE, CONTACT_SMOOTH],
+            "states": trial.reached_states()}
+    h.update(json.dumps(blob, sort_keys=True, default=list).encode())
+    h.update(np.ascontiguousarray(trial.t).tobytes())
+    h.update(np.ascontiguousarray(trial.wrench).tobytes())
+    return h.hexdigest()[:32]
+
+
+def stream_prefixes(trial: Trial, cfg: TaxonomyConfig,
+                    period: float = EVAL_PERIOD) -> Iterable[tuple[float, int, Encoding]]:
+    """``(grid time, samples, snapshot)`` of every grid prefix, from one streaming Encoder:
+    samples pushed in order, each state pushed once its first sample is in."""
+    enc = Encoder(cfg)
+    states = trial.reached_states()
+    g, ns = grid_prefixes(trial.t, period)
+    pushed, si = 0, 0
+    for gj, n in zip(g, ns):
+        enc.push_block(trial.t[pushed:n], trial.wrench[pushed:n])
+        pushed = int(n)
+        while si < len(states) and states[si][1] <= trial.t[n - 1]:
+            enc.push_state(*states[si])
+            si += 1
+        yield float(gj), int(n), enc.snapshot()
+
+
+def prefix_table(trial: Trial, cfg: TaxonomyConfig, period: float = EVAL_PERIOD,
+                 cache_dir: str | Path | None = DEFAULT_CACHE) -> PrefixTable:
+    """The :class:`PrefixTable` of a trial (streamed snapshots), cached on disk by content."""
+    path = None
+    if cache_dir is not None:
+        path = Path(cache_dir) / f"{_cache_key(trial, cfg, period)}.npz"
+        if path.is_file():
+            try:
+                return _load_table(path)
+            except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile):  # broken: redo
+                pass
+    times, ns, rows, st = [], [], [], []
+    for g, n, enc in stream_prefixes(trial, cfg, period):
+        times.append(g)
+        ns.append(n)
+        rows.append(prefix_features(enc))
+        st.append(STATES.index(current_state(enc)[0]))
+    d = len(feature_names(cfg.axes))
+    table = PrefixTable(trial.id, trial.dataset, _label(trial), np.array(times, float),
+                        np.array(ns, int), np.array(rows, float).reshape(-1, d),
+                        np.array(st, int), float(trial.t[0]), trial.t_end, first_contact(trial),
+                        trial.reached_states())
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{time.time_ns()}.tmp.npz")
+        _save_table(table, tmp)
+        tmp.replace(path)
+    return table
+
+
+_TABLE_ARRAYS = ("times", "n", "X", "state")
+
+
+def _save_table(table: PrefixTable, path: Path) -> None:
+    """A prefix table as plain arrays plus its facts as JSON (no pickle)."""
+    facts = {"trial_id": table.trial_id, "dataset": table.dataset, "label": table.label,
+             "t0": table.t0, "t_end": table.t_end, "contact": table.contact,
+             "state_starts": [[n, s] for n, s in table.state_starts]}
+    blob = np.frombuffer(json.dumps(facts).encode(), np.uint8)
+    np.savez(path, facts=blob, **{k: getattr(table, k) for k in _TABLE_ARRAYS})
+
+
+def _load_table(path: Path) -> PrefixTable:
+    with np.load(path, allow_pickle=False) as z:
+        facts = json.loads(z["facts"].tobytes())
+        arrays = {k: z[k] for k in _TABLE_ARRAYS}
+    starts = [(str(n), float(s)) for n, s in facts.pop("state_starts")]
+    return PrefixTable(**facts, **arrays, state_starts=starts)
+
+
+def _table_job(trial: Trial, profile: str, period: float, cache_dir) -> PrefixTable:
+    return prefix_table(trial, load_config(profile), period, cache_dir)
+
+
+def prefix_tables(trials: Sequence[Trial], profile: str = "online",
+                  period: float = EVAL_PERIOD, cache_dir: str | Path | None = DEFAULT_CACHE,
+                  n_jobs: int = 2, progress: bool = False) -> list[PrefixTable]:
+    """:func:`prefix_table` of many trials, longest first over ``n_jobs`` processes."""
+    from tqdm import tqdm
+
+    order = sorted(range(len(trials)), key=lambda i: -len(trials[i].t))
+    out: list[PrefixTable | None] = [None] * len(trials)
+    if n_jobs == 1:
+        for i in tqdm(order, desc="prefixes", unit="trial", disable=not progress):
+            out[i] = _table_job(trials[i], profile, period, cache_dir)
+        return out  # type: ignore[return-value]
+    import joblib
+
+    par = joblib.Parallel(n_jobs=n_jobs, return_as="generator")
+    jobs = (joblib.delayed(_table_job)(trials[i], profile, period, cache_dir) for i in order)
+    for i, table in tqdm(zip(order, par(jobs)), total=len(order), desc="prefixes",
+                         unit="trial", disable=not progress):
+        out[i] = table
+    return out  # type: ignore[return-value]
+
+
+# ------------------------------------------------------------------------ alarm policy
+
+@dataclass(frozen=True)
+class AlarmPolicy:
+    """Alarm when ``p_failure >= threshold`` for ``k`` consecutive grid evaluations."""
+
+    threshold: float = 0.9
+    k: int = 3
+
+    def first_alarm(self, p: Sequence[float]) -> int | None:
+        """Index of the evaluation at which the (single) alarm fires, or None."""
+        run = 0
+        for j, v in enumerate(p):
+            run = run + 1 if v >= self.threshold else 0
+            if run >= self.k:
+                return j
+        return None
+
+    def start(self) -> AlarmState:
+        """A fresh per-trial policy state for online stepping."""
+        return AlarmState(self)
+
+    def to_dict(self) -> dict:
+        return {"threshold": self.threshold, "k": self.k}
+
+
+@dataclass
+class AlarmState:
+    """Online policy state of one trial: ``step(p)`` once per grid evaluation."""
+
+    policy: AlarmPolicy
+    run: int = 0
+    steps: int = 0
+    fired: bool = False
+    fired_at: int | None = None
+
+    def step(self, p: float) -> bool:
+        """Feed the next ``p_failure``; True exactly once, at the evaluation that alarms."""
+        self.steps += 1
+        if self.fired:
+            return False
+        self.run = self.run + 1 if p >= self.policy.threshold else 0
+        if self.run >= self.policy.k:
+            self.fired, self.fired_at = True, self.steps - 1
+            return True
+        return False
+
+
+
+# ------------------------------------------------------------------------- the scorer
+
+@dataclass(frozen=True)
+class PrefixScorer:
+    """What a bundle ships for anytime detection: the prefix model's scorer, the alarm policy,
+    the grid period and the taxonomy profile its features were computed with."""
+
+    model: LogisticScorer
+    policy: AlarmPolicy
+    eval_period: float
+    profile: str
+
+    def p_failure_rows(self, X: np.ndarray) -> np.ndarray:
+        """``p_failure`` of :func:`prefix_features` rows."""
+        return self.model.p_failure_rows(X)
+
+    def p_failure(self, enc: Encoding) -> float:
+        """``p_failure`` of a prefix encoding (an ``Encoder.snapshot()`` at a grid time)."""
+        return float(self.p_failure_rows(prefix_features(enc))[0])
+
+    def parts(self, prefix: str) -> tuple[dict[str, Any], Arrays]:
+        params, arrays = self.model.parts(prefix)
+        return {**params, "eval_period": self.eval_period, "profile": self.profile,
+                "policy": self.policy.to_dict(), "features": FEATURES_VERSION}, arrays
+
+    @classmethod
+    def from_parts(cls, params: Mapping[str, Any], arrays: Mapping[str, np.ndarray],
+                   prefix: str) -> PrefixScorer:
+        if params.get("features") != FEATURES_VERSION:
+            raise ValueError(f"{prefix}: features {params.get('features')!r}, this version "
+                             f"computes {FEATURES_VERSION!r}")
+        policy = params.get("policy")
+        if not isinstance(policy, dict) or isinstance(policy.get("k"), bool) \
+                or not isinstance(policy.get("k"), int) or policy["k"] < 1:
+            raise ValueError(f"{prefix}: parameter 'policy' must hold a threshold and k >= 1")
+        period = finite_number(params, "eval_period")
+        if period <= 0:
+            raise ValueError(f"{prefix}: parameter 'eval_period' must be positive")
+        model = LogisticScorer.from_parts(params, arrays, prefix)
+        return cls(model, AlarmPolicy(finite_number(policy, "threshold"), policy["k"]), period,
+                   str(params.get("profile")))

@@ -1,0 +1,140 @@
+"""Train a model bundle: one classifier per checkpoint, the failure-pattern model and the
+anytime model, fitted with scikit-learn and exported as plain arrays
+(:class:`~rcbht_monitor.model.ModelBundle`)."""
+
+from __future__ import annotations
+
+import hashlib
+import platform
+from collections import Counter
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+from .anytime import PrefixModel
+from .checkpoints import CHECKPOINTS
+from .classifier import CheckpointClassifier
+from .failure_class import FailurePatternModel
+from .features import FeatureSpec
+from .model import (
+    FORMAT,
+    EncodedTrial,
+    ModelBundle,
+    feature_names_sha,
+    label_of,
+    taxonomy_fingerprint,
+)
+from .prefix import prefix_tables
+from .scoring import SvmScorer
+from .taxonomy.config import TaxonomyConfig
+
+MIN_PER_CLASS = 3
+ALL_LAYERS = ("segments", "composites", "behaviors")
+DEFAULT_SPECS: dict[str, FeatureSpec] = {  # chosen by the CV protocol (docs/evaluation.md)
+    "approach": FeatureSpec(ALL_LAYERS, "state", "count", extras=True),
+    "rotation": FeatureSpec(ALL_LAYERS, "per_state"),
+    "insertion": FeatureSpec(ALL_LAYERS, "per_state"),
+    "mating": FeatureSpec(ALL_LAYERS, "per_state"),
+    "end": FeatureSpec(ALL_LAYERS, "per_state"),
+}
+
+
+def library_versions() -> dict[str, str]:
+    """The versions a bundle was trained with (recorded, not required to load it)."""
+    import joblib
+    import scipy
+    import sklearn
+
+    return {"python": platform.python_version(), "numpy": np.__version__,
+            "scipy": scipy.__version__, "scikit-learn": sklearn.__version__,
+            "joblib": joblib.__version__, "rcbht_monitor": __version__}
+
+
+def _xy(encoded: list[EncodedTrial], checkpoint: str, spec: FeatureSpec
+        ) -> tuple[np.ndarray, np.ndarray]:
+    rows = [(spec.vector(e.checkpoints[checkpoint].encoding), label_of(e.trial))
+            for e in encoded if checkpoint in e.checkpoints]
+    if not rows:
+        return np.empty((0, 0)), np.empty(0, int)
+    return np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
+
+
+def _fingerprint(encoded: list[EncodedTrial]) -> str:
+    h = hashlib.sha256()
+    for e in encoded:
+        h.update(e.trial.id.encode())
+        h.update(np.ascontiguousarray(e.trial.wrench).tobytes())
+    return h.hexdigest()
+
+
+def train_checkpoints(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int = 0,
+                      specs: dict[str, FeatureSpec] | None = None, search: bool = True,
+                      progress: Callable[[Iterable], Iterable] = lambda it: it
+                      ) -> tuple[dict[str, CheckpointClassifier], dict[str, dict[str, Any]]]:
+    """One fitted classifier per checkpoint and each checkpoint's metadata.
+
+    ``end`` is required; a checkpoint with fewer than ``MIN_PER_CLASS`` trials of a class
+    falls back to the ``end`` classifier. Raises ``ValueError`` without both outcomes.
+    """
+    specs = specs or DEFAULT_SPECS
+    models: dict[str, CheckpointClassifier] = {}
+    info: dict[str, dict[str, Any]] = {}
+    for name in progress(CHECKPOINTS):
+        spec = specs[name]
+        X, y = _xy(encoded, name, spec)
+        counts = {"success": int((y == 0).sum()), "failure": int((y == 1).sum())}
+        entry = {"spec": spec.to_dict(), "trained_on": counts,
+                 "feature_names_sha256": feature_names_sha(spec.names(cfg.axes)),
+                 "fallback": None}
+        if min(counts.values()) >= MIN_PER_CLASS or (name == "end" and min(counts.values())):
+            clf = CheckpointClassifier(seed, search).fit(X, y)
+            models[name] = clf
+            entry["params"] = dict(clf.params_)
+        elif name == "end":
+            raise ValueError(f"training needs successes and failures; got {counts}")
+        else:
+            entry["fallback"] = "end"
+        info[name] = entry
+    for entry in info.values():  # a fallback uses the end checkpoint's spec
+        if entry["fallback"]:
+            entry["spec"] = info["end"]["spec"]
+            entry["feature_names_sha256"] = info["end"]["feature_names_sha256"]
+    return models, info
+
+
+def train_bundle(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int = 0,
+                 specs: dict[str, FeatureSpec] | None = None, search: bool = True,
+                 failure_classes: bool = True, anytime: bool = True,
+                 anytime_cache: str | Path | None = None,
+                 progress: Callable[[Iterable], Iterable] = lambda it: it) -> ModelBundle:
+    """Train every model of a bundle on ``encoded`` (see :func:`train_checkpoints`)."""
+    models, info = train_checkpoints(encoded, cfg, seed, specs, search, progress)
+    failure_model = FailurePatternModel.train(encoded, seed) if failure_classes else None
+    prefix_model = _train_anytime(encoded, cfg, seed, anytime_cache) if anytime else None
+    meta = {
+        "format": FORMAT,
+        "taxonomy_profile": cfg.profile.name,
+        "taxonomy_sha256": taxonomy_fingerprint(cfg),
+        "axes": list(cfg.axes),
+        "checkpoints": info,
+        "failure_classes": failure_model.summary() if failure_model else None,
+        "anytime": prefix_model.summary() if prefix_model else None,
+        "libraries": library_versions(),
+        "training": {"trials": len(encoded),
+                     "datasets": dict(sorted(Counter(e.trial.dataset for e in encoded).items())),
+                     "outcomes": dict(sorted(Counter(e.trial.outcome for e in encoded).items())),
+                     "seed": seed, "data_sha256": _fingerprint(encoded)},
+    }
+    scorers: dict[str, SvmScorer] = {k: m.scorer_ for k, m in models.items()}
+    return ModelBundle(meta, scorers, failure_model.scorer_ if failure_model else None,
+                       prefix_model.scorer_ if prefix_model else None, _config=cfg)
+
+
+def _train_anytime(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int,
+                   cache: str | Path | None) -> PrefixModel:
+    """The anytime scorer on the prefixes of every training trial (policy by inner CV)."""
+    tables = prefix_tables([e.trial for e in encoded], cfg.profile.name, cache_dir=cache)
+    return PrefixModel(seed=seed, profile=cfg.profile.name).fit(tables)
