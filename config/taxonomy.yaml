@@ -1,5 +1,5 @@
 # RCBHT taxonomy constants (HIRO side approach). Every number the layers use lives here.
-# The values reproduce the original implementation (see README, "Taxonomy").
+# The values reproduce the original implementation (see docs/taxonomy.md).
 axes: [Fx, Fy, Fz, Mx, My, Mz]
 
 primitives:
@@ -55,7 +55,7 @@ profiles:
   online:
     description: >-
       Causal fixed thresholds: forces 70/46/23/1, moments 7/4.6/2.3/0.1 (the scale the
-      reference rule picks for most trials of the dev data, see README "Profiles").
+      reference rule picks for most trials of the dev data, see docs/taxonomy.md, "Profiles").
     thresholds:
       Fx: [70, 46, 23, 1]
       Fy: [70, 46, 23, 1]

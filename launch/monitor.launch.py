@@ -1,11 +1,12 @@
 """The four processing nodes beside a robot controller (real ROS 2 installs).
 
     ros2 launch rcbht_monitor monitor.launch.py [params_file:=...] [namespace:=...]
-        [container:=true]
+        [container:=false]
 
-``container:=true`` hosts the behavior_composer and the failure_monitor in one
-``rcbht_container`` process: the monitor then takes each state summary straight from the
-composer (the lowest state-to-verdict latency; README, "ROS 2 nodes").
+By default (``container:=true``) the behavior_composer and the failure_monitor share one
+``rcbht_container`` process: the monitor takes each state summary straight from the composer
+(the lowest state-to-verdict latency; docs/performance.md). ``container:=false`` runs every
+node as a process of its own.
 """
 
 import os
@@ -30,7 +31,7 @@ def generate_launch_description():
     return LaunchDescription([
         DeclareLaunchArgument("params_file", default_value=default),
         DeclareLaunchArgument("namespace", default_value=""),
-        DeclareLaunchArgument("container", default_value="false",
+        DeclareLaunchArgument("container", default_value="true",
                               description="composer and monitor in one process"),
         *[Node(package="rcbht_monitor", executable=name, name=name, namespace=ns,
                parameters=[params], output="screen") for name in ALWAYS],

@@ -1,6 +1,6 @@
 """How often the reference rule scales each moment axis by 1/10, per dataset.
 
-Used to choose the fixed moment thresholds of the `online` profile (README, "Profiles"):
+Used to choose the fixed moment thresholds of the `online` profile (docs/taxonomy.md, "Profiles"):
     .venv/bin/python scripts/moment_domains.py ../shared/data/hiro_snap
 """
 

@@ -531,7 +531,7 @@ def test_reference_thresholds_after_a_one_sample_block():
 def _bin_means_by_mask(t, y):
     """The definition: mask the samples of each GRID bin (an empty bin takes the last sample
     before it, or the last sample when the bin lies past the data)."""
-    from rcbht_monitor.failure_class import GRID
+    from rcbht_monitor.pattern_features import GRID
 
     out = np.empty((len(GRID) - 1, y.shape[1]))
     for k in range(len(GRID) - 1):
@@ -551,7 +551,7 @@ def _bin_means_by_mask(t, y):
 def test_pattern_bins_equal_their_mask_definition(times, seed):
     """The slice-based bin means equal the mask-by-mask definition bit for bit (sorted
     times with repeats, empty bins, data ending inside the grid)."""
-    from rcbht_monitor.failure_class import _bin_means
+    from rcbht_monitor.pattern_features import _bin_means
 
     t = np.sort(np.round(np.asarray(times), 3))
     y = np.random.default_rng(seed).normal(size=(len(t), 6))

@@ -96,9 +96,8 @@ def quiet_gc() -> None:
 
 def make_executor(nodes: Sequence[Node], context=None):
     """The executor the nodes' ``executor`` parameters ask for: ``events`` (rclpy's C++
-    events executor: a third less CPU than the single-threaded one at 1 kHz, see the README)
-    only when every node asks for it, else ``single``; ``single`` where rclpy has no events
-    executor (older Jazzy)."""
+    events executor; docs/performance.md compares the two) only when every node asks for it,
+    else ``single``; ``single`` where rclpy has no events executor (older Jazzy)."""
     kinds = {str(n.get_parameter("executor").value) for n in nodes if n.has_parameter("executor")}
     bad = kinds - set(EXECUTORS)
     if bad:

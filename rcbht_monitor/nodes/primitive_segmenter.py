@@ -80,8 +80,7 @@ class PrimitiveSegmenter(Node):
         """The node that owns the input subscriptions when they are polled. Jazzy's events
         executor passes no message info to callbacks, and the segmenter orders wrench and
         state messages by their DDS source timestamps; so no executor spins this node, and
-        :meth:`poll` takes its messages with their info (a third of the single-threaded
-        executor's CPU at 1 kHz, see the README)."""
+        :meth:`poll` takes its messages with their info (docs/internals.md)."""
         return Node(f"{self.get_name()}_input", namespace=self.get_namespace(),
                     context=self.context, start_parameter_services=False)
 
