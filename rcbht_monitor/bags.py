@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .trials import TrialWarning, load_trial
+from rcbht_monitor.trials import TrialWarning, load_trial
 
 WRENCH_TYPE = "geometry_msgs/msg/WrenchStamped"
 STATE_TYPE = "std_msgs/msg/String"

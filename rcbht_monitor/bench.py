@@ -10,9 +10,9 @@ from itertools import islice
 
 import numpy as np
 
-from .taxonomy.config import load_config
-from .taxonomy.encoder import Encoder, Encoding, encode
-from .trials import Trial, iter_trials
+from rcbht_monitor.taxonomy.config import load_config
+from rcbht_monitor.taxonomy.encoder import Encoder, Encoding, encode
+from rcbht_monitor.trials import Trial, iter_trials
 
 
 def encodings_equal(a: Encoding, b: Encoding) -> bool:
@@ -119,7 +119,7 @@ def run_bench(paths: Iterable[str], profile: str | None = "online", limit: int |
 def machine() -> dict:
     """What the figures were measured on, the build of the taxonomy layers included, and how
     fast this machine runs a fixed loop right now (:func:`cpu_probe_ms`)."""
-    from .taxonomy import COMPILED
+    from rcbht_monitor.taxonomy import COMPILED
 
     return {"python": platform.python_version(),
             "cpu": platform.processor() or platform.machine(),
@@ -143,7 +143,7 @@ def replay_messages(trial: Trial, cfg, eval_period: float = 0.0) -> list[dict]:
     just before their first sample), as the JSON that crosses DDS."""
     import json
 
-    from .online import SegmenterCore
+    from rcbht_monitor.online.segmenter import SegmenterCore
 
     seg = SegmenterCore(cfg, eval_period=eval_period)
     seg.set_trial_name(trial.id)
@@ -161,7 +161,7 @@ def composer_bench(trials: list[Trial], profile: str | None = "online") -> dict:
     """The composer core's time per state checkpoint (rebuilding every layer and counting),
     on its settled rows and from scratch, in one run: both cores get the same messages, in
     turn; every pair of summaries must be equal."""
-    from .online import ComposerCore
+    from rcbht_monitor.online.composer import ComposerCore
 
     cfg = load_config(profile)
     times: dict[str, list[float]] = {"settled": [], "scratch": []}

@@ -8,7 +8,7 @@ import os
 import sys
 from pathlib import Path
 
-from .taxonomy.config import PROFILES
+from rcbht_monitor.taxonomy.config import PROFILES
 
 
 class WarningReport:
@@ -39,7 +39,7 @@ _warn = WarningReport()
 
 
 def _load(path: str, outcome: str | None = None):
-    from .trials import load_trial
+    from rcbht_monitor.trials import load_trial
 
     trial = load_trial(path, outcome=outcome)
     for w in trial.warnings:
@@ -48,9 +48,9 @@ def _load(path: str, outcome: str | None = None):
 
 
 def cmd_encode(args: argparse.Namespace) -> int:
-    from .reference_format import write_reference
-    from .serialize import encoding_dict
-    from .taxonomy import encode
+    from rcbht_monitor.io.reference_format import write_reference
+    from rcbht_monitor.io.serialize import encoding_dict
+    from rcbht_monitor.taxonomy import encode
 
     trial = _load(args.trial)
     enc = encode(trial.t, trial.wrench, trial.states(), profile=args.profile)
@@ -67,7 +67,7 @@ def cmd_encode(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from .plots import plot_trial
+    from rcbht_monitor.plots import plot_trial
 
     trial = _load(args.trial)
     path = plot_trial(trial, args.output, profile=args.profile)
@@ -76,12 +76,12 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from .bench import composer_bench, run_bench
+    from rcbht_monitor.bench import composer_bench, run_bench
 
     if args.composer:
         from itertools import islice
 
-        from .trials import iter_trials
+        from rcbht_monitor.trials import iter_trials
 
         trials = list(islice(iter_trials(args.datasets), args.limit))
         if not trials:
@@ -98,9 +98,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
 def cmd_train(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from .model import encode_trials
-    from .taxonomy import load_config
-    from .training import train_bundle
+    from rcbht_monitor.features.checkpoints import encode_trials
+    from rcbht_monitor.learn.training import train_bundle
+    from rcbht_monitor.taxonomy import load_config
 
     cfg = load_config(args.profile)
     encoded = encode_trials(args.datasets, cfg, args.outcome, _warn, progress=not args.quiet)
@@ -131,7 +131,8 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_predict(args: argparse.Namespace) -> int:
-    from .model import encode_trials, load_bundle
+    from rcbht_monitor.features.checkpoints import encode_trials
+    from rcbht_monitor.learn.bundle import load_bundle
 
     bundle = load_bundle(args.model)
     encoded = encode_trials(args.paths, bundle.config, args.outcome, _warn)
@@ -161,13 +162,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from . import evaluation as ev
-    from .model import encode_trials
-    from .report import write_report
-    from .taxonomy import load_config
+    from rcbht_monitor.evaluation import protocols as ev
+    from rcbht_monitor.evaluation.report import write_report
+    from rcbht_monitor.features.checkpoints import encode_trials
+    from rcbht_monitor.taxonomy import load_config
 
     if args.protocol == "anytime":
-        from .anytime import run_anytime
+        from rcbht_monitor.evaluation.anytime import run_anytime
 
         run_anytime(args.datasets, args.out, profile=args.profile, repeats=args.repeats,
                     seed=args.seed, progress=not args.quiet)
@@ -197,8 +198,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from .online import verdict_record
-    from .replay import replay
+    from rcbht_monitor.online.monitor import verdict_record
+    from rcbht_monitor.replay import replay
 
     for v in replay(args.trials, args.model, args.rate, args.domain):
         rec = verdict_record(v)
@@ -208,7 +209,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_convert(args: argparse.Namespace) -> int:
-    from .bags import convert
+    from rcbht_monitor.bags import convert
 
     out = convert(args.trial, args.output)
     print(f"wrote {out} (topics /wrench, /controller_state, /rcbht/trial; MCAP)")
@@ -237,7 +238,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--format", choices=("reference", "json"), default="reference",
                    help="'reference': the original tool's Segments/Composites/llBehaviors/"
                         "hlBehaviors text files (diff them against it); 'json': one "
-                        "encoding.json, schema rcbht.encoding/1 (see rcbht_monitor/serialize.py)")
+                        "encoding.json, schema rcbht.encoding/1 (rcbht_monitor/io/serialize.py)")
     e.add_argument("--out", required=True, help="output folder (created)")
     profile_arg(e, "reference")
     e.set_defaults(func=cmd_encode)

@@ -22,10 +22,10 @@ def _trials(shared: Path, tmp: Path) -> list[Path]:
     data = shared / "data" / "hiro_snap"
     if all((data / t).is_dir() for t in DEMO_TRIALS):
         return [data / t for t in DEMO_TRIALS]
-    from .synthetic import synthetic_trial, write_trial
+    from rcbht_monitor.io.synthetic import synthetic_trial, write_trial
 
     print(f"dev data not found at {data}: replaying two synthetic trials from "
-          "rcbht_monitor.synthetic instead (verdicts on them mean little)", flush=True)
+          "rcbht_monitor.io.synthetic instead (verdicts on them mean little)", flush=True)
     return [write_trial(synthetic_trial(kind, seed=1), tmp / "SYNTHETIC_ERROR" / kind)
             for kind in ("failure", "success")]
 
@@ -44,8 +44,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--shared", default="../shared", help="folder holding data/hiro_snap")
     ap.add_argument("--rate", type=float, default=5.0, help="replay real-time factor")
     args = ap.parse_args(argv)
-    from .replay import private_domain
-    from .ros_bench import stop_processes
+    from rcbht_monitor.replay import private_domain
+    from rcbht_monitor.ros_bench import stop_processes
 
     domain = private_domain()
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
@@ -72,9 +72,9 @@ def _listen(trials, procs, bindir, params, env, rate) -> int:
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Bool
 
-    from .bags import load_replay
-    from .nodes.common import TOPICS, latched
-    from .replay import parse_status
+    from rcbht_monitor.bags import load_replay
+    from rcbht_monitor.nodes.common import TOPICS, latched
+    from rcbht_monitor.replay import parse_status
 
     expected = sum(len({s for v in load_replay(t).state_at.values() for s in v}) + 1
                    for t in trials)

@@ -5,8 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .reference_format import HLB_FILE, LAYER_FILES, read_blocks, read_hlb
-from .taxonomy.encoder import Encoding
+from rcbht_monitor.io.reference_format import HLB_FILE, LAYER_FILES, read_blocks, read_hlb
+from rcbht_monitor.taxonomy.encoder import Encoding
 
 # keys compared exactly (labels, times) and numerically (values), per layer
 _EXACT = {

@@ -18,9 +18,9 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
-from .taxonomy import Encoding, encode
-from .taxonomy.primitives import Primitive
-from .trials import Trial
+from rcbht_monitor.taxonomy import Encoding, encode
+from rcbht_monitor.taxonomy.primitives import Primitive
+from rcbht_monitor.trials import Trial
 
 FIGSIZE = (16.0, 14.0)
 DPI = 110

@@ -7,7 +7,7 @@ import os
 import time
 from collections.abc import Iterator
 
-from .bags import load_replay
+from rcbht_monitor.bags import load_replay
 
 
 def parse_status(st) -> dict:
@@ -46,8 +46,8 @@ def replay(paths: list[str], model: str | None = None, rate: float = 3.0,
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
 
-    from .nodes.all_in_one import build
-    from .nodes.common import TOPICS, latched, teardown
+    from rcbht_monitor.nodes.all_in_one import build
+    from rcbht_monitor.nodes.common import TOPICS, latched, teardown
 
     replays = [load_replay(p) for p in paths]
     expected = sum(len({s for v in r.state_at.values() for s in v}) + 1 for r in replays)

@@ -40,7 +40,7 @@ def rss_mib(pid: int) -> float:
 
 def pick(root: Path, n: int) -> list[Path]:
     """``n`` trials spread over the datasets under ``root`` (all of them for ``n <= 0``)."""
-    from .trials import find_trials
+    from rcbht_monitor.trials import find_trials
 
     found, _ = find_trials(root)
     if n <= 0 or n >= len(found):
@@ -71,10 +71,10 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import String
 
-    from .bags import load_replay
-    from .bench import cpu_probe_ms
-    from .nodes.common import TOPICS, latched, reliable
-    from .replay import parse_status
+    from rcbht_monitor.bags import load_replay
+    from rcbht_monitor.bench import cpu_probe_ms
+    from rcbht_monitor.nodes.common import TOPICS, latched, reliable
+    from rcbht_monitor.replay import parse_status
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     bindir = Path(sys.executable).parent
@@ -177,7 +177,7 @@ def wait_for_graph(node, timeout: float = 30.0) -> float | None:
     """Wait until every node of the graph subscribes to its inputs (seen from ``node``):
     a node still joining when the player starts misses the start of the first trial, and
     its verdicts or alarm would be a fragment's. Seconds waited; None after ``timeout``."""
-    from .nodes.common import TOPICS
+    from rcbht_monitor.nodes.common import TOPICS
 
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout:
@@ -234,7 +234,7 @@ def _report(got, ends, expected, published, rate, n_trials, cpu, wall, memory, d
 
 def _stages(rows: Sequence[dict]) -> dict[str, dict]:
     """p50 / p99 of each latency stage (``stages_ms`` of the verdicts)."""
-    from .online import STAGES
+    from rcbht_monitor.online.messages import STAGES
 
     per = {name: [v["stages_ms"][name] for v in rows if "stages_ms" in v] for name in STAGES}
     return {name: {"p50": _pct(x, 50), "p99": _pct(x, 99)} for name, x in per.items()}

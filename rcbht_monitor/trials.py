@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .taxonomy.encoder import STATES
+from rcbht_monitor.taxonomy.encoder import STATES
 
 TORQUES = "R_Torques.dat"
 STATE_FILES = ("R_State.dat", "State.dat")

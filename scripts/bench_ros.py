@@ -34,7 +34,7 @@ def main() -> int:
     add_layout_arguments(ap)
     args = ap.parse_args()
     from rcbht_monitor.bench import machine
-    from rcbht_monitor.model import load_bundle
+    from rcbht_monitor.learn.bundle import load_bundle
     from rcbht_monitor.ros_bench import compare, layout, pick, run_graph
     from rcbht_monitor.trials import load_trial
 

@@ -95,7 +95,7 @@ def ros():
 @pytest.fixture(scope="session")
 def small_set(data_dir):
     """A few trials of each dev dataset, encoded once (online profile)."""
-    from rcbht_monitor.model import encode_trials
+    from rcbht_monitor.features.checkpoints import encode_trials
     from rcbht_monitor.taxonomy import load_config
     from rcbht_monitor.trials import find_trials
 
@@ -110,7 +110,7 @@ def small_set(data_dir):
 @pytest.fixture(scope="session")
 def all_encoded(data_dir):
     """Every dev trial, encoded once (online profile)."""
-    from rcbht_monitor.model import encode_trials
+    from rcbht_monitor.features.checkpoints import encode_trials
     from rcbht_monitor.taxonomy import load_config
 
     return encode_trials([data_dir], load_config("online"), report=lambda w: None)

@@ -8,8 +8,10 @@ import json
 import numpy as np
 import pytest
 
-from rcbht_monitor import anytime as at
-from rcbht_monitor import prefix as px
+from rcbht_monitor.evaluation import anytime as at
+from rcbht_monitor.features import prefix as px
+from rcbht_monitor.learn import policy
+from rcbht_monitor.learn import prefix_model as pm
 from rcbht_monitor.taxonomy import encode, load_config
 from rcbht_monitor.trials import Trial, find_trials, load_trial
 
@@ -98,11 +100,11 @@ def test_first_contact(data_dir):
 # ------------------------------------------------------------------------ alarm policy
 
 def test_policy_needs_k_consecutive_and_fires_once():
-    pol = px.AlarmPolicy(0.8, 3)
+    pol = policy.AlarmPolicy(0.8, 3)
     assert pol.first_alarm([0.9, 0.9, 0.1, 0.9, 0.9, 0.1]) is None
     assert pol.first_alarm([0.1, 0.8, 0.85, 0.9, 0.95, 0.99]) == 3
     assert pol.first_alarm([0.9, 0.9]) is None
-    assert px.AlarmPolicy(0.8, 1).first_alarm([0.2, 0.81]) == 1
+    assert policy.AlarmPolicy(0.8, 1).first_alarm([0.2, 0.81]) == 1
     seq = [0.9, 0.9, 0.9, 0.1, 0.9, 0.9, 0.9, 0.9]
     state = pol.start()
     fired = [state.step(p) for p in seq]
@@ -117,11 +119,11 @@ def test_choose_policy_gives_no_training_false_alarm():
     succ[0][10] = 0.97  # one success spikes once: k=1 would need a threshold above it
     fail = [np.r_[np.full(10, 0.3), np.full(30, 0.95)] for _ in range(10)]
     times = [np.arange(40) * 0.1 for _ in fail]
-    pol, rows = at.choose_policy(succ, fail, times)
+    pol, rows = policy.choose_policy(succ, fail, times)
     assert pol.k > 1 and 0.5 <= pol.threshold < 0.95
     assert all(pol.first_alarm(p) is None for p in succ)
     assert all(pol.first_alarm(p) is not None for p in fail)
-    assert {r["k"] for r in rows} == set(at.K_CHOICES)
+    assert {r["k"] for r in rows} == set(policy.K_CHOICES)
 
 
 # ------------------------------------------------------------------------ end to end
@@ -154,9 +156,9 @@ def test_small_cross_validation_end_to_end(data_dir, tmp_path):
     # the online rule: streaming sample by sample gives the offline grid scores
     cfg = load_config("online")
     tables = [px.prefix_table(t, cfg, cache_dir=tmp_path) for t in trials]
-    model = at.PrefixModel(seed=0).fit(tables[1:])
+    model = pm.PrefixModel(seed=0).fit(tables[1:])
     trial, table = trials[0], tables[0]
-    mon = at.AnytimeMonitor(model)
+    mon = pm.AnytimeMonitor(model)
     for name, s in trial.states():
         mon.push_state(name, s)
     rows = []
@@ -174,8 +176,8 @@ def test_contact_ceiling_is_the_oracle_at_contact():
     or one whose recording ends before the next grid time, is a miss (+inf in the median)."""
     import numpy as np
 
-    from rcbht_monitor.anytime import contact_ceiling
-    from rcbht_monitor.prefix import PrefixTable
+    from rcbht_monitor.evaluation.anytime import contact_ceiling
+    from rcbht_monitor.features.prefix import PrefixTable
 
     def table(label, contact, t_end):
         times = np.arange(0.1, t_end + 1e-9, 0.1)

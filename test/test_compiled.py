@@ -21,10 +21,10 @@ FOLDER = Path(taxonomy.__file__).parent
 # every layer and the state summary of every checkpoint of some trials, as one digest
 DIGEST = r"""
 import hashlib, json, sys, warnings
-from rcbht_monitor.checkpoints import trial_checkpoints
-from rcbht_monitor.features import summarise
-from rcbht_monitor.serialize import encoding_dict
-from rcbht_monitor.synthetic import synthetic_trial
+from rcbht_monitor.features.checkpoints import trial_checkpoints
+from rcbht_monitor.features.counts import summarise
+from rcbht_monitor.io.serialize import encoding_dict
+from rcbht_monitor.io.synthetic import synthetic_trial
 from rcbht_monitor.taxonomy import COMPILED, load_config
 from rcbht_monitor.trials import load_trial
 

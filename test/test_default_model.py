@@ -10,8 +10,9 @@ import sys
 import numpy as np
 import pytest
 
-from rcbht_monitor.model import checkpoint_summary, default_model_path, load_bundle
-from rcbht_monitor.prefix import prefix_tables
+from rcbht_monitor.features.checkpoints import checkpoint_summary
+from rcbht_monitor.features.prefix import prefix_tables
+from rcbht_monitor.learn.bundle import default_model_path, load_bundle
 
 TOL = 1e-9
 

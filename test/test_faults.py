@@ -30,11 +30,15 @@ import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-import rcbht_monitor.online as online
+import rcbht_monitor.online.monitor as online
 from rcbht_monitor import cli
 from rcbht_monitor.bags import BagError, convert, load_replay
-from rcbht_monitor.model import EncodedTrial, load_bundle
-from rcbht_monitor.online import INCOMPLETE, ComposerCore, MonitorCore, SegmenterCore
+from rcbht_monitor.features.checkpoints import EncodedTrial
+from rcbht_monitor.learn.bundle import load_bundle
+from rcbht_monitor.online.composer import ComposerCore
+from rcbht_monitor.online.messages import INCOMPLETE
+from rcbht_monitor.online.monitor import MonitorCore
+from rcbht_monitor.online.segmenter import SegmenterCore
 from rcbht_monitor.taxonomy import load_config
 from rcbht_monitor.taxonomy.encoder import MAX_ABS, STATES
 from rcbht_monitor.trials import Trial, TrialFormatError, load_trial
@@ -57,7 +61,7 @@ def bundle():
 
 @pytest.fixture
 def clock(monkeypatch):
-    """A manual wall clock for the cores (``time.monotonic`` of rcbht_monitor.online)."""
+    """A manual wall clock for the cores (``time.monotonic`` of rcbht_monitor.online.segmenter)."""
 
     class Clock:
         now = 1000.0
@@ -1251,7 +1255,7 @@ def test_soak_script_short_variant(ros, data_dir, tmp_path):
 def test_failure_monitor_refuses_bad_bundle(ros, tmp_path, kind, message):
     bad = _bad_bundle(tmp_path, kind)
     if kind == "taxonomy":  # only the fingerprint differs: the taxonomy check refuses it
-        from rcbht_monitor.model import ModelBundleError
+        from rcbht_monitor.learn.bundle import ModelBundleError
 
         with pytest.raises(ModelBundleError, match="retrain it"):
             load_bundle(bad)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from rcbht_monitor.golden import compare
-from rcbht_monitor.reference_format import write_reference
+from rcbht_monitor.io.reference_format import write_reference
 from rcbht_monitor.taxonomy import encode
 from rcbht_monitor.trials import load_trial
 

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from rcbht_monitor import cli
-from rcbht_monitor.model import FORMAT, ModelBundleError, default_model_path, load_bundle
+from rcbht_monitor.learn.bundle import FORMAT, ModelBundleError, default_model_path, load_bundle
+from rcbht_monitor.learn.training import train_bundle
 from rcbht_monitor.taxonomy import load_config
-from rcbht_monitor.training import train_bundle
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +29,7 @@ def bundle_file(small_set, tmp_path_factory):
 def _rewrite(src, dst, meta=None, arrays=None, drop=()):
     """A copy of bundle ``src`` with ``meta(m)`` / ``arrays(name, a) -> a`` applied and the
     members in ``drop`` left out; the payload SHA-256 is recomputed unless ``meta`` edits it."""
-    from rcbht_monitor.model import _npy, _payload_sha
+    from rcbht_monitor.learn.bundle import _npy, _payload_sha
 
     with zipfile.ZipFile(src) as zf:
         blobs = {i.filename: zf.read(i) for i in zf.infolist()}
@@ -176,8 +176,8 @@ class Block:
         if name.split(".")[0] in ("sklearn", "scipy"):
             raise ImportError("blocked: " + name)
 sys.meta_path.insert(0, Block())
-from rcbht_monitor.model import load_bundle
-from rcbht_monitor.online import MonitorCore
+from rcbht_monitor.learn.bundle import load_bundle
+from rcbht_monitor.online.monitor import MonitorCore
 from rcbht_monitor.trials import load_trial
 bundle = load_bundle()
 bundle.warm_up()

@@ -18,7 +18,7 @@ from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
 from std_msgs.msg import Bool  # noqa: E402
 
 from rcbht_monitor.bags import convert  # noqa: E402
-from rcbht_monitor.model import load_bundle  # noqa: E402
+from rcbht_monitor.learn.bundle import load_bundle  # noqa: E402
 from rcbht_monitor.nodes.all_in_one import build  # noqa: E402
 from rcbht_monitor.nodes.common import TOPICS, latched  # noqa: E402
 from rcbht_monitor.replay import parse_status  # noqa: E402

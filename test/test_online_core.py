@@ -7,8 +7,10 @@ import json
 import pytest
 
 from rcbht_monitor.bench import replay_messages
-from rcbht_monitor.model import load_bundle
-from rcbht_monitor.online import ComposerCore, MonitorCore, SegmenterCore
+from rcbht_monitor.learn.bundle import load_bundle
+from rcbht_monitor.online.composer import ComposerCore
+from rcbht_monitor.online.monitor import MonitorCore
+from rcbht_monitor.online.segmenter import SegmenterCore
 from rcbht_monitor.trials import find_trials, load_trial
 
 
@@ -81,7 +83,7 @@ def test_online_verdicts_equal_predict(data_dir, cores):
 def test_online_anytime_scores_equal_offline_prefixes(data_dir, cores):
     """Every p_failure update equals the offline prefix model's score on the same grid; the
     alarm fires at the evaluation the offline policy picks (and only there)."""
-    from rcbht_monitor.prefix import prefix_table
+    from rcbht_monitor.features.prefix import prefix_table
 
     bundle = cores[2].bundle
     alarms = 0
@@ -202,7 +204,7 @@ def test_latency_stages_add_up_to_the_latency(data_dir, cores):
     """Each verdict says where its latency went: the six stages (wall stamps taken by the
     segmenter, composer and monitor) are >= 0, in order, and add up to latency_ms; an alarm
     has them too (its latency runs from the prefix's emission)."""
-    from rcbht_monitor.online import STAGES
+    from rcbht_monitor.online.messages import STAGES
 
     trial = load_trial(data_dir / "SIM_HIRO_ONE_SA_ERROR_CHARAC" / "XX+x0.0158-y0.0065+r0.1973")
     got = replay(trial, cores)

@@ -1,6 +1,6 @@
 """Property tests of the primitive layer and the streaming encoder, and of ``synthetic.py``.
 
-No recorded data needed: the signals come from hypothesis and :mod:`rcbht_monitor.synthetic`.
+No recorded data needed: the signals come from hypothesis and :mod:`rcbht_monitor.io.synthetic`.
 Spec references are to ``../shared/RCBHT_SPEC.md`` §2.
 """
 
@@ -15,7 +15,7 @@ from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from rcbht_monitor.synthetic import piecewise_linear, synthetic_trial
+from rcbht_monitor.io.synthetic import piecewise_linear, synthetic_trial
 from rcbht_monitor.taxonomy import Encoder, encode, load_config
 from rcbht_monitor.taxonomy.encoder import STATES, EncoderInputError
 from rcbht_monitor.taxonomy.primitives import gradient_label
@@ -531,7 +531,7 @@ def test_reference_thresholds_after_a_one_sample_block():
 def _bin_means_by_mask(t, y):
     """The definition: mask the samples of each GRID bin (an empty bin takes the last sample
     before it, or the last sample when the bin lies past the data)."""
-    from rcbht_monitor.pattern_features import GRID
+    from rcbht_monitor.features.pattern import GRID
 
     out = np.empty((len(GRID) - 1, y.shape[1]))
     for k in range(len(GRID) - 1):
@@ -551,7 +551,7 @@ def _bin_means_by_mask(t, y):
 def test_pattern_bins_equal_their_mask_definition(times, seed):
     """The slice-based bin means equal the mask-by-mask definition bit for bit (sorted
     times with repeats, empty bins, data ending inside the grid)."""
-    from rcbht_monitor.pattern_features import _bin_means
+    from rcbht_monitor.features.pattern import _bin_means
 
     t = np.sort(np.round(np.asarray(times), 3))
     y = np.random.default_rng(seed).normal(size=(len(t), 6))
@@ -576,7 +576,7 @@ def test_window_counts_equal_the_mask_definition(rows, bounds):
     """The summary's counts and ranges (compiled loops of ``taxonomy/windows.py``) equal
     the window-membership rule of ``features.py`` as numpy masks, rows of zero length, on
     window edges and with NaN times or values included."""
-    from rcbht_monitor.features import _COLUMNS, _COUNTERS, LAYER_LABELS
+    from rcbht_monitor.features.counts import _COLUMNS, _COUNTERS, LAYER_LABELS
     from rcbht_monitor.taxonomy import Behavior, MotionComposite, Primitive
     from rcbht_monitor.taxonomy.windows import segment_ranges
 

@@ -9,13 +9,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rcbht_monitor.anytime import PrefixModel
-from rcbht_monitor.classifier import CheckpointClassifier
-from rcbht_monitor.failure_class import FailurePatternModel
-from rcbht_monitor.model import label_of
-from rcbht_monitor.prefix import prefix_tables
-from rcbht_monitor.scoring import ForestScorer, SvmScorer, sigmoid
-from rcbht_monitor.training import DEFAULT_SPECS
+from rcbht_monitor.features.labels import label_of
+from rcbht_monitor.features.prefix import prefix_tables
+from rcbht_monitor.learn.classifier import CheckpointClassifier
+from rcbht_monitor.learn.pattern_model import FailurePatternModel
+from rcbht_monitor.learn.prefix_model import PrefixModel
+from rcbht_monitor.learn.scoring import ForestScorer, SvmScorer, sigmoid
+from rcbht_monitor.learn.training import DEFAULT_SPECS
 
 TOL = 1e-12
 

@@ -20,11 +20,11 @@ import sys
 from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
 
-from .behavior_composer import ANYTIME, BehaviorComposer
-from .common import run
-from .failure_monitor import FailureMonitor
-from .primitive_segmenter import PrimitiveSegmenter
-from .wrench_player import WrenchPlayer
+from rcbht_monitor.nodes.behavior_composer import ANYTIME, BehaviorComposer
+from rcbht_monitor.nodes.common import run
+from rcbht_monitor.nodes.failure_monitor import FailureMonitor
+from rcbht_monitor.nodes.primitive_segmenter import PrimitiveSegmenter
+from rcbht_monitor.nodes.wrench_player import WrenchPlayer
 
 FACTORIES = {
     "primitive_segmenter": PrimitiveSegmenter,

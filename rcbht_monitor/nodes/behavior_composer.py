@@ -24,13 +24,22 @@ from dataclasses import asdict
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from ..online import ComposerCore
-from ..serialize import behavior_dict
-from ..taxonomy import load_config
-from ..taxonomy.behaviors import behaviors
-from ..taxonomy.composites import compose
-from ..taxonomy.primitives import clean_primitives
-from .common import PRIORITY, TOPICS, declare, from_json, latched, reliable, run, to_json
+from rcbht_monitor.io.serialize import behavior_dict
+from rcbht_monitor.nodes.common import (
+    PRIORITY,
+    TOPICS,
+    declare,
+    from_json,
+    latched,
+    reliable,
+    run,
+    to_json,
+)
+from rcbht_monitor.online.composer import ComposerCore
+from rcbht_monitor.taxonomy import load_config
+from rcbht_monitor.taxonomy.behaviors import behaviors
+from rcbht_monitor.taxonomy.composites import compose
+from rcbht_monitor.taxonomy.primitives import clean_primitives
 
 PARAMS = {
     "profile": "online",     # taxonomy threshold profile; must match the segmenter's

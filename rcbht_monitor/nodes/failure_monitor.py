@@ -10,9 +10,18 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from std_msgs.msg import Bool, String
 
-from ..model import load_bundle
-from ..online import MonitorCore
-from .common import PRIORITY, TOPICS, declare, from_json, latched, reliable, run, to_json
+from rcbht_monitor.learn.bundle import load_bundle
+from rcbht_monitor.nodes.common import (
+    PRIORITY,
+    TOPICS,
+    declare,
+    from_json,
+    latched,
+    reliable,
+    run,
+    to_json,
+)
+from rcbht_monitor.online.monitor import MonitorCore
 
 PARAMS = {
     "model": "",   # model bundle path ("" = the bundle shipped with the package)

@@ -10,9 +10,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from ..online import SegmenterCore
-from ..taxonomy import load_config
-from .common import (
+from rcbht_monitor.nodes.common import (
     PRIORITY,
     TOPICS,
     declare,
@@ -24,6 +22,8 @@ from .common import (
     to_json,
     wrench_qos,
 )
+from rcbht_monitor.online.segmenter import SegmenterCore
+from rcbht_monitor.taxonomy import load_config
 
 PARAMS = {
     "profile": "online",          # taxonomy threshold profile (online | reference)

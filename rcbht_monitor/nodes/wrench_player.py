@@ -12,8 +12,8 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
-from ..bags import load_replay
-from .common import TOPICS, declare, latched, reliable, run
+from rcbht_monitor.bags import load_replay
+from rcbht_monitor.nodes.common import TOPICS, declare, latched, reliable, run
 
 PARAMS = {
     "trial": "",          # trial folder(s) or bag(s); several separated by ':'

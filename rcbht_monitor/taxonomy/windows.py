@@ -1,7 +1,7 @@
 """Label counts of a layer's rows per time window: what the feature vectors read.
 
 The rows of one axis and layer are counted in every window at once, with the membership
-rule of :mod:`rcbht_monitor.features` (an element counts where its time span overlaps the
+rule of :mod:`rcbht_monitor.features.counts` (an element counts where its time span overlaps the
 window; one of zero length where it lies). Compiled by mypyc with the rule layers (so the
 accumulators are locals: a float kept in a list would be boxed at every update).
 """

@@ -3,8 +3,8 @@ model as plain arrays, plus the feature layout, the taxonomy profile, versions a
 
 A bundle file is a zip of ``meta.json`` and one ``.npy`` array per fitted field (numpy's own
 format, read with ``allow_pickle=False``): loading runs no code, and scoring needs numpy alone
-(:mod:`rcbht_monitor.scoring`); scikit-learn is needed only to train
-(:mod:`rcbht_monitor.training`). ``meta.json`` holds the schema version (``format``), every
+(:mod:`rcbht_monitor.learn.scoring`); scikit-learn is needed only to train
+(:mod:`rcbht_monitor.learn.training`). ``meta.json`` holds the schema version (``format``), every
 scorer's parameters (``scorers``), a SHA-256 of the arrays (``payload_sha256``, checked on
 load: it catches corruption) and what the bundle was trained on; the SHA-256 of the whole file
 is reported with every verdict, so a verdict can be traced to the exact bundle. Loading
@@ -17,7 +17,7 @@ import hashlib
 import io
 import json
 import zipfile
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -25,18 +25,28 @@ from typing import Any
 
 import numpy as np
 
-from .checkpoints import Checkpoint, trial_checkpoints
-from .features import FeatureSpec, summarise
-from .pattern_features import pattern_or_empty
-from .prefix import FEATURES_VERSION, PrefixScorer, prefix_table
-from .scoring import Arrays, ForestScorer, SvmScorer
-from .taxonomy.config import TaxonomyConfig, load_config
-from .trials import Trial
+from rcbht_monitor.features.checkpoints import (
+    EncodedTrial,
+    checkpoint_summary,
+)
+from rcbht_monitor.features.counts import FeatureSpec
+from rcbht_monitor.features.prefix import FEATURES_VERSION, prefix_table
+from rcbht_monitor.learn.scoring import Arrays, ForestScorer, PrefixScorer, SvmScorer
+from rcbht_monitor.taxonomy.config import TaxonomyConfig, load_config
+from rcbht_monitor.trials import Trial
 
 FORMAT = "rcbht.model/2"
+
+
 DEFAULT_MODEL = "default_model.npz"
+
+
 META = "meta.json"
+
+
 MAX_BYTES = 256 * 2**20  # a bundle larger than this once unpacked is refused
+
+
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)  # fixed member times: the same bundle, the same bytes
 
 
@@ -56,68 +66,6 @@ def taxonomy_fingerprint(cfg: TaxonomyConfig) -> str:
 def feature_names_sha(names: list[str]) -> str:
     """SHA-256 of a feature layout (the names, in order)."""
     return hashlib.sha256("\n".join(names).encode()).hexdigest()
-
-
-def label_of(trial: Trial) -> int:
-    """1 for a failure, 0 for a success; an unknown outcome is an error."""
-    if trial.outcome not in ("success", "failure"):
-        raise ValueError(f"{trial.id}: unknown outcome; name the dataset *_SUCCESS*/*_ERROR* or "
-                         "pass --outcome")
-    return int(trial.outcome == "failure")
-
-
-def checkpoint_summary(enc, pattern) -> dict[str, Any]:
-    """Everything a bundle needs to decide at a checkpoint, as JSON types: the label-count
-    summary plus the failure-pattern features (the online composer sends exactly this; its
-    ``pattern`` None means: those of the trial run's previous summary)."""
-    return {**summarise(enc),
-            "pattern": None if pattern is None else [float(v) for v in pattern]}
-
-
-def approach_samples(trial: Trial) -> tuple[np.ndarray, np.ndarray]:
-    """The samples before the second state's first sample (all of them if it never comes)."""
-    states = trial.reached_states()
-    n = int(np.searchsorted(trial.t, states[1][1], side="left")) if len(states) > 1 \
-        else len(trial.t)
-    return trial.t[:n], trial.wrench[:n]
-
-
-@dataclass
-class EncodedTrial:
-    """A trial with the encodings of all its checkpoints and its pattern features."""
-
-    trial: Trial
-    checkpoints: dict[str, Checkpoint]
-    pattern: np.ndarray
-
-    @classmethod
-    def of(cls, trial: Trial, cfg: TaxonomyConfig) -> EncodedTrial:
-        return cls(trial, {c.name: c for c in trial_checkpoints(trial, cfg)},
-                   np.asarray(pattern_or_empty(*approach_samples(trial))))
-
-
-def encode_trials(paths: Iterable[str | Path], cfg: TaxonomyConfig, outcome: str | None = None,
-                  report: Callable[[Any], None] | None = None,
-                  progress: bool = False) -> list[EncodedTrial]:
-    """Load and encode every trial under ``paths`` (trials or dataset folders)."""
-    from tqdm import tqdm
-
-    from .trials import find_trials, load_trial
-
-    folders = []
-    for p in paths:
-        found, skipped = find_trials(p)
-        folders += found
-        for w in skipped:
-            (report or print)(w)
-    out = []
-    for folder in tqdm(folders, desc="encoding", unit="trial", disable=not progress):
-        trial = load_trial(folder, outcome=outcome)
-        for w in trial.warnings:
-            if report:
-                report(w)
-        out.append(EncodedTrial.of(trial, cfg))
-    return out
 
 
 @dataclass

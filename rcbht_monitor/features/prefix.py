@@ -1,5 +1,5 @@
-"""Anytime prefixes: the evaluation grid, first contact, prefix features, prefix tables, the
-alarm policy, and the scorer a bundle ships for them. numpy only (no scikit-learn).
+"""Anytime prefixes: the evaluation grid, first contact, prefix features and prefix tables.
+numpy only (no scikit-learn).
 
 **Evaluation grid** (:func:`grid_times`). The monitor evaluates exactly on the grid
 ``g_j = t0 + j * eval_period`` (``j = 1, 2, ...``, ``g_j <= t_last``) of *message* time from the
@@ -30,10 +30,7 @@ classes before anything has happened.
 **First contact** (:func:`first_contact`): the first sample, after the warm-up, where the
 50 ms causal moving mean of ``|F|`` differs by more than ``contact_n`` = 2 N from its median
 over the first 0.5 s. Training labels a failure trial's prefixes from there on
-(:meth:`PrefixTable.train_rows`; :mod:`rcbht_monitor.anytime` explains why).
-
-**Alarm policy** (:class:`AlarmPolicy`): alarm when ``p_failure >= threshold`` for ``k``
-consecutive grid evaluations; at most one alarm per trial.
+(:meth:`PrefixTable.train_rows`; :mod:`rcbht_monitor.learn.prefix_model` explains why).
 """
 
 from __future__ import annotations
@@ -43,33 +40,53 @@ import json
 import math
 import time
 import zipfile
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from .features import LAYER_LABELS, window_counts
-from .scoring import Arrays, LogisticScorer, finite_number
-from .taxonomy.config import TaxonomyConfig, load_config
-from .taxonomy.encoder import STATES, Encoder, Encoding
-from .trials import Trial
+from rcbht_monitor.features.counts import LAYER_LABELS, window_counts
+from rcbht_monitor.features.labels import label_of
+from rcbht_monitor.taxonomy.config import TaxonomyConfig, load_config
+from rcbht_monitor.taxonomy.encoder import STATES, Encoder, Encoding
+from rcbht_monitor.trials import Trial
 
 EVAL_PERIOD = 0.1  # s of message time between evaluations
+
+
 WARMUP = 0.5  # s at the start of a trial outside every feature window
+
+
 TRAILING = 1.0  # s, the trailing feature window
+
+
 CONTACT_N = 2.0  # N, first-contact threshold on |F| above its start level
+
+
 CONTACT_BASE = 0.5  # s, the start level is the median |F| over the first CONTACT_BASE s
+
+
 CONTACT_SMOOTH = 0.05  # s, causal moving mean of |F| for the contact test
+
+
 LAYERS = ("segments", "composites", "behaviors")
+
+
 WINDOW_NAMES = ("trailing", "state", "prefix")
+
+
 LABELLINGS = ("after_contact", "evidence")
+
+
 LABELLING = "after_contact"
+
+
 FEATURES_VERSION = "anytime-features/1"
+
+
 DEFAULT_CACHE = Path("/tmp/rcbht_anytime_cache")
 
-# ------------------------------------------------------------------------------ grid
 
 def _ns(t: np.ndarray | float) -> np.ndarray:
     return np.round(np.asarray(t, float) * 1e9).astype(np.int64)
@@ -111,8 +128,6 @@ def first_contact(trial: Trial, threshold: float = CONTACT_N, base: float = CONT
     hit = (np.abs(mean - level) > threshold) & (t >= t0 + warmup)
     return float(t[int(np.argmax(hit))]) if hit.any() else None
 
-
-# -------------------------------------------------------------------------- features
 
 def feature_names(axes: Sequence[str]) -> list[str]:
     """Names of :func:`prefix_features`, ``window:layer:axis:label`` and the extras."""
@@ -158,8 +173,6 @@ def prefix_features(enc: Encoding, warmup: float = WARMUP,
     return np.concatenate(parts)
 
 
-# ----------------------------------------------------------------------- prefix tables
-
 @dataclass
 class PrefixTable:
     """Every grid prefix of one trial: times, sample counts, features and the trial facts."""
@@ -192,13 +205,6 @@ class PrefixTable:
         if labelling == "evidence":
             return ones, after.astype(int)
         return after, np.ones(len(self.times), int)
-
-
-def _label(trial: Trial) -> int:
-    if trial.outcome not in ("success", "failure"):
-        raise ValueError(f"{trial.id}: unknown outcome; the anytime protocol needs labelled "
-                         "trials (*_SUCCESS* / *_ERROR* datasets)")
-    return int(trial.outcome == "failure")
 
 
 def _cache_key(trial: Trial, cfg: TaxonomyConfig, period: float) -> str:
@@ -248,7 +254,7 @@ def prefix_table(trial: Trial, cfg: TaxonomyConfig, period: float = EVAL_PERIOD,
         rows.append(prefix_features(enc))
         st.append(STATES.index(current_state(enc)[0]))
     d = len(feature_names(cfg.axes))
-    table = PrefixTable(trial.id, trial.dataset, _label(trial), np.array(times, float),
+    table = PrefixTable(trial.id, trial.dataset, label_of(trial), np.array(times, float),
                         np.array(ns, int), np.array(rows, float).reshape(-1, d),
                         np.array(st, int), float(trial.t[0]), trial.t_end, first_contact(trial),
                         trial.reached_states())
@@ -304,95 +310,3 @@ def prefix_tables(trials: Sequence[Trial], profile: str = "online",
                          unit="trial", disable=not progress):
         out[i] = table
     return out  # type: ignore[return-value]
-
-
-# ------------------------------------------------------------------------ alarm policy
-
-@dataclass(frozen=True)
-class AlarmPolicy:
-    """Alarm when ``p_failure >= threshold`` for ``k`` consecutive grid evaluations."""
-
-    threshold: float = 0.9
-    k: int = 3
-
-    def first_alarm(self, p: Sequence[float]) -> int | None:
-        """Index of the evaluation at which the (single) alarm fires, or None."""
-        run = 0
-        for j, v in enumerate(p):
-            run = run + 1 if v >= self.threshold else 0
-            if run >= self.k:
-                return j
-        return None
-
-    def start(self) -> AlarmState:
-        """A fresh per-trial policy state for online stepping."""
-        return AlarmState(self)
-
-    def to_dict(self) -> dict:
-        return {"threshold": self.threshold, "k": self.k}
-
-
-@dataclass
-class AlarmState:
-    """Online policy state of one trial: ``step(p)`` once per grid evaluation."""
-
-    policy: AlarmPolicy
-    run: int = 0
-    steps: int = 0
-    fired: bool = False
-    fired_at: int | None = None
-
-    def step(self, p: float) -> bool:
-        """Feed the next ``p_failure``; True exactly once, at the evaluation that alarms."""
-        self.steps += 1
-        if self.fired:
-            return False
-        self.run = self.run + 1 if p >= self.policy.threshold else 0
-        if self.run >= self.policy.k:
-            self.fired, self.fired_at = True, self.steps - 1
-            return True
-        return False
-
-
-
-# ------------------------------------------------------------------------- the scorer
-
-@dataclass(frozen=True)
-class PrefixScorer:
-    """What a bundle ships for anytime detection: the prefix model's scorer, the alarm policy,
-    the grid period and the taxonomy profile its features were computed with."""
-
-    model: LogisticScorer
-    policy: AlarmPolicy
-    eval_period: float
-    profile: str
-
-    def p_failure_rows(self, X: np.ndarray) -> np.ndarray:
-        """``p_failure`` of :func:`prefix_features` rows."""
-        return self.model.p_failure_rows(X)
-
-    def p_failure(self, enc: Encoding) -> float:
-        """``p_failure`` of a prefix encoding (an ``Encoder.snapshot()`` at a grid time)."""
-        return float(self.p_failure_rows(prefix_features(enc))[0])
-
-    def parts(self, prefix: str) -> tuple[dict[str, Any], Arrays]:
-        params, arrays = self.model.parts(prefix)
-        return {**params, "eval_period": self.eval_period, "profile": self.profile,
-                "policy": self.policy.to_dict(), "features": FEATURES_VERSION}, arrays
-
-    @classmethod
-    def from_parts(cls, params: Mapping[str, Any], arrays: Mapping[str, np.ndarray],
-                   prefix: str) -> PrefixScorer:
-        if params.get("features") != FEATURES_VERSION:
-            raise ValueError(f"{prefix}: features {params.get('features')!r}, this version "
-                             f"computes {FEATURES_VERSION!r}")
-        policy = params.get("policy")
-        if not isinstance(policy, dict) or isinstance(policy.get("k"), bool) \
-                or not isinstance(policy.get("k"), int) or policy["k"] < 1:
-            raise ValueError(f"{prefix}: parameter 'policy' must hold a threshold and k >= 1")
-        period = finite_number(params, "eval_period")
-        if period <= 0:
-            raise ValueError(f"{prefix}: parameter 'eval_period' must be positive")
-        model = LogisticScorer.from_parts(params, arrays, prefix)
-        return cls(model, AlarmPolicy(finite_number(policy, "threshold"), policy["k"]), period,
-                   str(params.get("profile")))

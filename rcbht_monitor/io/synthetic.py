@@ -18,13 +18,18 @@ from pathlib import Path
 
 import numpy as np
 
-from .trials import Trial
+from rcbht_monitor.trials import Trial
 
 RATE = 200.0
+
+
 KINDS = ("success", "failure")
+
 
 # Default length (s) and controller state starts (s) of each kind.
 _DURATION = {"success": 10.0, "failure": 4.5}
+
+
 _STATES = {"success": (0.0, 3.8, 8.3, 9.0), "failure": (0.0,)}
 
 
@@ -85,6 +90,8 @@ _SUCCESS_KNOTS = {
     "Mz": [(0, 0.0), (0.3, 0.004), (3.8, 0.002), (3.9, -0.004), (4.2, 0.013), (8.3, 0.08),
            (8.7, -0.03), (9.0, 0.13), (9.2, 0.06), (10, 0.06)],
 }
+
+
 _FAILURE_KNOTS = {
     "Fx": [(0, 0.0), (0.3, 2.0), (1.4, 2.1), (1.5, 8.5), (1.8, 6.0), (3.0, 5.2), (4.5, 5.0)],
     "Fy": [(0, 0.0), (0.3, -0.09), (1.4, -0.09), (1.5, -1.2), (1.8, -0.7), (4.5, -0.6)],
@@ -93,7 +100,11 @@ _FAILURE_KNOTS = {
     "My": [(0, 0.0), (0.3, -0.10), (1.4, -0.11), (1.5, 0.6), (1.8, 0.45), (4.5, 0.5)],
     "Mz": [(0, 0.0), (0.3, 0.004), (1.4, 0.003), (1.5, -0.05), (1.8, -0.02), (4.5, -0.02)],
 }
+
+
 _NOISE = {"Fx": 0.02, "Fy": 0.01, "Fz": 0.02, "Mx": 0.002, "My": 0.002, "Mz": 0.001}
+
+
 _AXES = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
 
 

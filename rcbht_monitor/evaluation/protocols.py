@@ -14,19 +14,22 @@ import numpy as np
 from sklearn.metrics import confusion_matrix
 from sklearn.model_selection import StratifiedKFold, train_test_split
 
-from .classifier import CheckpointClassifier
-from .failure_class import FailurePatternModel
-from .features import FeatureSpec
-from .model import EncodedTrial, label_of
-from .pattern_features import N_FEATURES
-from .training import DEFAULT_SPECS
-from .trials import parse_deviation
+from rcbht_monitor.features.checkpoints import EncodedTrial
+from rcbht_monitor.features.counts import FeatureSpec
+from rcbht_monitor.features.labels import domain_of, label_of
+from rcbht_monitor.features.pattern import N_FEATURES
+from rcbht_monitor.learn.classifier import CheckpointClassifier
+from rcbht_monitor.learn.pattern_model import FailurePatternModel
+from rcbht_monitor.learn.training import DEFAULT_SPECS
+from rcbht_monitor.trials import parse_deviation
 
 THESIS = {  # the thesis's own figures (ch. 4 and its raw results), for the report
     "early_accuracy": 0.9367, "early_balanced": 0.867, "early_success_recall": 0.745,
     "late_accuracy": 0.9971, "late_worst": 0.9896, "late_99_needs": 21,
     "pattern_rule_based": 0.88,
 }
+
+
 THESIS_LATE_SPEC = FeatureSpec(("behaviors",), "trial")  # LLB counts over the whole trial
 
 
@@ -39,12 +42,6 @@ class Task:
     X: np.ndarray
     y: np.ndarray
     ids: list[str]
-
-
-def domain_of(dataset: str) -> str:
-    """``SIM`` or ``REAL`` from the dataset name prefix (anything else: ``ALL``)."""
-    head = dataset.split("_", 1)[0].upper()
-    return head if head in ("SIM", "REAL") else "ALL"
 
 
 def task(encoded: list[EncodedTrial], checkpoint: str, spec: FeatureSpec, name: str) -> Task:
@@ -83,8 +80,6 @@ def hlb_predictions(encoded: list[EncodedTrial], checkpoint: str) -> tuple[np.nd
         y.append(label_of(e.trial))
     return np.array(pred), np.array(y)
 
-
-# ------------------------------------------------------------------------------ metrics
 
 def metrics(y: np.ndarray, pred: np.ndarray) -> dict[str, float]:
     """Accuracy, balanced accuracy and per-class recall (1 = failure)."""
@@ -137,8 +132,6 @@ def majority_cv(t: Task, repeats: int = 10, folds: int = 5, seed: int = 0) -> li
         runs.append(metrics(t.y, pred))
     return runs
 
-
-# ------------------------------------------------------------------ thesis protocol
 
 def thesis_split(y: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """The fixed stratified 50/50 split (train half, test half) of the thesis protocol."""
@@ -207,8 +200,6 @@ def thesis_curves(t: Task, search: bool = True, repetitions: int = 100, seed: in
             "full_half": {m: summarise(d) for m, d in detail.items() if d}}
 
 
-# ------------------------------------------------------------ failure characterisation
-
 def pattern_cv(encoded: list[EncodedTrial], repeats: int = 5, folds: int = 5,
                seed: int = 0) -> dict:
     """Repeated k-fold CV of the failure-pattern model on the named failures."""
@@ -235,8 +226,6 @@ def pattern_cv(encoded: list[EncodedTrial], repeats: int = 5, folds: int = 5,
             "per_class_accuracy": per_class, "confusion": conf.tolist(),
             "n_features": N_FEATURES}
 
-
-# ------------------------------------------------------------------------ protocols
 
 def cv_protocol(encoded: list[EncodedTrial], repeats: int = 10, seed: int = 0,
                 search: bool = True, progress: Callable = lambda it, **kw: it) -> dict:

@@ -3,7 +3,7 @@
 ``p_failure`` is a Platt sigmoid fitted on out-of-fold SVM decision values with balanced class
 weights, so 0.5 sits where the balanced error is smallest; the verdict is ``p_failure >= 0.5``
 and the two never disagree. The fitted model is exported as a
-:class:`~rcbht_monitor.scoring.SvmScorer` (``scorer_``), which computes every probability
+:class:`~rcbht_monitor.learn.scoring.SvmScorer` (``scorer_``), which computes every probability
 here and in the shipped bundle.
 """
 
@@ -19,13 +19,17 @@ from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import StandardScaler
 from sklearn.svm import SVC
 
-from .scoring import SvmScorer
+from rcbht_monitor.learn.scoring import SvmScorer
 
 PARAM_GRID = [
     {"svc__kernel": ["linear"], "svc__C": [0.01, 0.1, 1.0]},
     {"svc__kernel": ["rbf"], "svc__C": [1.0, 10.0, 100.0], "svc__gamma": ["scale", 0.01]},
 ]
+
+
 INNER_FOLDS = 3
+
+
 DEFAULT_PARAMS = {"svc__kernel": "linear", "svc__C": 1.0}
 
 

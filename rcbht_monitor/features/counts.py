@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from .taxonomy.encoder import STATES, Encoding
-from .taxonomy.windows import (
+from rcbht_monitor.taxonomy.encoder import STATES, Encoding
+from rcbht_monitor.taxonomy.windows import (
     count_behaviors,
     count_composites,
     count_primitives,
@@ -35,13 +35,19 @@ LAYER_LABELS: dict[str, tuple[str, ...]] = {
     "composites": ("a", "i", "d", "k", "pc", "nc", "c"),
     "behaviors": ("FX", "CT", "PS", "PL", "AL", "SH", "N"),
 }
+
+
 NORMALISATIONS = ("count", "rate", "share")
+
+
 WINDOWS = ("state", "trial", "per_state")
 
 
 # label -> column of the layer's counts; any other label -> -1
 _COLUMNS = {layer: {lab: j for j, lab in enumerate(labels)}
             for layer, labels in LAYER_LABELS.items()}
+
+
 _COUNTERS = {"segments": count_primitives, "primitives": count_primitives,
              "composites": count_composites, "behaviors": count_behaviors}
 

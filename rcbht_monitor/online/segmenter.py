@@ -1,7 +1,5 @@
-"""The logic of the online nodes, free of ROS: segmenter, composer and monitor cores.
-
-Messages between them are plain dicts (sent as JSON in ``std_msgs/String``), schemas in
-docs/messages.md. The nodes only convert ROS messages to calls of these classes.
+"""The segmenter core: wrench samples and state messages in, closed primitives and checkpoint
+and prefix messages out.
 
 Ordering. A state message marks the transition between the last wrench sample *published*
 before it and the first one after. The segmenter keeps the newest ``reorder`` samples in a
@@ -13,91 +11,30 @@ checkpoint is flagged ``state-late``.
 
 from __future__ import annotations
 
-import json
-import math
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
-from .model import ModelBundle, alarm_record, checkpoint_summary
-from .pattern_features import pattern_or_empty
-from .prefix import EVAL_PERIOD, AlarmState, PrefixScorer, current_state, prefix_features
-from .taxonomy.config import TaxonomyConfig
-from .taxonomy.encoder import (
+from rcbht_monitor.features.pattern import pattern_or_empty
+from rcbht_monitor.features.prefix import EVAL_PERIOD
+from rcbht_monitor.online.messages import PRIMITIVE_SCHEMA, _prim_dict, sent_wall
+from rcbht_monitor.taxonomy.config import TaxonomyConfig
+from rcbht_monitor.taxonomy.encoder import (
     STATES,
     Encoder,
     EncoderInputError,
-    build_encoding,
     label_segments,
 )
-from .taxonomy.primitives import Primitive
-from .taxonomy.settled import SettledAxis
 
-PRIMITIVE_SCHEMA = "rcbht.primitive/2"
-SUMMARY_SCHEMA = "rcbht.state_summary/2"
-PREFIX_SCHEMA = "rcbht.prefix/1"
-P_FAILURE_SCHEMA = "rcbht.p_failure/1"
 END_STATES = ("end", "idle")
+
+
 HISTORY_SETTLE = 0.05  # s after the last latched-history message before it is applied
-SETTLE_EVERY = 8  # closed primitives of an axis between two settle() calls
+
+
 APPROACH_BUFFER = 20_000  # Approach samples kept for the failure-pattern features
-STAGES = ("to_segmenter", "segmenter", "to_composer", "composer", "to_monitor", "monitor")
-SENT_PLAUSIBLE = 5.0  # s: a source timestamp older than this (or in the future) is a skewed clock
-INCOMPLETE = ("state-late", "samples-lost", "sample-rejected", "joined-mid-trial",
-              "primitives-missing", "profile-mismatch", "too-few-samples", "interrupted")
-
-
-def _walls(sent: float | None, start: float | None, emitted: float | None, received: float
-           ) -> list[float] | None:
-    """The wall stamps of a summary's or prefix-features' way so far: the state message's
-    publication (its DDS source timestamp; its arrival when unknown) and arrival at the
-    segmenter (for a prefix: both its emission), the checkpoint's emission, its arrival at
-    the composer, and now (the composer's answer is built)."""
-    if not (start and emitted):
-        return None  # a segmenter that does not stamp its messages
-    return [sent or start, start, emitted, received, time.time()]
-
-
-def sent_wall(source_ns: int, arrived: float) -> float | None:
-    """The wall time a message was published, from its DDS source timestamp (None when
-    unknown or implausible: the publisher's clock is not this machine's)."""
-    sent = source_ns / 1e9
-    return sent if source_ns and 0.0 <= arrived - sent < SENT_PLAUSIBLE else None
-
-
-def latency_stages(walls: list[float] | None, received: float, now: float
-                   ) -> dict[str, float] | None:
-    """Milliseconds per stage (:data:`STAGES`) from a message's ``walls`` plus its arrival at
-    the monitor and the verdict time; they add up to ``latency_ms``."""
-    if not walls or len(walls) != len(STAGES) - 1:
-        return None
-    marks = [*walls, received, now]
-    return {name: round(1000 * (b - a), 3) for name, a, b in zip(STAGES, marks, marks[1:])}
-
-
-def _timed(out: dict[str, Any], start: float | None, walls: list[float] | None,
-           received: float) -> None:
-    """Add ``latency_ms`` (wall time since the first of the ``walls``, else since ``start``)
-    and ``stages_ms`` to a verdict, now."""
-    now = time.time()
-    start = walls[0] if walls else start
-    if start:
-        out["latency_ms"] = round(1000 * (now - start), 3)
-    stages = latency_stages(walls, received, now)
-    if stages:
-        out["stages_ms"] = stages
-
-
-def _prim_dict(p: Primitive) -> dict[str, float]:
-    return {"t_start": p.t_start, "t_end": p.t_end, "gradient": p.gradient, "avg": p.avg,
-            "max": p.max, "min": p.min}
-
-
-def _prim(d: dict[str, Any]) -> Primitive:
-    return Primitive(d["avg"], d["max"], d["min"], d["t_start"], d["t_end"], d["gradient"])
 
 
 @dataclass
@@ -428,7 +365,8 @@ class SegmenterCore:
 
     def _prefixes_due(self, t_ns: int) -> list[dict]:
         """Anytime evaluations whose grid time lies before this sample (the rule of
-        :class:`~rcbht_monitor.anytime.AnytimeMonitor`: grid ``t0 + j * eval_period``)."""
+        :class:`~rcbht_monitor.learn.prefix_model.AnytimeMonitor`: grid
+        ``t0 + j * eval_period``)."""
         tr = self.trial
         if not self.eval_ns:
             return []
@@ -492,282 +430,3 @@ class SegmenterCore:
                 "why": why, "pattern": tr.new_pattern(), "state_wall": tr.state_wall,
                 "state_sent": tr.state_sent,
                 "rejected": self.rejected, "wall": time.time()}
-
-
-class ComposerCore:
-    """Collects the closed primitives of a trial; at each checkpoint rebuilds every layer
-    exactly as the encoder's snapshot does and emits the state summary."""
-
-    def __init__(self, config: TaxonomyConfig, settle: bool = True) -> None:
-        self.config = config
-        self.settles = settle  # False: rebuild everything at each checkpoint (benchmarks)
-        self._last_key: str | None = None
-        self._last_summary: dict[str, Any] = {}
-        self.trial: str | None = None
-        self._tol = float(config.prim["tie_tolerance"])
-        self.last_prefix = None
-        self._reset(None)
-
-    def primitive(self, msg: dict[str, Any]) -> None:
-        """A ``trial_start`` or ``primitive`` message (other kinds are ignored here)."""
-        if msg.get("kind") == "trial_start":
-            self._reset(msg["trial"])
-            return
-        if msg.get("kind") != "primitive":
-            return
-        if msg["trial"] != self.trial:
-            self._reset(msg["trial"])
-        p = _prim(msg)
-        p.label = msg["label"]
-        ax = msg["axis"]
-        rows = self.closed.setdefault(ax, {})
-        rows[int(msg["index"])] = p
-        got = self._gapless.get(ax, 0)
-        while got in rows:  # how many of the first rows are all there
-            got += 1
-        self._gapless[ax] = got
-        if self.settles and len(rows) % SETTLE_EVERY == 0:
-            self.settle(ax)
-
-    def settle(self, ax: str) -> None:
-        """Settle the cleaned primitives and MC pairs that the axis's closed primitives fix
-        for good (labelled with the thresholds of the last checkpoint or prefix, else the
-        profile's), so that the next checkpoint does not have to (see
-        :mod:`~.taxonomy.settled`)."""
-        n = len(self.closed.get(ax, {}))
-        if self._gapless.get(ax, 0) < n:
-            return  # some missing: rows would not be the closed segments in order
-        thr = self._thresholds.get(ax) or tuple(self.config.profile.thresholds[ax])
-        closed = self._labelled_closed(ax, n, thr)
-        if len(closed) == n:
-            cfg = self.config
-            self._settled.setdefault(ax, SettledAxis()).advance(closed, n, thr, cfg.prim, cfg.mc)
-
-    def axis_primitives(self, axis: str) -> list[Primitive]:
-        """The closed primitives of an axis so far, in order (for the composites topics)."""
-        rows = self.closed.get(axis, {})
-        return [rows[k] for k in sorted(rows)]
-
-    def checkpoint(self, msg: dict[str, Any], received: float | None = None) -> dict[str, Any]:
-        """The state summary for a checkpoint message (``received``: the wall time it
-        arrived, for the latency stages)."""
-        received = received or time.time()
-        flags, complete, key = self._check(msg)
-        if key != self._last_key:  # the end checkpoint repeats the last state's inputs
-            self._last_key = key
-            self._last_summary = checkpoint_summary(self._encoding(msg), msg.get("pattern"))
-        return {"schema": SUMMARY_SCHEMA, "trial": msg["trial"], "checkpoint": msg["checkpoint"],
-                "complete": complete, "flags": flags, "profile": msg.get("profile"),
-                "run": msg.get("run"), "state_wall": msg.get("state_wall"),
-                "state_sent": msg.get("state_sent"), "summary": self._last_summary,
-                "walls": _walls(msg.get("state_sent"), msg.get("state_wall"), msg.get("wall"),
-                                received)}
-
-    def prefix(self, msg: dict[str, Any], received: float | None = None) -> dict[str, Any]:
-        """The anytime features of a prefix message (the trial so far at grid time ``t``);
-        its encoding stays in ``last_prefix`` (the node publishes its layers from it)."""
-        received = received or time.time()
-        flags, complete, _ = self._check(msg)
-        enc = self.last_prefix = self._encoding(msg)
-        return {"schema": PREFIX_SCHEMA, "trial": msg["trial"], "run": msg.get("run"),
-                "t": msg["t"], "state": current_state(enc)[0], "complete": complete,
-                "flags": flags, "profile": msg.get("profile"), "wall": msg.get("wall"),
-                "eval_period": msg.get("eval_period"), "features": prefix_features(enc).tolist(),
-                "walls": _walls(None, msg.get("wall"), msg.get("wall"), received)}
-
-    def _check(self, msg: dict[str, Any]) -> tuple[list[str], bool, str]:
-        """Flags and completeness of a checkpoint/prefix message; its cache key."""
-        flags = list(msg.get("flags", []))
-        if msg["trial"] != self.trial:
-            flags.append("primitives-missing: composer joined mid-trial")
-            self._reset(msg["trial"])
-        if msg.get("profile") != self.config.profile.name:
-            flags.append(f"profile-mismatch: segmenter {msg.get('profile')} composer "
-                         f"{self.config.profile.name}")
-        have = all(self._gapless.get(ax, 0) >= n for ax, n in msg["n_closed"].items())
-        if not have:
-            flags.append("primitives-missing")
-        key = json.dumps([msg["trial"], msg["n_samples"], msg["n_closed"], msg["states"],
-                          msg["thresholds"], msg["open"], have, msg["final"]], sort_keys=True)
-        complete = have and not any(f.startswith(INCOMPLETE) for f in flags)
-        return flags, complete, key
-
-    def _encoding(self, msg: dict[str, Any], settle: bool | None = None):
-        """Every layer of the trial so far: the closed primitives received plus the open
-        segments in the message (what the segmenter's ``snapshot()`` would give). With
-        ``settle`` (default: the core's), the cleaned primitives and MC pairs that can no
-        longer change are kept between calls (see :mod:`~.taxonomy.settled`)."""
-        raw, final = self._raw(msg)
-        settle = self.settles if settle is None else settle
-        settled = {ax: self._settled.setdefault(ax, SettledAxis()) if settle and n else
-                   SettledAxis() for ax, n in final.items()}
-        states = [(s, float(t)) for s, t in msg["states"]]
-        return build_encoding(raw, msg["thresholds"], states, msg["n_samples"], msg["t_first"],
-                              msg["t_last"], self.config, msg["final"], settled, final)
-
-    def _raw(self, msg: dict[str, Any]) -> tuple[dict[str, list[Primitive]], dict[str, int]]:
-        """Per axis: the labelled rows (closed primitives received, then the open segment),
-        and how many of them are closed segments (0 when some are missing: then row k is
-        not closed segment k)."""
-        raw: dict[str, list[Primitive]] = {}
-        final: dict[str, int] = {}
-        for ax, n in msg["n_closed"].items():
-            thr = self._thresholds[ax] = tuple(msg["thresholds"][ax])
-            opened = msg["open"].get(ax)
-            tail = label_segments({ax: [_prim(opened)] if opened else []}, {ax: thr},
-                                  self._tol)[ax]
-            closed = self._labelled_closed(ax, n, thr)
-            raw[ax] = closed + tail
-            final[ax] = n if len(closed) == n else 0
-        return raw, final
-
-    def _labelled_closed(self, ax: str, n: int, thr: tuple) -> list[Primitive]:
-        """The first ``n`` closed primitives of an axis (those received), labelled with
-        ``thr``; the labelled copies are kept and extended while the thresholds stay the same
-        (the layers above only read them), so a checkpoint labels only what is new."""
-        rows = self.closed.get(ax, {})
-        done_thr, done = self._labelled.get(ax, (None, []))
-        if done_thr != thr or len(done) > n:
-            done = []  # other thresholds (or a shorter prefix): label them all again
-        if self._gapless.get(ax, 0) < n:  # some missing: no cache
-            keys = [k for k in range(n) if k in rows]
-            return label_segments({ax: [rows[k] for k in keys]}, {ax: thr}, self._tol)[ax]
-        done = done + label_segments({ax: [rows[k] for k in range(len(done), n)]}, {ax: thr},
-                                     self._tol)[ax]
-        self._labelled[ax] = (thr, done)
-        return done
-
-    def _reset(self, trial: str | None) -> None:
-        self.trial = trial
-        self.closed: dict[str, dict[int, Primitive]] = {}
-        self._labelled: dict[str, tuple[tuple | None, list[Primitive]]] = {}
-        self._settled: dict[str, SettledAxis] = {}  # per axis: what no later row changes
-        self._thresholds: dict[str, tuple] = {}  # per axis: those of the last message
-        self._gapless: dict[str, int] = {}  # per axis: rows 0 .. this - 1 all received
-
-
-@dataclass
-class _Judged:
-    """What the monitor remembers of one trial run."""
-
-    done: set[str] = field(default_factory=set)
-    pattern: list[float] | None = None  # the last pattern features a summary carried
-    policy: AlarmState | None = None
-    alarm_t: float | None = None
-    last_t: float = -math.inf
-
-
-class MonitorCore:
-    """Turns state summaries into verdicts (one per trial and checkpoint) and prefix
-    features into ``p_failure`` updates and at most one anytime alarm per trial; latches the
-    failure alarm from the first failure verdict or anytime alarm of the current trial.
-
-    Summaries and prefix features come from two composers, so a late message of the previous
-    trial can follow the first of the next: each (trial, run) keeps its own state (the last
-    few of them), and only a (trial, run) not seen before makes a new current trial."""
-
-    KEEP = 4
-
-    def __init__(self, bundle: ModelBundle) -> None:
-        self.bundle = bundle
-        self.key: tuple | None = None  # the current trial run
-        self.trial: str | None = None
-        self.alarm = False  # the current trial's latch
-        self.runs: dict[tuple, _Judged] = {}
-
-    def _enter(self, msg: dict[str, Any]) -> tuple[tuple, _Judged]:
-        key = (msg["trial"], msg.get("run"))
-        if key not in self.runs:
-            model: PrefixScorer | None = self.bundle.anytime
-            self.runs[key] = _Judged(policy=model.policy.start() if model else None)
-            while len(self.runs) > self.KEEP:
-                self.runs.pop(next(iter(self.runs)))
-            self.key, self.trial, self.alarm = key, msg["trial"], False
-        return key, self.runs[key]
-
-    def _latch(self, key: tuple) -> None:
-        if key == self.key:
-            self.alarm = True
-
-    def summary(self, msg: dict[str, Any], received: float | None = None
-                ) -> dict[str, Any] | None:
-        """The verdict of a state summary (``received``: its arrival, wall time), or None
-        for a checkpoint already judged."""
-        received = received or time.time()
-        key, run = self._enter(msg)
-        summary, flags = msg["summary"], list(msg.get("flags", []))
-        if summary.get("pattern") is not None:
-            run.pattern = summary["pattern"]
-        cp = msg["checkpoint"]
-        if cp in run.done:
-            return None
-        run.done.add(cp)
-        t0 = time.perf_counter()
-        if summary.get("pattern") is None:  # "as before": the run's earlier summary had them
-            if run.pattern is None:
-                flags.append("pattern-missing: no earlier summary of this run carried them")
-            summary = {**summary, "pattern": run.pattern or []}
-        verdict = {"trial": msg["trial"], **self.bundle.predict_summary(cp, summary)}
-        if msg.get("profile") != self.bundle.profile:
-            verdict.update(verdict="unknown", p_failure=math.nan)
-            theirs, ours = msg.get("profile"), self.bundle.profile
-            flags.append(f"profile-mismatch: summaries use {theirs}, model {ours}")
-        verdict["complete"] = bool(msg.get("complete", True))
-        verdict["flags"] = flags
-        verdict["decision_ms"] = round(1000 * (time.perf_counter() - t0), 3)
-        _timed(verdict, msg.get("state_wall"), msg.get("walls"), received)
-        if run.alarm_t is not None:
-            verdict["alarm_t"] = run.alarm_t
-        if verdict["verdict"] == "failure":
-            self._latch(key)
-        return verdict
-
-    def prefix(self, msg: dict[str, Any], received: float | None = None
-               ) -> tuple[dict | None, dict | None]:
-        """``(p_failure update, alarm verdict or None)`` for a prefix-features message;
-        ``(None, None)`` without an anytime model or for a repeated grid time."""
-        received = received or time.time()
-        key, run = self._enter(msg)
-        model = self.bundle.anytime
-        if model is None or run.policy is None or msg["t"] <= run.last_t:
-            return None, None
-        run.last_t = msg["t"]
-        t0 = time.perf_counter()
-        flags = list(msg.get("flags", []))
-        complete = bool(msg.get("complete", True))
-        if msg.get("profile") != model.profile:
-            p, fired, complete = math.nan, False, False  # no score, no alarm
-            flags.append(f"profile-mismatch: features use {msg.get('profile')}, "
-                         f"model {model.profile}")
-        elif msg.get("eval_period") != model.eval_period:
-            p, fired, complete = math.nan, False, False  # the policy counts the model's grid
-            flags.append(f"eval-period-mismatch: segmenter {msg.get('eval_period')} s, model "
-                         f"{model.eval_period} s (set the segmenter's eval_period)")
-        else:
-            p = float(model.p_failure_rows(np.asarray(msg["features"], float))[0])
-            fired = run.policy.step(p)
-        update = {"schema": P_FAILURE_SCHEMA, "trial": msg["trial"], "run": msg.get("run"),
-                  "t": msg["t"], "state": msg.get("state"), "p_failure": p, "alarm": fired,
-                  "complete": complete, "flags": flags}
-        if not fired:
-            return update, None
-        run.alarm_t = msg["t"]
-        self._latch(key)
-        alarm = {**alarm_record(msg["trial"], msg["t"], p), "state": msg.get("state"),
-                 "complete": complete, "flags": flags,
-                 "decision_ms": round(1000 * (time.perf_counter() - t0), 3)}
-        _timed(alarm, msg.get("wall"), msg.get("walls"), received)
-        return update, alarm
-
-
-def verdict_record(v: dict[str, Any]) -> dict[str, Any]:
-    """The ``rcbht predict`` schema of a verdict (plus latency when known)."""
-    out = {k: v[k] for k in ("trial", "checkpoint", "verdict", "p_failure", "failure_class")}
-    if v["checkpoint"] == "alarm":
-        out["t"] = v["t"]
-    for k in ("latency_ms", "stages_ms"):
-        if k in v:
-            out[k] = v[k]
-    return out
-
-

@@ -22,7 +22,55 @@ from typing import Any
 
 import numpy as np
 
+from rcbht_monitor.features.prefix import FEATURES_VERSION, prefix_features
+from rcbht_monitor.learn.policy import AlarmPolicy
+from rcbht_monitor.taxonomy.encoder import Encoding
+
+
+@dataclass(frozen=True)
+class PrefixScorer:
+    """What a bundle ships for anytime detection: the prefix model's scorer, the alarm policy,
+    the grid period and the taxonomy profile its features were computed with."""
+
+    model: LogisticScorer
+    policy: AlarmPolicy
+    eval_period: float
+    profile: str
+
+    def p_failure_rows(self, X: np.ndarray) -> np.ndarray:
+        """``p_failure`` of :func:`prefix_features` rows."""
+        return self.model.p_failure_rows(X)
+
+    def p_failure(self, enc: Encoding) -> float:
+        """``p_failure`` of a prefix encoding (an ``Encoder.snapshot()`` at a grid time)."""
+        return float(self.p_failure_rows(prefix_features(enc))[0])
+
+    def parts(self, prefix: str) -> tuple[dict[str, Any], Arrays]:
+        params, arrays = self.model.parts(prefix)
+        return {**params, "eval_period": self.eval_period, "profile": self.profile,
+                "policy": self.policy.to_dict(), "features": FEATURES_VERSION}, arrays
+
+    @classmethod
+    def from_parts(cls, params: Mapping[str, Any], arrays: Mapping[str, np.ndarray],
+                   prefix: str) -> PrefixScorer:
+        if params.get("features") != FEATURES_VERSION:
+            raise ValueError(f"{prefix}: features {params.get('features')!r}, this version "
+                             f"computes {FEATURES_VERSION!r}")
+        policy = params.get("policy")
+        if not isinstance(policy, dict) or isinstance(policy.get("k"), bool) \
+                or not isinstance(policy.get("k"), int) or policy["k"] < 1:
+            raise ValueError(f"{prefix}: parameter 'policy' must hold a threshold and k >= 1")
+        period = finite_number(params, "eval_period")
+        if period <= 0:
+            raise ValueError(f"{prefix}: parameter 'eval_period' must be positive")
+        model = LogisticScorer.from_parts(params, arrays, prefix)
+        return cls(model, AlarmPolicy(finite_number(policy, "threshold"), policy["k"]), period,
+                   str(params.get("profile")))
+
+
 Arrays = dict[str, np.ndarray]
+
+
 KERNELS = ("linear", "rbf")
 
 

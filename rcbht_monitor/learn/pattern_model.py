@@ -1,25 +1,23 @@
 """Failure characterisation: predict the deviation pattern (signs of x / y / r) of a failure
 from its Approach state (the thesis's future work 1), so the monitor can say *why*.
 
-The features are :mod:`rcbht_monitor.pattern_features`; the model is an extremely randomised
+The features are :mod:`rcbht_monitor.features.pattern`; the model is an extremely randomised
 forest, trained here with scikit-learn and shipped as a
-:class:`~rcbht_monitor.scoring.ForestScorer` (numpy only).
+:class:`~rcbht_monitor.learn.scoring.ForestScorer` (numpy only).
 """
 
 from __future__ import annotations
 
 from collections import Counter
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from sklearn.ensemble import ExtraTreesClassifier
 
-from .pattern_features import FEATURES
-from .scoring import ForestScorer
-from .trials import parse_deviation
-
-if TYPE_CHECKING:
-    from .model import EncodedTrial
+from rcbht_monitor.features.checkpoints import EncodedTrial
+from rcbht_monitor.features.pattern import FEATURES
+from rcbht_monitor.learn.scoring import ForestScorer
+from rcbht_monitor.trials import parse_deviation
 
 
 class FailurePatternModel:

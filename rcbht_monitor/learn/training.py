@@ -1,6 +1,6 @@
 """Train a model bundle: one classifier per checkpoint, the failure-pattern model and the
 anytime model, fitted with scikit-learn and exported as plain arrays
-(:class:`~rcbht_monitor.model.ModelBundle`)."""
+(:class:`~rcbht_monitor.learn.bundle.ModelBundle`)."""
 
 from __future__ import annotations
 
@@ -13,26 +13,24 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
-from .anytime import PrefixModel
-from .checkpoints import CHECKPOINTS
-from .classifier import CheckpointClassifier
-from .failure_class import FailurePatternModel
-from .features import FeatureSpec
-from .model import (
-    FORMAT,
-    EncodedTrial,
-    ModelBundle,
-    feature_names_sha,
-    label_of,
-    taxonomy_fingerprint,
-)
-from .prefix import prefix_tables
-from .scoring import SvmScorer
-from .taxonomy.config import TaxonomyConfig
+from rcbht_monitor import __version__
+from rcbht_monitor.features.checkpoints import CHECKPOINTS, EncodedTrial
+from rcbht_monitor.features.counts import FeatureSpec
+from rcbht_monitor.features.labels import label_of
+from rcbht_monitor.features.prefix import prefix_tables
+from rcbht_monitor.learn.bundle import FORMAT, ModelBundle, feature_names_sha, taxonomy_fingerprint
+from rcbht_monitor.learn.classifier import CheckpointClassifier
+from rcbht_monitor.learn.pattern_model import FailurePatternModel
+from rcbht_monitor.learn.prefix_model import PrefixModel
+from rcbht_monitor.learn.scoring import SvmScorer
+from rcbht_monitor.taxonomy.config import TaxonomyConfig
 
 MIN_PER_CLASS = 3
+
+
 ALL_LAYERS = ("segments", "composites", "behaviors")
+
+
 DEFAULT_SPECS: dict[str, FeatureSpec] = {  # chosen by the CV protocol (docs/evaluation.md)
     "approach": FeatureSpec(ALL_LAYERS, "state", "count", extras=True),
     "rotation": FeatureSpec(ALL_LAYERS, "per_state"),

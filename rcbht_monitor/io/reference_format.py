@@ -4,16 +4,18 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .taxonomy.behaviors import Behavior, mc_code_name
-from .taxonomy.composites import MotionComposite
-from .taxonomy.encoder import Encoding
-from .taxonomy.primitives import Primitive
+from rcbht_monitor.taxonomy.behaviors import Behavior, mc_code_name
+from rcbht_monitor.taxonomy.composites import MotionComposite
+from rcbht_monitor.taxonomy.encoder import Encoding
+from rcbht_monitor.taxonomy.primitives import Primitive
 
 LAYER_FILES = {
     "segments": ("Segments", "Segement_{ax}.txt"),
     "composites": ("Composites", "Composites_{ax}.txt"),
     "behaviors": ("llBehaviors", "llBehaviors_{ax}.txt"),
 }
+
+
 HLB_FILE = ("hlBehaviors", "hlBehaviors.txt")
 
 

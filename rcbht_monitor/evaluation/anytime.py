@@ -1,286 +1,45 @@
-"""Anytime failure detection: train the prefix model and its alarm policy, and evaluate them.
+"""The anytime protocol: repeated stratified 5-fold CV by trial of the prefix model and its
+alarm policy, on SIM and on REAL separately (the scored trial is never in its model's training
+set), the contact ceiling, the targets, and the report.
 
-ROS-free; the grid, the prefix features and the shipped scorer are in
-:mod:`rcbht_monitor.prefix` (numpy only), the training here uses scikit-learn. Online, the
-node evaluates at ``g_j`` once a sample with ``t >= g_j`` arrives (:class:`AnytimeMonitor`
-is that rule, ready to wrap).
-
-**Labelling** (:class:`PrefixModel`). Every prefix of a success trial is a success. A prefix
-of a failure trial is a failure from the trial's *first contact* on (:func:`first_contact`:
-the first sample, after the warm-up, where the 50 ms causal moving mean of ``|F|`` differs by
-more than ``contact_n`` = 2 N from its median over the first 0.5 s); its prefixes before
-contact are left out of training. Before contact the part is still in free motion and the
-force signal of a failing trial is physically the same as that of a succeeding one: labelling
-those prefixes "failure" would only teach the model recording differences between the
-datasets (start transient, sensor offset) and make it alarm on successes that share them.
-A failure with no contact at all contributes nothing. (2 N: the SIM approach drifts by less
-than 0.3 N, the REAL one by up to 1.7 N before contact, and contact forces reach 10-60 N.)
-
-**Model.** Standardised features, a class-balanced L2 logistic regression, and a Platt
-sigmoid (class-balanced) fitted on out-of-fold decision values of an inner 3-fold split *by
-trial* of the training trials, so ``p_failure`` is calibrated on prefixes of trials the
-scoring model did not see. The training rows are subsampled to at most ``max_rows``
-(stratified by trial, deterministic with the seed).
-
-**Alarm policy** (:class:`AlarmPolicy`): alarm when ``p_failure >= threshold`` for ``k``
-consecutive grid evaluations; at most one alarm per trial. The defaults are chosen on the
-training trials only, from the same out-of-fold ``p_failure`` sequences: for each ``k`` in
-``K_CHOICES`` the threshold is the smallest that gives at most ``floor(FA_TOLERANCE * n)``
-false alarms on the ``n`` training successes (default ``FA_TOLERANCE`` = 0: none), plus a
-margin of ``MARGIN_LOGIT`` in logit space (floor 0.5, cap 1 - 1e-6); then the ``k`` that
-alarms most training failures, ties broken by the earlier median alarm, then the smaller k.
-One atypical training success (the 2012 SIM success, rotation at 2.65 s instead of 3.77 s)
-pins the SIM threshold near the cap in most folds, so about half of the SIM failures are
-never alarmed; ``FA_TOLERANCE = 1/20`` (1 of the 24-27 training successes of a fold may
-alarm) alarms ~15 % more SIM failures at ~3 % more false alarms (figures in the report).
-
-**Protocol** (:func:`anytime_protocol`): repeated stratified 5-fold CV by trial, on SIM and
-on REAL separately; the scored trial is never in its model's training set.
-"""
+The grid and the prefix features are :mod:`rcbht_monitor.features.prefix`, the model
+:mod:`rcbht_monitor.learn.prefix_model`, the policy :mod:`rcbht_monitor.learn.policy`."""
 
 from __future__ import annotations
 
 import json
 import math
 import time
-import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from sklearn.linear_model import LogisticRegression
 from sklearn.model_selection import StratifiedKFold
-from sklearn.pipeline import Pipeline
-from sklearn.preprocessing import StandardScaler
 
-from .prefix import (
+from rcbht_monitor.features.labels import domain_of
+from rcbht_monitor.features.prefix import (
     CONTACT_N,
     DEFAULT_CACHE,
     EVAL_PERIOD,
-    FEATURES_VERSION,
     TRAILING,
     WARMUP,
-    AlarmPolicy,
-    PrefixScorer,
     PrefixTable,
-    _ns,
     prefix_tables,
 )
-from .scoring import LogisticScorer, Platt
-from .taxonomy.config import TaxonomyConfig, load_config
-from .taxonomy.encoder import Encoder, Encoding
+from rcbht_monitor.learn.policy import (
+    FA_TOLERANCE,
+    K_CHOICES,
+    MARGIN_LOGIT,
+    THRESHOLD_CAP,
+    AlarmPolicy,
+)
+from rcbht_monitor.learn.prefix_model import C_REG, MAX_ROWS, PrefixModel
+from rcbht_monitor.viz.anytime import _plot_curve, _plot_examples
 
-K_CHOICES = (1, 2, 3, 5)
-MARGIN_LOGIT = 0.5
-THRESHOLD_CAP = 1 - 1e-6
-FA_TOLERANCE = 0.0  # 1 / 20: more failures alarmed, more false alarms (docstring)
-MAX_ROWS = 20000
-INNER_FOLDS = 3
-C_REG = 0.01  # chosen among 0.001 / 0.01 / 0.1 on one CV repeat of the dev data
 TARGETS = {"sim_false_alarm_rate": 0.0, "real_false_alarm_rate": 1 / 20,
            "sim_alarmed_share": 0.95, "sim_median_fraction": 0.5}
 
-
-def _run_stat(p: np.ndarray, k: int) -> float:
-    """max over windows of k consecutive values of their min (-inf when fewer than k)."""
-    if len(p) < k:
-        return -math.inf
-    if k == 1:
-        return float(p.max())
-    win = np.lib.stride_tricks.sliding_window_view(p, k)
-    return float(win.min(axis=1).max())
-
-
-def _logit(p: float) -> float:
-    p = min(max(p, 1e-12), 1 - 1e-12)
-    return math.log(p / (1 - p))
-
-
-def choose_policy(success_p: Sequence[np.ndarray], failure_p: Sequence[np.ndarray],
-                  failure_times: Sequence[np.ndarray], ks: Sequence[int] = K_CHOICES,
-                  margin: float = MARGIN_LOGIT, tolerance: float | None = None
-                  ) -> tuple[AlarmPolicy, list[dict]]:
-    """The policy from (out-of-fold) training p sequences; also the table of candidates.
-
-    ``tolerance``: share of training successes allowed to alarm (``floor(tolerance * n)``
-    of them; default ``FA_TOLERANCE``, 0: none)."""
-    tolerance = FA_TOLERANCE if tolerance is None else tolerance
-    allowed = int(math.floor(tolerance * len(success_p) + 1e-9))
-    rows = []
-    for k in ks:
-        stats = sorted((_run_stat(np.asarray(p), k) for p in success_p), reverse=True)
-        top = stats[allowed] if len(stats) > allowed else 0.0
-        top = max(top, 0.5)
-        thr = min(THRESHOLD_CAP, max(0.5, 1 / (1 + math.exp(-(_logit(top) + margin)))))
-        pol = AlarmPolicy(thr, k)
-        delays = []
-        for p, t in zip(failure_p, failure_times):
-            j = pol.first_alarm(p)
-            delays.append(t[j] - t[0] if j is not None else math.inf)
-        alarmed = float(np.mean(np.isfinite(delays))) if delays else 0.0
-        med = float(np.median(delays)) if delays else math.inf
-        rows.append({"k": k, "threshold": thr, "alarmed": alarmed, "median_delay": med})
-    best = min(rows, key=lambda r: (-round(r["alarmed"], 9), r["median_delay"], r["k"]))
-    return AlarmPolicy(best["threshold"], best["k"]), rows
-
-
-# ---------------------------------------------------------------------------- model
-
-def _pipeline(seed: int) -> Pipeline:
-    return Pipeline([("scale", StandardScaler()),
-                     ("lr", LogisticRegression(C=C_REG, class_weight="balanced", max_iter=2000,
-                                               random_state=seed))])
-
-
-def _rows(tables: Sequence[PrefixTable], max_rows: int, seed: int
-          ) -> tuple[np.ndarray, np.ndarray]:
-    X, y = [], []
-    for tb in tables:
-        m, lab = tb.train_rows()
-        if m.any():
-            X.append(tb.X[m])
-            y.append(lab[m])
-    if not X:
-        return np.empty((0, 0)), np.empty(0, int)
-    X, y = np.concatenate(X), np.concatenate(y)
-    if len(y) > max_rows:  # uniform, deterministic with the seed
-        rng = np.random.default_rng(seed)
-        keep = np.sort(rng.choice(len(y), max_rows, replace=False))
-        X, y = X[keep], y[keep]
-    return X, y
-
-
-def _fit_scorer(tables: Sequence[PrefixTable], seed: int, max_rows: int) -> Pipeline:
-    X, y = _rows(tables, max_rows, seed)
-    if len(np.unique(y)) < 2:
-        raise ValueError("anytime training needs success trials and failure trials with a "
-                         "contact")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return _pipeline(seed).fit(X, y)
-
-
-class PrefixModel:
-    """Scores a prefix: ``p_failure`` of the trial so far, plus its default alarm policy."""
-
-    def __init__(self, seed: int = 0, max_rows: int = MAX_ROWS, profile: str = "online",
-                 eval_period: float = EVAL_PERIOD) -> None:
-        self.seed = seed
-        self.max_rows = max_rows
-        self.profile = profile
-        self.eval_period = eval_period
-
-    def fit(self, tables: Sequence[PrefixTable]) -> PrefixModel:
-        """Train on the prefixes of ``tables`` (their trials only); choose the policy on
-        out-of-fold p sequences of an inner split by trial."""
-        tables = list(tables)
-        y = np.array([tb.label for tb in tables])
-        n_inner = min(INNER_FOLDS, int(np.bincount(y, minlength=2).min()))
-        oof_d: list[np.ndarray | None] = [None] * len(tables)
-        if n_inner >= 2:
-            kf = StratifiedKFold(n_inner, shuffle=True, random_state=self.seed)
-            for tr, te in kf.split(np.zeros(len(y)), y):
-                inner = _fit_scorer([tables[i] for i in tr], self.seed, self.max_rows)
-                for i in te:
-                    oof_d[i] = inner.decision_function(tables[i].X)
-        self.model_ = _fit_scorer(tables, self.seed, self.max_rows)
-        for i, d in enumerate(oof_d):  # too few trials for inner CV: in-sample values
-            if d is None:
-                oof_d[i] = self.model_.decision_function(tables[i].X)
-        rows = [tb.train_rows() for tb in tables]
-        d_rows = np.concatenate([d[m] for d, (m, _) in zip(oof_d, rows)])
-        y_rows = np.concatenate([lab[m] for m, lab in rows])
-        self.platt_ = LogisticRegression(class_weight="balanced").fit(
-            d_rows.reshape(-1, 1), y_rows)
-        platt = Platt.from_sklearn(self.platt_)
-        oof_p = [platt(d) for d in oof_d]
-        self.policy_, self.policy_candidates_ = choose_policy(
-            [p for p, tb in zip(oof_p, tables) if tb.label == 0],
-            [p for p, tb in zip(oof_p, tables) if tb.label == 1],
-            [tb.times for tb in tables if tb.label == 1])
-        self.trained_on_ = {"trials": len(tables), "failures": int(y.sum()),
-                            "rows": int(len(y_rows))}
-        self.scorer_ = self.scorer()
-        return self
-
-    @property
-    def policy(self) -> AlarmPolicy:
-        return self.policy_
-
-    def scorer(self) -> PrefixScorer:
-        """The fitted model as plain arrays, scored with numpy (what a bundle ships)."""
-        return PrefixScorer(LogisticScorer.from_sklearn(self.model_, self.platt_), self.policy_,
-                            self.eval_period, self.profile)
-
-    def summary(self) -> dict:
-        """What a bundle's metadata says about this model (JSON types)."""
-        return {"features": FEATURES_VERSION, "eval_period": self.eval_period,
-                "profile": self.profile, "policy": self.policy.to_dict(),
-                "trained_on": self.trained_on_, "warmup": WARMUP, "trailing": TRAILING}
-
-    def p_failure_rows(self, X: np.ndarray) -> np.ndarray:
-        """``p_failure`` of :func:`~rcbht_monitor.prefix.prefix_features` rows, as the shipped
-        scorer computes it."""
-        return self.scorer_.p_failure_rows(X)
-
-    def p_failure(self, enc: Encoding) -> float:
-        """``p_failure`` of a prefix encoding (an ``Encoder.snapshot()`` at a grid time)."""
-        return self.scorer_.p_failure(enc)
-
-    def p_table(self, table: PrefixTable) -> np.ndarray:
-        return self.p_failure_rows(table.X)
-
-
-# ------------------------------------------------------------------------ online helper
-
-class AnytimeMonitor:
-    """The online rule in one object: stream samples and states, get the grid evaluations.
-
-    ``push_state(name, t)`` announces a state starting at ``t``; it enters the encoding
-    with the first sample at or after ``t`` (stamped with that sample's time, as
-    :meth:`Trial.reached_states`). ``push(t, wrench)`` returns the evaluations that became
-    due, each ``{"t": grid time, "n": samples, "p_failure": p, "alarm": bool}``.
-    """
-
-    def __init__(self, model: PrefixModel, policy: AlarmPolicy | None = None,
-                 config: TaxonomyConfig | None = None) -> None:
-        self.model = model
-        self.encoder = Encoder(config or load_config(model.profile))
-        self.alarm = (policy or model.policy).start()
-        self.period_ns = int(round(model.eval_period * 1e9))
-        self.next_ns: int | None = None
-        self.pending: list[tuple[str, float]] = []
-        self.history: list[dict] = []
-
-    def push_state(self, name: str, t: float) -> None:
-        self.pending.append((name, float(t)))
-
-    def _evaluate(self) -> dict:
-        enc = self.encoder.snapshot()
-        p = self.model.p_failure(enc)
-        row = {"t": self.next_ns / 1e9, "n": enc.n_samples, "p_failure": p,
-               "alarm": self.alarm.step(p)}
-        self.history.append(row)
-        self.next_ns += self.period_ns
-        return row
-
-    def push(self, t: float, wrench: Sequence[float]) -> list[dict]:
-        t_ns = int(_ns(t))
-        out = []
-        if self.next_ns is None:
-            self.next_ns = t_ns + self.period_ns
-        while self.next_ns < t_ns and self.encoder.n:
-            out.append(self._evaluate())
-        while self.pending and self.pending[0][1] <= t:
-            self.encoder.push_state(self.pending.pop(0)[0], t)
-        self.encoder.push(t, wrench)
-        if t_ns == self.next_ns:
-            out.append(self._evaluate())
-        return out
-
-
-# -------------------------------------------------------------------------- protocol
 
 def _finite(v: float) -> float | None:
     return float(v) if v is not None and math.isfinite(v) else None
@@ -464,11 +223,6 @@ def contact_ceiling(tables: Sequence[PrefixTable], short: float = 0.3) -> dict:
             "end_soon_s": short}
 
 
-def _domain(dataset: str) -> str:
-    head = dataset.split("_", 1)[0].upper()
-    return head if head in ("SIM", "REAL") else "ALL"
-
-
 def anytime_protocol(encoded_or_trials: Sequence[Any], repeats: int = 3, seed: int = 0,
                      profile: str = "online", eval_period: float = EVAL_PERIOD,
                      cache_dir: str | Path | None = DEFAULT_CACHE, n_jobs: int = 2,
@@ -487,7 +241,7 @@ def anytime_protocol(encoded_or_trials: Sequence[Any], repeats: int = 3, seed: i
     t_tables = time.perf_counter() - t_start
     domains: dict[str, list[PrefixTable]] = {}
     for tb in tables:
-        domains.setdefault(_domain(tb.dataset), []).append(tb)
+        domains.setdefault(domain_of(tb.dataset), []).append(tb)
 
     def bar(it, **kw):
         return tqdm(it, disable=not progress, **kw)
@@ -539,71 +293,10 @@ def targets(metrics: dict) -> list[dict]:
     return rows
 
 
-# ---------------------------------------------------------------------------- report
-
 def _fmt(v, pct: bool = False, unit: str = "") -> str:
     if v is None:
         return "n/a"
     return f"{100 * v:.1f} %" if pct else f"{v:.2f}{unit}"
-
-
-def _plot_curve(metrics: dict, path: Path) -> None:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    doms = [(d, r) for d, r in metrics["domains"].items() if "curve" in r]
-    fig = Figure(figsize=(5.2 * max(1, len(doms)), 4.2), dpi=110)
-    FigureCanvasAgg(fig)
-    for j, (dom, res) in enumerate(doms):
-        ax = fig.add_subplot(1, len(doms), j + 1)
-        for key, lab in (("median_delay_start", "from trial start"),
-                         ("median_delay_contact", "from first contact")):
-            pts = [(c[key], c["false_alarm_rate"], c["threshold"]) for c in res["curve"]
-                   if c[key] is not None and c["false_alarm_rate"] is not None]
-            if pts:
-                x, fa, thr = zip(*pts)
-                ax.plot(x, np.array(fa) * 100, "o-", ms=3, label=f"median delay {lab}")
-                for xi, fi, ti in list(zip(x, fa, thr))[::3]:
-                    ax.annotate(f"{ti:.6g}", (xi, fi * 100), fontsize=6, alpha=0.7)
-        ax.set_xlabel("median alarm delay of failures [s] (misses count as never)")
-        ax.set_ylabel("false-alarm rate on successes [%]")
-        ax.set_title(f"{dom}: sweep of the threshold (per-fold models and k)", fontsize=9)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path)
-
-
-def _plot_examples(dom: str, res: dict, path: Path) -> None:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    ex = res["examples"]
-    fig = Figure(figsize=(10, 1.9 * len(ex) + 0.6), dpi=110)
-    FigureCanvasAgg(fig)
-    for j, (tid, e) in enumerate(ex.items()):
-        ax = fig.add_subplot(len(ex), 1, j + 1)
-        ax.plot(e["t"], e["p"], lw=1.2, color="tab:red" if e["label"] else "tab:green")
-        ax.axhline(e["threshold"], color="grey", ls="--", lw=0.8)
-        for name, s in e["states"]:
-            ax.axvline(s, color="tab:blue", lw=0.6, alpha=0.5)
-            ax.text(s, 1.02, name[:3], fontsize=6, color="tab:blue", va="bottom")
-        if e["contact"] is not None:
-            ax.axvline(e["contact"], color="black", ls=":", lw=1)
-        if e["alarm"] is not None:
-            ax.axvline(e["alarm"], color="tab:red", lw=2)
-        outcome = "failure" if e["label"] else "success"
-        alarm = f"alarm at {e['alarm']:.2f} s" if e["alarm"] is not None else "no alarm"
-        ax.set_title(f"{tid} ({outcome}): {alarm}; threshold {e['threshold']:.6g}, "
-                     f"k={e['k']}", fontsize=8, loc="left")
-        ax.set_ylim(-0.03, 1.12)
-        ax.set_ylabel("p_failure", fontsize=7)
-        ax.tick_params(labelsize=7)
-        ax.grid(alpha=0.3)
-    ax.set_xlabel("time from trial start [s]  (dotted: first contact; thin blue: state "
-                  "starts; thick red: alarm)", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path)
 
 
 def _clean(o):
@@ -738,7 +431,7 @@ def run_anytime(paths: Sequence[str | Path], out: str | Path, profile: str = "on
                 repeats: int = 3, seed: int = 0, progress: bool = False) -> dict:
     """Load the trials under ``paths``, run :func:`anytime_protocol`, write the report to
     ``out``; returns the metrics (what ``rcbht evaluate --protocol anytime`` calls)."""
-    from .trials import iter_trials
+    from rcbht_monitor.trials import iter_trials
 
     trials = list(iter_trials(list(paths), report=lambda w: None))
     if not trials:

@@ -6,8 +6,8 @@ from __future__ import annotations
 from dataclasses import asdict
 from typing import Any
 
-from .taxonomy.behaviors import Behavior, mc_code_name
-from .taxonomy.encoder import Encoding
+from rcbht_monitor.taxonomy.behaviors import Behavior, mc_code_name
+from rcbht_monitor.taxonomy.encoder import Encoding
 
 SCHEMA = "rcbht.encoding/1"
 

@@ -1,0 +1,141 @@
+"""The monitor core: state summaries and prefix features in; verdicts, ``p_failure`` updates,
+at most one anytime alarm per trial, and the latched failure alarm out."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from rcbht_monitor.learn.bundle import ModelBundle, alarm_record
+from rcbht_monitor.learn.policy import AlarmState
+from rcbht_monitor.learn.scoring import PrefixScorer
+from rcbht_monitor.online.messages import P_FAILURE_SCHEMA, _timed
+
+
+@dataclass
+class _Judged:
+    """What the monitor remembers of one trial run."""
+
+    done: set[str] = field(default_factory=set)
+    pattern: list[float] | None = None  # the last pattern features a summary carried
+    policy: AlarmState | None = None
+    alarm_t: float | None = None
+    last_t: float = -math.inf
+
+
+class MonitorCore:
+    """Turns state summaries into verdicts (one per trial and checkpoint) and prefix
+    features into ``p_failure`` updates and at most one anytime alarm per trial; latches the
+    failure alarm from the first failure verdict or anytime alarm of the current trial.
+
+    Summaries and prefix features come from two composers, so a late message of the previous
+    trial can follow the first of the next: each (trial, run) keeps its own state (the last
+    few of them), and only a (trial, run) not seen before makes a new current trial."""
+
+    KEEP = 4
+
+    def __init__(self, bundle: ModelBundle) -> None:
+        self.bundle = bundle
+        self.key: tuple | None = None  # the current trial run
+        self.trial: str | None = None
+        self.alarm = False  # the current trial's latch
+        self.runs: dict[tuple, _Judged] = {}
+
+    def _enter(self, msg: dict[str, Any]) -> tuple[tuple, _Judged]:
+        key = (msg["trial"], msg.get("run"))
+        if key not in self.runs:
+            model: PrefixScorer | None = self.bundle.anytime
+            self.runs[key] = _Judged(policy=model.policy.start() if model else None)
+            while len(self.runs) > self.KEEP:
+                self.runs.pop(next(iter(self.runs)))
+            self.key, self.trial, self.alarm = key, msg["trial"], False
+        return key, self.runs[key]
+
+    def _latch(self, key: tuple) -> None:
+        if key == self.key:
+            self.alarm = True
+
+    def summary(self, msg: dict[str, Any], received: float | None = None
+                ) -> dict[str, Any] | None:
+        """The verdict of a state summary (``received``: its arrival, wall time), or None
+        for a checkpoint already judged."""
+        received = received or time.time()
+        key, run = self._enter(msg)
+        summary, flags = msg["summary"], list(msg.get("flags", []))
+        if summary.get("pattern") is not None:
+            run.pattern = summary["pattern"]
+        cp = msg["checkpoint"]
+        if cp in run.done:
+            return None
+        run.done.add(cp)
+        t0 = time.perf_counter()
+        if summary.get("pattern") is None:  # "as before": the run's earlier summary had them
+            if run.pattern is None:
+                flags.append("pattern-missing: no earlier summary of this run carried them")
+            summary = {**summary, "pattern": run.pattern or []}
+        verdict = {"trial": msg["trial"], **self.bundle.predict_summary(cp, summary)}
+        if msg.get("profile") != self.bundle.profile:
+            verdict.update(verdict="unknown", p_failure=math.nan)
+            theirs, ours = msg.get("profile"), self.bundle.profile
+            flags.append(f"profile-mismatch: summaries use {theirs}, model {ours}")
+        verdict["complete"] = bool(msg.get("complete", True))
+        verdict["flags"] = flags
+        verdict["decision_ms"] = round(1000 * (time.perf_counter() - t0), 3)
+        _timed(verdict, msg.get("state_wall"), msg.get("walls"), received)
+        if run.alarm_t is not None:
+            verdict["alarm_t"] = run.alarm_t
+        if verdict["verdict"] == "failure":
+            self._latch(key)
+        return verdict
+
+    def prefix(self, msg: dict[str, Any], received: float | None = None
+               ) -> tuple[dict | None, dict | None]:
+        """``(p_failure update, alarm verdict or None)`` for a prefix-features message;
+        ``(None, None)`` without an anytime model or for a repeated grid time."""
+        received = received or time.time()
+        key, run = self._enter(msg)
+        model = self.bundle.anytime
+        if model is None or run.policy is None or msg["t"] <= run.last_t:
+            return None, None
+        run.last_t = msg["t"]
+        t0 = time.perf_counter()
+        flags = list(msg.get("flags", []))
+        complete = bool(msg.get("complete", True))
+        if msg.get("profile") != model.profile:
+            p, fired, complete = math.nan, False, False  # no score, no alarm
+            flags.append(f"profile-mismatch: features use {msg.get('profile')}, "
+                         f"model {model.profile}")
+        elif msg.get("eval_period") != model.eval_period:
+            p, fired, complete = math.nan, False, False  # the policy counts the model's grid
+            flags.append(f"eval-period-mismatch: segmenter {msg.get('eval_period')} s, model "
+                         f"{model.eval_period} s (set the segmenter's eval_period)")
+        else:
+            p = float(model.p_failure_rows(np.asarray(msg["features"], float))[0])
+            fired = run.policy.step(p)
+        update = {"schema": P_FAILURE_SCHEMA, "trial": msg["trial"], "run": msg.get("run"),
+                  "t": msg["t"], "state": msg.get("state"), "p_failure": p, "alarm": fired,
+                  "complete": complete, "flags": flags}
+        if not fired:
+            return update, None
+        run.alarm_t = msg["t"]
+        self._latch(key)
+        alarm = {**alarm_record(msg["trial"], msg["t"], p), "state": msg.get("state"),
+                 "complete": complete, "flags": flags,
+                 "decision_ms": round(1000 * (time.perf_counter() - t0), 3)}
+        _timed(alarm, msg.get("wall"), msg.get("walls"), received)
+        return update, alarm
+
+
+def verdict_record(v: dict[str, Any]) -> dict[str, Any]:
+    """The ``rcbht predict`` schema of a verdict (plus latency when known)."""
+    out = {k: v[k] for k in ("trial", "checkpoint", "verdict", "p_failure", "failure_class")}
+    if v["checkpoint"] == "alarm":
+        out["t"] = v["t"]
+    for k in ("latency_ms", "stages_ms"):
+        if k in v:
+            out[k] = v[k]
+    return out

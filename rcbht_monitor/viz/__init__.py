@@ -1,0 +1,2 @@
+"""Every matplotlib figure. May import ``taxonomy``, ``features`` and ``learn``.
+"""
