@@ -35,7 +35,7 @@ from rcbht_monitor.learn.policy import (
     AlarmPolicy,
 )
 from rcbht_monitor.learn.prefix_model import C_REG, MAX_ROWS, PrefixModel
-from rcbht_monitor.viz.anytime import _plot_curve, _plot_examples
+from rcbht_monitor.viz.anytime import plot_alarm_curve, plot_examples
 
 TARGETS = {"sim_false_alarm_rate": 0.0, "real_false_alarm_rate": 1 / 20,
            "sim_alarmed_share": 0.95, "sim_median_fraction": 0.5}
@@ -320,7 +320,7 @@ def write_anytime_report(metrics: dict, out_dir: str | Path) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     metrics = _clean(metrics)
     (out / "anytime.json").write_text(json.dumps(metrics, indent=1, sort_keys=True))
-    _plot_curve(metrics, out / "anytime_curve.png")
+    plot_alarm_curve(metrics, out / "anytime_curve.png")
     lines = ["# Anytime failure detection", "",
              f"Profile `{metrics['profile']}`, evaluation every {metrics['eval_period']} s of "
              f"message time (grid from the first sample), repeated stratified 5-fold CV by "
@@ -416,7 +416,7 @@ def write_anytime_report(metrics: dict, out_dir: str | Path) -> Path:
               "delay while sweeping the threshold (each fold keeps its own model and k).", ""]
     for d in doms:
         name = f"anytime_examples_{d}.png"
-        _plot_examples(d, metrics["domains"][d], out / name)
+        plot_examples(d, metrics["domains"][d], out / name)
         lines.append(f"- `{name}`: p_failure over time for 2 successes and 3 failures "
                      "(repeat 0), alarm marked.")
     timing = metrics.get("timing", {})

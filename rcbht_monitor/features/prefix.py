@@ -88,7 +88,7 @@ FEATURES_VERSION = "anytime-features/1"
 DEFAULT_CACHE = Path("/tmp/rcbht_anytime_cache")
 
 
-def _ns(t: np.ndarray | float) -> np.ndarray:
+def to_ns(t: np.ndarray | float) -> np.ndarray:
     return np.round(np.asarray(t, float) * 1e9).astype(np.int64)
 
 
@@ -97,7 +97,7 @@ def grid_times(t0: float, t_last: float, period: float = EVAL_PERIOD) -> np.ndar
     p_ns = int(round(period * 1e9))
     if p_ns <= 0:
         raise ValueError(f"eval_period must be positive, got {period}")
-    t0_ns, last_ns = int(_ns(t0)), int(_ns(t_last))
+    t0_ns, last_ns = int(to_ns(t0)), int(to_ns(t_last))
     count = (last_ns - t0_ns) // p_ns
     return (t0_ns + p_ns * np.arange(1, count + 1, dtype=np.int64)) / 1e9
 
@@ -105,7 +105,7 @@ def grid_times(t0: float, t_last: float, period: float = EVAL_PERIOD) -> np.ndar
 def grid_prefixes(t: np.ndarray, period: float = EVAL_PERIOD) -> tuple[np.ndarray, np.ndarray]:
     """Grid times of a trial and, for each, the number of samples with ``t <= g``."""
     g = grid_times(float(t[0]), float(t[-1]), period)
-    n = np.searchsorted(_ns(t), _ns(g), side="right")
+    n = np.searchsorted(to_ns(t), to_ns(g), side="right")
     return g, n
 
 

@@ -37,7 +37,7 @@ from rcbht_monitor.features.prefix import (
     TRAILING,
     WARMUP,
     PrefixTable,
-    _ns,
+    to_ns,
 )
 from rcbht_monitor.learn.policy import AlarmPolicy, choose_policy
 from rcbht_monitor.learn.scoring import LogisticScorer, Platt, PrefixScorer
@@ -190,7 +190,7 @@ class AnytimeMonitor:
         return row
 
     def push(self, t: float, wrench: Sequence[float]) -> list[dict]:
-        t_ns = int(_ns(t))
+        t_ns = int(to_ns(t))
         out = []
         if self.next_ns is None:
             self.next_ns = t_ns + self.period_ns

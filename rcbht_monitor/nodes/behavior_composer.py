@@ -37,9 +37,6 @@ from rcbht_monitor.nodes.common import (
 )
 from rcbht_monitor.online.composer import ComposerCore
 from rcbht_monitor.taxonomy import load_config
-from rcbht_monitor.taxonomy.behaviors import behaviors
-from rcbht_monitor.taxonomy.composites import compose
-from rcbht_monitor.taxonomy.primitives import clean_primitives
 
 PARAMS = {
     "profile": "online",     # taxonomy threshold profile; must match the segmenter's
@@ -110,11 +107,7 @@ class BehaviorComposer(Node):
         if ax is None or not self.watched():
             return
         self.dirty.discard(ax)
-        cfg = self.config
-        cleaned = clean_primitives([p.copy() for p in self.core.axis_primitives(ax)],
-                                   cfg.prim["merge_amp_ratio"], cfg.prim["merge_dur_ratio"])
-        mcs = compose(cleaned, None, cfg.mc)
-        self.publish_layers(ax, mcs, behaviors(mcs, cfg.llb))
+        self.publish_layers(ax, *self.core.axis_layers(ax))
 
     def publish_prefix_layers(self) -> None:
         """Every axis's layers of the latest prefix encoding, at most every publish_period

@@ -10,13 +10,21 @@ from typing import Any
 
 from rcbht_monitor.features.checkpoints import checkpoint_summary
 from rcbht_monitor.features.prefix import current_state, prefix_features
-from rcbht_monitor.online.messages import INCOMPLETE, PREFIX_SCHEMA, SUMMARY_SCHEMA, _prim, _walls
+from rcbht_monitor.online.messages import (
+    INCOMPLETE,
+    PREFIX_SCHEMA,
+    SUMMARY_SCHEMA,
+    primitive_of,
+    stage_walls,
+)
+from rcbht_monitor.taxonomy.behaviors import Behavior, behaviors
+from rcbht_monitor.taxonomy.composites import MotionComposite, compose
 from rcbht_monitor.taxonomy.config import TaxonomyConfig
 from rcbht_monitor.taxonomy.encoder import (
     build_encoding,
     label_segments,
 )
-from rcbht_monitor.taxonomy.primitives import Primitive
+from rcbht_monitor.taxonomy.primitives import Primitive, clean_primitives
 from rcbht_monitor.taxonomy.settled import SettledAxis
 
 SETTLE_EVERY = 8  # closed primitives of an axis between two settle() calls
@@ -45,7 +53,7 @@ class ComposerCore:
             return
         if msg["trial"] != self.trial:
             self._reset(msg["trial"])
-        p = _prim(msg)
+        p = primitive_of(msg)
         p.label = msg["label"]
         ax = msg["axis"]
         rows = self.closed.setdefault(ax, {})
@@ -76,6 +84,15 @@ class ComposerCore:
         rows = self.closed.get(axis, {})
         return [rows[k] for k in sorted(rows)]
 
+    def axis_layers(self, axis: str) -> tuple[list[MotionComposite], list[Behavior]]:
+        """The motion composites and low-level behaviours of an axis's closed primitives so
+        far (the layers topics; a checkpoint's layers also cover the open segment)."""
+        cfg = self.config
+        cleaned = clean_primitives([p.copy() for p in self.axis_primitives(axis)],
+                                   cfg.prim["merge_amp_ratio"], cfg.prim["merge_dur_ratio"])
+        mcs = compose(cleaned, None, cfg.mc)
+        return mcs, behaviors(mcs, cfg.llb)
+
     def checkpoint(self, msg: dict[str, Any], received: float | None = None) -> dict[str, Any]:
         """The state summary for a checkpoint message (``received``: the wall time it
         arrived, for the latency stages)."""
@@ -88,7 +105,7 @@ class ComposerCore:
                 "complete": complete, "flags": flags, "profile": msg.get("profile"),
                 "run": msg.get("run"), "state_wall": msg.get("state_wall"),
                 "state_sent": msg.get("state_sent"), "summary": self._last_summary,
-                "walls": _walls(msg.get("state_sent"), msg.get("state_wall"), msg.get("wall"),
+                "walls": stage_walls(msg.get("state_sent"), msg.get("state_wall"), msg.get("wall"),
                                 received)}
 
     def prefix(self, msg: dict[str, Any], received: float | None = None) -> dict[str, Any]:
@@ -101,7 +118,7 @@ class ComposerCore:
                 "t": msg["t"], "state": current_state(enc)[0], "complete": complete,
                 "flags": flags, "profile": msg.get("profile"), "wall": msg.get("wall"),
                 "eval_period": msg.get("eval_period"), "features": prefix_features(enc).tolist(),
-                "walls": _walls(None, msg.get("wall"), msg.get("wall"), received)}
+                "walls": stage_walls(None, msg.get("wall"), msg.get("wall"), received)}
 
     def _check(self, msg: dict[str, Any]) -> tuple[list[str], bool, str]:
         """Flags and completeness of a checkpoint/prefix message; its cache key."""
@@ -142,7 +159,7 @@ class ComposerCore:
         for ax, n in msg["n_closed"].items():
             thr = self._thresholds[ax] = tuple(msg["thresholds"][ax])
             opened = msg["open"].get(ax)
-            tail = label_segments({ax: [_prim(opened)] if opened else []}, {ax: thr},
+            tail = label_segments({ax: [primitive_of(opened)] if opened else []}, {ax: thr},
                                   self._tol)[ax]
             closed = self._labelled_closed(ax, n, thr)
             raw[ax] = closed + tail

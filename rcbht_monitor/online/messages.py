@@ -30,7 +30,7 @@ INCOMPLETE = ("state-late", "samples-lost", "sample-rejected", "joined-mid-trial
               "primitives-missing", "profile-mismatch", "too-few-samples", "interrupted")
 
 
-def _walls(sent: float | None, start: float | None, emitted: float | None, received: float
+def stage_walls(sent: float | None, start: float | None, emitted: float | None, received: float
            ) -> list[float] | None:
     """The wall stamps of a summary's or prefix-features' way so far: the state message's
     publication (its DDS source timestamp; its arrival when unknown) and arrival at the
@@ -58,7 +58,7 @@ def latency_stages(walls: list[float] | None, received: float, now: float
     return {name: round(1000 * (b - a), 3) for name, a, b in zip(STAGES, marks, marks[1:])}
 
 
-def _timed(out: dict[str, Any], start: float | None, walls: list[float] | None,
+def add_latency(out: dict[str, Any], start: float | None, walls: list[float] | None,
            received: float) -> None:
     """Add ``latency_ms`` (wall time since the first of the ``walls``, else since ``start``)
     and ``stages_ms`` to a verdict, now."""
@@ -71,10 +71,12 @@ def _timed(out: dict[str, Any], start: float | None, walls: list[float] | None,
         out["stages_ms"] = stages
 
 
-def _prim_dict(p: Primitive) -> dict[str, float]:
+def primitive_dict(p: Primitive) -> dict[str, float]:
+    """A segment's line as the fields of a ``primitive`` message."""
     return {"t_start": p.t_start, "t_end": p.t_end, "gradient": p.gradient, "avg": p.avg,
             "max": p.max, "min": p.min}
 
 
-def _prim(d: dict[str, Any]) -> Primitive:
+def primitive_of(d: dict[str, Any]) -> Primitive:
+    """The (unlabelled) segment a ``primitive`` message or an open segment describes."""
     return Primitive(d["avg"], d["max"], d["min"], d["t_start"], d["t_end"], d["gradient"])

@@ -13,7 +13,7 @@ import numpy as np
 from rcbht_monitor.learn.bundle import ModelBundle, alarm_record
 from rcbht_monitor.learn.policy import AlarmState
 from rcbht_monitor.learn.scoring import PrefixScorer
-from rcbht_monitor.online.messages import P_FAILURE_SCHEMA, _timed
+from rcbht_monitor.online.messages import P_FAILURE_SCHEMA, add_latency
 
 
 @dataclass
@@ -85,7 +85,7 @@ class MonitorCore:
         verdict["complete"] = bool(msg.get("complete", True))
         verdict["flags"] = flags
         verdict["decision_ms"] = round(1000 * (time.perf_counter() - t0), 3)
-        _timed(verdict, msg.get("state_wall"), msg.get("walls"), received)
+        add_latency(verdict, msg.get("state_wall"), msg.get("walls"), received)
         if run.alarm_t is not None:
             verdict["alarm_t"] = run.alarm_t
         if verdict["verdict"] == "failure":
@@ -126,7 +126,7 @@ class MonitorCore:
         alarm = {**alarm_record(msg["trial"], msg["t"], p), "state": msg.get("state"),
                  "complete": complete, "flags": flags,
                  "decision_ms": round(1000 * (time.perf_counter() - t0), 3)}
-        _timed(alarm, msg.get("wall"), msg.get("walls"), received)
+        add_latency(alarm, msg.get("wall"), msg.get("walls"), received)
         return update, alarm
 
 

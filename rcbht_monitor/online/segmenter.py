@@ -19,7 +19,7 @@ import numpy as np
 
 from rcbht_monitor.features.pattern import pattern_or_empty
 from rcbht_monitor.features.prefix import EVAL_PERIOD
-from rcbht_monitor.online.messages import PRIMITIVE_SCHEMA, _prim_dict, sent_wall
+from rcbht_monitor.online.messages import PRIMITIVE_SCHEMA, primitive_dict, sent_wall
 from rcbht_monitor.taxonomy.config import TaxonomyConfig
 from rcbht_monitor.taxonomy.encoder import (
     STATES,
@@ -399,7 +399,7 @@ class SegmenterCore:
             for k, p in enumerate(rows):
                 out.append({"schema": PRIMITIVE_SCHEMA, "kind": "primitive", "trial": tr.trial,
                             "axis": ax, "index": done + k, "label": p.label,
-                            "state": tr.current, **_prim_dict(p)})
+                            "state": tr.current, **primitive_dict(p)})
             tr.published[ax] = n
         return out
 
@@ -421,7 +421,7 @@ class SegmenterCore:
                 "t_first": enc.t_first if enc.n else 0.0, "t_last": enc.t_last if enc.n else 0.0,
                 "thresholds": {ax: list(v) for ax, v in enc.thresholds().items()},
                 "n_closed": enc.closed_count(),
-                "open": {ax: (_prim_dict(p) if p else None) for ax, p in opened.items()},
+                "open": {ax: (primitive_dict(p) if p else None) for ax, p in opened.items()},
                 "flags": list(tr.flags) + rejected, "final": enc.finished}
 
     def _checkpoint(self, name: str, final: bool, why: str = "") -> dict:

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 
-def _plot_curve(metrics: dict, path: Path) -> None:
+def plot_alarm_curve(metrics: dict, path: Path) -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -34,7 +34,7 @@ def _plot_curve(metrics: dict, path: Path) -> None:
     fig.savefig(path)
 
 
-def _plot_examples(dom: str, res: dict, path: Path) -> None:
+def plot_examples(dom: str, res: dict, path: Path) -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
