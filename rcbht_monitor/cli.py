@@ -99,15 +99,18 @@ def cmd_train(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from rcbht_monitor.features.checkpoints import encode_trials
+    from rcbht_monitor.features.stream import EVAL_PERIOD
     from rcbht_monitor.learn.training import train_bundle
     from rcbht_monitor.taxonomy import load_config
 
     cfg = load_config(args.profile)
-    encoded = encode_trials(args.datasets, cfg, args.outcome, _warn, progress=not args.quiet)
+    period = None if args.no_anytime else EVAL_PERIOD  # one pass: checkpoints and prefixes
+    encoded = encode_trials(args.datasets, cfg, args.outcome, _warn, progress=not args.quiet,
+                            period=period, n_jobs=2)
     if not encoded:
         raise ValueError("no trials found under the given folders")
     bundle = train_bundle(encoded, cfg, seed=args.seed, search=not args.no_search,
-                          anytime=not args.no_anytime, anytime_cache=args.cache,
+                          anytime=not args.no_anytime,
                           progress=lambda it: tqdm(list(it), desc="training", unit="checkpoint",
                                                    disable=args.quiet))
     sha = bundle.save(args.output)
@@ -284,9 +287,6 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--no-anytime", action="store_true",
                     help="no anytime (in-state alarm) model: the monitor then gives only the "
                          "end-of-state verdicts")
-    tr.add_argument("--cache", metavar="DIR",
-                    help="reuse the anytime prefix features cached in DIR (keyed by content; "
-                         "default: compute them afresh, about a minute for 374 trials)")
     tr.add_argument("--quiet", action="store_true", help="no progress bars")
     tr.set_defaults(func=cmd_train)
 

@@ -109,8 +109,10 @@ def small_set(data_dir):
 
 @pytest.fixture(scope="session")
 def all_encoded(data_dir):
-    """Every dev trial, encoded once (online profile)."""
+    """Every dev trial, encoded once with its anytime prefixes (online profile)."""
     from rcbht_monitor.features.checkpoints import encode_trials
+    from rcbht_monitor.features.stream import EVAL_PERIOD
     from rcbht_monitor.taxonomy import load_config
 
-    return encode_trials([data_dir], load_config("online"), report=lambda w: None)
+    return encode_trials([data_dir], load_config("online"), report=lambda w: None,
+                         period=EVAL_PERIOD, n_jobs=2)

@@ -10,6 +10,7 @@ import pytest
 
 from rcbht_monitor.evaluation import anytime as at
 from rcbht_monitor.features import prefix as px
+from rcbht_monitor.features import stream
 from rcbht_monitor.learn import policy
 from rcbht_monitor.learn import prefix_model as pm
 from rcbht_monitor.taxonomy import encode, load_config
@@ -28,22 +29,22 @@ def _pick(data_dir, dataset, n):
 # ------------------------------------------------------------------------------ grid
 
 def test_grid_is_every_period_from_the_first_sample():
-    assert np.allclose(px.grid_times(0.0, 1.0, 0.1), np.arange(1, 11) / 10)
-    assert len(px.grid_times(0.0, 0.995, 0.1)) == 9  # the end itself is not a grid point
-    assert len(px.grid_times(0.0, 0.05, 0.1)) == 0
-    g = px.grid_times(2.3, 3.0, 0.25)
+    assert np.allclose(stream.grid_times(0.0, 1.0, 0.1), np.arange(1, 11) / 10)
+    assert len(stream.grid_times(0.0, 0.995, 0.1)) == 9  # the end itself is not a grid point
+    assert len(stream.grid_times(0.0, 0.05, 0.1)) == 0
+    g = stream.grid_times(2.3, 3.0, 0.25)
     assert np.allclose(g, [2.55, 2.8])
     with pytest.raises(ValueError):
-        px.grid_times(0.0, 1.0, 0.0)
+        stream.grid_times(0.0, 1.0, 0.0)
 
 
 def test_grid_prefixes_hold_the_samples_up_to_the_grid_time():
     t = np.round(np.arange(0, 401) * 0.005 * 1e9) / 1e9  # 0 .. 2.0 s at 200 Hz
-    g, n = px.grid_prefixes(t, 0.1)
+    g, n = stream.grid_prefixes(t, 0.1)
     assert len(g) == 20 and g[-1] == pytest.approx(2.0)
     assert n[0] == 21 and n[-1] == 401  # t <= 0.1 is 21 samples; the sample at g counts
     assert all(t[k - 1] <= gj < (t[k] if k < len(t) else np.inf) for gj, k in zip(g, n))
-    g2, n2 = px.grid_prefixes(t + 7.0, 0.1)  # grid from the first sample, not from 0
+    g2, n2 = stream.grid_prefixes(t + 7.0, 0.1)  # grid from the first sample, not from 0
     assert np.allclose(g2 - 7.0, g) and (n2 == n).all()
 
 
@@ -59,7 +60,7 @@ def test_prefix_features_equal_offline_encoding_of_the_prefix(data_dir):
     cfg = load_config("online")
     trial = load_trial(data_dir / SIM_S / "20160911-2207-SideApproach-S")
     table = px.prefix_table(trial, cfg, cache_dir=None)
-    g, n = px.grid_prefixes(trial.t)
+    g, n = stream.grid_prefixes(trial.t)
     assert np.allclose(table.times, g) and (table.n == n).all()
     assert table.X.shape == (len(g), len(px.feature_names(cfg.axes)))
     states = trial.reached_states()

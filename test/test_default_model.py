@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from rcbht_monitor.features.checkpoints import checkpoint_summary
-from rcbht_monitor.features.prefix import prefix_tables
 from rcbht_monitor.learn.bundle import default_model_path, load_bundle
 
 TOL = 1e-9
@@ -33,18 +32,16 @@ def _p(bundle, checkpoint, summary):
 
 @pytest.fixture(scope="module")
 def retrained(data_dir, tmp_path_factory):
-    """The default bundle trained again as `make model` does, in a fresh process, and the
-    prefix-feature cache it filled."""
-    tmp = tmp_path_factory.mktemp("retrain")
-    out, cache = tmp / "again.npz", tmp / "cache"
+    """The default bundle trained again as `make model` does, in a fresh process."""
+    out = tmp_path_factory.mktemp("retrain") / "again.npz"
     cmd = [sys.executable, "-m", "rcbht_monitor.cli", "train", str(data_dir), "-o", str(out),
-           "--seed", "0", "--quiet", "--cache", str(cache)]
+           "--seed", "0", "--quiet"]
     subprocess.run(cmd, check=True, capture_output=True)
-    return load_bundle(out), cache
+    return load_bundle(out)
 
 
 def test_checkpoint_verdicts_regenerate(retrained, all_encoded):
-    shipped, (again, _) = load_bundle(), retrained
+    shipped, again = load_bundle(), retrained
     assert again.meta["training"]["data_sha256"] == shipped.meta["training"]["data_sha256"], (
         "the dev data differs from what the shipped bundle was trained on")
     worst = 0.0
@@ -61,11 +58,10 @@ def test_checkpoint_verdicts_regenerate(retrained, all_encoded):
 
 
 def test_anytime_alarms_regenerate(retrained, all_encoded):
-    shipped, (again, cache) = load_bundle(), retrained
+    shipped, again = load_bundle(), retrained
     a, b = shipped.anytime, again.anytime
     assert a.policy.k == b.policy.k and abs(a.policy.threshold - b.policy.threshold) <= TOL
-    tables = prefix_tables([e.trial for e in all_encoded], cache_dir=cache)
-    for tb in tables:
+    for tb in (e.prefixes for e in all_encoded):
         pa, pb = a.p_failure_rows(tb.X), b.p_failure_rows(tb.X)
         np.testing.assert_allclose(pa, pb, rtol=0, atol=TOL, err_msg=tb.trial_id)
         assert a.policy.first_alarm(list(pa)) == b.policy.first_alarm(list(pb)), tb.trial_id

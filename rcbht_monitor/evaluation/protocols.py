@@ -28,8 +28,6 @@ THESIS = {  # the thesis's own figures (ch. 4 and its raw results), for the repo
     "late_accuracy": 0.9971, "late_worst": 0.9896, "late_99_needs": 21,
     "pattern_rule_based": 0.88,
 }
-
-
 THESIS_LATE_SPEC = FeatureSpec(("behaviors",), "trial")  # LLB counts over the whole trial
 
 

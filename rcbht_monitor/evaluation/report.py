@@ -12,8 +12,6 @@ from rcbht_monitor.evaluation.protocols import THESIS
 from rcbht_monitor.viz.report import plot_curves
 
 METRICS = ("accuracy", "balanced_accuracy", "success_recall", "failure_recall")
-
-
 HEAD = "| method | accuracy | balanced acc. | success recall | failure recall |"
 
 

@@ -1,13 +1,5 @@
-"""Checkpoints: where a trial gets a verdict, and the encoding the verdict is computed from.
-
-A trial gets a verdict at the end of every controller state it reached (``approach``,
-``rotation``, ``insertion``, ``mating``) and at its end (``end``). A state ends when the next
-one starts or when the data ends, so the state still running at the end of the trial gets its
-verdict then. A state is *reached* when it starts strictly before the last sample; start times
-beyond the data (most SIM failures) are never reached. Each checkpoint's encoding is the
-encoding of the trial *up to* that checkpoint (samples before the next state's start), exactly
-what the streaming encoder holds online at that moment.
-"""
+"""A trial's checkpoint encodings and what the bundle decides on at each: the state summary
+plus the failure-pattern features (the checkpoints themselves: :mod:`.stream`)."""
 
 from __future__ import annotations
 
@@ -20,8 +12,9 @@ import numpy as np
 
 from rcbht_monitor.features.counts import summarise
 from rcbht_monitor.features.pattern import pattern_or_empty
+from rcbht_monitor.features.prefix import PrefixTable, table_of
+from rcbht_monitor.features.stream import Checkpoint, walk
 from rcbht_monitor.taxonomy.config import TaxonomyConfig
-from rcbht_monitor.taxonomy.encoder import STATES, Encoding, encode
 from rcbht_monitor.trials import Trial
 
 
@@ -43,25 +36,45 @@ def approach_samples(trial: Trial) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass
 class EncodedTrial:
-    """A trial with the encodings of all its checkpoints and its pattern features."""
+    """A trial with the encodings of all its checkpoints, its pattern features and, when
+    asked for, its anytime prefix table -- all from one pass of the encoder."""
 
     trial: Trial
     checkpoints: dict[str, Checkpoint]
     pattern: np.ndarray
+    prefixes: PrefixTable | None = None
 
     @classmethod
-    def of(cls, trial: Trial, cfg: TaxonomyConfig) -> EncodedTrial:
-        return cls(trial, {c.name: c for c in trial_checkpoints(trial, cfg)},
-                   np.asarray(pattern_or_empty(*approach_samples(trial))))
+    def of(cls, trial: Trial, cfg: TaxonomyConfig, period: float | None = None
+           ) -> EncodedTrial:
+        """Encode ``trial``; with ``period``, also its anytime prefixes on that grid."""
+        cps, grid = [], []
+        for kind, what, n, enc in walk(trial, cfg, period):
+            if kind == "checkpoint":
+                cps.append(what)
+            else:
+                grid.append((what, n, enc))
+        table = table_of(trial, cfg, period, grid) if period else None
+        return cls(trial, {c.name: c for c in cps},
+                   np.asarray(pattern_or_empty(*approach_samples(trial))), table)
+
+
+def _encode(folder: Path, cfg: TaxonomyConfig, outcome: str | None, period: float | None
+            ) -> EncodedTrial:
+    from rcbht_monitor.trials import load_trial
+
+    return EncodedTrial.of(load_trial(folder, outcome=outcome), cfg, period)
 
 
 def encode_trials(paths: Iterable[str | Path], cfg: TaxonomyConfig, outcome: str | None = None,
-                  report: Callable[[Any], None] | None = None,
-                  progress: bool = False) -> list[EncodedTrial]:
-    """Load and encode every trial under ``paths`` (trials or dataset folders)."""
+                  report: Callable[[Any], None] | None = None, progress: bool = False,
+                  period: float | None = None, n_jobs: int = 1) -> list[EncodedTrial]:
+    """Load and encode every trial under ``paths`` (trials or dataset folders), in order,
+    over ``n_jobs`` processes; with ``period``, their anytime prefix tables too
+    (:meth:`EncodedTrial.of`). Each trial's warnings go to ``report``."""
     from tqdm import tqdm
 
-    from rcbht_monitor.trials import find_trials, load_trial
+    from rcbht_monitor.trials import find_trials
 
     folders = []
     for p in paths:
@@ -69,42 +82,18 @@ def encode_trials(paths: Iterable[str | Path], cfg: TaxonomyConfig, outcome: str
         folders += found
         for w in skipped:
             (report or print)(w)
+    if n_jobs == 1 or len(folders) < 2:
+        jobs = (_encode(f, cfg, outcome, period) for f in folders)
+    else:
+        import joblib
+
+        run = joblib.Parallel(n_jobs=n_jobs, return_as="generator")
+        jobs = run(joblib.delayed(_encode)(f, cfg, outcome, period) for f in folders)
     out = []
-    for folder in tqdm(folders, desc="encoding", unit="trial", disable=not progress):
-        trial = load_trial(folder, outcome=outcome)
-        for w in trial.warnings:
+    for e in tqdm(jobs, total=len(folders), desc="encoding", unit="trial",
+                  disable=not progress):
+        for w in e.trial.warnings:
             if report:
                 report(w)
-        out.append(EncodedTrial.of(trial, cfg))
-    return out
-
-
-CHECKPOINTS = (*STATES, "end")
-
-
-@dataclass
-class Checkpoint:
-    """One verdict point: the state window ``[start, end]`` and the prefix encoding."""
-
-    name: str
-    start: float
-    end: float
-    encoding: Encoding
-    n_samples: int
-
-
-def trial_checkpoints(trial: Trial, config: TaxonomyConfig) -> list[Checkpoint]:
-    """The checkpoints of a trial in time order, the ``end`` checkpoint last."""
-    states = trial.reached_states()
-    full = encode(trial.t, trial.wrench, states, config=config)
-    out = []
-    for j, (name, start) in enumerate(states):
-        if j + 1 < len(states):
-            end = states[j + 1][1]
-            n = int(np.searchsorted(trial.t, end, side="left"))
-            enc = encode(trial.t[:n], trial.wrench[:n], states[:j + 1], config=config)
-        else:
-            end, n, enc = trial.t_end, len(trial.t), full
-        out.append(Checkpoint(name, start, end, enc, n))
-    out.append(Checkpoint("end", float(trial.t[0]), trial.t_end, full, len(trial.t)))
+        out.append(e)
     return out

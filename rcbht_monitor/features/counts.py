@@ -35,19 +35,13 @@ LAYER_LABELS: dict[str, tuple[str, ...]] = {
     "composites": ("a", "i", "d", "k", "pc", "nc", "c"),
     "behaviors": ("FX", "CT", "PS", "PL", "AL", "SH", "N"),
 }
-
-
 NORMALISATIONS = ("count", "rate", "share")
-
-
 WINDOWS = ("state", "trial", "per_state")
 
 
 # label -> column of the layer's counts; any other label -> -1
 _COLUMNS = {layer: {lab: j for j, lab in enumerate(labels)}
             for layer, labels in LAYER_LABELS.items()}
-
-
 _COUNTERS = {"segments": count_primitives, "primitives": count_primitives,
              "composites": count_composites, "behaviors": count_behaviors}
 

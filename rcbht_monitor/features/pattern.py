@@ -20,23 +20,11 @@ from __future__ import annotations
 import numpy as np
 
 FEATURES = "pre-contact wrench, 10 ms bins on 2.9-3.9 s, + contact time (v2)"
-
-
 OFFSET = (0.5, 1.0)
-
-
 BASELINE = (1.0, 2.5)
-
-
 CONTACT_N = 0.25
-
-
 GRID = np.round(np.arange(2.9, 3.9 + 1e-9, 0.01), 6)
-
-
 GAP = 0.02
-
-
 N_FEATURES = 6 * (len(GRID) - 1) + 1
 
 

@@ -1,15 +1,11 @@
 """Anytime prefixes: the evaluation grid, first contact, prefix features and prefix tables.
 numpy only (no scikit-learn).
 
-**Evaluation grid** (:func:`grid_times`). The monitor evaluates exactly on the grid
-``g_j = t0 + j * eval_period`` (``j = 1, 2, ...``, ``g_j <= t_last``) of *message* time from the
-first sample ``t0``, computed in integer nanoseconds (sample stamps are on the ns grid). The
-prefix evaluated at ``g_j`` holds every sample with ``t <= g_j`` and every controller state
-whose (snapped) start is at or before the last of those samples. Nothing else triggers an
-evaluation: not primitive closures (they would make "k consecutive evaluations" mean a
-different time span in every trial) and not the trial end (at most one period of data, less
-than 0.1 s by default, at the end of a trial is never scored). Training, evaluation and the
-online node therefore see exactly the same prefixes.
+**Evaluation grid**: :mod:`rcbht_monitor.features.stream` (:func:`grid_times`). Nothing but
+the grid triggers an evaluation: not primitive closures (they would make "k consecutive
+evaluations" mean a different time span in every trial) and not the trial end (at most one
+period of data, less than 0.1 s by default, at the end of a trial is never scored). Training,
+evaluation and the online node therefore see exactly the same prefixes.
 
 **Prefix features** (:func:`prefix_features`) are a function of the prefix :class:`Encoding`
 alone (an ``Encoder.snapshot()`` at the grid time = ``encode(t[:n], wrench[:n], states so
@@ -40,7 +36,7 @@ import json
 import math
 import time
 import zipfile
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -48,65 +44,22 @@ import numpy as np
 
 from rcbht_monitor.features.counts import LAYER_LABELS, window_counts
 from rcbht_monitor.features.labels import label_of
+from rcbht_monitor.features.stream import EVAL_PERIOD, walk
 from rcbht_monitor.taxonomy.config import TaxonomyConfig, load_config
-from rcbht_monitor.taxonomy.encoder import STATES, Encoder, Encoding
+from rcbht_monitor.taxonomy.encoder import STATES, Encoding
 from rcbht_monitor.trials import Trial
 
-EVAL_PERIOD = 0.1  # s of message time between evaluations
-
-
 WARMUP = 0.5  # s at the start of a trial outside every feature window
-
-
 TRAILING = 1.0  # s, the trailing feature window
-
-
 CONTACT_N = 2.0  # N, first-contact threshold on |F| above its start level
-
-
 CONTACT_BASE = 0.5  # s, the start level is the median |F| over the first CONTACT_BASE s
-
-
 CONTACT_SMOOTH = 0.05  # s, causal moving mean of |F| for the contact test
-
-
 LAYERS = ("segments", "composites", "behaviors")
-
-
 WINDOW_NAMES = ("trailing", "state", "prefix")
-
-
 LABELLINGS = ("after_contact", "evidence")
-
-
 LABELLING = "after_contact"
-
-
 FEATURES_VERSION = "anytime-features/1"
-
-
 DEFAULT_CACHE = Path("/tmp/rcbht_anytime_cache")
-
-
-def to_ns(t: np.ndarray | float) -> np.ndarray:
-    return np.round(np.asarray(t, float) * 1e9).astype(np.int64)
-
-
-def grid_times(t0: float, t_last: float, period: float = EVAL_PERIOD) -> np.ndarray:
-    """The evaluation times ``t0 + j * period`` (j >= 1) up to ``t_last``, on the ns grid."""
-    p_ns = int(round(period * 1e9))
-    if p_ns <= 0:
-        raise ValueError(f"eval_period must be positive, got {period}")
-    t0_ns, last_ns = int(to_ns(t0)), int(to_ns(t_last))
-    count = (last_ns - t0_ns) // p_ns
-    return (t0_ns + p_ns * np.arange(1, count + 1, dtype=np.int64)) / 1e9
-
-
-def grid_prefixes(t: np.ndarray, period: float = EVAL_PERIOD) -> tuple[np.ndarray, np.ndarray]:
-    """Grid times of a trial and, for each, the number of samples with ``t <= g``."""
-    g = grid_times(float(t[0]), float(t[-1]), period)
-    n = np.searchsorted(to_ns(t), to_ns(g), side="right")
-    return g, n
 
 
 def states_until(states: Sequence[tuple[str, float]], t_last: float) -> list[tuple[str, float]]:
@@ -220,20 +173,27 @@ def _cache_key(trial: Trial, cfg: TaxonomyConfig, period: float) -> str:
 
 
 def stream_prefixes(trial: Trial, cfg: TaxonomyConfig,
-                    period: float = EVAL_PERIOD) -> Iterable[tuple[float, int, Encoding]]:
-    """``(grid time, samples, snapshot)`` of every grid prefix, from one streaming Encoder:
-    samples pushed in order, each state pushed once its first sample is in."""
-    enc = Encoder(cfg)
-    states = trial.reached_states()
-    g, ns = grid_prefixes(trial.t, period)
-    pushed, si = 0, 0
-    for gj, n in zip(g, ns):
-        enc.push_block(trial.t[pushed:n], trial.wrench[pushed:n])
-        pushed = int(n)
-        while si < len(states) and states[si][1] <= trial.t[n - 1]:
-            enc.push_state(*states[si])
-            si += 1
-        yield float(gj), int(n), enc.snapshot()
+                    period: float = EVAL_PERIOD) -> Iterator[tuple[float, int, Encoding]]:
+    """``(grid time, samples, snapshot)`` of every grid prefix (:func:`.stream.walk`)."""
+    for kind, what, n, enc in walk(trial, cfg, period, checkpoints=False):
+        if kind == "prefix":
+            yield what, n, enc
+
+
+def table_of(trial: Trial, cfg: TaxonomyConfig, period: float,
+             prefixes: Iterable[tuple[float, int, Encoding]]) -> PrefixTable:
+    """The :class:`PrefixTable` of a trial from its grid prefixes."""
+    times, ns, rows, st = [], [], [], []
+    for g, n, enc in prefixes:
+        times.append(g)
+        ns.append(n)
+        rows.append(prefix_features(enc))
+        st.append(STATES.index(current_state(enc)[0]))
+    d = len(feature_names(cfg.axes))
+    return PrefixTable(trial.id, trial.dataset, label_of(trial), np.array(times, float),
+                       np.array(ns, int), np.array(rows, float).reshape(-1, d),
+                       np.array(st, int), float(trial.t[0]), trial.t_end, first_contact(trial),
+                       trial.reached_states())
 
 
 def prefix_table(trial: Trial, cfg: TaxonomyConfig, period: float = EVAL_PERIOD,
@@ -247,17 +207,7 @@ def prefix_table(trial: Trial, cfg: TaxonomyConfig, period: float = EVAL_PERIOD,
                 return _load_table(path)
             except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile):  # broken: redo
                 pass
-    times, ns, rows, st = [], [], [], []
-    for g, n, enc in stream_prefixes(trial, cfg, period):
-        times.append(g)
-        ns.append(n)
-        rows.append(prefix_features(enc))
-        st.append(STATES.index(current_state(enc)[0]))
-    d = len(feature_names(cfg.axes))
-    table = PrefixTable(trial.id, trial.dataset, label_of(trial), np.array(times, float),
-                        np.array(ns, int), np.array(rows, float).reshape(-1, d),
-                        np.array(st, int), float(trial.t[0]), trial.t_end, first_contact(trial),
-                        trial.reached_states())
+    table = table_of(trial, cfg, period, stream_prefixes(trial, cfg, period))
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".{time.time_ns()}.tmp.npz")

@@ -14,8 +14,6 @@ LAYER_FILES = {
     "composites": ("Composites", "Composites_{ax}.txt"),
     "behaviors": ("llBehaviors", "llBehaviors_{ax}.txt"),
 }
-
-
 HLB_FILE = ("hlBehaviors", "hlBehaviors.txt")
 
 

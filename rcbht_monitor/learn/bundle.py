@@ -36,17 +36,9 @@ from rcbht_monitor.taxonomy.config import TaxonomyConfig, load_config
 from rcbht_monitor.trials import Trial
 
 FORMAT = "rcbht.model/2"
-
-
 DEFAULT_MODEL = "default_model.npz"
-
-
 META = "meta.json"
-
-
 MAX_BYTES = 256 * 2**20  # a bundle larger than this once unpacked is refused
-
-
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)  # fixed member times: the same bundle, the same bytes
 
 

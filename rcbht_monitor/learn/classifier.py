@@ -25,11 +25,7 @@ PARAM_GRID = [
     {"svc__kernel": ["linear"], "svc__C": [0.01, 0.1, 1.0]},
     {"svc__kernel": ["rbf"], "svc__C": [1.0, 10.0, 100.0], "svc__gamma": ["scale", 0.01]},
 ]
-
-
 INNER_FOLDS = 3
-
-
 DEFAULT_PARAMS = {"svc__kernel": "linear", "svc__C": 1.0}
 
 

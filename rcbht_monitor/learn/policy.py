@@ -69,14 +69,8 @@ class AlarmState:
 
 
 K_CHOICES = (1, 2, 3, 5)
-
-
 MARGIN_LOGIT = 0.5
-
-
 THRESHOLD_CAP = 1 - 1e-6
-
-
 FA_TOLERANCE = 0.0  # 1 / 20: more failures alarmed, more false alarms (docstring)
 
 

@@ -31,25 +31,15 @@ from sklearn.model_selection import StratifiedKFold
 from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import StandardScaler
 
-from rcbht_monitor.features.prefix import (
-    EVAL_PERIOD,
-    FEATURES_VERSION,
-    TRAILING,
-    WARMUP,
-    PrefixTable,
-    to_ns,
-)
+from rcbht_monitor.features.prefix import FEATURES_VERSION, TRAILING, WARMUP, PrefixTable
+from rcbht_monitor.features.stream import EVAL_PERIOD, to_ns
 from rcbht_monitor.learn.policy import AlarmPolicy, choose_policy
 from rcbht_monitor.learn.scoring import LogisticScorer, Platt, PrefixScorer
 from rcbht_monitor.taxonomy.config import TaxonomyConfig, load_config
 from rcbht_monitor.taxonomy.encoder import Encoder, Encoding
 
 MAX_ROWS = 20000
-
-
 INNER_FOLDS = 3
-
-
 C_REG = 0.01  # chosen among 0.001 / 0.01 / 0.1 on one CV repeat of the dev data
 
 

@@ -14,10 +14,11 @@ from typing import Any
 import numpy as np
 
 from rcbht_monitor import __version__
-from rcbht_monitor.features.checkpoints import CHECKPOINTS, EncodedTrial
+from rcbht_monitor.features.checkpoints import EncodedTrial
 from rcbht_monitor.features.counts import FeatureSpec
 from rcbht_monitor.features.labels import label_of
 from rcbht_monitor.features.prefix import prefix_tables
+from rcbht_monitor.features.stream import CHECKPOINTS, EVAL_PERIOD, grid_times
 from rcbht_monitor.learn.bundle import FORMAT, ModelBundle, feature_names_sha, taxonomy_fingerprint
 from rcbht_monitor.learn.classifier import CheckpointClassifier
 from rcbht_monitor.learn.pattern_model import FailurePatternModel
@@ -26,11 +27,7 @@ from rcbht_monitor.learn.scoring import SvmScorer
 from rcbht_monitor.taxonomy.config import TaxonomyConfig
 
 MIN_PER_CLASS = 3
-
-
 ALL_LAYERS = ("segments", "composites", "behaviors")
-
-
 DEFAULT_SPECS: dict[str, FeatureSpec] = {  # chosen by the CV protocol (docs/evaluation.md)
     "approach": FeatureSpec(ALL_LAYERS, "state", "count", extras=True),
     "rotation": FeatureSpec(ALL_LAYERS, "per_state"),
@@ -133,6 +130,15 @@ def train_bundle(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int = 0
 
 def _train_anytime(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int,
                    cache: str | Path | None) -> PrefixModel:
-    """The anytime scorer on the prefixes of every training trial (policy by inner CV)."""
-    tables = prefix_tables([e.trial for e in encoded], cfg.profile.name, cache_dir=cache)
+    """The anytime scorer on the prefixes of every training trial (policy by inner CV): the
+    prefix tables their encoding pass made, else computed (and cached in ``cache``)."""
+    tables = [e.prefixes for e in encoded]
+    if any(tb is None or not np.array_equal(tb.times, grid_of(e)) for tb, e in
+           zip(tables, encoded)):
+        tables = prefix_tables([e.trial for e in encoded], cfg.profile.name, cache_dir=cache)
     return PrefixModel(seed=seed, profile=cfg.profile.name).fit(tables)
+
+
+def grid_of(e: EncodedTrial) -> np.ndarray:
+    """The default anytime grid of a trial (what its prefix table must cover)."""
+    return grid_times(float(e.trial.t[0]), float(e.trial.t[-1]), EVAL_PERIOD)

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rcbht_monitor.features.pattern import pattern_or_empty
-from rcbht_monitor.features.prefix import EVAL_PERIOD
+from rcbht_monitor.features.stream import EVAL_PERIOD
 from rcbht_monitor.online.messages import PRIMITIVE_SCHEMA, primitive_dict, sent_wall
 from rcbht_monitor.taxonomy.config import TaxonomyConfig
 from rcbht_monitor.taxonomy.encoder import (
@@ -29,11 +29,7 @@ from rcbht_monitor.taxonomy.encoder import (
 )
 
 END_STATES = ("end", "idle")
-
-
 HISTORY_SETTLE = 0.05  # s after the last latched-history message before it is applied
-
-
 APPROACH_BUFFER = 20_000  # Approach samples kept for the failure-pattern features
 
 
