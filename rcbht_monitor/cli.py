@@ -8,7 +8,7 @@ import os
 import sys
 from pathlib import Path
 
-from rcbht_monitor.taxonomy.config import PROFILES
+from rcbht_monitor.taxonomy.config import PROFILES, default_profile
 
 
 class WarningReport:
@@ -228,11 +228,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="print every input warning and note (default: a summary per kind)")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    def profile_arg(sp, default="online"):
-        sp.add_argument("--profile", choices=PROFILES, default=default,
+    def profile_arg(sp):
+        sp.add_argument("--profile", choices=PROFILES, default=default_profile(),
                         help="gradient-threshold profile: 'reference' reproduces the original "
                              "(moment scale chosen from the whole trial), 'online' is causal "
-                             f"(default: {default})")
+                             "(default: %(default)s)")
 
     e = sub.add_parser("encode", help="encode a trial folder into the taxonomy layers",
                        description="Encode a trial folder (R_Torques.dat + R_State.dat) into "
@@ -240,10 +240,11 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("trial", help="trial folder")
     e.add_argument("--format", choices=("reference", "json"), default="reference",
                    help="'reference': the original tool's Segments/Composites/llBehaviors/"
-                        "hlBehaviors text files (diff them against it); 'json': one "
+                        "hlBehaviors text files (diff them against it; with --profile "
+                        "reference they are the original's); 'json': one "
                         "encoding.json, schema rcbht.encoding/1 (rcbht_monitor/io/serialize.py)")
     e.add_argument("--out", required=True, help="output folder (created)")
-    profile_arg(e, "reference")
+    profile_arg(e)
     e.set_defaults(func=cmd_encode)
 
     pl = sub.add_parser("plot", help="draw the layers of a trial (thesis Fig. A.5 view)",
@@ -251,7 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "above, LLB labels below, state bands and the HLB result per state.")
     pl.add_argument("trial", help="trial folder")
     pl.add_argument("-o", "--output", required=True, help="PNG file to write")
-    profile_arg(pl, "reference")
+    profile_arg(pl)
     pl.set_defaults(func=cmd_plot)
 
     b = sub.add_parser("bench", help="benchmark offline and streaming encoding, check they agree",

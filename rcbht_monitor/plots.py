@@ -86,9 +86,10 @@ class _Rows:
         return None, t
 
 
-def plot_trial(trial: Trial, output: str | Path, profile: str | None = "reference",
+def plot_trial(trial: Trial, output: str | Path, profile: str | None = None,
                encoding: Encoding | None = None) -> Path:
-    """Draw the Fig. A.5 view of ``trial`` into the PNG ``output``; returns its path."""
+    """Draw the Fig. A.5 view of ``trial`` into the PNG ``output``; returns its path.
+    ``profile``: the taxonomy profile (None: the default, ``online``)."""
     enc = encoding or encode(trial.t, trial.wrench, trial.states(), profile=profile)
     fig = Figure(figsize=FIGSIZE, dpi=DPI)
     FigureCanvasAgg(fig)

@@ -60,3 +60,18 @@ def test_plot_given_encoding_and_state_after_data(tmp_path: Path) -> None:
     trial = _synthetic([0.0, 7.5])
     enc = encode(trial.t[:600], trial.wrench[:600], trial.states(), profile="online")
     _check_png(plot_trial(trial, tmp_path / "prefix.png", encoding=enc))
+
+
+def test_plot_default_profile_is_online(tmp_path: Path, monkeypatch) -> None:
+    import rcbht_monitor.plots as plots
+
+    used = []
+
+    def spy(*args, **kw):
+        enc = encode(*args, **kw)
+        used.append(enc.profile)
+        return enc
+
+    monkeypatch.setattr(plots, "encode", spy)
+    plot_trial(_synthetic([0.0, 2.0, 3.0, 4.0]), tmp_path / "default.png")
+    assert used == ["online"]

@@ -12,6 +12,7 @@ import yaml
 
 AXES: tuple[str, ...] = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
 PROFILES = ("reference", "online")
+DEFAULT_PROFILE = "online"  # when config/taxonomy.yaml names no default_profile
 
 
 @dataclass(frozen=True)
@@ -82,7 +83,7 @@ def load_config(profile: str | None = None, path: str | None = None) -> Taxonomy
     """Load the taxonomy constants with the named threshold profile (default from the file)."""
     yaml_path = Path(path) if path else _default_yaml()
     raw = yaml.safe_load(yaml_path.read_text())
-    name = profile or raw.get("default_profile", "online")
+    name = profile or raw.get("default_profile", DEFAULT_PROFILE)
     if name not in raw["profiles"]:
         raise ValueError(f"unknown taxonomy profile {name!r}; choose one of "
                          f"{sorted(raw['profiles'])} (defined in {yaml_path})")
@@ -92,3 +93,9 @@ def load_config(profile: str | None = None, path: str | None = None) -> Taxonomy
     if missing:
         raise ValueError(f"profile {name!r} has no thresholds for axes {missing}")
     return TaxonomyConfig(prof, axes, raw["primitives"], raw["composites"], raw["behaviors"])
+
+
+def default_profile(path: str | None = None) -> str:
+    """The profile :func:`load_config` uses when none is named (the file's
+    ``default_profile``, else ``online``)."""
+    return load_config(None, path).profile.name
