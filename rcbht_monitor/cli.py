@@ -31,7 +31,7 @@ class WarningReport:
                     print(f"warning: {w}", file=sys.stderr)
             else:
                 print(f"warning: {len(items)} trials [{code}], e.g. {items[0]} "
-                      "(rcbht -v lists them all)", file=sys.stderr)
+                      "(add -v to list them all)", file=sys.stderr)
         self.seen.clear()
 
 
@@ -219,14 +219,29 @@ def cmd_convert(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Subcommands:
+    """``add_subparsers()`` whose every subcommand gets the options of ``parents``."""
+
+    def __init__(self, action, parents: list[argparse.ArgumentParser]) -> None:
+        self.action, self.parents = action, parents
+
+    def add_parser(self, name: str, **kw) -> argparse.ArgumentParser:
+        return self.action.add_parser(name, parents=self.parents, **kw)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="rcbht",
         description="RCBHT force/torque taxonomy and failure monitor for snap assemblies.",
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("-v", "--verbose", action="store_true",
-                   help="print every input warning and note (default: a summary per kind)")
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    verbose_help = "print every input warning and note (default: a summary per kind)"
+    p.add_argument("-v", "--verbose", action="store_true", help=verbose_help)
+    # -v after the command as well; SUPPRESS keeps a -v given before it
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("-v", "--verbose", action="store_true", default=argparse.SUPPRESS,
+                        help=verbose_help)
+    sub = _Subcommands(p.add_subparsers(dest="command", required=True, metavar="COMMAND"),
+                       [common])
 
     def profile_arg(sp):
         sp.add_argument("--profile", choices=PROFILES, default=default_profile(),

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from rcbht_monitor import cli
@@ -24,3 +26,35 @@ def test_encode_and_plot_default_to_online():
     parser = cli.build_parser()
     assert parser.parse_args(["encode", "T", "--out", "O"]).profile == "online"
     assert parser.parse_args(["plot", "T", "-o", "x.png"]).profile == "online"
+
+
+@pytest.mark.parametrize("argv, verbose", [
+    (["predict", "T"], False), (["-v", "predict", "T"], True), (["predict", "-v", "T"], True),
+    (["predict", "T", "--verbose"], True), (["-v", "encode", "T", "-v", "--out", "O"], True),
+    (["replay", "-v", "T"], True), (["evaluate", "D", "-v", "--out", "O"], True),
+])
+def test_verbose_before_or_after_the_command(argv, verbose):
+    assert cli.build_parser().parse_args(argv).verbose is verbose
+
+
+def _trials_off_zero(root: Path, n: int) -> Path:
+    """``n`` synthetic trials whose first state starts at 0.5 s (one warning each)."""
+    from rcbht_monitor.io.synthetic import synthetic_trial, write_trial
+
+    dataset = root / "SYN_SUCCESS"
+    for k in range(n):
+        trial = synthetic_trial("success", seed=k, duration=2.0)
+        trial.state_entries = [0.5, *trial.state_entries[1:]]
+        write_trial(trial, dataset / f"T{k}")
+    return dataset
+
+
+def test_warning_summary_hint_is_true(tmp_path, capsys):
+    """The summary says -v lists every warning; -v after the command does."""
+    dataset = _trials_off_zero(tmp_path, 4)
+    assert cli.main(["predict", str(dataset)]) == 0
+    err = capsys.readouterr().err
+    assert "warning: 4 trials [approach-not-at-zero]" in err and "add -v to list them all" in err
+    assert cli.main(["predict", str(dataset), "-v"]) == 0
+    err = capsys.readouterr().err
+    assert all(f"SYN_SUCCESS/T{k}: the first state starts at 0.5 s" in err for k in range(4))
