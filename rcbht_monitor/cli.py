@@ -8,6 +8,7 @@ import os
 import sys
 from pathlib import Path
 
+from rcbht_monitor import __version__
 from rcbht_monitor.taxonomy.config import PROFILES, default_profile
 
 
@@ -236,6 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter)
     verbose_help = "print every input warning and note (default: a summary per kind)"
     p.add_argument("-v", "--verbose", action="store_true", help=verbose_help)
+    p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     # -v after the command as well; SUPPRESS keeps a -v given before it
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("-v", "--verbose", action="store_true", default=argparse.SUPPRESS,

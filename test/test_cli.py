@@ -28,6 +28,15 @@ def test_encode_and_plot_default_to_online():
     assert parser.parse_args(["plot", "T", "-o", "x.png"]).profile == "online"
 
 
+def test_version(capsys):
+    from rcbht_monitor import __version__
+
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.strip() == f"rcbht {__version__}"
+
+
 @pytest.mark.parametrize("argv, verbose", [
     (["predict", "T"], False), (["-v", "predict", "T"], True), (["predict", "-v", "T"], True),
     (["predict", "T", "--verbose"], True), (["-v", "encode", "T", "-v", "--out", "O"], True),
