@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rcbht_monitor.trials import TrialWarning, load_trial
+from rcbht_monitor.trials import TRIAL_FOLDER, TrialWarning, load_trial, require_folder
 
 WRENCH_TYPE = "geometry_msgs/msg/WrenchStamped"
 STATE_TYPE = "std_msgs/msg/String"
@@ -44,10 +44,17 @@ def _typestore():
 
 
 def load_replay(path: str | Path) -> Replay:
-    """A trial folder or a rosbag2 bag (MCAP or sqlite3) as a replay."""
+    """A trial folder or a rosbag2 bag (MCAP or sqlite3) as a replay.
+
+    Raises:
+        NotADirectoryError: ``path`` is a file other than a bag.
+        FileNotFoundError: nothing exists at ``path``, or the folder has no R_Torques.dat.
+    """
     path = Path(path)
     if is_bag(path):
         return _bag_replay(path)
+    require_folder(path, f"{TRIAL_FOLDER}, or a rosbag2 bag (a folder holding "
+                         "metadata.yaml, or a .mcap / .db3 file)")
     trial = load_trial(path)
     state_at: dict[int, list[str]] = defaultdict(list)
     for name, t in trial.reached_states():

@@ -240,12 +240,37 @@ def _state_warnings(trial: Trial) -> list[TrialWarning]:
     return out
 
 
+TRIAL_FOLDER = f"a trial folder holding {TORQUES} and {STATE_FILES[0]}"
+
+
+def require_folder(path: Path, expected: str = TRIAL_FOLDER) -> None:
+    """Check that ``path`` is a folder.
+
+    Raises:
+        NotADirectoryError: ``path`` is a file; the message says what is ``expected``
+            instead (and names the trial folder when the file is one of a trial's files).
+        FileNotFoundError: nothing exists at ``path``.
+    """
+    if path.is_dir():
+        return
+    if not path.exists():
+        raise FileNotFoundError(f"{path} not found; expected {expected}")
+    hint = ""
+    if path.name in (TORQUES, *STATE_FILES):
+        hint = f" (give {path.parent}, the trial folder this {path.name} belongs to)"
+    raise NotADirectoryError(f"{path} is a file; expected {expected}{hint}")
+
+
 def load_trial(path: str | Path, dataset: str | None = None,
                outcome: str | None = None) -> Trial:
-    """Load a trial folder. ``outcome`` overrides the one taken from the dataset name."""
+    """Load a trial folder. ``outcome`` overrides the one taken from the dataset name.
+
+    Raises:
+        FileNotFoundError, NotADirectoryError: ``path`` is no folder, or has no R_Torques.dat.
+        TrialFormatError: a trial file cannot be parsed (the message names file and line).
+    """
     folder = Path(path)
-    if not folder.is_dir():
-        raise FileNotFoundError(f"trial folder not found: {folder}")
+    require_folder(folder)
     dataset = folder.resolve().parent.name if dataset is None else dataset
     trial_id = f"{dataset}/{folder.name}"
     torques = folder / TORQUES
@@ -287,10 +312,10 @@ def load_trial(path: str | Path, dataset: str | None = None,
 
 def find_trials(root: str | Path) -> tuple[list[Path], list[TrialWarning]]:
     """Trial folders under ``root`` (a trial, a dataset, or a folder of datasets), sorted,
-    and a warning for each folder skipped."""
+    and a warning for each folder skipped. Raises as :func:`require_folder` when ``root``
+    is no folder."""
     root = Path(root)
-    if not root.is_dir():
-        raise FileNotFoundError(f"trial or dataset folder not found: {root}")
+    require_folder(root, f"{TRIAL_FOLDER}, or a dataset folder of trial folders")
     if (root / TORQUES).is_file():
         return [root], []
     found: list[Path] = []

@@ -67,3 +67,28 @@ def test_warning_summary_hint_is_true(tmp_path, capsys):
     assert cli.main(["predict", str(dataset), "-v"]) == 0
     err = capsys.readouterr().err
     assert all(f"SYN_SUCCESS/T{k}: the first state starts at 0.5 s" in err for k in range(4))
+
+
+@pytest.mark.parametrize("command", [["predict"], ["bench"], ["encode", "--out", "O"],
+                                     ["plot", "-o", "x.png"], ["replay"], ["convert", "-o", "B"]])
+def test_a_file_given_for_a_trial_folder(tmp_path, capsys, command):
+    """The error says a file was given, what is expected, and which folder to give."""
+    folder = _trials_off_zero(tmp_path, 1) / "T0"
+    file = folder / "R_Torques.dat"
+    assert cli.main([command[0], str(file), *command[1:]]) == 2
+    err = capsys.readouterr().err
+    assert f"{file} is a file; expected a trial folder holding R_Torques.dat and R_State.dat" \
+        in err
+    assert f"give {folder}, the trial folder" in err
+    assert ("or a dataset folder" in err) == (command[0] in ("predict", "bench"))
+    assert ("or a rosbag2 bag" in err) == (command[0] in ("replay", "convert"))
+
+
+def test_any_file_given_for_a_trial_folder(tmp_path, capsys):
+    notes = tmp_path / "notes.txt"
+    notes.write_text("hello\n")
+    assert cli.main(["encode", str(notes), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "notes.txt is a file; expected a trial folder" in err and "(give " not in err
+    assert cli.main(["predict", str(tmp_path / "missing")]) == 2
+    assert "missing not found; expected a trial folder" in capsys.readouterr().err
