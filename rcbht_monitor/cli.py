@@ -157,6 +157,9 @@ def _print_verdict(v: dict, as_json: bool, latency: bool = False) -> None:
     if v["checkpoint"] == "alarm":
         why = f"  at t={v['t']:.2f} s"
     tail = f"  [{v.get('latency_ms') or 0:.1f} ms]" if latency else ""
+    if v.get("flags"):
+        tail += f"  {'' if v.get('complete', True) else 'incomplete, '}flags: " \
+                + "; ".join(v["flags"])
     print(f"{v['trial']:<60} {v['checkpoint']:<10} {v['verdict']:<8} "
           f"p_failure={v['p_failure']:.3f}{why}{tail}", flush=True)
 
@@ -208,6 +211,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     for v in replay(args.trials, args.model, args.rate, args.domain):
         rec = verdict_record(v)
         rec.setdefault("latency_ms", None)
+        rec["complete"] = v.get("complete", True)
+        rec["flags"] = v.get("flags", [])
         _print_verdict(rec, args.json, latency=True)
     return 0
 
@@ -350,7 +355,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("trials", nargs="+", help="trial folders or rosbag2 bags")
     rp.add_argument("--model", help="model bundle (default: the shipped one)")
     rp.add_argument("--json", action="store_true", help="JSON lines (rcbht predict schema + "
-                    "latency_ms)")
+                    "latency_ms, complete, flags; see docs/messages.md)")
     rp.add_argument("--rate", type=float, default=3.0,
                     help="real-time factor (default 3: every node shares this process)")
     rp.add_argument("--domain", type=int, help="ROS domain id (default: private, 100-199)")

@@ -92,3 +92,36 @@ def test_any_file_given_for_a_trial_folder(tmp_path, capsys):
     assert "notes.txt is a file; expected a trial folder" in err and "(give " not in err
     assert cli.main(["predict", str(tmp_path / "missing")]) == 2
     assert "missing not found; expected a trial folder" in capsys.readouterr().err
+
+
+def _fake_replay(monkeypatch, verdicts: list[dict]) -> None:
+    import rcbht_monitor.replay
+
+    monkeypatch.setattr(rcbht_monitor.replay, "replay", lambda *a, **k: iter(verdicts))
+
+
+REPLAYED = [  # as rcbht_monitor.replay.parse_status gives them
+    {"trial": "D/T", "checkpoint": "approach", "verdict": "success", "p_failure": 0.1,
+     "failure_class": None, "latency_ms": 4.2, "complete": False,
+     "flags": ["samples-lost:3", "state-late"]},
+    {"trial": "D/T", "checkpoint": "end", "verdict": "failure", "p_failure": 0.9,
+     "failure_class": "+x", "latency_ms": 5.0, "complete": True, "flags": []},
+]
+
+
+def test_replay_json_keeps_flags_and_complete(monkeypatch, capsys):
+    import json
+
+    _fake_replay(monkeypatch, REPLAYED)
+    assert cli.main(["replay", "T", "--json"]) == 0
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [(r["complete"], r["flags"]) for r in rows] == [
+        (False, ["samples-lost:3", "state-late"]), (True, [])]
+
+
+def test_replay_table_shows_flags(monkeypatch, capsys):
+    _fake_replay(monkeypatch, REPLAYED)
+    assert cli.main(["replay", "T"]) == 0
+    first, second = capsys.readouterr().out.splitlines()
+    assert first.endswith("[4.2 ms]  incomplete, flags: samples-lost:3; state-late")
+    assert second.endswith("[5.0 ms]")
