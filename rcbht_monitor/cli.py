@@ -174,6 +174,14 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from rcbht_monitor.features.checkpoints import encode_trials
     from rcbht_monitor.taxonomy import load_config
 
+    if args.model is not None:
+        return _score_model(args)
+    args.protocol = args.protocol or "cv"
+    if args.out is None:
+        raise ValueError(f"--out DIR is required with --protocol {args.protocol} (or give "
+                         "--model MODEL to score a trained bundle)")
+    if args.outcome is not None:
+        raise ValueError("--outcome applies to --model only (the protocols need both classes)")
     if args.protocol == "anytime":
         from rcbht_monitor.evaluation.anytime import run_anytime
 
@@ -201,6 +209,37 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         f"rcbht evaluate ... --protocol {args.protocol}"
     path = write_report(metrics, args.out, command)
     print(f"wrote {path} and {Path(args.out) / 'metrics.json'}")
+    return 0
+
+
+def _score_model(args: argparse.Namespace) -> int:
+    """``rcbht evaluate --model``: score a bundle on the trials, no training."""
+    from collections import Counter
+
+    from tqdm import tqdm
+
+    from rcbht_monitor.evaluation.bundle_scores import format_scores, score_bundle
+    from rcbht_monitor.features.checkpoints import encode_trials
+    from rcbht_monitor.learn.bundle import load_bundle
+
+    bundle = load_bundle(None if args.model == "default" else args.model)
+    encoded = encode_trials(args.datasets, bundle.config, args.outcome, _warn,
+                            progress=not args.quiet)
+    if not encoded:
+        raise ValueError("no trials found under the given folders")
+    scores = score_bundle(bundle, encoded, lambda it: tqdm(
+        it, desc="predicting", unit="trial", total=len(encoded), disable=args.quiet))
+    print(f"model {bundle.path} (profile {bundle.profile}) on {len(encoded)} trials")
+    print(format_scores(scores))
+    if args.out is not None:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        datasets = dict(sorted(Counter(e.trial.dataset for e in encoded).items()))
+        metrics = {"model": {"path": bundle.path, "sha256": bundle.file_sha256,
+                             "profile": bundle.profile},
+                   "data": {"trials": len(encoded), "datasets": datasets}, **scores}
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=1) + "\n")
+        print(f"wrote {out / 'metrics.json'}")
     return 0
 
 
@@ -325,19 +364,38 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--outcome", choices=("success", "failure"), help=argparse.SUPPRESS)
     pr.set_defaults(func=cmd_predict)
 
-    ev = sub.add_parser("evaluate", help="evaluate the classifier: thesis protocol, repeated CV",
+    ev = sub.add_parser("evaluate", help="evaluate the classifier (thesis protocol, repeated "
+                        "CV), or score a trained bundle (--model)",
                         description="'thesis': the thesis's stratified 50/50 split of the SIM "
                         "trials with training sets grown 1 success per 4 failures, PT and RT, "
                         "early and late; 'cv': repeated stratified 5-fold CV per domain (SIM, "
                         "REAL, pooled), SIM->REAL transfer, the majority, HLB-rule and "
                         "raw-signal SVM baselines, and the failure-pattern model. Writes "
                         "report.md, metrics.json and learning-curve PNGs. 'anytime': writes "
-                        "anytime.md, anytime.json and figures.")
-    ev.add_argument("datasets", nargs="+", help="dataset folders (or a folder of datasets)")
-    ev.add_argument("--protocol", choices=("thesis", "cv", "all", "anytime"), default="cv",
-                    help="'anytime': alarms inside a state (prefix model + k-of-threshold "
-                         "policy), detection delay and false-alarm rate by repeated CV")
-    ev.add_argument("--out", required=True, help="output folder (created)")
+                        "anytime.md, anytime.json and figures. With --model instead of a "
+                        "protocol: no training; the bundle's verdicts on the given trials, "
+                        "per checkpoint (trials n, accuracy, balanced accuracy, success and "
+                        "failure recall) and per trial (the share of success and of failure "
+                        "trials that raise the latched alarm: a failure verdict at any "
+                        "checkpoint, or the anytime alarm); a table, and metrics.json in "
+                        "--out if given.")
+    ev.add_argument("datasets", nargs="+", help="dataset or trial folders (or a folder of "
+                    "datasets)")
+    mode = ev.add_mutually_exclusive_group()
+    # default None, not "cv": argparse takes an explicit "--protocol cv" for its default
+    mode.add_argument("--protocol", choices=("thesis", "cv", "all", "anytime"),
+                      help="'anytime': alarms inside a state (prefix model + k-of-threshold "
+                           "policy), detection delay and false-alarm rate by repeated CV "
+                           "(default: cv)")
+    mode.add_argument("--model", metavar="MODEL",
+                      help="score this trained bundle ('default': the shipped one) instead of "
+                           "training; the trials are encoded with the bundle's profile, and "
+                           "--profile, --seed, --repeats, --repetitions, --no-search do not "
+                           "apply")
+    ev.add_argument("--out", help="output folder (created; required unless --model)")
+    ev.add_argument("--outcome", choices=("success", "failure"),
+                    help="with --model: outcome of every trial given (overrides the dataset "
+                         "names)")
     profile_arg(ev)
     ev.add_argument("--seed", type=int, default=0)
     ev.add_argument("--repeats", type=int, default=10, help="CV repeats (default 10)")

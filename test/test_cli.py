@@ -125,3 +125,64 @@ def test_replay_table_shows_flags(monkeypatch, capsys):
     first, second = capsys.readouterr().out.splitlines()
     assert first.endswith("[4.2 ms]  incomplete, flags: samples-lost:3; state-late")
     assert second.endswith("[5.0 ms]")
+
+
+def test_evaluate_model_scores_the_bundle(data_dir, tmp_path, capsys):
+    import json
+
+    from rcbht_monitor.features.checkpoints import encode_trials
+    from rcbht_monitor.learn.bundle import load_bundle
+
+    trials = [data_dir / "SIM_HIRO_ONE_SA_SUCCESS" / "20160911-2207-SideApproach-S",
+              data_dir / "SIM_HIRO_ONE_SA_ERROR_CHARAC" / "XX+x0.0074"]
+    out = tmp_path / "scores"
+    assert cli.main(["evaluate", *map(str, trials), "--model", "default", "--out", str(out),
+                     "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    metrics = json.loads((out / "metrics.json").read_text())
+    bundle = load_bundle(None)
+    assert metrics["model"]["sha256"] == bundle.file_sha256
+    assert metrics["data"]["trials"] == 2
+    verdicts = [bundle.predict_trial(et) for et in encode_trials(trials, bundle.config)]
+    reached = {v["checkpoint"] for vs in verdicts for v in vs} - {"alarm"}
+    assert set(metrics["checkpoints"]) == reached
+    end = metrics["checkpoints"]["end"]
+    assert (end["n"], end["success"], end["failure"]) == (2, 1, 1)
+    wrong = sum((v["verdict"] == "failure") != (k == 1) for k, vs in enumerate(verdicts)
+                for v in vs if v["checkpoint"] == "end")
+    assert end["accuracy"] == 1 - wrong / 2
+    for k, name in enumerate(("success", "failure")):
+        alarmed = any(v["verdict"] == "failure" for v in verdicts[k])
+        assert metrics["trials"][name]["alarmed"] == int(alarmed)
+    assert "latched alarm per trial" in printed and f"wrote {out / 'metrics.json'}" in printed
+
+
+def test_evaluate_model_without_out_prints_only(tmp_path, capsys):
+    dataset = _trials_off_zero(tmp_path, 2)
+    assert cli.main(["evaluate", str(dataset), "--model", "default", "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    assert "success trials alarmed:" in printed and "failure trials alarmed: 0 of 0" in printed
+    assert not list(tmp_path.rglob("metrics.json"))
+
+
+def test_evaluate_model_excludes_protocol_and_protocols_need_out(capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["evaluate", "D", "--model", "m", "--protocol", "cv"])
+    assert exc.value.code == 2
+    assert "not allowed with argument" in capsys.readouterr().err
+    assert cli.main(["evaluate", "D"]) == 2
+    assert "--out DIR is required with --protocol cv" in capsys.readouterr().err
+
+
+def test_evaluate_model_outcome_overrides_the_dataset_names(tmp_path, capsys):
+    import json
+
+    dataset = _trials_off_zero(tmp_path, 2)
+    out = tmp_path / "scores"
+    assert cli.main(["evaluate", str(dataset), "--model", "default", "--outcome", "failure",
+                     "--out", str(out), "--quiet"]) == 0
+    trials = json.loads((out / "metrics.json").read_text())["trials"]
+    assert (trials["success"]["n"], trials["failure"]["n"]) == (0, 2)
+    capsys.readouterr()
+    assert cli.main(["evaluate", str(dataset), "--outcome", "failure", "--out", str(out)]) == 2
+    assert "--outcome applies to --model only" in capsys.readouterr().err
