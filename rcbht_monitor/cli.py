@@ -68,10 +68,12 @@ def cmd_encode(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
+    from rcbht_monitor.learn.bundle import load_bundle
     from rcbht_monitor.plots import plot_trial
 
     trial = _load(args.trial)
-    path = plot_trial(trial, args.output, profile=args.profile)
+    bundle = load_bundle(args.model)
+    path = plot_trial(trial, args.output, profile=args.profile, bundle=bundle)
     print(f"{trial.id}: wrote {path}")
     return 0
 
@@ -310,9 +312,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     pl = sub.add_parser("plot", help="draw the layers of a trial (thesis Fig. A.5 view)",
                         description="One panel per axis: signal, primitive line fits, MC labels "
-                        "above, LLB labels below, state bands and the HLB result per state.")
+                        "above, LLB labels below, state bands; per state the model's verdict "
+                        "and p_failure at its end, the end verdict, and the anytime alarm (a "
+                        "dashed line) if one fires.")
     pl.add_argument("trial", help="trial folder")
     pl.add_argument("-o", "--output", required=True, help="PNG file to write")
+    pl.add_argument("--model", help="model bundle whose verdicts to show (default: the "
+                    "shipped one)")
     profile_arg(pl)
     pl.set_defaults(func=cmd_plot)
 

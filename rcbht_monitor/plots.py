@@ -1,4 +1,5 @@
-"""The thesis Fig. A.5 view of a trial: signal, primitives, MC/LLB labels, states and HLB.
+"""The thesis Fig. A.5 view of a trial: signal, primitives, MC/LLB labels, states, and the
+monitor's verdicts (a model bundle's verdict and p_failure per state, its anytime alarm).
 
 One panel per axis (Fx..Mz) on a shared time axis. Drawn on a bare
 :class:`matplotlib.figure.Figure` rendered by Agg, so no pyplot state is touched.
@@ -9,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -21,6 +23,9 @@ from matplotlib.patches import Patch
 from rcbht_monitor.taxonomy import Encoding, encode
 from rcbht_monitor.taxonomy.primitives import Primitive
 from rcbht_monitor.trials import Trial
+
+if TYPE_CHECKING:
+    from rcbht_monitor.learn.bundle import ModelBundle
 
 FIGSIZE = (16.0, 14.0)
 DPI = 110
@@ -35,7 +40,12 @@ GRAD_COLORS = {
 }
 BAND_COLORS = ("#e8eef8", "#fbf3e0")
 LLB_COLORS = ("#b2182b", "#f08a8a")  # alternating span bars, so neighbours stay apart
-PASS, FAIL = "#1a7f37", "#cf222e"
+SUCCESS, FAILURE = "#1a7f37", "#cf222e"
+ALARM = "#d4001a"
+MC_NAMES = {"a": "adjustment", "i": "increase", "d": "decrease", "k": "constant",
+            "pc": "positive contact", "nc": "negative contact", "c": "contact"}
+LLB_NAMES = {"FX": "fixed", "CT": "contact", "PS": "push", "PL": "pull", "AL": "align",
+             "SH": "shift", "N": "noise"}
 # signal occupies this fraction of a panel's height; text rows sit above / below it
 SIGNAL_BAND = (0.27, 0.76)
 MC_ROWS = (0.80, 0.87, 0.94)
@@ -87,14 +97,32 @@ class _Rows:
 
 
 def plot_trial(trial: Trial, output: str | Path, profile: str | None = None,
-               encoding: Encoding | None = None) -> Path:
-    """Draw the Fig. A.5 view of ``trial`` into the PNG ``output``; returns its path.
-    ``profile``: the taxonomy profile (None: the default, ``online``)."""
+               encoding: Encoding | None = None, bundle: ModelBundle | None = None) -> Path:
+    """Draw :func:`trial_figure` into the PNG ``output`` (its folder is created); returns
+    its path."""
+    out = Path(output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    trial_figure(trial, profile, encoding, bundle).savefig(out, dpi=DPI)
+    return out
+
+
+def trial_figure(trial: Trial, profile: str | None = None, encoding: Encoding | None = None,
+                 bundle: ModelBundle | None = None) -> Figure:
+    """The Fig. A.5 view of ``trial`` as a Figure on an Agg canvas.
+
+    Args:
+        profile: the taxonomy profile of the drawn layers (None: the default, ``online``).
+        encoding: draw this encoding (e.g. a prefix snapshot) instead of encoding the trial.
+        bundle: a model bundle whose verdicts to show: verdict and p_failure per state, the
+            end verdict, and the anytime alarm (a marker) if one fires; only those that
+            fall inside ``encoding``. None: state names only.
+    """
     enc = encoding or encode(trial.t, trial.wrench, trial.states(), profile=profile)
+    verdicts = _shown_verdicts(bundle.predict_trial(trial), trial, enc) if bundle else None
     fig = Figure(figsize=FIGSIZE, dpi=DPI)
     FigureCanvasAgg(fig)
     axes = fig.subplots(len(enc.axes), 1, sharex=True)
-    fig.subplots_adjust(left=0.06, right=0.972, top=0.905, bottom=0.075, hspace=0.12)
+    fig.subplots_adjust(left=0.06, right=0.972, top=0.89, bottom=0.1, hspace=0.12)
     t = np.asarray(trial.t, dtype=float)
     span = (float(t[0]), float(t[-1]))
     px_per_s = _px_per_second(fig, axes[0], *span)
@@ -113,12 +141,27 @@ def plot_trial(trial: Trial, output: str | Path, profile: str | None = None,
         llb_count.add(llbs)
     axes[0].set_xlim(*span)
     axes[-1].set_xlabel("time [s]")
-    _draw_state_names(axes[0], enc, _Rows(len(STATE_ROWS), px_per_s, span, pad_px=6.0))
-    _title(fig, trial, enc, mc_count, llb_count)
-    _legend(fig)
-    out = Path(output)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=DPI)
+    placer = _Rows(len(STATE_ROWS), px_per_s, span, pad_px=6.0)
+    _draw_state_names(axes[0], enc, verdicts, placer)
+    if verdicts and "alarm" in verdicts:
+        _draw_alarm(axes, span[0] + verdicts["alarm"]["t"], placer)
+    _title(fig, trial, enc, mc_count, llb_count, bundle, verdicts)
+    _legend(fig, verdicts is not None)
+    return fig
+
+
+def _shown_verdicts(records: Sequence[dict[str, Any]], trial: Trial, enc: Encoding
+                    ) -> dict[str, dict[str, Any]]:
+    """The bundle's verdicts by checkpoint (``alarm`` for the anytime alarm), keeping only
+    those decided inside ``enc`` (all of them when it covers the whole trial)."""
+    by_name = {v["checkpoint"]: v for v in records}
+    if enc.t_end >= trial.t_end:
+        return by_name
+    ends = {name: hi for name, _, hi in enc.intervals()}
+    out = {k: v for k, v in by_name.items() if k in ends and ends[k] <= enc.t_end}
+    alarm = by_name.get("alarm")
+    if alarm is not None and float(trial.t[0]) + alarm["t"] <= enc.t_end:
+        out["alarm"] = alarm
     return out
 
 
@@ -215,17 +258,21 @@ def _style_panel(ax: Axes, name: str, thresholds: Sequence[float], mcs: _Shown,
             va="center", fontsize=6.5, color="#555555", linespacing=1.3)
 
 
-def _hlb_mark(enc: Encoding, k: int) -> tuple[str, str]:
-    if k >= len(enc.hlb):
+def _verdict_mark(v: dict[str, Any] | None) -> tuple[str, str]:
+    """`` ✓ p=0.012`` / `` ✗ p=0.987`` and its colour; ``("", "black")`` without a verdict."""
+    if v is None:
         return "", "black"
-    return (" ✓ pass", PASS) if enc.hlb[k] == 1 else (" ✗ fail", FAIL)
+    failure = v["verdict"] == "failure"
+    return f" {'✗' if failure else '✓'} p={v['p_failure']:.3f}", FAILURE if failure else SUCCESS
 
 
-def _draw_state_names(ax: Axes, enc: Encoding, placer: _Rows) -> None:
-    """State names with their HLB result above the first panel (two rows if crowded)."""
+def _draw_state_names(ax: Axes, enc: Encoding, verdicts: dict[str, dict] | None,
+                      placer: _Rows) -> None:
+    """State names with the verdict at their end above the first panel (two rows if
+    crowded)."""
     trans = ax.get_xaxis_transform()
-    for k, name, lo, hi in _clipped_intervals(enc):
-        mark, color = _hlb_mark(enc, k)
+    for _, name, lo, hi in _clipped_intervals(enc):
+        mark, color = _verdict_mark((verdicts or {}).get(name))
         text = name + mark
         row, x = placer.place((lo + hi) / 2, _text_px(text, STATE_FONT) + 8)
         ax.text(x, STATE_ROWS[row or 0], text, transform=trans, ha="center", va="bottom",
@@ -233,20 +280,46 @@ def _draw_state_names(ax: Axes, enc: Encoding, placer: _Rows) -> None:
                 bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": color, "lw": 0.6})
 
 
+def _draw_alarm(axes: Sequence[Axes], t: float, placer: _Rows) -> None:
+    """A dashed line at the anytime alarm through every panel, labelled above the first
+    (where the state names leave room)."""
+    for ax in axes:
+        ax.axvline(t, color=ALARM, lw=1.4, ls="--", zorder=3)
+    text = f"alarm {t:.2f} s"
+    row, _ = placer.place(t, _text_px(text, STATE_FONT) + 8)
+    if row is not None:
+        axes[0].text(t, STATE_ROWS[row], text, transform=axes[0].get_xaxis_transform(),
+                     ha="center", va="bottom", fontsize=STATE_FONT, color="white",
+                     fontweight="bold", clip_on=False,
+                     bbox={"boxstyle": "round,pad=0.2", "fc": ALARM, "ec": ALARM, "lw": 0.6})
+
+
 # ------------------------------------------------------------------------- title, legend
 
 def _unreached(enc: Encoding) -> list[str]:
     """States whose start lies after the encoded data (no band is drawn for them)."""
     inside = {k for k, *_ in _clipped_intervals(enc)}
-    out = []
-    for k, (name, lo, _) in enumerate(enc.intervals()):
-        if k not in inside:
-            mark = _hlb_mark(enc, k)[0].strip()
-            out.append(f"{name} (starts {lo:g} s{', HLB ' + mark if mark else ''})")
-    return out
+    return [f"{name} (starts {lo:g} s)" for k, (name, lo, _) in enumerate(enc.intervals())
+            if k not in inside]
 
 
-def _title(fig: Figure, trial: Trial, enc: Encoding, mcs: _Shown, llbs: _Shown) -> None:
+def _monitor_line(bundle: ModelBundle, verdicts: dict[str, dict]) -> str:
+    """What the model says about the whole trial: its end verdict and the anytime alarm."""
+    path = getattr(bundle, "path", None)
+    sha = (getattr(bundle, "file_sha256", None) or "")[:12]
+    parts = [f"monitor: {Path(path).name if path else 'model'}"
+             f"{f' (sha256 {sha})' if sha else ''}, profile {bundle.profile}"]
+    end = verdicts.get("end")
+    if end is not None:
+        parts.append(f"end verdict {end['verdict']} (p_failure {end['p_failure']:.3f})")
+    alarm = verdicts.get("alarm")
+    parts.append(f"anytime alarm at t = {alarm['t']:.2f} s (p_failure "
+                 f"{alarm['p_failure']:.3f})" if alarm else "no anytime alarm")
+    return "    |    ".join(parts)
+
+
+def _title(fig: Figure, trial: Trial, enc: Encoding, mcs: _Shown, llbs: _Shown,
+           bundle: ModelBundle | None, verdicts: dict[str, dict] | None) -> None:
     head = (f"{trial.id}    outcome: {trial.outcome or 'unknown'}    profile: {enc.profile}"
             f"    {enc.n_samples} samples, {enc.t_end - enc.t_start:.2f} s")
     notes = []
@@ -261,20 +334,45 @@ def _title(fig: Figure, trial: Trial, enc: Encoding, mcs: _Shown, llbs: _Shown) 
     if not enc.finished or enc.t_end < trial.t_end:
         notes.append(f"encoding snapshot up to {enc.t_end:g} s")
     fig.suptitle(head, fontsize=13, fontweight="bold", y=0.985)
-    fig.text(0.5, 0.955, "    |    ".join(notes), ha="center", va="center", fontsize=9.5,
+    y = 0.958
+    if bundle is not None and verdicts is not None:
+        end = verdicts.get("end")
+        color = FAILURE if (end and end["verdict"] == "failure") or "alarm" in verdicts \
+            else SUCCESS if end else "#333333"
+        fig.text(0.5, y, _monitor_line(bundle, verdicts), ha="center", va="center",
+                 fontsize=10, fontweight="bold", color=color)
+        y -= 0.02
+    fig.text(0.5, y, "    |    ".join(notes), ha="center", va="center", fontsize=9.5,
              color="#333333")
 
 
-def _legend(fig: Figure) -> None:
+def _abbreviations(names: dict[str, str]) -> str:
+    return "   ".join(f"{k} {v}" for k, v in names.items())
+
+
+def _legend(fig: Figure, with_verdicts: bool) -> None:
+    """Line, colour and mark keys, then what the MC and LLB abbreviations stand for."""
     handles = [Line2D([], [], color="#8c8c8c", lw=0.8, label="raw signal")]
     handles += [Line2D([], [], color=c, lw=2, label=f"primitive {g}")
                 for g, c in GRAD_COLORS.items() if g not in ("", "none")]
     handles += [
         Line2D([], [], ls="", marker="$a$", color="black", label="MC label (above)"),
         Line2D([], [], color=LLB_COLORS[0], lw=2.2, label="LLB span + label (below)"),
-        Patch(fc=BAND_COLORS[0], ec="#9aa5b1", label="state interval"),
-        Line2D([], [], ls="", marker="$✓$", color=PASS, label="HLB pass"),
-        Line2D([], [], ls="", marker="$✗$", color=FAIL, label="HLB fail"),
     ]
+    state = Patch(fc=BAND_COLORS[0], ec="#9aa5b1", label="state interval")
+    if with_verdicts:  # ncol=8 fills by column: the two verdict marks share one
+        handles += [
+            Line2D([], [], ls="", marker="$✓$", color=SUCCESS,
+                   label="success verdict at the state's end"),
+            Line2D([], [], ls="", marker="$✗$", color=FAILURE,
+                   label="failure verdict (p = p_failure)"),
+            state, Line2D([], [], color=ALARM, lw=1.4, ls="--", label="anytime alarm"),
+        ]
+    else:
+        handles.append(state)
     fig.legend(handles=handles, loc="lower center", ncol=8, fontsize=8, frameon=False,
-               bbox_to_anchor=(0.5, 0.0))
+               bbox_to_anchor=(0.5, 0.027))
+    fig.text(0.5, 0.021, "MC labels:   " + _abbreviations(MC_NAMES), ha="center",
+             va="center", fontsize=8.5)
+    fig.text(0.5, 0.007, "LLB labels:   " + _abbreviations(LLB_NAMES), ha="center",
+             va="center", fontsize=8.5, color=LLB_COLORS[0], fontweight="bold")

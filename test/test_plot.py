@@ -75,3 +75,96 @@ def test_plot_default_profile_is_online(tmp_path: Path, monkeypatch) -> None:
     monkeypatch.setattr(plots, "encode", spy)
     plot_trial(_synthetic([0.0, 2.0, 3.0, 4.0]), tmp_path / "default.png")
     assert used == ["online"]
+
+
+class _Bundle:
+    """Stands in for a model bundle: fixed verdicts, the attributes the figure names."""
+
+    path, file_sha256, profile = "/m/fake.npz", "ab" * 32, "online"
+
+    def __init__(self, verdicts: list[dict]) -> None:
+        self.verdicts = verdicts
+
+    def predict_trial(self, trial: Trial) -> list[dict]:
+        return [{"trial": trial.id, "failure_class": None, **v} for v in self.verdicts]
+
+
+FAKE = [{"checkpoint": "approach", "verdict": "success", "p_failure": 0.0123},
+        {"checkpoint": "rotation", "verdict": "failure", "p_failure": 0.75},
+        {"checkpoint": "alarm", "verdict": "failure", "p_failure": 0.9, "t": 3.5},
+        {"checkpoint": "insertion", "verdict": "failure", "p_failure": 0.8},
+        {"checkpoint": "mating", "verdict": "failure", "p_failure": 0.95},
+        {"checkpoint": "end", "verdict": "failure", "p_failure": 0.97}]
+
+
+def _texts(fig) -> list[str]:
+    return [t.get_text() for t in fig.findobj(lambda a: hasattr(a, "get_text"))]
+
+
+def _alarm_lines(fig) -> list[float]:
+    return [float(line.get_xdata()[0]) for ax in fig.axes for line in ax.get_lines()
+            if line.get_linestyle() == "--"]
+
+
+def test_banners_show_the_bundle_verdicts_not_hlb() -> None:
+    from rcbht_monitor.plots import trial_figure
+
+    fig = trial_figure(_synthetic([0.0, 2.0, 3.0, 4.0]), bundle=_Bundle(FAKE))
+    texts = _texts(fig)
+    for banner in ("approach ✓ p=0.012", "rotation ✗ p=0.750", "insertion ✗ p=0.800",
+                   "mating ✗ p=0.950", "alarm 3.50 s"):
+        assert banner in texts
+    monitor = next(t for t in texts if t.startswith("monitor: fake.npz"))
+    assert "end verdict failure (p_failure 0.970)" in monitor
+    assert "anytime alarm at t = 3.50 s" in monitor
+    assert not [t for t in texts if "pass" in t or "HLB" in t]
+    assert _alarm_lines(fig) == [3.5] * 6  # one dashed line per axis panel
+
+
+def test_legend_names_the_mc_and_llb_labels() -> None:
+    from rcbht_monitor.plots import trial_figure
+
+    texts = _texts(trial_figure(_synthetic([0.0, 2.0, 3.0, 4.0])))
+    mc = next(t for t in texts if t.startswith("MC labels:"))
+    llb = next(t for t in texts if t.startswith("LLB labels:"))
+    for pair in ("a adjustment", "i increase", "d decrease", "k constant",
+                 "pc positive contact", "nc negative contact", "c contact"):
+        assert pair in mc
+    for pair in ("FX fixed", "CT contact", "PS push", "PL pull", "AL align", "SH shift",
+                 "N noise"):
+        assert pair in llb
+
+
+def test_prefix_snapshot_shows_only_verdicts_inside_it() -> None:
+    from rcbht_monitor.plots import trial_figure
+
+    trial = _synthetic([0.0, 2.0, 3.0, 4.0])
+    enc = encode(trial.t[:500], trial.wrench[:500], trial.states(), profile="online")  # 2.5 s
+    texts = _texts(trial_figure(trial, encoding=enc, bundle=_Bundle(FAKE)))
+    assert "approach ✓ p=0.012" in texts and "rotation" in texts
+    assert not [t for t in texts if "✗" in t or "alarm 3.50" in t or "end verdict" in t]
+
+
+def test_plot_dev_trial_with_shipped_bundle(data_dir: Path) -> None:
+    from rcbht_monitor.learn.bundle import load_bundle
+    from rcbht_monitor.plots import trial_figure
+
+    folder = data_dir / "SIM_HIRO_ONE_SA_SUCCESS" / "20160911-2207-SideApproach-S"
+    trial = load_trial(folder)
+    bundle = load_bundle(None)
+    texts = _texts(trial_figure(trial, profile="reference", bundle=bundle))
+    for v in bundle.predict_trial(trial):
+        if v["checkpoint"] in ("approach", "rotation", "insertion", "mating"):
+            mark = "✗" if v["verdict"] == "failure" else "✓"
+            assert f"{v['checkpoint']} {mark} p={v['p_failure']:.3f}" in texts
+
+
+def test_cli_plot_uses_the_given_model(tmp_path: Path, capsys) -> None:
+    from rcbht_monitor import cli
+    from rcbht_monitor.io.synthetic import write_trial
+
+    folder = write_trial(_synthetic([0.0, 2.0, 3.0, 4.0]), tmp_path / "SYN_SUCCESS" / "T")
+    missing = tmp_path / "no_such_model"
+    assert cli.main(["plot", str(folder), "-o", str(tmp_path / "t.png"),
+                     "--model", str(missing)]) == 2
+    assert f"model bundle not found: {missing}" in capsys.readouterr().err
