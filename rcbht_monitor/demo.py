@@ -1,7 +1,11 @@
 """The README's main job: replay a SIM failure and a SIM success trial through the real node
 graph (player, segmenter, composer, anytime composer, monitor: separate processes on a private
 ROS domain) and print every verdict and alarm as it arrives. Without the dev data it replays
-synthetic trials."""
+synthetic trials.
+
+Before the first trial the graph is warmed up: the demo waits until every node subscribes to
+its inputs, then plays a short synthetic trial whose verdicts are not printed, so that the
+latencies printed are those of a running graph, not of its first message."""
 
 from __future__ import annotations
 
@@ -11,11 +15,17 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 DEMO_TRIALS = ("SIM_HIRO_ONE_SA_ERROR_CHARAC/XX+x0.0074",
                "SIM_HIRO_ONE_SA_SUCCESS/20160911-2207-SideApproach-S")
 NODES = ("primitive_segmenter", "behavior_composer", "anytime_composer", "failure_monitor")
+WARM_UP = ("WARMUP_SUCCESS", "warm-up")  # dataset, trial: its verdicts are not printed
+# the fewest subscribers per topic once every node is up: the segmenter's inputs, both
+# composers' (primitives, and states with the segmenter's), the monitor's
+READY = {"trial": 1, "wrench": 1, "state": 3, "primitives": 2, "summary": 1, "prefix": 1}
+QUIET = 0.5  # s without an anytime evaluation: the anytime composer has caught up
 
 
 def _trials(shared: Path, tmp: Path) -> list[Path]:
@@ -30,6 +40,13 @@ def _trials(shared: Path, tmp: Path) -> list[Path]:
             for kind in ("failure", "success")]
 
 
+def _warm_up_trial(tmp: Path) -> Path:
+    """A 5 s synthetic success trial (every state reached), written under ``tmp``."""
+    from rcbht_monitor.io.synthetic import synthetic_trial, write_trial
+
+    return write_trial(synthetic_trial("success", seed=0, duration=5.0), tmp.joinpath(*WARM_UP))
+
+
 def _params() -> str:
     src = Path(__file__).resolve().parents[1] / "config" / "monitor.yaml"
     if src.is_file():
@@ -40,9 +57,13 @@ def _params() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__)
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--shared", default="../shared", help="folder holding data/hiro_snap")
     ap.add_argument("--rate", type=float, default=5.0, help="replay real-time factor")
+    ap.add_argument("--no-warm-up", action="store_true",
+                    help="start the trials at once (the first verdicts then include the "
+                         "graph's cold start)")
     args = ap.parse_args(argv)
     from rcbht_monitor.replay import private_domain
     from rcbht_monitor.ros_bench import stop_processes
@@ -55,68 +76,153 @@ def main(argv: list[str] | None = None) -> int:
     bindir = Path(sys.executable).parent
     with tempfile.TemporaryDirectory() as tmp:
         trials = _trials(Path(args.shared), Path(tmp))
+        warm = None if args.no_warm_up else _warm_up_trial(Path(tmp))
         params = _params()
         print(f"ROS domain {domain}: starting {', '.join(NODES)} and wrench_player as separate "
               "processes", flush=True)
         procs = [subprocess.Popen([str(bindir / n), "--ros-args", "--params-file", params],
                                   env=env) for n in NODES]
         try:
-            return _listen(trials, procs, bindir, params, env, args.rate)
+            return _listen(trials, warm, procs, _Player(bindir, params, env, args.rate))
         finally:
             stop_processes(procs)
 
 
-def _listen(trials, procs, bindir, params, env, rate) -> int:
-    import rclpy
-    from diagnostic_msgs.msg import DiagnosticStatus
-    from rclpy.executors import SingleThreadedExecutor
-    from std_msgs.msg import Bool
+class _Player:
+    """Starts ``wrench_player`` processes on a list of trials."""
 
+    def __init__(self, bindir: Path, params: str, env: dict[str, str], rate: float) -> None:
+        self.bindir, self.params, self.env, self.rate = bindir, params, env, rate
+
+    def play(self, trials: Sequence[Path]) -> subprocess.Popen:
+        return subprocess.Popen([str(self.bindir / "wrench_player"), "--ros-args",
+                                 "--params-file", self.params,
+                                 "-p", f"trial:={os.pathsep.join(map(str, trials))}",
+                                 "-p", f"rate:={self.rate}"], env=self.env)
+
+
+def expected_verdicts(trials: Sequence[Path]) -> int:
+    """Verdicts the trials give: one per state reached, and the end."""
     from rcbht_monitor.bags import load_replay
-    from rcbht_monitor.nodes.common import TOPICS, latched
-    from rcbht_monitor.replay import parse_status
 
-    expected = sum(len({s for v in load_replay(t).state_at.values() for s in v}) + 1
-                   for t in trials)
-    rclpy.init(domain_id=int(env["ROS_DOMAIN_ID"]))
-    node = rclpy.create_node("rcbht_demo")
-    got: list[dict] = []
+    return sum(len({s for v in load_replay(t).state_at.values() for s in v}) + 1
+               for t in trials)
 
-    def on_verdict(st) -> None:
-        v = parse_status(st)
-        got.append(v)
+
+class Verdicts:
+    """The verdicts seen: a warm-up trial's are counted apart and not printed, the others
+    printed as they arrive (as are the alarm flags once the warm-up is over)."""
+
+    def __init__(self, warm_up_id: str | None = None, out: Callable[[str], None] = print) -> None:
+        self.warm_up_id = warm_up_id
+        self.out = out
+        self.warm: list[dict] = []
+        self.got: list[dict] = []
+        self.printing = warm_up_id is None
+        self.last_update = time.monotonic()  # of the last anytime evaluation (rcbht/p_failure)
+
+    def verdict(self, v: dict) -> None:
+        if v["trial"] == self.warm_up_id:
+            self.warm.append(v)
+            return
+        self.got.append(v)
         why = f"  why: {v['failure_class']}" if v["failure_class"] else ""
         if v["checkpoint"] == "alarm":
             why = f"  anytime alarm at t={v['t']:.2f} s, inside the state"
-        print(f"verdict  {v['trial']:<54} {v['checkpoint']:<10} {v['verdict'].upper():<8} "
-              f"p_failure={v['p_failure']:.3f}  ({v.get('latency_ms', 0):.1f} ms){why}",
-              flush=True)
+        self.out(f"verdict  {v['trial']:<54} {v['checkpoint']:<10} {v['verdict'].upper():<8} "
+                 f"p_failure={v['p_failure']:.3f}  ({v.get('latency_ms', 0):.1f} ms){why}")
 
-    node.create_subscription(DiagnosticStatus, TOPICS["verdict"], on_verdict, latched(10))
-    node.create_subscription(Bool, TOPICS["alarm"], lambda b: print(
-        f"alarm    rcbht/failure_alarm = {b.data}", flush=True), latched(1))
+    def update(self) -> None:
+        """An anytime evaluation arrived."""
+        self.last_update = time.monotonic()
+
+    def quiet_for(self) -> float:
+        """Seconds since the last anytime evaluation."""
+        return time.monotonic() - self.last_update
+
+    def alarm(self, on: bool) -> None:
+        if self.printing:
+            self.out(f"alarm    rcbht/failure_alarm = {on}")
+
+    @staticmethod
+    def count(vs: Sequence[dict]) -> int:
+        """Checkpoint verdicts among ``vs`` (anytime alarms not counted)."""
+        return sum(v["checkpoint"] != "alarm" for v in vs)
+
+
+def _spin_until(ex, done: Callable[[], bool], procs: Sequence[subprocess.Popen],
+                timeout: float) -> bool:
+    """Spin until ``done()``; False on timeout. Raises RuntimeError when a process fails."""
+    deadline = time.monotonic() + timeout
+    while not done():
+        if time.monotonic() > deadline:
+            return False
+        ex.spin_once(timeout_sec=0.1)
+        if any(p.poll() not in (None, 0) for p in procs):
+            raise RuntimeError("a node exited with an error; see its output above")
+    return True
+
+
+def _warm_up(ex, node, seen: Verdicts, warm: Path, procs: list[subprocess.Popen],
+             player: _Player) -> bool:
+    """Wait for the graph's subscriptions, then play ``warm`` and wait for its verdicts and
+    for the anytime composer to catch up (no evaluation for ``QUIET`` s)."""
+    from rcbht_monitor.ros_bench import wait_for_graph
+
+    t0 = time.monotonic()
+    ready = wait_for_graph(node, ready=READY)
+    if ready is None:
+        print("the nodes did not all subscribe within 30 s", file=sys.stderr)
+        return False
+    want = expected_verdicts([warm])
+    procs.append(player.play([warm]))
+    if not _spin_until(ex, lambda: seen.count(seen.warm) >= want, procs, 60):
+        print(f"warm-up: {seen.count(seen.warm)} of {want} verdicts in 60 s", file=sys.stderr)
+        return False
+    _spin_until(ex, lambda: procs[-1].poll() is not None and seen.quiet_for() > QUIET,
+                procs, 30)
+    print(f"graph warmed up in {time.monotonic() - t0:.1f} s (subscriptions matched after "
+          f"{ready:.1f} s, then a {warm.name} trial, not shown)", flush=True)
+    return True
+
+
+def _listen(trials: list[Path], warm: Path | None, procs: list[subprocess.Popen],
+            player: _Player) -> int:
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import Bool, String
+
+    from rcbht_monitor.nodes.common import TOPICS, latched, reliable
+    from rcbht_monitor.replay import parse_status
+
+    expected = expected_verdicts(trials)
+    seen = Verdicts(None if warm is None else "/".join(WARM_UP),
+                    lambda line: print(line, flush=True))
+    rclpy.init(domain_id=int(os.environ["ROS_DOMAIN_ID"]))
+    node = rclpy.create_node("rcbht_demo")
+    node.create_subscription(DiagnosticStatus, TOPICS["verdict"],
+                             lambda st: seen.verdict(parse_status(st)), latched(10))
+    node.create_subscription(Bool, TOPICS["alarm"], lambda b: seen.alarm(b.data), latched(1))
+    node.create_subscription(String, TOPICS["p_failure"], lambda _: seen.update(), reliable(100))
     ex = SingleThreadedExecutor()
     ex.add_node(node)
-    player = subprocess.Popen([str(bindir / "wrench_player"), "--ros-args", "--params-file",
-                               params, "-p", f"trial:={os.pathsep.join(map(str, trials))}",
-                               "-p", f"rate:={rate}"], env=env)
-    procs.append(player)
-    deadline = time.monotonic() + 120
-    def verdicts() -> int:
-        return sum(v["checkpoint"] != "alarm" for v in got)
-
     try:
-        while verdicts() < expected and time.monotonic() < deadline:
-            ex.spin_once(timeout_sec=0.1)
-            if any(p.poll() not in (None, 0) for p in procs):
-                print("a node exited with an error; see its output above", file=sys.stderr)
-                return 1
+        if warm is not None and not _warm_up(ex, node, seen, warm, procs, player):
+            return 1
+        seen.printing = True
+        procs.append(player.play(trials))
+        _spin_until(ex, lambda: seen.count(seen.got) >= expected, procs, 120)
+    except RuntimeError as exc:
+        print(exc, file=sys.stderr)
+        return 1
     finally:
         ex.shutdown()
         node.destroy_node()
         rclpy.shutdown()
-    print(f"{verdicts()} of {expected} verdicts received; stopping the nodes", flush=True)
-    return 0 if verdicts() == expected else 1
+    print(f"{seen.count(seen.got)} of {expected} verdicts received; stopping the nodes",
+          flush=True)
+    return 0 if seen.count(seen.got) == expected else 1
 
 
 if __name__ == "__main__":

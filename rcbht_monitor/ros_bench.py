@@ -173,15 +173,18 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
 READY = {"wrench": 1, "state": 3, "primitives": 3, "summary": 1, "prefix": 1}
 
 
-def wait_for_graph(node, timeout: float = 30.0) -> float | None:
+def wait_for_graph(node, timeout: float = 30.0, ready: dict[str, int] | None = None
+                   ) -> float | None:
     """Wait until every node of the graph subscribes to its inputs (seen from ``node``):
     a node still joining when the player starts misses the start of the first trial, and
-    its verdicts or alarm would be a fragment's. Seconds waited; None after ``timeout``."""
+    its verdicts or alarm would be a fragment's. ``ready``: the fewest subscribers per topic
+    key of ``TOPICS`` (default :data:`READY`). Seconds waited; None after ``timeout``."""
     from rcbht_monitor.nodes.common import TOPICS
 
+    ready = READY if ready is None else ready
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout:
-        if all(node.count_subscribers(TOPICS[k]) >= n for k, n in READY.items()):
+        if all(node.count_subscribers(TOPICS[k]) >= n for k, n in ready.items()):
             return round(time.monotonic() - t0, 2)
         time.sleep(0.05)
     return None
