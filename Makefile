@@ -18,7 +18,7 @@ $(BIN)/.installed: setup.py pyproject.toml $(wildcard rcbht_monitor/taxonomy/*.p
 setup: $(BIN)/.installed
 
 demo: setup
-	$(BIN)/python -m rcbht_monitor.demo --shared $(SHARED)
+	$(BIN)/python -m rcbht_monitor.nodes.demo --shared $(SHARED)
 
 test: setup
 	$(BIN)/python -m pytest

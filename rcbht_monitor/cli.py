@@ -40,7 +40,7 @@ _warn = WarningReport()
 
 
 def _load(path: str, outcome: str | None = None):
-    from rcbht_monitor.trials import load_trial
+    from rcbht_monitor.io.trials import load_trial
 
     trial = load_trial(path, outcome=outcome)
     for w in trial.warnings:
@@ -69,7 +69,7 @@ def cmd_encode(args: argparse.Namespace) -> int:
 
 def cmd_plot(args: argparse.Namespace) -> int:
     from rcbht_monitor.learn.bundle import load_bundle
-    from rcbht_monitor.plots import plot_trial
+    from rcbht_monitor.viz.trial import plot_trial
 
     trial = _load(args.trial)
     bundle = load_bundle(args.model)
@@ -79,12 +79,12 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from rcbht_monitor.bench import composer_bench, run_bench
+    from benchmarks.offline import composer_bench, run_bench
 
     if args.composer:
         from itertools import islice
 
-        from rcbht_monitor.trials import iter_trials
+        from rcbht_monitor.io.trials import iter_trials
 
         trials = list(islice(iter_trials(args.datasets), args.limit))
         if not trials:
@@ -246,8 +246,8 @@ def _score_model(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
+    from rcbht_monitor.nodes.replay import replay
     from rcbht_monitor.online.monitor import verdict_record
-    from rcbht_monitor.replay import replay
 
     for v in replay(args.trials, args.model, args.rate, args.domain):
         rec = verdict_record(v)
@@ -259,7 +259,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_convert(args: argparse.Namespace) -> int:
-    from rcbht_monitor.bags import convert
+    from rcbht_monitor.io.bags import convert
 
     out = convert(args.trial, args.output)
     print(f"wrote {out} (topics /wrench, /controller_state, /rcbht/trial; MCAP)")

@@ -40,7 +40,7 @@ def rss_mib(pid: int) -> float:
 
 def pick(root: Path, n: int) -> list[Path]:
     """``n`` trials spread over the datasets under ``root`` (all of them for ``n <= 0``)."""
-    from rcbht_monitor.trials import find_trials
+    from rcbht_monitor.io.trials import find_trials
 
     found, _ = find_trials(root)
     if n <= 0 or n >= len(found):
@@ -71,10 +71,10 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import String
 
-    from rcbht_monitor.bags import load_replay
-    from rcbht_monitor.bench import cpu_probe_ms
+    from benchmarks.offline import cpu_probe_ms
+    from rcbht_monitor.io.playback import load_playback
     from rcbht_monitor.nodes.common import TOPICS, latched, reliable
-    from rcbht_monitor.replay import parse_status
+    from rcbht_monitor.nodes.verdicts import parse_status
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     bindir = Path(sys.executable).parent
@@ -88,7 +88,7 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
         env=env, stderr=subprocess.DEVNULL) for g in groups}
     expected, published, duration = 0, 0, 0.0
     for t in trials:  # one at a time: an hour of trials does not fit in memory at once
-        r = load_replay(t)
+        r = load_playback(t)
         expected += len({s for v in r.state_at.values() for s in v}) + 1
         published += len(r.t)
         duration += float(r.t[-1]) / rate

@@ -11,9 +11,9 @@ from collections import defaultdict
 
 import numpy as np
 
+from rcbht_monitor.io.trials import iter_trials
 from rcbht_monitor.taxonomy.config import load_config
 from rcbht_monitor.taxonomy.encoder import trial_domains
-from rcbht_monitor.trials import iter_trials
 
 
 def main() -> None:

@@ -48,10 +48,10 @@ def main(argv: list[str] | None = None) -> int:
 
     add_layout_arguments(ap)
     args = ap.parse_args(argv)
-    from rcbht_monitor.bench import machine
+    from benchmarks.offline import machine
+    from rcbht_monitor.io.trials import load_trial
     from rcbht_monitor.learn.bundle import load_bundle
     from rcbht_monitor.ros_bench import compare, layout, pick, run_graph
-    from rcbht_monitor.trials import load_trial
 
     os.environ.setdefault("ROS_LOG_DIR", "/tmp/rcbht_ros_log")
     trials = pick(Path(args.data), args.trials)

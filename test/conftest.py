@@ -96,8 +96,8 @@ def ros():
 def small_set(data_dir):
     """A few trials of each dev dataset, encoded once (online profile)."""
     from rcbht_monitor.features.checkpoints import encode_trials
+    from rcbht_monitor.io.trials import find_trials
     from rcbht_monitor.taxonomy import load_config
-    from rcbht_monitor.trials import find_trials
 
     folders = []
     for ds, n in (("SIM_HIRO_ONE_SA_SUCCESS", 8), ("SIM_HIRO_ONE_SA_ERROR_CHARAC", 24),

@@ -11,10 +11,10 @@ import pytest
 from rcbht_monitor.evaluation import anytime as at
 from rcbht_monitor.features import prefix as px
 from rcbht_monitor.features import stream
+from rcbht_monitor.io.trials import Trial, find_trials, load_trial
 from rcbht_monitor.learn import policy
 from rcbht_monitor.learn import prefix_model as pm
 from rcbht_monitor.taxonomy import encode, load_config
-from rcbht_monitor.trials import Trial, find_trials, load_trial
 
 SIM_S = "SIM_HIRO_ONE_SA_SUCCESS"
 SIM_F = "SIM_HIRO_ONE_SA_ERROR_CHARAC"

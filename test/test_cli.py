@@ -95,12 +95,12 @@ def test_any_file_given_for_a_trial_folder(tmp_path, capsys):
 
 
 def _fake_replay(monkeypatch, verdicts: list[dict]) -> None:
-    import rcbht_monitor.replay
+    import rcbht_monitor.nodes.replay
 
-    monkeypatch.setattr(rcbht_monitor.replay, "replay", lambda *a, **k: iter(verdicts))
+    monkeypatch.setattr(rcbht_monitor.nodes.replay, "replay", lambda *a, **k: iter(verdicts))
 
 
-REPLAYED = [  # as rcbht_monitor.replay.parse_status gives them
+REPLAYED = [  # as rcbht_monitor.nodes.verdicts.parse_status gives them
     {"trial": "D/T", "checkpoint": "approach", "verdict": "success", "p_failure": 0.1,
      "failure_class": None, "latency_ms": 4.2, "complete": False,
      "flags": ["samples-lost:3", "state-late"]},

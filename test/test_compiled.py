@@ -26,7 +26,7 @@ from rcbht_monitor.features.counts import summarise
 from rcbht_monitor.io.serialize import encoding_dict
 from rcbht_monitor.io.synthetic import synthetic_trial
 from rcbht_monitor.taxonomy import COMPILED, load_config
-from rcbht_monitor.trials import load_trial
+from rcbht_monitor.io.trials import load_trial
 
 warnings.simplefilter("ignore")
 trials = [synthetic_trial(kind, seed) for kind in ("success", "failure") for seed in range(3)]
@@ -52,7 +52,7 @@ def _digest(pure: bool, trials: list[str]) -> dict:
 def _dev_trials(per_dataset: int = 4) -> list[str]:
     if not DATA.is_dir():
         return []  # the synthetic trials only
-    from rcbht_monitor.trials import find_trials
+    from rcbht_monitor.io.trials import find_trials
 
     out = []
     for ds in sorted(p for p in DATA.iterdir() if p.is_dir()):

@@ -1,4 +1,4 @@
-"""``python -m rcbht_monitor.demo``: the graph is warmed up before the first trial, and the
+"""``python -m rcbht_monitor.nodes.demo``: the graph is warmed up before the first trial, and the
 warm-up trial's verdicts are not printed."""
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ def _v(trial: str, checkpoint: str = "end") -> dict:
 
 
 def test_warm_up_verdicts_and_alarm_flags_are_not_printed():
-    from rcbht_monitor.demo import WARM_UP, Verdicts
+    from rcbht_monitor.nodes.demo import WARM_UP, Verdicts
 
     assert "/".join(WARM_UP) == WARM_ID
     lines: list[str] = []
@@ -39,7 +39,7 @@ def test_warm_up_verdicts_and_alarm_flags_are_not_printed():
 
 
 def test_without_warm_up_everything_is_printed():
-    from rcbht_monitor.demo import Verdicts
+    from rcbht_monitor.nodes.demo import Verdicts
 
     lines: list[str] = []
     seen = Verdicts(None, lines.append)
@@ -55,7 +55,7 @@ def test_demo_warms_up_then_prints_only_the_trials(tmp_path):
     pytest.importorskip("rclpy", reason="rclpy is not installed (pip install .[ros])")
     env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain()),
                PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
-    res = subprocess.run([sys.executable, "-m", "rcbht_monitor.demo", "--shared",
+    res = subprocess.run([sys.executable, "-m", "rcbht_monitor.nodes.demo", "--shared",
                           str(tmp_path)], env=env, capture_output=True, text=True, timeout=240)
     lines = res.stdout.splitlines()
     assert res.returncode == 0, res.stdout + res.stderr

@@ -32,8 +32,10 @@ from hypothesis import strategies as st
 
 import rcbht_monitor.online.monitor as online
 from rcbht_monitor import cli
-from rcbht_monitor.bags import BagError, convert, load_replay
 from rcbht_monitor.features.checkpoints import EncodedTrial
+from rcbht_monitor.io.bags import BagError, convert
+from rcbht_monitor.io.playback import load_playback
+from rcbht_monitor.io.trials import Trial, TrialFormatError, load_trial
 from rcbht_monitor.learn.bundle import load_bundle
 from rcbht_monitor.online.composer import ComposerCore
 from rcbht_monitor.online.messages import INCOMPLETE
@@ -41,7 +43,6 @@ from rcbht_monitor.online.monitor import MonitorCore
 from rcbht_monitor.online.segmenter import SegmenterCore
 from rcbht_monitor.taxonomy import load_config
 from rcbht_monitor.taxonomy.encoder import MAX_ABS, STATES
-from rcbht_monitor.trials import Trial, TrialFormatError, load_trial
 
 from conftest import ROOT
 
@@ -623,9 +624,9 @@ def _copy_trial(src: Path, root: Path, name: str, states: str | None,
 
 
 def _online_replay(bundle, folder: Path) -> list[tuple]:
-    """The folder as the wrench_player publishes it (load_replay) through the cores."""
+    """The folder as the wrench_player publishes it (load_playback) through the cores."""
     chain = Chain(bundle)
-    deliver(chain, publish(load_replay(folder)))
+    deliver(chain, publish(load_playback(folder)))
     return chain.keys()
 
 
@@ -679,7 +680,7 @@ def test_malformed_files_name_file_and_line(tmp_path, file, content, match):
     with pytest.raises(TrialFormatError, match=match):
         load_trial(folder)
     with pytest.raises(TrialFormatError, match=match):
-        load_replay(folder)  # the player refuses it the same way
+        load_playback(folder)  # the player refuses it the same way
 
 
 def test_nan_state_time_is_an_error_or_warning(data_dir, tmp_path):
@@ -714,7 +715,7 @@ def test_folder_without_torques_player_and_cli(tmp_path, capsys):
     folder.mkdir(parents=True)
     (folder / "R_State.dat").write_text(_STATES)
     with pytest.raises(FileNotFoundError, match=r"SYN_SUCCESS/T: no R_Torques.dat .*R_State"):
-        load_replay(folder)
+        load_playback(folder)
     assert cli.main(["predict", str(folder)]) == 2
     assert "no trials found" in capsys.readouterr().err
     assert cli.main(["predict", str(folder.parent)]) == 2  # a dataset: the skip names the file
@@ -848,7 +849,7 @@ _W, _S = "geometry_msgs/msg/WrenchStamped", "std_msgs/msg/String"
 def test_bad_bags_raise_bag_error_naming_the_topic(tmp_path, topics, n, storage, match):
     bag = _write_bag(tmp_path / "bag", topics, n, storage)
     with pytest.raises(BagError, match=match):
-        load_replay(bag)
+        load_playback(bag)
 
 
 def test_unreadable_bag(tmp_path):
@@ -856,17 +857,17 @@ def test_unreadable_bag(tmp_path):
     folder.mkdir()
     (folder / "metadata.yaml").write_text("rosbag2_bagfile_information: [")
     with pytest.raises(BagError, match="cannot open the bag"):
-        load_replay(folder)
+        load_playback(folder)
     (tmp_path / "x.mcap").write_bytes(b"\x89MCAP0\r\n" + bytes(32))
     with pytest.raises(BagError, match="cannot open the bag"):
-        load_replay(tmp_path / "x.mcap")
+        load_playback(tmp_path / "x.mcap")
 
 
 def test_bag_without_states_and_with_a_nan_sample(tmp_path, bundle):
     """No /controller_state: a warning and one Approach; a NaN sample in the bag is replayed
     and rejected online, so the verdicts are incomplete."""
     bag = _write_bag(tmp_path / "bag", {"/wrench": _W, "/rcbht/trial": _S}, 200, bad_sample=50)
-    rp = load_replay(bag)
+    rp = load_playback(bag)
     assert [w.code for w in rp.warnings] == ["bag-no-states"]
     assert rp.trial_id == "BAG/trial" and rp.state_at == {} and len(rp.t) == 200
     chain = Chain(bundle)
@@ -893,7 +894,7 @@ def test_converted_bag_with_a_dropped_topic(data_dir, tmp_path):
             if c.id in conns:
                 writer.write(conns[c.id], ts, raw)
     with pytest.raises(BagError, match=r"no /wrench topic .*/controller_state"):
-        load_replay(tmp_path / "cut")
+        load_playback(tmp_path / "cut")
 
 
 # ============================================================================ model bundle
@@ -945,7 +946,7 @@ SOAK = {"SIM_HIRO_ONE_SA_SUCCESS": 3, "SIM_HIRO_ONE_SA_ERROR_CHARAC": 4,
 def test_soak_back_to_back(data_dir, bundle):
     """10 dev trials back to back, twice (20 trials), one player (sequence numbers run on):
     verdicts == states reached + ends, no sample lost or rejected, memory flat."""
-    from rcbht_monitor.trials import find_trials
+    from rcbht_monitor.io.trials import find_trials
 
     trials = []
     for ds, k in SOAK.items():
@@ -1273,9 +1274,9 @@ def test_failure_monitor_refuses_bad_bundle(ros, tmp_path, kind, message):
 def _listen(ros):
     import rclpy
     from diagnostic_msgs.msg import DiagnosticStatus
+    from rcbht_monitor.nodes.verdicts import parse_status
 
     from rcbht_monitor.nodes.common import TOPICS, latched
-    from rcbht_monitor.replay import parse_status
 
     got: list[dict] = []
 

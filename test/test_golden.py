@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import pytest
 
-from rcbht_monitor.golden import compare
 from rcbht_monitor.io.reference_format import write_reference
+from rcbht_monitor.io.trials import load_trial
 from rcbht_monitor.taxonomy import encode
-from rcbht_monitor.trials import load_trial
 
 from conftest import golden_trials
+from helpers.golden import compare
 
 TRIALS = golden_trials() or ["<no reference outputs>"]
 

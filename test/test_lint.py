@@ -21,7 +21,8 @@ def test_ruff_clean():
 
 
 def test_package_imports_without_ros():
-    code = ("import sys; import rcbht_monitor.taxonomy, rcbht_monitor.trials, rcbht_monitor.cli; "
+    code = ("import sys; import rcbht_monitor.taxonomy, rcbht_monitor.io.trials; "
+            "import rcbht_monitor.cli; "
             "bad = [m for m in sys.modules if m.split('.')[0] in ('rclpy', 'rosidl_runtime_py')]; "
             "sys.exit(1 if bad else 0)")
     assert subprocess.run([sys.executable, "-c", code], cwd=ROOT).returncode == 0

@@ -178,7 +178,7 @@ class Block:
 sys.meta_path.insert(0, Block())
 from rcbht_monitor.learn.bundle import load_bundle
 from rcbht_monitor.online.monitor import MonitorCore
-from rcbht_monitor.trials import load_trial
+from rcbht_monitor.io.trials import load_trial
 bundle = load_bundle()
 bundle.warm_up()
 MonitorCore(bundle)

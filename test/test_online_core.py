@@ -6,12 +6,11 @@ import json
 
 import pytest
 
-from rcbht_monitor.bench import replay_messages
+from rcbht_monitor.io.trials import find_trials, load_trial
 from rcbht_monitor.learn.bundle import load_bundle
 from rcbht_monitor.online.composer import ComposerCore
 from rcbht_monitor.online.monitor import MonitorCore
-from rcbht_monitor.online.segmenter import SegmenterCore
-from rcbht_monitor.trials import find_trials, load_trial
+from rcbht_monitor.online.segmenter import SegmenterCore, segmenter_messages
 
 
 def wire(msg):
@@ -220,11 +219,12 @@ def _settled_against_scratch(trial, cfg) -> tuple[int, int]:
     """Replay a trial through the segmenter and composer cores; at each prefix and
     checkpoint assert the composer's encoding on its settled rows equals the one from
     scratch. Returns (encodings compared, rows settled summed over them)."""
-    from rcbht_monitor.bench import encodings_equal, replay_messages
+    from benchmarks.offline import encodings_equal
+    from rcbht_monitor.online.segmenter import segmenter_messages
 
     comp = ComposerCore(cfg)
     compared = settled = 0
-    for m in replay_messages(trial, cfg, eval_period=0.5):
+    for m in segmenter_messages(trial, cfg, eval_period=0.5):
         if m["kind"] not in ("checkpoint", "prefix"):
             comp.primitive(m)
             continue
@@ -249,7 +249,7 @@ def test_composer_settled_rows_change_no_layer(data_dir, bundle):
 def test_composer_bench_compares_settled_and_scratch(data_dir):
     """`rcbht bench --composer`: both composer cores answer every state checkpoint, with
     equal summaries (the figures themselves are the benchmark's, not asserted)."""
-    from rcbht_monitor.bench import composer_bench
+    from benchmarks.offline import composer_bench
 
     trials = [load_trial(f) for f in _some_trials(data_dir, n_per=1)]
     out = composer_bench(trials)
@@ -264,7 +264,7 @@ def test_pattern_features_cross_once_per_trial_run(data_dir, bundle):
     trial = next(load_trial(f) for f in _some_trials(data_dir)
                  if any(v["failure_class"] and v["checkpoint"] not in ("approach", "alarm")
                         for v in bundle.predict_trial(load_trial(f), anytime=False)))
-    msgs = [m for m in replay_messages(trial, bundle.config) if m["kind"] == "checkpoint"]
+    msgs = [m for m in segmenter_messages(trial, bundle.config) if m["kind"] == "checkpoint"]
     assert [m["pattern"] is not None for m in msgs] == [True] + [False] * (len(msgs) - 1)
     comp, mon = ComposerCore(bundle.config), MonitorCore(bundle)
     online = [mon.summary(wire(comp.checkpoint(m)))["failure_class"] for m in msgs]

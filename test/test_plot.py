@@ -8,9 +8,9 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from rcbht_monitor.plots import DPI, FIGSIZE, plot_trial
+from rcbht_monitor.io.trials import Trial, load_trial
 from rcbht_monitor.taxonomy import encode
-from rcbht_monitor.trials import Trial, load_trial
+from rcbht_monitor.viz.trial import DPI, FIGSIZE, plot_trial
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 DEV_TRIAL = ("SIM_HIRO_ONE_SA_ERROR_CHARAC", "XX+x0.0074")
@@ -63,7 +63,7 @@ def test_plot_given_encoding_and_state_after_data(tmp_path: Path) -> None:
 
 
 def test_plot_default_profile_is_online(tmp_path: Path, monkeypatch) -> None:
-    import rcbht_monitor.plots as plots
+    import rcbht_monitor.viz.trial as plots
 
     used = []
 
@@ -107,7 +107,7 @@ def _alarm_lines(fig) -> list[float]:
 
 
 def test_banners_show_the_bundle_verdicts_not_hlb() -> None:
-    from rcbht_monitor.plots import trial_figure
+    from rcbht_monitor.viz.trial import trial_figure
 
     fig = trial_figure(_synthetic([0.0, 2.0, 3.0, 4.0]), bundle=_Bundle(FAKE))
     texts = _texts(fig)
@@ -122,7 +122,7 @@ def test_banners_show_the_bundle_verdicts_not_hlb() -> None:
 
 
 def test_legend_names_the_mc_and_llb_labels() -> None:
-    from rcbht_monitor.plots import trial_figure
+    from rcbht_monitor.viz.trial import trial_figure
 
     texts = _texts(trial_figure(_synthetic([0.0, 2.0, 3.0, 4.0])))
     mc = next(t for t in texts if t.startswith("MC labels:"))
@@ -136,7 +136,7 @@ def test_legend_names_the_mc_and_llb_labels() -> None:
 
 
 def test_prefix_snapshot_shows_only_verdicts_inside_it() -> None:
-    from rcbht_monitor.plots import trial_figure
+    from rcbht_monitor.viz.trial import trial_figure
 
     trial = _synthetic([0.0, 2.0, 3.0, 4.0])
     enc = encode(trial.t[:500], trial.wrench[:500], trial.states(), profile="online")  # 2.5 s
@@ -147,7 +147,7 @@ def test_prefix_snapshot_shows_only_verdicts_inside_it() -> None:
 
 def test_plot_dev_trial_with_shipped_bundle(data_dir: Path) -> None:
     from rcbht_monitor.learn.bundle import load_bundle
-    from rcbht_monitor.plots import trial_figure
+    from rcbht_monitor.viz.trial import trial_figure
 
     folder = data_dir / "SIM_HIRO_ONE_SA_SUCCESS" / "20160911-2207-SideApproach-S"
     trial = load_trial(folder)

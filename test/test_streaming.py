@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rcbht_monitor.bench import check_online_offline, encodings_equal, stream_checkpoints
+from benchmarks.offline import check_online_offline, encodings_equal, stream_checkpoints
+from rcbht_monitor.io.trials import find_trials, load_trial
 from rcbht_monitor.taxonomy import Encoder, encode
-from rcbht_monitor.trials import find_trials, load_trial
 
 DATASETS = ("SIM_HIRO_ONE_SA_SUCCESS", "SIM_HIRO_ONE_SA_ERROR_CHARAC",
             "REAL_HIRO_ONE_SA_SUCCESS", "REAL_HIRO_ONE_SA_ERROR_CHARAC")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rcbht_monitor.trials import (
+from rcbht_monitor.io.trials import (
     Deviation,
     TrialFormatError,
     find_trials,

@@ -431,7 +431,7 @@ def run_anytime(paths: Sequence[str | Path], out: str | Path, profile: str = "on
                 repeats: int = 3, seed: int = 0, progress: bool = False) -> dict:
     """Load the trials under ``paths``, run :func:`anytime_protocol`, write the report to
     ``out``; returns the metrics (what ``rcbht evaluate --protocol anytime`` calls)."""
-    from rcbht_monitor.trials import iter_trials
+    from rcbht_monitor.io.trials import iter_trials
 
     trials = list(iter_trials(list(paths), report=lambda w: None))
     if not trials:

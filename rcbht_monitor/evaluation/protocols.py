@@ -18,10 +18,10 @@ from rcbht_monitor.features.checkpoints import EncodedTrial
 from rcbht_monitor.features.counts import FeatureSpec
 from rcbht_monitor.features.labels import domain_of, label_of
 from rcbht_monitor.features.pattern import N_FEATURES
+from rcbht_monitor.io.trials import parse_deviation
 from rcbht_monitor.learn.classifier import CheckpointClassifier
 from rcbht_monitor.learn.pattern_model import FailurePatternModel
 from rcbht_monitor.learn.training import DEFAULT_SPECS
-from rcbht_monitor.trials import parse_deviation
 
 THESIS = {  # the thesis's own figures (ch. 4 and its raw results), for the report
     "early_accuracy": 0.9367, "early_balanced": 0.867, "early_success_recall": 0.745,

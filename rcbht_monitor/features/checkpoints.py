@@ -14,8 +14,9 @@ from rcbht_monitor.features.counts import summarise
 from rcbht_monitor.features.pattern import pattern_or_empty
 from rcbht_monitor.features.prefix import PrefixTable, table_of
 from rcbht_monitor.features.stream import Checkpoint, walk
+from rcbht_monitor.io.playback import first_sample
+from rcbht_monitor.io.trials import Trial
 from rcbht_monitor.taxonomy.config import TaxonomyConfig
-from rcbht_monitor.trials import Trial
 
 
 def checkpoint_summary(enc, pattern) -> dict[str, Any]:
@@ -29,8 +30,7 @@ def checkpoint_summary(enc, pattern) -> dict[str, Any]:
 def approach_samples(trial: Trial) -> tuple[np.ndarray, np.ndarray]:
     """The samples before the second state's first sample (all of them if it never comes)."""
     states = trial.reached_states()
-    n = int(np.searchsorted(trial.t, states[1][1], side="left")) if len(states) > 1 \
-        else len(trial.t)
+    n = first_sample(trial.t, states[1][1]) if len(states) > 1 else len(trial.t)
     return trial.t[:n], trial.wrench[:n]
 
 
@@ -61,7 +61,7 @@ class EncodedTrial:
 
 def _encode(folder: Path, cfg: TaxonomyConfig, outcome: str | None, period: float | None
             ) -> EncodedTrial:
-    from rcbht_monitor.trials import load_trial
+    from rcbht_monitor.io.trials import load_trial
 
     return EncodedTrial.of(load_trial(folder, outcome=outcome), cfg, period)
 
@@ -74,7 +74,7 @@ def encode_trials(paths: Iterable[str | Path], cfg: TaxonomyConfig, outcome: str
     (:meth:`EncodedTrial.of`). Each trial's warnings go to ``report``."""
     from tqdm import tqdm
 
-    from rcbht_monitor.trials import find_trials
+    from rcbht_monitor.io.trials import find_trials
 
     folders = []
     for p in paths:

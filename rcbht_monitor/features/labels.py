@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from rcbht_monitor.trials import Trial
+from rcbht_monitor.io.trials import Trial
 
 DOMAINS = ("SIM", "REAL")
 

@@ -45,9 +45,9 @@ import numpy as np
 from rcbht_monitor.features.counts import LAYER_LABELS, window_counts
 from rcbht_monitor.features.labels import label_of
 from rcbht_monitor.features.stream import EVAL_PERIOD, walk
+from rcbht_monitor.io.trials import Trial
 from rcbht_monitor.taxonomy.config import TaxonomyConfig, load_config
 from rcbht_monitor.taxonomy.encoder import STATES, Encoding
-from rcbht_monitor.trials import Trial
 
 WARMUP = 0.5  # s at the start of a trial outside every feature window
 TRAILING = 1.0  # s, the trailing feature window

@@ -7,7 +7,9 @@ the samples in order -- what the online segmenter holds at those moments.
 when the next one starts or when the data ends, so the state still running at the end of the
 trial gets its verdict then. A state is *reached* when it starts strictly before the last
 sample; start times beyond the data (most SIM failures) are never reached. A checkpoint's
-encoding is that of the trial *up to* it (the samples before the next state's first sample).
+encoding is that of the trial *up to* it: the samples before the next state's first sample, by
+the rule the wrench player announces states with
+(:func:`~rcbht_monitor.io.playback.first_sample`).
 
 **Evaluation grid** (:func:`grid_times`). The anytime monitor evaluates exactly on the grid
 ``g_j = t0 + j * eval_period`` (``j = 1, 2, ...``, ``g_j <= t_last``) of *message* time from
@@ -23,9 +25,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from rcbht_monitor.io.playback import first_sample
+from rcbht_monitor.io.trials import Trial
 from rcbht_monitor.taxonomy.config import TaxonomyConfig
 from rcbht_monitor.taxonomy.encoder import STATES, Encoder, Encoding
-from rcbht_monitor.trials import Trial
 
 CHECKPOINTS = (*STATES, "end")
 EVAL_PERIOD = 0.1  # s of message time between anytime evaluations
@@ -79,8 +82,7 @@ def walk(trial: Trial, cfg: TaxonomyConfig, period: float | None = None,
         g, ns = grid_prefixes(t, period)
         marks += [(int(n), 0, float(gj)) for gj, n in zip(g, ns)]
     if checkpoints:
-        marks += [(int(np.searchsorted(t, states[j + 1][1], side="left")), 1, j)
-                  for j in range(len(states) - 1)]
+        marks += [(first_sample(t, states[j + 1][1]), 1, j) for j in range(len(states) - 1)]
     marks.sort(key=lambda m: (m[0], m[1]))  # stable: checkpoints stay in state order
     enc = Encoder(cfg)
     pushed = si = 0

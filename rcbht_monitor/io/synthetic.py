@@ -4,7 +4,7 @@ Two generators:
 
 - :func:`piecewise_linear`: one axis made of straight pieces of given slopes (the shape the
   segmenter is built to find), optionally with gaussian noise;
-- :func:`synthetic_trial`: a six-axis :class:`~rcbht_monitor.trials.Trial` at 200 Hz loosely
+- :func:`synthetic_trial`: a six-axis :class:`~rcbht_monitor.io.trials.Trial` at 200 Hz loosely
   shaped like a HIRO side-approach (forces of a few N up to ~20 N, moments ~0.1-2 N·m).
 
 Both are deterministic for a given seed (a :class:`numpy.random.Generator`). The signals are
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rcbht_monitor.trials import Trial
+from rcbht_monitor.io.trials import Trial
 
 RATE = 200.0
 KINDS = ("success", "failure")

@@ -31,9 +31,9 @@ from rcbht_monitor.features.checkpoints import (
 )
 from rcbht_monitor.features.counts import FeatureSpec
 from rcbht_monitor.features.prefix import FEATURES_VERSION, prefix_table
+from rcbht_monitor.io.trials import Trial
 from rcbht_monitor.learn.scoring import Arrays, ForestScorer, PrefixScorer, SvmScorer
 from rcbht_monitor.taxonomy.config import TaxonomyConfig, load_config
-from rcbht_monitor.trials import Trial
 
 FORMAT = "rcbht.model/2"
 DEFAULT_MODEL = "default_model.npz"

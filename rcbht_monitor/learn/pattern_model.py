@@ -16,8 +16,8 @@ from sklearn.ensemble import ExtraTreesClassifier
 
 from rcbht_monitor.features.checkpoints import EncodedTrial
 from rcbht_monitor.features.pattern import FEATURES
+from rcbht_monitor.io.trials import parse_deviation
 from rcbht_monitor.learn.scoring import ForestScorer
-from rcbht_monitor.trials import parse_deviation
 
 
 class FailurePatternModel:

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from std_msgs.msg import Bool, String
 
@@ -21,6 +20,7 @@ from rcbht_monitor.nodes.common import (
     run,
     to_json,
 )
+from rcbht_monitor.nodes.verdicts import status
 from rcbht_monitor.online.monitor import MonitorCore
 
 PARAMS = {
@@ -28,35 +28,6 @@ PARAMS = {
     "executor": "events",  # events (less CPU and latency) | single (single-threaded)
     **PRIORITY,
 }
-
-
-def status(v: dict, model: str) -> DiagnosticStatus:
-    """One REP 107 status per checkpoint (and for the anytime alarm, name ``rcbht: alarm``):
-    OK success, ERROR failure, WARN incomplete, STALE when the model cannot judge."""
-    if v["verdict"] == "unknown":
-        level = DiagnosticStatus.STALE
-    elif not v["complete"]:
-        level = DiagnosticStatus.WARN
-    else:
-        level = DiagnosticStatus.ERROR if v["verdict"] == "failure" else DiagnosticStatus.OK
-    p = v["p_failure"]
-    values = {"p_failure": "nan" if math.isnan(p) else f"{p:.6f}",
-              "failure_class": v["failure_class"] or "", "trial": v["trial"], "model": model,
-              "decision_ms": f"{v['decision_ms']:.3f}", "complete": str(v["complete"]).lower(),
-              "flags": "; ".join(v["flags"])}
-    if "latency_ms" in v:
-        values["latency_ms"] = f"{v['latency_ms']:.3f}"
-    if "stages_ms" in v:  # where the latency went: name=ms, space-separated
-        values["latency_stages_ms"] = " ".join(f"{k}={x:.3f}" for k, x in v["stages_ms"].items())
-    if v["checkpoint"] == "alarm":  # the anytime alarm: when (message time) and in which state
-        values.update(t=repr(v["t"]), state=v.get("state") or "")
-    elif v.get("alarm_t") is not None:
-        values["alarm_t"] = repr(v["alarm_t"])
-    message = v["verdict"] + (" (anytime alarm)" if v["checkpoint"] == "alarm" else "") + \
-        ("" if v["complete"] else " (incomplete)")
-    return DiagnosticStatus(level=level, name=f"rcbht: {v['checkpoint']}", message=message,
-                            hardware_id=v["trial"],
-                            values=[KeyValue(key=k, value=str(x)) for k, x in values.items()])
 
 
 class FailureMonitor(Node):

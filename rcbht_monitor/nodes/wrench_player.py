@@ -12,7 +12,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
-from rcbht_monitor.bags import load_replay
+from rcbht_monitor.io.playback import load_playback
 from rcbht_monitor.nodes.common import TOPICS, declare, latched, reliable, run
 
 PARAMS = {
@@ -38,7 +38,7 @@ class WrenchPlayer(Node):
         paths = [x for x in str(p["trial"]).split(os.pathsep) if x]
         if not paths:
             raise ValueError("wrench_player: parameter 'trial' is empty (a trial folder or bag)")
-        self.replays = [load_replay(x) for x in paths]
+        self.replays = [load_playback(x) for x in paths]
         for r in self.replays:
             for w in r.warnings:
                 self.get_logger().warning(str(w))

@@ -19,6 +19,8 @@ import numpy as np
 
 from rcbht_monitor.features.pattern import pattern_or_empty
 from rcbht_monitor.features.stream import EVAL_PERIOD
+from rcbht_monitor.io.playback import Playback, playback_of
+from rcbht_monitor.io.trials import Trial
 from rcbht_monitor.online.messages import PRIMITIVE_SCHEMA, primitive_dict, sent_wall
 from rcbht_monitor.taxonomy.config import TaxonomyConfig
 from rcbht_monitor.taxonomy.encoder import (
@@ -426,3 +428,22 @@ class SegmenterCore:
                 "why": why, "pattern": tr.new_pattern(), "state_wall": tr.state_wall,
                 "state_sent": tr.state_sent,
                 "rejected": self.rejected, "wall": time.time()}
+
+
+def segmenter_messages(trial: Trial | Playback, cfg: TaxonomyConfig,
+                       eval_period: float = 0.0) -> list[dict]:
+    """What the segmenter core sends for a trial played as the wrench player plays it (its
+    :class:`~rcbht_monitor.io.playback.Playback`: states just before their first sample,
+    ``end`` after the last), as the JSON that crosses DDS."""
+    import json
+
+    play = trial if isinstance(trial, Playback) else playback_of(trial)
+    seg = SegmenterCore(cfg, eval_period=eval_period)
+    seg.set_trial_name(play.trial_id)
+    out: list[dict] = []
+    for k, names in play.events():
+        for name in names:
+            out += seg.state(name, 2 * k + 1)
+        out += seg.wrench(round(float(play.t[k]) * 1e9), play.wrench[k].tolist(), 2 * k + 2)
+    out += seg.state("end")
+    return [json.loads(json.dumps(m)) for m in out]

@@ -1,15 +1,14 @@
 """rosbag2 I/O with rosbags (no ROS needed): convert a trial to a bag, read a bag back as a
-replay (wrench samples + controller-state transitions)."""
+playback (wrench samples + controller-state transitions)."""
 
 from __future__ import annotations
 
-from collections import defaultdict
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from rcbht_monitor.trials import TRIAL_FOLDER, TrialWarning, load_trial, require_folder
+from rcbht_monitor.io.playback import Playback, announce_at, load_playback
+from rcbht_monitor.io.trials import TrialWarning
 
 WRENCH_TYPE = "geometry_msgs/msg/WrenchStamped"
 STATE_TYPE = "std_msgs/msg/String"
@@ -22,44 +21,10 @@ class BagError(ValueError):
     """A bag that cannot be replayed (missing topics, wrong types, unreadable)."""
 
 
-@dataclass
-class Replay:
-    """What the player publishes: samples, and the states announced before sample k."""
-
-    trial_id: str
-    t: np.ndarray
-    wrench: np.ndarray
-    state_at: dict[int, list[str]]
-    warnings: list[TrialWarning] = field(default_factory=list)
-
-
-def is_bag(path: Path) -> bool:
-    return path.suffix in (".mcap", ".db3") or (path / "metadata.yaml").is_file()
-
-
 def _typestore():
     from rosbags.typesys import Stores, get_typestore
 
     return get_typestore(Stores.ROS2_JAZZY)
-
-
-def load_replay(path: str | Path) -> Replay:
-    """A trial folder or a rosbag2 bag (MCAP or sqlite3) as a replay.
-
-    Raises:
-        NotADirectoryError: ``path`` is a file other than a bag.
-        FileNotFoundError: nothing exists at ``path``, or the folder has no R_Torques.dat.
-    """
-    path = Path(path)
-    if is_bag(path):
-        return _bag_replay(path)
-    require_folder(path, f"{TRIAL_FOLDER}, or a rosbag2 bag (a folder holding "
-                         "metadata.yaml, or a .mcap / .db3 file)")
-    trial = load_trial(path)
-    state_at: dict[int, list[str]] = defaultdict(list)
-    for name, t in trial.reached_states():
-        state_at[int(np.searchsorted(trial.t, t, side="left"))].append(name)
-    return Replay(trial.id, trial.t, trial.wrench, dict(state_at), list(trial.warnings))
 
 
 def convert(trial_path: str | Path, out: str | Path) -> Path:
@@ -75,7 +40,7 @@ def convert(trial_path: str | Path, out: str | Path) -> Path:
     )
     from rosbags.rosbag2 import StoragePlugin, Writer
 
-    rp = load_replay(trial_path)
+    rp = load_playback(trial_path)
     out = Path(out)
     if out.exists():
         raise FileExistsError(f"{out} exists; choose a new bag folder")
@@ -116,7 +81,8 @@ def convert(trial_path: str | Path, out: str | Path) -> Path:
     return out
 
 
-def _bag_replay(path: Path) -> Replay:
+def read_bag(path: Path) -> Playback:
+    """A rosbag2 bag (MCAP or sqlite3) with the wrench and state topics as a playback."""
     from rosbags.highlevel import AnyReader
 
     store = _typestore()
@@ -154,15 +120,9 @@ def _bag_replay(path: Path) -> Replay:
     if s is None:
         warns.append(TrialWarning(path.name, "bag-no-states",
                                   f"no {STATE_TOPIC} topic: the whole bag is one Approach"))
-    state_at: dict[int, list[str]] = defaultdict(list)
-    for ts, state in states:
-        if state in ("end", "idle"):
-            continue
-        k = int(np.searchsorted(ns, ts, side="left"))
-        if k < len(ns):
-            state_at[k].append(state)
+    state_at = announce_at(ns, [(s, ts) for ts, s in states if s not in ("end", "idle")])
     t_rel = (ns - ns[0]) / 1e9
-    return Replay(name, t_rel, np.asarray(rows, float), dict(state_at), warns)
+    return Playback(name, t_rel, np.asarray(rows, float), dict(state_at), warns)
 
 
 def _find(conns: dict, topic: str, msgtype: str, path: Path):

@@ -10,9 +10,9 @@ from itertools import islice
 
 import numpy as np
 
+from rcbht_monitor.io.trials import Trial, iter_trials
 from rcbht_monitor.taxonomy.config import load_config
 from rcbht_monitor.taxonomy.encoder import Encoder, Encoding, encode
-from rcbht_monitor.trials import Trial, iter_trials
 
 
 def encodings_equal(a: Encoding, b: Encoding) -> bool:
@@ -138,37 +138,19 @@ def cpu_probe_ms() -> float:
     return round(1000 * best, 1)
 
 
-def replay_messages(trial: Trial, cfg, eval_period: float = 0.0) -> list[dict]:
-    """What the segmenter core sends for a trial played as the wrench player does (states
-    just before their first sample), as the JSON that crosses DDS."""
-    import json
-
-    from rcbht_monitor.online.segmenter import SegmenterCore
-
-    seg = SegmenterCore(cfg, eval_period=eval_period)
-    seg.set_trial_name(trial.id)
-    states, j, out = trial.reached_states(), 0, []
-    for k, (t, row) in enumerate(zip(trial.t, trial.wrench)):
-        while j < len(states) and states[j][1] == t:
-            out += seg.state(states[j][0], 2 * k + 1)
-            j += 1
-        out += seg.wrench(round(t * 1e9), row.tolist(), 2 * k + 2)
-    out += seg.state("end")
-    return [json.loads(json.dumps(m)) for m in out]
-
-
 def composer_bench(trials: list[Trial], profile: str | None = "online") -> dict:
     """The composer core's time per state checkpoint (rebuilding every layer and counting),
     on its settled rows and from scratch, in one run: both cores get the same messages, in
     turn; every pair of summaries must be equal."""
     from rcbht_monitor.online.composer import ComposerCore
+    from rcbht_monitor.online.segmenter import segmenter_messages
 
     cfg = load_config(profile)
     times: dict[str, list[float]] = {"settled": [], "scratch": []}
     equal = True
     for tr in trials:
         cores = {"settled": ComposerCore(cfg), "scratch": ComposerCore(cfg, settle=False)}
-        for m in replay_messages(tr, cfg):
+        for m in segmenter_messages(tr, cfg):
             if m["kind"] != "checkpoint" or m["checkpoint"] == "end":
                 for core in cores.values():
                     if m["kind"] != "checkpoint":

@@ -20,9 +20,9 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
+from rcbht_monitor.io.trials import Trial
 from rcbht_monitor.taxonomy import Encoding, encode
 from rcbht_monitor.taxonomy.primitives import Primitive
-from rcbht_monitor.trials import Trial
 
 if TYPE_CHECKING:
     from rcbht_monitor.learn.bundle import ModelBundle

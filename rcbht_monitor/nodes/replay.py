@@ -7,27 +7,8 @@ import os
 import time
 from collections.abc import Iterator
 
-from rcbht_monitor.bags import load_replay
-
-
-def parse_status(st) -> dict:
-    """A ``rcbht/verdict`` DiagnosticStatus back to the ``rcbht predict`` schema."""
-    values = {kv.key: kv.value for kv in st.values}
-    p = float(values.get("p_failure", "nan"))
-    out = {"trial": values.get("trial", st.hardware_id),
-           "checkpoint": st.name.split(": ", 1)[-1],
-           "verdict": st.message.split(" ")[0], "p_failure": p,
-           "failure_class": values.get("failure_class") or None}
-    if "t" in values:  # the anytime alarm
-        out["t"] = float(values["t"])
-    if "latency_ms" in values:
-        out["latency_ms"] = float(values["latency_ms"])
-    if values.get("latency_stages_ms"):
-        out["stages_ms"] = {k: float(x) for k, x in
-                            (kv.split("=", 1) for kv in values["latency_stages_ms"].split())}
-    out["complete"] = values.get("complete", "true") == "true"
-    out["flags"] = values["flags"].split("; ") if values.get("flags") else []
-    return out
+from rcbht_monitor.io.playback import load_playback
+from rcbht_monitor.nodes.verdicts import parse_status
 
 
 def private_domain() -> int:
@@ -49,7 +30,7 @@ def replay(paths: list[str], model: str | None = None, rate: float = 3.0,
     from rcbht_monitor.nodes.all_in_one import build
     from rcbht_monitor.nodes.common import TOPICS, latched, teardown
 
-    replays = [load_replay(p) for p in paths]
+    replays = [load_playback(p) for p in paths]
     expected = sum(len({s for v in r.state_at.values() for s in v}) + 1 for r in replays)
     duration = sum(float(r.t[-1] - r.t[0]) for r in replays) / rate
     deadline = time.monotonic() + (timeout or duration + 30.0)

@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="start the trials at once (the first verdicts then include the "
                          "graph's cold start)")
     args = ap.parse_args(argv)
-    from rcbht_monitor.replay import private_domain
+    from rcbht_monitor.nodes.replay import private_domain
     from rcbht_monitor.ros_bench import stop_processes
 
     domain = private_domain()
@@ -103,9 +103,9 @@ class _Player:
 
 def expected_verdicts(trials: Sequence[Path]) -> int:
     """Verdicts the trials give: one per state reached, and the end."""
-    from rcbht_monitor.bags import load_replay
+    from rcbht_monitor.io.playback import load_playback
 
-    return sum(len({s for v in load_replay(t).state_at.values() for s in v}) + 1
+    return sum(len({s for v in load_playback(t).state_at.values() for s in v}) + 1
                for t in trials)
 
 
@@ -194,7 +194,7 @@ def _listen(trials: list[Path], warm: Path | None, procs: list[subprocess.Popen]
     from std_msgs.msg import Bool, String
 
     from rcbht_monitor.nodes.common import TOPICS, latched, reliable
-    from rcbht_monitor.replay import parse_status
+    from rcbht_monitor.nodes.verdicts import parse_status
 
     expected = expected_verdicts(trials)
     seen = Verdicts(None if warm is None else "/".join(WARM_UP),

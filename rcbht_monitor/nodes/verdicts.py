@@ -1,0 +1,58 @@
+"""The verdict codec: a verdict (the ``rcbht predict`` schema plus flags, completeness and
+latency) as a REP 107 ``DiagnosticStatus`` on ``rcbht/verdict`` and ``/diagnostics``, and back.
+Field by field in docs/messages.md."""
+
+from __future__ import annotations
+
+import math
+
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+
+def status(v: dict, model: str) -> DiagnosticStatus:
+    """One REP 107 status per checkpoint (and for the anytime alarm, name ``rcbht: alarm``):
+    OK success, ERROR failure, WARN incomplete, STALE when the model cannot judge."""
+    if v["verdict"] == "unknown":
+        level = DiagnosticStatus.STALE
+    elif not v["complete"]:
+        level = DiagnosticStatus.WARN
+    else:
+        level = DiagnosticStatus.ERROR if v["verdict"] == "failure" else DiagnosticStatus.OK
+    p = v["p_failure"]
+    values = {"p_failure": "nan" if math.isnan(p) else f"{p:.6f}",
+              "failure_class": v["failure_class"] or "", "trial": v["trial"], "model": model,
+              "decision_ms": f"{v['decision_ms']:.3f}", "complete": str(v["complete"]).lower(),
+              "flags": "; ".join(v["flags"])}
+    if "latency_ms" in v:
+        values["latency_ms"] = f"{v['latency_ms']:.3f}"
+    if "stages_ms" in v:  # where the latency went: name=ms, space-separated
+        values["latency_stages_ms"] = " ".join(f"{k}={x:.3f}" for k, x in v["stages_ms"].items())
+    if v["checkpoint"] == "alarm":  # the anytime alarm: when (message time) and in which state
+        values.update(t=repr(v["t"]), state=v.get("state") or "")
+    elif v.get("alarm_t") is not None:
+        values["alarm_t"] = repr(v["alarm_t"])
+    message = v["verdict"] + (" (anytime alarm)" if v["checkpoint"] == "alarm" else "") + \
+        ("" if v["complete"] else " (incomplete)")
+    return DiagnosticStatus(level=level, name=f"rcbht: {v['checkpoint']}", message=message,
+                            hardware_id=v["trial"],
+                            values=[KeyValue(key=k, value=str(x)) for k, x in values.items()])
+
+
+def parse_status(st) -> dict:
+    """A ``rcbht/verdict`` DiagnosticStatus back to the ``rcbht predict`` schema."""
+    values = {kv.key: kv.value for kv in st.values}
+    p = float(values.get("p_failure", "nan"))
+    out = {"trial": values.get("trial", st.hardware_id),
+           "checkpoint": st.name.split(": ", 1)[-1],
+           "verdict": st.message.split(" ")[0], "p_failure": p,
+           "failure_class": values.get("failure_class") or None}
+    if "t" in values:  # the anytime alarm
+        out["t"] = float(values["t"])
+    if "latency_ms" in values:
+        out["latency_ms"] = float(values["latency_ms"])
+    if values.get("latency_stages_ms"):
+        out["stages_ms"] = {k: float(x) for k, x in
+                            (kv.split("=", 1) for kv in values["latency_stages_ms"].split())}
+    out["complete"] = values.get("complete", "true") == "true"
+    out["flags"] = values["flags"].split("; ") if values.get("flags") else []
+    return out
