@@ -27,7 +27,7 @@ lint: setup
 	$(BIN)/ruff check rcbht_monitor test scripts launch
 
 bench: setup
-	$(BIN)/rcbht bench $(SHARED)/data/hiro_snap
+	$(BIN)/python benchmarks/offline.py $(SHARED)/data/hiro_snap
 
 # regenerate the shipped default model bundle (same verdicts, p_failure within 1e-9, on any CPU)
 model: setup

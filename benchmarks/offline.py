@@ -1,4 +1,9 @@
-"""``rcbht bench``: offline vs streaming encoding speed, and the online == offline check."""
+"""Offline vs streaming encoding speed, the online == offline check, and the composer core's
+time per state checkpoint.
+
+    python benchmarks/offline.py DATASET... [--profile online] [--limit N] [--composer]
+
+prints one JSON report (``make bench`` runs it on the dev data)."""
 
 from __future__ import annotations
 
@@ -173,3 +178,39 @@ def composer_bench(trials: list[Trial], profile: str | None = "online") -> dict:
             "scratch_over_settled": {k: round(ms["scratch"][k] / ms["settled"][k], 2)
                                      for k in ("p50", "p99", "max")},
             "summaries_equal": equal}
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+    import json
+
+    from rcbht_monitor.taxonomy.config import PROFILES, default_profile
+
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("datasets", nargs="+", help="dataset or trial folders")
+    ap.add_argument("--profile", choices=PROFILES, default=default_profile(),
+                    help="taxonomy threshold profile (default: %(default)s)")
+    ap.add_argument("--limit", type=int, default=None, help="at most this many trials")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="offline timing repetitions (best of; default 3)")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    ap.add_argument("--composer", action="store_true",
+                    help="instead: the composer core's time per state checkpoint, on its "
+                    "settled rows and from scratch (p50/p99/max ms and their ratio)")
+    args = ap.parse_args(argv)
+    if args.composer:
+        trials = list(islice(iter_trials(args.datasets), args.limit))
+        if not trials:
+            raise SystemExit("no trials found in the given paths")
+        result = composer_bench(trials, args.profile)
+        print(json.dumps(result, indent=1))
+        return 0 if result["summaries_equal"] else 1
+    result = run_bench(args.datasets, profile=args.profile, limit=args.limit,
+                       repeat=args.repeat, progress=not args.quiet)
+    print(json.dumps(result, indent=1))
+    return 0 if result["online_equals_offline"] else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

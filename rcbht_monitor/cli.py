@@ -1,4 +1,4 @@
-"""``rcbht``: encode, plot and benchmark trials (more subcommands join as they are built)."""
+"""``rcbht``: encode, plot, train, predict, evaluate, replay and convert trials."""
 
 from __future__ import annotations
 
@@ -76,26 +76,6 @@ def cmd_plot(args: argparse.Namespace) -> int:
     path = plot_trial(trial, args.output, profile=args.profile, bundle=bundle)
     print(f"{trial.id}: wrote {path}")
     return 0
-
-
-def cmd_bench(args: argparse.Namespace) -> int:
-    from benchmarks.offline import composer_bench, run_bench
-
-    if args.composer:
-        from itertools import islice
-
-        from rcbht_monitor.io.trials import iter_trials
-
-        trials = list(islice(iter_trials(args.datasets), args.limit))
-        if not trials:
-            raise SystemExit("rcbht bench: no trials found in the given paths")
-        result = composer_bench(trials, args.profile)
-        print(json.dumps(result, indent=1))
-        return 0 if result["summaries_equal"] else 1
-    result = run_bench(args.datasets, profile=args.profile, limit=args.limit,
-                       repeat=args.repeat, progress=not args.quiet)
-    print(json.dumps(result, indent=1))
-    return 0 if result["online_equals_offline"] else 1
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -321,22 +301,6 @@ def build_parser() -> argparse.ArgumentParser:
                     "shipped one)")
     profile_arg(pl)
     pl.set_defaults(func=cmd_plot)
-
-    b = sub.add_parser("bench", help="benchmark offline and streaming encoding, check they agree",
-                       description="Encode every trial offline (whole-trial blocks) and again "
-                       "sample by sample through the streaming encoder; print JSON with "
-                       "samples/s offline, µs per 6-axis sample online (median, p99), the "
-                       "trial count and whether online == offline held on every trial.")
-    b.add_argument("datasets", nargs="+", help="dataset or trial folders")
-    profile_arg(b)
-    b.add_argument("--limit", type=int, default=None, help="at most this many trials")
-    b.add_argument("--repeat", type=int, default=3,
-                   help="offline timing repetitions (best of; default 3)")
-    b.add_argument("--quiet", action="store_true", help="no progress bar")
-    b.add_argument("--composer", action="store_true",
-                   help="instead: the composer core's time per state checkpoint, on its "
-                   "settled rows and from scratch (p50/p99/max ms and their ratio)")
-    b.set_defaults(func=cmd_bench)
 
     tr = sub.add_parser("train", help="train a model bundle (one SVM per checkpoint)",
                         description="Encode the trials of the given dataset folders and train "
