@@ -11,17 +11,19 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
+from .paths import bindir as node_bindir
+from .paths import monitor_params
+
 NODES = ("primitive_segmenter", "behavior_composer", "anytime_composer", "failure_monitor")
 STATE_PATH = ("primitive_segmenter", "behavior_composer", "failure_monitor")
 KEYS = ("trial", "checkpoint", "verdict", "p_failure", "failure_class")
-PARAMS = Path(__file__).resolve().parents[1] / "config" / "monitor.yaml"
+PARAMS = monitor_params()
 
 
 def cpu_seconds(pid: int) -> float:
@@ -77,7 +79,7 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
     from rcbht_monitor.nodes.verdicts import parse_status
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    bindir = Path(sys.executable).parent
+    bindir = node_bindir()
     node_args = ["--ros-args", "--params-file", str(params), *[a for p in extra for a in
                                                                ("-p", p)]]
     own = [a for n, ps in (per_node or {}).items() for p in ps for a in ("-p", f"{n}:{p}")]

@@ -41,6 +41,7 @@ from rcbht_monitor.online.composer import ComposerCore
 from rcbht_monitor.online.messages import INCOMPLETE
 from rcbht_monitor.online.monitor import MonitorCore
 from rcbht_monitor.online.segmenter import SegmenterCore
+from rcbht_monitor.paths import bindir
 from rcbht_monitor.taxonomy import load_config
 from rcbht_monitor.taxonomy.encoder import MAX_ABS, STATES
 
@@ -50,7 +51,7 @@ SIM_S = "SIM_HIRO_ONE_SA_SUCCESS/20160911-2207-SideApproach-S"  # 10 s, all four
 SIM_F = "SIM_HIRO_ONE_SA_ERROR_CHARAC/XX+x0.0074"  # a failure
 REAL_LONG = "REAL_HIRO_ONE_SA_SUCCESS/20121127-HIROSA-S-24"  # 73 s, idle after 11.7 s
 KEYS = ("checkpoint", "verdict", "p_failure", "failure_class")
-BIN = Path(sys.executable).parent
+BIN = bindir()  # beside the interpreter (pip) or in a colcon install space
 
 
 # ------------------------------------------------------------------------------- helpers
@@ -1274,9 +1275,9 @@ def test_failure_monitor_refuses_bad_bundle(ros, tmp_path, kind, message):
 def _listen(ros):
     import rclpy
     from diagnostic_msgs.msg import DiagnosticStatus
-    from rcbht_monitor.nodes.verdicts import parse_status
 
     from rcbht_monitor.nodes.common import TOPICS, latched
+    from rcbht_monitor.nodes.verdicts import parse_status
 
     got: list[dict] = []
 

@@ -8,14 +8,12 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 
 pytest.importorskip("rclpy", reason="rclpy is not installed (pip install .[ros])")
 
 from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
-from rcbht_monitor.nodes.verdicts import parse_status  # noqa: E402
 from std_msgs.msg import Bool  # noqa: E402
 
 from rcbht_monitor.io.bags import convert  # noqa: E402
@@ -23,11 +21,13 @@ from rcbht_monitor.io.trials import find_trials, load_trial  # noqa: E402
 from rcbht_monitor.learn.bundle import load_bundle  # noqa: E402
 from rcbht_monitor.nodes.all_in_one import build  # noqa: E402
 from rcbht_monitor.nodes.common import TOPICS, latched  # noqa: E402
+from rcbht_monitor.nodes.verdicts import parse_status  # noqa: E402
+from rcbht_monitor.paths import bindir  # noqa: E402
 from rcbht_monitor.ros_bench import split  # noqa: E402
 
 from conftest import ROOT, next_domain  # noqa: E402
 
-BIN = Path(sys.executable).parent
+BIN = bindir()  # beside the interpreter (pip) or in a colcon install space
 KEYS = ("trial", "checkpoint", "verdict", "p_failure", "failure_class")
 
 
