@@ -23,11 +23,14 @@ from rcbht_monitor.nodes.all_in_one import build  # noqa: E402
 from rcbht_monitor.nodes.common import TOPICS, latched  # noqa: E402
 from rcbht_monitor.nodes.verdicts import parse_status  # noqa: E402
 from rcbht_monitor.paths import bindir  # noqa: E402
-from rcbht_monitor.ros_bench import split  # noqa: E402
+from rcbht_monitor.ros_bench import split, wait_for_graph  # noqa: E402
 
 from conftest import ROOT, next_domain  # noqa: E402
 
 BIN = bindir()  # beside the interpreter (pip) or in a colcon install space
+# the fewest subscribers per topic once every node of the graph listens (the nodes' own, as
+# rcbht_monitor.nodes.demo waits for them)
+GRAPH_READY = {"trial": 1, "wrench": 1, "state": 3, "primitives": 2, "summary": 1, "prefix": 1}
 KEYS = ("trial", "checkpoint", "verdict", "p_failure", "failure_class")
 
 
@@ -143,6 +146,8 @@ def _outputs(procs, names) -> str:
 @pytest.mark.parametrize("layout", ["separate", "container"])
 def test_console_scripts_as_processes(ros, data_dir, bundle, layout):
     """Each node its own process, or the composer and the monitor in one rcbht_container."""
+    import rclpy
+
     folder = data_dir / "SIM_HIRO_ONE_SA_ERROR_CHARAC" / "XX+x0.0074"
     params = str(ROOT / "config" / "monitor.yaml")
     scripts = [("primitive_segmenter",), ("anytime_composer",)]
@@ -152,6 +157,12 @@ def test_console_scripts_as_processes(ros, data_dir, bundle, layout):
     try:
         got, _ = listen(ros)
         want = expected(bundle, [folder])
+        # a node still starting when the player plays sees a fragment of the trial (a loaded
+        # machine: 'trial-1' verdicts from the samples before the trial name reached it)
+        probe = ros.add(rclpy.create_node("graph_probe", context=ros.context))
+        assert wait_for_graph(probe, timeout=60, ready=GRAPH_READY) is not None, (
+            _outputs(procs, [s[0] for s in scripts]))
+        time.sleep(1.0)  # their discovery of each other may trail this view of it
         player = _spawn("wrench_player", "--params-file", params, "-p", f"trial:={folder}",
                         "-p", "rate:=5.0", domain=ros.domain_id)
         procs.append(player)
