@@ -6,7 +6,7 @@ SHARED ?= ../shared
 export ROS_LOG_DIR ?= $(CURDIR)/.ros_log
 export PYTHONDONTWRITEBYTECODE = 1
 
-.PHONY: setup demo test lint bench model evaluate anytime clean
+.PHONY: setup demo test colcon test-oldstack lint bench model evaluate anytime clean
 
 # re-installed when a taxonomy source changes: pip compiles its rule layers with mypyc (setup.py)
 $(BIN)/.installed: setup.py pyproject.toml $(wildcard rcbht_monitor/taxonomy/*.py)
@@ -22,6 +22,11 @@ demo: setup
 
 test: setup
 	$(BIN)/python -m pytest
+
+# colcon build + colcon test (a fast subset) in a temporary workspace, then nodes started from
+# its install space replay synthetic trials (.ci/colcon_check.sh; venv .venv-colcon)
+colcon:
+	RCBHT_SHARED="$(abspath $(SHARED))" PY="$(PY)" bash .ci/colcon_check.sh
 
 lint: setup
 	$(BIN)/ruff check rcbht_monitor test scripts launch
@@ -42,5 +47,5 @@ anytime: setup
 	$(BIN)/rcbht evaluate $(SHARED)/data/hiro_snap --protocol anytime --repeats 10 --out out/anytime
 
 clean:
-	rm -rf $(VENV) .ros_log .pytest_cache *.egg-info build *.so rcbht_monitor/taxonomy/*.so \
-		rcbht_monitor/taxonomy/_built_from.json
+	rm -rf $(VENV) .venv-colcon .venv-oldstack .ros_log .pytest_cache *.egg-info build *.so \
+		rcbht_monitor/taxonomy/*.so rcbht_monitor/taxonomy/_built_from.json
