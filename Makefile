@@ -28,6 +28,11 @@ test: setup
 colcon:
 	RCBHT_SHARED="$(abspath $(SHARED))" PY="$(PY)" bash .ci/colcon_check.sh
 
+# the monitor and predict tests + rcbht train on Ubuntu 24.04's numpy/scipy/scikit-learn
+# (.ci/oldstack.sh; venv .venv-oldstack)
+test-oldstack:
+	RCBHT_SHARED="$(abspath $(SHARED))" PY="$(PY)" bash .ci/oldstack.sh
+
 lint: setup
 	$(BIN)/ruff check rcbht_monitor test scripts launch
 
