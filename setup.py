@@ -6,7 +6,7 @@ import runpy
 from glob import glob
 from pathlib import Path
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 PACKAGE = "rcbht_monitor"
 TAXONOMY = Path(__file__).parent / PACKAGE / "taxonomy"
@@ -40,7 +40,8 @@ setup(
     name=PACKAGE,
     version="0.1.0",
     description="RCBHT force/torque failure monitor for cantilever-snap assembly (ROS 2)",
-    packages=[PACKAGE, f"{PACKAGE}.taxonomy", f"{PACKAGE}.nodes", f"{PACKAGE}._config"],
+    # every subpackage (a non-editable install, e.g. colcon build, gets only those listed)
+    packages=[*find_packages(include=[PACKAGE, f"{PACKAGE}.*"]), f"{PACKAGE}._config"],
     package_dir={f"{PACKAGE}._config": "config"},
     package_data={f"{PACKAGE}._config": ["*.yaml"], PACKAGE: ["data/*.npz"],
                   f"{PACKAGE}.taxonomy": ["_built_from.json"]},
