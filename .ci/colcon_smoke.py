@@ -1,6 +1,6 @@
 """Prove a colcon install space works: run with its setup script sourced (.ci/colcon_check.sh).
 
-Writes two synthetic trials (rcbht_monitor.synthetic, no recorded data needed), then, with the
+Writes two synthetic trials (rcbht_monitor.io.synthetic, no recorded data needed), then, with the
 executables of ``<install>/rcbht_monitor/lib/rcbht_monitor``:
 
 1. ``rcbht predict --json``: the offline verdicts;
@@ -24,6 +24,9 @@ import time
 from pathlib import Path
 
 PACKAGE = "rcbht_monitor"
+# the fewest subscribers per topic once every node of the graph listens (as
+# rcbht_monitor.nodes.demo waits for them)
+READY = {"trial": 1, "wrench": 1, "state": 3, "primitives": 2, "summary": 1, "prefix": 1}
 
 
 def fail(msg: str) -> None:
@@ -65,10 +68,9 @@ def separate_processes(lib: Path, params: Path, trials: list[Path], want: list[d
     from diagnostic_msgs.msg import DiagnosticStatus
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
-    from std_msgs.msg import String
 
-    from rcbht_monitor.nodes.common import TOPICS, latched, reliable, teardown
-    from rcbht_monitor.replay import parse_status
+    from rcbht_monitor.nodes.common import TOPICS, latched, teardown
+    from rcbht_monitor.nodes.verdicts import parse_status
     from rcbht_monitor.ros_bench import NODES, split, wait_for_graph
 
     domain = int(os.environ["ROS_DOMAIN_ID"])
@@ -79,8 +81,6 @@ def separate_processes(lib: Path, params: Path, trials: list[Path], want: list[d
     got: list[dict] = []
     node.create_subscription(DiagnosticStatus, TOPICS["verdict"],
                              lambda st: got.append(parse_status(st)), latched(10))
-    # as ros_bench's listener does, whose count ros_bench.READY includes
-    node.create_subscription(String, TOPICS["primitives"], lambda m: None, reliable())
     ex.add_node(node)
     ros = ["--ros-args", "--params-file", str(params)]
     procs: dict[str, subprocess.Popen] = {}
@@ -96,7 +96,7 @@ def separate_processes(lib: Path, params: Path, trials: list[Path], want: list[d
         for name in NODES:
             spawn(name)
         # a node still starting when the player plays would see a fragment of the first trial
-        waited = wait_for_graph(node, timeout=60)
+        waited = wait_for_graph(node, timeout=60, ready=READY)
         if waited is None:
             raise TimeoutError("the nodes did not subscribe to their inputs in 60 s")
         time.sleep(1.0)  # their discovery of each other may trail this view of it
@@ -143,8 +143,8 @@ def main() -> int:
 
     import rcbht_monitor
     from rcbht_monitor import taxonomy
+    from rcbht_monitor.io.synthetic import synthetic_trial, write_trial
     from rcbht_monitor.ros_bench import split
-    from rcbht_monitor.synthetic import synthetic_trial, write_trial
 
     where = Path(rcbht_monitor.__file__).resolve()
     under = (args.expect_under or args.install).resolve()
