@@ -12,12 +12,14 @@ cd "$ROOT"
 PY="${PY:-python3}"
 VENV="${OLDSTACK_VENV:-$ROOT/.venv-oldstack}"
 # The set: what a Jazzy user runs on this stack (the online cores and the monitor against
-# `rcbht predict`, the shipped bundle, predict's CLI, training, the failure_monitor node and
-# bags) and what touches numpy/scipy/scikit-learn/matplotlib most (trial loading, streaming
-# encoder, anytime training, plots); about 2.5 minutes.
+# `rcbht predict`, the shipped bundle, predict's CLI, training, the numpy scorers against
+# scikit-learn, the failure_monitor node and bags) and what touches numpy/scipy/scikit-learn/
+# matplotlib most (trial loading, streaming encoder, anytime training, plots). Not the
+# bundle-regeneration tests: a bundle trained on another scikit-learn is another model.
 DEFAULT_TESTS="test/test_online_core.py
   test/test_default_model.py::test_default_bundle_loads_and_describes_itself
-  test/test_model.py test/test_anytime.py test/test_trials.py test/test_streaming.py
+  test/test_model.py test/test_scoring.py test/test_anytime.py test/test_trials.py
+  test/test_streaming.py
   test/test_plot.py
   test/test_nodes.py::test_monitor_refuses_bad_model
   test/test_nodes.py::test_console_scripts_as_processes[separate]
