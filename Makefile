@@ -34,7 +34,7 @@ test-oldstack:
 	RCBHT_SHARED="$(abspath $(SHARED))" PY="$(PY)" bash .ci/oldstack.sh
 
 lint: setup
-	$(BIN)/ruff check rcbht_monitor test scripts launch
+	$(BIN)/ruff check rcbht_monitor test scripts launch benchmarks
 
 bench: setup
 	$(BIN)/python benchmarks/offline.py $(SHARED)/data/hiro_snap

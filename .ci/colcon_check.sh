@@ -16,7 +16,7 @@ ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 PY="${PY:-python3}"
 VENV="${COLCON_VENV:-$ROOT/.venv-colcon}"
 # the fast subset colcon test runs: loading trials, the import checks, and the node executables
-# as processes (they come from install/rcbht_monitor/lib/rcbht_monitor: rcbht_monitor.paths)
+# as processes (they come from install/rcbht_monitor/lib/rcbht_monitor: rcbht_monitor.nodes.paths)
 DEFAULT_TESTS="test/test_trials.py test/test_lint.py test/test_package_xml.py
   test/test_nodes.py::test_container_refuses_unknown_nodes
   test/test_nodes.py::test_parameters_from_yaml_and_remapping

@@ -30,18 +30,18 @@ import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-import rcbht_monitor.online.monitor as online
+import rcbht_monitor.online.segmenter as online
 from rcbht_monitor import cli
 from rcbht_monitor.features.checkpoints import EncodedTrial
 from rcbht_monitor.io.bags import BagError, convert
 from rcbht_monitor.io.playback import load_playback
 from rcbht_monitor.io.trials import Trial, TrialFormatError, load_trial
 from rcbht_monitor.learn.bundle import load_bundle
+from rcbht_monitor.nodes.paths import bindir
 from rcbht_monitor.online.composer import ComposerCore
 from rcbht_monitor.online.messages import INCOMPLETE
 from rcbht_monitor.online.monitor import MonitorCore
 from rcbht_monitor.online.segmenter import SegmenterCore
-from rcbht_monitor.paths import bindir
 from rcbht_monitor.taxonomy import load_config
 from rcbht_monitor.taxonomy.encoder import MAX_ABS, STATES
 
@@ -1229,11 +1229,11 @@ def _stop(procs: list[subprocess.Popen]) -> None:
 
 @pytest.mark.ros
 def test_soak_script_short_variant(ros, data_dir, tmp_path):
-    """The CI variant of scripts/soak.py (the hour-long soak through the node graph as
+    """The CI variant of benchmarks/soak.py (the hour-long soak through the node graph as
     processes): 8 trials twice at 1 kHz; nothing lost, every verdict and alarm as predicted,
     the memory series reported."""
     out = tmp_path / "soak.json"
-    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "soak.py"), str(data_dir),
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "soak.py"), str(data_dir),
                            "--trials", "8", "--repeat", "2", "--memory-every", "5",
                            "--domain", str(ros.domain_id), "--out", str(out)],
                           capture_output=True, text=True, timeout=300)

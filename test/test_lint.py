@@ -1,4 +1,5 @@
-"""Linters run as tests (ament style): ruff over the package, tests, scripts and launch files."""
+"""Linters run as tests (ament style): ruff over the package, tests, scripts, launch files and
+benchmarks."""
 
 from __future__ import annotations
 
@@ -15,7 +16,8 @@ def test_ruff_clean():
     ruff = shutil.which("ruff") or str(ROOT / ".venv" / "bin" / "ruff")
     if not shutil.which(ruff):
         pytest.skip("ruff is not installed (pip install .[test])")
-    paths = [p for p in ("rcbht_monitor", "test", "scripts", "launch") if (ROOT / p).exists()]
+    paths = [p for p in ("rcbht_monitor", "test", "scripts", "launch", "benchmarks")
+             if (ROOT / p).exists()]
     res = subprocess.run([ruff, "check", *paths], cwd=ROOT, capture_output=True, text=True)
     assert res.returncode == 0, res.stdout + res.stderr
 

@@ -16,14 +16,15 @@ pytest.importorskip("rclpy", reason="rclpy is not installed (pip install .[ros])
 from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
 from std_msgs.msg import Bool  # noqa: E402
 
+from benchmarks.ros_graph import split  # noqa: E402
 from rcbht_monitor.io.bags import convert  # noqa: E402
 from rcbht_monitor.io.trials import find_trials, load_trial  # noqa: E402
 from rcbht_monitor.learn.bundle import load_bundle  # noqa: E402
 from rcbht_monitor.nodes.all_in_one import build  # noqa: E402
 from rcbht_monitor.nodes.common import TOPICS, latched  # noqa: E402
+from rcbht_monitor.nodes.paths import bindir  # noqa: E402
+from rcbht_monitor.nodes.processes import wait_for_graph  # noqa: E402
 from rcbht_monitor.nodes.verdicts import parse_status  # noqa: E402
-from rcbht_monitor.paths import bindir  # noqa: E402
-from rcbht_monitor.ros_bench import split, wait_for_graph  # noqa: E402
 
 from conftest import ROOT, next_domain  # noqa: E402
 

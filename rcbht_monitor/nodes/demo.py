@@ -18,6 +18,9 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from rcbht_monitor.nodes.paths import bindir as node_bindir
+from rcbht_monitor.nodes.paths import monitor_params
+
 DEMO_TRIALS = ("SIM_HIRO_ONE_SA_ERROR_CHARAC/XX+x0.0074",
                "SIM_HIRO_ONE_SA_SUCCESS/20160911-2207-SideApproach-S")
 NODES = ("primitive_segmenter", "behavior_composer", "anytime_composer", "failure_monitor")
@@ -47,15 +50,6 @@ def _warm_up_trial(tmp: Path) -> Path:
     return write_trial(synthetic_trial("success", seed=0, duration=5.0), tmp.joinpath(*WARM_UP))
 
 
-def _params() -> str:
-    src = Path(__file__).resolve().parents[1] / "config" / "monitor.yaml"
-    if src.is_file():
-        return str(src)
-    from ament_index_python.packages import get_package_share_directory
-
-    return os.path.join(get_package_share_directory("rcbht_monitor"), "config", "monitor.yaml")
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -65,19 +59,19 @@ def main(argv: list[str] | None = None) -> int:
                     help="start the trials at once (the first verdicts then include the "
                          "graph's cold start)")
     args = ap.parse_args(argv)
+    from rcbht_monitor.nodes.processes import stop_processes
     from rcbht_monitor.nodes.replay import private_domain
-    from rcbht_monitor.ros_bench import stop_processes
 
     domain = private_domain()
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     env.setdefault("ROS_LOG_DIR", str(Path(tempfile.gettempdir()) / "rcbht_ros_log"))
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
                                            "ROS_LOG_DIR")})
-    bindir = Path(sys.executable).parent
+    bindir = node_bindir()
     with tempfile.TemporaryDirectory() as tmp:
         trials = _trials(Path(args.shared), Path(tmp))
         warm = None if args.no_warm_up else _warm_up_trial(Path(tmp))
-        params = _params()
+        params = str(monitor_params())
         print(f"ROS domain {domain}: starting {', '.join(NODES)} and wrench_player as separate "
               "processes", flush=True)
         procs = [subprocess.Popen([str(bindir / n), "--ros-args", "--params-file", params],
@@ -167,7 +161,7 @@ def _warm_up(ex, node, seen: Verdicts, warm: Path, procs: list[subprocess.Popen]
              player: _Player) -> bool:
     """Wait for the graph's subscriptions, then play ``warm`` and wait for its verdicts and
     for the anytime composer to catch up (no evaluation for ``QUIET`` s)."""
-    from rcbht_monitor.ros_bench import wait_for_graph
+    from rcbht_monitor.nodes.processes import wait_for_graph
 
     t0 = time.monotonic()
     ready = wait_for_graph(node, ready=READY)

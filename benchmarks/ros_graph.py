@@ -1,7 +1,7 @@
 """The node graph as separate processes, replaying trials, measured from outside.
 
-Used by ``scripts/bench_ros.py`` (latency, CPU, loss, verdicts equal ``rcbht predict``) and
-``scripts/soak.py`` (the same for an hour of data, with the memory of every node over time).
+Used by ``benchmarks/latency.py`` (latency, CPU, loss, verdicts equal ``rcbht predict``) and
+``benchmarks/soak.py`` (the same for an hour of data, with the memory of every node over time).
 Needs rclpy; the nodes are the installed console scripts.
 """
 
@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import time
 from collections.abc import Sequence
@@ -17,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .paths import bindir as node_bindir
-from .paths import monitor_params
+from rcbht_monitor.nodes.paths import bindir as node_bindir
+from rcbht_monitor.nodes.paths import monitor_params
+from rcbht_monitor.nodes.processes import stop_processes, wait_for_graph
 
 NODES = ("primitive_segmenter", "behavior_composer", "anytime_composer", "failure_monitor")
 STATE_PATH = ("primitive_segmenter", "behavior_composer", "failure_monitor")
@@ -167,41 +167,6 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
     rclpy.shutdown()
     out = _report(got, ends, expected, published, rate, len(trials), cpu, wall, memory, died)
     return {**out, "graph_ready_s": ready, "cpu_probe_ms_before_after": probe}
-
-
-# the fewest subscribers each topic has once every node is up: the primitives' are both
-# composers and this benchmark; the states' the segmenter (once, or twice where a state
-# wakes its poll) and both composers
-READY = {"wrench": 1, "state": 3, "primitives": 3, "summary": 1, "prefix": 1}
-
-
-def wait_for_graph(node, timeout: float = 30.0, ready: dict[str, int] | None = None
-                   ) -> float | None:
-    """Wait until every node of the graph subscribes to its inputs (seen from ``node``):
-    a node still joining when the player starts misses the start of the first trial, and
-    its verdicts or alarm would be a fragment's. ``ready``: the fewest subscribers per topic
-    key of ``TOPICS`` (default :data:`READY`). Seconds waited; None after ``timeout``."""
-    from rcbht_monitor.nodes.common import TOPICS
-
-    ready = READY if ready is None else ready
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        if all(node.count_subscribers(TOPICS[k]) >= n for k, n in ready.items()):
-            return round(time.monotonic() - t0, 2)
-        time.sleep(0.05)
-    return None
-
-
-def stop_processes(procs: Sequence[subprocess.Popen]) -> None:
-    """SIGINT every process still running, wait up to 5 s each, kill the stragglers."""
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    for p in procs:
-        try:
-            p.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            p.kill()
 
 
 def _report(got, ends, expected, published, rate, n_trials, cpu, wall, memory, died) -> dict:

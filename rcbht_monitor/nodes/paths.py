@@ -24,7 +24,7 @@ def bindir() -> Path:
     the sources but sources the install space), else the interpreter's folder.
     """
     here = Path(sys.executable).parent
-    pkg = Path(__file__).resolve().parent
+    pkg = Path(__file__).resolve().parents[1]  # rcbht_monitor/
     candidates = [pkg.parents[2] / PACKAGE] if len(pkg.parents) > 2 else []
     candidates.append(here)
     candidates += [Path(p) / "lib" / PACKAGE
@@ -37,7 +37,8 @@ def bindir() -> Path:
 
 def monitor_params() -> Path:
     """``config/monitor.yaml``: the source tree's, else the copy installed with the package."""
-    source = Path(__file__).resolve().parents[1] / "config" / "monitor.yaml"
+    pkg = Path(__file__).resolve().parents[1]  # rcbht_monitor/
+    source = pkg.parent / "config" / "monitor.yaml"
     if source.is_file():
         return source
-    return Path(__file__).resolve().parent / "_config" / "monitor.yaml"
+    return pkg / "_config" / "monitor.yaml"

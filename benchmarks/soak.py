@@ -7,9 +7,9 @@ vs started states (+ ends), whether every verdict and alarm equals `rcbht predic
 each node's RSS at the start, every ``--memory-every`` s and at the end. Exit status 0 when
 nothing was lost, every verdict arrived and equals predict.
 
-    .venv/bin/python scripts/soak.py ../shared/data/hiro_snap --repeat 6        # ~65 min
-    .venv/bin/python scripts/soak.py ../shared/data/hiro_snap --trials 8 --repeat 2  # ~1 min
-    .venv/bin/python scripts/soak.py ../shared/data/hiro_snap --repeat 1 --together \
+    .venv/bin/python benchmarks/soak.py ../shared/data/hiro_snap --repeat 6        # ~65 min
+    .venv/bin/python benchmarks/soak.py ../shared/data/hiro_snap --trials 8 --repeat 2  # ~1 min
+    .venv/bin/python benchmarks/soak.py ../shared/data/hiro_snap --repeat 1 --together \
         behavior_composer failure_monitor --realtime 50   # the low-latency layout, ~11 min
 """
 
@@ -20,6 +20,8 @@ import json
 import os
 import sys
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository: benchmarks.*
 
 
 def memory_summary(memory: list[dict]) -> dict:
@@ -44,14 +46,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--memory-every", type=float, default=30.0, help="s between RSS samples")
     ap.add_argument("--domain", type=int, default=220, help="ROS domain (tests use 110-209)")
     ap.add_argument("--out", help="also write the JSON report (with the RSS series) here")
-    from rcbht_monitor.ros_bench import add_layout_arguments
+    from benchmarks.ros_graph import add_layout_arguments
 
     add_layout_arguments(ap)
     args = ap.parse_args(argv)
     from benchmarks.offline import machine
+    from benchmarks.ros_graph import compare, layout, pick, run_graph
     from rcbht_monitor.io.trials import load_trial
     from rcbht_monitor.learn.bundle import load_bundle
-    from rcbht_monitor.ros_bench import compare, layout, pick, run_graph
 
     os.environ.setdefault("ROS_LOG_DIR", "/tmp/rcbht_ros_log")
     trials = pick(Path(args.data), args.trials)

@@ -5,10 +5,10 @@ the state message to its verdict (p50, p99) and from a prefix to its anytime ala
 each process, and whether every verdict and alarm equals `rcbht predict` for the same trial
 and model. Prints JSON.
 
-    .venv/bin/python scripts/bench_ros.py ../shared/data/hiro_snap --rates 1 5 --trials 12
-    .venv/bin/python scripts/bench_ros.py ../shared/data/hiro_snap --rates 5 --trials 0   # all
-    .venv/bin/python scripts/bench_ros.py ../shared/data/hiro_snap --realtime 50  # SCHED_FIFO
-    .venv/bin/python scripts/bench_ros.py ../shared/data/hiro_snap --together behavior_composer \
+    .venv/bin/python benchmarks/latency.py ../shared/data/hiro_snap --rates 1 5 --trials 12
+    .venv/bin/python benchmarks/latency.py ../shared/data/hiro_snap --rates 5 --trials 0   # all
+    .venv/bin/python benchmarks/latency.py ../shared/data/hiro_snap --realtime 50  # SCHED_FIFO
+    .venv/bin/python benchmarks/latency.py ../shared/data/hiro_snap --together behavior_composer \
         failure_monitor                                       # the two in one process
 """
 
@@ -20,6 +20,8 @@ import os
 import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository: benchmarks.*
+
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
@@ -29,14 +31,14 @@ def main() -> int:
     ap.add_argument("--domain", type=int, default=214, help="ROS domain (tests use 110-209)")
     ap.add_argument("--set", nargs="*", default=[], metavar="NAME:=VALUE",
                     help="node parameters, e.g. eval_period:=0.0 (no anytime evaluation)")
-    from rcbht_monitor.ros_bench import add_layout_arguments
+    from benchmarks.ros_graph import add_layout_arguments
 
     add_layout_arguments(ap)
     args = ap.parse_args()
     from benchmarks.offline import machine
+    from benchmarks.ros_graph import compare, layout, pick, run_graph
     from rcbht_monitor.io.trials import load_trial
     from rcbht_monitor.learn.bundle import load_bundle
-    from rcbht_monitor.ros_bench import compare, layout, pick, run_graph
 
     os.environ.setdefault("ROS_LOG_DIR", "/tmp/rcbht_ros_log")
     trials = pick(Path(args.data), args.trials)
