@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -66,3 +67,15 @@ def test_demo_warms_up_then_prints_only_the_trials(tmp_path):
     assert len(verdicts) == 7 and min(verdicts) > warmed
     assert not [line for line in lines if WARM_ID in line]
     assert "7 of 7 verdicts received" in lines[-1]
+
+
+def test_demo_runs_the_lowest_latency_layout_by_default(tmp_path):
+    """The composer and the monitor share one rcbht_container process unless --separate."""
+    from rcbht_monitor.nodes.demo import NODES, commands
+
+    default = commands(tmp_path, "p.yaml")
+    names = [Path(c[0]).name for c in default]
+    assert names == ["primitive_segmenter", "anytime_composer", "rcbht_container"]
+    assert default[-1][1:3] == ["behavior_composer", "failure_monitor"]
+    assert all(c[-2:] == ["--params-file", "p.yaml"] for c in default)
+    assert [Path(c[0]).name for c in commands(tmp_path, "p.yaml", separate=True)] == list(NODES)

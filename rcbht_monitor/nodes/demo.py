@@ -1,6 +1,7 @@
 """The README's main job: replay a SIM failure and a SIM success trial through the real node
-graph (player, segmenter, composer, anytime composer, monitor: separate processes on a private
-ROS domain) and print every verdict and alarm as it arrives. Without the dev data it replays
+graph on a private ROS domain, in the lowest-latency layout (segmenter, anytime composer, and the
+composer with the monitor in one ``rcbht_container`` process; ``--separate``: every node a
+process of its own) and print every verdict and alarm as it arrives. Without the dev data it replays
 synthetic trials.
 
 Before the first trial the graph is warmed up: the demo waits until every node subscribes to
@@ -24,6 +25,18 @@ from rcbht_monitor.nodes.paths import monitor_params
 DEMO_TRIALS = ("SIM_HIRO_ONE_SA_ERROR_CHARAC/XX+x0.0074",
                "SIM_HIRO_ONE_SA_SUCCESS/20160911-2207-SideApproach-S")
 NODES = ("primitive_segmenter", "behavior_composer", "anytime_composer", "failure_monitor")
+TOGETHER = ("behavior_composer", "failure_monitor")  # one process: the monitor is handed over
+
+
+def commands(bindir: Path, params: str, separate: bool = False) -> list[list[str]]:
+    """The node processes to start: every node alone, or the composer and the monitor in one
+    ``rcbht_container`` (the default layout of the launch files too)."""
+    ros = ["--ros-args", "--params-file", params]
+    if separate:
+        return [[str(bindir / n), *ros] for n in NODES]
+    alone = [n for n in NODES if n not in TOGETHER]
+    return [*[[str(bindir / n), *ros] for n in alone],
+            [str(bindir / "rcbht_container"), *TOGETHER, *ros]]
 WARM_UP = ("WARMUP_SUCCESS", "warm-up")  # dataset, trial: its verdicts are not printed
 # the fewest subscribers per topic once every node is up: the segmenter's inputs, both
 # composers' (primitives, and states with the segmenter's), the monitor's
@@ -55,6 +68,9 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--shared", default="../shared", help="folder holding data/hiro_snap")
     ap.add_argument("--rate", type=float, default=5.0, help="replay real-time factor")
+    ap.add_argument("--separate", action="store_true",
+                    help="every node a process of its own (default: the composer and the "
+                         "monitor share one rcbht_container process)")
     ap.add_argument("--no-warm-up", action="store_true",
                     help="start the trials at once (the first verdicts then include the "
                          "graph's cold start)")
@@ -72,10 +88,11 @@ def main(argv: list[str] | None = None) -> int:
         trials = _trials(Path(args.shared), Path(tmp))
         warm = None if args.no_warm_up else _warm_up_trial(Path(tmp))
         params = str(monitor_params())
-        print(f"ROS domain {domain}: starting {', '.join(NODES)} and wrench_player as separate "
-              "processes", flush=True)
-        procs = [subprocess.Popen([str(bindir / n), "--ros-args", "--params-file", params],
-                                  env=env) for n in NODES]
+        cmds = commands(bindir, params, args.separate)
+        shown = ", ".join(" ".join(Path(c[0]).name if k == 0 else c[k]
+                                   for k in range(c.index("--ros-args"))) for c in cmds)
+        print(f"ROS domain {domain}: starting {shown} and wrench_player", flush=True)
+        procs = [subprocess.Popen(c, env=env) for c in cmds]
         try:
             return _listen(trials, warm, procs, _Player(bindir, params, env, args.rate))
         finally:
