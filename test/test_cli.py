@@ -17,7 +17,7 @@ def _help(capsys, *argv: str) -> str:
     return " ".join(capsys.readouterr().out.split())
 
 
-@pytest.mark.parametrize("command", ["encode", "plot", "bench", "train", "evaluate"])
+@pytest.mark.parametrize("command", ["encode", "plot", "train", "evaluate"])
 def test_profile_default_is_online_and_help_says_so(capsys, command):
     assert "(default: online)" in _help(capsys, command)
 
@@ -69,8 +69,9 @@ def test_warning_summary_hint_is_true(tmp_path, capsys):
     assert all(f"SYN_SUCCESS/T{k}: the first state starts at 0.5 s" in err for k in range(4))
 
 
-@pytest.mark.parametrize("command", [["predict"], ["bench"], ["encode", "--out", "O"],
-                                     ["plot", "-o", "x.png"], ["replay"], ["convert", "-o", "B"]])
+@pytest.mark.parametrize("command", [["predict"], ["train", "-o", "M.npz"],
+                                     ["encode", "--out", "O"], ["plot", "-o", "x.png"],
+                                     ["replay"], ["convert", "-o", "B"]])
 def test_a_file_given_for_a_trial_folder(tmp_path, capsys, command):
     """The error says a file was given, what is expected, and which folder to give."""
     folder = _trials_off_zero(tmp_path, 1) / "T0"
@@ -80,7 +81,7 @@ def test_a_file_given_for_a_trial_folder(tmp_path, capsys, command):
     assert f"{file} is a file; expected a trial folder holding R_Torques.dat and R_State.dat" \
         in err
     assert f"give {folder}, the trial folder" in err
-    assert ("or a dataset folder" in err) == (command[0] in ("predict", "bench"))
+    assert ("or a dataset folder" in err) == (command[0] in ("predict", "train"))
     assert ("or a rosbag2 bag" in err) == (command[0] in ("replay", "convert"))
 
 

@@ -97,3 +97,8 @@ def encode_trials(paths: Iterable[str | Path], cfg: TaxonomyConfig, outcome: str
                 report(w)
         out.append(e)
     return out
+
+
+def trial_checkpoints(trial: Trial, config: TaxonomyConfig) -> list[Checkpoint]:
+    """The checkpoints of a trial in time order, the ``end`` checkpoint last."""
+    return [cp for _, cp, _, _ in walk(trial, config)]
