@@ -21,31 +21,38 @@ def _f(x: float) -> str:
     return f"{x:.5f}"
 
 
+def _block(width: int, rows: list[tuple[str, object]]) -> str:
+    """One block of ``label : value`` lines, labels padded to ``width``, and a blank line."""
+    return "".join(f"{label:<{width}}: {value}\n" for label, value in rows) + "\n"
+
+
 def segment_block(i: int, p: Primitive) -> str:
-    return (f"Iteration : {i}\nAverage   : {_f(p.avg)}\nMax Val   : {_f(p.max)}\n"
-            f"Min Val   : {_f(p.min)}\nStart     : {_f(p.t_start)}\nFinish    : {_f(p.t_end)}\n"
-            f"Gradient  : {_f(p.gradient)}\nGrad Label: {p.label}  \n\n")
+    return _block(10, [("Iteration", i), ("Average", _f(p.avg)), ("Max Val", _f(p.max)),
+                       ("Min Val", _f(p.min)), ("Start", _f(p.t_start)),
+                       ("Finish", _f(p.t_end)), ("Gradient", _f(p.gradient)),
+                       ("Grad Label", f"{p.label}  ")])
 
 
 def composite_block(i: int, m: MotionComposite) -> str:
-    return (f"Iteration     : {i}\nLabel         : {m.label}\nAverage Val   : {_f(m.avg)}\n"
-            f"RMS Val       : {_f(m.max)}\nAmplitude Val : {_f(m.amp)}\n"
-            f"Label 1       : {m.label1}\nLabel 2       : {m.label2}\n"
-            f"t1Start       : {_f(m.t1_start)}\nt1End         : {_f(m.t1_end)}\n"
-            f"t2Start       : {_f(m.t2_start)}\nt2End         : {_f(m.t2_end)}\n"
-            f"tAvgIndex     : {_f(m.t_avg)}\n\n")
+    return _block(14, [("Iteration", i), ("Label", m.label), ("Average Val", _f(m.avg)),
+                       ("RMS Val", _f(m.max)), ("Amplitude Val", _f(m.amp)),
+                       ("Label 1", m.label1), ("Label 2", m.label2),
+                       *_times(m)])
 
 
 def behavior_block(i: int, b: Behavior) -> str:
-    return (f"Iteration     : {i}\nCompLabel     : {b.label}\n"
-            f"averageVal1   : {_f(b.avg1)}\naverageVal2   : {_f(b.avg2)}\n"
-            f"AVG_MAG_VAL   : {_f(b.avg)}\nrmsVal1       : {_f(b.max1)}\n"
-            f"rmsVal2       : {_f(b.max2)}\nAVG_RMS_Val   : {_f(b.max)}\n"
-            f"amplitudeVal1 : {_f(b.amp1)}\namplitudeVal2 : {_f(b.amp2)}\n"
-            f"AVG_AMP_VAL   : {_f(b.amp)}\nLabel 1       : {mc_code_name(b.mc1)}\n"
-            f"Label 2       : {mc_code_name(b.mc2)}\nt1Start       : {_f(b.t1_start)}\n"
-            f"t1End         : {_f(b.t1_end)}\nt2Start       : {_f(b.t2_start)}\n"
-            f"t2End         : {_f(b.t2_end)}\ntAvgIndex     : {_f(b.t_avg)}\n\n")
+    return _block(14, [("Iteration", i), ("CompLabel", b.label),
+                       ("averageVal1", _f(b.avg1)), ("averageVal2", _f(b.avg2)),
+                       ("AVG_MAG_VAL", _f(b.avg)), ("rmsVal1", _f(b.max1)),
+                       ("rmsVal2", _f(b.max2)), ("AVG_RMS_Val", _f(b.max)),
+                       ("amplitudeVal1", _f(b.amp1)), ("amplitudeVal2", _f(b.amp2)),
+                       ("AVG_AMP_VAL", _f(b.amp)), ("Label 1", mc_code_name(b.mc1)),
+                       ("Label 2", mc_code_name(b.mc2)), *_times(b)])
+
+
+def _times(x: MotionComposite | Behavior) -> list[tuple[str, str]]:
+    return [("t1Start", _f(x.t1_start)), ("t1End", _f(x.t1_end)),
+            ("t2Start", _f(x.t2_start)), ("t2End", _f(x.t2_end)), ("tAvgIndex", _f(x.t_avg))]
 
 
 def write_reference(enc: Encoding, out: str | Path) -> list[Path]:

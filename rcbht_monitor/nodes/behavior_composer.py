@@ -25,18 +25,10 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 from rcbht_monitor.io.serialize import behavior_dict
-from rcbht_monitor.nodes.common import (
-    PRIORITY,
-    TOPICS,
-    declare,
-    from_json,
-    latched,
-    reliable,
-    run,
-    to_json,
-)
 from rcbht_monitor.online.composer import ComposerCore
 from rcbht_monitor.taxonomy import load_config
+
+from .common import PRIORITY, TOPICS, declare, from_json, latched, reliable, run, to_json
 
 PARAMS = {
     "profile": "online",     # taxonomy threshold profile; must match the segmenter's

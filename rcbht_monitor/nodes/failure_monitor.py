@@ -10,18 +10,10 @@ from rclpy.node import Node
 from std_msgs.msg import Bool, String
 
 from rcbht_monitor.learn.bundle import load_bundle
-from rcbht_monitor.nodes.common import (
-    PRIORITY,
-    TOPICS,
-    declare,
-    from_json,
-    latched,
-    reliable,
-    run,
-    to_json,
-)
 from rcbht_monitor.nodes.verdicts import status
 from rcbht_monitor.online.monitor import MonitorCore
+
+from .common import PRIORITY, TOPICS, declare, from_json, latched, reliable, run, to_json
 
 PARAMS = {
     "model": "",   # model bundle path ("" = the bundle shipped with the package)
