@@ -48,13 +48,18 @@ class EncodedTrial:
     def of(cls, trial: Trial, cfg: TaxonomyConfig, period: float | None = None
            ) -> EncodedTrial:
         """Encode ``trial``; with ``period``, also its anytime prefixes on that grid."""
-        cps, grid = [], []
-        for kind, what, n, enc in walk(trial, cfg, period):
-            if kind == "checkpoint":
-                cps.append(what)
-            else:
-                grid.append((what, n, enc))
-        table = table_of(trial, cfg, period, grid) if period else None
+        cps: list[Checkpoint] = []
+
+        def prefixes():  # grid snapshots, turned into feature rows as they come
+            for kind, what, n, enc in walk(trial, cfg, period):
+                if kind == "checkpoint":
+                    cps.append(what)
+                else:
+                    yield what, n, enc
+
+        table = table_of(trial, cfg, period, prefixes()) if period else None
+        if not period:
+            list(prefixes())
         return cls(trial, {c.name: c for c in cps},
                    np.asarray(pattern_or_empty(*approach_samples(trial))), table)
 
