@@ -17,13 +17,13 @@ PY="${PY:-python3}"
 VENV="${COLCON_VENV:-$ROOT/.venv-colcon}"
 # the fast subset colcon test runs: loading trials, the import checks, and the node executables
 # as processes (they come from install/rcbht_monitor/lib/rcbht_monitor: rcbht_monitor.nodes.paths)
-DEFAULT_TESTS="test/test_trials.py test/test_lint.py test/test_package_xml.py
-  test/test_nodes.py::test_container_refuses_unknown_nodes
-  test/test_nodes.py::test_parameters_from_yaml_and_remapping
-  test/test_nodes.py::test_monitor_refuses_bad_model
-  test/test_nodes.py::test_console_scripts_as_processes[separate]
-  test/test_nodes.py::test_use_sim_time_with_player_clock
-  test/test_nodes.py::test_launch_files_parse"
+DEFAULT_TESTS="test/io/test_trials.py test/test_lint.py test/test_package_xml.py
+  test/nodes/test_nodes.py::test_container_refuses_unknown_nodes
+  test/nodes/test_nodes.py::test_parameters_from_yaml_and_remapping
+  test/nodes/test_nodes.py::test_monitor_refuses_bad_model
+  test/nodes/test_nodes.py::test_console_scripts_as_processes[separate]
+  test/nodes/test_nodes.py::test_use_sim_time_with_player_clock
+  test/nodes/test_nodes.py::test_launch_files_parse"
 read -r -d '' -a TESTS <<< "${COLCON_TESTS:-$DEFAULT_TESTS}" || true
 
 # pip without the machine's notes about index folders it does not have

@@ -16,16 +16,16 @@ VENV="${OLDSTACK_VENV:-$ROOT/.venv-oldstack}"
 # scikit-learn, the failure_monitor node and bags) and what touches numpy/scipy/scikit-learn/
 # matplotlib most (trial loading, streaming encoder, anytime training, plots). Not the
 # bundle-regeneration tests: a bundle trained on another scikit-learn is another model.
-DEFAULT_TESTS="test/test_online_core.py
-  test/test_default_model.py::test_default_bundle_loads_and_describes_itself
-  test/test_model.py test/test_scoring.py test/test_anytime.py test/test_trials.py
-  test/test_streaming.py
-  test/test_plot.py
-  test/test_nodes.py::test_monitor_refuses_bad_model
-  test/test_nodes.py::test_console_scripts_as_processes[separate]
-  test/test_nodes.py::test_bag_replay_equals_folder
-  test/test_nodes.py::test_use_sim_time_with_player_clock
-  test/test_faults.py::test_failure_monitor_refuses_bad_bundle"
+DEFAULT_TESTS="test/online/test_cores.py
+  test/learn/test_default_model.py::test_default_bundle_loads_and_describes_itself
+  test/learn/test_bundle.py test/learn/test_scoring.py test/features/test_prefix.py test/learn/test_policy.py test/evaluation/test_anytime.py test/io/test_trials.py
+  test/taxonomy/test_encoder.py
+  test/viz/test_trial_plot.py
+  test/nodes/test_nodes.py::test_monitor_refuses_bad_model
+  test/nodes/test_nodes.py::test_console_scripts_as_processes[separate]
+  test/nodes/test_nodes.py::test_bag_replay_equals_folder
+  test/nodes/test_nodes.py::test_use_sim_time_with_player_clock
+  test/nodes/test_node_faults.py::test_failure_monitor_refuses_bad_bundle"
 read -r -d '' -a TESTS <<< "${OLDSTACK_TESTS:-$DEFAULT_TESTS}" || true
 
 pip_q() { "$@" 2> >(grep -v 'is ignored: it is neither a file nor a directory' >&2); }

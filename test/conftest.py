@@ -116,3 +116,32 @@ def all_encoded(data_dir):
 
     return encode_trials([data_dir], load_config("online"), report=lambda w: None,
                          period=EVAL_PERIOD, n_jobs=2)
+
+
+@pytest.fixture(scope="session")
+def bundle():
+    """The shipped model bundle."""
+    from rcbht_monitor.learn.bundle import load_bundle
+
+    return load_bundle()
+
+
+@pytest.fixture
+def clock(monkeypatch):
+    """A manual wall clock for the cores (``time.monotonic`` of rcbht_monitor.online.segmenter)."""
+    import rcbht_monitor.online.segmenter as segmenter
+
+    from helpers.chain import time_module
+
+    class Clock:
+        now = 1000.0
+
+        def monotonic(self) -> float:
+            return self.now
+
+        def advance(self, dt: float) -> None:
+            self.now += dt
+
+    clk = Clock()
+    monkeypatch.setattr(segmenter, "time", time_module(clk.monotonic))
+    return clk

@@ -19,7 +19,6 @@ from std_msgs.msg import Bool  # noqa: E402
 from benchmarks.ros_graph import split  # noqa: E402
 from rcbht_monitor.io.bags import convert  # noqa: E402
 from rcbht_monitor.io.trials import find_trials, load_trial  # noqa: E402
-from rcbht_monitor.learn.bundle import load_bundle  # noqa: E402
 from rcbht_monitor.nodes.all_in_one import build  # noqa: E402
 from rcbht_monitor.nodes.common import TOPICS, latched  # noqa: E402
 from rcbht_monitor.nodes.paths import bindir  # noqa: E402
@@ -33,11 +32,6 @@ BIN = bindir()  # beside the interpreter (pip) or in a colcon install space
 # rcbht_monitor.nodes.demo waits for them)
 GRAPH_READY = {"trial": 1, "wrench": 1, "state": 3, "primitives": 2, "summary": 1, "prefix": 1}
 KEYS = ("trial", "checkpoint", "verdict", "p_failure", "failure_class")
-
-
-@pytest.fixture(scope="module")
-def bundle():
-    return load_bundle()
 
 
 def listen(ros, name="listener"):

@@ -7,7 +7,6 @@ import json
 import pytest
 
 from rcbht_monitor.io.trials import find_trials, load_trial
-from rcbht_monitor.learn.bundle import load_bundle
 from rcbht_monitor.online.composer import ComposerCore
 from rcbht_monitor.online.monitor import MonitorCore
 from rcbht_monitor.online.segmenter import SegmenterCore, segmenter_messages
@@ -48,11 +47,6 @@ def replay(trial, cores, shuffle_state=0, source=True, updates=None):
         route(seg.wrench(round(t * 1e9), row.tolist(), 2 * k + 2))
     route(seg.state("end"))
     return verdicts
-
-
-@pytest.fixture(scope="module")
-def bundle():
-    return load_bundle()
 
 
 @pytest.fixture
