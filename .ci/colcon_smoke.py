@@ -27,6 +27,15 @@ PACKAGE = "rcbht_monitor"
 # the fewest subscribers per topic once every node of the graph listens (as
 # rcbht_monitor.nodes.demo waits for them)
 READY = {"trial": 1, "wrench": 1, "state": 3, "primitives": 2, "summary": 1, "prefix": 1}
+NODES = ("primitive_segmenter", "behavior_composer", "anytime_composer", "failure_monitor")
+KEYS = ("trial", "checkpoint", "verdict", "p_failure", "failure_class")
+
+
+def split(rows: list[dict]) -> tuple[list[dict], list[dict]]:
+    """(verdicts, alarms) in the ``rcbht predict`` schema, each in arrival order (an alarm and
+    the verdict beside it come on two topics: their order over DDS is not fixed)."""
+    return ([{k: v[k] for k in KEYS} for v in rows if v["checkpoint"] != "alarm"],
+            [{k: v[k] for k in (*KEYS, "t")} for v in rows if v["checkpoint"] == "alarm"])
 
 
 def fail(msg: str) -> None:
@@ -70,8 +79,8 @@ def separate_processes(lib: Path, params: Path, trials: list[Path], want: list[d
     from rclpy.executors import SingleThreadedExecutor
 
     from rcbht_monitor.nodes.common import TOPICS, latched, teardown
+    from rcbht_monitor.nodes.processes import wait_for_graph
     from rcbht_monitor.nodes.verdicts import parse_status
-    from rcbht_monitor.ros_bench import NODES, split, wait_for_graph
 
     domain = int(os.environ["ROS_DOMAIN_ID"])
     ctx = Context()
@@ -144,7 +153,6 @@ def main() -> int:
     import rcbht_monitor
     from rcbht_monitor import taxonomy
     from rcbht_monitor.io.synthetic import synthetic_trial, write_trial
-    from rcbht_monitor.ros_bench import split
 
     where = Path(rcbht_monitor.__file__).resolve()
     under = (args.expect_under or args.install).resolve()

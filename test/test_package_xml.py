@@ -18,9 +18,6 @@ KEYS = {
     "geometry_msgs": "geometry_msgs", "diagnostic_msgs": "diagnostic_msgs",
     "rosgraph_msgs": "rosgraph_msgs", "ament_index_python": "ament_index_python",
     "launch": "launch", "launch_ros": "launch_ros", "rosbags": None,
-    # not a dependency: the repository's benchmarks/ folder, which rcbht_monitor.ros_bench's
-    # run_graph imports (it runs from a source checkout only: scripts/bench_ros.py, soak.py)
-    "benchmarks": None,
 }
 
 
