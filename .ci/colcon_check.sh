@@ -4,7 +4,7 @@
 #   then, with install/setup.bash sourced, nodes started from the install space replay
 #   synthetic trials into verdicts (.ci/colcon_smoke.py);
 #   the same for a --symlink-install build, and for a build with mypy importable (the mypyc
-#   compiled taxonomy) unless COLCON_MYPYC=0.
+#   compiled taxonomy; COLCON_MYPY, default Ubuntu 24.04's mypy==1.9.0) unless COLCON_MYPYC=0.
 # colcon, rclpy (the pinned Jazzy wheels) and the runtime dependencies come from one venv,
 # $COLCON_VENV (default .venv-colcon), which plays /opt/ros/jazzy + apt: it never has the
 # package itself, nor mypy (a ROS machine without mypy builds pure Python).
@@ -90,7 +90,7 @@ smoke() {  # smoke BUILD_NAME ARGS... : source that install space in a subshell,
 
 # ---------------------------------------------------------------- 1. colcon build + test
 step "colcon build (no mypy: pure Python)"
-colcon build --event-handlers console_cohesion+
+colcon build --base-paths src --event-handlers console_cohesion+
 if find install -name '*.so' | grep -q .; then
   echo "colcon check: a build without mypy installed compiled modules" >&2
   exit 1
@@ -98,7 +98,7 @@ fi
 
 step "colcon test ${TESTS[*]}"
 set +e
-colcon test --event-handlers console_cohesion+ --return-code-on-test-failure \
+colcon test --base-paths src --event-handlers console_cohesion+ --return-code-on-test-failure \
   --pytest-args "${TESTS[@]}"
 test_rc=$?
 colcon test-result --verbose || test_rc=1
@@ -121,16 +121,22 @@ smoke install --compiled no
 
 # ---------------------------------------------------------------- 2. --symlink-install
 step "colcon build --symlink-install"
-colcon build --symlink-install --build-base build-symlink --install-base install-symlink \
+colcon build --base-paths src --symlink-install --build-base build-symlink \
+  --install-base install-symlink \
   --event-handlers console_cohesion-
 smoke install-symlink --expect-under "$WS" --compiled no --quick
 
 # ---------------------------------------------------------------- 3. with mypy importable
 if [ "${COLCON_MYPYC:-1}" != 0 ]; then
-  MYPY_REQ="$(grep -oE '"mypy[^"]*"' "$SRC/pyproject.toml" | tr -d '"')"
+  # colcon runs setup.py with whatever mypy is importable: on Ubuntu 24.04 python3-mypy's 1.9.0
+  # (pip's build environment, make setup, has pyproject.toml's mypy==2.4.1)
+  MYPY_REQ="${COLCON_MYPY:-mypy==1.9.0}"
   step "colcon build with $MYPY_REQ importable (mypyc compiles the taxonomy layers)"
+  # COLCON_IGNORE: mypy 1.9 ships mypyc/lib-rt/setup.py, a package colcon would build too
   pip_q "$VENV/bin/pip" install -q --target "$WS/mypy" "$MYPY_REQ"
-  PYTHONPATH="$WS/mypy" colcon build --build-base build-mypyc --install-base install-mypyc \
+  touch "$WS/mypy/COLCON_IGNORE"
+  PYTHONPATH="$WS/mypy" colcon build --base-paths src --build-base build-mypyc \
+    --install-base install-mypyc \
     --event-handlers console_cohesion-
   smoke install-mypyc --compiled yes --quick
 fi
