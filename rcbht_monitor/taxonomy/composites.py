@@ -155,10 +155,15 @@ def _drop_zero(mcs: list[MotionComposite]) -> list[MotionComposite]:
     return [m for m in mcs if m.label]
 
 
+def _merged_values(a: MotionComposite, b: MotionComposite, into: MotionComposite) -> None:
+    """The values of ``a`` and ``b`` merged, set on ``into``: mean avg, max max."""
+    into.avg = (a.avg + b.avg) / 2
+    into.max = max(a.max, b.max)
+
+
 def _merge_into_first(a: MotionComposite, b: MotionComposite, label: str | None = None) -> None:
     """Merge ``b`` into ``a`` (the k = 1 repeat rule): mean avg, max max, a's amplitude."""
-    a.avg = (a.avg + b.avg) / 2
-    a.max = max(a.max, b.max)
+    _merged_values(a, b, a)
     a.label2 = b.label2
     a.t2_end = b.t2_end
     a.t2_start = b.t1_start
@@ -167,6 +172,18 @@ def _merge_into_first(a: MotionComposite, b: MotionComposite, label: str | None 
     if label is not None:
         a.label = label
     b.zero()
+
+
+def _merge_into_second(a: MotionComposite, b: MotionComposite) -> None:
+    """Merge ``a`` into the following ``b`` (the duration rule's other side): mean avg, max
+    max, b's amplitude; ``b`` spans from ``a``'s start."""
+    _merged_values(a, b, b)
+    b.label1 = a.label1
+    b.t2_start = b.t1_start
+    b.t1_start = a.t1_start
+    b.t1_end = a.t2_end
+    b.t_avg = (b.t1_start + b.t2_end) / 2
+    a.zero()
 
 
 def _adjustment_runs(mcs: list[MotionComposite], start: int, cfg: Mapping[str, Any]) -> None:
@@ -292,14 +309,7 @@ def _duration_merge(mcs: list[MotionComposite], start: int, cfg: Mapping[str, An
         if q > ratio:
             _merge_into_first(m, nxt)
         elif q < 1 / ratio:
-            nxt.avg = (m.avg + nxt.avg) / 2
-            nxt.max = max(m.max, nxt.max)
-            nxt.label1 = m.label1
-            nxt.t2_start = nxt.t1_start
-            nxt.t1_start = m.t1_start
-            nxt.t1_end = m.t2_end
-            nxt.t_avg = (nxt.t1_start + nxt.t2_end) / 2
-            m.zero()
+            _merge_into_second(m, nxt)
 
 
 def _pair_merge(mcs: list[MotionComposite], start: int, pairs: frozenset, label: str,

@@ -245,6 +245,10 @@ class AxisSegmenter:
 
 # --------------------------------------------------------------------------------- labels
 
+_POSITIVE = ("pimp", "bpos", "mpos", "spos")  # at or above pimp, bpos, mpos, spos
+_NEGATIVE = ("nimp", "bneg", "mneg", "sneg")
+
+
 def gradient_label(g: float, thresholds: Sequence[float], tol: float = 1e-9) -> str:
     """Label a slope with the 9 gradient labels; ties within ``tol`` count as exact.
 
@@ -259,24 +263,10 @@ def gradient_label(g: float, thresholds: Sequence[float], tol: float = 1e-9) -> 
         if abs(mag - thr) <= tol * thr:
             mag = thr
             break
-    if g >= 0:
-        if mag >= p:
-            return "pimp"
-        if mag >= b:
-            return "bpos"
-        if mag >= m:
-            return "mpos"
-        if mag >= s:
-            return "spos"
-        return "cons"
-    if mag >= p:
-        return "nimp"
-    if mag >= b:
-        return "bneg"
-    if mag >= m:
-        return "mneg"
-    if mag >= s:
-        return "sneg"
+    labels = _POSITIVE if g >= 0 else _NEGATIVE
+    for thr, label in zip((p, b, m, s), labels):
+        if mag >= thr:
+            return label
     return "cons"
 
 
