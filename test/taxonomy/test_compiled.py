@@ -3,6 +3,7 @@ sources give, and run only while built from the sources as they are."""
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import subprocess
@@ -77,7 +78,7 @@ def test_compiled_modules_are_the_ones_imported():
     if not taxonomy.COMPILED:
         pytest.skip("the taxonomy is not compiled here")
     for m in compiled.COMPILED:
-        module = sys.modules[f"rcbht_monitor.taxonomy.{m}"]
+        module = importlib.import_module(f"rcbht_monitor.taxonomy.{m}")
         assert module.__file__.endswith(tuple(EXTENSION_SUFFIXES)), module.__file__
 
 
