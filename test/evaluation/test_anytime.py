@@ -9,24 +9,17 @@ import pytest
 
 from rcbht_monitor.evaluation import anytime as at
 from rcbht_monitor.features import prefix as px
-from rcbht_monitor.io.trials import find_trials, load_trial
 from rcbht_monitor.learn import prefix_model as pm
 from rcbht_monitor.taxonomy import load_config
 
+from helpers.trials import pick
+
 SIM_S = "SIM_HIRO_ONE_SA_SUCCESS"
-
-
 SIM_F = "SIM_HIRO_ONE_SA_ERROR_CHARAC"
 
 
-def _pick(data_dir, dataset, n):
-    folders, _ = find_trials(data_dir / dataset)
-    idx = np.linspace(0, len(folders) - 1, n).round().astype(int)
-    return [load_trial(folders[i]) for i in sorted(set(idx))]
-
-
 def test_small_cross_validation_end_to_end(data_dir, tmp_path):
-    trials = _pick(data_dir, SIM_S, 6) + _pick(data_dir, SIM_F, 20)
+    trials = pick(data_dir, SIM_S, 6) + pick(data_dir, SIM_F, 20)
     metrics = at.anytime_protocol(trials, repeats=1, seed=0, folds=2, cache_dir=tmp_path,
                                   n_jobs=1)
     sim = metrics["domains"]["SIM"]

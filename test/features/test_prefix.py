@@ -7,19 +7,13 @@ import pytest
 
 from rcbht_monitor.features import prefix as px
 from rcbht_monitor.features import stream
-from rcbht_monitor.io.trials import Trial, find_trials, load_trial
+from rcbht_monitor.io.trials import Trial, load_trial
 from rcbht_monitor.taxonomy import encode, load_config
 
+from helpers.trials import pick
+
 SIM_S = "SIM_HIRO_ONE_SA_SUCCESS"
-
-
 SIM_F = "SIM_HIRO_ONE_SA_ERROR_CHARAC"
-
-
-def _pick(data_dir, dataset, n):
-    folders, _ = find_trials(data_dir / dataset)
-    idx = np.linspace(0, len(folders) - 1, n).round().astype(int)
-    return [load_trial(folders[i]) for i in sorted(set(idx))]
 
 
 def test_grid_is_every_period_from_the_first_sample():
@@ -91,7 +85,7 @@ def test_first_contact(data_dir):
 
 
 def test_prefix_table_cache_round_trips_without_pickle(data_dir, tmp_path):
-    trial = _pick(data_dir, SIM_S, 1)[0]
+    trial = pick(data_dir, SIM_S, 1)[0]
     cfg = load_config("online")
     fresh = px.prefix_table(trial, cfg, cache_dir=tmp_path)
     (entry,) = tmp_path.glob("*.npz")
