@@ -91,7 +91,7 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
     expected, published, duration = 0, 0, 0.0
     for t in trials:  # one at a time: an hour of trials does not fit in memory at once
         r = load_playback(t)
-        expected += len({s for v in r.state_at.values() for s in v}) + 1
+        expected += r.states_reached() + 1
         published += len(r.t)
         duration += float(r.t[-1]) / rate
     expected, published, duration = expected * repeat, published * repeat, duration * repeat

@@ -116,8 +116,7 @@ def expected_verdicts(trials: Sequence[Path]) -> int:
     """Verdicts the trials give: one per state reached, and the end."""
     from rcbht_monitor.io.playback import load_playback
 
-    return sum(len({s for v in load_playback(t).state_at.values() for s in v}) + 1
-               for t in trials)
+    return sum(load_playback(t).states_reached() + 1 for t in trials)
 
 
 class Verdicts:

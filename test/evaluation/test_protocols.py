@@ -44,7 +44,6 @@ class _Recorder:
         return self
 
     def predict(self, X):
-        self.tested = {int(v) for v in X[:, 0]}
         return np.ones(len(X), int)
 
 
