@@ -51,11 +51,6 @@ class Behavior:
         self.t1_start = self.t1_end = self.t2_start = self.t2_end = self.t_avg = 0.0
 
     @property
-    def is_zero(self) -> bool:
-        """A row deleted by a merge (live rows always carry a label)."""
-        return not self.label
-
-    @property
     def span(self) -> tuple[float, float]:
         times = (self.t1_start, self.t1_end, self.t2_start, self.t2_end)
         return min(times), max(times)

@@ -155,35 +155,25 @@ def _drop_zero(mcs: list[MotionComposite]) -> list[MotionComposite]:
     return [m for m in mcs if m.label]
 
 
-def _merged_values(a: MotionComposite, b: MotionComposite, into: MotionComposite) -> None:
-    """The values of ``a`` and ``b`` merged, set on ``into``: mean avg, max max."""
-    into.avg = (a.avg + b.avg) / 2
-    into.max = max(a.max, b.max)
+def _merge(a: MotionComposite, b: MotionComposite, into: MotionComposite, t1_end: float) -> None:
+    """Merge the neighbours ``a``, ``b`` into ``into`` (one of them; the other is zeroed): mean
+    avg, max max, ``into``'s amplitude; it spans ``a``'s start to ``b``'s end, its second
+    primitive starting at ``b``'s start."""
+    avg, mx = (a.avg + b.avg) / 2, max(a.max, b.max)
+    t1_start, t2_start, t2_end = a.t1_start, b.t1_start, b.t2_end
+    label1, label2 = a.label1, b.label2
+    into.avg, into.max, into.label1, into.label2 = avg, mx, label1, label2
+    into.t1_start, into.t1_end, into.t2_start, into.t2_end = t1_start, t1_end, t2_start, t2_end
+    into.t_avg = (t1_start + t2_end) / 2
+    (b if into is a else a).zero()
 
 
 def _merge_into_first(a: MotionComposite, b: MotionComposite, label: str | None = None) -> None:
-    """Merge ``b`` into ``a`` (the k = 1 repeat rule): mean avg, max max, a's amplitude."""
-    _merged_values(a, b, a)
-    a.label2 = b.label2
-    a.t2_end = b.t2_end
-    a.t2_start = b.t1_start
-    a.t1_end = a.t2_end
-    a.t_avg = (a.t1_start + a.t2_end) / 2
+    """Merge ``b`` into ``a`` (the k = 1 repeat rule); ``a``'s first primitive ends where
+    ``b`` ends, as the original's."""
+    _merge(a, b, a, b.t2_end)
     if label is not None:
         a.label = label
-    b.zero()
-
-
-def _merge_into_second(a: MotionComposite, b: MotionComposite) -> None:
-    """Merge ``a`` into the following ``b`` (the duration rule's other side): mean avg, max
-    max, b's amplitude; ``b`` spans from ``a``'s start."""
-    _merged_values(a, b, b)
-    b.label1 = a.label1
-    b.t2_start = b.t1_start
-    b.t1_start = a.t1_start
-    b.t1_end = a.t2_end
-    b.t_avg = (b.t1_start + b.t2_end) / 2
-    a.zero()
 
 
 def _adjustment_runs(mcs: list[MotionComposite], start: int, cfg: Mapping[str, Any]) -> None:
@@ -309,7 +299,7 @@ def _duration_merge(mcs: list[MotionComposite], start: int, cfg: Mapping[str, An
         if q > ratio:
             _merge_into_first(m, nxt)
         elif q < 1 / ratio:
-            _merge_into_second(m, nxt)
+            _merge(m, nxt, nxt, m.t2_end)  # the duration rule's other side
 
 
 def _pair_merge(mcs: list[MotionComposite], start: int, pairs: frozenset, label: str,

@@ -42,11 +42,6 @@ class Primitive:
         self.label = ""
 
     @property
-    def is_zero(self) -> bool:
-        """A row deleted by a merge (labelled rows always carry a label)."""
-        return not self.label
-
-    @property
     def amplitude(self) -> float:
         return self.max - self.min
 

@@ -22,8 +22,12 @@ def inside(s: float, e: float, w0: float, w1: float) -> bool:
     return s < w1 and e > w0
 
 
-def _add(s: float, e: float, col: int, w0: list[float], w1: list[float],
-         out: list[list[int]]) -> None:
+def _add(label: str, s: float, e: float, columns: dict[str, int], w0: list[float],
+         w1: list[float], out: list[list[int]]) -> None:
+    """Count a row of ``label`` spanning ``s``..``e`` in every window it counts in."""
+    col = columns.get(label, -1)
+    if col < 0:
+        return
     for k in range(len(w0)):
         if inside(s, e, w0[k], w1[k]):
             out[k][col] += 1
@@ -34,18 +38,14 @@ def count_primitives(rows: list[Primitive], columns: dict[str, int], w0: list[fl
     """Add each row (segment or primitive) to ``out[k][column of its label]`` of every
     window ``k`` it counts in (labels not in ``columns`` are not counted)."""
     for p in rows:
-        col = columns.get(p.label, -1)
-        if col >= 0:
-            _add(p.t_start, p.t_end, col, w0, w1, out)
+        _add(p.label, p.t_start, p.t_end, columns, w0, w1, out)
 
 
 def count_composites(rows: list[MotionComposite], columns: dict[str, int], w0: list[float],
                      w1: list[float], out: list[list[int]]) -> None:
     """:func:`count_primitives` for MCs (span: first start to second end)."""
     for m in rows:
-        col = columns.get(m.label, -1)
-        if col >= 0:
-            _add(m.t1_start, m.t2_end, col, w0, w1, out)
+        _add(m.label, m.t1_start, m.t2_end, columns, w0, w1, out)
 
 
 def count_behaviors(rows: list[Behavior], columns: dict[str, int], w0: list[float],
@@ -53,10 +53,9 @@ def count_behaviors(rows: list[Behavior], columns: dict[str, int], w0: list[floa
     """:func:`count_primitives` for LLBs (span: the extremes of their four times; one of
     them NaN: counted nowhere)."""
     for b in rows:
-        col = columns.get(b.label, -1)
         times = [b.t1_start, b.t1_end, b.t2_start, b.t2_end]
-        if col >= 0 and not any(math.isnan(t) for t in times):
-            _add(min(times), max(times), col, w0, w1, out)
+        if not any(math.isnan(t) for t in times):
+            _add(b.label, min(times), max(times), columns, w0, w1, out)
 
 
 def segment_ranges(rows: list[Primitive], w0: list[float], w1: list[float]) -> list[float]:
