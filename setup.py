@@ -43,13 +43,14 @@ setup(
     # every subpackage (a non-editable install, e.g. colcon build, gets only those listed)
     packages=[*find_packages(include=[PACKAGE, f"{PACKAGE}.*"]), f"{PACKAGE}._config"],
     package_dir={f"{PACKAGE}._config": "config"},
-    package_data={f"{PACKAGE}._config": ["*.yaml"], PACKAGE: ["data/*.npz"],
+    package_data={f"{PACKAGE}._config": ["*.yaml", "tasks/*.yaml"], PACKAGE: ["data/*.npz"],
                   f"{PACKAGE}.taxonomy": ["_built_from.json"]},
     ext_modules=compiled_layers(),
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/config/tasks", glob("config/tasks/*.yaml")),
         (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
     ],
     python_requires=">=3.10",

@@ -1,5 +1,6 @@
-# RCBHT taxonomy constants (HIRO side approach). Every number the layers use lives here.
-# The values reproduce the original implementation (see docs/taxonomy.md).
+# RCBHT taxonomy constants: every number the rule layers use, the same for every task. The
+# values reproduce the original implementation (docs/taxonomy.md). A task's gradient thresholds,
+# states and sample period are in its task file (tasks/*.yaml).
 axes: [Fx, Fy, Fz, Mx, My, Mz]
 
 primitives:
@@ -31,37 +32,3 @@ behaviors:
   push_pull_merge: [1.5, 1.0]   # PS/PL -> AL (both applied to the amplitude, as the original)
   align_push_merge: [0.5, 1.0]  # AL/SH -> PS/PL into AL (amplitude, average)
   fixed_merge: [0.75, 0.75]     # PS/PL/AL/SH <-> FX into FX (amplitude, average)
-
-# Gradient thresholds per axis: [pimp, bpos, mpos, spos]; the negative labels mirror them.
-profiles:
-  reference:
-    description: >-
-      The original rule: forces use 70/46/23/1; a moment axis uses 70/46/23/1 when its
-      "domain" over the whole trial (|1.02*y4| + |0.98*x4|, y4/x4 the 4th largest/smallest
-      sample) is >= 1.9, else the /10 scale. Needs the whole trial: offline only.
-    thresholds:
-      Fx: [70, 46, 23, 1]
-      Fy: [70, 46, 23, 1]
-      Fz: [70, 46, 23, 1]
-      Mx: [70, 46, 23, 1]
-      My: [70, 46, 23, 1]
-      Mz: [70, 46, 23, 1]
-    domain_switch:
-      axes: [Mx, My, Mz]
-      below: 1.9
-      scale: 0.1
-      order_statistic: 4
-      margins: [1.02, 0.98]
-  online:
-    description: >-
-      Causal fixed thresholds: forces 70/46/23/1, moments 7/4.6/2.3/0.1 (the scale the
-      reference rule picks for most trials of the dev data, see docs/taxonomy.md, "Profiles").
-    thresholds:
-      Fx: [70, 46, 23, 1]
-      Fy: [70, 46, 23, 1]
-      Fz: [70, 46, 23, 1]
-      Mx: [7, 4.6, 2.3, 0.1]
-      My: [7, 4.6, 2.3, 0.1]
-      Mz: [7, 4.6, 2.3, 0.1]
-
-default_profile: online

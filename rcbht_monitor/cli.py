@@ -9,7 +9,6 @@ import sys
 from pathlib import Path
 
 from rcbht_monitor import __version__
-from rcbht_monitor.taxonomy.config import PROFILES, default_profile
 
 
 class WarningReport:
@@ -39,10 +38,17 @@ class WarningReport:
 _warn = WarningReport()
 
 
-def _load(path: str, outcome: str | None = None):
+def _config(args: argparse.Namespace):
+    """The taxonomy configuration of ``--task`` and ``--profile``."""
+    from rcbht_monitor.taxonomy import load_config
+
+    return load_config(args.profile, args.task)
+
+
+def _load(args: argparse.Namespace):
     from rcbht_monitor.io.trials import load_trial
 
-    trial = load_trial(path, outcome=outcome)
+    trial = load_trial(args.trial, task=_config(args).task)
     for w in trial.warnings:
         _warn(w)
     return trial
@@ -53,8 +59,8 @@ def cmd_encode(args: argparse.Namespace) -> int:
     from rcbht_monitor.io.serialize import encoding_dict
     from rcbht_monitor.taxonomy import encode
 
-    trial = _load(args.trial)
-    enc = encode(trial.t, trial.wrench, trial.states(), profile=args.profile)
+    trial = _load(args)
+    enc = encode(trial.t, trial.wrench, trial.states(), config=_config(args))
     out = Path(args.out)
     if args.format == "reference":
         files = write_reference(enc, out)
@@ -71,7 +77,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
     from rcbht_monitor.learn.bundle import load_bundle
     from rcbht_monitor.viz.trial import plot_trial
 
-    trial = _load(args.trial)
+    trial = _load(args)
     bundle = load_bundle(args.model)
     path = plot_trial(trial, args.output, profile=args.profile, bundle=bundle)
     print(f"{trial.id}: wrote {path}")
@@ -84,9 +90,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     from rcbht_monitor.features.checkpoints import encode_trials
     from rcbht_monitor.features.stream import EVAL_PERIOD
     from rcbht_monitor.learn.training import train_bundle
-    from rcbht_monitor.taxonomy import load_config
 
-    cfg = load_config(args.profile)
+    cfg = _config(args)
     period = None if args.no_anytime else EVAL_PERIOD  # one pass: checkpoints and prefixes
     encoded = encode_trials(args.datasets, cfg, args.outcome, _warn, progress=not args.quiet,
                             period=period, n_jobs=2)
@@ -154,7 +159,6 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from rcbht_monitor.evaluation import protocols as ev
     from rcbht_monitor.evaluation.report import write_report
     from rcbht_monitor.features.checkpoints import encode_trials
-    from rcbht_monitor.taxonomy import load_config
 
     if args.model is not None:
         return _score_model(args)
@@ -167,11 +171,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.protocol == "anytime":
         from rcbht_monitor.evaluation.anytime import run_anytime
 
-        run_anytime(args.datasets, args.out, profile=args.profile, repeats=args.repeats,
-                    seed=args.seed, progress=not args.quiet)
+        run_anytime(args.datasets, args.out, profile=_config(args).profile.name,
+                    repeats=args.repeats, seed=args.seed, progress=not args.quiet)
         print(f"wrote {Path(args.out) / 'anytime.md'} and {Path(args.out) / 'anytime.json'}")
         return 0
-    cfg = load_config(args.profile)
+    cfg = _config(args)
     encoded = encode_trials(args.datasets, cfg, None, _warn, progress=not args.quiet)
     if not encoded:
         raise ValueError("no trials found under the given folders")
@@ -272,10 +276,12 @@ def build_parser() -> argparse.ArgumentParser:
                        [common])
 
     def profile_arg(sp):
-        sp.add_argument("--profile", choices=PROFILES, default=default_profile(),
-                        help="gradient-threshold profile: 'reference' reproduces the original "
-                             "(moment scale chosen from the whole trial), 'online' is causal "
-                             "(default: %(default)s)")
+        sp.add_argument("--task", metavar="TASK", help="task file (YAML: states, sample "
+                        "period, thresholds, topics; default: the shipped hiro_snap task)")
+        sp.add_argument("--profile", help="gradient-threshold profile of the task (hiro_snap: "
+                        "'reference' reproduces the original, moment scale chosen from the "
+                        "whole trial; 'online' is causal; default: the task's default_profile, "
+                        "online for hiro_snap)")
 
     e = sub.add_parser("encode", help="encode a trial folder into the taxonomy layers",
                        description="Encode a trial folder (R_Torques.dat + R_State.dat) into "

@@ -19,13 +19,13 @@ def _help(capsys, *argv: str) -> str:
 
 @pytest.mark.parametrize("command", ["encode", "plot", "train", "evaluate"])
 def test_profile_default_is_online_and_help_says_so(capsys, command):
-    assert "(default: online)" in _help(capsys, command)
+    assert "default: the task's default_profile, online for hiro_snap" in _help(capsys, command)
 
 
 def test_encode_and_plot_default_to_online():
     parser = cli.build_parser()
-    assert parser.parse_args(["encode", "T", "--out", "O"]).profile == "online"
-    assert parser.parse_args(["plot", "T", "-o", "x.png"]).profile == "online"
+    for argv in (["encode", "T", "--out", "O"], ["plot", "T", "-o", "x.png"]):
+        assert cli._config(parser.parse_args(argv)).profile.name == "online"
 
 
 def test_version(capsys):

@@ -7,14 +7,12 @@ from collections.abc import Callable, Iterable, Sequence
 from typing import TYPE_CHECKING, Any
 
 from rcbht_monitor.features.labels import label_of
-from rcbht_monitor.taxonomy.encoder import STATES
 
 if TYPE_CHECKING:
     from rcbht_monitor.features.checkpoints import EncodedTrial
     from rcbht_monitor.learn.bundle import ModelBundle
 
 Verdicts = list[dict[str, Any]]
-ORDER = (*STATES, "end")  # checkpoints in time order
 COLUMNS = ("n", "success", "failure", "accuracy", "balanced_accuracy", "success_recall",
            "failure_recall")
 
@@ -48,17 +46,19 @@ def binary_scores(pairs: Sequence[tuple[int, int]]) -> dict[str, Any]:
             **{name: _share(recall[name], 1) if name in recall else None for name in counts}}
 
 
-def checkpoint_scores(rows: Sequence[tuple[int, Verdicts]]) -> dict[str, dict[str, Any]]:
-    """Per checkpoint reached (time order): the trial count ``n``, successes and failures
-    among them, accuracy, balanced accuracy and each class's recall (None: no such trials)."""
+def checkpoint_scores(rows: Sequence[tuple[int, Verdicts]], order: Sequence[str] = ()
+                      ) -> dict[str, dict[str, Any]]:
+    """Per checkpoint reached (in ``order``, the task's; others after them): the trial count
+    ``n``, successes and failures among them, accuracy, balanced accuracy and each class's
+    recall (None: no such trials)."""
     pairs: dict[str, list[tuple[int, int]]] = {}
     for label, verdicts in rows:
         for v in verdicts:
             if v["checkpoint"] != "alarm":
                 pairs.setdefault(v["checkpoint"], []).append(
                     (label, int(v["verdict"] == "failure")))
-    order = sorted(pairs, key=lambda c: ORDER.index(c) if c in ORDER else len(ORDER))
-    return {name: binary_scores(pairs[name]) for name in order}
+    ranked = sorted(pairs, key=lambda c: list(order).index(c) if c in order else len(order))
+    return {name: binary_scores(pairs[name]) for name in ranked}
 
 
 def latched_alarms(rows: Sequence[tuple[int, Verdicts]]) -> dict[str, dict[str, Any]]:
@@ -84,7 +84,8 @@ def score_bundle(bundle: ModelBundle, encoded: Iterable[EncodedTrial],
         ValueError: a trial has no known outcome.
     """
     rows = bundle_verdicts(bundle, progress(encoded))
-    return {"checkpoints": checkpoint_scores(rows), "trials": latched_alarms(rows)}
+    return {"checkpoints": checkpoint_scores(rows, bundle.config.task.checkpoints),
+            "trials": latched_alarms(rows)}
 
 
 def _cell(v: Any) -> str:

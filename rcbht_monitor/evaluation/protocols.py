@@ -21,7 +21,7 @@ from rcbht_monitor.features.pattern import N_FEATURES
 from rcbht_monitor.io.trials import parse_deviation
 from rcbht_monitor.learn.classifier import CheckpointClassifier
 from rcbht_monitor.learn.pattern_model import FailurePatternModel
-from rcbht_monitor.learn.training import DEFAULT_SPECS
+from rcbht_monitor.learn.training import default_specs
 
 THESIS = {  # the thesis's own figures (ch. 4 and its raw results), for the report
     "early_accuracy": 0.9367, "early_balanced": 0.867, "early_success_recall": 0.745,
@@ -235,17 +235,19 @@ def cv_protocol(encoded: list[EncodedTrial], repeats: int = 10, seed: int = 0,
     if len(domains) > 1:
         domains["+".join(sorted(domains))] = list(encoded)  # what one pooled bundle sees
     results: dict[str, dict] = {}
+    specs = _specs(encoded)
+    first = next(iter(specs))
     for dom, items in sorted(domains.items()):
         dom_res: dict[str, dict] = {}
-        for cp in ("approach", "rotation", "insertion", "mating", "end"):
-            t = task(items, cp, DEFAULT_SPECS[cp], f"{dom} {cp}")
+        for cp, spec in specs.items():
+            t = task(items, cp, spec, f"{dom} {cp}")
             if len(t.y) == 0 or np.bincount(t.y, minlength=2).min() < 2:
                 continue
             rows = {"rcbht svm": summarise(repeated_cv(t, make, repeats, seed=seed)),
                     "majority": summarise(majority_cv(t, repeats, seed=seed))}
             hp, hy = hlb_predictions(items, cp)
             rows["hlb rule"] = summarise([metrics(hy, hp)])
-            if cp in ("approach", "end"):
+            if cp in (first, "end"):
                 raw = raw_signal_task(items, cp)
                 rows["raw-signal svm"] = summarise(repeated_cv(raw, make, repeats, seed=seed))
             if cp == "end":
@@ -261,12 +263,18 @@ def cv_protocol(encoded: list[EncodedTrial], repeats: int = 10, seed: int = 0,
     return {"protocol": "cv", "repeats": repeats, "domains": results, "failure_pattern": pat}
 
 
+def _specs(encoded: list[EncodedTrial]) -> dict:
+    """The default feature layout of each checkpoint of the trials' task."""
+    return default_specs((*encoded[0].checkpoints["end"].encoding.task_states, "end"))
+
+
 def _transfer(train: list[EncodedTrial], test: list[EncodedTrial], make: Factory,
               seed: int) -> dict:
     out = {}
-    for cp in ("approach", "end"):
-        a = task(train, cp, DEFAULT_SPECS[cp], "SIM")
-        b = task(test, cp, DEFAULT_SPECS[cp], "REAL")
+    specs = _specs(train)
+    for cp in (next(iter(specs)), "end"):
+        a = task(train, cp, specs[cp], "SIM")
+        b = task(test, cp, specs[cp], "REAL")
         clf = make(seed).fit(a.X, a.y)
         out[cp] = {"n": len(b.y), "failures": int(b.y.sum()),
                    "rows": {"rcbht svm": summarise([metrics(b.y, clf.predict(b.X))])}}
@@ -278,8 +286,10 @@ def thesis_protocol(encoded: list[EncodedTrial], repetitions: int = 100, seed: i
     """The thesis protocol on the SIM trials: early (Approach, primitive labels) and late
     (whole trial: our per-state layers, and the thesis's LLB counts)."""
     sim = [e for e in encoded if domain_of(e.trial.dataset) == "SIM"] or encoded
-    tasks = [task(sim, "approach", DEFAULT_SPECS["approach"], "early (Approach, all layers)"),
-             task(sim, "end", DEFAULT_SPECS["end"], "late (whole trial, per-state layers)"),
+    specs = _specs(sim)
+    first = next(iter(specs))
+    tasks = [task(sim, first, specs[first], f"early ({first.capitalize()}, all layers)"),
+             task(sim, "end", specs["end"], "late (whole trial, per-state layers)"),
              task(sim, "end", THESIS_LATE_SPEC, "late (whole trial, LLB counts: thesis)")]
     out = {}
     for t in tasks:

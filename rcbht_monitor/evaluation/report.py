@@ -103,8 +103,9 @@ def _headline(metrics: dict) -> list[str]:
              "| figure | thesis | here |", "|---|---|---|"]
     cv = metrics.get("cv", {}).get("domains", {})
     sim = cv.get("SIM", {})
-    if "approach" in sim:
-        m = sim["approach"]["rows"]["rcbht svm"]
+    first = next(iter(sim), "end")  # the task's first state: the thesis's early checkpoint
+    if first != "end":
+        m = sim[first]["rows"]["rcbht svm"]
         lines += [f"| early (Approach) accuracy, SIM | {100 * THESIS['early_accuracy']:.2f} | "
                   f"{_pct(m['accuracy'])} |",
                   f"| early balanced accuracy, SIM | {100 * THESIS['early_balanced']:.1f} | "
@@ -122,7 +123,7 @@ def _headline(metrics: dict) -> list[str]:
             need = _smallest_size(r, 0.99)
             lines.append(f"| training trials for 99 % late accuracy (RT mean) | "
                          f"{THESIS['late_99_needs']} | {need} |")
-    for cp, when in (("approach", "early"), ("end", "late")):
+    for cp, when in ((first, "early"), ("end", "late")):
         real = cv.get("REAL", {}).get(cp)
         if real:
             lines.append(f"| REAL {when} balanced accuracy (CV) | — | "

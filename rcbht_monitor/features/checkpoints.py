@@ -68,7 +68,7 @@ def _encode(folder: Path, cfg: TaxonomyConfig, outcome: str | None, period: floa
             ) -> EncodedTrial:
     from rcbht_monitor.io.trials import load_trial
 
-    return EncodedTrial.of(load_trial(folder, outcome=outcome), cfg, period)
+    return EncodedTrial.of(load_trial(folder, outcome=outcome, task=cfg.task), cfg, period)
 
 
 def encode_trials(paths: Iterable[str | Path], cfg: TaxonomyConfig, outcome: str | None = None,

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from rcbht_monitor.taxonomy.encoder import STATES, Encoding
+from rcbht_monitor.taxonomy.encoder import Encoding
 from rcbht_monitor.taxonomy.windows import (
     count_behaviors,
     count_composites,
@@ -50,7 +50,7 @@ def state_windows(enc: Encoding) -> dict[str, tuple[float, float]]:
     """``state -> [start, end]`` of the states in the encoding (each ends where the next
     starts, the last at the end of the data; states starting after the data are left out)."""
     out: dict[str, tuple[float, float]] = {}
-    states = enc.states or [(STATES[0], enc.t_start)]
+    states = enc.states or [(enc.task_states[0], enc.t_start)]
     for j, (name, start) in enumerate(states):
         end = states[j + 1][1] if j + 1 < len(states) else enc.t_end
         start, end = max(start, enc.t_start), min(end, enc.t_end)
@@ -67,7 +67,7 @@ class FeatureSpec:
 
     ``window``: ``state`` (the last state of the encoding: the one a checkpoint closes),
     ``trial`` (everything encoded so far), or ``per_state`` (one block per controller state,
-    Approach..Mating, zeros for a state not reached yet).
+    the task's states in order, zeros for a state not reached yet).
     ``normalise``: ``count`` (raw counts, the thesis), ``rate`` (counts per second of the
     window) or ``share`` (counts divided by the axis's total in that layer and window).
     ``extras`` adds, per axis and window, the signal range of the primitives (max - min of
@@ -95,12 +95,12 @@ class FeatureSpec:
             out += [f"range:{ax}" for ax in axes]
         return out
 
-    def names(self, axes: Iterable[str]) -> list[str]:
-        """Feature names, ``[state:]layer:axis:label``."""
+    def names(self, axes: Iterable[str], states: Iterable[str]) -> list[str]:
+        """Feature names, ``[state:]layer:axis:label`` (``states``: the task's)."""
         block = self._block_names(list(axes))
         if self.window != "per_state":
             return block
-        return [f"{st}:{n}" for st in STATES for n in block]
+        return [f"{st}:{n}" for st in states for n in block]
 
     def _block(self, window: dict[str, Any]) -> np.ndarray:
         parts = []
@@ -124,7 +124,7 @@ class FeatureSpec:
             return self._block(windows[summary["last_state"]])
         size = len(self._block_names(summary["axes"]))
         return np.concatenate([self._block(windows[st]) if st in windows else np.zeros(size)
-                               for st in STATES])
+                               for st in summary["states"]])
 
     def vector(self, enc: Encoding) -> np.ndarray:
         """The feature vector of an encoding (of a whole trial or of a prefix)."""
@@ -173,5 +173,5 @@ def summarise(enc: Encoding) -> dict[str, Any]:
     JSON types (schema ``rcbht.summary/1``, the payload of ``rcbht/state_summary``)."""
     states = state_windows(enc)
     windows = _windows(enc, {"trial": (enc.t_start, enc.t_end), **states})
-    return {"schema": "rcbht.summary/1", "axes": list(enc.axes),
+    return {"schema": "rcbht.summary/1", "axes": list(enc.axes), "states": list(enc.task_states),
             "last_state": list(states)[-1], "hlb": list(enc.hlb), "windows": windows}

@@ -47,7 +47,7 @@ from rcbht_monitor.features.labels import label_of
 from rcbht_monitor.features.stream import EVAL_PERIOD, walk
 from rcbht_monitor.io.trials import Trial
 from rcbht_monitor.taxonomy.config import TaxonomyConfig, load_config
-from rcbht_monitor.taxonomy.encoder import STATES, Encoding
+from rcbht_monitor.taxonomy.encoder import Encoding
 
 WARMUP = 0.5  # s at the start of a trial outside every feature window
 TRAILING = 1.0  # s, the trailing feature window
@@ -73,7 +73,8 @@ def first_contact(trial: Trial, threshold: float = CONTACT_N, base: float = CONT
     t, f = trial.t, np.linalg.norm(trial.wrench[:, :3], axis=1)
     t0 = float(t[0])
     level = float(np.median(f[t <= t0 + base]))
-    k = max(1, int(round(smooth / 0.005)))
+    period = float(np.median(np.diff(t))) if len(t) > 1 else smooth
+    k = max(1, int(round(smooth / period)))
     csum = np.concatenate([[0.0], np.cumsum(f)])
     idx = np.arange(len(f))
     lo = np.maximum(0, idx + 1 - k)
@@ -82,20 +83,22 @@ def first_contact(trial: Trial, threshold: float = CONTACT_N, base: float = CONT
     return float(t[int(np.argmax(hit))]) if hit.any() else None
 
 
-def feature_names(axes: Sequence[str]) -> list[str]:
-    """Names of :func:`prefix_features`, ``window:layer:axis:label`` and the extras."""
+def feature_names(axes: Sequence[str], states: Sequence[str]) -> list[str]:
+    """Names of :func:`prefix_features`, ``window:layer:axis:label`` and the extras (one
+    indicator per state of the task)."""
     out = []
     for w in WINDOW_NAMES:
         out += [f"{w}:{layer}:{ax}:{lab}" for layer in LAYERS for ax in axes
                 for lab in LAYER_LABELS[layer]]
         out += [f"{w}:range:{ax}" for ax in axes]
-    return out + [f"state:{s}" for s in STATES] + ["log1p_time_in_state"]
+    return out + [f"state:{s}" for s in states] + ["log1p_time_in_state"]
 
 
 def current_state(enc: Encoding) -> tuple[str, float]:
-    """The state the prefix is in and its start (Approach at the first sample if none)."""
-    started = [(n, s) for n, s in enc.states if s <= enc.t_end and n in STATES]
-    return started[-1] if started else (STATES[0], enc.t_start)
+    """The state the prefix is in and its start (the task's first state at the first sample
+    if none)."""
+    started = [(n, s) for n, s in enc.states if s <= enc.t_end and n in enc.task_states]
+    return started[-1] if started else (enc.task_states[0], enc.t_start)
 
 
 def prefix_features(enc: Encoding, warmup: float = WARMUP,
@@ -121,7 +124,7 @@ def prefix_features(enc: Encoding, warmup: float = WARMUP,
             parts.append(block.ravel())
         parts.append(np.array([r[wi] for r in ranges], float) if active
                      else np.zeros(len(enc.axes)))
-    onehot = np.array([float(state == s) for s in STATES])
+    onehot = np.array([float(state == s) for s in enc.task_states])
     parts += [onehot, np.array([math.log1p(max(t_end - s_start, 0.0))])]
     return np.concatenate(parts)
 
@@ -188,8 +191,8 @@ def table_of(trial: Trial, cfg: TaxonomyConfig, period: float,
         times.append(g)
         ns.append(n)
         rows.append(prefix_features(enc))
-        st.append(STATES.index(current_state(enc)[0]))
-    d = len(feature_names(cfg.axes))
+        st.append(cfg.states.index(current_state(enc)[0]))
+    d = len(feature_names(cfg.axes, cfg.states))
     return PrefixTable(trial.id, trial.dataset, label_of(trial), np.array(times, float),
                        np.array(ns, int), np.array(rows, float).reshape(-1, d),
                        np.array(st, int), float(trial.t[0]), trial.t_end, first_contact(trial),

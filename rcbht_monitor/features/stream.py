@@ -2,8 +2,8 @@
 anytime grid prefixes, snapshots of one :class:`~rcbht_monitor.taxonomy.encoder.Encoder` fed
 the samples in order -- what the online segmenter holds at those moments.
 
-**Checkpoints.** A trial gets a verdict at the end of every controller state it reached
-(``approach``, ``rotation``, ``insertion``, ``mating``) and at its end (``end``). A state ends
+**Checkpoints.** A trial gets a verdict at the end of every controller state of its task it
+reached and at its end (``end``). A state ends
 when the next one starts or when the data ends, so the state still running at the end of the
 trial gets its verdict then. A state is *reached* when it starts strictly before the last
 sample; start times beyond the data (most SIM failures) are never reached. A checkpoint's
@@ -28,9 +28,8 @@ import numpy as np
 from rcbht_monitor.io.playback import first_sample
 from rcbht_monitor.io.trials import Trial
 from rcbht_monitor.taxonomy.config import TaxonomyConfig
-from rcbht_monitor.taxonomy.encoder import STATES, Encoder, Encoding
+from rcbht_monitor.taxonomy.encoder import Encoder, Encoding
 
-CHECKPOINTS = (*STATES, "end")
 EVAL_PERIOD = 0.1  # s of message time between anytime evaluations
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rcbht_monitor.taxonomy.encoder import STATES
+from rcbht_monitor.taxonomy.task import Task, load_task
 
 TORQUES = "R_Torques.dat"
 STATE_FILES = ("R_State.dat", "State.dat")
@@ -82,7 +82,9 @@ def outcome_from_name(dataset: str) -> str | None:
 
 @dataclass
 class Trial:
-    """One recorded assembly: samples ``t`` (n,), ``wrench`` (n, 6) and the state file."""
+    """One recorded assembly: samples ``t`` (n,), ``wrench`` (n, 6), the start time of each
+    state (``state_entries``, in the order of ``state_names``: the task's states for a HIRO
+    folder, the names announced for a bag; None: the default task's states)."""
 
     name: str
     dataset: str
@@ -92,6 +94,13 @@ class Trial:
     state_entries: list[float]
     outcome: str | None = None
     warnings: list[TrialWarning] = field(default_factory=list)
+    state_names: tuple[str, ...] | None = None
+    failure_class: str | None = None  # given by a labels file (None: from the name, if any)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The name of each state entry (beyond them: ``state<k>``, never reached)."""
+        return self.state_names if self.state_names is not None else load_task().states
 
     @property
     def id(self) -> str:
@@ -108,13 +117,14 @@ class Trial:
     def states(self) -> list[tuple[str, float]]:
         """State transitions as recorded (start times, possibly beyond the data)."""
         entries = self.state_entries or [float(self.t[0])]
-        return [(STATES[k] if k < len(STATES) else f"state{k}", v) for k, v in enumerate(entries)]
+        names = self.names
+        return [(names[k] if k < len(names) else f"state{k}", v) for k, v in enumerate(entries)]
 
     def state_vector(self) -> list[float]:
         """The original's state vector: the entries plus the last data time when it differs."""
         sd = [v for _, v in self.states()]
-        if len(sd) == 5:
-            sd[4] = self.t_end
+        if len(sd) == len(self.names) + 1:  # the original's end entry: the data end
+            sd[-1] = self.t_end
         elif sd[-1] != self.t_end:
             sd.append(self.t_end)
         return sd
@@ -122,11 +132,12 @@ class Trial:
     def intervals(self) -> list[tuple[str, float, float]]:
         """``(state, start, end)`` of every state the trial reached inside its data."""
         sd = self.state_vector()
+        names = [n for n, _ in self.states()] + [f"state{k}" for k in range(len(sd))]
         out = []
         for k in range(len(sd) - 1):
             lo, hi = sd[k], sd[k + 1]
             if lo <= self.t_end and lo <= hi:
-                out.append((STATES[k] if k < len(STATES) else f"state{k}", lo, min(hi, self.t_end)))
+                out.append((names[k], lo, min(hi, self.t_end)))
         return out
 
     def reached_states(self) -> list[tuple[str, float]]:
@@ -134,8 +145,8 @@ class Trial:
         sample, each at the time of its first sample (the first sample at or after the
         recorded start), so offline and online agree on which samples a state holds."""
         out = []
-        for name, v in self.states():
-            if name in STATES and v <= self.t_end:
+        for name, v in self.states()[:len(self.names)]:
+            if v <= self.t_end:
                 k = int(np.searchsorted(self.t, v, side="left"))
                 out.append((name, float(self.t[k])))
         return sorted(out, key=lambda s: s[1])  # the order a live controller announces them
@@ -230,10 +241,11 @@ def _state_warnings(trial: Trial) -> list[TrialWarning]:
             ms = 1000 * (entries[k] - entries[k - 1])
             out.append(TrialWarning(trial.id, "short-state",
                                     f"{names[k - 1]} lasts {ms:.0f} ms (a degenerate transition)"))
-    if len(entries) > len(STATES):
+    used = trial.names
+    if len(entries) > len(used):
         out.append(TrialWarning(trial.id, "extra-states",
-                                f"{len(entries)} state entries: only the first {len(STATES)} "
-                                "(approach, rotation, insertion, mating) are used"))
+                                f"{len(entries)} state entries: only the first {len(used)} "
+                                f"({', '.join(used)}) are used"))
     if entries and entries[0] != 0.0:
         out.append(TrialWarning(trial.id, "approach-not-at-zero",
                                 f"the first state starts at {entries[0]:g} s, not 0"))
@@ -261,9 +273,11 @@ def require_folder(path: Path, expected: str = TRIAL_FOLDER) -> None:
     raise NotADirectoryError(f"{path} is a file; expected {expected}{hint}")
 
 
-def load_trial(path: str | Path, dataset: str | None = None,
-               outcome: str | None = None) -> Trial:
-    """Load a trial folder. ``outcome`` overrides the one taken from the dataset name.
+def load_trial(path: str | Path, dataset: str | None = None, outcome: str | None = None,
+               task: Task | None = None) -> Trial:
+    """Load a trial folder (the k-th line of its state file starts the k-th state of
+    ``task``, default the default task). ``outcome`` overrides the one taken from the
+    dataset name.
 
     Raises:
         FileNotFoundError, NotADirectoryError: ``path`` is no folder, or has no R_Torques.dat.
@@ -300,7 +314,7 @@ def load_trial(path: str | Path, dataset: str | None = None,
     if outcome is not None and outcome not in OUTCOMES:
         raise ValueError(f"outcome must be one of {OUTCOMES}, got {outcome!r}")
     trial = Trial(folder.name, dataset, folder, t, wrench, entries,
-                  outcome or outcome_from_name(dataset))
+                  outcome or outcome_from_name(dataset), state_names=load_task(task).states)
     warns.extend(_state_warnings(trial))
     if trial.outcome is None:
         warns.append(TrialWarning(trial_id, "unknown-outcome",

@@ -312,7 +312,7 @@ def _check_compatible(meta: dict[str, Any], arrays: Mapping[str, np.ndarray],
                                "checkpoint (at least 'end') to its classifier")
     for name, info in checkpoints.items():
         try:
-            names = FeatureSpec.from_dict(info["spec"]).names(cfg.axes)
+            names = FeatureSpec.from_dict(info["spec"]).names(cfg.axes, cfg.states)
         except (KeyError, TypeError, ValueError) as exc:
             raise ModelBundleError(f"model bundle {path}: checkpoint {name!r} has no valid "
                                    f"feature spec ({exc!r}); retrain it") from None

@@ -18,7 +18,7 @@ from rcbht_monitor.features.checkpoints import EncodedTrial
 from rcbht_monitor.features.counts import FeatureSpec
 from rcbht_monitor.features.labels import label_of
 from rcbht_monitor.features.prefix import prefix_tables
-from rcbht_monitor.features.stream import CHECKPOINTS, EVAL_PERIOD, grid_times
+from rcbht_monitor.features.stream import EVAL_PERIOD, grid_times
 from rcbht_monitor.learn.bundle import FORMAT, ModelBundle, feature_names_sha, taxonomy_fingerprint
 from rcbht_monitor.learn.classifier import CheckpointClassifier
 from rcbht_monitor.learn.pattern_model import FailurePatternModel
@@ -28,13 +28,16 @@ from rcbht_monitor.taxonomy.config import TaxonomyConfig
 
 MIN_PER_CLASS = 3
 ALL_LAYERS = ("segments", "composites", "behaviors")
-DEFAULT_SPECS: dict[str, FeatureSpec] = {  # chosen by the CV protocol (docs/evaluation.md)
-    "approach": FeatureSpec(ALL_LAYERS, "state", "count", extras=True),
-    "rotation": FeatureSpec(ALL_LAYERS, "per_state"),
-    "insertion": FeatureSpec(ALL_LAYERS, "per_state"),
-    "mating": FeatureSpec(ALL_LAYERS, "per_state"),
-    "end": FeatureSpec(ALL_LAYERS, "per_state"),
-}
+# chosen by the CV protocol on the HIRO task (docs/evaluation.md): the first state's own
+# counts and signal ranges; every later checkpoint, one block of counts per state
+FIRST_SPEC = FeatureSpec(ALL_LAYERS, "state", "count", extras=True)
+LATER_SPEC = FeatureSpec(ALL_LAYERS, "per_state")
+
+
+def default_specs(checkpoints: Iterable[str]) -> dict[str, FeatureSpec]:
+    """The feature layout of each checkpoint of a task (its first state, then the rest)."""
+    names = list(checkpoints)
+    return {name: FIRST_SPEC if k == 0 else LATER_SPEC for k, name in enumerate(names)}
 
 
 def library_versions() -> dict[str, str]:
@@ -74,15 +77,15 @@ def train_checkpoints(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: in
     ``end`` is required; a checkpoint with fewer than ``MIN_PER_CLASS`` trials of a class
     falls back to the ``end`` classifier. Raises ``ValueError`` without both outcomes.
     """
-    specs = specs or DEFAULT_SPECS
+    specs = specs or default_specs(cfg.task.checkpoints)
     models: dict[str, CheckpointClassifier] = {}
     info: dict[str, dict[str, Any]] = {}
-    for name in progress(CHECKPOINTS):
+    for name in progress(cfg.task.checkpoints):
         spec = specs[name]
         X, y = _xy(encoded, name, spec)
         counts = {"success": int((y == 0).sum()), "failure": int((y == 1).sum())}
         entry = {"spec": spec.to_dict(), "trained_on": counts,
-                 "feature_names_sha256": feature_names_sha(spec.names(cfg.axes)),
+                 "feature_names_sha256": feature_names_sha(spec.names(cfg.axes, cfg.states)),
                  "fallback": None}
         if min(counts.values()) >= MIN_PER_CLASS or (name == "end" and min(counts.values())):
             clf = CheckpointClassifier(seed, search).fit(X, y)

@@ -24,13 +24,11 @@ from rcbht_monitor.io.trials import Trial
 from rcbht_monitor.online.messages import PRIMITIVE_SCHEMA, primitive_dict, sent_wall
 from rcbht_monitor.taxonomy.config import TaxonomyConfig
 from rcbht_monitor.taxonomy.encoder import (
-    STATES,
     Encoder,
     EncoderInputError,
     label_segments,
 )
 
-END_STATES = ("end", "idle")
 HISTORY_SETTLE = 0.05  # s after the last latched-history message before it is applied
 APPROACH_BUFFER = 20_000  # Approach samples kept for the failure-pattern features
 
@@ -95,6 +93,11 @@ class SegmenterCore:
             raise ValueError(f"eval_period must be >= 0 (0: no anytime evaluation), got "
                              f"{eval_period}")
         self.config = config
+        self.states = config.task.states
+        self.end_states = config.task.end_states
+        # a state name matches the task's case-insensitively (a controller sending APPROACH)
+        self._names = {n.lower(): n for n in (*self.states, *self.end_states)}
+        self.unknown_states: dict[str, int] = {}  # names outside the task -> messages
         self.reorder = reorder
         self.hold = hold
         self.eval_ns = int(round(eval_period * 1e9))
@@ -138,9 +141,19 @@ class SegmenterCore:
         return self._drain()
 
     def state(self, name: str, source_ns: int = 0) -> list[dict]:
-        """One controller-state message (approach ... mating, end, idle)."""
+        """One controller-state message (a state of the task, or one that ends a trial)."""
         out = self._resume() if self.hold_until is not None else []  # live: in sync now
-        return out + self._announce(source_ns, "state", name.strip().lower())
+        return out + self._announce(source_ns, "state", self.state_name(name))
+
+    def state_name(self, name: str) -> str:
+        """The task's name of a state message (matched without case and surrounding blanks;
+        an unknown name comes back stripped, and is counted in :attr:`unknown_states`)."""
+        key = name.strip()
+        known = self._names.get(key.lower())
+        if known is None:
+            self.unknown_states[key] = self.unknown_states.get(key, 0) + 1
+            return key
+        return known
 
     def set_trial_name(self, name: str, source_ns: int = 0) -> list[dict]:
         """A new trial is announced (the player's ``rcbht/trial`` topic)."""
@@ -154,7 +167,7 @@ class SegmenterCore:
         of them once both are known (a latched topic replays several), at the first live
         message, or when the start-up hold runs out."""
         if kind == "state":
-            self.hist_state = value.strip().lower()
+            self.hist_state = self.state_name(value)
         else:
             self.hist_name = value.strip() or None
         self.hist_wall = time.monotonic()  # several arrive in a burst: the last one counts
@@ -167,13 +180,13 @@ class SegmenterCore:
         state, name = self.hist_state, self.hist_name
         self.hold_until = None
         self.hist_state = self.hist_name = None
-        running = state is not None and state not in END_STATES
+        running = state is not None and state not in self.end_states
         tr = self.trial
         if tr is not None:  # started before the history came: a fragment unless live
             if (running or name) and not tr.stated and "joined-mid-trial" not in tr.flags:
                 tr.flags.append("joined-mid-trial")
             return self._drain()
-        if name and state not in END_STATES:  # after an end the name is the finished trial's
+        if name and state not in self.end_states:  # after an end: the finished trial's name
             self.trial_name = name
         self.joined = running or bool(name and state is None)
         if not running:
@@ -218,7 +231,7 @@ class SegmenterCore:
         if tr.pending:
             tr.flags.append("states-without-samples:" + ",".join(tr.pending))
         tr.state_wall, tr.state_sent = wall or time.time(), sent
-        if tr.stated and why not in (f"state {s}" for s in END_STATES):
+        if tr.stated and why not in (f"state {s}" for s in self.end_states):
             tr.flags.append(f"interrupted:{why}")  # no end message: the last state is cut
         if tr.encoder.n:
             tr.encoder.finished = True
@@ -251,7 +264,7 @@ class SegmenterCore:
                 return out
             _, kind, value, _, wall = self.pending.pop(0)
             late = bool(src) and self.last_fed_source > src
-            if kind == "state" and value in END_STATES:
+            if kind == "state" and value in self.end_states:
                 self.end_source = max(self.end_source, src)
             out += self._apply(kind, value, late, wall, sent_wall(src, wall))
         while len(self.queue) > self.reorder and not self._holding():
@@ -264,22 +277,23 @@ class SegmenterCore:
         (the latency reference, when known)."""
         if kind == "trial":
             return self._new_trial_name(value)
-        if value in END_STATES:
+        if value in self.end_states:
             return self.end(f"state {value}", flush=False, wall=wall, sent=sent)
         tr = self.trial
-        if value not in STATES:
-            if tr:
+        if value not in self.states:
+            if tr and f"unknown-state:{value}" not in tr.flags:
                 tr.flags.append(f"unknown-state:{value}")
             return []
         out: list[dict] = []
-        if value == STATES[0] and tr is not None and STATES[0] in (tr.current, *tr.pending):
+        first = self.states[0]
+        if value == first and tr is not None and first in (tr.current, *tr.pending):
             tr.flags.append(f"repeated-state:{value}")  # a republished state, same trial
             return out
-        if value == STATES[0] and tr is not None and tr.current is not None:
+        if value == self.states[0] and tr is not None and tr.current is not None:
             if late:
                 tr.flags.append("state-late:approach")  # the start of this very trial
                 return out
-            out += self.end("approach restarts", flush=False)
+            out += self.end(f"{value} restarts", flush=False)
             tr = None
         if tr is None:
             out += self._start()
@@ -342,10 +356,10 @@ class SegmenterCore:
                 tr.current = tr.pending[-1]
                 tr.pending = []
             elif tr.current is None:
-                tr.encoder.push_state(STATES[0], t)
-                tr.current = STATES[0]
+                tr.encoder.push_state(self.states[0], t)
+                tr.current = self.states[0]
             tr.encoder.push(t, values)
-            if tr.current == STATES[0] and tr.app_n < APPROACH_BUFFER:
+            if tr.current == self.states[0] and tr.app_n < APPROACH_BUFFER:
                 tr.app_t[tr.app_n] = t
                 tr.app_w[tr.app_n] = values
                 tr.app_n += 1
@@ -445,5 +459,5 @@ def segmenter_messages(trial: Trial | Playback, cfg: TaxonomyConfig,
         for name in names:
             out += seg.state(name, 2 * k + 1)
         out += seg.wrench(round(float(play.t[k]) * 1e9), play.wrench[k].tolist(), 2 * k + 2)
-    out += seg.state("end")
+    out += seg.state(cfg.task.end_states[0])
     return [json.loads(json.dumps(m)) for m in out]

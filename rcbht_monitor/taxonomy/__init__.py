@@ -12,6 +12,7 @@ from .composites import MotionComposite  # noqa: E402
 from .config import TaxonomyConfig, load_config  # noqa: E402
 from .encoder import Encoder, Encoding, encode  # noqa: E402
 from .primitives import Primitive  # noqa: E402
+from .task import Task, TaskError, load_task  # noqa: E402
 
 __all__ = ["COMPILED", "Behavior", "Encoder", "Encoding", "MotionComposite", "Primitive",
-           "TaxonomyConfig", "encode", "load_config"]
+           "Task", "TaskError", "TaxonomyConfig", "encode", "load_config", "load_task"]

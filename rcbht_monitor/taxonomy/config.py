@@ -1,4 +1,5 @@
-"""Taxonomy constants and threshold profiles, loaded from ``config/taxonomy.yaml``."""
+"""Taxonomy constants (``config/taxonomy.yaml``, the same for every task) and a task's
+threshold profile, states and sample period (its task file, :mod:`.task`)."""
 
 from __future__ import annotations
 
@@ -10,9 +11,9 @@ from typing import Any
 
 import yaml
 
+from .task import Task, TaskError, load_task
+
 AXES: tuple[str, ...] = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
-PROFILES = ("reference", "online")
-DEFAULT_PROFILE = "online"  # when config/taxonomy.yaml names no default_profile
 
 
 @dataclass(frozen=True)
@@ -43,13 +44,19 @@ class Profile:
 
 @dataclass(frozen=True)
 class TaxonomyConfig:
-    """Every constant of the primitive, MC and LLB layers, plus the active profile."""
+    """Every constant of the primitive, MC and LLB layers, the active profile, and the task
+    it serves (its states and sample period)."""
 
     profile: Profile
     axes: tuple[str, ...] = AXES
     prim: dict[str, Any] = field(default_factory=dict)
     mc: dict[str, Any] = field(default_factory=dict)
     llb: dict[str, Any] = field(default_factory=dict)
+    task: Task = field(default_factory=load_task)
+
+    @property
+    def states(self) -> tuple[str, ...]:
+        return self.task.states
 
     @property
     def window(self) -> int:
@@ -78,24 +85,38 @@ def _profile(name: str, raw: dict[str, Any]) -> Profile:
     return Profile(name, thresholds, ds, str(raw.get("description", "")).strip())
 
 
-@lru_cache(maxsize=16)
-def load_config(profile: str | None = None, path: str | None = None) -> TaxonomyConfig:
-    """Load the taxonomy constants with the named threshold profile (default from the file)."""
-    yaml_path = Path(path) if path else _default_yaml()
-    raw = yaml.safe_load(yaml_path.read_text())
-    name = profile or raw.get("default_profile", DEFAULT_PROFILE)
-    if name not in raw["profiles"]:
-        raise ValueError(f"unknown taxonomy profile {name!r}; choose one of "
-                         f"{sorted(raw['profiles'])} (defined in {yaml_path})")
+@lru_cache(maxsize=32)
+def _constants(path: str) -> dict[str, Any]:
+    return yaml.safe_load(Path(path).read_text())
+
+
+def load_config(profile: str | None = None, task: str | Path | Task | None = None
+                ) -> TaxonomyConfig:
+    """The taxonomy constants with the task's named threshold profile (default: the task's
+    ``default_profile``); ``task`` a task file or :class:`~.task.Task` (None: the default).
+
+    Raises:
+        TaskError: the task has no such profile, or a profile lacks an axis.
+    """
+    t = load_task(task)
+    return _config(profile or t.default_profile, t)
+
+
+@lru_cache(maxsize=32)
+def _config(name: str, t: Task) -> TaxonomyConfig:
+    raw = _constants(str(_default_yaml()))
+    if name not in t.profiles:
+        raise TaskError(f"unknown taxonomy profile {name!r}; task {t.name!r} defines "
+                        f"{sorted(t.profiles)} ({t.path})")
     axes = tuple(raw.get("axes", AXES))
-    prof = _profile(name, raw["profiles"][name])
+    prof = _profile(name, t.profiles[name])
     missing = [ax for ax in axes if ax not in prof.thresholds]
     if missing:
-        raise ValueError(f"profile {name!r} has no thresholds for axes {missing}")
-    return TaxonomyConfig(prof, axes, raw["primitives"], raw["composites"], raw["behaviors"])
+        raise TaskError(f"{t.path}: profile {name!r} has no thresholds for axes {missing}")
+    return TaxonomyConfig(prof, axes, raw["primitives"], raw["composites"], raw["behaviors"], t)
 
 
-def default_profile(path: str | None = None) -> str:
-    """The profile :func:`load_config` uses when none is named (the file's
-    ``default_profile``, else ``online``)."""
-    return load_config(None, path).profile.name
+def default_profile(task: str | Path | Task | None = None) -> str:
+    """The profile :func:`load_config` uses when none is named (the task's
+    ``default_profile``)."""
+    return load_task(task).default_profile

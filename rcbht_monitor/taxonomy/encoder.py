@@ -21,7 +21,6 @@ from .hlb import high_level
 from .primitives import AxisSegmenter, Primitive, chunk_stats, gradient_label
 from .settled import SettledAxis
 
-STATES = ("approach", "rotation", "insertion", "mating")
 MAX_ABS = 1e6  # N or N·m: larger samples are rejected as out of range
 
 
@@ -54,6 +53,7 @@ class Encoding:
     profile: str
     finished: bool = False
     notes: list[str] = field(default_factory=list)
+    task_states: tuple[str, ...] = ()  # every state of the task, in order
 
     def intervals(self) -> list[tuple[str, float, float]]:
         """``(state, start, end)`` for every interval of the state vector."""
@@ -221,9 +221,9 @@ class Encoder:
 
     def push_state(self, name: str, t: float) -> None:
         """Record that controller state ``name`` started at time ``t``."""
-        if name not in STATES:
-            raise EncoderInputError(f"unknown controller state {name!r}; expected one of "
-                                    f"{list(STATES)}")
+        if name not in self.config.states:
+            raise EncoderInputError(f"unknown controller state {name!r}; task "
+                                    f"{self.config.task.name!r} has {list(self.config.states)}")
         t = float(t)
         if not math.isfinite(t):
             raise EncoderInputError(f"state {name!r} has a non-finite start time {t}")
@@ -349,7 +349,8 @@ def build_encoding(raw: dict[str, list[Primitive]], thresholds: dict[str, tuple]
         llbs = behaviors(mcs, cfg.llb)
         layers[ax] = AxisLayers(segs, prims, mcs, llbs, tuple(thresholds[ax]))
     hlb = high_level({ax: lay.behaviors for ax, lay in layers.items()}, sd) if n > 1 else []
-    return Encoding(layers, list(states), sd, hlb, n, t_first, t_last, cfg.profile.name, finished)
+    return Encoding(layers, list(states), sd, hlb, n, t_first, t_last, cfg.profile.name, finished,
+                    task_states=cfg.states)
 
 
 def label_segments(raw: dict[str, list[Primitive]], thresholds: dict[str, tuple],

@@ -20,7 +20,7 @@ def test_scores_per_checkpoint_and_latched_alarm():
             (0, [_v("approach", "failure"), _v("end", "success")]),
             (0, [_v("approach", "success"), _v("alarm", "failure"), _v("end", "success")]),
             (1, [_v("approach", "success"), _v("rotation", "failure"), _v("end", "failure")])]
-    cps = checkpoint_scores(rows)
+    cps = checkpoint_scores(rows, ("approach", "rotation", "insertion", "mating", "end"))
     assert list(cps) == ["approach", "rotation", "end"]
     assert cps["approach"] == {"n": 4, "success": 3, "failure": 1, "accuracy": 0.5,
                                "balanced_accuracy": round(2 / 6, 6),

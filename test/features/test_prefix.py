@@ -48,7 +48,7 @@ def test_prefix_features_equal_offline_encoding_of_the_prefix(data_dir):
     table = px.prefix_table(trial, cfg, cache_dir=None)
     g, n = stream.grid_prefixes(trial.t)
     assert np.allclose(table.times, g) and (table.n == n).all()
-    assert table.X.shape == (len(g), len(px.feature_names(cfg.axes)))
+    assert table.X.shape == (len(g), len(px.feature_names(cfg.axes, cfg.states)))
     states = trial.reached_states()
     # around the state changes, and a few others
     picks = {0, 5, len(g) - 1}
@@ -60,14 +60,14 @@ def test_prefix_features_equal_offline_encoding_of_the_prefix(data_dir):
         enc = encode(trial.t[:k], trial.wrench[:k], px.states_until(states, trial.t[k - 1]),
                      config=cfg)
         np.testing.assert_array_equal(px.prefix_features(enc), table.X[j], err_msg=f"grid {j}")
-        assert px.STATES[table.state[j]] == px.current_state(enc)[0]
+        assert cfg.states[table.state[j]] == px.current_state(enc)[0]
 
 
 def test_features_do_not_see_the_warmup_and_are_bounded(data_dir):
     cfg = load_config("online")
     trial = load_trial(data_dir / SIM_F / "XX-y0.0100")
     table = px.prefix_table(trial, cfg, cache_dir=None)
-    names = px.feature_names(cfg.axes)
+    names = px.feature_names(cfg.axes, cfg.states)
     before = table.times - table.t0 <= px.WARMUP
     data_cols = [i for i, nm in enumerate(names) if not nm.startswith(("state:", "log1p"))]
     assert (table.X[before][:, data_cols] == 0).all()

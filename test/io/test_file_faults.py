@@ -15,9 +15,11 @@ from rcbht_monitor import cli
 from rcbht_monitor.io.playback import load_playback
 from rcbht_monitor.io.trials import TrialFormatError, load_trial
 from rcbht_monitor.online.segmenter import SegmenterCore
-from rcbht_monitor.taxonomy.encoder import STATES
+from rcbht_monitor.taxonomy import load_task
 
 from helpers.chain import REAL_LONG, SIM_S, Chain, deliver, offline, publish
+
+STATES = load_task().states
 
 
 def _copy_trial(src: Path, root: Path, name: str, states: str | None,

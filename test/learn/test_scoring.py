@@ -15,13 +15,14 @@ from rcbht_monitor.learn.classifier import CheckpointClassifier
 from rcbht_monitor.learn.pattern_model import FailurePatternModel
 from rcbht_monitor.learn.prefix_model import PrefixModel
 from rcbht_monitor.learn.scoring import ForestScorer, SvmScorer, sigmoid
-from rcbht_monitor.learn.training import DEFAULT_SPECS
+from rcbht_monitor.learn.training import default_specs
+from rcbht_monitor.taxonomy import load_task
 
 TOL = 1e-12
 
 
 def _xy(encoded, checkpoint):
-    spec = DEFAULT_SPECS[checkpoint]
+    spec = default_specs(load_task().checkpoints)[checkpoint]
     rows = [(spec.vector(e.checkpoints[checkpoint].encoding), label_of(e.trial))
             for e in encoded if checkpoint in e.checkpoints]
     return np.array([r[0] for r in rows]), np.array([r[1] for r in rows])

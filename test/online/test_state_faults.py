@@ -20,7 +20,10 @@ def _insert_after_sample(events: list[tuple], k: int, new: list[tuple]) -> list[
 
 
 @pytest.mark.parametrize("name", ["wobble", "state4", "home"])
-def test_unknown_state_flagged_and_ignored(data_dir, bundle, name):
+def test_unknown_state_ignored_and_its_verdicts_incomplete(data_dir, bundle, name):
+    """A state outside the task is not a state change (the verdicts are predict's), but
+    every later verdict of the trial says so and is incomplete (WARN): the controller ran a
+    state machine the model was not trained on."""
     trial = load_trial(data_dir / SIM_S)
     events = _insert_after_sample(publish(trial), 1000, [("state", name, 0)])
     chain = Chain(bundle)
@@ -28,7 +31,7 @@ def test_unknown_state_flagged_and_ignored(data_dir, bundle, name):
     assert chain.keys() == offline(bundle, trial)
     assert chain.verdicts[0]["flags"] == []
     for v in chain.verdicts[1:]:
-        assert f"unknown-state:{name}" in v["flags"] and v["complete"]
+        assert f"unknown-state:{name}" in v["flags"] and not v["complete"]
 
 
 _REPEAT_AT = {"approach": 300, "rotation": 1000, "insertion": 1700, "mating": 1900}

@@ -16,10 +16,11 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from rcbht_monitor.io.synthetic import piecewise_linear, synthetic_trial
-from rcbht_monitor.taxonomy import Encoder, encode, load_config
-from rcbht_monitor.taxonomy.encoder import STATES, EncoderInputError
+from rcbht_monitor.taxonomy import Encoder, encode, load_config, load_task
+from rcbht_monitor.taxonomy.encoder import EncoderInputError
 from rcbht_monitor.taxonomy.primitives import gradient_label
 
+STATES = load_task().states
 AXES = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
 ONLINE = load_config("online").profile.thresholds
 DT = 0.005
