@@ -4,6 +4,7 @@
 /**/wrench_player:
   ros__parameters:
     trial: ""                   # trial folder(s) or rosbag2 bag(s) to replay; several separated by ':'
+    task: ""                    # task file: topic names, state names, end state ("" = the shipped hiro_snap)
     rate: 1.0                   # real-time factor (1.0 = as recorded; 5.0 = 1 kHz for the 200 Hz data)
     loop: false                 # start again after the last trial, for ever
     repeat: 1                   # play the list of trials this many times (without loop)
@@ -17,7 +18,8 @@
 
 /**/primitive_segmenter:
   ros__parameters:
-    profile: online             # taxonomy threshold profile: online (causal) | reference
+    task: ""                    # task file (states, sample period, thresholds, topics; "" = the shipped hiro_snap)
+    profile: ""                 # threshold profile of the task ("" = its default_profile; hiro_snap: online)
     wrench_qos: sensor_data     # wrench subscription: sensor_data (best effort) | reliable
     wrench_depth: 5000          # wrench subscription queue depth (samples buffered while busy)
     reorder_samples: 4          # samples held back so a late state message still lands exactly (4 ms at 1 kHz;
@@ -36,7 +38,8 @@
 
 /**/behavior_composer:
   ros__parameters:
-    profile: online             # taxonomy threshold profile; must match the segmenter's
+    task: ""                    # task file; must be the segmenter's
+    profile: ""                 # threshold profile ("" = the task's default); must be the segmenter's
     publish_period: 0.2         # s between updates of one axis on rcbht/composites and rcbht/behaviors (0: none);
                                 # computed only while someone subscribes, and then it delays state
                                 # summaries (one axis's rebuild per tick): set 0 here and 0.2 on the anytime_composer
@@ -48,7 +51,8 @@
 
 /**/anytime_composer:
   ros__parameters:
-    profile: online             # taxonomy threshold profile; must match the segmenter's
+    task: ""                    # task file; must be the segmenter's
+    profile: ""                 # threshold profile ("" = the task's default); must be the segmenter's
     publish_period: 0.0         # > 0: publish rcbht/composites, rcbht/behaviors from each prefix encoding
                                 # (every axis, at most this often; no extra cost; open segments included)
     state_summaries: false      # the behavior_composer answers checkpoints
@@ -60,6 +64,8 @@
 /**/failure_monitor:
   ros__parameters:
     model: ""                   # model bundle path; "" = the bundle shipped with the package
+    task: ""                    # task file the bundle must have been trained for ("" = no check; a
+                                # summary of another task than the bundle's gets no verdict anyway)
                                 # (its anytime model, if any, sets the alarm policy)
     executor: events            # events | single
     nice: 0                     # added to the niceness of the node's process

@@ -78,7 +78,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
     from rcbht_monitor.viz.trial import plot_trial
 
     trial = _load(args)
-    bundle = load_bundle(args.model)
+    bundle = load_bundle(args.model, args.task)
     path = plot_trial(trial, args.output, profile=args.profile, bundle=bundle)
     print(f"{trial.id}: wrote {path}")
     return 0
@@ -125,7 +125,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
     from rcbht_monitor.features.checkpoints import encode_trials
     from rcbht_monitor.learn.bundle import load_bundle
 
-    bundle = load_bundle(args.model)
+    bundle = load_bundle(args.model, args.task)
     encoded = encode_trials(args.paths, bundle.config, args.outcome, _warn)
     if not encoded:
         raise ValueError("no trials found under the given paths")
@@ -208,7 +208,7 @@ def _score_model(args: argparse.Namespace) -> int:
     from rcbht_monitor.features.checkpoints import encode_trials
     from rcbht_monitor.learn.bundle import load_bundle
 
-    bundle = load_bundle(None if args.model == "default" else args.model)
+    bundle = load_bundle(None if args.model == "default" else args.model, args.task)
     encoded = encode_trials(args.datasets, bundle.config, args.outcome, _warn,
                             progress=not args.quiet)
     if not encoded:
@@ -233,7 +233,11 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from rcbht_monitor.nodes.replay import replay
     from rcbht_monitor.online.monitor import verdict_record
 
-    for v in replay(args.trials, args.model, args.rate, args.domain):
+    if args.task:
+        from rcbht_monitor.learn.bundle import load_bundle
+
+        load_bundle(args.model, args.task)  # refused here, before any node starts
+    for v in replay(args.trials, args.model, args.rate, args.domain, task=args.task):
         rec = verdict_record(v)
         rec.setdefault("latency_ms", None)
         rec["complete"] = v.get("complete", True)
@@ -275,9 +279,13 @@ def build_parser() -> argparse.ArgumentParser:
     sub = _Subcommands(p.add_subparsers(dest="command", required=True, metavar="COMMAND"),
                        [common])
 
-    def profile_arg(sp):
+    def task_arg(sp):
         sp.add_argument("--task", metavar="TASK", help="task file (YAML: states, sample "
-                        "period, thresholds, topics; default: the shipped hiro_snap task)")
+                        "period, thresholds, topics; default: the shipped hiro_snap task); "
+                        "a model bundle given must have been trained for it")
+
+    def profile_arg(sp):
+        task_arg(sp)
         sp.add_argument("--profile", help="gradient-threshold profile of the task (hiro_snap: "
                         "'reference' reproduces the original, moment scale chosen from the "
                         "whole trial; 'online' is causal; default: the task's default_profile, "
@@ -336,6 +344,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "sample).")
     pr.add_argument("paths", nargs="+", help="trial or dataset folders")
     pr.add_argument("--model", help="model bundle (default: the shipped one)")
+    task_arg(pr)
     pr.add_argument("--json", action="store_true", help="JSON lines instead of a table")
     pr.add_argument("--outcome", choices=("success", "failure"), help=argparse.SUPPRESS)
     pr.set_defaults(func=cmd_predict)
@@ -388,6 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "with its wall-clock latency from the state message.")
     rp.add_argument("trials", nargs="+", help="trial folders or rosbag2 bags")
     rp.add_argument("--model", help="model bundle (default: the shipped one)")
+    task_arg(rp)
     rp.add_argument("--json", action="store_true", help="JSON lines (rcbht predict schema + "
                     "latency_ms, complete, flags; see docs/messages.md)")
     rp.add_argument("--rate", type=float, default=3.0,

@@ -67,8 +67,9 @@ def is_bag(path: Path) -> bool:
     return path.suffix in (".mcap", ".db3") or (path / "metadata.yaml").is_file()
 
 
-def load_playback(path: str | Path) -> Playback:
-    """A trial folder or a rosbag2 bag (MCAP or sqlite3) as a playback.
+def load_playback(path: str | Path, task=None) -> Playback:
+    """A trial folder (its states those of ``task``, default the default task) or a rosbag2
+    bag (MCAP or sqlite3) as a playback.
 
     Raises:
         NotADirectoryError: ``path`` is a file other than a bag.
@@ -82,4 +83,4 @@ def load_playback(path: str | Path) -> Playback:
         return read_bag(path)
     require_folder(path, f"{TRIAL_FOLDER}, or a rosbag2 bag (a folder holding "
                          "metadata.yaml, or a .mcap / .db3 file)")
-    return playback_of(load_trial(path))
+    return playback_of(load_trial(path, task=task))

@@ -34,6 +34,7 @@ from rcbht_monitor.features.prefix import FEATURES_VERSION, prefix_table
 from rcbht_monitor.io.trials import Trial
 from rcbht_monitor.learn.scoring import Arrays, ForestScorer, PrefixScorer, SvmScorer
 from rcbht_monitor.taxonomy.config import TaxonomyConfig, load_config
+from rcbht_monitor.taxonomy.task import Task, TaskError, load_task, task_from_identity
 
 FORMAT = "rcbht.model/2"
 DEFAULT_MODEL = "default_model.npz"
@@ -82,8 +83,13 @@ class ModelBundle:
     @property
     def config(self) -> TaxonomyConfig:
         if self._config is None:
-            self._config = load_config(self.profile)
+            self._config = load_config(self.profile, bundle_task(self.meta))
         return self._config
+
+    @property
+    def task(self) -> Task:
+        """The task the bundle was trained for."""
+        return self.config.task
 
     def spec(self, checkpoint: str) -> FeatureSpec:
         return FeatureSpec.from_dict(self.meta["checkpoints"][checkpoint]["spec"])
@@ -222,12 +228,23 @@ def default_model_path() -> Path:
     return Path(str(resources.files("rcbht_monitor") / "data" / DEFAULT_MODEL))
 
 
-def load_bundle(path: str | Path | None = None) -> ModelBundle:
-    """Load and validate a bundle (``None``: the shipped default).
+def bundle_task(meta: dict[str, Any]) -> Task:
+    """The task recorded in a bundle's metadata (none recorded: the default task)."""
+    if "task" not in meta:
+        return load_task()
+    if not isinstance(meta["task"], dict):
+        raise TaskError("field 'task' must be the task's record (name, states, ...)")
+    return task_from_identity(meta["task"])
+
+
+def load_bundle(path: str | Path | None = None, task: str | Path | Task | None = None
+                ) -> ModelBundle:
+    """Load and validate a bundle (``None``: the shipped default); with ``task``, check that
+    the bundle was trained for it.
 
     Raises :class:`ModelBundleError` for a bundle that is missing, corrupt, of another
-    schema, or does not fit this code; the message names the check or field and how to fix
-    it.
+    schema, of another task, or does not fit this code; the message names the check or
+    field and how to fix it.
     """
     path = Path(path) if path else default_model_path()
     if not path.is_file():
@@ -238,6 +255,8 @@ def load_bundle(path: str | Path | None = None) -> ModelBundle:
     raw = path.read_bytes()
     meta, arrays = _read(path, raw)
     _check_compatible(meta, arrays, path)
+    if task is not None:
+        _check_task(meta, load_task(task), path)
     try:
         bundle = _scorers(meta, arrays)
     except ValueError as exc:
@@ -290,12 +309,22 @@ def _read(path: Path, raw: bytes) -> tuple[dict[str, Any], dict[str, np.ndarray]
     return meta, arrays
 
 
+def _check_task(meta: dict[str, Any], task: Task, path: Path) -> None:
+    mine = bundle_task(meta)
+    diffs = task.differences(mine.identity())
+    if diffs:
+        raise ModelBundleError(f"model bundle {path} was trained for task {mine.name!r}, which "
+                               f"differs from task {task.name!r} ({task.path}) in "
+                               + "; ".join(diffs) + ": train a bundle for this task with "
+                               "`rcbht train --task TASK`")
+
+
 def _check_compatible(meta: dict[str, Any], arrays: Mapping[str, np.ndarray],
                       path: Path) -> None:
     profile = meta.get("taxonomy_profile")
     try:
-        cfg = load_config(profile)
-    except (ValueError, TypeError) as exc:
+        cfg = load_config(profile, bundle_task(meta))
+    except (ValueError, TypeError, KeyError, TaskError) as exc:
         raise ModelBundleError(f"model bundle {path}: {exc}") from None
     if meta.get("taxonomy_sha256") != taxonomy_fingerprint(cfg):
         raise ModelBundleError(

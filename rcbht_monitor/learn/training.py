@@ -114,6 +114,7 @@ def train_bundle(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int = 0
     prefix_model = _train_anytime(encoded, cfg, seed, anytime_cache) if anytime else None
     meta = {
         "format": FORMAT,
+        "task": cfg.task.identity(),
         "taxonomy_profile": cfg.profile.name,
         "taxonomy_sha256": taxonomy_fingerprint(cfg),
         "axes": list(cfg.axes),

@@ -28,10 +28,22 @@ from rcbht_monitor.io.serialize import behavior_dict
 from rcbht_monitor.online.composer import ComposerCore
 from rcbht_monitor.taxonomy import load_config
 
-from .common import PRIORITY, TOPICS, declare, from_json, latched, reliable, run, to_json
+from .common import (
+    PRIORITY,
+    TOPICS,
+    declare,
+    from_json,
+    input_topic,
+    latched,
+    node_task,
+    reliable,
+    run,
+    to_json,
+)
 
 PARAMS = {
-    "profile": "online",     # taxonomy threshold profile; must match the segmenter's
+    "task": "",              # task file ("" = the shipped hiro_snap task); the segmenter's
+    "profile": "",           # taxonomy threshold profile ("" = the task's); the segmenter's
     "publish_period": 0.2,   # s between updates of an axis on rcbht/composites, ... (0: none)
     "state_summaries": True,     # answer checkpoints on rcbht/state_summary
     "anytime_features": False,   # answer prefix messages on rcbht/prefix (anytime_composer)
@@ -49,7 +61,7 @@ class BehaviorComposer(Node):
         super().__init__(name, **kwargs)
         p = declare(self, {**PARAMS, **(defaults or {})})
         self.summaries, self.prefixes = bool(p["state_summaries"]), bool(p["anytime_features"])
-        self.config = load_config(p["profile"])
+        self.config = load_config(p["profile"] or None, node_task(self))
         self.core = ComposerCore(self.config)
         self.dirty: set[str] = set()
         # failure monitors hosted in this process take each state summary directly
@@ -60,7 +72,8 @@ class BehaviorComposer(Node):
         self.pub_sum = self.create_publisher(String, TOPICS["summary"], latched(20))
         self.pub_prefix = self.create_publisher(String, TOPICS["prefix"], reliable())
         self.create_subscription(String, TOPICS["primitives"], self.on_primitive, reliable())
-        self.create_subscription(String, TOPICS["state"], self.on_state, latched(1))
+        self.create_subscription(String, input_topic(self.config.task, "state"), self.on_state,
+                                 reliable(10))  # volatile: matches publishers of any durability
         self.period = float(p["publish_period"])
         self.published_at = 0.0
         # one axis per tick: a state summary never waits behind all six recomputations

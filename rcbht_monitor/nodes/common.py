@@ -38,6 +38,41 @@ TOPICS = {
 }
 
 
+def node_task(node: Node):
+    """The task of a node's ``task`` parameter ("" = the shipped default), as a
+    :class:`~rcbht_monitor.taxonomy.task.Task`."""
+    from rcbht_monitor.taxonomy.task import load_task
+
+    path = str(node.get_parameter("task").value)
+    return load_task(path or None)
+
+
+def input_topic(task, kind: str) -> str:
+    """The name of an input topic (``wrench`` or ``state``): the task's (remappable)."""
+    return task.topics[kind]
+
+
+class Deduplicate:
+    """Tells a message seen on two subscriptions of one topic (a latched and a volatile one,
+    so that publishers of either durability match) from a new one: by its DDS source
+    timestamp, publication sequence number and data."""
+
+    def __init__(self, keep: int = 256) -> None:
+        self.keys: dict[tuple, None] = {}
+        self.keep = keep
+
+    def first(self, data: str, info) -> bool:
+        """True the first time this message is seen."""
+        key = (int(info.get("source_timestamp", 0)), info.get("publication_sequence_number"),
+               data)
+        if key[0] and key in self.keys:
+            return False
+        self.keys[key] = None
+        if len(self.keys) > self.keep:
+            del self.keys[next(iter(self.keys))]
+        return True
+
+
 def latched(depth: int = 1) -> QoSProfile:
     """Reliable + transient local: late joiners get the last ``depth`` messages."""
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,

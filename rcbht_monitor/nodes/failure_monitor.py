@@ -17,6 +17,7 @@ from .common import PRIORITY, TOPICS, declare, from_json, latched, reliable, run
 
 PARAMS = {
     "model": "",   # model bundle path ("" = the bundle shipped with the package)
+    "task": "",    # task file: the bundle must have been trained for it ("" = no check)
     "executor": "events",  # events (less CPU and latency) | single (single-threaded)
     **PRIORITY,
 }
@@ -26,7 +27,8 @@ class FailureMonitor(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("failure_monitor", **kwargs)
         p = declare(self, PARAMS)
-        bundle = load_bundle(p["model"] or None)  # refuses a bundle that does not fit
+        # refuses a bundle that does not fit this code, or (given) the task
+        bundle = load_bundle(p["model"] or None, p["task"] or None)
         self.model = f"{bundle.path} sha256:{bundle.file_sha256}"
         bundle.warm_up()
         self.core = MonitorCore(bundle)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -13,9 +14,12 @@ from std_msgs.msg import String
 from rcbht_monitor.nodes.common import (
     PRIORITY,
     TOPICS,
+    Deduplicate,
     declare,
     events_executor,
+    input_topic,
     latched,
+    node_task,
     reliable,
     run,
     stamp_ns,
@@ -26,7 +30,8 @@ from rcbht_monitor.online.segmenter import SegmenterCore
 from rcbht_monitor.taxonomy import load_config
 
 PARAMS = {
-    "profile": "online",          # taxonomy threshold profile (online | reference)
+    "task": "",                   # task file ("" = the shipped hiro_snap task)
+    "profile": "",                # taxonomy threshold profile ("" = the task's default)
     "wrench_qos": "sensor_data",  # sensor_data (best effort) | reliable
     "wrench_depth": 5000,         # subscription queue depth of the wrench topic
     "reorder_samples": 4,         # samples held back to place a late state message exactly
@@ -46,20 +51,29 @@ class PrimitiveSegmenter(Node):
         super().__init__("primitive_segmenter", **kwargs)
         p = declare(self, PARAMS)
         self.timeout = float(p["wrench_timeout"])
-        self.core = SegmenterCore(load_config(p["profile"]), int(p["reorder_samples"]),
+        task = self.task = node_task(self)
+        self.core = SegmenterCore(load_config(p["profile"] or None, task),
+                                  int(p["reorder_samples"]),
                                   float(p["end_hold"]), float(p["eval_period"]),
                                   float(p["startup_hold"]))
         self.out = self.create_publisher(String, TOPICS["primitives"], reliable())
+        self.pub_diag = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], 10)
+        self.reported_states: set[str] = set()
         steady = Clock(clock_type=ClockType.STEADY_TIME)  # runs when /clock has stopped too
         # polled inputs only where the events executor runs (on the single-threaded one a
         # 1 ms timer would cost more than the callbacks)
         polled = p["executor"] == "events" and events_executor() is not None
         self.inputs = self._input_node() if polled else None
         owner = self.inputs or self
-        # announcements first: a poll takes them before the samples published after them
+        # announcements first: a poll takes them before the samples published after them. The
+        # state topic twice: latched (the history a late joiner needs) and volatile (matches a
+        # controller publishing with default QoS); a message both get is taken once
+        state, wrench = input_topic(task, "state"), input_topic(task, "wrench")
+        self.seen_state = Deduplicate()
         subs = [owner.create_subscription(String, TOPICS["trial"], self.on_trial, latched(1)),
-                owner.create_subscription(String, TOPICS["state"], self.on_state, latched(10)),
-                owner.create_subscription(WrenchStamped, TOPICS["wrench"], self.on_wrench,
+                owner.create_subscription(String, state, self.on_state, latched(10)),
+                owner.create_subscription(String, state, self.on_state, reliable(100)),
+                owner.create_subscription(WrenchStamped, wrench, self.on_wrench,
                                           wrench_qos(p["wrench_qos"], int(p["wrench_depth"])))]
         if self.inputs is not None:
             self.polled = subs
@@ -68,8 +82,9 @@ class PrimitiveSegmenter(Node):
             self.create_timer(float(p["poll_period"]), self.poll, clock=steady)
             # an announcement wakes a poll at once (its copy here carries no info, the
             # poll takes the input node's): a state does not wait for the next period
-            for topic, depth in ((TOPICS["trial"], 1), (TOPICS["state"], 10)):
-                self.create_subscription(String, topic, self.wake, latched(depth))
+            for topic, qos in ((TOPICS["trial"], latched(1)), (state, latched(10)),
+                               (state, reliable(100))):
+                self.create_subscription(String, topic, self.wake, qos)
         else:  # the trial-end hold and the wrench timeout run even with a stopped /clock (a
             # poll runs them after its takes, so a stalled node takes the waiting samples first)
             self.create_timer(0.02, self.on_tick, clock=steady)
@@ -125,6 +140,8 @@ class PrimitiveSegmenter(Node):
                                    info.get("publication_sequence_number")))
 
     def on_state(self, msg: String, info) -> None:
+        if not self.seen_state.first(msg.data, info):
+            return  # the same message, from the other subscription
         source = int(info.get("source_timestamp", 0))
         if source and source < self.started_ns:  # history of a latched topic: what runs now
             self.send(self.core.history("state", msg.data))
@@ -140,11 +157,32 @@ class PrimitiveSegmenter(Node):
 
     def on_tick(self) -> None:
         self.send(self.core.tick(self.timeout))
+        if len(self.core.unknown_states) > len(self.reported_states):
+            self.report_unknown_states()
         if self.core.after_end > self.after_end:
             self.get_logger().warning(
                 f"{self.core.after_end - self.after_end} sample(s) published before an end "
                 f"message came more than end_hold after it was applied: dropped")
             self.after_end = self.core.after_end
+
+    def report_unknown_states(self) -> None:
+        """Once per name: a state message outside the task, as an error on the log and on
+        /diagnostics (the trial's later verdicts carry ``unknown-state``, incomplete)."""
+        new = [n for n in self.core.unknown_states if n not in self.reported_states]
+        self.reported_states.update(new)
+        task = self.task
+        text = (f"state message(s) {', '.join(repr(n[:64]) for n in new)} not in task "
+                f"{task.name!r} (states {list(task.states)}, end states "
+                f"{list(task.end_states)}): ignored, the trial's verdicts are incomplete; "
+                "set the segmenter's 'task' parameter to the controller's task file")
+        self.get_logger().error(text)
+        values = [KeyValue(key=n[:64], value=str(c)) for n, c in self.core.unknown_states.items()]
+        status = DiagnosticStatus(level=DiagnosticStatus.ERROR, name="rcbht: controller states",
+                                  message=text, hardware_id=self.get_fully_qualified_name(),
+                                  values=values)
+        diag = DiagnosticArray(status=[status])
+        diag.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(diag)
 
     def close(self) -> None:
         self.send(self.core.end("shutdown"))

@@ -19,9 +19,15 @@ def private_domain() -> int:
 
 
 def replay(paths: list[str], model: str | None = None, rate: float = 3.0,
-           domain: int | None = None, timeout: float | None = None) -> Iterator[dict]:
-    """Run player + segmenter + composer + monitor; yield verdicts (and anytime alarms,
-    ``"checkpoint": "alarm"``) in arrival order."""
+           domain: int | None = None, timeout: float | None = None,
+           task: str | None = None) -> Iterator[dict]:
+    """Run player + segmenter + composer + monitor (every node given ``task``, a task file;
+    None: the shipped default); yield verdicts (and anytime alarms, ``"checkpoint":
+    "alarm"``) in arrival order.
+
+    Raises:
+        TimeoutError: not every verdict arrived in time.
+    """
     import rclpy
     from diagnostic_msgs.msg import DiagnosticStatus
     from rclpy.context import Context
@@ -29,9 +35,12 @@ def replay(paths: list[str], model: str | None = None, rate: float = 3.0,
 
     from rcbht_monitor.nodes.all_in_one import build
     from rcbht_monitor.nodes.common import TOPICS, latched, teardown
+    from rcbht_monitor.taxonomy.task import load_task
 
-    replays = [load_playback(p) for p in paths]
-    expected = sum(len({s for v in r.state_at.values() for s in v}) + 1 for r in replays)
+    states = load_task(task).states
+    replays = [load_playback(p, load_task(task)) for p in paths]
+    expected = sum(len({s for v in r.state_at.values() for s in v if s in states}) + 1
+                   for r in replays)
     duration = sum(float(r.t[-1] - r.t[0]) for r in replays) / rate
     deadline = time.monotonic() + (timeout or duration + 30.0)
     ctx = Context()
@@ -43,10 +52,12 @@ def replay(paths: list[str], model: str | None = None, rate: float = 3.0,
         listener = rclpy.create_node("rcbht_replay_listener", context=ctx)
         listener.create_subscription(DiagnosticStatus, TOPICS["verdict"],
                                      lambda st: got.append(parse_status(st)), latched(10))
+        every = {"task": str(task or "")}
         nodes = [listener, *build(ctx, {
-            "wrench_player": {"trial": os.pathsep.join(str(p) for p in paths), "rate": rate,
-                              "start_delay": 1.0, "trial_gap": 0.3},
-            "failure_monitor": {"model": model or ""}})]
+            "wrench_player": {**every, "trial": os.pathsep.join(str(p) for p in paths),
+                              "rate": rate, "start_delay": 1.0, "trial_gap": 0.3},
+            "primitive_segmenter": every, "behavior_composer": every,
+            "anytime_composer": every, "failure_monitor": {**every, "model": model or ""}})]
         for n in nodes:
             executor.add_node(n)
         sent, linger = 0, None

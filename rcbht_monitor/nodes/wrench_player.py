@@ -13,10 +13,19 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
 from rcbht_monitor.io.playback import load_playback
-from rcbht_monitor.nodes.common import TOPICS, declare, latched, reliable, run
+from rcbht_monitor.nodes.common import (
+    TOPICS,
+    declare,
+    input_topic,
+    latched,
+    node_task,
+    reliable,
+    run,
+)
 
 PARAMS = {
     "trial": "",          # trial folder(s) or bag(s); several separated by ':'
+    "task": "",           # task file: topic names and end state ("" = the shipped hiro_snap)
     "rate": 1.0,          # real-time factor (1.0 = as recorded, 5.0 = five times faster)
     "loop": False,        # start again after the last trial, for ever
     "repeat": 1,          # play the list this many times (without loop)
@@ -38,12 +47,15 @@ class WrenchPlayer(Node):
         paths = [x for x in str(p["trial"]).split(os.pathsep) if x]
         if not paths:
             raise ValueError("wrench_player: parameter 'trial' is empty (a trial folder or bag)")
-        self.replays = [load_playback(x) for x in paths]
+        task = node_task(self)
+        self.replays = [load_playback(x, task) for x in paths]
         for r in self.replays:
             for w in r.warnings:
                 self.get_logger().warning(str(w))
-        self.pub_w = self.create_publisher(WrenchStamped, TOPICS["wrench"], reliable(1000))
-        self.pub_s = self.create_publisher(String, TOPICS["state"], latched(10))
+        self.end_state = task.end_states[0]
+        self.pub_w = self.create_publisher(WrenchStamped, input_topic(task, "wrench"),
+                                           reliable(1000))
+        self.pub_s = self.create_publisher(String, input_topic(task, "state"), latched(10))
         self.pub_t = self.create_publisher(String, TOPICS["trial"], latched(1))
         self.pub_c = self.create_publisher(Clock, "/clock", 10) if p["publish_clock"] else None
         self.done = threading.Event()
@@ -104,7 +116,7 @@ class WrenchPlayer(Node):
             f.x, f.y, f.z, m.x, m.y, m.z = (float(v) for v in r.wrench[k])
             self.pub_w.publish(msg)
             self.published += 1
-        self.pub_s.publish(String(data="end"))
+        self.pub_s.publish(String(data=self.end_state))
         return True
 
     def close(self) -> None:

@@ -103,7 +103,7 @@ class ComposerCore:
             self._last_summary = checkpoint_summary(self._encoding(msg), msg.get("pattern"))
         return {"schema": SUMMARY_SCHEMA, "trial": msg["trial"], "checkpoint": msg["checkpoint"],
                 "complete": complete, "flags": flags, "profile": msg.get("profile"),
-                "run": msg.get("run"), "state_wall": msg.get("state_wall"),
+                "task": msg.get("task"), "run": msg.get("run"), "state_wall": msg.get("state_wall"),
                 "state_sent": msg.get("state_sent"), "summary": self._last_summary,
                 "walls": stage_walls(msg.get("state_sent"), msg.get("state_wall"), msg.get("wall"),
                                 received)}
@@ -116,8 +116,9 @@ class ComposerCore:
         enc = self.last_prefix = self._encoding(msg)
         return {"schema": PREFIX_SCHEMA, "trial": msg["trial"], "run": msg.get("run"),
                 "t": msg["t"], "state": current_state(enc)[0], "complete": complete,
-                "flags": flags, "profile": msg.get("profile"), "wall": msg.get("wall"),
-                "eval_period": msg.get("eval_period"), "features": prefix_features(enc).tolist(),
+                "flags": flags, "profile": msg.get("profile"), "task": msg.get("task"),
+                "wall": msg.get("wall"), "eval_period": msg.get("eval_period"),
+                "features": prefix_features(enc).tolist(),
                 "walls": stage_walls(None, msg.get("wall"), msg.get("wall"), received)}
 
     def _check(self, msg: dict[str, Any]) -> tuple[list[str], bool, str]:
@@ -129,6 +130,9 @@ class ComposerCore:
         if msg.get("profile") != self.config.profile.name:
             flags.append(f"profile-mismatch: segmenter {msg.get('profile')} composer "
                          f"{self.config.profile.name}")
+        if msg.get("task") != self.config.task.tag:
+            flags.append(f"task-mismatch: segmenter {msg.get('task')} composer "
+                         f"{self.config.task.tag}")
         have = all(self._gapless.get(ax, 0) >= n for ax, n in msg["n_closed"].items())
         if not have:
             flags.append("primitives-missing")

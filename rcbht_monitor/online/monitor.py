@@ -82,6 +82,10 @@ class MonitorCore:
             verdict.update(verdict="unknown", p_failure=math.nan)
             theirs, ours = msg.get("profile"), self.bundle.profile
             flags.append(f"profile-mismatch: summaries use {theirs}, model {ours}")
+        if msg.get("task") != self.bundle.task.tag:
+            verdict.update(verdict="unknown", p_failure=math.nan)
+            flags.append(f"task-mismatch: summaries of task {msg.get('task')}, model "
+                         f"{self.bundle.task.tag}")
         verdict["complete"] = bool(msg.get("complete", True))
         verdict["flags"] = flags
         verdict["decision_ms"] = round(1000 * (time.perf_counter() - t0), 3)
@@ -109,6 +113,10 @@ class MonitorCore:
             p, fired, complete = math.nan, False, False  # no score, no alarm
             flags.append(f"profile-mismatch: features use {msg.get('profile')}, "
                          f"model {model.profile}")
+        elif msg.get("task") != self.bundle.task.tag:
+            p, fired, complete = math.nan, False, False
+            flags.append(f"task-mismatch: features of task {msg.get('task')}, model "
+                         f"{self.bundle.task.tag}")
         elif msg.get("eval_period") != model.eval_period:
             p, fired, complete = math.nan, False, False  # the policy counts the model's grid
             flags.append(f"eval-period-mismatch: segmenter {msg.get('eval_period')} s, model "

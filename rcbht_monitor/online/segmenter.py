@@ -428,7 +428,7 @@ class SegmenterCore:
         enc = tr.encoder
         opened = enc.open_segments()
         return {"schema": PRIMITIVE_SCHEMA, "trial": tr.trial, "run": tr.run,
-                "profile": self.config.profile.name,
+                "profile": self.config.profile.name, "task": self.config.task.tag,
                 "states": [list(s) for s in enc.states], "n_samples": enc.n,
                 "t_first": enc.t_first if enc.n else 0.0, "t_last": enc.t_last if enc.n else 0.0,
                 "thresholds": {ax: list(v) for ax, v in enc.thresholds().items()},

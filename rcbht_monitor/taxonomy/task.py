@@ -60,6 +60,11 @@ class Task:
                 "end_states": list(self.end_states), "sample_period": self.sample_period,
                 "profiles": self.profiles, "sha256": self.sha256}
 
+    @property
+    def tag(self) -> str:
+        """``name@sha`` (12 hex digits): what the node messages carry to tell tasks apart."""
+        return f"{self.name}@{self.sha256[:12]}"
+
     def differences(self, recorded: dict[str, Any]) -> list[str]:
         """The fields in which ``recorded`` (a bundle's :meth:`identity`) differs from this
         task, e.g. ``["states: ['a', 'b'] here, ['approach', ...] in the bundle"]``."""
@@ -79,6 +84,20 @@ def _canonical(value: Any) -> str:
 def _short(value: Any, limit: int = 80) -> str:
     text = _canonical(value)
     return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def task_from_identity(recorded: dict[str, Any]) -> Task:
+    """The task a model bundle recorded (:meth:`Task.identity`), for its taxonomy.
+
+    Raises:
+        TaskError: the record is not a valid task.
+    """
+    raw = {k: recorded[k] for k in ("name", "states", "end_states", "sample_period", "profiles")
+           if k in recorded}
+    task = _task(raw, Path(f"<bundle task {recorded.get('name')!r}>"))
+    if recorded.get("sha256") not in (None, task.sha256):
+        raise TaskError(f"task {task.name!r} of the bundle: its SHA-256 does not match its fields")
+    return task
 
 
 def default_task_path() -> Path:

@@ -299,11 +299,12 @@ def test_executor_parameter(ros, monkeypatch):
     assert isinstance(make_executor([composer, single], ros.context), SingleThreadedExecutor)
     polled, direct = node(PrimitiveSegmenter), node(PrimitiveSegmenter, executor="single")
     assert polled.inputs.get_name() == "primitive_segmenter_input" and direct.inputs is None
-    assert [s.topic_name for s in polled.polled] == ["/rcbht/trial", "/controller_state",
-                                                    "/wrench"]
+    # the state topic twice: latched and volatile (test_state_publisher_of_either_durability)
+    states = ["/controller_state"] * 2
+    assert [s.topic_name for s in polled.polled] == ["/rcbht/trial", *states, "/wrench"]
     # the executor spins only the announcements' wake-ups (test_announcements_wake_the_poll)
-    assert [s.topic_name for s in polled.subscriptions] == ["/rcbht/trial", "/controller_state"]
-    assert len(list(direct.subscriptions)) == 3
+    assert [s.topic_name for s in polled.subscriptions] == ["/rcbht/trial", *states]
+    assert len(list(direct.subscriptions)) == 4
     monkeypatch.setitem(sys.modules, "rclpy.experimental", None)  # an rclpy without it
     assert isinstance(make_executor([composer], ros.context), SingleThreadedExecutor)
     assert node(PrimitiveSegmenter, executor="events").inputs is None  # callbacks there
@@ -311,9 +312,12 @@ def test_executor_parameter(ros, monkeypatch):
         make_executor([node(BehaviorComposer, executor="multi")], ros.context)
 
 
-def test_announcements_wake_the_poll(ros):
+@pytest.mark.parametrize("durability", ["latched", "volatile"])
+def test_announcements_wake_the_poll(ros, durability):
     """A state message wakes the segmenter's poll at once: with a poll period of an hour
-    only those wake-ups take the inputs, and every state still gets its checkpoint."""
+    only those wake-ups take the inputs, and every state still gets its checkpoint, once --
+    from a controller publishing latched (it matches all four state subscriptions) or with
+    default QoS, volatile (it matches the two volatile ones)."""
     import json
 
     import rclpy
@@ -329,12 +333,19 @@ def test_announcements_wake_the_poll(ros):
     assert seg.inputs is not None, "no events executor in this rclpy: nothing polled"
     driver = ros.add(rclpy.create_node("driver", context=ros.context))
     got: list[str] = []
-    driver.create_subscription(String, TOPICS["primitives"], lambda m: got.append(
-        json.loads(m.data).get("checkpoint", "")), reliable())
+    flags: list[str] = []
+
+    def on_primitives(m: String) -> None:
+        msg = json.loads(m.data)
+        got.append(msg.get("checkpoint", ""))
+        flags.extend(msg.get("flags", []))
+
+    driver.create_subscription(String, TOPICS["primitives"], on_primitives, reliable())
     wrench = driver.create_publisher(WrenchStamped, TOPICS["wrench"], wrench_qos("reliable", 100))
-    state = driver.create_publisher(String, TOPICS["state"], latched(10))
+    qos, matched = (latched(10), 4) if durability == "latched" else (10, 2)
+    state = driver.create_publisher(String, TOPICS["state"], qos)
     assert ros.spin_until(lambda: wrench.get_subscription_count() == 1
-                          and state.get_subscription_count() == 2, timeout=10)
+                          and state.get_subscription_count() == matched, timeout=10)
     k = 0
 
     def samples(n: int) -> None:
@@ -353,6 +364,7 @@ def test_announcements_wake_the_poll(ros):
     state.publish(String(data="approach"))  # a wake-up applies the end after end_hold
     assert ros.spin_until(lambda: "end" in got, timeout=10), got
     assert [c for c in got if c] == ["approach", "rotation", "end"]
+    assert not [f for f in flags if f.startswith("repeated-state")], flags  # each taken once
 
 
 @pytest.mark.parametrize("executor", ["events", "single"])
