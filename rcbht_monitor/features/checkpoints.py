@@ -15,7 +15,7 @@ from rcbht_monitor.features.pattern import pattern_or_empty
 from rcbht_monitor.features.prefix import PrefixTable, table_of
 from rcbht_monitor.features.stream import Checkpoint, walk
 from rcbht_monitor.io.playback import first_sample
-from rcbht_monitor.io.trials import Trial
+from rcbht_monitor.io.trials import Trial, at_period
 from rcbht_monitor.taxonomy.config import TaxonomyConfig
 
 
@@ -47,7 +47,9 @@ class EncodedTrial:
     @classmethod
     def of(cls, trial: Trial, cfg: TaxonomyConfig, period: float | None = None
            ) -> EncodedTrial:
-        """Encode ``trial``; with ``period``, also its anytime prefixes on that grid."""
+        """Encode ``trial`` (brought to the task's sample period first: :func:`at_period`);
+        with ``period``, also its anytime prefixes on that grid."""
+        trial = at_period(trial, cfg.task.sample_period)
         cps: list[Checkpoint] = []
 
         def prefixes():  # grid snapshots, turned into feature rows as they come

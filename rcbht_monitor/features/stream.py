@@ -26,7 +26,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from rcbht_monitor.io.playback import first_sample
-from rcbht_monitor.io.trials import Trial
+from rcbht_monitor.io.trials import Trial, at_period
 from rcbht_monitor.taxonomy.config import TaxonomyConfig
 from rcbht_monitor.taxonomy.encoder import Encoder, Encoding
 
@@ -73,7 +73,9 @@ def walk(trial: Trial, cfg: TaxonomyConfig, period: float | None = None,
     and, with ``checkpoints``, ``("checkpoint", Checkpoint, samples, encoding)`` at the end of
     every reached state and at ``end``, in sample order (a grid prefix before a checkpoint of
     the same sample count). A checkpoint's encoding equals the offline encoding of its prefix.
+    The trial is brought to the task's sample period first (:func:`at_period`).
     """
+    trial = at_period(trial, cfg.task.sample_period)
     t, w = trial.t, trial.wrench
     states = trial.reached_states()
     marks: list[tuple[int, int, object]] = []  # (samples, 0 prefix / 1 checkpoint, what)

@@ -167,3 +167,26 @@ def write_trial(trial: Trial, folder: str | Path) -> Path:
     np.savetxt(folder / "R_Torques.dat", rows, fmt="%.9g", delimiter="\t")
     (folder / "R_State.dat").write_text("".join(f"{v:.9g}\n" for v in trial.state_entries))
     return folder
+
+
+FORCE_NOISE, MOMENT_NOISE = 0.02, 0.002  # N, N·m: sensor noise added by :func:`at_rate`
+
+
+def at_rate(trial: Trial, rate: float, seed: int = 0, force_noise: float = FORCE_NOISE,
+            moment_noise: float = MOMENT_NOISE) -> Trial:
+    """``trial`` as a sensor at ``rate`` Hz would have recorded it: the signal linearly
+    interpolated onto ``t0 + k / rate`` (integer ns stamps), gaussian noise added (standard
+    deviation ``force_noise`` on the forces, ``moment_noise`` on the moments; seeded). States
+    start at the same times; the recording ends at the last sample or the first stamp after
+    it. The name gets ``@<rate>Hz``."""
+    if not (np.isfinite(rate) and rate > 0):
+        raise ValueError(f"rate must be a positive number of Hz, got {rate}")
+    t0, t1 = float(trial.t[0]), float(trial.t[-1])
+    n = int(np.ceil((t1 - t0) * rate - 1e-9)) + 1  # to the last sample or just beyond it
+    ns = round(t0 * 1e9) + np.round(np.arange(n) * 1e9 / rate).astype(np.int64)
+    t = ns / 1e9
+    wrench = np.column_stack([np.interp(t, trial.t, trial.wrench[:, a]) for a in range(6)])
+    sd = np.array([force_noise] * 3 + [moment_noise] * 3)
+    wrench += np.random.default_rng(seed).normal(0.0, 1.0, wrench.shape) * sd
+    return Trial(f"{trial.name}@{rate:g}Hz", trial.dataset, None, t, wrench,
+                 list(trial.state_entries), trial.outcome, state_names=trial.state_names)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import re
 import warnings as _warnings
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -96,6 +96,7 @@ class Trial:
     warnings: list[TrialWarning] = field(default_factory=list)
     state_names: tuple[str, ...] | None = None
     failure_class: str | None = None  # given by a labels file (None: from the name, if any)
+    period: float | None = None  # set by :func:`at_period`: the samples are at this period
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -150,6 +151,36 @@ class Trial:
                 k = int(np.searchsorted(self.t, v, side="left"))
                 out.append((name, float(self.t[k])))
         return sorted(out, key=lambda s: s[1])  # the order a live controller announces them
+
+
+def at_period(trial: Trial, period: float) -> Trial:
+    """``trial`` brought to the sample ``period`` (s) as the online segmenter does it
+    (:mod:`rcbht_monitor.taxonomy.resample`: bins broken where a reached state starts); its
+    samples unchanged when it is at the period already (one sample per bin). The result
+    records ``period``: bringing it to the period again returns it as is.
+
+    Raises:
+        EncoderInputError: a sample the resampler refuses.
+    """
+    from rcbht_monitor.taxonomy.resample import Resampler
+
+    if trial.period == period:
+        return trial
+    p_ns = int(round(period * 1e9))
+    ns = np.round(trial.t * 1e9).astype(np.int64)
+    bins = (ns - ns[0] + p_ns // 2) // p_ns
+    if len(ns) < 2 or bool((np.diff(bins) > 0).all()):
+        return replace(trial, period=period)
+    breaks = {int(np.searchsorted(trial.t, v, side="left")) for _, v in trial.reached_states()}
+    rs = Resampler(p_ns)
+    out: list[tuple[int, list[float]]] = []
+    for k in range(len(ns)):
+        if k in breaks:
+            out += rs.flush()
+        out += rs.push(int(ns[k]), trial.wrench[k].tolist())
+    out += rs.flush()
+    t = np.array([s for s, _ in out], dtype=np.int64) / 1e9
+    return replace(trial, t=t, wrench=np.array([y for _, y in out], float), period=period)
 
 
 # ------------------------------------------------------------------------------- parsing

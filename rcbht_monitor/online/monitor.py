@@ -129,9 +129,11 @@ class MonitorCore:
                   "complete": complete, "flags": flags}
         if not fired:
             return update, None
-        run.alarm_t = msg["t"]
+        # from the first sample at the task's period, as offline (a resampled stream's first
+        # sample is the mean of the first period's)
+        run.alarm_t = msg["t"] - float(msg.get("t_first", 0.0))
         self._latch(key)
-        alarm = {**alarm_record(msg["trial"], msg["t"], p), "state": msg.get("state"),
+        alarm = {**alarm_record(msg["trial"], run.alarm_t, p), "state": msg.get("state"),
                  "complete": complete, "flags": flags,
                  "decision_ms": round(1000 * (time.perf_counter() - t0), 3)}
         add_latency(alarm, msg.get("wall"), msg.get("walls"), received)

@@ -28,6 +28,7 @@ from rcbht_monitor.taxonomy.encoder import (
     EncoderInputError,
     label_segments,
 )
+from rcbht_monitor.taxonomy.resample import Resampler
 
 HISTORY_SETTLE = 0.05  # s after the last latched-history message before it is applied
 APPROACH_BUFFER = 20_000  # Approach samples kept for the failure-pattern features
@@ -37,7 +38,7 @@ APPROACH_BUFFER = 20_000  # Approach samples kept for the failure-pattern featur
 class _Trial:
     trial: str
     encoder: Encoder
-    t0_ns: int | None = None
+    resampler: Resampler
     current: str | None = None
     pending: list[str] = field(default_factory=list)
     published: dict[str, int] = field(default_factory=dict)
@@ -214,7 +215,9 @@ class SegmenterCore:
         elif self.hold_until is not None and (not self._holding() or (
                 self.hist_state and self.hist_name and now - self.hist_wall > HISTORY_SETTLE)):
             out += self._resume()  # the hold ran out, or the whole history has come
-        if self.trial is not None and self.trial.encoder.n and now - self.last_wall > timeout:
+        tr = self.trial
+        if tr is not None and (tr.encoder.n or tr.resampler.count) and \
+                now - self.last_wall > timeout:
             out += self.end("wrench timeout")
         return out
 
@@ -228,6 +231,7 @@ class SegmenterCore:
         tr = self.trial
         if tr is None:
             return out
+        out += self._bins(tr.resampler.flush())
         if tr.pending:
             tr.flags.append("states-without-samples:" + ",".join(tr.pending))
         tr.state_wall, tr.state_sent = wall or time.time(), sent
@@ -304,6 +308,7 @@ class SegmenterCore:
             return out
         if late:
             tr.flags.append(f"state-late:{value}")
+        out += self._bins(tr.resampler.flush())  # the old state's last samples: a bin of theirs
         tr.stated = True
         tr.state_wall, tr.state_sent = wall, sent
         if tr.current is not None and not tr.pending:
@@ -328,7 +333,9 @@ class SegmenterCore:
         self.count += 1
         name = self.trial_name or f"trial-{self.count}"
         self.trial_name = None
-        self.trial = _Trial(name, Encoder(self.config), run=f"{self.instance}-{self.count}")
+        period = int(round(self.config.task.sample_period * 1e9))
+        self.trial = _Trial(name, Encoder(self.config), Resampler(period),
+                            run=f"{self.instance}-{self.count}")
         if joined:  # the node came up while a trial ran (latched history seen)
             self.trial.flags.append("joined-mid-trial")
         return [self._start_msg()]
@@ -338,15 +345,42 @@ class SegmenterCore:
                 "run": self.trial.run, "profile": self.config.profile.name}
 
     def _feed(self, source_ns: int, stamp_ns: int, values: list[float]) -> list[dict]:
+        """One sample, in publication order: into the resampler; the bins it closes into the
+        encoder."""
         out: list[dict] = []
         if self.trial is None:
             out += self._start()
         tr = self.trial
-        t0 = stamp_ns if tr.t0_ns is None else tr.t0_ns  # the first *accepted* sample is 0
+        try:
+            bins = tr.resampler.push(stamp_ns, values)
+        except EncoderInputError as exc:
+            self._rejected(exc)
+            return out
+        self.last_fed_source = max(self.last_fed_source, source_ns)
+        return out + self._bins(bins)
+
+    def _rejected(self, exc: EncoderInputError) -> None:
+        tr = self.trial
+        self.rejected += 1
+        tr.rejected += 1
+        if tr.rejected == 1:
+            tr.first_rejection = str(exc)
+
+    def _bins(self, bins: list[tuple[int, list[float]]]) -> list[dict]:
+        out: list[dict] = []
+        for stamp_ns, values in bins:
+            out += self._encode(stamp_ns, values)
+        return out
+
+    def _encode(self, stamp_ns: int, values: list[float]) -> list[dict]:
+        """One sample at the task's period into the encoder: the states pending start with
+        it; the primitives it closes and the anytime evaluations due go out."""
+        out: list[dict] = []
+        tr = self.trial
+        t0 = tr.resampler.base or 0  # the first accepted sample is 0, as offline
         t = (stamp_ns - t0) / 1e9
         try:
             tr.encoder.validate(t, values)  # before any state is pinned to this sample
-            tr.t0_ns = t0
             out += self._prefixes_due(stamp_ns - t0)
             if tr.pending:  # states that start with this sample
                 for name in tr.pending[:-1]:
@@ -364,12 +398,8 @@ class SegmenterCore:
                 tr.app_w[tr.app_n] = values
                 tr.app_n += 1
         except EncoderInputError as exc:
-            self.rejected += 1
-            tr.rejected += 1
-            if tr.rejected == 1:
-                tr.first_rejection = str(exc)
+            self._rejected(exc)
             return out
-        self.last_fed_source = max(self.last_fed_source, source_ns)
         out += self._closed()
         if stamp_ns - t0 == tr.next_eval_ns:  # a grid time on this very sample
             out.append(self._prefix())

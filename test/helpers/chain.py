@@ -121,10 +121,10 @@ def offline(bundle, trial) -> list[tuple]:
 
 def with_states(trial: Trial, states: list[tuple[str, float]], cfg) -> EncodedTrial:
     """The offline encoding of ``trial`` with the given reached states (not expressible as a
-    state file, e.g. a skipped state)."""
+    HIRO state file, e.g. a skipped state: the states are named, as a bag's)."""
     copy = Trial(trial.name, trial.dataset, trial.path, trial.t, trial.wrench,
-                 trial.state_entries, trial.outcome)
-    copy.reached_states = lambda: list(states)
+                 [t for _, t in states], trial.outcome,
+                 state_names=tuple(name for name, _ in states))
     return EncodedTrial.of(copy, cfg)
 
 

@@ -73,6 +73,22 @@ def test_online_verdicts_equal_predict(data_dir, cores):
         assert online == offline, trial.id
 
 
+@pytest.mark.parametrize("rate", [1000.0, 500.0])
+def test_online_verdicts_equal_predict_at_sensor_rates(data_dir, cores, rate):
+    """A 1 kHz or 500 Hz sensor (the dev trials interpolated, noise added): the segmenter's
+    resampling and the offline readers' give the same verdicts, alarms and p_failure."""
+    from rcbht_monitor.io.synthetic import at_rate
+
+    bundle = cores[2].bundle
+    for k, folder in enumerate(_some_trials(data_dir, n_per=1)):
+        trial = at_rate(load_trial(folder), rate, seed=k)
+        online = [(v["checkpoint"], v["verdict"], v["p_failure"], v["failure_class"],
+                   v.get("t")) for v in replay(trial, cores)]
+        offline = [(v["checkpoint"], v["verdict"], v["p_failure"], v["failure_class"],
+                    v.get("t")) for v in bundle.predict_trial(trial)]
+        assert online == offline, trial.id
+
+
 def test_online_anytime_scores_equal_offline_prefixes(data_dir, cores):
     """Every p_failure update equals the offline prefix model's score on the same grid; the
     alarm fires at the evaluation the offline policy picks (and only there)."""
