@@ -10,6 +10,8 @@ and model. Prints JSON.
     .venv/bin/python benchmarks/latency.py ../shared/data/hiro_snap --realtime 50  # SCHED_FIFO
     .venv/bin/python benchmarks/latency.py ../shared/data/hiro_snap --together behavior_composer \
         failure_monitor                                       # the two in one process
+    .venv/bin/python benchmarks/latency.py ../shared/data/hiro_snap --sensor-rate 1000 --rates 1
+                                # real 1 kHz input: the trials interpolated, noise added
 """
 
 from __future__ import annotations
@@ -29,6 +31,10 @@ def main() -> int:
     ap.add_argument("--rates", type=float, nargs="+", default=[1.0, 5.0])
     ap.add_argument("--trials", type=int, default=12, help="trials (0 = all)")
     ap.add_argument("--domain", type=int, default=214, help="ROS domain (tests use 110-209)")
+    ap.add_argument("--sensor-rate", type=float, metavar="HZ",
+                    help="play the trials as a sensor at HZ would have recorded them "
+                         "(rcbht_monitor.io.synthetic.at_rate: interpolated, noise added; "
+                         "written to a temporary folder), e.g. 1000")
     ap.add_argument("--set", nargs="*", default=[], metavar="NAME:=VALUE",
                     help="node parameters, e.g. eval_period:=0.0 (no anytime evaluation)")
     from benchmarks.ros_graph import add_layout_arguments
@@ -42,6 +48,8 @@ def main() -> int:
 
     os.environ.setdefault("ROS_LOG_DIR", "/tmp/rcbht_ros_log")
     trials = pick(Path(args.data), args.trials)
+    if args.sensor_rate:
+        trials = at_sensor_rate(trials, args.sensor_rate)
     bad = [item for item in args.set if ":=" not in item]
     if bad:
         ap.error(f"--set takes NAME:=VALUE items, got {bad}")
@@ -58,10 +66,29 @@ def main() -> int:
         r.pop("memory_mib")
         results.append(r)
     print(json.dumps({"model_sha256": bundle.file_sha256, "machine": machine(),
-                      "parameters": args.set,
+                      "parameters": args.set, "sensor_rate_hz": args.sensor_rate or 200.0,
                       "realtime_priority": args.realtime, "together": args.together,
                       "runs": results}, indent=1))
     return 0 if all(r["verdicts_equal_predict"] for r in results) else 1
+
+
+def at_sensor_rate(trials: list[Path], rate: float) -> list[Path]:
+    """The trials as recorded by a sensor at ``rate`` Hz, written as trial folders into a
+    temporary folder (removed at exit)."""
+    import atexit
+    import shutil
+    import tempfile
+
+    from rcbht_monitor.io.synthetic import at_rate, write_trial
+    from rcbht_monitor.io.trials import load_trial
+
+    tmp = Path(tempfile.mkdtemp(prefix="rcbht_rate_"))
+    atexit.register(shutil.rmtree, tmp, True)
+    out = []
+    for k, folder in enumerate(trials):
+        trial = load_trial(folder)
+        out.append(write_trial(at_rate(trial, rate, seed=k), tmp / trial.dataset / trial.name))
+    return out
 
 
 if __name__ == "__main__":

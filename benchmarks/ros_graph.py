@@ -88,13 +88,15 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
         [str(bindir / g[0]), *node_args, *own] if len(g) == 1 else
         [str(bindir / "rcbht_container"), *g, *node_args, *own],
         env=env, stderr=subprocess.DEVNULL) for g in groups}
-    expected, published, duration = 0, 0, 0.0
+    expected, published, encodable, duration = 0, 0, 0, 0.0
     for t in trials:  # one at a time: an hour of trials does not fit in memory at once
         r = load_playback(t)
         expected += r.states_reached() + 1
         published += len(r.t)
+        encodable += samples_at_period(r)
         duration += float(r.t[-1]) / rate
     expected, published, duration = expected * repeat, published * repeat, duration * repeat
+    encodable *= repeat
     rclpy.init(args=[], domain_id=domain)  # not sys.argv: its NAME:=VALUE would be remaps
     node = rclpy.create_node("rcbht_bench")
     got: list[dict] = []
@@ -165,11 +167,27 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
     ex.shutdown()
     node.destroy_node()
     rclpy.shutdown()
-    out = _report(got, ends, expected, published, rate, len(trials), cpu, wall, memory, died)
+    out = _report(got, ends, expected, (published, encodable), rate, len(trials), cpu, wall,
+                  memory, died)
+    out["sample_rate_hz"] = round(published / max(duration * rate, 1e-9), 1)
     return {**out, "graph_ready_s": ready, "cpu_probe_ms_before_after": probe}
 
 
-def _report(got, ends, expected, published, rate, n_trials, cpu, wall, memory, died) -> dict:
+def samples_at_period(play, period: float = 0.005) -> int:
+    """How many samples the segmenter encodes of a playback once it is brought to the task's
+    ``period`` (:mod:`rcbht_monitor.taxonomy.resample`, bins broken at each state)."""
+    from rcbht_monitor.taxonomy.resample import Resampler
+
+    rs, n = Resampler(int(round(period * 1e9))), 0
+    for k, names in play.events():
+        if names:
+            n += len(rs.flush())
+        n += len(rs.push(round(float(play.t[k]) * 1e9), play.wrench[k]))
+    return n + len(rs.flush())
+
+
+def _report(got, ends, expected, counts, rate, n_trials, cpu, wall, memory, died) -> dict:
+    published, encodable = counts
     encoded = sum(e["n_samples"] for e in ends)
     lost = [f for e in ends for f in e["flags"] if f.startswith("samples-lost")]
     verdicts = [v for v in got if v["checkpoint"] != "alarm"]
@@ -189,7 +207,8 @@ def _report(got, ends, expected, published, rate, n_trials, cpu, wall, memory, d
     return {"rate": rate, "sample_rate_hz": 200 * rate, "trials": n_trials,
             "verdicts": len(verdicts), "expected_verdicts": expected,
             "alarms": len(got) - len(verdicts), "samples_published": published,
-            "samples_encoded": encoded, "lost_samples": published - encoded, "loss_flags": lost,
+            "samples_at_period": encodable, "samples_encoded": encoded,
+            "lost_samples": encodable - encoded, "loss_flags": lost,
             "latency_ms": {"n": len(lat), "p50": _pct(lat, 50), "p99": _pct(lat, 99),
                            "max": round(max(lat), 2) if lat else None},
             "latency_stages_ms": stages,

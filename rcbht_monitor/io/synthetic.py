@@ -190,3 +190,25 @@ def at_rate(trial: Trial, rate: float, seed: int = 0, force_noise: float = FORCE
     wrench += np.random.default_rng(seed).normal(0.0, 1.0, wrench.shape) * sd
     return Trial(f"{trial.name}@{rate:g}Hz", trial.dataset, None, t, wrench,
                  list(trial.state_entries), trial.outcome, state_names=trial.state_names)
+
+
+PRESS_FIT_TASK = "press_fit_demo"  # config/tasks/press_fit_demo.yaml
+PRESS_FIT_SCALE = 10.0  # its forces and moments, relative to the HIRO-like trials
+
+
+def press_fit_trial(kind: str = "success", seed: int = 0, rate: float = 1000.0) -> Trial:
+    """A trial of the synthetic ``press_fit_demo`` task (config/tasks/press_fit_demo.yaml):
+    :func:`synthetic_trial` ten times stronger, recorded at ``rate`` Hz (:func:`at_rate`,
+    noise scaled alike), with the task's states: a success runs Reach, PressFit (the spike
+    when the part seats) and Release; a failure jams in PressFit soon after the contact.
+    """
+    base = synthetic_trial(kind, seed)
+    scaled = Trial(base.name, base.dataset, None, base.t, base.wrench * PRESS_FIT_SCALE,
+                   base.state_entries, kind)
+    e = base.state_entries
+    entries = [0.0, round(e[2] - 1.0, 3), e[3]] if kind == "success" else [0.0, 1.4]
+    trial = at_rate(scaled, rate, seed=seed, force_noise=FORCE_NOISE * PRESS_FIT_SCALE,
+                    moment_noise=MOMENT_NOISE * PRESS_FIT_SCALE)
+    names = ("Reach", "PressFit", "Release")[:len(entries)]
+    return Trial(f"press-fit-{kind}-{seed}", "PRESS_FIT_DEMO", None, trial.t, trial.wrench,
+                 entries, kind, state_names=names)
