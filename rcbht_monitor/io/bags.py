@@ -1,24 +1,56 @@
-"""rosbag2 I/O with rosbags (no ROS needed): convert a trial to a bag, read a bag back as a
-playback (wrench samples + controller-state transitions)."""
+"""rosbag2 I/O with rosbags (no ROS needed): the trials of a recorded bag, a bag as one
+playback, and bags written as ``ros2 bag record`` lays them out.
+
+**Trials in a bag** (:func:`read_bag_trials`). A bag (MCAP or sqlite3) holds a wrench topic
+(``geometry_msgs/msg/WrenchStamped``) and a state topic (``std_msgs/msg/String``), named by
+the task (``topics``) or by the caller; a name matches with or without its leading ``/``, and a
+relative name also matches one namespaced topic ending in it (``wrench`` -> ``/ur5/wrench``).
+Messages are taken in the order they were recorded (record time); the samples' times are
+their header stamps. One bag may hold many trials back to back:
+
+- a trial starts with a state message of the task while no trial runs; the state starts at the
+  first wrench sample recorded at or after its message, as does every later state (the rule of
+  the online segmenter). Names match the task's case-insensitively, stripped of blanks; a
+  repeated message of the running state is no transition; the task's first state while a
+  later state runs ends the trial and starts the next one (the segmenter's "restarts");
+- a trial ends at an end-state message (the task's ``end_states``), at the next trial's first
+  state, at the end of the bag, or at its last sample before a gap of more than the task's
+  ``idle_timeout`` seconds of record time without a sample (the samples after the gap
+  belong to no trial until the next state message);
+- samples before the first state message and between trials belong to no trial (an ``info``
+  note, a warning when they are more than a tenth of the bag's samples);
+- a state name outside the task's states and end states raises :class:`BagError` naming the
+  bag, the message's time and the task's states (a wrong state list would make every verdict
+  after it wrong, so no trial of such a bag is used);
+- trials are named ``<bag>#<n>`` (n from 1; ``<bag>``: the bag folder's name, or the file's
+  stem), unless the bag carries ``/rcbht/trial`` messages (as :func:`convert` writes): such a
+  message names the trial that starts after it (``DATASET/NAME``; the outcome then comes from
+  the dataset name, as for a HIRO folder).
+"""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from rcbht_monitor.io.playback import Playback, announce_at, load_playback
-from rcbht_monitor.io.trials import TrialWarning
+from rcbht_monitor.io.trials import Trial, TrialWarning, outcome_from_name
+from rcbht_monitor.taxonomy.task import Task, load_task
 
 WRENCH_TYPE = "geometry_msgs/msg/WrenchStamped"
 STATE_TYPE = "std_msgs/msg/String"
 WRENCH_TOPIC = "/wrench"
 STATE_TOPIC = "/controller_state"
 TRIAL_TOPIC = "/rcbht/trial"
+UNASSIGNED_WARN = 0.1  # share of a bag's samples outside every trial above which a warning
 
 
 class BagError(ValueError):
-    """A bag that cannot be replayed (missing topics, wrong types, unreadable)."""
+    """A bag that cannot be used (missing topics, wrong types, unreadable, a state outside the
+    task, a trial without samples); the message names the bag."""
 
 
 def _typestore():
@@ -27,9 +59,262 @@ def _typestore():
     return get_typestore(Stores.ROS2_JAZZY)
 
 
-def convert(trial_path: str | Path, out: str | Path) -> Path:
-    """Write a trial as a rosbag2 MCAP bag (``/wrench`` and ``/controller_state``) that
-    ``ros2 bag play`` accepts; stamps are the recorded times."""
+def bag_name(path: Path) -> str:
+    """The name a bag's trials are named after: the folder's name, or the file's stem."""
+    return path.stem if path.suffix in (".mcap", ".db3") else path.name
+
+
+# --------------------------------------------------------------------------- reading
+
+@dataclass
+class BagMessages:
+    """The wrench samples and announcements of a bag, in record order: header stamps
+    ``stamp`` and record times ``log`` (ns) of each sample, ``(record time, text)`` of each
+    state and trial-name message."""
+
+    path: Path
+    wrench_topic: str
+    state_topic: str | None
+    stamp: np.ndarray
+    log: np.ndarray
+    wrench: np.ndarray
+    states: list[tuple[int, str]] = field(default_factory=list)
+    names: list[tuple[int, str]] = field(default_factory=list)
+
+
+def read_messages(path: Path, wrench_topic: str = WRENCH_TOPIC,
+                  state_topic: str | None = STATE_TOPIC, need_state: bool = False
+                  ) -> BagMessages:
+    """Read the wrench, state and ``/rcbht/trial`` messages of a bag.
+
+    Raises:
+        BagError: the bag cannot be opened; it has no wrench topic (or no state topic, with
+            ``need_state``; the message lists the topics it has), a topic of another type, or
+            no wrench message.
+    """
+    from rosbags.highlevel import AnyReader
+
+    try:
+        reader = AnyReader([path], default_typestore=_typestore())
+        reader.open()
+    except Exception as exc:  # noqa: BLE001 - rosbags raises several types
+        raise BagError(f"{path}: cannot open the bag ({type(exc).__name__}: {exc})") from None
+    try:
+        conns = {c.topic: c for c in reader.connections}
+        w = _find(conns, wrench_topic, WRENCH_TYPE, path)
+        s = _find(conns, state_topic, STATE_TYPE, path, need_state) if state_topic else None
+        tr = conns.get(TRIAL_TOPIC)
+        tr = tr if tr is not None and tr.msgtype == STATE_TYPE else None
+        out = BagMessages(path, w.topic, s.topic if s else None, np.empty(0), np.empty(0),
+                          np.empty((0, 6)))
+        stamp, log, rows = [], [], []
+        for conn, ts, raw in reader.messages(connections=[c for c in (w, s, tr) if c]):
+            msg = reader.deserialize(raw, conn.msgtype)
+            if conn is w:
+                st = msg.header.stamp
+                stamp.append(st.sec * 10**9 + st.nanosec)
+                log.append(ts)
+                f, m = msg.wrench.force, msg.wrench.torque
+                rows.append([f.x, f.y, f.z, m.x, m.y, m.z])
+            else:
+                (out.names if conn is tr else out.states).append((ts, msg.data))
+    finally:
+        reader.close()
+    if not stamp:
+        raise BagError(f"{path}: no messages on {w.topic}")
+    out.stamp, out.log = np.asarray(stamp, np.int64), np.asarray(log, np.int64)
+    out.wrench = np.asarray(rows, float)
+    return out
+
+
+def _find(conns: dict, topic: str, msgtype: str, path: Path, required: bool = True):
+    """The connection of ``topic`` (with or without its leading '/'; a relative name also
+    matches the one topic ending in ``/topic``), or None when absent and not ``required``."""
+    bare = topic.lstrip("/")
+    c = conns.get("/" + bare) or conns.get(bare)
+    if c is None and not topic.startswith("/"):
+        ends = [v for k, v in conns.items() if k.endswith("/" + bare)]
+        c = ends[0] if len(ends) == 1 else None
+    if c is None:
+        if not required:
+            return None
+        have = ", ".join(f"{k} ({v.msgtype})" for k, v in conns.items()) or "none"
+        raise BagError(f"{path}: no {'/' + bare} topic (topics: {have})")
+    if c.msgtype != msgtype:
+        raise BagError(f"{path}: {c.topic} has type {c.msgtype}, expected {msgtype}")
+    return c
+
+
+def read_bag(path: Path) -> Playback:
+    """A rosbag2 bag (MCAP or sqlite3) with ``/wrench`` and ``/controller_state`` as one
+    playback (every sample; the states before ``end`` / ``idle``). Raises as
+    :func:`read_messages`."""
+    m = read_messages(path)
+    name = m.names[0][1] if m.names else bag_name(path)
+    warns = []
+    if m.state_topic is None:
+        warns.append(TrialWarning(path.name, "bag-no-states",
+                                  f"no {STATE_TOPIC} topic: the whole bag is one Approach"))
+    state_at = announce_at(m.stamp, [(s, ts) for ts, s in m.states if s not in ("end", "idle")])
+    t_rel = (m.stamp - m.stamp[0]) / 1e9
+    return Playback(name, t_rel, m.wrench, dict(state_at), warns)
+
+
+@dataclass
+class _Open:
+    """A trial being split off a bag: its sample indices and states (sample index, name)."""
+
+    start_ns: int
+    samples: list[int] = field(default_factory=list)
+    states: list[tuple[int, str]] = field(default_factory=list)
+    pending: list[str] = field(default_factory=list)
+    name: str | None = None
+
+    @property
+    def last(self) -> str:
+        return self.pending[-1] if self.pending else self.states[-1][1]
+
+
+def read_bag_trials(path: str | Path, task: Task | str | Path | None = None,
+                    wrench_topic: str | None = None, state_topic: str | None = None
+                    ) -> tuple[list[Trial], list[TrialWarning]]:
+    """Split a bag into its trials (the rules: this module's docstring).
+
+    Args:
+        path: a bag folder (``metadata.yaml``) or a ``.mcap`` / ``.db3`` file.
+        task: the task (default: the default task) giving the states, end states, idle
+            timeout and default topic names.
+        wrench_topic, state_topic: topic names instead of the task's.
+
+    Returns:
+        The trials in record order (``t`` from the trial's first sample, state entries at
+        their first samples, ``state_names`` the states announced), and the bag's warnings.
+
+    Raises:
+        BagError: as :func:`read_messages` (the state topic is required), a state name outside
+            the task, or a trial without wrench samples.
+    """
+    path, task = Path(path), load_task(task)
+    m = read_messages(path, wrench_topic or task.topics["wrench"],
+                      state_topic or task.topics["state"], need_state=True)
+    known = {s.lower(): s for s in (*task.states, *task.end_states)}
+    idle_ns = round(task.idle_timeout * 1e9)
+    names = list(m.names)
+    done: list[_Open] = []
+    cur: _Open | None = None
+    unassigned = 0
+    events = sorted([(ts, 0, k) for k, (ts, _) in enumerate(m.states)] +
+                    [(ts, 1, i) for i, ts in enumerate(m.log)])  # a state before its sample
+
+    def close() -> None:
+        nonlocal cur
+        if cur is not None:
+            done.append(cur)
+        cur = None
+
+    for ts, kind, k in events:
+        if cur is not None and cur.samples and ts - m.log[cur.samples[-1]] > idle_ns:
+            close()  # idle: the trial ended with its last sample
+        if kind == 1:  # a wrench sample
+            if cur is None:
+                unassigned += 1
+                continue
+            cur.states += [(k, s) for s in cur.pending]
+            cur.pending = []
+            cur.samples.append(k)
+            continue
+        text = m.states[k][1]
+        state = known.get(text.strip().lower())
+        if state is None:
+            raise BagError(f"{path}: state {text.strip()!r} at t={ts / 1e9:.3f} s (record time) "
+                           f"on {m.state_topic} is not a state of task {task.name!r} (states: "
+                           f"{', '.join(task.states)}; end states: {', '.join(task.end_states)})"
+                           "; fix the task file's states or the recording")
+        if state in task.end_states:
+            close()
+            continue
+        if cur is not None and state == task.states[0] and cur.last != state:
+            close()  # the first state again: the next trial
+        if cur is None:
+            cur = _Open(ts, pending=[state])
+            while names and names[0][0] <= ts:  # the newest name announced before it
+                cur.name = names.pop(0)[1]
+        if state != cur.last:  # else a repeated message of the running state
+            cur.pending.append(state)
+    close()
+    trials = [_trial(path, n, o, m, task) for n, o in enumerate(done, start=1)]
+    warns = []
+    if unassigned:
+        share = unassigned / len(m.log)
+        warns.append(TrialWarning(
+            str(path), "bag-unassigned-samples",
+            f"{unassigned} of {len(m.log)} wrench samples lie before the first state message "
+            f"or between trials: they belong to no trial",
+            "warning" if share > UNASSIGNED_WARN else "info"))
+    if not trials:
+        warns.append(TrialWarning(str(path), "bag-no-trials",
+                                  f"no state message of task {task.name!r} on {m.state_topic}: "
+                                  "no trial"))
+    return trials, warns
+
+
+def _trial(path: Path, n: int, o: _Open, m: BagMessages, task: Task) -> Trial:
+    """The :class:`Trial` of a split-off trial."""
+    first = o.states[0][1] if o.states else (o.pending or ["?"])[0]
+    if not o.samples:
+        raise BagError(f"{path}: trial #{n} (state {first!r} at t={o.start_ns / 1e9:.3f} s, "
+                       "record time) has no wrench samples before it ends")
+    idx = np.asarray(o.samples)
+    ns = m.stamp[idx]
+    name = f"{bag_name(path)}#{n}"
+    dataset, outcome = path.resolve().parent.name, None
+    if o.name:  # announced on /rcbht/trial: DATASET/NAME
+        dataset, _, name = o.name.rpartition("/")
+        outcome = outcome_from_name(dataset)
+    trial = Trial(name, dataset, path, (ns - ns[0]) / 1e9, m.wrench[idx],
+                  [float((m.stamp[k] - ns[0]) / 1e9) for k, _ in o.states], outcome,
+                  state_names=tuple(s for _, s in o.states))
+    bad = ~np.isfinite(trial.wrench).all(axis=1)
+    bad[1:] |= np.diff(ns) <= 0
+    if bad.any():
+        trial.warnings.append(TrialWarning(
+            trial.id, "bag-bad-samples", f"{int(bad.sum())} samples with a non-finite value or "
+            "a header stamp not after the previous one (the online segmenter rejects them)"))
+    if first != task.states[0]:
+        trial.warnings.append(TrialWarning(trial.id, "bag-first-state",
+                                           f"starts with {first!r}, not {task.states[0]!r}"))
+    if o.pending:
+        trial.warnings.append(TrialWarning(trial.id, "state-without-samples",
+                                           f"{', '.join(o.pending)} announced after the last "
+                                           "sample: never reached"))
+    return trial
+
+
+# --------------------------------------------------------------------------- writing
+
+def write_bag(out: str | Path, playbacks: Sequence[Playback], storage: str = "mcap",
+              wrench_topic: str = WRENCH_TOPIC, state_topic: str = STATE_TOPIC,
+              trial_topic: str | None = None, end_state: str | None = "end",
+              gap: float = 0.5, start: float = 0.0, latched_state: bool = True) -> Path:
+    """Write trials back to back as one rosbag2 bag, as ``ros2 bag record`` of the wrench and
+    state topics lays it out (the publishers' QoS recorded: wrench volatile, the state
+    topic transient local with ``latched_state``, else volatile).
+
+    Trial k's samples are stamped ``start`` + its offset + their ``t`` from the trial's first
+    sample (header stamp = record time); each state is recorded at its first sample, before
+    it; ``end_state`` (None: none) 1 ns after the trial's last sample; the next trial starts
+    ``gap`` s later. With ``trial_topic``, each trial's ``trial_id`` is recorded there at its
+    first sample.
+
+    Args:
+        out: the bag folder to create (must not exist).
+        playbacks: the trials, each as a :class:`Playback`.
+        storage: ``"mcap"`` or ``"sqlite3"``.
+
+    Raises:
+        FileExistsError: ``out`` exists.
+        ValueError: an unknown ``storage``.
+    """
     from rosbags.interfaces import (
         Qos,
         QosDurability,
@@ -40,96 +325,58 @@ def convert(trial_path: str | Path, out: str | Path) -> Path:
     )
     from rosbags.rosbag2 import StoragePlugin, Writer
 
-    rp = load_playback(trial_path)
+    plugins = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+    if storage not in plugins:
+        raise ValueError(f"storage must be one of {sorted(plugins)}, got {storage!r}")
     out = Path(out)
     if out.exists():
         raise FileExistsError(f"{out} exists; choose a new bag folder")
     store = _typestore()
-    W = store.types["geometry_msgs/msg/WrenchStamped"]
-    S = store.types["std_msgs/msg/String"]
-    hdr = store.types["std_msgs/msg/Header"]
-    stamp_t = store.types["builtin_interfaces/msg/Time"]
-    vec = store.types["geometry_msgs/msg/Vector3"]
-    wr = store.types["geometry_msgs/msg/Wrench"]
+    ty = store.types
+    W, S, vec = ty[WRENCH_TYPE], ty[STATE_TYPE], ty["geometry_msgs/msg/Vector3"]
     never = QosTime(2147483647, 4294967295)
 
     def qos(durability):
         return [Qos(QosHistory.KEEP_LAST, 1000, QosReliability.RELIABLE, durability,
                     never, never, QosLiveliness.AUTOMATIC, never, False)]
 
-    with Writer(out, version=8, storage_plugin=StoragePlugin.MCAP) as writer:
-        cw = writer.add_connection(WRENCH_TOPIC, WRENCH_TYPE, typestore=store,
+    def text(value: str) -> bytes:
+        return store.serialize_cdr(S(data=value), STATE_TYPE)
+
+    latched = QosDurability.TRANSIENT_LOCAL if latched_state else QosDurability.VOLATILE
+    with Writer(out, version=8, storage_plugin=plugins[storage]) as writer:
+        cw = writer.add_connection(wrench_topic, WRENCH_TYPE, typestore=store,
                                    offered_qos_profiles=qos(QosDurability.VOLATILE))
-        cs = writer.add_connection(STATE_TOPIC, STATE_TYPE, typestore=store,
-                                   offered_qos_profiles=qos(QosDurability.TRANSIENT_LOCAL))
-        ct = writer.add_connection(TRIAL_TOPIC, STATE_TYPE, typestore=store,
-                                   offered_qos_profiles=qos(QosDurability.TRANSIENT_LOCAL))
-        writer.write(ct, round(float(rp.t[0]) * 1e9), store.serialize_cdr(S(data=rp.trial_id),
-                                                                          STATE_TYPE))
-        for k in range(len(rp.t)):
-            ns = round(float(rp.t[k]) * 1e9)
-            for name in rp.state_at.get(k, ()):
-                writer.write(cs, ns, store.serialize_cdr(S(data=name), STATE_TYPE))
-            sec, nsec = divmod(ns, 1_000_000_000)
-            f = rp.wrench[k]
-            msg = W(header=hdr(stamp=stamp_t(sec=sec, nanosec=nsec), frame_id="ft_sensor"),
-                    wrench=wr(force=vec(x=f[0], y=f[1], z=f[2]),
-                              torque=vec(x=f[3], y=f[4], z=f[5])))
-            writer.write(cw, ns, store.serialize_cdr(msg, WRENCH_TYPE))
-        writer.write(cs, round(float(rp.t[-1]) * 1e9) + 1,
-                     store.serialize_cdr(S(data="end"), STATE_TYPE))
+        cs = writer.add_connection(state_topic, STATE_TYPE, typestore=store,
+                                   offered_qos_profiles=qos(latched))
+        ct = None if trial_topic is None else writer.add_connection(
+            trial_topic, STATE_TYPE, typestore=store,
+            offered_qos_profiles=qos(QosDurability.TRANSIENT_LOCAL))
+        base = round(start * 1e9)
+        for rp in playbacks:
+            rel = np.round((rp.t - rp.t[0]) * 1e9).astype(np.int64) + base
+            if ct is not None:
+                writer.write(ct, int(rel[0]), text(rp.trial_id))
+            for k, ns in enumerate(rel.tolist()):
+                for name in rp.state_at.get(k, ()):
+                    writer.write(cs, ns, text(name))
+                sec, nsec = divmod(ns, 1_000_000_000)
+                f = rp.wrench[k]
+                msg = W(header=ty["std_msgs/msg/Header"](
+                            stamp=ty["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec),
+                            frame_id="ft_sensor"),
+                        wrench=ty["geometry_msgs/msg/Wrench"](
+                            force=vec(x=f[0], y=f[1], z=f[2]), torque=vec(x=f[3], y=f[4], z=f[5])))
+                writer.write(cw, ns, store.serialize_cdr(msg, WRENCH_TYPE))
+            if end_state is not None:
+                writer.write(cs, int(rel[-1]) + 1, text(end_state))
+            base = int(rel[-1]) + round(gap * 1e9)
     return out
 
 
-def read_bag(path: Path) -> Playback:
-    """A rosbag2 bag (MCAP or sqlite3) with the wrench and state topics as a playback."""
-    from rosbags.highlevel import AnyReader
-
-    store = _typestore()
-    try:
-        reader = AnyReader([path], default_typestore=store)
-        reader.open()
-    except Exception as exc:  # noqa: BLE001 - rosbags raises several types
-        raise BagError(f"{path}: cannot open the bag ({type(exc).__name__}: {exc})") from None
-    try:
-        conns = {c.topic: c for c in reader.connections}
-        w = _find(conns, WRENCH_TOPIC, WRENCH_TYPE, path)
-        s = conns.get(STATE_TOPIC) or conns.get(STATE_TOPIC.lstrip("/"))
-        if s is not None and s.msgtype != STATE_TYPE:
-            raise BagError(f"{path}: {s.topic} has type {s.msgtype}, expected {STATE_TYPE}")
-        tr = conns.get(TRIAL_TOPIC)
-        tr = tr if tr is not None and tr.msgtype == STATE_TYPE else None
-        t, rows, states, name = [], [], [], path.stem if path.suffix else path.name
-        for conn, ts, raw in reader.messages(connections=[c for c in (w, s, tr) if c]):
-            msg = reader.deserialize(raw, conn.msgtype)
-            if conn is tr:
-                name = msg.data
-            elif conn is w:
-                st = msg.header.stamp
-                t.append(st.sec * 10**9 + st.nanosec)
-                f, m = msg.wrench.force, msg.wrench.torque
-                rows.append([f.x, f.y, f.z, m.x, m.y, m.z])
-            else:
-                states.append((ts, msg.data))
-    finally:
-        reader.close()
-    if not t:
-        raise BagError(f"{path}: no messages on {w.topic}")
-    ns = np.asarray(t, dtype=np.int64)
-    warns = []
-    if s is None:
-        warns.append(TrialWarning(path.name, "bag-no-states",
-                                  f"no {STATE_TOPIC} topic: the whole bag is one Approach"))
-    state_at = announce_at(ns, [(s, ts) for ts, s in states if s not in ("end", "idle")])
-    t_rel = (ns - ns[0]) / 1e9
-    return Playback(name, t_rel, np.asarray(rows, float), dict(state_at), warns)
-
-
-def _find(conns: dict, topic: str, msgtype: str, path: Path):
-    c = conns.get(topic) or conns.get(topic.lstrip("/"))
-    if c is None:
-        have = ", ".join(f"{k} ({v.msgtype})" for k, v in conns.items()) or "none"
-        raise BagError(f"{path}: no {topic} topic (topics: {have})")
-    if c.msgtype != msgtype:
-        raise BagError(f"{path}: {c.topic} has type {c.msgtype}, expected {msgtype}")
-    return c
+def convert(trial_path: str | Path, out: str | Path) -> Path:
+    """Write a trial (folder or bag) as a rosbag2 MCAP bag (``/wrench``, ``/controller_state``
+    and ``/rcbht/trial``) that ``ros2 bag play`` accepts; stamps are the recorded times.
+    Raises as :func:`load_playback` and :func:`write_bag`."""
+    rp = load_playback(trial_path)
+    return write_bag(out, [rp], trial_topic=TRIAL_TOPIC, start=float(rp.t[0]))
