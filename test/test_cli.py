@@ -82,7 +82,8 @@ def test_a_file_given_for_a_trial_folder(tmp_path, capsys, command):
         in err
     assert f"give {folder}, the trial folder" in err
     assert ("or a dataset folder" in err) == (command[0] in ("predict", "train"))
-    assert ("or a rosbag2 bag" in err) == (command[0] in ("replay", "convert"))
+    assert ("or a rosbag2 bag" in err) == (command[0] in ("replay", "convert", "predict",
+                                                           "train"))
 
 
 def test_any_file_given_for_a_trial_folder(tmp_path, capsys):

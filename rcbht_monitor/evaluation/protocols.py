@@ -16,9 +16,8 @@ from sklearn.model_selection import StratifiedKFold, train_test_split
 
 from rcbht_monitor.features.checkpoints import EncodedTrial
 from rcbht_monitor.features.counts import FeatureSpec
-from rcbht_monitor.features.labels import domain_of, label_of
+from rcbht_monitor.features.labels import domain_of, failure_class_of, label_of
 from rcbht_monitor.features.pattern import N_FEATURES
-from rcbht_monitor.io.trials import parse_deviation
 from rcbht_monitor.learn.classifier import CheckpointClassifier
 from rcbht_monitor.learn.pattern_model import FailurePatternModel
 from rcbht_monitor.learn.training import default_specs
@@ -200,12 +199,12 @@ def thesis_curves(t: Task, search: bool = True, repetitions: int = 100, seed: in
 
 def pattern_cv(encoded: list[EncodedTrial], repeats: int = 5, folds: int = 5,
                seed: int = 0) -> dict:
-    """Repeated k-fold CV of the failure-pattern model on the named failures."""
-    rows = [(e, parse_deviation(e.trial.name)) for e in encoded if e.trial.outcome == "failure"]
-    rows = [(e, d) for e, d in rows if d is not None]
-    if len({d.pattern or "XX" for _, d in rows}) < 2:
+    """Repeated k-fold CV of the failure-pattern model on the failures of a known class."""
+    rows = [(e, failure_class_of(e.trial)) for e in encoded]
+    rows = [(e, c) for e, c in rows if c is not None]
+    if len({c for _, c in rows}) < 2:
         return {}
-    y = np.array([d.pattern or "XX" for _, d in rows])
+    y = np.array([c for _, c in rows])
     classes = sorted(set(y))
     accs, conf = [], np.zeros((len(classes), len(classes)), int)
     for r in range(repeats):

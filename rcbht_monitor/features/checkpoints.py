@@ -14,7 +14,9 @@ from rcbht_monitor.features.counts import summarise
 from rcbht_monitor.features.pattern import pattern_or_empty
 from rcbht_monitor.features.prefix import PrefixTable, table_of
 from rcbht_monitor.features.stream import Checkpoint, walk
+from rcbht_monitor.io.labels import Labels
 from rcbht_monitor.io.playback import first_sample
+from rcbht_monitor.io.sources import TrialRef, find_inputs
 from rcbht_monitor.io.trials import Trial
 from rcbht_monitor.taxonomy.config import TaxonomyConfig
 
@@ -64,38 +66,33 @@ class EncodedTrial:
                    np.asarray(pattern_or_empty(*approach_samples(trial))), table)
 
 
-def _encode(folder: Path, cfg: TaxonomyConfig, outcome: str | None, period: float | None
+def _encode(ref: TrialRef, cfg: TaxonomyConfig, outcome: str | None, period: float | None
             ) -> EncodedTrial:
-    from rcbht_monitor.io.trials import load_trial
-
-    return EncodedTrial.of(load_trial(folder, outcome=outcome, task=cfg.task), cfg, period)
+    return EncodedTrial.of(ref.load(cfg.task, outcome), cfg, period)
 
 
 def encode_trials(paths: Iterable[str | Path], cfg: TaxonomyConfig, outcome: str | None = None,
                   report: Callable[[Any], None] | None = None, progress: bool = False,
-                  period: float | None = None, n_jobs: int = 1) -> list[EncodedTrial]:
-    """Load and encode every trial under ``paths`` (trials or dataset folders), in order,
-    over ``n_jobs`` processes; with ``period``, their anytime prefix tables too
-    (:meth:`EncodedTrial.of`). Each trial's warnings go to ``report``."""
+                  period: float | None = None, n_jobs: int = 1, labels: Labels | None = None,
+                  wrench_topic: str | None = None, state_topic: str | None = None
+                  ) -> list[EncodedTrial]:
+    """Load and encode every trial under ``paths`` (HIRO trials, datasets, bags, folders of
+    them: :func:`~rcbht_monitor.io.sources.find_inputs`, with ``labels`` and the bags' topic
+    names), in order, over ``n_jobs`` processes; with ``period``, their anytime prefix
+    tables too (:meth:`EncodedTrial.of`). ``outcome`` overrides every trial's. Each trial's
+    warnings go to ``report``. Raises as :func:`~rcbht_monitor.io.sources.find_inputs`."""
     from tqdm import tqdm
 
-    from rcbht_monitor.io.trials import find_trials
-
-    folders = []
-    for p in paths:
-        found, skipped = find_trials(p)
-        folders += found
-        for w in skipped:
-            (report or print)(w)
-    if n_jobs == 1 or len(folders) < 2:
-        jobs = (_encode(f, cfg, outcome, period) for f in folders)
+    refs = find_inputs(paths, cfg.task, labels, wrench_topic, state_topic, report or print)
+    if n_jobs == 1 or len(refs) < 2:
+        jobs = (_encode(r, cfg, outcome, period) for r in refs)
     else:
         import joblib
 
         run = joblib.Parallel(n_jobs=n_jobs, return_as="generator")
-        jobs = run(joblib.delayed(_encode)(f, cfg, outcome, period) for f in folders)
+        jobs = run(joblib.delayed(_encode)(r, cfg, outcome, period) for r in refs)
     out = []
-    for e in tqdm(jobs, total=len(folders), desc="encoding", unit="trial",
+    for e in tqdm(jobs, total=len(refs), desc="encoding", unit="trial",
                   disable=not progress):
         for w in e.trial.warnings:
             if report:

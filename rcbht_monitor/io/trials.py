@@ -70,6 +70,13 @@ def parse_deviation(name: str) -> Deviation | None:
     return Deviation(**vals)
 
 
+def named_failure_class(name: str) -> str | None:
+    """The failure class a SIM failure's name gives: its deviation pattern (``"XX"``: no
+    offset recorded); None for other names."""
+    dev = parse_deviation(name)
+    return None if dev is None else dev.pattern or "XX"
+
+
 def outcome_from_name(dataset: str) -> str | None:
     """``*_SUCCESS*`` -> success; ``*_ERROR*`` or ``*FAIL*`` -> failure; else None."""
     upper = dataset.upper()

@@ -15,13 +15,14 @@ import numpy as np
 from sklearn.ensemble import ExtraTreesClassifier
 
 from rcbht_monitor.features.checkpoints import EncodedTrial
+from rcbht_monitor.features.labels import failure_class_of
 from rcbht_monitor.features.pattern import FEATURES
-from rcbht_monitor.io.trials import parse_deviation
 from rcbht_monitor.learn.scoring import ForestScorer
 
 
 class FailurePatternModel:
-    """Multi-class pattern classifier trained on the named failures (``XX+x..-y..+r..``)."""
+    """Multi-class pattern classifier trained on the failures of a known class (a labels
+    file's ``failure_class``, else the HIRO name's pattern ``XX+x..-y..+r..``)."""
 
     def __init__(self, classifier: ExtraTreesClassifier, counts: dict[str, int]) -> None:
         self.classifier = classifier
@@ -30,15 +31,16 @@ class FailurePatternModel:
 
     @classmethod
     def train(cls, encoded: list[EncodedTrial], seed: int = 0) -> FailurePatternModel | None:
-        """The model of the named failures among ``encoded``, or None with fewer than two
-        pattern classes."""
+        """The model of the failures of a known class among ``encoded``
+        (:func:`~rcbht_monitor.features.labels.failure_class_of`), or None with fewer than two
+        classes."""
         X, y = [], []
         for e in encoded:
-            dev = parse_deviation(e.trial.name) if e.trial.outcome == "failure" else None
-            if dev is None or len(e.pattern) == 0:
+            fclass = failure_class_of(e.trial)
+            if fclass is None or len(e.pattern) == 0:
                 continue
             X.append(e.pattern)
-            y.append(dev.pattern or "XX")  # "XX": a failure with no offset recorded
+            y.append(fclass)
         if len(set(y)) < 2:
             return None
         clf = ExtraTreesClassifier(n_estimators=100, random_state=seed, n_jobs=1)
