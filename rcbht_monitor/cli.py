@@ -54,6 +54,60 @@ def _load(args: argparse.Namespace):
     return trial
 
 
+def _inputs(args: argparse.Namespace, paths: list[str], cfg, outcome: str | None = None,
+            training: bool = False, **kw) -> list:
+    """The encoded trials of ``paths`` and ``--labels`` (bags read with ``--wrench-topic`` /
+    ``--state-topic``); ``training``: every trial needs an outcome.
+
+    Raises:
+        ValueError: no input given, --outcome with --labels, or no trial found.
+        LabelError, BagError: as :func:`~rcbht_monitor.io.sources.find_inputs`.
+    """
+    from rcbht_monitor.features.checkpoints import encode_trials
+    from rcbht_monitor.io.labels import read_labels
+
+    if not paths and not args.labels:
+        raise ValueError("give trial folders, datasets or bags, or --labels LABELS.csv")
+    if args.labels and outcome:
+        raise ValueError("--outcome and --labels exclude each other (the labels file gives "
+                         "each trial's outcome)")
+    labels = read_labels(args.labels) if args.labels else None
+    encoded = encode_trials(paths, cfg, outcome, _warn, labels=labels,
+                            wrench_topic=args.wrench_topic, state_topic=args.state_topic,
+                            require_outcome=training, **kw)
+    if not encoded:
+        raise ValueError("no trials found under the given paths")
+    return encoded
+
+
+def _check_classes(encoded: list, cfg) -> list[str]:
+    """Lines saying which checkpoints fall back to the end classifier for too few trials of a
+    class. Raises ValueError when ``end`` lacks a class (nothing can be trained)."""
+    from collections import Counter
+
+    from rcbht_monitor.features.labels import label_of
+    from rcbht_monitor.learn.training import MIN_PER_CLASS
+
+    def counts(name: str) -> dict[str, int]:
+        c = Counter(label_of(e.trial) for e in encoded if name in e.checkpoints)
+        return {"success": c[0], "failure": c[1]}
+
+    end = counts("end")
+    if not min(end.values()):
+        raise ValueError(f"training needs at least one success and one failure trial; got "
+                         f"{end['success']} successes and {end['failure']} failures (label "
+                         "more trials)")
+    out = []
+    for name in cfg.task.states:
+        c = counts(name)
+        if min(c.values()) < MIN_PER_CLASS:
+            out.append(f"{name} ({c['success']} successes, {c['failure']} failures reach it)")
+    if out:
+        return [f"note: a checkpoint needs {MIN_PER_CLASS} trials of each class reaching it; "
+                f"these fall back to the end classifier: {'; '.join(out)}"]
+    return []
+
+
 def cmd_encode(args: argparse.Namespace) -> int:
     from rcbht_monitor.io.reference_format import write_reference
     from rcbht_monitor.io.serialize import encoding_dict
@@ -87,16 +141,15 @@ def cmd_plot(args: argparse.Namespace) -> int:
 def cmd_train(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from rcbht_monitor.features.checkpoints import encode_trials
     from rcbht_monitor.features.stream import EVAL_PERIOD
     from rcbht_monitor.learn.training import train_bundle
 
     cfg = _config(args)
     period = None if args.no_anytime else EVAL_PERIOD  # one pass: checkpoints and prefixes
-    encoded = encode_trials(args.datasets, cfg, args.outcome, _warn, progress=not args.quiet,
-                            period=period, n_jobs=2)
-    if not encoded:
-        raise ValueError("no trials found under the given folders")
+    encoded = _inputs(args, args.datasets, cfg, args.outcome, training=True,
+                      progress=not args.quiet, period=period, n_jobs=2)
+    for line in _check_classes(encoded, cfg):
+        print(line, file=sys.stderr)
     bundle = train_bundle(encoded, cfg, seed=args.seed, search=not args.no_search,
                           anytime=not args.no_anytime,
                           progress=lambda it: tqdm(list(it), desc="training", unit="checkpoint",
@@ -108,7 +161,8 @@ def cmd_train(args: argparse.Namespace) -> int:
           f"taxonomy profile {meta['taxonomy_profile']}, seed {args.seed}")
     for name, info in meta["checkpoints"].items():
         c = info["trained_on"]
-        how = ("falls back to the end classifier" if info["fallback"] else
+        how = ("falls back to the end classifier (too few trials of a class)"
+               if info["fallback"] else
                f"{info['params'].get('svc__kernel')} SVM {info['params']}")
         print(f"  {name:<10} {c['success']:>4} successes {c['failure']:>4} failures  {how}")
     if meta["failure_classes"]:
@@ -121,14 +175,18 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _model_config(args: argparse.Namespace, bundle):
+    """The bundle's taxonomy configuration, of ``--task`` when given."""
+    from rcbht_monitor.taxonomy import load_config
+
+    return load_config(bundle.profile, args.task) if args.task else bundle.config
+
+
 def cmd_predict(args: argparse.Namespace) -> int:
-    from rcbht_monitor.features.checkpoints import encode_trials
     from rcbht_monitor.learn.bundle import load_bundle
 
     bundle = load_bundle(args.model)
-    encoded = encode_trials(args.paths, bundle.config, args.outcome, _warn)
-    if not encoded:
-        raise ValueError("no trials found under the given paths")
+    encoded = _inputs(args, args.paths, _model_config(args, bundle), args.outcome)
     for et in encoded:
         for v in bundle.predict_trial(et):
             _print_verdict(v, args.json)
@@ -158,7 +216,6 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     from rcbht_monitor.evaluation import protocols as ev
     from rcbht_monitor.evaluation.report import write_report
-    from rcbht_monitor.features.checkpoints import encode_trials
 
     if args.model is not None:
         return _score_model(args)
@@ -176,9 +233,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         print(f"wrote {Path(args.out) / 'anytime.md'} and {Path(args.out) / 'anytime.json'}")
         return 0
     cfg = _config(args)
-    encoded = encode_trials(args.datasets, cfg, None, _warn, progress=not args.quiet)
-    if not encoded:
-        raise ValueError("no trials found under the given folders")
+    encoded = _inputs(args, args.datasets, cfg, training=True, progress=not args.quiet)
 
     def bar(it, **kw):
         return tqdm(it, disable=args.quiet, **kw)
@@ -205,14 +260,11 @@ def _score_model(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from rcbht_monitor.evaluation.bundle_scores import format_scores, score_bundle
-    from rcbht_monitor.features.checkpoints import encode_trials
     from rcbht_monitor.learn.bundle import load_bundle
 
     bundle = load_bundle(None if args.model == "default" else args.model)
-    encoded = encode_trials(args.datasets, bundle.config, args.outcome, _warn,
-                            progress=not args.quiet)
-    if not encoded:
-        raise ValueError("no trials found under the given folders")
+    encoded = _inputs(args, args.datasets, _model_config(args, bundle), args.outcome,
+                      training=True, progress=not args.quiet)
     scores = score_bundle(bundle, encoded, lambda it: tqdm(
         it, desc="predicting", unit="trial", total=len(encoded), disable=args.quiet))
     print(f"model {bundle.path} (profile {bundle.profile}) on {len(encoded)} trials")
@@ -239,6 +291,27 @@ def cmd_replay(args: argparse.Namespace) -> int:
         rec["complete"] = v.get("complete", True)
         rec["flags"] = v.get("flags", [])
         _print_verdict(rec, args.json, latency=True)
+    return 0
+
+
+def cmd_labels(args: argparse.Namespace) -> int:
+    from rcbht_monitor.io.labels import write_labels
+    from rcbht_monitor.io.sources import find_inputs, template_rows
+
+    out = Path(args.output)
+    if out.exists():  # before reading every bag
+        raise FileExistsError(f"{out} exists; give a new file name (a labels file is never "
+                              "overwritten)")
+    refs = find_inputs(args.paths, _config(args).task, None, args.wrench_topic,
+                       args.state_topic, _warn)
+    if not refs:
+        raise ValueError("no trials found under the given paths")
+    rows = template_rows(refs, out.parent)
+    write_labels(out, rows)
+    named = sum(o is not None for _, o, _ in rows)
+    print(f"wrote {out}: {len(rows)} trials, {named} outcomes prefilled from their names (HIRO "
+          f"datasets *_SUCCESS* / *_ERROR*); fill in the {len(rows) - named} empty ones "
+          "(success or failure), then: rcbht train --labels " + str(out) + " -o MODEL.npz")
     return 0
 
 
@@ -275,9 +348,29 @@ def build_parser() -> argparse.ArgumentParser:
     sub = _Subcommands(p.add_subparsers(dest="command", required=True, metavar="COMMAND"),
                        [common])
 
-    def profile_arg(sp):
+    def task_arg(sp):
         sp.add_argument("--task", metavar="TASK", help="task file (YAML: states, sample "
                         "period, thresholds, topics; default: the shipped hiro_snap task)")
+
+    inputs_help = ("HIRO trial folders, dataset folders (or a folder of datasets), rosbag2 "
+                   "bags (MCAP or sqlite3: a bag folder or its .mcap / .db3 file; split into "
+                   "trials <bag>#<n> by the task's states) or folders of bags")
+
+    def input_args(sp, labels_help: str):
+        sp.add_argument("--labels", metavar="LABELS.csv", help=labels_help + " (CSV: "
+                        "trial,outcome[,failure_class], paths relative to the CSV, "
+                        "outcome success|failure, <bag>#<n> one trial of a bag; rcbht labels "
+                        "writes a template; docs/tasks.md)")
+        topic_args(sp)
+
+    def topic_args(sp):
+        sp.add_argument("--wrench-topic", metavar="TOPIC", help="the bags' wrench topic "
+                        "(geometry_msgs/msg/WrenchStamped; default: the task's topics.wrench)")
+        sp.add_argument("--state-topic", metavar="TOPIC", help="the bags' controller-state "
+                        "topic (std_msgs/msg/String; default: the task's topics.state)")
+
+    def profile_arg(sp):
+        task_arg(sp)
         sp.add_argument("--profile", help="gradient-threshold profile of the task (hiro_snap: "
                         "'reference' reproduces the original, moment scale chosen from the "
                         "whole trial; 'online' is causal; default: the task's default_profile, "
@@ -309,14 +402,20 @@ def build_parser() -> argparse.ArgumentParser:
     pl.set_defaults(func=cmd_plot)
 
     tr = sub.add_parser("train", help="train a model bundle (one SVM per checkpoint)",
-                        description="Encode the trials of the given dataset folders and train "
-                        "one classifier per checkpoint (approach, rotation, insertion, mating, "
-                        "end; hyper-parameters by inner CV) plus the failure-pattern model; "
-                        "write a model bundle. The outcome comes from the dataset name "
-                        "(*_SUCCESS* / *_ERROR* / *FAIL*) unless --outcome is given.")
-    tr.add_argument("datasets", nargs="+", help="dataset folders (or a folder of datasets)")
+                        description="Encode the given trials and train one classifier per "
+                        "checkpoint (the task's states, then end; hyper-parameters by inner "
+                        "CV) plus the failure-pattern model (when the labels file's "
+                        "failure_class column or the HIRO names give two classes or more); "
+                        "write a model bundle. The outcome comes from --labels, else from the "
+                        "HIRO dataset name (*_SUCCESS* / *_ERROR* / *FAIL*), unless --outcome "
+                        "is given. A checkpoint reached by fewer than 3 trials of a class "
+                        "falls back to the end classifier (printed).")
+    tr.add_argument("datasets", nargs="*", metavar="PATH",
+                    help=inputs_help + " (optional with --labels: then every trial "
+                    "found must be labelled)")
     tr.add_argument("-o", "--output", required=True, help="bundle file to write (.npz)")
     profile_arg(tr)
+    input_args(tr, "train on exactly the trials this file labels")
     tr.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     tr.add_argument("--outcome", choices=("success", "failure"),
                     help="outcome of every trial given (overrides the dataset names)")
@@ -334,8 +433,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "each: {trial, checkpoint, verdict, p_failure, failure_class}; an alarm "
                         "has checkpoint 'alarm' and t, its message time (s from the first "
                         "sample).")
-    pr.add_argument("paths", nargs="+", help="trial or dataset folders")
+    pr.add_argument("paths", nargs="*", metavar="PATH",
+                    help=inputs_help + " (optional with --labels)")
     pr.add_argument("--model", help="model bundle (default: the shipped one)")
+    task_arg(pr)
+    input_args(pr, "predict the trials this file names (outcomes not needed)")
     pr.add_argument("--json", action="store_true", help="JSON lines instead of a table")
     pr.add_argument("--outcome", choices=("success", "failure"), help=argparse.SUPPRESS)
     pr.set_defaults(func=cmd_predict)
@@ -355,8 +457,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "trials that raise the latched alarm: a failure verdict at any "
                         "checkpoint, or the anytime alarm); a table, and metrics.json in "
                         "--out if given.")
-    ev.add_argument("datasets", nargs="+", help="dataset or trial folders (or a folder of "
-                    "datasets)")
+    ev.add_argument("datasets", nargs="*", metavar="PATH",
+                    help=inputs_help + " (optional with --labels; --protocol anytime and "
+                    "thesis: HIRO folders)")
     mode = ev.add_mutually_exclusive_group()
     # default None, not "cv": argparse takes an explicit "--protocol cv" for its default
     mode.add_argument("--protocol", choices=("thesis", "cv", "all", "anytime"),
@@ -373,6 +476,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="with --model: outcome of every trial given (overrides the dataset "
                          "names)")
     profile_arg(ev)
+    input_args(ev, "evaluate on exactly the trials this file labels")
     ev.add_argument("--seed", type=int, default=0)
     ev.add_argument("--repeats", type=int, default=10, help="CV repeats (default 10)")
     ev.add_argument("--repetitions", type=int, default=100,
@@ -394,6 +498,19 @@ def build_parser() -> argparse.ArgumentParser:
                     help="real-time factor (default 3: every node shares this process)")
     rp.add_argument("--domain", type=int, help="ROS domain id (default: private, 100-199)")
     rp.set_defaults(func=cmd_replay)
+
+    lb = sub.add_parser("labels", help="write a LABELS.csv template listing every trial found",
+                        description="List every trial found under the paths (a bag's trials "
+                        "as <bag>#<n>) in a new labels file, with paths relative to it and the "
+                        "outcome empty -- except where the name gives it (HIRO datasets "
+                        "*_SUCCESS* / *_ERROR*, and then a SIM failure's deviation pattern as "
+                        "failure_class). Fill in success or failure, then train with "
+                        "--labels. Never overwrites a file.")
+    lb.add_argument("paths", nargs="+", metavar="PATH", help=inputs_help)
+    lb.add_argument("-o", "--output", required=True, help="labels file to create (.csv)")
+    task_arg(lb)
+    topic_args(lb)
+    lb.set_defaults(func=cmd_labels, profile=None)
 
     cv = sub.add_parser("convert", help="write a trial as a rosbag2 MCAP bag",
                         description="Write a trial folder as a rosbag2 bag (MCAP) with "

@@ -74,16 +74,18 @@ def _encode(ref: TrialRef, cfg: TaxonomyConfig, outcome: str | None, period: flo
 def encode_trials(paths: Iterable[str | Path], cfg: TaxonomyConfig, outcome: str | None = None,
                   report: Callable[[Any], None] | None = None, progress: bool = False,
                   period: float | None = None, n_jobs: int = 1, labels: Labels | None = None,
-                  wrench_topic: str | None = None, state_topic: str | None = None
-                  ) -> list[EncodedTrial]:
+                  wrench_topic: str | None = None, state_topic: str | None = None,
+                  require_outcome: bool = False) -> list[EncodedTrial]:
     """Load and encode every trial under ``paths`` (HIRO trials, datasets, bags, folders of
     them: :func:`~rcbht_monitor.io.sources.find_inputs`, with ``labels`` and the bags' topic
-    names), in order, over ``n_jobs`` processes; with ``period``, their anytime prefix
+    names; ``require_outcome``: every labelled trial has an outcome), in order, over ``n_jobs``
+    processes; with ``period``, their anytime prefix
     tables too (:meth:`EncodedTrial.of`). ``outcome`` overrides every trial's. Each trial's
     warnings go to ``report``. Raises as :func:`~rcbht_monitor.io.sources.find_inputs`."""
     from tqdm import tqdm
 
-    refs = find_inputs(paths, cfg.task, labels, wrench_topic, state_topic, report or print)
+    refs = find_inputs(paths, cfg.task, labels, wrench_topic, state_topic, report or print,
+                       require_outcome)
     if n_jobs == 1 or len(refs) < 2:
         jobs = (_encode(r, cfg, outcome, period) for r in refs)
     else:

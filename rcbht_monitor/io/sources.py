@@ -130,12 +130,13 @@ def _walk(root: Path, found: list[Path], skipped: list[TrialWarning]) -> None:
 def find_inputs(paths: Iterable[str | Path], task: Task | str | Path | None = None,
                 labels: Labels | None = None, wrench_topic: str | None = None,
                 state_topic: str | None = None,
-                report: Callable[[TrialWarning], None] | None = None) -> list[TrialRef]:
+                report: Callable[[TrialWarning], None] | None = None,
+                require_outcome: bool = False) -> list[TrialRef]:
     """Every trial under ``paths`` (in order, each once), labelled by ``labels``.
 
     With ``labels`` and no ``paths``: the labelled trials. With both: the trials under
-    ``paths``, every one of which must be labelled. Warnings (skipped folders, bag notes)
-    go to ``report``.
+    ``paths``, every one of which must be labelled (with ``require_outcome``: with an
+    outcome). Warnings (skipped folders, bag notes) go to ``report``.
 
     Raises:
         FileNotFoundError, NotADirectoryError: a path that is no input (as
@@ -143,7 +144,7 @@ def find_inputs(paths: Iterable[str | Path], task: Task | str | Path | None = No
         BagError: a bag that cannot be split (:func:`~.bags.read_bag_trials`).
         LabelError: a labels row naming no trial (a missing path, a ``#n`` beyond the bag's
             trials or on a folder), a trial labelled by two rows, or a trial found under
-            ``paths`` that no row labels.
+            ``paths`` that no row labels (or, with ``require_outcome``, with no outcome).
     """
     finder = _Finder(load_task(task), wrench_topic, state_topic, report or print)
     refs: list[TrialRef] = []
@@ -165,6 +166,8 @@ def find_inputs(paths: Iterable[str | Path], task: Task | str | Path | None = No
     out = []
     for r in _unique(refs):
         ref, label = by_key[r.key]
+        if require_outcome and label.outcome is None:
+            raise LabelError(f"{labels.where(label)}: no outcome; write success or failure")
         out.append(replace(r, trial=r.trial or ref.trial, outcome=label.outcome,
                            failure_class=label.failure_class))
     return out
