@@ -188,3 +188,109 @@ def test_evaluate_model_outcome_overrides_the_dataset_names(tmp_path, capsys):
     capsys.readouterr()
     assert cli.main(["evaluate", str(dataset), "--outcome", "failure", "--out", str(out)]) == 2
     assert "--outcome applies to --model only" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------ bags and labels
+
+SNAP = [("SIM_HIRO_ONE_SA_SUCCESS", 4), ("SIM_HIRO_ONE_SA_ERROR_CHARAC", 6)]
+
+
+def _json(capsys, argv: list[str]) -> list[dict]:
+    import json
+
+    assert cli.main(argv) == 0, capsys.readouterr().err
+    return [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+
+
+def test_train_and_predict_on_labelled_bags_as_on_the_hiro_folders(data_dir, tmp_path, capsys):
+    """A handful of real trials as two bags (MCAP and sqlite3, other topic names, states in
+    capitals), labelled with the outcome and failure class their HIRO names give: the bundle
+    trained on them gives the verdicts of the one trained on the folders."""
+    from rcbht_monitor.io.bags import write_bag
+    from rcbht_monitor.io.playback import playback_of
+    from rcbht_monitor.io.sources import find_inputs, template_rows
+
+    from helpers.bags import TOPICS, task_file
+    from helpers.trials import pick
+
+    trials = [t for ds, n in SNAP for t in pick(data_dir, ds, n)]
+    task = task_file(tmp_path, topics=TOPICS)
+    loud = [playback_of(t) for t in trials]
+    for rp in loud:
+        rp.state_at = {k: [s.upper() for s in v] for k, v in rp.state_at.items()}
+    bags = tmp_path / "bags"
+    write_bag(bags / "a", loud[:5], wrench_topic=TOPICS["wrench"], state_topic=TOPICS["state"],
+              start=1.7e9)
+    write_bag(bags / "b", loud[5:], storage="sqlite3", wrench_topic=TOPICS["wrench"],
+              state_topic=TOPICS["state"], start=1.8e9)
+    labels = tmp_path / "LABELS.csv"
+    rows = template_rows(find_inputs([t.path for t in trials], task), tmp_path)
+    names = [f"bags/a#{k}" for k in range(1, 6)] + [f"bags/b#{k}" for k in range(1, 6)]
+    labels.write_text("trial,outcome,failure_class\n" + "".join(
+        f"{n},{o},{f or ''}\n" for n, (_, o, f) in zip(names, rows)))
+    fast = ["--no-search", "--no-anytime", "--quiet"]
+    assert cli.main(["train", *map(str, (t.path for t in trials)), "-o",
+                     str(tmp_path / "hiro.npz"), *fast]) == 0
+    assert cli.main(["train", "--task", str(task.path), "--labels", str(labels), "-o",
+                     str(tmp_path / "bags.npz"), *fast]) == 0
+    out = capsys.readouterr()
+    assert "failure patterns: " in out.out and "fall back to the end classifier" in out.err
+    want = _json(capsys, ["predict", *map(str, (t.path for t in trials)), "--model",
+                          str(tmp_path / "hiro.npz"), "--json"])
+    got = _json(capsys, ["predict", str(bags), "--task", str(task.path), "--model",
+                         str(tmp_path / "bags.npz"), "--json"])
+    ids = dict(zip((t.id for t in trials), names))  # bags/a#1: dataset bags, trial a#1
+    assert [v["trial"] for v in got] == [ids[v["trial"]] for v in want]
+    for g, w in zip(got, want):
+        assert (g["checkpoint"], g["verdict"], g["failure_class"]) == \
+            (w["checkpoint"], w["verdict"], w["failure_class"])
+        assert g["p_failure"] == pytest.approx(w["p_failure"], abs=1e-6)
+    # --labels alone gives the same trials to predict; evaluate --model scores them
+    assert _json(capsys, ["predict", "--task", str(task.path), "--labels", str(labels),
+                          "--model", str(tmp_path / "bags.npz"), "--json"]) == got
+    assert cli.main(["evaluate", "--model", str(tmp_path / "bags.npz"), "--task",
+                     str(task.path), "--labels", str(labels), "--quiet"]) == 0
+    assert "on 10 trials" in capsys.readouterr().out
+
+
+def test_labels_template_and_training_errors(tmp_path, capsys):
+    from rcbht_monitor.io.synthetic import synthetic_trial, write_trial
+
+    from helpers.bags import cell_bag, cell_task, synthetic_trials
+
+    task = cell_task(tmp_path)
+    cell_bag(tmp_path / "bags" / "run1", synthetic_trials())
+    write_trial(synthetic_trial("success", seed=5, duration=2.0),
+                tmp_path / "SYN_SUCCESS" / "T5")
+    out = tmp_path / "LABELS.csv"
+    argv = ["labels", str(tmp_path / "bags"), str(tmp_path / "SYN_SUCCESS"), "--task",
+            str(task.path), "-o", str(out)]
+    assert cli.main(argv) == 0
+    assert "4 trials, 1 outcomes prefilled" in capsys.readouterr().out
+    assert out.read_text() == ("trial,outcome,failure_class\nbags/run1#1,,\nbags/run1#2,,\n"
+                               "bags/run1#3,,\nSYN_SUCCESS/T5,success,\n")
+    assert cli.main(argv) == 2
+    assert "LABELS.csv exists; give a new file name" in capsys.readouterr().err
+    model = str(tmp_path / "m.npz")
+    train = ["train", "--task", str(task.path), "-o", model, "--no-search", "--no-anytime",
+             "--quiet"]
+    assert cli.main([*train, "--labels", str(out)]) == 2
+    assert "LABELS.csv line 2 (bags/run1#1): no outcome; write success or failure" in \
+        capsys.readouterr().err
+    out.write_text("trial,outcome\nbags/run1#1,success\nbags/run1#3,success\n")
+    assert cli.main([*train, "--labels", str(out)]) == 2
+    assert "training needs at least one success and one failure trial; got 2 successes and " \
+           "0 failures" in capsys.readouterr().err
+    assert cli.main([*train, "--labels", str(out), str(tmp_path / "bags")]) == 2
+    assert "found but not labelled" in capsys.readouterr().err
+    assert cli.main(train) == 2
+    assert "give trial folders, datasets or bags, or --labels LABELS.csv" in \
+        capsys.readouterr().err
+    with out.open("a") as fh:
+        fh.write("bags/run1#2,failure\n")
+    assert cli.main([*train, "--labels", str(out)]) == 0
+    printed, err = capsys.readouterr()
+    assert "a checkpoint needs 3 trials of each class reaching it; these fall back to the " \
+           "end classifier: Reach (2 successes, 1 failures reach it); Turn (2 successes, " \
+           "0 failures reach it)" in err
+    assert "trained on 3 trials" in printed
