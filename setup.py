@@ -64,7 +64,9 @@ setup(
         "ros": ["ros-jazzy-rclpy[fastrtps]==7.1.6", "ros-jazzy-geometry-msgs==5.3.6",
                 "ros-jazzy-std-msgs==5.3.6", "ros-jazzy-diagnostic-msgs==5.3.6",
                 "ros-jazzy-rosgraph-msgs==2.0.3"],
-        "test": ["pytest>=7", "hypothesis>=6", "ruff>=0.4", "pytest-timeout>=2"],
+        # mcap + mcap-ros2-support: an independent reader of the bags the tests write
+        "test": ["pytest>=7", "hypothesis>=6", "ruff>=0.4", "pytest-timeout>=2", "mcap>=1.1",
+                 "mcap-ros2-support>=0.5"],
     },
     zip_safe=False,
     maintainer="rcbht_monitor developers",

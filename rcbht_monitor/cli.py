@@ -228,6 +228,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.protocol == "anytime":
         from rcbht_monitor.evaluation.anytime import run_anytime
 
+        if args.labels:
+            raise ValueError("--protocol anytime reads HIRO folders only (no --labels)")
+
         run_anytime(args.datasets, args.out, profile=_config(args).profile.name,
                     repeats=args.repeats, seed=args.seed, progress=not args.quiet)
         print(f"wrote {Path(args.out) / 'anytime.md'} and {Path(args.out) / 'anytime.json'}")
@@ -356,7 +359,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "bags (MCAP or sqlite3: a bag folder or its .mcap / .db3 file; split into "
                    "trials <bag>#<n> by the task's states) or folders of bags")
 
-    def input_args(sp, labels_help: str):
+    def input_args(sp, dest: str, labels_help: str, note: str = " (optional with --labels)"):
+        sp.add_argument(dest, nargs="*", metavar="PATH", help=inputs_help + note)
         sp.add_argument("--labels", metavar="LABELS.csv", help=labels_help + " (CSV: "
                         "trial,outcome[,failure_class], paths relative to the CSV, "
                         "outcome success|failure, <bag>#<n> one trial of a bag; rcbht labels "
@@ -410,12 +414,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "HIRO dataset name (*_SUCCESS* / *_ERROR* / *FAIL*), unless --outcome "
                         "is given. A checkpoint reached by fewer than 3 trials of a class "
                         "falls back to the end classifier (printed).")
-    tr.add_argument("datasets", nargs="*", metavar="PATH",
-                    help=inputs_help + " (optional with --labels: then every trial "
-                    "found must be labelled)")
+    input_args(tr, "datasets", "train on exactly the trials this file labels",
+               " (optional with --labels; given with it, every trial found must be labelled)")
     tr.add_argument("-o", "--output", required=True, help="bundle file to write (.npz)")
     profile_arg(tr)
-    input_args(tr, "train on exactly the trials this file labels")
     tr.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     tr.add_argument("--outcome", choices=("success", "failure"),
                     help="outcome of every trial given (overrides the dataset names)")
@@ -433,11 +435,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "each: {trial, checkpoint, verdict, p_failure, failure_class}; an alarm "
                         "has checkpoint 'alarm' and t, its message time (s from the first "
                         "sample).")
-    pr.add_argument("paths", nargs="*", metavar="PATH",
-                    help=inputs_help + " (optional with --labels)")
+    input_args(pr, "paths", "predict the trials this file names (outcomes not needed)")
     pr.add_argument("--model", help="model bundle (default: the shipped one)")
     task_arg(pr)
-    input_args(pr, "predict the trials this file names (outcomes not needed)")
     pr.add_argument("--json", action="store_true", help="JSON lines instead of a table")
     pr.add_argument("--outcome", choices=("success", "failure"), help=argparse.SUPPRESS)
     pr.set_defaults(func=cmd_predict)
@@ -457,9 +457,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "trials that raise the latched alarm: a failure verdict at any "
                         "checkpoint, or the anytime alarm); a table, and metrics.json in "
                         "--out if given.")
-    ev.add_argument("datasets", nargs="*", metavar="PATH",
-                    help=inputs_help + " (optional with --labels; --protocol anytime and "
-                    "thesis: HIRO folders)")
+    input_args(ev, "datasets", "evaluate on exactly the trials this file labels",
+               " (optional with --labels; --protocol anytime: HIRO folders only)")
     mode = ev.add_mutually_exclusive_group()
     # default None, not "cv": argparse takes an explicit "--protocol cv" for its default
     mode.add_argument("--protocol", choices=("thesis", "cv", "all", "anytime"),
@@ -476,7 +475,6 @@ def build_parser() -> argparse.ArgumentParser:
                     help="with --model: outcome of every trial given (overrides the dataset "
                          "names)")
     profile_arg(ev)
-    input_args(ev, "evaluate on exactly the trials this file labels")
     ev.add_argument("--seed", type=int, default=0)
     ev.add_argument("--repeats", type=int, default=10, help="CV repeats (default 10)")
     ev.add_argument("--repetitions", type=int, default=100,
