@@ -11,6 +11,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import String
 
+from rcbht_monitor.nodes.cdr import CdrError, wrench_from_cdr
 from rcbht_monitor.nodes.common import (
     PRIORITY,
     TOPICS,
@@ -22,7 +23,6 @@ from rcbht_monitor.nodes.common import (
     node_task,
     reliable,
     run,
-    stamp_ns,
     to_json,
     wrench_qos,
 )
@@ -73,8 +73,10 @@ class PrimitiveSegmenter(Node):
         subs = [owner.create_subscription(String, TOPICS["trial"], self.on_trial, latched(1)),
                 owner.create_subscription(String, state, self.on_state, latched(10)),
                 owner.create_subscription(String, state, self.on_state, reliable(100)),
+                # raw: the samples are read from their bytes (nodes/cdr.py), 8x cheaper
                 owner.create_subscription(WrenchStamped, wrench, self.on_wrench,
-                                          wrench_qos(p["wrench_qos"], int(p["wrench_depth"])))]
+                                          wrench_qos(p["wrench_qos"], int(p["wrench_depth"])),
+                                          raw=True)]
         if self.inputs is not None:
             self.polled = subs
             self.batch = max(1, int(p["reorder_samples"]) // 2)
@@ -89,6 +91,7 @@ class PrimitiveSegmenter(Node):
             # poll runs them after its takes, so a stalled node takes the waiting samples first)
             self.create_timer(0.02, self.on_tick, clock=steady)
         self.after_end = 0
+        self.bad_wrench = 0
         self.started_ns = time.time_ns()
 
     def _input_node(self) -> Node:
@@ -133,10 +136,15 @@ class PrimitiveSegmenter(Node):
         for m in msgs:
             self.out.publish(to_json(m))
 
-    def on_wrench(self, msg: WrenchStamped, info) -> None:
-        f, m = msg.wrench.force, msg.wrench.torque
-        self.send(self.core.wrench(stamp_ns(msg.header.stamp), [f.x, f.y, f.z, m.x, m.y, m.z],
-                                   int(info.get("source_timestamp", 0)),
+    def on_wrench(self, data: bytes, info) -> None:
+        try:
+            stamp, values = wrench_from_cdr(data)
+        except CdrError as exc:
+            self.bad_wrench += 1
+            if self.bad_wrench == 1:
+                self.get_logger().error(f"a wrench message that is no WrenchStamped: {exc}")
+            return
+        self.send(self.core.wrench(stamp, values, int(info.get("source_timestamp", 0)),
                                    info.get("publication_sequence_number")))
 
     def on_state(self, msg: String, info) -> None:

@@ -251,6 +251,7 @@ def test_segmenter_restart_order(ros, data_dir, bundle, order):
     them: latched trial name and state (history) versus the first live samples. Samples that
     come first wait (``startup_hold``) for the history, so the fragment is always flagged."""
     from geometry_msgs.msg import WrenchStamped
+    from rclpy.serialization import serialize_message
     from std_msgs.msg import String
 
     from rcbht_monitor.nodes.primitive_segmenter import PrimitiveSegmenter
@@ -273,8 +274,8 @@ def test_segmenter_restart_order(ros, data_dir, bundle, order):
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 10**9)
         f, m = msg.wrench.force, msg.wrench.torque
         f.x, f.y, f.z, m.x, m.y, m.z = (float(v) for v in trial.wrench[k])
-        node.on_wrench(msg, {"source_timestamp": t0 + 1000 + k,
-                             "publication_sequence_number": k + 1})
+        node.on_wrench(serialize_message(msg), {"source_timestamp": t0 + 1000 + k,
+                                                "publication_sequence_number": k + 1})
 
     def name() -> None:
         node.on_trial(String(data=trial.id), {"source_timestamp": t0 - 10**10})
