@@ -26,9 +26,15 @@ from std_msgs.msg import String
 
 from rcbht_monitor.io.serialize import behavior_dict
 from rcbht_monitor.online.composer import ComposerCore
+from rcbht_monitor.online.validation import (
+    Runs,
+    run_announcement,
+    segmenter_message,
+    state_name,
+)
 from rcbht_monitor.taxonomy import load_config
 
-from .common import PRIORITY, TOPICS, declare, from_json, latched, reliable, run, to_json
+from .common import PRIORITY, TOPICS, Inputs, declare, latched, reliable, run, to_json
 
 PARAMS = {
     "profile": "online",     # taxonomy threshold profile; must match the segmenter's
@@ -50,7 +56,9 @@ class BehaviorComposer(Node):
         p = declare(self, {**PARAMS, **(defaults or {})})
         self.summaries, self.prefixes = bool(p["state_summaries"]), bool(p["anytime_features"])
         self.config = load_config(p["profile"])
-        self.core = ComposerCore(self.config)
+        self.core = ComposerCore(self.config, runs=Runs())
+        self.checks = Inputs(self)
+        guard = self.checks.guard
         self.dirty: set[str] = set()
         # failure monitors hosted in this process take each state summary directly
         self.local_monitors: list[Callable[[dict], None]] = []
@@ -59,17 +67,25 @@ class BehaviorComposer(Node):
         self.pub_llb = self.create_publisher(String, TOPICS["behaviors"], reliable(100))
         self.pub_sum = self.create_publisher(String, TOPICS["summary"], latched(20))
         self.pub_prefix = self.create_publisher(String, TOPICS["prefix"], reliable())
-        self.create_subscription(String, TOPICS["primitives"], self.on_primitive, reliable())
-        self.create_subscription(String, TOPICS["state"], self.on_state, latched(1))
+        self.create_subscription(String, TOPICS["runs"], guard(TOPICS["runs"], self.on_run),
+                                 latched(10))
+        self.create_subscription(String, TOPICS["primitives"],
+                                 guard(TOPICS["primitives"], self.on_primitive), reliable())
+        self.create_subscription(String, TOPICS["state"], guard(TOPICS["state"], self.on_state),
+                                 latched(1))
         self.period = float(p["publish_period"])
         self.published_at = 0.0
         # one axis per tick: a state summary never waits behind all six recomputations
         if self.period > 0 and not self.prefixes:
-            self.create_timer(self.period / 6, self.on_timer)
+            self.create_timer(self.period / 6, guard("layers", self.on_timer))
+
+    def on_run(self, msg: String) -> None:
+        """A trial run the segmenter announced (``rcbht/runs``)."""
+        self.core.runs.announce(run_announcement(msg.data))
 
     def on_primitive(self, msg: String) -> None:
         received = time.time()
-        data = from_json(msg)
+        data = segmenter_message(msg.data)
         if data.get("kind") == "checkpoint":
             if self.summaries:
                 summary = self.core.checkpoint(data, received)
@@ -87,7 +103,7 @@ class BehaviorComposer(Node):
             self.dirty.add(data["axis"])
 
     def on_state(self, msg: String) -> None:
-        self.state = msg.data
+        self.state = state_name(msg.data)
 
     def watched(self) -> bool:
         """Someone subscribes to the layer topics (else they are not computed at all)."""

@@ -1,15 +1,19 @@
-"""Shared pieces of the rclpy nodes: QoS profiles, JSON strings, clean SIGINT/SIGTERM exit."""
+"""Shared pieces of the rclpy nodes: QoS profiles, JSON strings, guarded input callbacks,
+clean SIGINT/SIGTERM exit."""
 
 from __future__ import annotations
 
+import functools
 import gc
 import json
 import os
 import signal
+import traceback
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import (
@@ -22,11 +26,14 @@ from rclpy.qos import (
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
+from rcbht_monitor.online.validation import InputStats, InvalidMessageError
+
 TOPICS = {
     "wrench": "wrench",
     "state": "controller_state",
     "trial": "rcbht/trial",
     "primitives": "rcbht/primitives",
+    "runs": "rcbht/runs",
     "composites": "rcbht/composites",
     "behaviors": "rcbht/behaviors",
     "summary": "rcbht/state_summary",
@@ -70,6 +77,66 @@ def to_json(data: dict[str, Any]) -> String:
 
 def from_json(msg: String) -> dict[str, Any]:
     return json.loads(msg.data)
+
+
+class Inputs:
+    """A node's guard on what it takes: every subscription and timer callback runs through
+    :meth:`guard`, so a message that fails its checks (:class:`InvalidMessageError`) is
+    dropped and counted, and any other exception is logged with the topic and counted; the
+    node keeps running. Logs are rate-limited; the counts go to ``/diagnostics`` as the
+    ``rcbht: inputs`` status (WARN while rejections come, one OK after, then nothing)."""
+
+    def __init__(self, node: Node, period: float = 1.0) -> None:
+        self.node = node
+        self.stats = InputStats()
+        self.pub = node.create_publisher(DiagnosticArray, TOPICS["diagnostics"], 10)
+        node.create_timer(period, self.guard("diagnostics", self.report))
+
+    def guard(self, topic: str, callback: Callable) -> Callable:
+        """``callback`` with the same signature (rclpy reads it), never raising."""
+        @functools.wraps(callback)
+        def call(*args: Any) -> None:
+            try:
+                callback(*args)
+            except InvalidMessageError as e:
+                self.reject(topic, e.reason, str(e))
+            except Exception as e:  # noqa: BLE001 -- the last resort: the node lives on
+                if self.stats.count(topic, f"exception:{type(e).__name__}"):
+                    self.node.get_logger().error(
+                        f"{topic}: callback raised {type(e).__name__}: {str(e)[:200]} "
+                        f"(dropped; the node goes on)\n{traceback.format_exc(limit=4)[-2000:]}")
+        return call
+
+    def reject(self, topic: str, reason: str, detail: str = "", n: int = 1) -> None:
+        """Count ``n`` messages of ``topic`` dropped for ``reason`` (logged rate-limited)."""
+        for _ in range(n - 1):
+            self.stats.count(topic, reason)
+        if self.stats.count(topic, reason):
+            total = self.stats.counts[(topic, reason)]
+            self.node.get_logger().warning(
+                f"{topic}: message rejected ({detail[:200] or reason}); {total} so far")
+
+    def note(self, key: str, message: str) -> None:
+        """A condition reported once (logged, and on the inputs status from now on)."""
+        if self.stats.note(key, message):
+            self.node.get_logger().warning(message)
+
+    def report(self) -> None:
+        """Publish the ``rcbht: inputs`` status when one is due."""
+        due = self.stats.status()
+        if due is None:
+            return
+        warn, values = due
+        total = self.stats.total
+        st = DiagnosticStatus(
+            level=DiagnosticStatus.WARN if warn else DiagnosticStatus.OK, name="rcbht: inputs",
+            message=(f"{total} input message(s) rejected" if warn else
+                     f"no rejection for {self.stats.quiet:g} s ({total} before)"),
+            hardware_id=self.node.get_fully_qualified_name(),
+            values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.node.get_clock().now().to_msg()
+        self.pub.publish(arr)
 
 
 def declare(node: Node, params: dict[str, Any]) -> dict[str, Any]:

@@ -12,8 +12,14 @@ from std_msgs.msg import Bool, String
 from rcbht_monitor.learn.bundle import load_bundle
 from rcbht_monitor.nodes.verdicts import status
 from rcbht_monitor.online.monitor import MonitorCore
+from rcbht_monitor.online.validation import (
+    Runs,
+    prefix_message,
+    run_announcement,
+    summary_message,
+)
 
-from .common import PRIORITY, TOPICS, declare, from_json, latched, reliable, run, to_json
+from .common import PRIORITY, TOPICS, Inputs, declare, latched, reliable, run, to_json
 
 PARAMS = {
     "model": "",   # model bundle path ("" = the bundle shipped with the package)
@@ -29,13 +35,20 @@ class FailureMonitor(Node):
         bundle = load_bundle(p["model"] or None)  # refuses a bundle that does not fit
         self.model = f"{bundle.path} sha256:{bundle.file_sha256}"
         bundle.warm_up()
-        self.core = MonitorCore(bundle)
+        self.core = MonitorCore(bundle, announced=Runs())
+        self.checks = Inputs(self)
+        guard = self.checks.guard
+        self.dropped = 0  # held messages of runs never announced, reported
         self.pub_verdict = self.create_publisher(DiagnosticStatus, TOPICS["verdict"], latched(10))
         self.pub_diag = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], 10)
         self.pub_alarm = self.create_publisher(Bool, TOPICS["alarm"], latched(1))
         self.pub_p = self.create_publisher(String, TOPICS["p_failure"], reliable(100))
-        self.create_subscription(String, TOPICS["summary"], self.on_summary, latched(20))
-        self.create_subscription(String, TOPICS["prefix"], self.on_prefix, reliable())
+        self.create_subscription(String, TOPICS["runs"], guard(TOPICS["runs"], self.on_run),
+                                 latched(10))
+        self.create_subscription(String, TOPICS["summary"],
+                                 guard(TOPICS["summary"], self.on_summary), latched(20))
+        self.create_subscription(String, TOPICS["prefix"],
+                                 guard(TOPICS["prefix"], self.on_prefix), reliable())
         self.alarm: bool | None = None
         self.handed = 0  # state summaries handed over in-process (see all_in_one)
         self.get_logger().info(f"model {self.model}")
@@ -43,8 +56,22 @@ class FailureMonitor(Node):
             self.get_logger().warning("the bundle has no anytime model: verdicts at the end of "
                                       "each state only, no rcbht/p_failure")
 
+    def on_run(self, msg: String) -> None:
+        """A run the segmenter announced: judge what waited for it; count what was dropped
+        (messages of runs never announced)."""
+        for kind, data, received in self.core.announce(run_announcement(msg.data)):
+            if kind == "summary":
+                self.judge(data, received)
+            else:
+                self.prefix(data, received)
+        if self.core.dropped > self.dropped:
+            self.checks.reject("held", "unannounced-run", "state summaries or prefix features "
+                               "of runs the segmenter never announced: dropped",
+                               self.core.dropped - self.dropped)
+            self.dropped = self.core.dropped
+
     def on_summary(self, msg: String) -> None:
-        self.judge(from_json(msg), time.time())
+        self.judge(summary_message(msg.data), time.time())
 
     def handed_over(self, summary: dict) -> None:
         """A state summary that a composer in this process hands over as it is built (see
@@ -62,8 +89,12 @@ class FailureMonitor(Node):
             self.publish_verdict(v)
 
     def on_prefix(self, msg: String) -> None:
-        received, before = time.time(), self.core.key
-        update, alarm = self.core.prefix(from_json(msg), received)
+        self.prefix(prefix_message(msg.data), time.time())
+
+    def prefix(self, data: dict, received: float) -> None:
+        """Publish the p_failure update (and alarm) of prefix features."""
+        before = self.core.key
+        update, alarm = self.core.prefix(data, received)
         if self.core.key != before:
             self.set_alarm(False)
         if update is not None:

@@ -13,6 +13,7 @@ from std_msgs.msg import String
 from rcbht_monitor.nodes.common import (
     PRIORITY,
     TOPICS,
+    Inputs,
     declare,
     events_executor,
     latched,
@@ -22,7 +23,8 @@ from rcbht_monitor.nodes.common import (
     to_json,
     wrench_qos,
 )
-from rcbht_monitor.online.segmenter import SegmenterCore
+from rcbht_monitor.online.segmenter import STORM_STARTS, STORM_WINDOW, SegmenterCore
+from rcbht_monitor.online.validation import MAX_TRIAL_NAME, state_name, trial_name
 from rcbht_monitor.taxonomy import load_config
 
 PARAMS = {
@@ -50,6 +52,10 @@ class PrimitiveSegmenter(Node):
                                   float(p["end_hold"]), float(p["eval_period"]),
                                   float(p["startup_hold"]))
         self.out = self.create_publisher(String, TOPICS["primitives"], reliable())
+        self.pub_runs = self.create_publisher(String, TOPICS["runs"], latched(10))
+        self.checks = Inputs(self)
+        guard = self.checks.guard
+        self.reported = {"wrench": 0, "state": 0, "storms": 0}
         steady = Clock(clock_type=ClockType.STEADY_TIME)  # runs when /clock has stopped too
         # polled inputs only where the events executor runs (on the single-threaded one a
         # 1 ms timer would cost more than the callbacks)
@@ -57,22 +63,25 @@ class PrimitiveSegmenter(Node):
         self.inputs = self._input_node() if polled else None
         owner = self.inputs or self
         # announcements first: a poll takes them before the samples published after them
-        subs = [owner.create_subscription(String, TOPICS["trial"], self.on_trial, latched(1)),
-                owner.create_subscription(String, TOPICS["state"], self.on_state, latched(10)),
-                owner.create_subscription(WrenchStamped, TOPICS["wrench"], self.on_wrench,
+        subs = [owner.create_subscription(String, TOPICS["trial"],
+                                          guard(TOPICS["trial"], self.on_trial), latched(1)),
+                owner.create_subscription(String, TOPICS["state"],
+                                          guard(TOPICS["state"], self.on_state), latched(10)),
+                owner.create_subscription(WrenchStamped, TOPICS["wrench"],
+                                          guard(TOPICS["wrench"], self.on_wrench),
                                           wrench_qos(p["wrench_qos"], int(p["wrench_depth"])))]
         if self.inputs is not None:
             self.polled = subs
             self.batch = max(1, int(p["reorder_samples"]) // 2)
             self.await_sample = float(p["await_sample"])
-            self.create_timer(float(p["poll_period"]), self.poll, clock=steady)
+            self.create_timer(float(p["poll_period"]), guard("poll", self.poll), clock=steady)
             # an announcement wakes a poll at once (its copy here carries no info, the
             # poll takes the input node's): a state does not wait for the next period
             for topic, depth in ((TOPICS["trial"], 1), (TOPICS["state"], 10)):
-                self.create_subscription(String, topic, self.wake, latched(depth))
+                self.create_subscription(String, topic, guard(topic, self.wake), latched(depth))
         else:  # the trial-end hold and the wrench timeout run even with a stopped /clock (a
             # poll runs them after its takes, so a stalled node takes the waiting samples first)
-            self.create_timer(0.02, self.on_tick, clock=steady)
+            self.create_timer(0.02, guard("tick", self.on_tick), clock=steady)
         self.after_end = 0
         self.started_ns = time.time_ns()
 
@@ -116,6 +125,8 @@ class PrimitiveSegmenter(Node):
 
     def send(self, msgs: list[dict]) -> None:
         for m in msgs:
+            if m["kind"] == "trial_start":  # the announcement the composers and monitor check
+                self.pub_runs.publish(to_json(m))
             self.out.publish(to_json(m))
 
     def on_wrench(self, msg: WrenchStamped, info) -> None:
@@ -125,18 +136,23 @@ class PrimitiveSegmenter(Node):
                                    info.get("publication_sequence_number")))
 
     def on_state(self, msg: String, info) -> None:
+        name = state_name(msg.data)  # a longer one is rejected
         source = int(info.get("source_timestamp", 0))
         if source and source < self.started_ns:  # history of a latched topic: what runs now
-            self.send(self.core.history("state", msg.data))
+            self.send(self.core.history("state", name))
             return
-        self.send(self.core.state(msg.data, source))
+        self.send(self.core.state(name, source, info.get("publication_sequence_number")))
 
     def on_trial(self, msg: String, info) -> None:
+        name, cut = trial_name(msg.data)
+        if cut:
+            self.checks.reject(TOPICS["trial"], "name-cut",
+                              f"a trial name over {MAX_TRIAL_NAME} characters: cut")
         source = int(info.get("source_timestamp", 0))
         if source and source < self.started_ns:  # history: the trial that is running now
-            self.send(self.core.history("trial", msg.data))
+            self.send(self.core.history("trial", name))
             return
-        self.send(self.core.set_trial_name(msg.data, source))
+        self.send(self.core.set_trial_name(name, source))
 
     def on_tick(self) -> None:
         self.send(self.core.tick(self.timeout))
@@ -145,6 +161,17 @@ class PrimitiveSegmenter(Node):
                 f"{self.core.after_end - self.after_end} sample(s) published before an end "
                 f"message came more than end_hold after it was applied: dropped")
             self.after_end = self.core.after_end
+        for kind, topic in (("wrench", TOPICS["wrench"]), ("state", TOPICS["state"])):
+            n = self.core.second_writer[kind] - self.reported[kind]
+            if n:
+                self.checks.reject(topic, "second-writer", f"{n} message(s) of a second writer "
+                                  "on the topic: not taken into the running trial", n)
+                self.reported[kind] += n
+        if self.core.storms > self.reported["storms"]:
+            self.reported["storms"] = self.core.storms
+            self.checks.note("trial-storm", f"storm of trial starts (> {STORM_STARTS} in "
+                            f"{STORM_WINDOW:g} s; {self.core.storms} so far): the too-short "
+                            "trials that end during it get no verdicts")
 
     def close(self) -> None:
         self.send(self.core.end("shutdown"))

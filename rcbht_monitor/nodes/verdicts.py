@@ -4,6 +4,7 @@ Field by field in docs/messages.md."""
 
 from __future__ import annotations
 
+import json
 import math
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -22,7 +23,7 @@ def status(v: dict, model: str) -> DiagnosticStatus:
     values = {"p_failure": "nan" if math.isnan(p) else f"{p:.6f}",
               "failure_class": v["failure_class"] or "", "trial": v["trial"], "model": model,
               "decision_ms": f"{v['decision_ms']:.3f}", "complete": str(v["complete"]).lower(),
-              "flags": "; ".join(v["flags"])}
+              "flags": json.dumps(list(v["flags"]))}  # a JSON array: no name forges a flag
     if "latency_ms" in v:
         values["latency_ms"] = f"{v['latency_ms']:.3f}"
     if "stages_ms" in v:  # where the latency went: name=ms, space-separated
@@ -54,5 +55,14 @@ def parse_status(st) -> dict:
         out["stages_ms"] = {k: float(x) for k, x in
                             (kv.split("=", 1) for kv in values["latency_stages_ms"].split())}
     out["complete"] = values.get("complete", "true") == "true"
-    out["flags"] = values["flags"].split("; ") if values.get("flags") else []
+    out["flags"] = _flags(values.get("flags", ""))
     return out
+
+
+def _flags(text: str) -> list[str]:
+    """The flags value (a JSON array) as a list; anything else as one flag."""
+    try:
+        flags = json.loads(text) if text else []
+    except ValueError:
+        return [text]
+    return [str(f) for f in flags] if isinstance(flags, list) else [text]

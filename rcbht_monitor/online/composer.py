@@ -17,6 +17,7 @@ from rcbht_monitor.online.messages import (
     primitive_of,
     stage_walls,
 )
+from rcbht_monitor.online.validation import InvalidMessageError, Runs
 from rcbht_monitor.taxonomy.behaviors import Behavior, behaviors
 from rcbht_monitor.taxonomy.composites import MotionComposite, compose
 from rcbht_monitor.taxonomy.config import TaxonomyConfig
@@ -32,11 +33,18 @@ SETTLE_EVERY = 8  # closed primitives of an axis between two settle() calls
 
 class ComposerCore:
     """Collects the closed primitives of a trial; at each checkpoint rebuilds every layer
-    exactly as the encoder's snapshot does and emits the state summary."""
+    exactly as the encoder's snapshot does and emits the state summary.
 
-    def __init__(self, config: TaxonomyConfig, settle: bool = True) -> None:
+    With ``runs`` (the node's: the runs the segmenter announced on ``rcbht/runs``), a
+    message of another run than the last ``trial_start``'s is taken only for an announced
+    run (a composer restarted mid-trial), else refused (:class:`InvalidMessageError`)."""
+
+    def __init__(self, config: TaxonomyConfig, settle: bool = True, runs: Runs | None = None
+                 ) -> None:
         self.config = config
         self.settles = settle  # False: rebuild everything at each checkpoint (benchmarks)
+        self.runs = runs
+        self.run: str | None = None
         self._last_key: str | None = None
         self._last_summary: dict[str, Any] = {}
         self.trial: str | None = None
@@ -48,10 +56,11 @@ class ComposerCore:
         """A ``trial_start`` or ``primitive`` message (other kinds are ignored here)."""
         if msg.get("kind") == "trial_start":
             self._reset(msg["trial"])
+            self.run = msg.get("run")
             return
         if msg.get("kind") != "primitive":
             return
-        if msg["trial"] != self.trial:
+        if self._other_run(msg) or msg["trial"] != self.trial:
             self._reset(msg["trial"])
         p = primitive_of(msg)
         p.label = msg["label"]
@@ -123,7 +132,7 @@ class ComposerCore:
     def _check(self, msg: dict[str, Any]) -> tuple[list[str], bool, str]:
         """Flags and completeness of a checkpoint/prefix message; its cache key."""
         flags = list(msg.get("flags", []))
-        if msg["trial"] != self.trial:
+        if self._other_run(msg) or msg["trial"] != self.trial:
             flags.append("primitives-missing: composer joined mid-trial")
             self._reset(msg["trial"])
         if msg.get("profile") != self.config.profile.name:
@@ -181,6 +190,16 @@ class ComposerCore:
                                      self._tol)[ax]
         self._labelled[ax] = (thr, done)
         return done
+
+    def _other_run(self, msg: dict[str, Any]) -> bool:
+        """The message is of an announced run other than the current one (it becomes the
+        current run); raises :class:`InvalidMessageError` for a run never announced."""
+        if self.runs is None or msg.get("run") == self.run:
+            return False
+        if not self.runs.known(msg):
+            raise InvalidMessageError("unannounced-run", str(msg.get("run"))[:64])
+        self.run = msg.get("run")
+        return True
 
     def _reset(self, trial: str | None) -> None:
         self.trial = trial

@@ -15,7 +15,8 @@ P_FAILURE_SCHEMA = "rcbht.p_failure/1"
 STAGES = ("to_segmenter", "segmenter", "to_composer", "composer", "to_monitor", "monitor")
 SENT_PLAUSIBLE = 5.0  # s: a source timestamp older than this (or in the future) is a skewed clock
 INCOMPLETE = ("state-late", "samples-lost", "sample-rejected", "joined-mid-trial",
-              "primitives-missing", "profile-mismatch", "too-few-samples", "interrupted")
+              "primitives-missing", "profile-mismatch", "too-few-samples", "interrupted",
+              "too-short", "second-writer")
 
 
 def stage_walls(sent: float | None, start: float | None, emitted: float | None, received: float

@@ -14,6 +14,7 @@ from rcbht_monitor.learn.bundle import ModelBundle, alarm_record
 from rcbht_monitor.learn.policy import AlarmState
 from rcbht_monitor.learn.scoring import PrefixScorer
 from rcbht_monitor.online.messages import P_FAILURE_SCHEMA, add_latency
+from rcbht_monitor.online.validation import InvalidMessageError, Runs
 
 
 @dataclass
@@ -34,16 +35,59 @@ class MonitorCore:
 
     Summaries and prefix features come from two composers, so a late message of the previous
     trial can follow the first of the next: each (trial, run) keeps its own state (the last
-    few of them), and only a (trial, run) not seen before makes a new current trial."""
+    few of them), and only a (trial, run) not seen before makes a new current trial.
+
+    Provenance (``announced``: the node's): a message is judged only for a run the segmenter
+    announced on ``rcbht/runs`` (:meth:`announce`); one that comes first waits (the last
+    :attr:`HOLD`) until its run is announced, and is dropped two announcements later (a run
+    that never ran: no verdict, no alarm); a run older than the current one never becomes
+    current again (a replay). A too-short trial's failure verdict never latches the alarm."""
 
     KEEP = 4
+    HOLD = 32
 
-    def __init__(self, bundle: ModelBundle) -> None:
+    def __init__(self, bundle: ModelBundle, announced: Runs | None = None) -> None:
         self.bundle = bundle
         self.key: tuple | None = None  # the current trial run
         self.trial: str | None = None
         self.alarm = False  # the current trial's latch
         self.runs: dict[tuple, _Judged] = {}
+        self.announced = announced
+        self.held: list[tuple[str, dict, float, int]] = []  # kind, msg, received, when held
+        self.dropped = 0  # held messages whose run was never announced
+
+    def announce(self, msg: dict[str, Any]) -> list[tuple[str, dict, float]]:
+        """A ``trial_start`` from ``rcbht/runs``; returns the held messages of its run, to
+        judge now (``(kind, msg, received)``, kind ``summary`` or ``prefix``). Raises
+        :class:`InvalidMessageError` for a replayed announcement."""
+        runs = self.announced
+        if runs is None or not runs.announce(msg):
+            return []
+        out = [(k, m, r) for k, m, r, _ in self.held if m.get("run") == msg["run"]]
+        keep = [h for h in self.held if h[1].get("run") != msg["run"]
+                and h[3] > runs.announced - 2]
+        self.dropped += len(self.held) - len(out) - len(keep)
+        self.held = keep
+        return out
+
+    def _admit(self, kind: str, msg: dict[str, Any], received: float) -> bool:
+        """The message's run was announced (else it is held); raises
+        :class:`InvalidMessageError` for a run announced for another trial or older than
+        the current one."""
+        runs = self.announced
+        if runs is None:
+            return True
+        if not runs.known(msg):
+            self.held.append((kind, msg, received, runs.announced))
+            if len(self.held) > self.HOLD:
+                self.held.pop(0)
+                self.dropped += 1
+            return False
+        key = (msg["trial"], msg.get("run"))
+        if key not in self.runs and self.key is not None and \
+                runs.index(msg["run"]) < runs.index(self.key[1]):
+            raise InvalidMessageError("stale-run", f"{msg['run']} is older than {self.key[1]}")
+        return True
 
     def _enter(self, msg: dict[str, Any]) -> tuple[tuple, _Judged]:
         key = (msg["trial"], msg.get("run"))
@@ -64,6 +108,8 @@ class MonitorCore:
         """The verdict of a state summary (``received``: its arrival, wall time), or None
         for a checkpoint already judged."""
         received = received or time.time()
+        if not self._admit("summary", msg, received):
+            return None
         key, run = self._enter(msg)
         summary, flags = msg["summary"], list(msg.get("flags", []))
         if summary.get("pattern") is not None:
@@ -88,7 +134,7 @@ class MonitorCore:
         add_latency(verdict, msg.get("state_wall"), msg.get("walls"), received)
         if run.alarm_t is not None:
             verdict["alarm_t"] = run.alarm_t
-        if verdict["verdict"] == "failure":
+        if verdict["verdict"] == "failure" and not any(f.startswith("too-short") for f in flags):
             self._latch(key)
         return verdict
 
@@ -97,6 +143,8 @@ class MonitorCore:
         """``(p_failure update, alarm verdict or None)`` for a prefix-features message;
         ``(None, None)`` without an anytime model or for a repeated grid time."""
         received = received or time.time()
+        if not self._admit("prefix", msg, received):
+            return None, None
         key, run = self._enter(msg)
         model = self.bundle.anytime
         if model is None or run.policy is None or msg["t"] <= run.last_t:

@@ -11,6 +11,8 @@ checkpoint is flagged ``state-late``.
 
 from __future__ import annotations
 
+import math
+import secrets
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -33,6 +35,53 @@ from rcbht_monitor.taxonomy.encoder import (
 END_STATES = ("end", "idle")
 HISTORY_SETTLE = 0.05  # s after the last latched-history message before it is applied
 APPROACH_BUFFER = 20_000  # Approach samples kept for the failure-pattern features
+MIN_TRIAL_SAMPLES = 50  # a checkpoint of a shorter trial so far is WARN `too-short`
+MIN_TRIAL_SECONDS = 0.5  # (message time from its first sample), and never latches the alarm
+STORM_STARTS = 10  # more trial starts than this within STORM_WINDOW s (wall) are a storm:
+STORM_WINDOW = 2.0  # the too-short trials that end during it send no checkpoints at all
+
+
+class Writers:
+    """Tells the writers of one topic apart. rclpy's message info has no publisher GID, but
+    each writer numbers its messages 1, 2, ... (``publication_sequence_number``): a message
+    continues the writer whose last number is the closest below its own (and whose last
+    source stamp is not later), unless it is closer behind (at most ``SLACK``) another
+    writer's last number: that writer's, repeated or reordered (its stamp is then
+    rejected); any other opens a new writer. Writers silent for longer than a timeout are
+    forgotten (:meth:`forget`)."""
+
+    MAX_GAP = 1_000_000  # a jump larger than this opens a new writer
+    SLACK = 64
+
+    def __init__(self) -> None:
+        self.last: dict[int, tuple[int, int, float]] = {}  # key -> (seq, source, wall)
+        self.opened = 0
+
+    def which(self, seq: int | None, source_ns: int = 0) -> tuple[int, int]:
+        """``(writer key, messages lost just before this one)``; key 0 without a number."""
+        if seq is None:
+            return 0, 0
+        best, gap = None, self.MAX_GAP + 1
+        for key, (last, src, _) in self.last.items():
+            if last < seq and seq - last < gap and not (source_ns and src > source_ns):
+                best, gap = key, seq - last
+        back = min(((last - seq, k) for k, (last, _, _) in self.last.items()
+                    if 0 <= last - seq <= self.SLACK), default=None)
+        if back is not None and (best is None or back[0] < gap):
+            return back[1], 0  # closer behind a writer than ahead of any
+        if best is None:
+            self.opened += 1
+            best, gap = self.opened, 1
+        self.last[best] = (seq, source_ns, time.monotonic())
+        return best, gap - 1
+
+    def wall(self, key: int | None) -> float:
+        """When (monotonic) the writer's last message arrived (-inf: unknown)."""
+        return self.last[key][2] if key in self.last else -math.inf
+
+    def forget(self, timeout: float) -> None:
+        now = time.monotonic()
+        self.last = {k: v for k, v in self.last.items() if now - v[2] <= timeout}
 
 
 @dataclass
@@ -48,7 +97,9 @@ class _Trial:
     state_sent: float | None = None  # the state message's publication (wall), if known
     rejected: int = 0
     first_rejection: str = ""
-    run: str = ""  # "<segmenter instance>-<n>": unique across segmenter restarts
+    run: str = ""  # "<segmenter instance>-<n>-<token>": unique across segmenter restarts
+    writer: int | None = None  # the wrench writer whose samples the trial takes
+    state_writer: int | None = None  # the controller_state writer it follows
     stated: bool = False  # a state message started or moved this trial
     next_eval_ns: int | None = None  # the next anytime grid time (ns from the first sample)
     # the Approach samples, in arrays filled as they come (no list-to-array conversion on the
@@ -98,18 +149,22 @@ class SegmenterCore:
         self.reorder = reorder
         self.hold = hold
         self.eval_ns = int(round(eval_period * 1e9))
-        self.queue: deque[tuple[int, int, list[float]]] = deque()
-        self.pending: list[tuple[int, str, str, float, float]] = []
+        self.queue: deque[tuple[int, int, list[float], int]] = deque()
+        self.pending: list[tuple[int, str, str, float, float, int]] = []
         self.trial: _Trial | None = None
         self.trial_name: str | None = None
         self.count = 0
-        self.instance = format(time.time_ns() & 0xFFFFFFFF, "08x")  # tells restarts apart
+        self.instance = secrets.token_hex(4)  # tells restarts apart
+        self.writers = {"wrench": Writers(), "state": Writers()}
+        self.second_writer = {"wrench": 0, "state": 0}  # messages of another writer, dropped
+        self.starts: deque[float] = deque()  # monotonic times of the recent trial starts
+        self.storms = 0  # storms of trial starts seen
+        self.storm_dropped = 0  # too-short trials ended in a storm: no checkpoints sent
         self.rejected = 0
         self.last_wall = time.monotonic()
         self.last_fed_source = 0
         self.end_source = 0  # source stamp of the last end/idle applied
         self.after_end = 0  # samples published before it that came after it was applied
-        self.last_seq: int | None = None
         self.joined = False  # the next trial is a fragment (set from the latched history)
         self.lost = 0
         self.lost_reported = 0
@@ -127,20 +182,21 @@ class SegmenterCore:
         """One WrenchStamped sample (stamp in ns; ``seq``: the publisher's sequence number,
         used to count samples lost on the way)."""
         self.last_wall = time.monotonic()
-        if seq is not None:
-            if self.last_seq is not None and seq > self.last_seq + 1:
-                self.lost += seq - self.last_seq - 1
-            self.last_seq = seq
+        writer, lost = self.writers["wrench"].which(seq, source_ns)
+        if self.trial is None or self.trial.writer in (None, writer):
+            self.lost += lost  # per writer: another writer's numbers are not gaps
         if source_ns and source_ns < self.end_source:
             self.after_end += 1  # its trial has ended (after end_hold of quiet): dropped
             return []
-        self.queue.append((source_ns, stamp_ns, values))
+        self.queue.append((source_ns, stamp_ns, values, writer))
         return self._drain()
 
-    def state(self, name: str, source_ns: int = 0) -> list[dict]:
-        """One controller-state message (approach ... mating, end, idle)."""
+    def state(self, name: str, source_ns: int = 0, seq: int | None = None) -> list[dict]:
+        """One controller-state message (approach ... mating, end, idle; ``seq``: the
+        publisher's sequence number, which tells a second writer apart)."""
         out = self._resume() if self.hold_until is not None else []  # live: in sync now
-        return out + self._announce(source_ns, "state", name.strip().lower())
+        writer = self.writers["state"].which(seq, source_ns)[0]
+        return out + self._announce(source_ns, "state", name.strip().lower(), writer)
 
     def set_trial_name(self, name: str, source_ns: int = 0) -> list[dict]:
         """A new trial is announced (the player's ``rcbht/trial`` topic)."""
@@ -201,8 +257,11 @@ class SegmenterCore:
         elif self.hold_until is not None and (not self._holding() or (
                 self.hist_state and self.hist_name and now - self.hist_wall > HISTORY_SETTLE)):
             out += self._resume()  # the hold ran out, or the whole history has come
-        if self.trial is not None and self.trial.encoder.n and now - self.last_wall > timeout:
-            out += self.end("wrench timeout")
+        tr = self.trial
+        if tr is not None and tr.encoder.n and now - (self.writers["wrench"].wall(tr.writer)
+                                                      if tr.writer else self.last_wall) > timeout:
+            out += self.end("wrench timeout")  # no sample of the trial's writer
+        self.writers["wrench"].forget(timeout)
         return out
 
     def end(self, why: str, flush: bool = True, wall: float | None = None,
@@ -220,7 +279,9 @@ class SegmenterCore:
         tr.state_wall, tr.state_sent = wall or time.time(), sent
         if tr.stated and why not in (f"state {s}" for s in END_STATES):
             tr.flags.append(f"interrupted:{why}")  # no end message: the last state is cut
-        if tr.encoder.n:
+        if tr.encoder.n and self._storming() and self._too_short():
+            self.storm_dropped += 1  # a fragment of a storm: no verdicts at all
+        elif tr.encoder.n:
             tr.encoder.finished = True
             out += self._closed()
             if tr.current is not None:
@@ -230,8 +291,8 @@ class SegmenterCore:
         return out
 
     # ---------------------------------------------------------------- ordering
-    def _announce(self, source_ns: int, kind: str, value: str) -> list[dict]:
-        item = (source_ns, kind, value, time.monotonic(), time.time())
+    def _announce(self, source_ns: int, kind: str, value: str, writer: int = 0) -> list[dict]:
+        item = (source_ns, kind, value, time.monotonic(), time.time(), writer)
         k = len(self.pending)
         while k and source_ns and self.pending[k - 1][0] > source_ns:
             k -= 1
@@ -249,11 +310,15 @@ class SegmenterCore:
             seen_later = bool(self.queue) or self.last_fed_source > src
             if not (src == 0 or seen_later or force):
                 return out
-            _, kind, value, _, wall = self.pending.pop(0)
+            _, kind, value, _, wall, writer = self.pending.pop(0)
             late = bool(src) and self.last_fed_source > src
+            if kind == "state" and self._foreign_state(writer):
+                continue
             if kind == "state" and value in END_STATES:
                 self.end_source = max(self.end_source, src)
             out += self._apply(kind, value, late, wall, sent_wall(src, wall))
+            if kind == "state" and self.trial is not None and not self.trial.state_writer:
+                self.trial.state_writer = writer
         while len(self.queue) > self.reorder and not self._holding():
             out += self._feed(*self.queue.popleft())
         return out
@@ -297,9 +362,36 @@ class SegmenterCore:
         tr.pending.append(value)
         return out
 
+    def _foreign_state(self, writer: int) -> bool:
+        """A state message of another writer than the running trial's: flagged, ignored."""
+        tr = self.trial
+        if tr is None or not writer or tr.state_writer in (None, 0, writer):
+            return False  # 0: a message without a sequence number (the latched history)
+        self.second_writer["state"] += 1
+        if "second-writer:controller_state" not in tr.flags:
+            tr.flags.append("second-writer:controller_state")
+        return True
+
+    def _storming(self) -> bool:
+        """More than STORM_STARTS trial starts within the last STORM_WINDOW s."""
+        now = time.monotonic()
+        while self.starts and now - self.starts[0] > STORM_WINDOW:
+            self.starts.popleft()
+        return len(self.starts) > STORM_STARTS
+
+    def _too_short(self) -> str:
+        """Why the running trial so far is too short for a confident verdict ("" if not)."""
+        enc = self.trial.encoder
+        span = enc.t_last - enc.t_first if enc.n else 0.0
+        if enc.n < MIN_TRIAL_SAMPLES or span < MIN_TRIAL_SECONDS:
+            return f"too-short:{enc.n} samples, {span:.3f} s"
+        return ""
+
     def _new_trial_name(self, name: str) -> list[dict]:
         tr = self.trial
         out: list[dict] = []
+        if not name:  # an empty name: the next trial's is generated; a running trial goes on
+            return out
         if tr is not None and tr.encoder.n == 0 and not tr.published:
             tr.trial = name or tr.trial  # nothing was sent under the old name
             return [self._start_msg()]
@@ -312,9 +404,14 @@ class SegmenterCore:
     def _start(self) -> list[dict]:
         joined, self.joined = self.joined, False
         self.count += 1
+        storming = self._storming()
+        self.starts.append(time.monotonic())
+        if self._storming() and not storming:
+            self.storms += 1
         name = self.trial_name or f"trial-{self.count}"
         self.trial_name = None
-        self.trial = _Trial(name, Encoder(self.config), run=f"{self.instance}-{self.count}")
+        self.trial = _Trial(name, Encoder(self.config),
+                            run=f"{self.instance}-{self.count}-{secrets.token_hex(4)}")
         if joined:  # the node came up while a trial ran (latched history seen)
             self.trial.flags.append("joined-mid-trial")
         return [self._start_msg()]
@@ -323,11 +420,19 @@ class SegmenterCore:
         return {"schema": PRIMITIVE_SCHEMA, "kind": "trial_start", "trial": self.trial.trial,
                 "run": self.trial.run, "profile": self.config.profile.name}
 
-    def _feed(self, source_ns: int, stamp_ns: int, values: list[float]) -> list[dict]:
+    def _feed(self, source_ns: int, stamp_ns: int, values: list[float], writer: int = 0
+              ) -> list[dict]:
         out: list[dict] = []
         if self.trial is None:
             out += self._start()
         tr = self.trial
+        if not tr.writer:
+            tr.writer = writer
+        elif writer and writer != tr.writer:  # a second writer on wrench: never encoded
+            self.second_writer["wrench"] += 1
+            if "second-writer:wrench" not in tr.flags:
+                tr.flags.append("second-writer:wrench")
+            return out
         t0 = stamp_ns if tr.t0_ns is None else tr.t0_ns  # the first *accepted* sample is 0
         t = (stamp_ns - t0) / 1e9
         try:
@@ -396,7 +501,7 @@ class SegmenterCore:
                                   float(self.config.prim["tie_tolerance"]))[ax]
             for k, p in enumerate(rows):
                 out.append({"schema": PRIMITIVE_SCHEMA, "kind": "primitive", "trial": tr.trial,
-                            "axis": ax, "index": done + k, "label": p.label,
+                            "run": tr.run, "axis": ax, "index": done + k, "label": p.label,
                             "state": tr.current, **primitive_dict(p)})
             tr.published[ax] = n
         return out
@@ -424,7 +529,11 @@ class SegmenterCore:
 
     def _checkpoint(self, name: str, final: bool, why: str = "") -> dict:
         tr = self.trial
-        return {**self._payload(), "kind": "checkpoint", "checkpoint": name, "final": final,
+        payload = self._payload()
+        short = self._too_short()
+        if short:
+            payload["flags"].append(short)
+        return {**payload, "kind": "checkpoint", "checkpoint": name, "final": final,
                 "why": why, "pattern": tr.new_pattern(), "state_wall": tr.state_wall,
                 "state_sent": tr.state_sent,
                 "rejected": self.rejected, "wall": time.time()}

@@ -18,6 +18,7 @@ from rcbht_monitor.online.composer import ComposerCore
 from rcbht_monitor.online.messages import INCOMPLETE
 from rcbht_monitor.online.monitor import MonitorCore
 from rcbht_monitor.online.segmenter import SegmenterCore
+from rcbht_monitor.online.validation import Runs
 
 SIM_S = "SIM_HIRO_ONE_SA_SUCCESS/20160911-2207-SideApproach-S"  # 10 s, all four states
 
@@ -55,8 +56,8 @@ class Chain:
     def __init__(self, bundle, reorder: int = 20, seg_config=None, comp_config=None,
                  skip_known: bool = False, slim: bool = False) -> None:
         self.seg = SegmenterCore(seg_config or bundle.config, reorder)
-        self.comp = ComposerCore(comp_config or bundle.config)
-        self.mon = MonitorCore(bundle)
+        self.comp = ComposerCore(comp_config or bundle.config, runs=Runs())
+        self.mon = MonitorCore(bundle, announced=Runs())  # as the nodes check provenance
         self.skip_known = skip_known
         self.slim = slim  # keep only what the soak test checks (its memory is measured)
         self.checkpoints: list[dict] = []
@@ -88,8 +89,10 @@ class Chain:
                 if alarm is not None:
                     self.alarms.append(alarm)
             else:
-                if m["kind"] == "trial_start":
+                if m["kind"] == "trial_start":  # also on rcbht/runs
                     self.starts.append(m["trial"])
+                    self.comp.runs.announce(m)
+                    self.mon.announce(m)
                 self.comp.primitive(m)
         return out
 
