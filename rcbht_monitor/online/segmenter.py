@@ -79,9 +79,12 @@ class Writers:
         """When (monotonic) the writer's last message arrived (-inf: unknown)."""
         return self.last[key][2] if key in self.last else -math.inf
 
-    def forget(self, timeout: float) -> None:
+    def forget(self, timeout: float) -> bool:
+        """Forget the writers silent for longer than ``timeout`` s; True if any was."""
         now = time.monotonic()
+        n = len(self.last)
         self.last = {k: v for k, v in self.last.items() if now - v[2] <= timeout}
+        return len(self.last) < n
 
 
 @dataclass
@@ -258,10 +261,12 @@ class SegmenterCore:
                 self.hist_state and self.hist_name and now - self.hist_wall > HISTORY_SETTLE)):
             out += self._resume()  # the hold ran out, or the whole history has come
         tr = self.trial
-        if tr is not None and tr.encoder.n and now - (self.writers["wrench"].wall(tr.writer)
-                                                      if tr.writer else self.last_wall) > timeout:
+        last = self.writers["wrench"].wall(tr.writer) if tr and tr.writer else self.last_wall
+        if tr is not None and (tr.encoder.n or tr.rejected) and now - last > timeout:
             out += self.end("wrench timeout")  # no sample of the trial's writer
-        self.writers["wrench"].forget(timeout)
+        if self.writers["wrench"].forget(timeout):  # their samples still queued are stale
+            live = self.writers["wrench"].last
+            self.queue = deque(q for q in self.queue if not q[3] or q[3] in live)
         return out
 
     def end(self, why: str, flush: bool = True, wall: float | None = None,
@@ -392,8 +397,9 @@ class SegmenterCore:
         out: list[dict] = []
         if not name:  # an empty name: the next trial's is generated; a running trial goes on
             return out
-        if tr is not None and tr.encoder.n == 0 and not tr.published:
+        if tr is not None and tr.encoder.n == 0 and not tr.published and not tr.rejected:
             tr.trial = name or tr.trial  # nothing was sent under the old name
+            tr.state_writer = None  # the named trial's states may come from another writer
             return [self._start_msg()]
         if tr is not None:
             out += self.end("next trial announced", flush=False)
@@ -426,9 +432,7 @@ class SegmenterCore:
         if self.trial is None:
             out += self._start()
         tr = self.trial
-        if not tr.writer:
-            tr.writer = writer
-        elif writer and writer != tr.writer:  # a second writer on wrench: never encoded
+        if tr.writer and writer and writer != tr.writer:  # a second writer: never encoded
             self.second_writer["wrench"] += 1
             if "second-writer:wrench" not in tr.flags:
                 tr.flags.append("second-writer:wrench")
@@ -438,6 +442,7 @@ class SegmenterCore:
         try:
             tr.encoder.validate(t, values)  # before any state is pinned to this sample
             tr.t0_ns = t0
+            tr.writer = tr.writer or writer  # the writer of the first accepted sample
             out += self._prefixes_due(stamp_ns - t0)
             if tr.pending:  # states that start with this sample
                 for name in tr.pending[:-1]:
