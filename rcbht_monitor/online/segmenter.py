@@ -67,8 +67,8 @@ class Writers:
                 best, gap = key, seq - last
         back = min(((last - seq, k) for k, (last, _, _) in self.last.items()
                     if 0 <= last - seq <= self.SLACK), default=None)
-        if back is not None and (best is None or back[0] < gap):
-            return back[1], 0  # closer behind a writer than ahead of any
+        if back is not None and (best is None or back[0] < gap - 1):
+            return back[1], 0  # closer behind a writer than ahead of any (ties: ahead)
         if best is None:
             self.opened += 1
             best, gap = self.opened, 1
