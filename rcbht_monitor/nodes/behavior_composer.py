@@ -26,13 +26,19 @@ from std_msgs.msg import String
 
 from rcbht_monitor.io.serialize import behavior_dict
 from rcbht_monitor.online.composer import ComposerCore
+from rcbht_monitor.online.validation import (
+    Runs,
+    run_announcement,
+    segmenter_message,
+    state_name,
+)
 from rcbht_monitor.taxonomy import load_config
 
 from .common import (
     PRIORITY,
     TOPICS,
+    Inputs,
     declare,
-    from_json,
     input_topic,
     latched,
     node_task,
@@ -62,7 +68,9 @@ class BehaviorComposer(Node):
         p = declare(self, {**PARAMS, **(defaults or {})})
         self.summaries, self.prefixes = bool(p["state_summaries"]), bool(p["anytime_features"])
         self.config = load_config(p["profile"] or None, node_task(self))
-        self.core = ComposerCore(self.config)
+        self.core = ComposerCore(self.config, runs=Runs())
+        self.checks = Inputs(self)
+        guard = self.checks.guard
         self.dirty: set[str] = set()
         # failure monitors hosted in this process take each state summary directly
         self.local_monitors: list[Callable[[dict], None]] = []
@@ -71,18 +79,25 @@ class BehaviorComposer(Node):
         self.pub_llb = self.create_publisher(String, TOPICS["behaviors"], reliable(100))
         self.pub_sum = self.create_publisher(String, TOPICS["summary"], latched(20))
         self.pub_prefix = self.create_publisher(String, TOPICS["prefix"], reliable())
-        self.create_subscription(String, TOPICS["primitives"], self.on_primitive, reliable())
-        self.create_subscription(String, input_topic(self.config.task, "state"), self.on_state,
-                                 reliable(10))  # volatile: matches publishers of any durability
+        self.create_subscription(String, TOPICS["runs"], guard(TOPICS["runs"], self.on_run),
+                                 latched(10))
+        self.create_subscription(String, TOPICS["primitives"],
+                                 guard(TOPICS["primitives"], self.on_primitive), reliable())
+        state = input_topic(self.config.task, "state")  # volatile: publishers of any durability
+        self.create_subscription(String, state, guard(state, self.on_state), reliable(10))
         self.period = float(p["publish_period"])
         self.published_at = 0.0
         # one axis per tick: a state summary never waits behind all six recomputations
         if self.period > 0 and not self.prefixes:
-            self.create_timer(self.period / 6, self.on_timer)
+            self.create_timer(self.period / 6, guard("layers", self.on_timer))
+
+    def on_run(self, msg: String) -> None:
+        """A trial run the segmenter announced (``rcbht/runs``)."""
+        self.core.runs.announce(run_announcement(msg.data))
 
     def on_primitive(self, msg: String) -> None:
         received = time.time()
-        data = from_json(msg)
+        data = segmenter_message(msg.data)
         if data.get("kind") == "checkpoint":
             if self.summaries:
                 summary = self.core.checkpoint(data, received)
@@ -100,7 +115,7 @@ class BehaviorComposer(Node):
             self.dirty.add(data["axis"])
 
     def on_state(self, msg: String) -> None:
-        self.state = msg.data
+        self.state = state_name(msg.data)
 
     def watched(self) -> bool:
         """Someone subscribes to the layer topics (else they are not computed at all)."""

@@ -16,7 +16,7 @@ STAGES = ("to_segmenter", "segmenter", "to_composer", "composer", "to_monitor", 
 SENT_PLAUSIBLE = 5.0  # s: a source timestamp older than this (or in the future) is a skewed clock
 INCOMPLETE = ("state-late", "samples-lost", "sample-rejected", "joined-mid-trial",
               "primitives-missing", "profile-mismatch", "too-few-samples", "interrupted",
-              "unknown-state", "task-mismatch")
+              "unknown-state", "task-mismatch", "too-short", "second-writer")
 
 
 def stage_walls(sent: float | None, start: float | None, emitted: float | None, received: float

@@ -163,7 +163,8 @@ _PUB = st.one_of(st.tuples(st.just("w"), _STEP, _ROW), _RUN, _RUN, _ANNOUNCE,
 def test_fuzz_chain_reordered(bundle, published, reorder):
     """Announcements overtaken by 0..30 samples (source stamps), any reorder depth, trial
     names: no exception, one verdict per (trial, checkpoint), n_samples never decreases in a
-    trial, and every sample delivered is encoded or counted as rejected."""
+    trial, and every sample delivered is taken (into a sample at the task's period) or
+    counted as rejected."""
     arrivals: list[tuple] = []
     held: list[list] = []
     stamp, names = 10**12, 0
@@ -212,6 +213,7 @@ def test_fuzz_chain_reordered(bundle, published, reorder):
         last[m["trial"]] = m["n_samples"]
         ended += m["n_samples"] if m["checkpoint"] == "end" else 0
     delivered = sum(ev[0] == "w" for ev in arrivals)
-    assert ended + chain.seg.rejected == delivered  # no sample lost
+    assert chain.seg.accepted + chain.seg.rejected == delivered  # no sample lost
+    assert ended <= chain.seg.accepted  # samples of one period become one
     assert not chain.seg.queue and not chain.seg.pending
     event(f"verdicts={min(len(chain.verdicts), 10)} known={bool(chain.known)}")
