@@ -331,6 +331,18 @@ def cmd_convert(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_demo_task(args: argparse.Namespace) -> int:
+    from rcbht_monitor.io.synthetic import write_press_fit_demo
+
+    paths = write_press_fit_demo(args.folder, trials=args.trials, seed=args.seed)
+    print(f"wrote {paths['task']} (task press_fit_demo: states Reach, PressFit, Release; "
+          "topics /ft/wrench, /cell/state; 1 kHz)")
+    print(f"wrote {paths['bags']}/session-1 (MCAP) and session-2 (sqlite3), {args.trials} "
+          "trials each")
+    print(f"wrote {paths['labels']} (the outcome of every trial)")
+    return 0
+
+
 class _Subcommands:
     """``add_subparsers()`` whose every subcommand gets the options of ``parents``."""
 
@@ -524,6 +536,17 @@ def build_parser() -> argparse.ArgumentParser:
     cv.add_argument("trial", help="trial folder")
     cv.add_argument("-o", "--output", required=True, help="bag folder to create")
     cv.set_defaults(func=cmd_convert)
+    dt = sub.add_parser("demo-task", help="write a synthetic task of your own kind: task "
+                        "file, bags, labels", description="Write the synthetic press_fit_demo "
+                        "task into FOLDER as a new user brings one: task.yaml (three states "
+                        "named Reach, PressFit, Release; topics /ft/wrench and /cell/state; a "
+                        "1 kHz sensor; forces ten times HIRO's), two recording sessions as "
+                        "rosbag2 bags of back-to-back trials (MCAP and sqlite3) and "
+                        "labels.csv. README, 'Your own task', walks through it.")
+    dt.add_argument("folder", help="folder to create (or an empty one)")
+    dt.add_argument("--trials", type=int, default=12, help="trials per session (default 12)")
+    dt.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    dt.set_defaults(func=cmd_demo_task)
     return p
 
 

@@ -135,7 +135,7 @@ class PrefixTable:
 
     trial_id: str
     dataset: str
-    label: int  # 1 failure, 0 success
+    label: int  # 1 failure, 0 success, -1 unknown (a trial only predicted)
     times: np.ndarray  # (m,) grid times
     n: np.ndarray  # (m,) samples in each prefix
     X: np.ndarray  # (m, d) prefix features
@@ -193,7 +193,8 @@ def table_of(trial: Trial, cfg: TaxonomyConfig, period: float,
         rows.append(prefix_features(enc))
         st.append(cfg.states.index(current_state(enc)[0]))
     d = len(feature_names(cfg.axes, cfg.states))
-    return PrefixTable(trial.id, trial.dataset, label_of(trial), np.array(times, float),
+    label = label_of(trial) if trial.outcome is not None else -1  # -1: unknown (predict)
+    return PrefixTable(trial.id, trial.dataset, label, np.array(times, float),
                        np.array(ns, int), np.array(rows, float).reshape(-1, d),
                        np.array(st, int), float(trial.t[0]), trial.t_end, first_contact(trial),
                        trial.reached_states())

@@ -84,3 +84,21 @@ def load_playback(path: str | Path, task=None) -> Playback:
     require_folder(path, f"{TRIAL_FOLDER}, or a rosbag2 bag (a folder holding "
                          "metadata.yaml, or a .mcap / .db3 file)")
     return playback_of(load_trial(path, task=task))
+
+
+def load_playbacks(path: str | Path, task=None) -> list[Playback]:
+    """Every trial of a trial folder or a rosbag2 bag as playbacks: a bag split into its
+    trials by ``task``'s states on its topics (:func:`~rcbht_monitor.io.bags.read_bag_trials`).
+
+    Raises as :func:`load_playback` and :func:`~rcbht_monitor.io.bags.read_bag_trials`.
+    """
+    path = Path(path)
+    if not is_bag(path):
+        return [load_playback(path, task)]
+    from rcbht_monitor.io.bags import read_bag_trials
+
+    trials, warns = read_bag_trials(path, task)
+    plays = [playback_of(t) for t in trials]
+    if plays:
+        plays[0].warnings.extend(warns)
+    return plays

@@ -212,3 +212,41 @@ def press_fit_trial(kind: str = "success", seed: int = 0, rate: float = 1000.0) 
     names = ("Reach", "PressFit", "Release")[:len(entries)]
     return Trial(f"press-fit-{kind}-{seed}", "PRESS_FIT_DEMO", None, trial.t, trial.wrench,
                  entries, kind, state_names=names)
+
+
+def write_press_fit_demo(folder: str | Path, trials: int = 12, seed: int = 0) -> dict[str, Path]:
+    """Write the ``press_fit_demo`` task as a new user would bring it: ``task.yaml``, two
+    recording sessions as rosbag2 bags of back-to-back trials on the task's topics
+    (``bags/session-1``: MCAP, a controller publishing its state latched; ``bags/session-2``:
+    sqlite3, default QoS) with ``trials`` trials each (half successes, in random order), and
+    ``labels.csv``, the outcomes an operator noted. Returns the paths written.
+
+    Raises:
+        FileExistsError: ``folder`` exists and is not empty.
+    """
+    import shutil
+
+    from rcbht_monitor.io.bags import write_bag
+    from rcbht_monitor.io.labels import write_labels
+    from rcbht_monitor.io.playback import playback_of
+    from rcbht_monitor.taxonomy.task import default_task_path, load_task
+
+    out = Path(folder)
+    if out.exists() and any(out.iterdir()):
+        raise FileExistsError(f"{out} exists and is not empty; choose a new folder")
+    (out / "bags").mkdir(parents=True, exist_ok=True)
+    source = default_task_path().parent / f"{PRESS_FIT_TASK}.yaml"
+    shutil.copyfile(source, out / "task.yaml")
+    task = load_task(out / "task.yaml")
+    rng = np.random.default_rng(seed)
+    rows: list[tuple[str, str | None, str | None]] = []
+    for s, (storage, latched) in enumerate((("mcap", True), ("sqlite3", False)), start=1):
+        kinds = rng.permutation(["success", "failure"] * (trials // 2) + ["success"] * (trials % 2))
+        runs = [press_fit_trial(str(kind), seed=1000 * s + k) for k, kind in enumerate(kinds)]
+        name = f"session-{s}"
+        write_bag(out / "bags" / name, [playback_of(r) for r in runs], storage=storage,
+                  wrench_topic="/" + task.topics["wrench"], state_topic="/" + task.topics["state"],
+                  end_state=task.end_states[0], latched_state=latched)
+        rows += [(f"bags/{name}#{k + 1}", r.outcome, None) for k, r in enumerate(runs)]
+    write_labels(out / "labels.csv", rows)
+    return {"task": out / "task.yaml", "bags": out / "bags", "labels": out / "labels.csv"}

@@ -7,7 +7,7 @@ import os
 import time
 from collections.abc import Iterator
 
-from rcbht_monitor.io.playback import load_playback
+from rcbht_monitor.io.playback import load_playbacks
 from rcbht_monitor.nodes.verdicts import parse_status
 
 
@@ -38,7 +38,7 @@ def replay(paths: list[str], model: str | None = None, rate: float = 3.0,
     from rcbht_monitor.taxonomy.task import load_task
 
     states = load_task(task).states
-    replays = [load_playback(p, load_task(task)) for p in paths]
+    replays = [r for p in paths for r in load_playbacks(p, load_task(task))]
     expected = sum(len({s for v in r.state_at.values() for s in v if s in states}) + 1
                    for r in replays)
     duration = sum(float(r.t[-1] - r.t[0]) for r in replays) / rate

@@ -12,7 +12,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
-from rcbht_monitor.io.playback import load_playback
+from rcbht_monitor.io.playback import load_playbacks
 from rcbht_monitor.nodes.common import (
     TOPICS,
     declare,
@@ -48,7 +48,7 @@ class WrenchPlayer(Node):
         if not paths:
             raise ValueError("wrench_player: parameter 'trial' is empty (a trial folder or bag)")
         task = node_task(self)
-        self.replays = [load_playback(x, task) for x in paths]
+        self.replays = [r for x in paths for r in load_playbacks(x, task)]
         for r in self.replays:
             for w in r.warnings:
                 self.get_logger().warning(str(w))
