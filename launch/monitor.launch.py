@@ -1,7 +1,11 @@
 """The four processing nodes beside a robot controller (real ROS 2 installs).
 
     ros2 launch rcbht_monitor monitor.launch.py [params_file:=...] [namespace:=...]
-        [container:=false]
+        [container:=false] [task:=TASK.yaml] [model:=MODEL.npz]
+
+``task`` (a task file: states, sample period, thresholds, topics) and ``model`` (a bundle
+trained for it), when given, override the parameters file for every node; unset: the
+parameters file's (by default the shipped hiro_snap task and bundle).
 
 By default (``container:=true``) the behavior_composer and the failure_monitor share one
 ``rcbht_container`` process: the monitor takes each state summary straight from the composer
@@ -13,7 +17,7 @@ import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.conditions import IfCondition, UnlessCondition
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
@@ -22,24 +26,39 @@ ALWAYS = ("primitive_segmenter", "anytime_composer")
 PAIRED = ("behavior_composer", "failure_monitor")  # one process with container:=true
 
 
+def _nodes(context):
+    """The nodes, with ``task`` / ``model`` added to their parameters only when given."""
+    params = [LaunchConfiguration("params_file").perform(context)]
+    extra = {k: LaunchConfiguration(k).perform(context) for k in ("task", "model")}
+    extra = {k: v for k, v in extra.items() if v}
+    if extra:
+        params.append(extra)
+    ns = LaunchConfiguration("namespace")
+    together = LaunchConfiguration("container")
+    return [
+        *[Node(package="rcbht_monitor", executable=name, name=name, namespace=ns,
+               parameters=params, output="screen") for name in ALWAYS],
+        *[Node(package="rcbht_monitor", executable=name, name=name, namespace=ns,
+               parameters=params, output="screen", condition=UnlessCondition(together))
+          for name in PAIRED],
+        # no name: it would rename both nodes of the process
+        Node(package="rcbht_monitor", executable="rcbht_container", arguments=list(PAIRED),
+             namespace=ns, parameters=params, output="screen",
+             condition=IfCondition(together)),
+    ]
+
+
 def generate_launch_description():
     default = os.path.join(get_package_share_directory("rcbht_monitor"), "config",
                            "monitor.yaml")
-    params = LaunchConfiguration("params_file")
-    ns = LaunchConfiguration("namespace")
-    together = LaunchConfiguration("container")
     return LaunchDescription([
         DeclareLaunchArgument("params_file", default_value=default),
         DeclareLaunchArgument("namespace", default_value=""),
         DeclareLaunchArgument("container", default_value="true",
                               description="composer and monitor in one process"),
-        *[Node(package="rcbht_monitor", executable=name, name=name, namespace=ns,
-               parameters=[params], output="screen") for name in ALWAYS],
-        *[Node(package="rcbht_monitor", executable=name, name=name, namespace=ns,
-               parameters=[params], output="screen", condition=UnlessCondition(together))
-          for name in PAIRED],
-        # no name: it would rename both nodes of the process
-        Node(package="rcbht_monitor", executable="rcbht_container", arguments=list(PAIRED),
-             namespace=ns, parameters=[params], output="screen",
-             condition=IfCondition(together)),
+        DeclareLaunchArgument("task", default_value="",
+                              description="task file for every node ('': the parameters')"),
+        DeclareLaunchArgument("model", default_value="",
+                              description="model bundle for the monitor ('': the parameters')"),
+        OpaqueFunction(function=_nodes),
     ])
