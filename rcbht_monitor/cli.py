@@ -319,7 +319,8 @@ def cmd_labels(args: argparse.Namespace) -> int:
     named = sum(o is not None for _, o, _ in rows)
     print(f"wrote {out}: {len(rows)} trials, {named} outcomes prefilled from their names (HIRO "
           f"datasets *_SUCCESS* / *_ERROR*); fill in the {len(rows) - named} empty ones "
-          "(success or failure), then: rcbht train --labels " + str(out) + " -o MODEL.npz")
+          "(success or failure), then: rcbht train "
+          + (f"--task {args.task} " if args.task else "") + f"--labels {out} -o MODEL.npz")
     return 0
 
 
