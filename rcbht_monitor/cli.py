@@ -369,6 +369,15 @@ def build_parser() -> argparse.ArgumentParser:
     sub = _Subcommands(p.add_subparsers(dest="command", required=True, metavar="COMMAND"),
                        [common])
 
+    def trial_args(sp):
+        sp.add_argument("trial", help="trial folder")
+
+    def output_arg(sp, what: str):
+        sp.add_argument("-o", "--output", required=True, help=what)
+
+    def model_arg(sp, what: str = "model bundle (default: the shipped one)"):
+        sp.add_argument("--model", help=what)
+
     def task_arg(sp):
         sp.add_argument("--task", metavar="TASK", help="task file (YAML: states, sample "
                         "period, thresholds, topics; default: the shipped hiro_snap task); "
@@ -402,7 +411,7 @@ def build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("encode", help="encode a trial folder into the taxonomy layers",
                        description="Encode a trial folder (R_Torques.dat + R_State.dat) into "
                        "primitives, motion composites, low- and high-level behaviours.")
-    e.add_argument("trial", help="trial folder")
+    trial_args(e)
     e.add_argument("--format", choices=("reference", "json"), default="reference",
                    help="'reference': the original tool's Segments/Composites/llBehaviors/"
                         "hlBehaviors text files (diff them against it; with --profile "
@@ -417,10 +426,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "above, LLB labels below, state bands; per state the model's verdict "
                         "and p_failure at its end, the end verdict, and the anytime alarm (a "
                         "dashed line) if one fires.")
-    pl.add_argument("trial", help="trial folder")
-    pl.add_argument("-o", "--output", required=True, help="PNG file to write")
-    pl.add_argument("--model", help="model bundle whose verdicts to show (default: the "
-                    "shipped one)")
+    trial_args(pl)
+    output_arg(pl, "PNG file to write")
+    model_arg(pl, "model bundle whose verdicts to show (default: the shipped one)")
     profile_arg(pl)
     pl.set_defaults(func=cmd_plot)
 
@@ -435,7 +443,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "falls back to the end classifier (printed).")
     input_args(tr, "datasets", "train on exactly the trials this file labels",
                " (optional with --labels; given with it, every trial found must be labelled)")
-    tr.add_argument("-o", "--output", required=True, help="bundle file to write (.npz)")
+    output_arg(tr, "bundle file to write (.npz)")
     profile_arg(tr)
     tr.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     tr.add_argument("--outcome", choices=("success", "failure"),
@@ -455,7 +463,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "has checkpoint 'alarm' and t, its message time (s from the first "
                         "sample).")
     input_args(pr, "paths", "predict the trials this file names (outcomes not needed)")
-    pr.add_argument("--model", help="model bundle (default: the shipped one)")
+    model_arg(pr)
     task_arg(pr)
     pr.add_argument("--json", action="store_true", help="JSON lines instead of a table")
     pr.add_argument("--outcome", choices=("success", "failure"), help=argparse.SUPPRESS)
@@ -508,7 +516,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "(folders or bags) and print every verdict as it arrives over DDS, "
                         "with its wall-clock latency from the state message.")
     rp.add_argument("trials", nargs="+", help="trial folders or rosbag2 bags")
-    rp.add_argument("--model", help="model bundle (default: the shipped one)")
+    model_arg(rp)
     task_arg(rp)
     rp.add_argument("--json", action="store_true", help="JSON lines (rcbht predict schema + "
                     "latency_ms, complete, flags; see docs/messages.md)")
@@ -525,7 +533,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "failure_class). Fill in success or failure, then train with "
                         "--labels. Never overwrites a file.")
     lb.add_argument("paths", nargs="+", metavar="PATH", help=inputs_help)
-    lb.add_argument("-o", "--output", required=True, help="labels file to create (.csv)")
+    output_arg(lb, "labels file to create (.csv)")
     task_arg(lb)
     topic_args(lb)
     lb.set_defaults(func=cmd_labels, profile=None)
@@ -534,8 +542,8 @@ def build_parser() -> argparse.ArgumentParser:
                         description="Write a trial folder as a rosbag2 bag (MCAP) with "
                         "/wrench (WrenchStamped), /controller_state (String) and /rcbht/trial, "
                         "which `ros2 bag play` and the wrench player accept.")
-    cv.add_argument("trial", help="trial folder")
-    cv.add_argument("-o", "--output", required=True, help="bag folder to create")
+    trial_args(cv)
+    output_arg(cv, "bag folder to create")
     cv.set_defaults(func=cmd_convert)
     dt = sub.add_parser("demo-task", help="write a synthetic task of your own kind: task "
                         "file, bags, labels", description="Write the synthetic press_fit_demo "

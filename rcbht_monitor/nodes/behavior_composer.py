@@ -39,13 +39,12 @@ from .common import (
     TOPICS,
     Inputs,
     declare,
-    input_topic,
     latched,
-    node_task,
     reliable,
     run,
     to_json,
 )
+from .task_params import input_topic, node_task
 
 PARAMS = {
     "task": "",              # task file ("" = the shipped hiro_snap task); the segmenter's

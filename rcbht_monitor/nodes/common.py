@@ -45,20 +45,6 @@ TOPICS = {
 }
 
 
-def node_task(node: Node):
-    """The task of a node's ``task`` parameter ("" = the shipped default), as a
-    :class:`~rcbht_monitor.taxonomy.task.Task`."""
-    from rcbht_monitor.taxonomy.task import load_task
-
-    path = str(node.get_parameter("task").value)
-    return load_task(path or None)
-
-
-def input_topic(task, kind: str) -> str:
-    """The name of an input topic (``wrench`` or ``state``): the task's (remappable)."""
-    return task.topics[kind]
-
-
 class Deduplicate:
     """Tells a message seen on two subscriptions of one topic (a latched and a volatile one,
     so that publishers of either durability match) from a new one: by its DDS source

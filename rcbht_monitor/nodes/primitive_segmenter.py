@@ -19,14 +19,13 @@ from rcbht_monitor.nodes.common import (
     Inputs,
     declare,
     events_executor,
-    input_topic,
     latched,
-    node_task,
     reliable,
     run,
     to_json,
     wrench_qos,
 )
+from rcbht_monitor.nodes.task_params import input_topic, node_task
 from rcbht_monitor.online.segmenter import STORM_STARTS, STORM_WINDOW, SegmenterCore
 from rcbht_monitor.online.validation import MAX_TRIAL_NAME, state_name, trial_name
 from rcbht_monitor.taxonomy import load_config

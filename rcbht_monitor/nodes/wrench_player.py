@@ -16,12 +16,11 @@ from rcbht_monitor.io.playback import load_playbacks
 from rcbht_monitor.nodes.common import (
     TOPICS,
     declare,
-    input_topic,
     latched,
-    node_task,
     reliable,
     run,
 )
+from rcbht_monitor.nodes.task_params import input_topic, node_task
 
 PARAMS = {
     "trial": "",          # trial folder(s) or bag(s); several separated by ':'
