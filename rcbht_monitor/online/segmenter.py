@@ -416,9 +416,12 @@ class SegmenterCore:
         out: list[dict] = []
         if not name:  # an empty name: the next trial's is generated; a running trial goes on
             return out
-        if tr is not None and tr.encoder.n == 0 and not tr.published and not tr.rejected:
-            tr.trial = name or tr.trial  # nothing was sent under the old name
+        if tr is not None and tr.resampler.base is None and not tr.published and \
+                not tr.rejected:  # no sample yet: nothing was sent under the old name
+            tr.trial = name or tr.trial
             tr.state_writer = None  # the named trial's states may come from another writer
+            # what the state messages before the name said was of the unnamed fragment
+            tr.flags = [f for f in tr.flags if f == "joined-mid-trial"]
             return [self._start_msg()]
         if tr is not None:
             out += self.end("next trial announced", flush=False)
