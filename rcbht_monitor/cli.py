@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import os
 import sys
@@ -109,6 +110,8 @@ def _check_classes(encoded: list, cfg) -> list[str]:
 
 
 def cmd_encode(args: argparse.Namespace) -> int:
+    """Encode a trial folder (R_Torques.dat + R_State.dat) into primitives, motion composites,
+    low- and high-level behaviours."""
     from rcbht_monitor.io.reference_format import write_reference
     from rcbht_monitor.io.serialize import encoding_dict
     from rcbht_monitor.taxonomy import encode
@@ -128,6 +131,9 @@ def cmd_encode(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
+    """One panel per axis: signal, primitive line fits, MC labels above, LLB labels below, state
+    bands; per state the model's verdict and p_failure at its end, the end verdict, and the
+    anytime alarm (a dashed line) if one fires."""
     from rcbht_monitor.learn.bundle import load_bundle
     from rcbht_monitor.viz.trial import plot_trial
 
@@ -139,6 +145,12 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    """Encode the given trials and train one classifier per checkpoint (the task's states, then
+    end; hyper-parameters by inner CV) plus the failure-pattern model (when the labels
+    file's failure_class column or the HIRO names give two classes or more); write a model
+    bundle. The outcome comes from --labels, else from the HIRO dataset name (*_SUCCESS* /
+    *_ERROR* / *FAIL*), unless --outcome is given. A checkpoint reached by fewer than 3
+    trials of a class falls back to the end classifier (printed)."""
     from tqdm import tqdm
 
     from rcbht_monitor.features.stream import EVAL_PERIOD
@@ -184,6 +196,10 @@ def _model_config(args: argparse.Namespace, bundle):
 
 
 def cmd_predict(args: argparse.Namespace) -> int:
+    """Print one verdict per trial and checkpoint reached, and the trial's anytime alarm when one
+    fires. With --json, one JSON line each: {trial, checkpoint, verdict, p_failure,
+    failure_class}; an alarm has checkpoint 'alarm' and t, its message time (s from the
+    first sample)."""
     from rcbht_monitor.learn.bundle import load_bundle
 
     bundle = load_bundle(args.model, args.task)  # refused unless trained for --task
@@ -211,6 +227,16 @@ def _print_verdict(v: dict, as_json: bool, latency: bool = False) -> None:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    """'thesis': the thesis's stratified 50/50 split of the SIM trials with training sets grown 1
+    success per 4 failures, PT and RT, early and late; 'cv': repeated stratified 5-fold CV
+    per domain (SIM, REAL, pooled), SIM->REAL transfer, the majority, HLB-rule and raw-
+    signal SVM baselines, and the failure-pattern model. Writes report.md, metrics.json and
+    learning-curve PNGs. 'anytime': writes anytime.md, anytime.json and figures. With
+    --model instead of a protocol: no training; the bundle's verdicts on the given trials,
+    per checkpoint (trials n, accuracy, balanced accuracy, success and failure recall) and
+    per trial (the share of success and of failure trials that raise the latched alarm: a
+    failure verdict at any checkpoint, or the anytime alarm); a table, and metrics.json in
+    --out if given."""
     from collections import Counter
 
     from tqdm import tqdm
@@ -286,6 +312,9 @@ def _score_model(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
+    """Start the wrench player, segmenter, composer and failure monitor in this process on a
+    private ROS domain, replay the trials (folders or bags) and print every verdict as it
+    arrives over DDS, with its wall-clock latency from the state message."""
     from rcbht_monitor.nodes.replay import replay
     from rcbht_monitor.online.monitor import verdict_record
 
@@ -303,6 +332,11 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_labels(args: argparse.Namespace) -> int:
+    """List every trial found under the paths (a bag's trials as <bag>#<n>) in a new labels file,
+    with paths relative to it and the outcome empty -- except where the name gives it (HIRO
+    datasets *_SUCCESS* / *_ERROR*, and then a SIM failure's deviation pattern as
+    failure_class). Fill in success or failure, then train with --labels. Never overwrites
+    a file."""
     from rcbht_monitor.io.labels import write_labels
     from rcbht_monitor.io.sources import find_inputs, template_rows
 
@@ -325,6 +359,9 @@ def cmd_labels(args: argparse.Namespace) -> int:
 
 
 def cmd_convert(args: argparse.Namespace) -> int:
+    """Write a trial folder as a rosbag2 bag (MCAP) with /wrench (WrenchStamped),
+    /controller_state (String) and /rcbht/trial, which `ros2 bag play` and the wrench
+    player accept."""
     from rcbht_monitor.io.bags import convert
 
     out = convert(args.trial, args.output)
@@ -333,6 +370,11 @@ def cmd_convert(args: argparse.Namespace) -> int:
 
 
 def cmd_demo_task(args: argparse.Namespace) -> int:
+    """Write the synthetic press_fit_demo task into FOLDER as a new user brings one: task.yaml
+    (three states named Reach, PressFit, Release; topics /ft/wrench and /cell/state; a 1
+    kHz sensor; forces ten times HIRO's), two recording sessions as rosbag2 bags of back-
+    to-back trials (MCAP and sqlite3) and labels.csv. README, 'Your own task', walks
+    through it."""
     from rcbht_monitor.io.synthetic import write_press_fit_demo
 
     paths = write_press_fit_demo(args.folder, trials=args.trials, seed=args.seed)
@@ -352,6 +394,14 @@ class _Subcommands:
 
     def add_parser(self, name: str, **kw) -> argparse.ArgumentParser:
         return self.action.add_parser(name, parents=self.parents, **kw)
+
+    def command(self, func, help: str, **defaults) -> argparse.ArgumentParser:
+        """The subcommand run by ``func`` (``cmd_demo_task``: ``demo-task``), described by its
+        docstring."""
+        name = func.__name__.removeprefix("cmd_").replace("_", "-")
+        sp = self.add_parser(name, help=help, description=inspect.cleandoc(func.__doc__ or ""))
+        sp.set_defaults(func=func, **defaults)
+        return sp
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -408,9 +458,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "whole trial; 'online' is causal; default: the task's default_profile, "
                         "online for hiro_snap)")
 
-    e = sub.add_parser("encode", help="encode a trial folder into the taxonomy layers",
-                       description="Encode a trial folder (R_Torques.dat + R_State.dat) into "
-                       "primitives, motion composites, low- and high-level behaviours.")
+    e = sub.command(cmd_encode, "encode a trial folder into the taxonomy layers")
     trial_args(e)
     e.add_argument("--format", choices=("reference", "json"), default="reference",
                    help="'reference': the original tool's Segments/Composites/llBehaviors/"
@@ -419,28 +467,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "encoding.json, schema rcbht.encoding/1 (rcbht_monitor/io/serialize.py)")
     e.add_argument("--out", required=True, help="output folder (created)")
     profile_arg(e)
-    e.set_defaults(func=cmd_encode)
 
-    pl = sub.add_parser("plot", help="draw the layers of a trial (thesis Fig. A.5 view)",
-                        description="One panel per axis: signal, primitive line fits, MC labels "
-                        "above, LLB labels below, state bands; per state the model's verdict "
-                        "and p_failure at its end, the end verdict, and the anytime alarm (a "
-                        "dashed line) if one fires.")
+    pl = sub.command(cmd_plot, "draw the layers of a trial (thesis Fig. A.5 view)")
     trial_args(pl)
     output_arg(pl, "PNG file to write")
     model_arg(pl, "model bundle whose verdicts to show (default: the shipped one)")
     profile_arg(pl)
-    pl.set_defaults(func=cmd_plot)
 
-    tr = sub.add_parser("train", help="train a model bundle (one SVM per checkpoint)",
-                        description="Encode the given trials and train one classifier per "
-                        "checkpoint (the task's states, then end; hyper-parameters by inner "
-                        "CV) plus the failure-pattern model (when the labels file's "
-                        "failure_class column or the HIRO names give two classes or more); "
-                        "write a model bundle. The outcome comes from --labels, else from the "
-                        "HIRO dataset name (*_SUCCESS* / *_ERROR* / *FAIL*), unless --outcome "
-                        "is given. A checkpoint reached by fewer than 3 trials of a class "
-                        "falls back to the end classifier (printed).")
+    tr = sub.command(cmd_train, "train a model bundle (one SVM per checkpoint)")
     input_args(tr, "datasets", "train on exactly the trials this file labels",
                " (optional with --labels; given with it, every trial found must be labelled)")
     output_arg(tr, "bundle file to write (.npz)")
@@ -454,36 +488,16 @@ def build_parser() -> argparse.ArgumentParser:
                     help="no anytime (in-state alarm) model: the monitor then gives only the "
                          "end-of-state verdicts")
     tr.add_argument("--quiet", action="store_true", help="no progress bars")
-    tr.set_defaults(func=cmd_train)
 
-    pr = sub.add_parser("predict", help="verdicts per checkpoint for trials or datasets",
-                        description="Print one verdict per trial and checkpoint reached, and "
-                        "the trial's anytime alarm when one fires. With --json, one JSON line "
-                        "each: {trial, checkpoint, verdict, p_failure, failure_class}; an alarm "
-                        "has checkpoint 'alarm' and t, its message time (s from the first "
-                        "sample).")
+    pr = sub.command(cmd_predict, "verdicts per checkpoint for trials or datasets")
     input_args(pr, "paths", "predict the trials this file names (outcomes not needed)")
     model_arg(pr)
     task_arg(pr)
     pr.add_argument("--json", action="store_true", help="JSON lines instead of a table")
     pr.add_argument("--outcome", choices=("success", "failure"), help=argparse.SUPPRESS)
-    pr.set_defaults(func=cmd_predict)
 
-    ev = sub.add_parser("evaluate", help="evaluate the classifier (thesis protocol, repeated "
-                        "CV), or score a trained bundle (--model)",
-                        description="'thesis': the thesis's stratified 50/50 split of the SIM "
-                        "trials with training sets grown 1 success per 4 failures, PT and RT, "
-                        "early and late; 'cv': repeated stratified 5-fold CV per domain (SIM, "
-                        "REAL, pooled), SIM->REAL transfer, the majority, HLB-rule and "
-                        "raw-signal SVM baselines, and the failure-pattern model. Writes "
-                        "report.md, metrics.json and learning-curve PNGs. 'anytime': writes "
-                        "anytime.md, anytime.json and figures. With --model instead of a "
-                        "protocol: no training; the bundle's verdicts on the given trials, "
-                        "per checkpoint (trials n, accuracy, balanced accuracy, success and "
-                        "failure recall) and per trial (the share of success and of failure "
-                        "trials that raise the latched alarm: a failure verdict at any "
-                        "checkpoint, or the anytime alarm); a table, and metrics.json in "
-                        "--out if given.")
+    ev = sub.command(cmd_evaluate, "evaluate the classifier (thesis protocol, repeated CV), "
+                     "or score a trained bundle (--model)")
     input_args(ev, "datasets", "evaluate on exactly the trials this file labels",
                " (optional with --labels; --protocol anytime: HIRO folders only)")
     mode = ev.add_mutually_exclusive_group()
@@ -508,13 +522,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="thesis-protocol repetitions (default 100)")
     ev.add_argument("--no-search", action="store_true", help="no inner-CV search (faster)")
     ev.add_argument("--quiet", action="store_true", help="no progress bars")
-    ev.set_defaults(func=cmd_evaluate)
 
-    rp = sub.add_parser("replay", help="replay trials through the ROS 2 node graph",
-                        description="Start the wrench player, segmenter, composer and failure "
-                        "monitor in this process on a private ROS domain, replay the trials "
-                        "(folders or bags) and print every verdict as it arrives over DDS, "
-                        "with its wall-clock latency from the state message.")
+    rp = sub.command(cmd_replay, "replay trials through the ROS 2 node graph")
     rp.add_argument("trials", nargs="+", help="trial folders or rosbag2 bags")
     model_arg(rp)
     task_arg(rp)
@@ -523,39 +532,23 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--rate", type=float, default=3.0,
                     help="real-time factor (default 3: every node shares this process)")
     rp.add_argument("--domain", type=int, help="ROS domain id (default: private, 100-199)")
-    rp.set_defaults(func=cmd_replay)
 
-    lb = sub.add_parser("labels", help="write a LABELS.csv template listing every trial found",
-                        description="List every trial found under the paths (a bag's trials "
-                        "as <bag>#<n>) in a new labels file, with paths relative to it and the "
-                        "outcome empty -- except where the name gives it (HIRO datasets "
-                        "*_SUCCESS* / *_ERROR*, and then a SIM failure's deviation pattern as "
-                        "failure_class). Fill in success or failure, then train with "
-                        "--labels. Never overwrites a file.")
+    lb = sub.command(cmd_labels,
+                     "write a LABELS.csv template listing every trial found", profile=None)
     lb.add_argument("paths", nargs="+", metavar="PATH", help=inputs_help)
     output_arg(lb, "labels file to create (.csv)")
     task_arg(lb)
     topic_args(lb)
-    lb.set_defaults(func=cmd_labels, profile=None)
 
-    cv = sub.add_parser("convert", help="write a trial as a rosbag2 MCAP bag",
-                        description="Write a trial folder as a rosbag2 bag (MCAP) with "
-                        "/wrench (WrenchStamped), /controller_state (String) and /rcbht/trial, "
-                        "which `ros2 bag play` and the wrench player accept.")
+    cv = sub.command(cmd_convert, "write a trial as a rosbag2 MCAP bag")
     trial_args(cv)
     output_arg(cv, "bag folder to create")
-    cv.set_defaults(func=cmd_convert)
-    dt = sub.add_parser("demo-task", help="write a synthetic task of your own kind: task "
-                        "file, bags, labels", description="Write the synthetic press_fit_demo "
-                        "task into FOLDER as a new user brings one: task.yaml (three states "
-                        "named Reach, PressFit, Release; topics /ft/wrench and /cell/state; a "
-                        "1 kHz sensor; forces ten times HIRO's), two recording sessions as "
-                        "rosbag2 bags of back-to-back trials (MCAP and sqlite3) and "
-                        "labels.csv. README, 'Your own task', walks through it.")
+
+    dt = sub.command(cmd_demo_task,
+                     "write a synthetic task of your own kind: task file, bags, labels")
     dt.add_argument("folder", help="folder to create (or an empty one)")
     dt.add_argument("--trials", type=int, default=12, help="trials per session (default 12)")
     dt.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    dt.set_defaults(func=cmd_demo_task)
     return p
 
 
