@@ -14,7 +14,12 @@ import warnings
 import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin, clone
 from sklearn.linear_model import LogisticRegression
-from sklearn.model_selection import GridSearchCV, StratifiedKFold, cross_val_predict
+from sklearn.model_selection import (
+    GridSearchCV,
+    StratifiedGroupKFold,
+    StratifiedKFold,
+    cross_val_predict,
+)
 from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import StandardScaler
 from sklearn.svm import SVC
@@ -35,11 +40,22 @@ def svm_pipeline(seed: int = 0) -> Pipeline:
                      ("svc", SVC(class_weight="balanced", random_state=seed))])
 
 
-def _folds(y: np.ndarray, seed: int, most: int = INNER_FOLDS) -> StratifiedKFold | None:
-    smallest = int(np.bincount(y).min()) if len(np.unique(y)) == 2 else 0
+def _folds(y: np.ndarray, seed: int, most: int = INNER_FOLDS, groups: np.ndarray | None = None
+           ) -> StratifiedKFold | StratifiedGroupKFold | None:
+    """The inner folds: stratified, and with ``groups`` every group in one fold (the smallest
+    class counted in groups, so every fold can hold one of each)."""
+    if len(np.unique(y)) != 2:
+        return None
+    if groups is None:
+        smallest = int(np.bincount(y).min())
+    else:
+        smallest = min(len(np.unique(groups[y == c])) for c in (0, 1))
     if smallest < 2:
         return None
-    return StratifiedKFold(min(most, smallest), shuffle=True, random_state=seed)
+    k = min(most, smallest)
+    if groups is None:
+        return StratifiedKFold(k, shuffle=True, random_state=seed)
+    return StratifiedGroupKFold(k, shuffle=True, random_state=seed)
 
 
 class CheckpointClassifier(BaseEstimator, ClassifierMixin):
@@ -47,7 +63,9 @@ class CheckpointClassifier(BaseEstimator, ClassifierMixin):
 
     ``params`` fixes the SVM hyper-parameters (no search); otherwise they come from a grid
     search by inner stratified CV on the training data (``search``), or are linear C=1 when
-    the training set is too small for inner CV.
+    the training set is too small for inner CV. ``fit(..., groups=)`` keeps the rows of a
+    group (a trial and its noisy copies: :mod:`~rcbht_monitor.learn.augment`) in one inner
+    fold, for the search and for the out-of-fold values the Platt sigmoid is fitted on.
     """
 
     def __init__(self, seed: int = 0, search: bool = True, params: dict | None = None) -> None:
@@ -55,22 +73,25 @@ class CheckpointClassifier(BaseEstimator, ClassifierMixin):
         self.search = search
         self.params = params
 
-    def fit(self, X: np.ndarray, y: np.ndarray) -> CheckpointClassifier:
+    def fit(self, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None = None
+            ) -> CheckpointClassifier:
         X, y = np.asarray(X, float), np.asarray(y, int)
         if len(np.unique(y)) != 2:
             raise ValueError("a checkpoint classifier needs both successes and failures")
-        folds = _folds(y, self.seed)
+        groups = None if groups is None else np.asarray(groups)
+        folds = _folds(y, self.seed, groups=groups)
         base = svm_pipeline(self.seed)
         params = dict(self.params or DEFAULT_PARAMS)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             if self.params is None and self.search and folds is not None and len(y) >= 10:
                 grid = GridSearchCV(base, PARAM_GRID, cv=folds, scoring="balanced_accuracy")
-                grid.fit(X, y)
+                grid.fit(X, y, groups=groups)
                 params = grid.best_params_
             model = clone(base).set_params(**params)
             if folds is not None:
-                oof = cross_val_predict(model, X, y, cv=folds, method="decision_function")
+                oof = cross_val_predict(model, X, y, groups=groups, cv=folds,
+                                        method="decision_function")
             else:
                 oof = clone(model).fit(X, y).decision_function(X)
             model.fit(X, y)
