@@ -19,6 +19,7 @@ from rcbht_monitor.features.counts import FeatureSpec
 from rcbht_monitor.features.labels import label_of
 from rcbht_monitor.features.prefix import prefix_tables
 from rcbht_monitor.features.stream import EVAL_PERIOD, grid_times
+from rcbht_monitor.learn.augment import NoiseAugment, augmented
 from rcbht_monitor.learn.bundle import FORMAT, ModelBundle, feature_names_sha, taxonomy_fingerprint
 from rcbht_monitor.learn.classifier import CheckpointClassifier
 from rcbht_monitor.learn.pattern_model import FailurePatternModel
@@ -51,13 +52,17 @@ def library_versions() -> dict[str, str]:
             "joblib": joblib.__version__, "rcbht_monitor": __version__}
 
 
-def _xy(encoded: list[EncodedTrial], checkpoint: str, spec: FeatureSpec
-        ) -> tuple[np.ndarray, np.ndarray]:
-    rows = [(spec.vector(e.checkpoints[checkpoint].encoding), label_of(e.trial))
-            for e in encoded if checkpoint in e.checkpoints]
+def _xy(encoded: list[EncodedTrial], checkpoint: str, spec: FeatureSpec,
+        groups: list[int] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Features, labels and group (``groups[i]``, default ``i``) of the trials reaching
+    ``checkpoint``."""
+    groups = list(range(len(encoded))) if groups is None else groups
+    rows = [(spec.vector(e.checkpoints[checkpoint].encoding), label_of(e.trial), g)
+            for e, g in zip(encoded, groups) if checkpoint in e.checkpoints]
     if not rows:
-        return np.empty((0, 0)), np.empty(0, int)
-    return np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
+        return np.empty((0, 0)), np.empty(0, int), np.empty(0, int)
+    return (np.array([r[0] for r in rows]), np.array([r[1] for r in rows]),
+            np.array([r[2] for r in rows]))
 
 
 def _fingerprint(encoded: list[EncodedTrial]) -> str:
@@ -70,25 +75,35 @@ def _fingerprint(encoded: list[EncodedTrial]) -> str:
 
 def train_checkpoints(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int = 0,
                       specs: dict[str, FeatureSpec] | None = None, search: bool = True,
-                      progress: Callable[[Iterable], Iterable] = lambda it: it
+                      progress: Callable[[Iterable], Iterable] = lambda it: it,
+                      copies: tuple[list[EncodedTrial], list[int]] | None = None
                       ) -> tuple[dict[str, CheckpointClassifier], dict[str, dict[str, Any]]]:
     """One fitted classifier per checkpoint and each checkpoint's metadata.
 
     ``end`` is required; a checkpoint with fewer than ``MIN_PER_CLASS`` trials of a class
     falls back to the ``end`` classifier. Raises ``ValueError`` without both outcomes.
+    ``copies``: extra training trials (noisy copies: :func:`~rcbht_monitor.learn.augment.
+    augmented`) and the index in ``encoded`` of the trial each copies; they add rows, each in
+    its trial's inner-CV group, and count in no ``trained_on`` figure.
     """
     specs = specs or default_specs(cfg.task.checkpoints)
+    extra, of = copies or ([], [])
     models: dict[str, CheckpointClassifier] = {}
     info: dict[str, dict[str, Any]] = {}
     for name in progress(cfg.task.checkpoints):
         spec = specs[name]
-        X, y = _xy(encoded, name, spec)
+        X, y, _ = _xy(encoded, name, spec)
         counts = {"success": int((y == 0).sum()), "failure": int((y == 1).sum())}
         entry = {"spec": spec.to_dict(), "trained_on": counts,
                  "feature_names_sha256": feature_names_sha(spec.names(cfg.axes, cfg.states)),
                  "fallback": None}
         if min(counts.values()) >= MIN_PER_CLASS or (name == "end" and min(counts.values())):
-            clf = CheckpointClassifier(seed, search).fit(X, y)
+            groups = None
+            if extra:
+                X, y, groups = _xy(list(encoded) + list(extra), name, spec,
+                                   list(range(len(encoded))) + list(of))
+                entry["augmented_rows"] = int(len(y) - sum(counts.values()))
+            clf = CheckpointClassifier(seed, search).fit(X, y, groups)
             models[name] = clf
             entry["params"] = dict(clf.params_)
         elif name == "end":
@@ -107,9 +122,16 @@ def train_bundle(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int = 0
                  specs: dict[str, FeatureSpec] | None = None, search: bool = True,
                  failure_classes: bool = True, anytime: bool = True,
                  anytime_cache: str | Path | None = None,
-                 progress: Callable[[Iterable], Iterable] = lambda it: it) -> ModelBundle:
-    """Train every model of a bundle on ``encoded`` (see :func:`train_checkpoints`)."""
-    models, info = train_checkpoints(encoded, cfg, seed, specs, search, progress)
+                 progress: Callable[[Iterable], Iterable] = lambda it: it,
+                 augment: NoiseAugment | None = None, n_jobs: int = 1) -> ModelBundle:
+    """Train every model of a bundle on ``encoded`` (see :func:`train_checkpoints`).
+
+    ``augment``: the checkpoint classifiers also train on noisy copies of every trial
+    (:mod:`~rcbht_monitor.learn.augment`, encoded over ``n_jobs`` processes); None or 0
+    copies: on the trials only. The failure-pattern and anytime models never see copies.
+    """
+    copies = augmented(encoded, cfg, augment, n_jobs) if augment and augment.copies else None
+    models, info = train_checkpoints(encoded, cfg, seed, specs, search, progress, copies)
     failure_model = FailurePatternModel.train(encoded, seed) if failure_classes else None
     prefix_model = _train_anytime(encoded, cfg, seed, anytime_cache) if anytime else None
     meta = {
@@ -125,7 +147,8 @@ def train_bundle(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int = 0
         "training": {"trials": len(encoded),
                      "datasets": dict(sorted(Counter(e.trial.dataset for e in encoded).items())),
                      "outcomes": dict(sorted(Counter(e.trial.outcome for e in encoded).items())),
-                     "seed": seed, "data_sha256": _fingerprint(encoded)},
+                     "seed": seed, "data_sha256": _fingerprint(encoded),
+                     "augment": augment.to_dict() if copies else None},
     }
     scorers: dict[str, SvmScorer] = {k: m.scorer_ for k, m in models.items()}
     return ModelBundle(meta, scorers, failure_model.scorer_ if failure_model else None,
