@@ -1,0 +1,114 @@
+"""Verdict agreement across sensor rates (issue #16 item 2): the dev trials as a sensor at
+another rate records them (:func:`rcbht_monitor.io.synthetic.at_rate`: interpolated, with or
+without its per-sample noise of 0.02 N / 0.002 N·m), brought to the task's period as the
+segmenter does, get the verdicts of a bundle; printed: the share of checkpoints whose verdict
+equals the one of the original 200 Hz trial (acceptance: >= 99 %).
+
+    python benchmarks/rates.py [DATA] [--model M] [--per-dataset 10] [--rates 1000 500]
+                               [--seeds 0 1 2] [--flips] [--jobs 2]
+
+DATA: the HIRO dev data (default ../shared/data/hiro_snap); ``--per-dataset N`` trials of
+each dataset spread over its sorted folders (0: all). Checkpoint verdicts only (the anytime
+alarm is not compared). About 1 min for 10 per dataset, 3 seeds, on 2 cores."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from rcbht_monitor.features.checkpoints import EncodedTrial
+from rcbht_monitor.io.synthetic import FORCE_NOISE, MOMENT_NOISE, at_rate
+from rcbht_monitor.io.trials import find_trials, load_trial
+from rcbht_monitor.learn.bundle import load_bundle
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def pick(dataset: Path, n: int) -> list[Path]:
+    """``n`` trial folders of a dataset spread evenly over its sorted folders (0: all)."""
+    folders, _ = find_trials(dataset)
+    if n <= 0 or n >= len(folders):
+        return folders
+    idx = np.linspace(0, len(folders) - 1, n).round().astype(int)
+    return [folders[i] for i in sorted(set(idx))]
+
+
+def _verdicts(bundle, et: EncodedTrial) -> dict[str, float]:
+    return {v["checkpoint"]: v["p_failure"] for v in bundle.predict_trial(et, anytime=False)}
+
+
+def _job(model, folder: Path, cases: list[tuple[float, bool, int]]):
+    """The 200 Hz verdicts of a trial and those of each ``(rate, noisy, seed)`` case."""
+    bundle = load_bundle(model)
+    trial = load_trial(folder, task=bundle.task)
+    base = _verdicts(bundle, EncodedTrial.of(trial, bundle.config))
+    out = []
+    for rate, noisy, seed in cases:
+        fn, mn = (FORCE_NOISE, MOMENT_NOISE) if noisy else (0.0, 0.0)
+        z = at_rate(trial, rate, seed, force_noise=fn, moment_noise=mn)
+        out.append(_verdicts(bundle, EncodedTrial.of(z, bundle.config)))
+    return trial.id, base, out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("data", nargs="?", default=str(ROOT.parent / "shared/data/hiro_snap"))
+    ap.add_argument("--model", default=None, help="bundle (default: the shipped one)")
+    ap.add_argument("--per-dataset", type=int, default=10, help="trials per dataset (0: all)")
+    ap.add_argument("--rates", type=float, nargs="+", default=[1000.0, 500.0])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--no-clean", action="store_true", help="only the noisy cases")
+    ap.add_argument("--flips", action="store_true", help="list every changed verdict")
+    ap.add_argument("--jobs", type=int, default=2)
+    args = ap.parse_args(argv)
+
+    import joblib
+
+    bundle = load_bundle(args.model)
+    data = Path(args.data)
+    datasets = [p for p in sorted(data.iterdir()) if p.is_dir() and find_trials(p)[0]] or [data]
+    folders = [f for ds in datasets for f in pick(ds, args.per_dataset)]
+    cases = [(r, True, s) for r in args.rates for s in args.seeds]
+    if not args.no_clean:
+        cases += [(r, False, 0) for r in args.rates]
+    t0 = time.perf_counter()
+    rows = joblib.Parallel(n_jobs=args.jobs)(
+        joblib.delayed(_job)(args.model, f, cases) for f in folders)
+    took = time.perf_counter() - t0
+    print(f"model {bundle.path} (sha256 {bundle.file_sha256[:12]}), {len(folders)} trials "
+          f"({args.per_dataset or 'all'} per dataset), {took:.0f} s")
+    print(f"noise: {FORCE_NOISE} N on forces, {MOMENT_NOISE} N·m on moments, per sample")
+    print(f"{'rate Hz':>8} {'noise':>6} {'seed':>5} {'agree %':>8} {'checkpoints':>12} "
+          f"{'changed':>8}")
+    shares: dict[tuple[float, bool], list[float]] = {}
+    for k, (rate, noisy, seed) in enumerate(cases):
+        n = same = 0
+        flips = []
+        for tid, base, outs in rows:
+            for cp, p in base.items():
+                n += 1
+                q = outs[k].get(cp)
+                if q is not None and (p >= 0.5) == (q >= 0.5):
+                    same += 1
+                else:
+                    flips.append(f"    {tid} {cp}: p_failure {p:.3f} -> "
+                                 f"{'missing' if q is None else f'{q:.3f}'}")
+        share = same / n if n else float("nan")
+        shares.setdefault((rate, noisy), []).append(share)
+        print(f"{rate:>8g} {'yes' if noisy else 'no':>6} {seed if noisy else '-':>5} "
+              f"{100 * share:>8.1f} {n:>12} {n - same:>8}")
+        if args.flips and flips:
+            print("\n".join(flips))
+    ok = all(min(v) >= 0.99 for v in shares.values())
+    print("per rate and noise, mean (worst seed): " + ", ".join(
+        f"{r:g} Hz {'noisy' if z else 'clean'} {100 * np.mean(v):.1f} % ({100 * min(v):.1f})"
+        for (r, z), v in shares.items())
+        + f"  -> {'meets' if ok else 'misses'} the >= 99 % acceptance at every seed")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
