@@ -89,16 +89,18 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     from rcbht_monitor.features.checkpoints import encode_trials
     from rcbht_monitor.features.stream import EVAL_PERIOD
+    from rcbht_monitor.learn.augment import NoiseAugment
     from rcbht_monitor.learn.training import train_bundle
 
     cfg = _config(args)
+    augment = NoiseAugment(args.augment_noise, seed=args.seed)
     period = None if args.no_anytime else EVAL_PERIOD  # one pass: checkpoints and prefixes
     encoded = encode_trials(args.datasets, cfg, args.outcome, _warn, progress=not args.quiet,
                             period=period, n_jobs=2)
     if not encoded:
         raise ValueError("no trials found under the given folders")
     bundle = train_bundle(encoded, cfg, seed=args.seed, search=not args.no_search,
-                          anytime=not args.no_anytime,
+                          anytime=not args.no_anytime, augment=augment, n_jobs=2,
                           progress=lambda it: tqdm(list(it), desc="training", unit="checkpoint",
                                                    disable=args.quiet))
     sha = bundle.save(args.output)
@@ -111,6 +113,11 @@ def cmd_train(args: argparse.Namespace) -> int:
         how = ("falls back to the end classifier" if info["fallback"] else
                f"{info['params'].get('svc__kernel')} SVM {info['params']}")
         print(f"  {name:<10} {c['success']:>4} successes {c['failure']:>4} failures  {how}")
+    aug = meta["training"]["augment"]
+    if aug:
+        rows = sum(i.get("augmented_rows", 0) for i in meta["checkpoints"].values())
+        print(f"  noise augmentation: {aug['copies'] * (1 + bool(aug['rates']))} copies per "
+              f"trial, {rows} rows added to the checkpoint classifiers")
     if meta["failure_classes"]:
         print(f"  failure patterns: {len(meta['failure_classes']['classes'])} classes")
     if meta["anytime"]:
@@ -265,6 +272,15 @@ class _Subcommands:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from rcbht_monitor.learn.augment import (
+        COPIES,
+        FORCE_NOISE,
+        MOMENT_NOISE,
+        RATES,
+        SENSOR_FORCE_NOISE,
+        SENSOR_MOMENT_NOISE,
+    )
+
     p = argparse.ArgumentParser(
         prog="rcbht",
         description="RCBHT force/torque taxonomy and failure monitor for snap assemblies.",
@@ -333,6 +349,15 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--no-anytime", action="store_true",
                     help="no anytime (in-state alarm) model: the monitor then gives only the "
                          "end-of-state verdicts")
+    tr.add_argument("--augment-noise", type=int, default=COPIES, metavar="K",
+                    help="the checkpoint classifiers also train on 2K noisy copies of every "
+                         f"trial: K at the task's period with noise k/K of {FORCE_NOISE} N / "
+                         f"{MOMENT_NOISE} N·m per sample, K as a "
+                         f"{' or '.join(f'{r:g}' for r in RATES)} Hz sensor with k/K of "
+                         f"{SENSOR_FORCE_NOISE} N / {SENSOR_MOMENT_NOISE} N·m averaged to the "
+                         "period; a trial's copies weigh as much as the "
+                         "trial (robustness to sensor noise and rate: "
+                         f"rcbht_monitor/learn/augment.py); 0: none (default {COPIES})")
     tr.add_argument("--quiet", action="store_true", help="no progress bars")
     tr.set_defaults(func=cmd_train)
 

@@ -1,25 +1,38 @@
 """Sensor-noise augmentation of the checkpoint classifiers' training set.
 
 Why: many dev trials are noise-free simulations, and the label counts the classifiers decide on
-are sensitive to sensor noise (a few extra small-gradient segments change a count). A model
-trained only on them flips confident verdicts when the same trial arrives with a real sensor's
-noise (issue #16: at 1 kHz or 500 Hz with 0.02 N / 0.002 N·m per sample, brought to the
-task's 5 ms period by averaging).
+are sensitive to sensor noise (noise turns a flat stretch into dozens of short constant
+segments, and moves a few small-gradient labels). A model trained on them alone flips
+confident verdicts when the same trial arrives from a real sensor (issue #16: at 1 kHz or
+500 Hz with 0.02 N / 0.002 N·m per sample, averaged to the task's 5 ms period), mostly at the
+first checkpoint of successes. A faster sensor's stream also differs without noise: the mean
+of a period's samples is a box average, which rounds the one-sample peaks of a 200 Hz
+recording (a contact spike's range drops by ~10 %).
 
-What: each training trial is also encoded as ``copies`` noisy copies *at the task's sample
-period*, gaussian noise added per sample and axis; copy ``k`` (1..copies) gets the standard
-deviations ``k / copies`` times ``force_noise`` (forces) and ``moment_noise`` (moments), so the
-copies span the levels from little noise to the largest expected. The defaults are the
-issue's per-sample noise after the 5 ms averaging of a 500 Hz sensor (2.5 samples per period:
-0.02 / sqrt(2.5) ~ 0.0126 N, rounded up to 0.015 N; 0.0015 N·m), which also covers the
-noise of the REAL HIRO recordings at 200 Hz (~0.006-0.015 N, ~0.0002-0.0007 N·m) and a 1 kHz
-sensor's after averaging (0.02 / sqrt(5) ~ 0.009 N). A copy keeps its trial's outcome,
-states and times; only the wrench changes. The taxonomy rules do not change.
+What: each training trial is also encoded as ``2 * copies`` noisy copies, the same trial with
+other wrench samples (outcome, states and times unchanged; the taxonomy rules do not change):
 
-Copies are training rows only: a classifier's inner CV keeps every copy in its trial's fold
+- ``copies`` *at the task's period*: gaussian noise on every sample, copy ``k`` (1..copies)
+  at ``k / copies`` of ``force_noise`` / ``moment_noise`` (default 0.015 N / 0.0015 N·m: the
+  issue's 0.02 N / 0.002 N·m after the averaging of a 500 Hz sensor, 0.02 / sqrt(2.5) ~
+  0.013 N, rounded up; it covers the REAL HIRO sensor at 200 Hz, ~0.006-0.015 N and
+  ~0.0002-0.0007 N·m);
+- ``copies`` *as a faster sensor records it* (when ``rates``): the trial at
+  ``rates[k % len(rates)]`` Hz (:func:`~rcbht_monitor.io.synthetic.at_rate`: interpolated,
+  ``k / copies`` of ``sensor_force_noise`` / ``sensor_moment_noise`` per sensor sample),
+  brought to the period as the segmenter does (:func:`~rcbht_monitor.io.trials.at_period`).
+
+Each copy's noise is seeded by ``(seed, trial index, copy)``. The copies of a trial weigh
+``weight`` together in the SVM and Platt fits (default 1: as much as the trial itself; None:
+1 each), so the recorded trials keep deciding the boundary between clean cases and the copies
+only teach the model which label-count changes noise makes (unweighted copies raised the
+false alarms on clean successes in CV). Copies are training rows only: a
+classifier's inner CV keeps every copy in its trial's fold
 (:class:`~rcbht_monitor.learn.classifier.CheckpointClassifier` ``groups``), so neither the
 hyper-parameter search nor the Platt calibration scores a trial whose copy it trained on. The
-anytime model is not augmented (its prefix tables cost ~10x the checkpoint encoding).
+anytime and failure-pattern models are not augmented (the anytime prefix tables cost ~10x the
+checkpoint encoding). Training with copies takes ~5 min more on 2 cores (the sensor copies'
+resampling) for the 374 dev trials.
 """
 
 from __future__ import annotations
@@ -35,34 +48,55 @@ if TYPE_CHECKING:  # light at import: the CLI reads the defaults below for its h
 
 COPIES = 4
 FORCE_NOISE, MOMENT_NOISE = 0.015, 0.0015  # N, N·m per sample at the task's period
+SENSOR_FORCE_NOISE, SENSOR_MOMENT_NOISE = 0.02, 0.002  # N, N·m per sample of a faster sensor
+RATES = (1000.0, 500.0)  # Hz: the faster sensors simulated
+WEIGHT: float | None = 1.0  # the copies of a trial weigh this much together (None: 1 each)
 
 
 @dataclass(frozen=True)
 class NoiseAugment:
-    """``copies`` noisy copies of every training trial (0: none); see the module doc."""
+    """``copies`` noisy copies of every training trial at the task's period and as many at
+    faster sensor ``rates`` (none when empty; 0 copies: no augmentation); see the module
+    doc."""
 
     copies: int = COPIES
     force_noise: float = FORCE_NOISE
     moment_noise: float = MOMENT_NOISE
+    rates: tuple[float, ...] = RATES
+    sensor_force_noise: float = SENSOR_FORCE_NOISE
+    sensor_moment_noise: float = SENSOR_MOMENT_NOISE
+    weight: float | None = WEIGHT
     seed: int = 0
 
     def __post_init__(self) -> None:
         if int(self.copies) != self.copies or self.copies < 0:
             raise ValueError(f"copies must be a whole number >= 0, got {self.copies!r}")
-        if not (self.force_noise >= 0 and self.moment_noise >= 0):
-            raise ValueError("noise levels must be >= 0, got "
-                             f"{self.force_noise!r} N and {self.moment_noise!r} N·m")
+        levels = (self.force_noise, self.moment_noise, self.sensor_force_noise,
+                  self.sensor_moment_noise)
+        if not all(v >= 0 for v in levels):
+            raise ValueError(f"noise levels must be >= 0, got {levels}")
+        if self.weight is not None and not self.weight > 0:
+            raise ValueError(f"weight must be > 0 or None, got {self.weight!r}")
+        if not all(r > 0 for r in self.rates):
+            raise ValueError(f"sensor rates must be > 0 Hz, got {self.rates}")
+        object.__setattr__(self, "rates", tuple(float(r) for r in self.rates))
 
     def levels(self) -> list[tuple[float, float]]:
-        """``(force_sd, moment_sd)`` of copy 1 .. copies."""
+        """``(force_sd, moment_sd)`` of copy 1 .. copies at the task's period."""
         return [(self.force_noise * k / self.copies, self.moment_noise * k / self.copies)
                 for k in range(1, self.copies + 1)]
 
-    def copies_of(self, trial: Trial, index: int = 0) -> list[Trial]:
-        """The noisy copies of ``trial`` (``index``: its position in the training set, which
-        seeds its noise with ``seed``); named ``<name>~noise<k>``."""
+    def copies_of(self, trial: Trial, index: int = 0, period: float | None = None
+                  ) -> list[Trial]:
+        """The noisy copies of ``trial`` (at the sample ``period``, default its own;
+        ``index``: its position in the training set, which seeds their noise with ``seed``):
+        ``<name>~noise<k>`` at the period, then ``<name>~<rate>Hz<k>`` (at the period too)."""
         import numpy as np
 
+        from rcbht_monitor.io.synthetic import at_rate
+        from rcbht_monitor.io.trials import at_period
+
+        period = period or trial.period
         out = []
         for k, (fsd, msd) in enumerate(self.levels(), start=1):
             rng = np.random.default_rng([self.seed, index, k])
@@ -70,17 +104,26 @@ class NoiseAugment:
             wrench = trial.wrench + rng.normal(0.0, 1.0, trial.wrench.shape) * sd
             out.append(replace(trial, name=f"{trial.name}~noise{k}", path=None, wrench=wrench,
                                warnings=[]))
+        for k in range(1, self.copies + 1) if self.rates else ():
+            rate = self.rates[k % len(self.rates)]
+            seed = int(np.random.SeedSequence([self.seed, index, k, 1]).generate_state(1)[0])
+            z = at_rate(trial, rate, seed, self.sensor_force_noise * k / self.copies,
+                        self.sensor_moment_noise * k / self.copies)
+            z = replace(z, name=f"{trial.name}~{rate:g}Hz{k}", dataset=trial.dataset,
+                        failure_class=trial.failure_class)
+            out.append(at_period(z, period) if period else z)
         return out
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        return {**asdict(self), "rates": list(self.rates)}
 
 
 def _encode_copies(aug: NoiseAugment, trial: Trial, index: int, cfg: TaxonomyConfig
                    ) -> list[EncodedTrial]:
     from rcbht_monitor.features.checkpoints import EncodedTrial
 
-    return [EncodedTrial.of(c, cfg) for c in aug.copies_of(trial, index)]
+    return [EncodedTrial.of(c, cfg) for c in aug.copies_of(trial, index,
+                                                           cfg.task.sample_period)]
 
 
 def augmented(encoded: Sequence[EncodedTrial], cfg: TaxonomyConfig, aug: NoiseAugment,

@@ -65,7 +65,9 @@ class CheckpointClassifier(BaseEstimator, ClassifierMixin):
     search by inner stratified CV on the training data (``search``), or are linear C=1 when
     the training set is too small for inner CV. ``fit(..., groups=)`` keeps the rows of a
     group (a trial and its noisy copies: :mod:`~rcbht_monitor.learn.augment`) in one inner
-    fold, for the search and for the out-of-fold values the Platt sigmoid is fitted on.
+    fold, for the search and for the out-of-fold values the Platt sigmoid is fitted on;
+    ``sample_weight`` weighs the rows in the SVM and the Platt fits (not in the search's
+    score).
     """
 
     def __init__(self, seed: int = 0, search: bool = True, params: dict | None = None) -> None:
@@ -73,12 +75,14 @@ class CheckpointClassifier(BaseEstimator, ClassifierMixin):
         self.search = search
         self.params = params
 
-    def fit(self, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None = None
-            ) -> CheckpointClassifier:
+    def fit(self, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None = None,
+            sample_weight: np.ndarray | None = None) -> CheckpointClassifier:
         X, y = np.asarray(X, float), np.asarray(y, int)
         if len(np.unique(y)) != 2:
             raise ValueError("a checkpoint classifier needs both successes and failures")
         groups = None if groups is None else np.asarray(groups)
+        fit_w = {} if sample_weight is None else {"svc__sample_weight": np.asarray(
+            sample_weight, float)}
         folds = _folds(y, self.seed, groups=groups)
         base = svm_pipeline(self.seed)
         params = dict(self.params or DEFAULT_PARAMS)
@@ -86,18 +90,19 @@ class CheckpointClassifier(BaseEstimator, ClassifierMixin):
             warnings.simplefilter("ignore")
             if self.params is None and self.search and folds is not None and len(y) >= 10:
                 grid = GridSearchCV(base, PARAM_GRID, cv=folds, scoring="balanced_accuracy")
-                grid.fit(X, y, groups=groups)
+                grid.fit(X, y, groups=groups, **fit_w)
                 params = grid.best_params_
             model = clone(base).set_params(**params)
             if folds is not None:
                 oof = cross_val_predict(model, X, y, groups=groups, cv=folds,
-                                        method="decision_function")
+                                        method="decision_function", params=fit_w or None)
             else:
-                oof = clone(model).fit(X, y).decision_function(X)
-            model.fit(X, y)
+                oof = clone(model).fit(X, y, **fit_w).decision_function(X)
+            model.fit(X, y, **fit_w)
         self.params_ = params
         self.model_ = model
-        self.platt_ = LogisticRegression(class_weight="balanced").fit(oof.reshape(-1, 1), y)
+        self.platt_ = LogisticRegression(class_weight="balanced").fit(
+            oof.reshape(-1, 1), y, sample_weight=sample_weight)
         self.classes_ = np.array([0, 1])
         self.scorer_ = SvmScorer.from_sklearn(model, self.platt_)
         return self

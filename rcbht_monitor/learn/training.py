@@ -76,7 +76,8 @@ def _fingerprint(encoded: list[EncodedTrial]) -> str:
 def train_checkpoints(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int = 0,
                       specs: dict[str, FeatureSpec] | None = None, search: bool = True,
                       progress: Callable[[Iterable], Iterable] = lambda it: it,
-                      copies: tuple[list[EncodedTrial], list[int]] | None = None
+                      copies: tuple[list[EncodedTrial], list[int]] | None = None,
+                      copy_weight: float | None = None
                       ) -> tuple[dict[str, CheckpointClassifier], dict[str, dict[str, Any]]]:
     """One fitted classifier per checkpoint and each checkpoint's metadata.
 
@@ -84,7 +85,8 @@ def train_checkpoints(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: in
     falls back to the ``end`` classifier. Raises ``ValueError`` without both outcomes.
     ``copies``: extra training trials (noisy copies: :func:`~rcbht_monitor.learn.augment.
     augmented`) and the index in ``encoded`` of the trial each copies; they add rows, each in
-    its trial's inner-CV group, and count in no ``trained_on`` figure.
+    its trial's inner-CV group, and count in no ``trained_on`` figure; with ``copy_weight``
+    the copies of a trial (reaching the checkpoint) weigh that much together, a trial 1.
     """
     specs = specs or default_specs(cfg.task.checkpoints)
     extra, of = copies or ([], [])
@@ -98,12 +100,17 @@ def train_checkpoints(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: in
                  "feature_names_sha256": feature_names_sha(spec.names(cfg.axes, cfg.states)),
                  "fallback": None}
         if min(counts.values()) >= MIN_PER_CLASS or (name == "end" and min(counts.values())):
-            groups = None
+            groups = weight = None
             if extra:
+                n = len(y)
                 X, y, groups = _xy(list(encoded) + list(extra), name, spec,
                                    list(range(len(encoded))) + list(of))
-                entry["augmented_rows"] = int(len(y) - sum(counts.values()))
-            clf = CheckpointClassifier(seed, search).fit(X, y, groups)
+                entry["augmented_rows"] = int(len(y) - n)
+                if copy_weight is not None:  # a trial's copies weigh copy_weight together
+                    size = np.bincount(groups, minlength=len(encoded)) - 1
+                    weight = np.ones(len(y))
+                    weight[n:] = copy_weight / np.maximum(size[groups[n:]], 1)
+            clf = CheckpointClassifier(seed, search).fit(X, y, groups, weight)
             models[name] = clf
             entry["params"] = dict(clf.params_)
         elif name == "end":
@@ -131,7 +138,8 @@ def train_bundle(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int = 0
     copies: on the trials only. The failure-pattern and anytime models never see copies.
     """
     copies = augmented(encoded, cfg, augment, n_jobs) if augment and augment.copies else None
-    models, info = train_checkpoints(encoded, cfg, seed, specs, search, progress, copies)
+    models, info = train_checkpoints(encoded, cfg, seed, specs, search, progress, copies,
+                                     augment.weight if copies else None)
     failure_model = FailurePatternModel.train(encoded, seed) if failure_classes else None
     prefix_model = _train_anytime(encoded, cfg, seed, anytime_cache) if anytime else None
     meta = {

@@ -16,19 +16,31 @@ from rcbht_monitor.taxonomy import load_config
 def test_copies_change_only_the_wrench_at_rising_levels():
     trial = synthetic_trial("success", seed=1)
     aug = NoiseAugment(3, force_noise=0.03, moment_noise=0.003, seed=5)
-    copies = aug.copies_of(trial, index=2)
+    everything = aug.copies_of(trial, index=2, period=0.005)
+    copies, sensors = everything[:3], everything[3:]
     assert [c.name for c in copies] == [f"{trial.name}~noise{k}" for k in (1, 2, 3)]
+    assert [c.name for c in sensors] == [f"{trial.name}~{r}Hz{k}"
+                                         for k, r in ((1, 500), (2, 1000), (3, 500))]
+    for c in everything:
+        assert c.outcome == trial.outcome and c.state_entries == trial.state_entries
+        assert c.dataset == trial.dataset
+    for c in sensors:  # a faster sensor averaged to the period: one sample per 5 ms again
+        assert abs(len(c.t) - len(trial.t)) <= 1 + len(trial.state_entries)  # state breaks
+        np.testing.assert_allclose(np.diff(c.t).mean(), 0.005, rtol=0.01)
     sds = []
     for c in copies:
-        assert c.outcome == trial.outcome and c.state_entries == trial.state_entries
         np.testing.assert_array_equal(c.t, trial.t)
         sds.append((c.wrench - trial.wrench).std(axis=0))
     sds = np.array(sds)
     assert (np.diff(sds, axis=0) > 0).all()  # copy k: k/K of the levels
     np.testing.assert_allclose(sds[-1], [0.03] * 3 + [0.003] * 3, rtol=0.1)
-    again = aug.copies_of(trial, index=2)  # seeded by (seed, index, k)
-    np.testing.assert_array_equal(again[0].wrench, copies[0].wrench)
-    assert not np.array_equal(aug.copies_of(trial, index=3)[0].wrench, copies[0].wrench)
+    again = aug.copies_of(trial, index=2, period=0.005)  # seeded by (seed, index, k)
+    for a, b in zip(again, everything):
+        np.testing.assert_array_equal(a.wrench, b.wrench)
+    other = aug.copies_of(trial, index=3, period=0.005)
+    assert not np.array_equal(other[0].wrench, copies[0].wrench)
+    assert not np.array_equal(other[3].wrench, sensors[0].wrench)
+    assert len(NoiseAugment(2, rates=()).copies_of(trial)) == 2
     assert NoiseAugment(0).copies_of(trial) == []
     with pytest.raises(ValueError):
         NoiseAugment(-1)
@@ -53,11 +65,11 @@ def few(small_set):
 
 def test_training_adds_the_copies_to_the_checkpoint_classifiers(few):
     cfg = load_config("online")
-    aug = NoiseAugment(2)
+    aug = NoiseAugment(1)  # one copy at the period, one of a 500 Hz sensor
     copies, groups = augmented(few, cfg, aug)
     assert len(copies) == 2 * len(few) and groups == [i for i in range(len(few)) for _ in "ab"]
     assert [c.trial.outcome for c in copies] == [few[g].trial.outcome for g in groups]
-    assert {c.trial.id.rsplit("~", 1)[0] for c in copies} == {e.trial.id for e in few}
+    assert [c.trial.id.rsplit("~", 1)[0] for c in copies] == [few[g].trial.id for g in groups]
 
     plain = train_bundle(few, cfg, search=False, anytime=False)
     bundle = train_bundle(few, cfg, search=False, anytime=False, augment=aug)
@@ -81,3 +93,24 @@ def test_cli_default_and_off():
     assert parser.parse_args(["train", "d", "-o", "m.npz"]).augment_noise == COPIES
     assert parser.parse_args(["train", "d", "-o", "m.npz", "--augment-noise", "0"]
                              ).augment_noise == 0
+
+
+def test_a_trials_copies_weigh_as_much_as_the_trial(few, monkeypatch):
+    from rcbht_monitor.learn import training
+
+    seen = {}
+    fit = training.CheckpointClassifier.fit
+
+    def spy(self, X, y, groups=None, sample_weight=None):
+        seen[len(seen)] = (np.asarray(groups), np.asarray(sample_weight))
+        return fit(self, X, y, groups, sample_weight)
+
+    monkeypatch.setattr(training.CheckpointClassifier, "fit", spy)
+    cfg = load_config("online")
+    copies = augmented(few, cfg, NoiseAugment(2))
+    training.train_checkpoints(few, cfg, search=False, copies=copies, copy_weight=1.0)
+    assert seen
+    for groups, w in seen.values():
+        total = np.bincount(groups, weights=w)
+        present = np.unique(groups)
+        np.testing.assert_allclose(total[present], 2.0)  # the trial 1, its 4 copies 1
