@@ -31,8 +31,9 @@ classifier's inner CV keeps every copy in its trial's fold
 (:class:`~rcbht_monitor.learn.classifier.CheckpointClassifier` ``groups``), so neither the
 hyper-parameter search nor the Platt calibration scores a trial whose copy it trained on. The
 anytime and failure-pattern models are not augmented (the anytime prefix tables cost ~10x the
-checkpoint encoding). Training with copies takes ~5 min more on 2 cores (the sensor copies'
-resampling) for the 374 dev trials.
+checkpoint encoding). Training with the default copies took 2 min 50 s instead of 42 s on the
+374 dev trials (`rcbht train --no-anytime`, 2 shared cores; mostly the sensor copies'
+resampling); the anytime model's prefix tables cost the same as without copies.
 """
 
 from __future__ import annotations
