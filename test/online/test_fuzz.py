@@ -22,7 +22,11 @@ _VALUE = st.one_of(st.floats(-60, 60, allow_nan=False), st.just(math.nan), st.ju
                    st.just(-math.inf), st.sampled_from([1e30, -1e30, 1e6, 0.0]))
 
 
-_STEP = st.sampled_from([5_000_000] * 12 + [1, 0, -5_000_000, -1_000_000_000, 1_000_000_000])
+# steps between stamps (ns): a sample of the task's period (5 ms) barely after the last one,
+# the same stamp, backwards, a second's gap; never two accepted samples in one period (those
+# become one sample at the period: test_resample), so every accepted sample is encoded
+_STEP = st.sampled_from([5_000_000] * 12 + [5_000_001, 0, -5_000_000, -1_000_000_000,
+                                            1_000_000_000])
 
 
 _ROW = st.one_of(st.lists(st.floats(-60, 60, allow_nan=False), min_size=6, max_size=6),
@@ -115,8 +119,9 @@ def _check_invariants(chain: Chain) -> None:
 @given(st.lists(_EVENT, min_size=4, max_size=60))
 def test_fuzz_chain_model(bundle, events):
     """Samples fed in arrival order (reorder 0, no source stamps): every checkpoint's
-    n_samples equals an independent count of the samples the trial accepted so far, and a
-    trial with a rejected sample never gets a complete verdict."""
+    n_samples equals an independent count of the samples the trial accepted so far, but for
+    the one still in the resampler's open period (all of them at the end), and a trial with a
+    rejected sample never gets a complete verdict."""
     model = _Model()
     with _fake_clock() as clk:
         chain = Chain(bundle, reorder=0, skip_known=True)
@@ -134,16 +139,18 @@ def test_fuzz_chain_model(bundle, events):
             for m in out:  # in emission order; the sample itself is encoded after them
                 if m["kind"] == "trial_start":
                     model.reset()
-                elif m["kind"] == "checkpoint":
-                    assert m["n_samples"] == model.count, (m["checkpoint"], m["n_samples"])
+                elif m["kind"] == "checkpoint":  # the open period's sample may not be in yet
+                    assert model.count - 1 <= m["n_samples"] <= model.count, (
+                        m["checkpoint"], m["n_samples"], model.count)
                     if model.rejected:
                         assert incomplete(m["flags"]), m["flags"]
             if ev[0] == "w":
                 model.sample(stamp, ev[2])
         out = chain.end("fuzz done")
-        for m in out:
+        for m in out:  # the last sample flushed may close a state before the final two
             if m["kind"] == "checkpoint":
-                assert m["n_samples"] == model.count
+                low = model.count if m["final"] else model.count - 1
+                assert low <= m["n_samples"] <= model.count, (m["checkpoint"], model.count)
                 assert incomplete(m["flags"]) or not model.rejected
     _check_invariants(chain)
     event(f"verdicts={min(len(chain.verdicts), 10)} known={bool(chain.known)}")
