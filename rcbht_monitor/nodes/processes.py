@@ -32,13 +32,15 @@ def wait_for_graph(node, timeout: float = 30.0, ready: dict[str, int] | None = N
     return None
 
 
-def stop_processes(procs: Sequence[subprocess.Popen]) -> None:
-    """SIGINT every process still running, wait up to 5 s each, kill the stragglers."""
+def stop_processes(procs: Sequence[subprocess.Popen], drain: bool = False) -> None:
+    """SIGINT every process still running, wait up to 5 s each, kill the stragglers
+    (``drain``: reading their piped output meanwhile, so a full pipe cannot block them)."""
     for p in procs:
         if p.poll() is None:
             p.send_signal(signal.SIGINT)
     for p in procs:
         try:
-            p.wait(timeout=5)
+            p.communicate(timeout=5) if drain else p.wait(timeout=5)
         except subprocess.TimeoutExpired:
             p.kill()
+            p.communicate() if drain else p.wait()

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -15,6 +14,7 @@ import pytest
 
 from rcbht_monitor.io.trials import load_trial
 from rcbht_monitor.learn.bundle import load_bundle
+from rcbht_monitor.nodes.processes import stop_processes
 
 from conftest import ROOT
 from helpers.chain import BIN, KEYS, REAL_LONG, SIM_S, Chain, deliver, offline, publish
@@ -46,18 +46,6 @@ def _spawn(script: str, *ros_args: str, domain: int) -> subprocess.Popen:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     return subprocess.Popen([str(BIN / script), "--ros-args", *ros_args], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-
-
-def _stop(procs: list[subprocess.Popen]) -> None:
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    for p in procs:
-        try:
-            p.communicate(timeout=5)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.communicate()
 
 
 @pytest.mark.ros
@@ -160,7 +148,7 @@ def _kill_and_restart(ros, bundle, data_dir, victim: str):
                                           for v in got), timeout=60), got
         ros.spin_until(lambda: False, timeout=0.5)
     finally:
-        _stop([*procs.values(), *extra])
+        stop_processes([*procs.values(), *extra], drain=True)
     return got[:before], got[before:], long_trial, short
 
 
@@ -228,7 +216,7 @@ def test_player_killed_and_restarted_mid_trial(ros, data_dir, bundle):
         assert ros.spin_until(lambda: any(v["trial"] == short.id and v["checkpoint"] == "end"
                                           for v in got), timeout=60), got
     finally:
-        _stop(procs)
+        stop_processes(procs, drain=True)
     want_long = {w[0]: w for w in offline(bundle, long_trial)}
     first = [v for v in got if v["trial"] == long_trial.id]
     assert [v["checkpoint"] for v in first][:3] == ["approach", "rotation", "insertion"]
