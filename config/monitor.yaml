@@ -31,7 +31,7 @@
     startup_hold: 4.0           # s after start that samples wait (unencoded) for the latched state history
                                 # (Fast DDS sends it to a late joiner after a heartbeat: up to 3 s)
     executor: events            # events: a timer polls the inputs (node <name>_input) | single: callbacks
-    poll_period: 0.001          # s between polls of the inputs (events; a state wakes one)
+    poll_period: 0.005          # s between polls of the inputs (events; a state wakes one at once)
     await_sample: 0.01          # s a poll waits for the first sample after a state message (applies it at once)
     nice: 0                     # added to the niceness of the node's process (< 0 needs privileges)
     realtime_priority: 0        # 1-99: SCHED_FIFO at this priority where allowed (CAP_SYS_NICE / rtprio limit)

@@ -41,7 +41,7 @@ PARAMS = {
     "eval_period": 0.1,           # s of message time between anytime evaluations (0: none)
     "startup_hold": 4.0,          # s after start that samples wait for the latched state history
     "executor": "events",         # events: inputs polled (below) | single: input callbacks
-    "poll_period": 0.001,         # s between polls of the inputs (events; a state wakes one)
+    "poll_period": 0.005,         # s between polls of the inputs (events; a state wakes one)
     "await_sample": 0.01,         # s a poll waits for the sample that lets a state apply
     **PRIORITY,
 }

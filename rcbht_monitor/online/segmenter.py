@@ -60,6 +60,11 @@ class Writers:
         """``(writer key, messages lost just before this one)``; key 0 without a number."""
         if seq is None:
             return 0, 0
+        if len(self.last) == 1:  # the common case: the one writer's next message
+            key, (last, src, _) = next(iter(self.last.items()))
+            if seq == last + 1 and not (source_ns and src > source_ns):
+                self.last[key] = (seq, source_ns, time.monotonic())
+                return key, 0
         best, gap = None, self.MAX_GAP + 1
         for key, (last, src, _) in self.last.items():
             if last < seq and seq - last < gap and not (source_ns and src > source_ns):

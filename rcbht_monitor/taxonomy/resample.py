@@ -69,6 +69,8 @@ class Resampler:
                 value.
         """
         y = [float(v) for v in values]
+        if stamp_ns > self.last and all(-MAX_ABS <= v <= MAX_ABS for v in y):
+            return y  # the common case, one pass (NaN fails every comparison)
         if not all(math.isfinite(v) for v in y):
             raise EncoderInputError(f"non-finite sample at stamp {stamp_ns} ns: {y} (NaN/inf "
                                     "samples are rejected, never encoded)")
