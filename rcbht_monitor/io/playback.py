@@ -16,7 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
-from rcbht_monitor.io.trials import TRIAL_FOLDER, Trial, TrialWarning, load_trial, require_folder
+from rcbht_monitor.io.trials import (
+    TORQUES,
+    TRIAL_FOLDER,
+    Trial,
+    TrialWarning,
+    load_trial,
+    require_folder,
+)
 
 
 @dataclass
@@ -87,18 +94,36 @@ def load_playback(path: str | Path, task=None) -> Playback:
 
 
 def load_playbacks(path: str | Path, task=None) -> list[Playback]:
-    """Every trial of a trial folder or a rosbag2 bag as playbacks: a bag split into its
-    trials by ``task``'s states on its topics (:func:`~rcbht_monitor.io.bags.read_bag_trials`).
+    """Every trial under ``path`` as playbacks: a trial folder, a rosbag2 bag (split into its
+    trials by ``task``'s states on its topics, :func:`~rcbht_monitor.io.bags.read_bag_trials`),
+    or a folder of them (a dataset, a folder of datasets or of bags; in order, as every
+    command finds them: :func:`~rcbht_monitor.io.sources.find_inputs`).
 
-    Raises as :func:`load_playback` and :func:`~rcbht_monitor.io.bags.read_bag_trials`.
+    Raises as :func:`load_playback` and :func:`~rcbht_monitor.io.bags.read_bag_trials`;
+    FileNotFoundError for a folder holding no trial.
     """
     path = Path(path)
-    if not is_bag(path):
-        return [load_playback(path, task)]
-    from rcbht_monitor.io.bags import read_bag_trials
+    if is_bag(path):
+        from rcbht_monitor.io.bags import read_bag_trials
 
-    trials, warns = read_bag_trials(path, task)
+        trials, warns = read_bag_trials(path, task)
+    elif path.is_dir() and not (path / TORQUES).is_file():
+        trials, warns = _trials_under(path, task)
+    else:
+        return [load_playback(path, task)]
     plays = [playback_of(t) for t in trials]
     if plays:
         plays[0].warnings.extend(warns)
     return plays
+
+
+def _trials_under(folder: Path, task) -> tuple[list[Trial], list[TrialWarning]]:
+    from rcbht_monitor.io.sources import find_inputs
+
+    warns: list[TrialWarning] = []
+    refs = find_inputs([folder], task, report=warns.append)
+    if not refs:
+        names = ", ".join(sorted(p.name for p in folder.iterdir())[:10]) or "nothing"
+        raise FileNotFoundError(f"{folder}: no trial folder (holding {TORQUES}) or bag in it "
+                                f"(found: {names})")
+    return [ref.load(task) for ref in refs], warns

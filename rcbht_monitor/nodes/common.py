@@ -8,6 +8,7 @@ import gc
 import json
 import os
 import signal
+import sys
 import traceback
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -251,13 +252,21 @@ def run(make_nodes: Callable[[], Sequence[Node]], args: list[str] | None = None,
         until: Callable[[], bool] | None = None) -> int:
     """Init rclpy without its signal handlers, set the process priority the nodes ask for
     (:func:`set_priority`), spin them on the executor they ask for (:func:`make_executor`)
-    until SIGINT/SIGTERM (or ``until()``), then shut down cleanly (exit within ~0.1 s)."""
+    until SIGINT/SIGTERM (or ``until()``), then shut down cleanly (exit within ~0.1 s).
+    A node that cannot start (a missing file, a bad parameter, task or bundle) exits with 1
+    after one error line naming the cause, no traceback."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop: list[int] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(1))
-    nodes = list(make_nodes())
-    set_priority(nodes)
+    try:
+        nodes = list(make_nodes())
+        set_priority(nodes)
+    except (OSError, ValueError) as exc:  # a bad parameter, file, task or bundle: say which
+        name = os.path.basename(args[0]) if args else "rcbht node"
+        print(f"[ERROR] [{name}]: {exc}", file=sys.stderr, flush=True)
+        rclpy.shutdown()
+        return 1
     quiet_gc()
     executor = make_executor(nodes)
     for n in nodes:

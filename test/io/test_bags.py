@@ -161,3 +161,21 @@ def test_the_writer_records_qos_and_an_independent_reader_agrees(tmp_path):
     assert stamps[0] == 1_700_000_000 * 10**9 and np.all(np.diff(stamps) > 0)
     assert states == ["REACH", " turn ", "Push", "seat", "done", "REACH", "done",
                       "REACH", " turn ", "Push", "seat", "done"]
+
+
+def test_the_player_plays_every_trial_of_a_folder_of_bags_and_trial_folders(tmp_path):
+    from rcbht_monitor.io.playback import load_playbacks
+
+    task = cell_task(tmp_path)
+    trials = synthetic_trials()
+    cell_bag(tmp_path / "inputs" / "bags" / "run1", trials, storage="mcap")
+    for k, t in enumerate(trials[:2]):
+        write_trial(t, tmp_path / "inputs" / "folders" / f"trial{k}")
+    plays = load_playbacks(tmp_path / "inputs", task)
+    assert [p.trial_id for p in plays] == ["bags/run1#1", "bags/run1#2", "bags/run1#3",
+                                           "folders/trial0", "folders/trial1"]
+    assert all(np.allclose(p.wrench, t.wrench, rtol=1e-7, atol=1e-9)  # folders: 9 digits
+               for p, t in zip(plays, trials + trials[:2]))
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(FileNotFoundError, match="no trial folder .* or bag in it"):
+        load_playbacks(tmp_path / "empty", task)

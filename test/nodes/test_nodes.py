@@ -201,8 +201,12 @@ def test_monitor_refuses_bad_model(tmp_path, ros):
     bad.write_bytes(b"not a bundle")
     proc = _spawn("failure_monitor", "-p", f"model:={bad}", domain=ros.domain_id)
     out, _ = proc.communicate(timeout=30)
-    assert proc.returncode != 0
-    assert "truncated or corrupt" in out
+    assert proc.returncode == 1
+    assert "truncated or corrupt" in out and "Traceback" not in out  # one line says why
+    player = _spawn("wrench_player", "-p", f"trial:={tmp_path / 'none'}", domain=ros.domain_id)
+    out, _ = player.communicate(timeout=30)
+    assert player.returncode == 1 and "Traceback" not in out
+    assert f"[ERROR] [wrench_player]: {tmp_path / 'none'} not found" in out
 
 
 def test_launch_files_parse():
