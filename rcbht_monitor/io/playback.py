@@ -107,7 +107,8 @@ def load_playbacks(path: str | Path, task=None) -> list[Playback]:
         from rcbht_monitor.io.bags import read_bag_trials
 
         trials, warns = read_bag_trials(path, task)
-    elif path.is_dir() and not (path / TORQUES).is_file():
+    elif (path.is_dir() and not (path / TORQUES).is_file()) or not path.exists():
+        # a folder of trials or bags, or <bag>#<n> (a missing path is reported by its finder)
         trials, warns = _trials_under(path, task)
     else:
         return [load_playback(path, task)]

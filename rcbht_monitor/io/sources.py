@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from rcbht_monitor.io.labels import Label, LabelError, Labels, relative
+from rcbht_monitor.io.labels import Label, LabelError, Labels, relative, split_index
 from rcbht_monitor.io.playback import is_bag
 from rcbht_monitor.io.trials import (
     TORQUES,
@@ -81,7 +81,16 @@ class _Finder:
         self.bags: dict[Path, list[TrialRef]] = {}
 
     def find(self, root: Path) -> list[TrialRef]:
-        """The trials under ``root``. Raises as :func:`require_folder` for a non-input."""
+        """The trials under ``root`` (``<bag>#<n>``: the bag's n-th trial). Raises as
+        :func:`require_folder` for a non-input, FileNotFoundError for a ``#n`` beyond the
+        bag's trials."""
+        bag, index = split_index(str(root))
+        if index is not None and not root.exists() and is_bag(Path(bag)):
+            trials = self._refs(Path(bag))
+            if not 1 <= index <= len(trials):
+                raise FileNotFoundError(f"{root}: the bag holds {len(trials)} trial(s), "
+                                        f"numbered from 1")
+            return [trials[index - 1]]
         if not is_bag(root):
             require_folder(root, INPUTS)
         found: list[Path] = []

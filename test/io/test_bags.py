@@ -179,3 +179,17 @@ def test_the_player_plays_every_trial_of_a_folder_of_bags_and_trial_folders(tmp_
     (tmp_path / "empty").mkdir()
     with pytest.raises(FileNotFoundError, match="no trial folder .* or bag in it"):
         load_playbacks(tmp_path / "empty", task)
+
+
+def test_bag_hash_n_selects_one_trial_everywhere_a_path_is_taken(tmp_path):
+    from rcbht_monitor.io.playback import load_playbacks
+    from rcbht_monitor.io.sources import find_inputs
+
+    task = cell_task(tmp_path)
+    bag = cell_bag(tmp_path / "run1", synthetic_trials(), storage="mcap")
+    assert [p.trial_id for p in load_playbacks(f"{bag}#2", task)] == [f"{tmp_path.name}/run1#2"]
+    assert [r.index for r in find_inputs([f"{bag}#3"], task)] == [3]
+    with pytest.raises(FileNotFoundError, match="holds 3 trial"):
+        load_playbacks(f"{bag}#4", task)
+    with pytest.raises(FileNotFoundError, match="not found"):
+        load_playbacks(tmp_path / "nothing#1", task)
