@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from rcbht_monitor.io.playback import Playback, announce_at, load_playback
+from rcbht_monitor.io.splitting import OpenTrial, TrialSplitter
 from rcbht_monitor.io.trials import Trial, TrialWarning, outcome_from_name
 from rcbht_monitor.taxonomy.task import Task, load_task
 
@@ -60,8 +61,11 @@ def _typestore():
 
 
 def bag_name(path: Path) -> str:
-    """The name a bag's trials are named after: the folder's name, or the file's stem."""
-    return path.stem if path.suffix in (".mcap", ".db3") else path.name
+    """The name a bag's trials are named after: the folder's name (also for a storage file
+    inside a bag folder, e.g. ``<bag>/<bag>_0.mcap``), or a lone file's stem."""
+    if path.suffix not in (".mcap", ".db3"):
+        return path.name
+    return path.parent.name if (path.parent / "metadata.yaml").is_file() else path.stem
 
 
 # --------------------------------------------------------------------------- reading
@@ -160,21 +164,6 @@ def read_bag(path: Path) -> Playback:
     return Playback(name, t_rel, m.wrench, dict(state_at), warns)
 
 
-@dataclass
-class _Open:
-    """A trial being split off a bag: its sample indices and states (sample index, name)."""
-
-    start_ns: int
-    samples: list[int] = field(default_factory=list)
-    states: list[tuple[int, str]] = field(default_factory=list)
-    pending: list[str] = field(default_factory=list)
-    name: str | None = None
-
-    @property
-    def last(self) -> str:
-        return self.pending[-1] if self.pending else self.states[-1][1]
-
-
 def read_bag_trials(path: str | Path, task: Task | str | Path | None = None,
                     wrench_topic: str | None = None, state_topic: str | None = None
                     ) -> tuple[list[Trial], list[TrialWarning]]:
@@ -197,51 +186,29 @@ def read_bag_trials(path: str | Path, task: Task | str | Path | None = None,
     path, task = Path(path), load_task(task)
     m = read_messages(path, wrench_topic or task.topics["wrench"],
                       state_topic or task.topics["state"], need_state=True)
-    known = {s.lower(): s for s in (*task.states, *task.end_states)}
-    idle_ns = round(task.idle_timeout * 1e9)
+    splitter = TrialSplitter(task)  # the rule the trial recorder applies too
     names = list(m.names)
-    done: list[_Open] = []
-    cur: _Open | None = None
+    done: list[OpenTrial] = []
     unassigned = 0
     events = sorted([(ts, 0, k) for k, (ts, _) in enumerate(m.states)] +
                     [(ts, 1, i) for i, ts in enumerate(m.log)])  # a state before its sample
-
-    def close() -> None:
-        nonlocal cur
-        if cur is not None:
-            done.append(cur)
-        cur = None
-
     for ts, kind, k in events:
-        if cur is not None and cur.samples and ts - m.log[cur.samples[-1]] > idle_ns:
-            close()  # idle: the trial ended with its last sample
-        if kind == 1:  # a wrench sample
-            if cur is None:
-                unassigned += 1
-                continue
-            cur.states += [(k, s) for s in cur.pending]
-            cur.pending = []
-            cur.samples.append(k)
-            continue
-        text = m.states[k][1]
-        state = known.get(text.strip().lower())
-        if state is None:
-            raise BagError(f"{path}: state {text.strip()!r} at t={ts / 1e9:.3f} s (record time) "
-                           f"on {m.state_topic} is not a state of task {task.name!r} (states: "
-                           f"{', '.join(task.states)}; end states: {', '.join(task.end_states)})"
-                           "; fix the task file's states or the recording")
-        if state in task.end_states:
-            close()
-            continue
-        if cur is not None and state == task.states[0] and cur.last != state:
-            close()  # the first state again: the next trial
-        if cur is None:
-            cur = _Open(ts, pending=[state])
+        step = splitter.sample(ts, k) if kind else splitter.state(ts, m.states[k][1])
+        if step.closed is not None:
+            done.append(step.closed)
+        if step.unknown is not None:
+            raise BagError(f"{path}: state {step.unknown!r} at t={ts / 1e9:.3f} s (record "
+                           f"time) on {m.state_topic} is not a state of task {task.name!r} "
+                           f"(states: {', '.join(task.states)}; end states: "
+                           f"{', '.join(task.end_states)}); fix the task file's states or "
+                           "the recording")
+        if step.started:
             while names and names[0][0] <= ts:  # the newest name announced before it
-                cur.name = names.pop(0)[1]
-        if state != cur.last:  # else a repeated message of the running state
-            cur.pending.append(state)
-    close()
+                step.trial.name = names.pop(0)[1]
+        unassigned += kind == 1 and step.trial is None
+    last = splitter.finish("bag-end")
+    if last is not None:
+        done.append(last)
     trials = [_trial(path, n, o, m, task) for n, o in enumerate(done, start=1)]
     warns = []
     if unassigned:
@@ -258,7 +225,7 @@ def read_bag_trials(path: str | Path, task: Task | str | Path | None = None,
     return trials, warns
 
 
-def _trial(path: Path, n: int, o: _Open, m: BagMessages, task: Task) -> Trial:
+def _trial(path: Path, n: int, o: OpenTrial, m: BagMessages, task: Task) -> Trial:
     """The :class:`Trial` of a split-off trial."""
     first = o.states[0][1] if o.states else (o.pending or ["?"])[0]
     if not o.samples:
@@ -292,13 +259,88 @@ def _trial(path: Path, n: int, o: _Open, m: BagMessages, task: Task) -> Trial:
 
 # --------------------------------------------------------------------------- writing
 
+class _Ros2Layout:
+    """rosbags' bag writer with ``ros2 bag record``'s file names: ``<bag>/<bag>_0.mcap`` (or
+    ``_0.db3``) beside ``metadata.yaml``, which names that file (rosbags alone writes
+    ``<bag>/<bag>.mcap``). Made by :func:`open_bag`."""
+
+    @staticmethod
+    def make(out: Path, storage: str):
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        plugins = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+        if storage not in plugins:
+            raise ValueError(f"storage must be one of {sorted(plugins)}, got {storage!r}")
+
+        class Ros2Writer(Writer):
+            def open(self) -> None:
+                super().open()
+                own = self.storage.path  # <bag>.<ext>, just created
+                self.numbered = own.with_name(f"{self.path.name}_0{own.suffix}")
+                if storage == "mcap":  # the open file moves with its name
+                    own.rename(self.numbered)
+                    self.storage.path = self.numbered
+
+            def close(self) -> None:
+                own, self.storage.path = self.storage.path, self.numbered
+                super().close()  # metadata.yaml names the numbered file
+                if own != self.numbered:
+                    own.rename(self.numbered)
+
+        return Ros2Writer(out, version=8, storage_plugin=plugins[storage])
+
+
+def open_bag(out: str | Path, storage: str = "mcap"):
+    """A new rosbag2 bag as ``ros2 bag record`` lays it out (rosbags ``Writer``, opened:
+    ``add_connection``, ``write``, ``close``).
+
+    Raises:
+        FileExistsError: ``out`` exists.
+        ValueError: an unknown ``storage``.
+    """
+    out = Path(out)
+    if out.exists():
+        raise FileExistsError(f"{out} exists; choose a new bag folder")
+    writer = _Ros2Layout.make(out, storage)
+    writer.open()
+    return writer
+
+
+def offered_qos(latched: bool) -> list:
+    """The QoS a bag records as a topic's publisher's (reliable, keep last 1000; transient
+    local when ``latched``, else volatile), as ``ros2 bag record`` writes it."""
+    from rosbags.interfaces import (
+        Qos,
+        QosDurability,
+        QosHistory,
+        QosLiveliness,
+        QosReliability,
+        QosTime,
+    )
+
+    never = QosTime(2147483647, 4294967295)
+    durability = QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE
+    return [Qos(QosHistory.KEEP_LAST, 1000, QosReliability.RELIABLE, durability, never, never,
+                QosLiveliness.AUTOMATIC, never, False)]
+
+
+def add_topics(writer, wrench_topic: str, state_topic: str, latched_state: bool = True):
+    """The wrench and state connections of a new bag: ``(wrench, state)``."""
+    store = _typestore()
+    return (writer.add_connection(wrench_topic, WRENCH_TYPE, typestore=store,
+                                  offered_qos_profiles=offered_qos(False)),
+            writer.add_connection(state_topic, STATE_TYPE, typestore=store,
+                                  offered_qos_profiles=offered_qos(latched_state)))
+
+
 def write_bag(out: str | Path, playbacks: Sequence[Playback], storage: str = "mcap",
               wrench_topic: str = WRENCH_TOPIC, state_topic: str = STATE_TOPIC,
               trial_topic: str | None = None, end_state: str | None = "end",
               gap: float = 0.5, start: float = 0.0, latched_state: bool = True) -> Path:
     """Write trials back to back as one rosbag2 bag, as ``ros2 bag record`` of the wrench and
-    state topics lays it out (the publishers' QoS recorded: wrench volatile, the state
-    topic transient local with ``latched_state``, else volatile).
+    state topics lays it out (``<out>/<name>_0.mcap`` or ``.db3``, ``metadata.yaml``; the
+    publishers' QoS recorded: wrench volatile, the state topic transient local with
+    ``latched_state``, else volatile).
 
     Trial k's samples are stamped ``start`` + its offset + their ``t`` from the trial's first
     sample (header stamp = record time); each state is recorded at its first sample, before
@@ -315,43 +357,21 @@ def write_bag(out: str | Path, playbacks: Sequence[Playback], storage: str = "mc
         FileExistsError: ``out`` exists.
         ValueError: an unknown ``storage``.
     """
-    from rosbags.interfaces import (
-        Qos,
-        QosDurability,
-        QosHistory,
-        QosLiveliness,
-        QosReliability,
-        QosTime,
-    )
-    from rosbags.rosbag2 import StoragePlugin, Writer
-
-    plugins = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
-    if storage not in plugins:
-        raise ValueError(f"storage must be one of {sorted(plugins)}, got {storage!r}")
     out = Path(out)
-    if out.exists():
-        raise FileExistsError(f"{out} exists; choose a new bag folder")
+    if storage not in ("mcap", "sqlite3"):
+        raise ValueError(f"storage must be one of ['mcap', 'sqlite3'], got {storage!r}")
     store = _typestore()
     ty = store.types
     W, S, vec = ty[WRENCH_TYPE], ty[STATE_TYPE], ty["geometry_msgs/msg/Vector3"]
-    never = QosTime(2147483647, 4294967295)
-
-    def qos(durability):
-        return [Qos(QosHistory.KEEP_LAST, 1000, QosReliability.RELIABLE, durability,
-                    never, never, QosLiveliness.AUTOMATIC, never, False)]
 
     def text(value: str) -> bytes:
         return store.serialize_cdr(S(data=value), STATE_TYPE)
 
-    latched = QosDurability.TRANSIENT_LOCAL if latched_state else QosDurability.VOLATILE
-    with Writer(out, version=8, storage_plugin=plugins[storage]) as writer:
-        cw = writer.add_connection(wrench_topic, WRENCH_TYPE, typestore=store,
-                                   offered_qos_profiles=qos(QosDurability.VOLATILE))
-        cs = writer.add_connection(state_topic, STATE_TYPE, typestore=store,
-                                   offered_qos_profiles=qos(latched))
+    writer = open_bag(out, storage)
+    try:
+        cw, cs = add_topics(writer, wrench_topic, state_topic, latched_state)
         ct = None if trial_topic is None else writer.add_connection(
-            trial_topic, STATE_TYPE, typestore=store,
-            offered_qos_profiles=qos(QosDurability.TRANSIENT_LOCAL))
+            trial_topic, STATE_TYPE, typestore=store, offered_qos_profiles=offered_qos(True))
         base = round(start * 1e9)
         for rp in playbacks:
             rel = np.round((rp.t - rp.t[0]) * 1e9).astype(np.int64) + base
@@ -371,6 +391,10 @@ def write_bag(out: str | Path, playbacks: Sequence[Playback], storage: str = "mc
             if end_state is not None:
                 writer.write(cs, int(rel[-1]) + 1, text(end_state))
             base = int(rel[-1]) + round(gap * 1e9)
+    except BaseException:
+        writer.abort()
+        raise
+    writer.close()
     return out
 
 

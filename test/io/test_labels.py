@@ -35,7 +35,7 @@ def test_without_labels_every_trial_is_found_bags_expanded(inputs):
     assert template_rows(refs, root)[1:3] == [("SYN_SUCCESS/T1", "success", None),
                                               ("bags/run1#1", None, None)]
     # the bag's file, and the bag folder, are the same trials
-    assert [r.key for r in find_inputs([root / "bags" / "run1" / "run1.mcap"], task)] == \
+    assert [r.key for r in find_inputs([root / "bags" / "run1" / "run1_0.mcap"], task)] == \
         [r.key for r in refs[2:]]
 
 
