@@ -5,7 +5,9 @@
 them (the row then labels every trial found under it) -- and ``#n`` after a bag's path selects
 its n-th trial (``<bag>#<n>``, n from 1). ``outcome`` is ``success`` or ``failure`` (empty in a
 template, not yet filled in); ``failure_class`` (any name, failures only) is the class the
-failure-pattern model learns. ``rcbht labels`` writes a template.
+failure-pattern model learns; ``note`` (optional, after ``failure_class``) is free text for
+people (the trial recorder notes there how a trial ended), read by nothing. ``rcbht labels``
+writes a template.
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ from pathlib import Path
 from rcbht_monitor.io.trials import OUTCOMES
 
 HEADER = ("trial", "outcome", "failure_class")
+NOTE = "note"  # the optional fourth column
+HEADERS = (HEADER[:2], HEADER, (*HEADER, NOTE))
 
 
 class LabelError(ValueError):
@@ -77,9 +81,10 @@ def read_labels(path: str | Path) -> Labels:
     with file.open(newline="", encoding="utf-8-sig") as fh:
         reader = csv.reader(fh)
         header = [h.strip().lower() for h in next(reader, [])]
-        if tuple(header) not in (HEADER[:2], HEADER):
-            raise LabelError(f"{file} line 1: the header is {','.join(HEADER[:2])} or "
-                             f"{','.join(HEADER)}, got {','.join(header) or 'nothing'}")
+        if tuple(header) not in HEADERS:
+            raise LabelError(f"{file} line 1: the header is {','.join(HEADER[:2])}, "
+                             f"{','.join(HEADER)} or {','.join(HEADERS[2])}, got "
+                             f"{','.join(header) or 'nothing'}")
         for cells in reader:
             line = reader.line_num
             if not any(c.strip() for c in cells):
@@ -92,7 +97,7 @@ def read_labels(path: str | Path) -> Labels:
             if outcome and outcome not in OUTCOMES:
                 raise LabelError(f"{file} line {line} ({text}): outcome {cells[1]!r} is not "
                                  f"one of {', '.join(OUTCOMES)}")
-            fclass = cells[2] if len(header) == 3 and cells[2] else None
+            fclass = cells[2] if len(header) >= 3 and cells[2] else None
             if fclass and outcome != "failure":
                 raise LabelError(f"{file} line {line} ({text}): a failure_class ({fclass!r}) "
                                  "is for failures only")

@@ -65,9 +65,20 @@ def test_labels_select_and_label_the_trials(inputs):
         find_inputs([], task, labels, require_outcome=True)
 
 
+def test_a_note_column_is_read_past(inputs):
+    root, task = inputs
+    labels = _csv(root / "LABELS.csv", "trial,outcome,failure_class,note\n"
+                  "bags/run1#1,failure,jammed,\"ended by the idle timeout, 1 s\"\n"
+                  "bags/run1#2,,,incomplete: recorder stopped\n")
+    assert [(r.outcome, r.failure_class) for r in labels.rows] == [("failure", "jammed"),
+                                                                  (None, None)]
+    assert len(find_inputs([], task, labels)) == 2
+
+
 @pytest.mark.parametrize("text, match", [
-    ("trial,result\nx,success\n", r"line 1: the header is trial,outcome or "
-                                  r"trial,outcome,failure_class, got trial,result"),
+    ("trial,result\nx,success\n", r"line 1: the header is trial,outcome, "
+                                  r"trial,outcome,failure_class or "
+                                  r"trial,outcome,failure_class,note, got trial,result"),
     ("trial,outcome\nSYN_SUCCESS/T0,succeeded\n", r"line 2 \(SYN_SUCCESS/T0\): outcome "
                                                   r"'succeeded' is not one of success, failure"),
     ("trial,outcome\nbags/run1#1,success\n\nbags/run1#1,failure\n",
