@@ -160,6 +160,17 @@ class Inputs:
         self.pub.publish(arr)
 
 
+def take_message(sub) -> bool:
+    """Take one message of a subscription no executor spins and run its callback with the
+    message info; False when none waits (polled inputs: the segmenter, the recorder)."""
+    with sub.handle:
+        got = sub.handle.take_message(sub.msg_type, sub.raw)
+    if got is None:
+        return False
+    sub.callback(*got)
+    return True
+
+
 def declare(node: Node, params: dict[str, Any]) -> dict[str, Any]:
     """Declare parameters with defaults; return their values."""
     return {name: node.declare_parameter(name, default).value for name, default in params.items()}

@@ -22,6 +22,7 @@ from rcbht_monitor.nodes.common import (
     latched,
     reliable,
     run,
+    take_message,
     to_json,
     wrench_qos,
 )
@@ -117,9 +118,9 @@ class PrimitiveSegmenter(Node):
         *announcements, wrench = self.polled
         while True:
             for sub in announcements:
-                while _take(sub):
+                while take_message(sub):
                     pass
-            if not all(_take(wrench) for _ in range(self.batch)):
+            if not all(take_message(wrench) for _ in range(self.batch)):
                 break
         self.await_next_sample(wrench)
         self.on_tick()
@@ -136,7 +137,7 @@ class PrimitiveSegmenter(Node):
             return
         deadline = since + self.await_sample
         while self.core.awaiting_since() == since and time.monotonic() < deadline:
-            if not _take(wrench):
+            if not take_message(wrench):
                 time.sleep(0.0001)
 
     def send(self, msgs: list[dict]) -> None:
@@ -222,17 +223,6 @@ class PrimitiveSegmenter(Node):
         if self.inputs is not None:
             self.inputs.destroy_node()
         super().destroy_node()
-
-
-def _take(sub) -> bool:
-    """Take one message of a subscription and run its callback with the message info;
-    False when none waits."""
-    with sub.handle:
-        got = sub.handle.take_message(sub.msg_type, sub.raw)
-    if got is None:
-        return False
-    sub.callback(*got)
-    return True
 
 
 def main(args: list[str] | None = None) -> int:
