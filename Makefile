@@ -6,7 +6,7 @@ SHARED ?= ../shared
 export ROS_LOG_DIR ?= $(CURDIR)/.ros_log
 export PYTHONDONTWRITEBYTECODE = 1
 
-.PHONY: setup demo test colcon test-oldstack lint bench model evaluate anytime clean
+.PHONY: setup demo test colcon test-oldstack lint bench record-check model evaluate anytime clean
 
 # re-installed when a taxonomy source changes: pip compiles its rule layers with mypyc (setup.py)
 $(BIN)/.installed: setup.py pyproject.toml $(wildcard rcbht_monitor/taxonomy/*.py)
@@ -38,6 +38,12 @@ lint: setup
 
 bench: setup
 	$(BIN)/python benchmarks/offline.py $(SHARED)/data/hiro_snap
+
+# the trial recorder at 1 kHz for 10 minutes: every published sample in the bags
+# (RECORD_SECONDS=30 for a short run)
+RECORD_SECONDS ?= 600
+record-check: setup
+	$(BIN)/python benchmarks/record.py --duration $(RECORD_SECONDS)
 
 # regenerate the shipped default model bundle (same verdicts, p_failure within 1e-9, on any CPU)
 model: setup
