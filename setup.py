@@ -76,6 +76,7 @@ setup(
         "console_scripts": [
             "rcbht = rcbht_monitor.cli:main",
             "wrench_player = rcbht_monitor.nodes.wrench_player:main",
+            "trial_recorder = rcbht_monitor.nodes.trial_recorder:main",
             "primitive_segmenter = rcbht_monitor.nodes.primitive_segmenter:main",
             "behavior_composer = rcbht_monitor.nodes.behavior_composer:main",
             "anytime_composer = rcbht_monitor.nodes.behavior_composer:anytime_main",

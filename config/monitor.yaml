@@ -16,6 +16,17 @@
     wait_for_subscribers: 5.0   # s to wait for a subscriber on wrench, controller_state, rcbht/trial
     executor: events            # events (rclpy's C++ events executor) | single (single-threaded)
 
+/**/trial_recorder:
+  ros__parameters:
+    output: ""                  # folder of the bags (one per trial) and LABELS.csv; created; required
+    task: ""                    # task file: topics, states, end_states, idle_timeout ("" = the shipped hiro_snap)
+    wrench_qos: sensor_data     # wrench subscription, as the segmenter's: sensor_data (best effort) | reliable
+    wrench_depth: 5000          # wrench subscription queue depth (samples buffered between two polls)
+    reorder_window: 0.2         # s each message is held so both topics are recorded in publication order
+    prefix: trial-              # bag names: <prefix><YYYYmmdd-HHMMSS-mmm>, the trial's start (local time)
+    labels: true                # take live labels from rcbht/label (success | failure[:class])
+    tick_period: 0.01           # s between polls of the inputs (each records what the window released)
+
 /**/primitive_segmenter:
   ros__parameters:
     task: ""                    # task file (states, sample period, thresholds, topics; "" = the shipped hiro_snap)

@@ -1,7 +1,7 @@
 """The four processing nodes beside a robot controller (real ROS 2 installs).
 
     ros2 launch rcbht_monitor monitor.launch.py [params_file:=...] [namespace:=...]
-        [container:=false] [task:=TASK.yaml] [model:=MODEL.npz]
+        [container:=false] [task:=TASK.yaml] [model:=MODEL.npz] [record:=FOLDER]
 
 ``task`` (a task file: states, sample period, thresholds, topics) and ``model`` (a bundle
 trained for it), when given, override the parameters file for every node; unset: the
@@ -10,7 +10,8 @@ parameters file's (by default the shipped hiro_snap task and bundle).
 By default (``container:=true``) the behavior_composer and the failure_monitor share one
 ``rcbht_container`` process: the monitor takes each state summary straight from the composer
 (the lowest state-to-verdict latency; docs/performance.md). ``container:=false`` runs every
-node as a process of its own.
+node as a process of its own. ``record:=FOLDER`` adds a trial_recorder writing a bag per
+trial and LABELS.csv into FOLDER (docs/tasks.md, "Record your trials").
 """
 
 import os
@@ -35,7 +36,12 @@ def _nodes(context):
         params.append(extra)
     ns = LaunchConfiguration("namespace")
     together = LaunchConfiguration("container")
+    record = LaunchConfiguration("record").perform(context)
+    recorder = [Node(package="rcbht_monitor", executable="trial_recorder", name="trial_recorder",
+                     namespace=ns, parameters=[*params, {"output": record}], output="screen")
+                ] if record else []
     return [
+        *recorder,
         *[Node(package="rcbht_monitor", executable=name, name=name, namespace=ns,
                parameters=params, output="screen") for name in ALWAYS],
         *[Node(package="rcbht_monitor", executable=name, name=name, namespace=ns,
@@ -60,5 +66,7 @@ def generate_launch_description():
                               description="task file for every node ('': the parameters')"),
         DeclareLaunchArgument("model", default_value="",
                               description="model bundle for the monitor ('': the parameters')"),
+        DeclareLaunchArgument("record", default_value="",
+                              description="a folder: also record the trials there ('': no)"),
         OpaqueFunction(function=_nodes),
     ])

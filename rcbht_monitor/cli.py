@@ -365,6 +365,22 @@ def cmd_labels(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_record(args: argparse.Namespace) -> int:
+    """Run the trial_recorder node until Ctrl-C: record the task's wrench and state topics
+    into FOLDER, one rosbag2 MCAP bag per trial (named by its start time), each appended to
+    FOLDER/LABELS.csv with an empty outcome (fill it in, or publish success|failure[:class]
+    on rcbht/label after a trial), then: rcbht train --task TASK --labels FOLDER/LABELS.csv.
+    A trial running at Ctrl-C is closed and noted incomplete. On the ROS domain of
+    ROS_DOMAIN_ID (default 0)."""
+    from rcbht_monitor.nodes.trial_recorder import main as record
+
+    params = {"output": str(Path(args.folder).resolve()),
+              "task": str(Path(args.task).resolve()) if args.task else "",
+              "labels": str(not args.no_labels).lower()}
+    return record(["rcbht-record", "--ros-args",
+                   *[x for k, v in params.items() for x in ("-p", f"{k}:={v}")]])
+
+
 def cmd_convert(args: argparse.Namespace) -> int:
     """Write a trial folder as a rosbag2 bag (MCAP) with /wrench (WrenchStamped),
     /controller_state (String) and /rcbht/trial, which `ros2 bag play` and the wrench
@@ -565,6 +581,12 @@ def build_parser() -> argparse.ArgumentParser:
     output_arg(lb, "labels file to create (.csv)")
     task_arg(lb)
     topic_args(lb)
+
+    rc = sub.command(cmd_record, "record trials from ROS 2 topics: a bag per trial, LABELS.csv")
+    rc.add_argument("folder", help="folder of the bags and LABELS.csv (created; a new "
+                    "session may reuse one: nothing is overwritten)")
+    task_arg(rc)
+    rc.add_argument("--no-labels", action="store_true", help="ignore rcbht/label")
 
     cv = sub.command(cmd_convert, "write a trial as a rosbag2 MCAP bag")
     trial_args(cv)

@@ -54,3 +54,28 @@ def test_a_stop_mid_trial_closes_its_bag_marked_incomplete(ros, tmp_path, sig):
         (row,) = csv.DictReader(fh)
     assert row["trial"] == bag.name and row["outcome"] == ""
     assert row["note"].startswith("incomplete: the recorder stopped during")
+
+
+def test_rcbht_record_runs_the_node_until_ctrl_c(ros, tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    from benchmarks.record import ROOT, TASK
+
+    out = tmp_path / "trials"
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros.domain_id), PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen([sys.executable, "-m", "rcbht_monitor.cli", "record", str(out),
+                             "--task", str(TASK)], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    pub = Publisher(ros.context)
+    try:
+        assert pub.wait_for_recorder()
+        proc.send_signal(signal.SIGINT)
+        output, _ = proc.communicate(timeout=10)
+    finally:
+        pub.close()
+        stop_processes([proc])
+    assert proc.returncode == 0, output
+    assert "recording task 'press_fit_demo' (ft/wrench, cell/state) into" in output
+    assert out.is_dir() and not any(out.iterdir())  # no trial, no bag, no LABELS.csv
