@@ -194,6 +194,58 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    """Propose per-axis gradient thresholds for a task from its success trials: the
+    raw-segment slopes (independent of the thresholds) give each threshold by --rule
+    (shares: each label class keeps its share in the HIRO profile; scale: the HIRO ladder
+    times one factor per axis), and the trials' peak contact deviation gives contact_force.
+    Writes a copy of the task file with them as its default profile 'calibrated' (the other
+    profiles unchanged) and a PNG of the slope histograms with the thresholds
+    (docs/tasks.md, "Calibrating the thresholds")."""
+    from rcbht_monitor.features.calibration import describe, measure, propose, success_trials
+    from rcbht_monitor.io.labels import read_labels
+    from rcbht_monitor.io.sources import find_inputs
+    from rcbht_monitor.taxonomy import load_config, load_task
+    from rcbht_monitor.taxonomy.calibration import calibrated_task_text, pool
+    from rcbht_monitor.viz.calibration import plot_slopes
+
+    cfg = load_config(None, args.task)
+    out = Path(args.output)
+    png = Path(args.plot) if args.plot else out.with_suffix(".png")
+    for path in (out, png):
+        if path.exists() and not args.force:
+            raise FileExistsError(f"{path} exists; give another name or --force")
+    if not args.trials and not args.labels:
+        raise ValueError("give trial folders, datasets or bags, or --labels LABELS.csv")
+    refs = find_inputs(args.trials, cfg.task, read_labels(args.labels) if args.labels else None,
+                       args.wrench_topic, args.state_topic, _warn)
+    trials = [r.load(cfg.task, args.outcome) for r in refs]
+    for w in (w for t in trials for w in t.warnings):
+        _warn(w)
+    measures = [measure(t, cfg) for t in success_trials(trials, cfg)]
+    cal = propose(measures, cfg, args.rule)
+    source = Path(cfg.task.path).name
+    tmp = out.with_name(f".{out.name}.tmp")
+    try:
+        tmp.write_text(calibrated_task_text(cfg.task, cal, source, describe(measures)))
+        load_config(None, load_task(tmp))  # what every command and node will read
+        tmp.replace(out)
+    finally:
+        tmp.unlink(missing_ok=True)
+    ref = cfg.profile.thresholds
+    plot_slopes(pool([m.slopes for m in measures], cfg.axes), cal, png, ref,
+                f"{cfg.task.name}: rule '{cal.rule}', {describe(measures)}")
+    print(f"{describe(measures)}; rule '{cal.rule}'; thresholds [pimp, bpos, mpos, spos], and "
+          f"their ratio to profile {cfg.profile.name!r} of {source}:")
+    for ax, thr in cal.thresholds.items():
+        ratio = " ".join(f"{r:.2f}" for r in cal.ratios(ref)[ax])
+        print(f"  {ax}  {cal.segments[ax]:>6} segments  "
+              f"[{', '.join(f'{v:.4g}' for v in thr)}]  x {ratio}")
+    print(f"  contact_force {cal.contact_force:.4g} N (was {cfg.task.contact_force:g})")
+    print(f"wrote {out} (default profile 'calibrated') and {png}")
+    return 0
+
+
 def _model_config(args: argparse.Namespace, bundle):
     """The bundle's taxonomy configuration with ``--task``'s topics (the bundle was checked
     to be of that task) when given."""
@@ -436,6 +488,7 @@ def build_parser() -> argparse.ArgumentParser:
         SENSOR_FORCE_NOISE,
         SENSOR_MOMENT_NOISE,
     )
+    from rcbht_monitor.taxonomy.calibration import RULES
 
     p = argparse.ArgumentParser(
         prog="rcbht",
@@ -530,6 +583,21 @@ def build_parser() -> argparse.ArgumentParser:
                          f"rcbht_monitor/learn/augment.py; {COPIES} is what docs/evaluation.md "
                          "measures); default 0: none")
     tr.add_argument("--quiet", action="store_true", help="no progress bars")
+
+    ca = sub.command(cmd_calibrate, "propose gradient thresholds from success trials: a "
+                     "calibrated copy of the task file and a slope histogram")
+    input_args(ca, "trials", "calibrate on the success trials this file labels")
+    task_arg(ca)
+    output_arg(ca, "calibrated task file to write (.yaml)")
+    ca.add_argument("--plot", metavar="PNG", help="slope histograms with the thresholds "
+                    "(default: the output's name with .png)")
+    ca.add_argument("--rule", choices=RULES, default="shares",
+                    help="'shares' (default): each threshold at the |slope| quantile that "
+                         "keeps its label class's share in the HIRO profile; 'scale': the HIRO "
+                         "ladder 70:46:23:1 times one factor per axis")
+    ca.add_argument("--outcome", choices=("success", "failure"),
+                    help="outcome of every trial given (overrides the dataset names)")
+    ca.add_argument("--force", action="store_true", help="overwrite existing output files")
 
     pr = sub.command(cmd_predict, "verdicts per checkpoint for trials or datasets")
     input_args(pr, "paths", "predict the trials this file names (outcomes not needed)")

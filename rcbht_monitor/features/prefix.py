@@ -24,8 +24,8 @@ of the failures but not in the others, a recording artefact that would otherwise
 classes before anything has happened.
 
 **First contact** (:func:`first_contact`): the first sample, after the warm-up, where the
-50 ms causal moving mean of ``|F|`` differs by more than ``contact_n`` = 2 N from its median
-over the first 0.5 s. Training labels a failure trial's prefixes from there on
+50 ms causal moving mean of ``|F|`` differs by more than the task's ``contact_force`` (HIRO:
+2 N) from its median over the first 0.5 s. Training labels a failure trial's prefixes from there on
 (:meth:`PrefixTable.train_rows`; :mod:`rcbht_monitor.learn.prefix_model` explains why).
 """
 
@@ -48,10 +48,11 @@ from rcbht_monitor.features.stream import EVAL_PERIOD, walk
 from rcbht_monitor.io.trials import Trial
 from rcbht_monitor.taxonomy.config import TaxonomyConfig, load_config
 from rcbht_monitor.taxonomy.encoder import Encoding
+from rcbht_monitor.taxonomy.task import CONTACT_FORCE
 
 WARMUP = 0.5  # s at the start of a trial outside every feature window
 TRAILING = 1.0  # s, the trailing feature window
-CONTACT_N = 2.0  # N, first-contact threshold on |F| above its start level
+CONTACT_N = CONTACT_FORCE  # N, first-contact threshold on |F| off its start level (default)
 CONTACT_BASE = 0.5  # s, the start level is the median |F| over the first CONTACT_BASE s
 CONTACT_SMOOTH = 0.05  # s, causal moving mean of |F| for the contact test
 LAYERS = ("segments", "composites", "behaviors")
@@ -70,6 +71,15 @@ def states_until(states: Sequence[tuple[str, float]], t_last: float) -> list[tup
 def first_contact(trial: Trial, threshold: float = CONTACT_N, base: float = CONTACT_BASE,
                   smooth: float = CONTACT_SMOOTH, warmup: float = WARMUP) -> float | None:
     """Time of the first contact (see the module doc), or None when there is none."""
+    t, dev = trial.t, contact_deviation(trial, base, smooth)
+    hit = (dev > threshold) & (t >= float(t[0]) + warmup)
+    return float(t[int(np.argmax(hit))]) if hit.any() else None
+
+
+def contact_deviation(trial: Trial, base: float = CONTACT_BASE,
+                      smooth: float = CONTACT_SMOOTH) -> np.ndarray:
+    """Per sample, how far the ``smooth`` s causal moving mean of ``|F|`` is from its median
+    over the first ``base`` s (N): what :func:`first_contact` compares with its threshold."""
     t, f = trial.t, np.linalg.norm(trial.wrench[:, :3], axis=1)
     t0 = float(t[0])
     level = float(np.median(f[t <= t0 + base]))
@@ -79,8 +89,7 @@ def first_contact(trial: Trial, threshold: float = CONTACT_N, base: float = CONT
     idx = np.arange(len(f))
     lo = np.maximum(0, idx + 1 - k)
     mean = (csum[idx + 1] - csum[lo]) / (idx + 1 - lo)
-    hit = (np.abs(mean - level) > threshold) & (t >= t0 + warmup)
-    return float(t[int(np.argmax(hit))]) if hit.any() else None
+    return np.abs(mean - level)
 
 
 def feature_names(axes: Sequence[str], states: Sequence[str]) -> list[str]:
@@ -167,7 +176,8 @@ def _cache_key(trial: Trial, cfg: TaxonomyConfig, period: float) -> str:
     h = hashlib.sha256()
     blob = {"v": FEATURES_VERSION, "id": trial.id, "profile": cfg.profile.name,
             "thresholds": cfg.profile.thresholds, "period": period, "warmup": WARMUP,
-            "trailing": TRAILING, "contact": [CONTACT_N, CONTACT_BASE, CONTACT_SMOOTH],
+            "trailing": TRAILING,
+            "contact": [cfg.task.contact_force, CONTACT_BASE, CONTACT_SMOOTH],
             "states": trial.reached_states()}
     h.update(json.dumps(blob, sort_keys=True, default=list).encode())
     h.update(np.ascontiguousarray(trial.t).tobytes())
@@ -196,7 +206,8 @@ def table_of(trial: Trial, cfg: TaxonomyConfig, period: float,
     label = label_of(trial) if trial.outcome is not None else -1  # -1: unknown (predict)
     return PrefixTable(trial.id, trial.dataset, label, np.array(times, float),
                        np.array(ns, int), np.array(rows, float).reshape(-1, d),
-                       np.array(st, int), float(trial.t[0]), trial.t_end, first_contact(trial),
+                       np.array(st, int), float(trial.t[0]), trial.t_end,
+                       first_contact(trial, cfg.task.contact_force),
                        trial.reached_states())
 
 

@@ -22,6 +22,7 @@ SCHEMA = "rcbht.task/1"
 DEFAULT_TASK = "hiro_snap"
 END_CHECKPOINT = "end"  # the checkpoint of the whole trial, after the task's states
 MAX_NAME = 64  # characters of a state or task name
+CONTACT_FORCE = 2.0  # N, the default first-contact threshold (HIRO's; ``contact_force``)
 
 
 class TaskError(ValueError):
@@ -31,8 +32,9 @@ class TaskError(ValueError):
 @dataclass(frozen=True)
 class Task:
     """One task: its states (in order), the state messages that end a trial, the taxonomy's
-    sample period, the threshold profiles (raw, :func:`~.config.load_config` builds them) and
-    the default topic names."""
+    sample period, the threshold profiles (raw, :func:`~.config.load_config` builds them), the
+    default topic names and the first-contact force (N) that labels the anytime model's
+    training prefixes (training only: not part of :meth:`identity`)."""
 
     name: str
     states: tuple[str, ...]
@@ -43,6 +45,7 @@ class Task:
     topics: dict[str, str]
     idle_timeout: float
     description: str = ""
+    contact_force: float = CONTACT_FORCE
     path: str = ""
     sha256: str = field(default="", compare=False)
 
@@ -179,11 +182,15 @@ def _task(raw: dict[str, Any], p: Path) -> Task:
     idle = raw.get("idle_timeout", 1.0)
     if isinstance(idle, bool) or not isinstance(idle, (int, float)) or not idle > 0:
         raise fail("idle_timeout", f"a positive number of seconds, got {idle!r}")
+    contact = raw.get("contact_force", CONTACT_FORCE)
+    if isinstance(contact, bool) or not isinstance(contact, (int, float)) or \
+            not (math.isfinite(contact) and contact > 0):
+        raise fail("contact_force", f"a positive number of newtons, got {contact!r}")
     ident = {"name": name, "states": list(states), "end_states": list(ends),
              "sample_period": float(period), "profiles": profiles}
     sha = hashlib.sha256(_canonical(ident).encode()).hexdigest()
     return Task(name, states, ends, float(period), profiles, str(default), topics, float(idle),
-                str(raw.get("description", "")).strip(), str(p), sha)
+                str(raw.get("description", "")).strip(), float(contact), str(p), sha)
 
 
 def _name(value: Any, key: str, fail) -> str:

@@ -1,0 +1,259 @@
+"""Gradient thresholds from data (``rcbht calibrate``): per axis, the four thresholds
+``[pimp, bpos, mpos, spos]`` proposed from the slopes of a task's success trials.
+
+**Which slopes.** The slopes of the *raw segments* (the ``segments`` layer the classifier
+counts): where the growing-window segmenter closes a window depends on R² alone
+(:class:`~.primitives.AxisSegmenter`), never on the thresholds, so a trial's raw slopes are a
+function of its signal and one segmentation serves every threshold set. Calibrating from them
+has no circularity and needs no fixed-point iteration. The primitive clean-up after labelling
+(label-run merging, duration pass) does depend on the thresholds; its slopes are not used.
+
+**Rules** (``c_k``: the share of a HIRO axis's raw segments with ``|slope| >= T_k`` under the
+HIRO ``online`` profile, measured on the HIRO dev successes: :data:`HIRO_SHARES`):
+
+- ``shares``: each ``T_k`` is the ``1 - c_k`` quantile of the axis's ``|slope|``, so every
+  label class keeps its HIRO share of the calibration trials' segments;
+- ``scale``: the HIRO ladder (:data:`HIRO_LADDER`) times one factor per axis, the geometric
+  mean of the ``shares`` rule's four ratios ``T_k / ladder_k``: the ladder's proportions
+  (70 : 46 : 23 : 1) are kept, the shares only on average.
+
+Both are equivariant: slopes ``a`` times larger give thresholds ``a`` times larger. The
+contact force (:func:`contact_force`) is proposed the same way, from the peak first-contact
+deviation of the success trials.
+"""
+
+from __future__ import annotations
+
+import math
+import textwrap
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import yaml
+
+from .config import AXES, TaxonomyConfig
+from .encoder import Encoder
+from .task import Task
+
+RULES = ("shares", "scale")
+# The HIRO online profile (config/tasks/hiro_snap.yaml), the reference of both rules.
+HIRO_LADDER: dict[str, tuple[float, float, float, float]] = {
+    **{ax: (70.0, 46.0, 23.0, 1.0) for ax in ("Fx", "Fy", "Fz")},
+    **{ax: (7.0, 4.6, 2.3, 0.1) for ax in ("Mx", "My", "Mz")},
+}
+# Share of raw segments with |slope| >= pimp, bpos, mpos, spos of HIRO_LADDER, per axis, on
+# the 64 HIRO dev success trials (SIM and REAL; `benchmarks/calibration.py --shares` prints
+# them again).
+HIRO_SHARES: dict[str, tuple[float, float, float, float]] = {
+    "Fx": (0.03363, 0.05969, 0.1115, 0.5989),
+    "Fy": (0.005018, 0.01326, 0.04055, 0.4572),
+    "Fz": (0.01807, 0.03513, 0.09225, 0.5993),
+    "Mx": (0.01342, 0.03256, 0.1019, 0.7100),
+    "My": (0.07003, 0.1058, 0.1805, 0.7708),
+    "Mz": (0.0007573, 0.003534, 0.02651, 0.6456),
+}
+# The HIRO contact force (N) over the median peak first-contact deviation of the HIRO dev
+# successes (features.prefix.contact_deviation; `benchmarks/calibration.py --shares`).
+HIRO_CONTACT_SHARE = 0.07711
+MIN_SEGMENTS = 50  # per axis: fewer slopes give no usable upper quantiles
+
+
+class CalibrationError(ValueError):
+    """Slopes that give no valid threshold set (too few, constant or quantised); names the
+    axis."""
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Proposed thresholds per axis, with what they were derived from."""
+
+    rule: str
+    thresholds: dict[str, tuple[float, float, float, float]]
+    segments: dict[str, int]  # raw segments per axis used
+    shares: dict[str, tuple[float, float, float, float]]  # |slope| >= T_k on those segments
+    contact_force: float | None = None
+
+    def ratios(self, other: Mapping[str, Sequence[float]]) -> dict[str, np.ndarray]:
+        """``thresholds / other`` per axis (e.g. against a published profile)."""
+        return {ax: np.asarray(v) / np.asarray(other[ax], float)
+                for ax, v in self.thresholds.items()}
+
+
+def trial_slopes(t: np.ndarray, wrench: np.ndarray, cfg: TaxonomyConfig) -> dict[str, np.ndarray]:
+    """The slopes of a trial's raw segments per axis (the whole trial; independent of the
+    profile's thresholds, see the module doc). ``t`` should be at the task's period."""
+    enc = Encoder(cfg)
+    enc.push_block(t, wrench)
+    opened = enc.open_segments()
+    out = {}
+    for ax in cfg.axes:
+        segs = enc.closed_segments(ax) + ([opened[ax]] if opened[ax] else [])
+        out[ax] = np.array([p.gradient for p in segs if math.isfinite(p.gradient)], float)
+    return out
+
+
+def exceedance(slopes: np.ndarray, thresholds: Sequence[float]) -> np.ndarray:
+    """The share of ``|slopes|`` at or above each threshold."""
+    mag = np.abs(np.asarray(slopes, float))
+    return np.array([float((mag >= thr).mean()) for thr in thresholds])
+
+
+def share_thresholds(slopes: np.ndarray, shares: Sequence[float]) -> np.ndarray:
+    """The ``1 - c`` quantiles of ``|slopes|`` for each share ``c`` (the ``shares`` rule)."""
+    mag = np.abs(np.asarray(slopes, float))
+    return np.quantile(mag, 1.0 - np.asarray(shares, float))
+
+
+def axis_thresholds(slopes: np.ndarray, rule: str, shares: Sequence[float],
+                    ladder: Sequence[float]) -> np.ndarray:
+    """One axis's thresholds by ``rule`` (module doc), not yet checked."""
+    q = share_thresholds(slopes, shares)
+    if rule == "shares":
+        return q
+    if rule == "scale":
+        with np.errstate(divide="ignore"):
+            factor = float(np.exp(np.mean(np.log(q / np.asarray(ladder, float)))))
+        return factor * np.asarray(ladder, float)
+    raise ValueError(f"unknown calibration rule {rule!r}; one of {RULES}")
+
+
+def calibrate(slopes: Mapping[str, np.ndarray], rule: str = "shares",
+              shares: Mapping[str, Sequence[float]] | None = None,
+              ladder: Mapping[str, Sequence[float]] | None = None,
+              contact_peaks: Sequence[float] = ()) -> Calibration:
+    """Thresholds for every axis of ``slopes`` (raw-segment slopes of success trials, pooled
+    per axis) by ``rule``; with ``contact_peaks`` (one per trial), a contact force too.
+
+    Raises:
+        ValueError: an unknown rule, or an axis without reference shares.
+        CalibrationError: an axis with fewer than :data:`MIN_SEGMENTS` slopes, or whose
+            thresholds are not four decreasing positive numbers (a constant or quantised
+            signal).
+    """
+    if rule not in RULES:
+        raise ValueError(f"unknown calibration rule {rule!r}; one of {RULES}")
+    shares = HIRO_SHARES if shares is None else shares
+    ladder = HIRO_LADDER if ladder is None else ladder
+    out, counts, got = {}, {}, {}
+    for ax, g in slopes.items():
+        if ax not in shares or ax not in ladder:
+            raise ValueError(f"axis {ax}: no reference shares (known: {sorted(shares)})")
+        g = np.asarray(g, float)
+        if len(g) < MIN_SEGMENTS:
+            raise CalibrationError(f"axis {ax}: {len(g)} segments, at least {MIN_SEGMENTS} "
+                                   "are needed (more or longer success trials)")
+        thr = axis_thresholds(g, rule, shares[ax], ladder[ax])
+        if not (np.isfinite(thr).all() and thr[3] > 0 and (np.diff(thr) < 0).all()):
+            raise CalibrationError(
+                f"axis {ax}: the slopes give thresholds {[float(v) for v in thr]}, not four "
+                "decreasing positive numbers (is the axis constant or quantised?)")
+        out[ax] = tuple(float(v) for v in thr)
+        counts[ax] = len(g)
+        got[ax] = tuple(float(v) for v in exceedance(g, thr))
+    force = contact_force(contact_peaks) if len(contact_peaks) else None
+    return Calibration(rule, out, counts, got, force)
+
+
+def contact_force(peaks: Sequence[float], share: float = HIRO_CONTACT_SHARE) -> float:
+    """The first-contact force: ``share`` of the median peak contact deviation of the
+    success trials (HIRO's ratio by default).
+
+    Raises:
+        CalibrationError: no positive peak.
+    """
+    p = np.asarray(peaks, float)
+    p = p[np.isfinite(p)]
+    med = float(np.median(p)) if len(p) else 0.0
+    if not med > 0:
+        raise CalibrationError("the success trials' forces never leave their start level: "
+                               "no contact force can be proposed")
+    return share * med
+
+
+def pool(per_trial: Sequence[Mapping[str, np.ndarray]],
+         axes: Sequence[str] = AXES) -> dict[str, np.ndarray]:
+    """Per-trial slopes (:func:`trial_slopes`) pooled per axis."""
+    return {ax: np.concatenate([s[ax] for s in per_trial]) if per_trial else np.zeros(0)
+            for ax in axes}
+
+
+# ------------------------------------------------------------------------ the task file copy
+
+PROFILE = "calibrated"  # the profile a calibrated copy adds (and makes its default)
+
+
+def number(v: float) -> str:
+    """``v`` to 4 significant digits as a YAML float (always with a dot: ``1.0e-05``)."""
+    text = f"{float(v):.4g}"
+    mantissa, _, exp = text.partition("e")
+    if "." not in mantissa:
+        mantissa += ".0"
+    return mantissa + (f"e{exp}" if exp else "")
+
+
+def _flow(value: object) -> str:
+    return yaml.safe_dump(value, default_flow_style=True, allow_unicode=True,
+                          width=10**6).strip().removesuffix("...").strip()
+
+
+def _block(value: object, indent: int) -> list[str]:
+    text = yaml.safe_dump(value, sort_keys=False, default_flow_style=None,
+                          allow_unicode=True, width=90)
+    return [" " * indent + line if line else line for line in text.splitlines()]
+
+
+def calibrated_task_text(task: Task, cal: Calibration, source: str, trials: str,
+                         profile: str = PROFILE) -> str:
+    """A copy of ``task`` as YAML with ``cal``'s thresholds as
+    profile ``profile`` (its default profile) and, if proposed, its contact force; the other
+    profiles are kept. ``source`` names the task file it was made from, ``trials`` the
+    calibration trials (both go into comments and the profile's description)."""
+    rule_doc = {"shares": "each threshold at the |slope| quantile that gives its label class "
+                          "the share it has in the HIRO online profile",
+                "scale": "the HIRO online ladder (70:46:23:1) times one factor per axis, "
+                         "matched to the HIRO label shares on average (geometric mean)"}
+    head = (f"Calibrated copy of {source}, written by `rcbht calibrate --rule {cal.rule}`. "
+            f"Profile '{profile}' (the default here): gradient thresholds from the "
+            f"raw-segment slopes of {trials}. Rule '{cal.rule}': {rule_doc[cal.rule]} "
+            "(docs/tasks.md, \"Calibrating the thresholds\"). The other profiles are the "
+            "source's, not calibrated.")
+    lines = [*_comment(head, 0),
+             f"schema: {_flow('rcbht.task/1')}",
+             f"name: {_flow(task.name)}"]
+    if task.description:
+        lines += ["description: >-", *_wrap(task.description, 2)]
+    lines += [f"states: {_flow(list(task.states))}",
+              f"end_states: {_flow(list(task.end_states))}",
+              f"sample_period: {task.sample_period!r}",
+              "topics:", *(f"  {k}: {_flow(v)}" for k, v in task.topics.items()),
+              f"idle_timeout: {task.idle_timeout!r}"]
+    force = task.contact_force if cal.contact_force is None else cal.contact_force
+    how = ("calibrated: HIRO's share of the success trials' median peak deviation"
+           if cal.contact_force is not None else "the source's")
+    lines += [*_comment("first-contact force (N) that labels the anytime model's training "
+                        f"prefixes ({how})", 0), f"contact_force: {number(force)}",
+              f"default_profile: {_flow(profile)}", "profiles:", f"  {profile}:",
+              "    description: >-",
+              *_wrap(f"Calibrated by rcbht calibrate, rule '{cal.rule}', from {trials}.", 6),
+              "    # per axis [pimp, bpos, mpos, spos]; comment: raw segments used, and the",
+              "    # share of them at or above each threshold",
+              "    thresholds:"]
+    for ax, thr in cal.thresholds.items():
+        got = " ".join(f"{100 * c:.1f}%" for c in cal.shares[ax])
+        lines.append(f"      {ax}: [{', '.join(number(v) for v in thr)}]"
+                     f"  # {cal.segments[ax]} segments; {got}")
+    for name, prof in task.profiles.items():
+        if name != profile:
+            lines += _block({name: prof}, 2)
+    return "\n".join(lines) + "\n"
+
+
+def _comment(text: str, indent: int) -> list[str]:
+    return [line.replace(" " * indent, " " * indent + "# ", 1)
+            for line in _wrap(text, indent, 92)]
+
+
+def _wrap(text: str, indent: int, width: int = 94) -> list[str]:
+    return textwrap.wrap(" ".join(text.split()), width - indent, initial_indent=" " * indent,
+                         subsequent_indent=" " * indent, break_on_hyphens=False)
