@@ -6,7 +6,7 @@ SHARED ?= ../shared
 export ROS_LOG_DIR ?= $(CURDIR)/.ros_log
 export PYTHONDONTWRITEBYTECODE = 1
 
-.PHONY: setup demo test colcon test-oldstack lint bench record-check model evaluate anytime clean
+.PHONY: setup demo test colcon test-oldstack lint bench record-check model evaluate anytime calibrate-check clean
 
 # re-installed when a taxonomy source changes: pip compiles its rule layers with mypyc (setup.py)
 $(BIN)/.installed: setup.py pyproject.toml $(wildcard rcbht_monitor/taxonomy/*.py)
@@ -56,6 +56,11 @@ evaluate: setup
 # anytime detection: delay and false-alarm rate by repeated CV (about 6 minutes)
 anytime: setup
 	$(BIN)/rcbht evaluate $(SHARED)/data/hiro_snap --protocol anytime --repeats 10 --out out/anytime
+
+# rcbht calibrate validated on the dev trials: thresholds against the published ones, forces
+# x10 and x0.1, and the CV balanced accuracy with each threshold set (about 20 minutes)
+calibrate-check: setup
+	$(BIN)/python benchmarks/calibration.py $(SHARED)/data/hiro_snap --repeats 5
 
 clean:
 	rm -rf $(VENV) .venv-colcon .venv-oldstack .ros_log .pytest_cache *.egg-info build *.so \

@@ -202,7 +202,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     Writes a copy of the task file with them as its default profile 'calibrated' (the other
     profiles unchanged) and a PNG of the slope histograms with the thresholds
     (docs/tasks.md, "Calibrating the thresholds")."""
-    from rcbht_monitor.features.calibration import describe, measure, propose, success_trials
+    from rcbht_monitor.features.calibration import calibrate_trials, describe, success_trials
     from rcbht_monitor.io.labels import read_labels
     from rcbht_monitor.io.sources import find_inputs
     from rcbht_monitor.taxonomy import load_config, load_task
@@ -220,10 +220,10 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     refs = find_inputs(args.trials, cfg.task, read_labels(args.labels) if args.labels else None,
                        args.wrench_topic, args.state_topic, _warn)
     trials = [r.load(cfg.task, args.outcome) for r in refs]
-    for w in (w for t in trials for w in t.warnings):
+    used = success_trials(trials, cfg)
+    for w in (w for t in used for w in t.warnings):
         _warn(w)
-    measures = [measure(t, cfg) for t in success_trials(trials, cfg)]
-    cal = propose(measures, cfg, args.rule)
+    cal, measures = calibrate_trials(used, cfg, args.rule)
     source = Path(cfg.task.path).name
     tmp = out.with_name(f".{out.name}.tmp")
     try:
@@ -241,7 +241,10 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         ratio = " ".join(f"{r:.2f}" for r in cal.ratios(ref)[ax])
         print(f"  {ax}  {cal.segments[ax]:>6} segments  "
               f"[{', '.join(f'{v:.4g}' for v in thr)}]  x {ratio}")
-    print(f"  contact_force {cal.contact_force:.4g} N (was {cfg.task.contact_force:g})")
+    print(f"  contact_force {cal.contact_force:.4g} N (was {cfg.task.contact_force:g}); "
+          "segmenter ss_cutoff " + " ".join(f"{ax} {v:.3g}" for ax, v in cal.ss_cutoff.items())
+          + f" after {cal.iterations} segmentations"
+          + ("" if cal.converged else " (NOT converged: the thresholds still move)"))
     print(f"wrote {out} (default profile 'calibrated') and {png}")
     return 0
 

@@ -1,20 +1,31 @@
-"""What ``rcbht calibrate`` measures of a task's success trials: the raw-segment slopes per
-axis and each trial's peak first-contact deviation; the rule that turns them into thresholds
+"""What ``rcbht calibrate`` measures of a task's success trials -- the raw-segment slopes per
+axis and each trial's peak first-contact deviation -- and the fixed point of thresholds and
+segmentation cut-offs (:func:`calibrate_trials`); the rule that turns slopes into thresholds
 is :mod:`rcbht_monitor.taxonomy.calibration`."""
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from rcbht_monitor.features.prefix import WARMUP, contact_deviation
 from rcbht_monitor.io.trials import Trial, at_period
-from rcbht_monitor.taxonomy.calibration import Calibration, CalibrationError, calibrate, pool
+from rcbht_monitor.taxonomy.calibration import (
+    Calibration,
+    CalibrationError,
+    calibrate,
+    cutoffs,
+    pool,
+)
 from rcbht_monitor.taxonomy.calibration import trial_slopes as _slopes
 from rcbht_monitor.taxonomy.config import TaxonomyConfig
+
+TOLERANCE = 0.01  # fixed point: each axis's threshold factor consistent within 1 %
+MAX_ITERATIONS = 8
 
 
 @dataclass
@@ -72,3 +83,47 @@ def describe(measures: Sequence[TrialMeasures]) -> str:
     per = Counter(m.dataset or "-" for m in measures)
     return (f"{len(measures)} success trial{'s' * (len(measures) != 1)} ("
             + ", ".join(f"{k}: {n}" for k, n in sorted(per.items())) + ")")
+
+
+def with_cutoffs(cfg: TaxonomyConfig, cut: dict[str, float]) -> TaxonomyConfig:
+    """``cfg`` whose profile segments with the cut-offs ``cut`` per axis."""
+    return replace(cfg, profile=replace(cfg.profile, ss_cutoff=dict(cut)))
+
+
+def calibrate_trials(trials: Sequence[Trial], cfg: TaxonomyConfig, rule: str = "shares",
+                     tol: float = TOLERANCE, max_iterations: int = MAX_ITERATIONS
+                     ) -> tuple[Calibration, list[TrialMeasures]]:
+    """Thresholds, contact force and segmenter cut-offs for the success ``trials``.
+
+    The fixed point: an axis's cut-off ``c`` must equal the taxonomy's ``ss_cutoff`` times
+    the square of the threshold factor (:meth:`Calibration.factors`) its slopes give when
+    segmented with ``c``. Each axis segments on its own, so each is solved on its own, in
+    ``log c``: a plain step first (from the profile's cut-offs), then secant steps, until every
+    axis is consistent within ``tol`` in its factor or after ``max_iterations``
+    segmentations. Returns the calibration (with the cut-offs its slopes came from) and its
+    measures. Raises as :func:`propose`."""
+    base = float(cfg.prim["ss_cutoff"])
+    trials = [at_period(t, cfg.task.sample_period) for t in trials]
+    x = {ax: math.log((cfg.profile.ss_cutoff or {}).get(ax, base)) for ax in cfg.axes}
+    last: dict[str, tuple[float, float]] = {}  # axis -> previous (x, h)
+    for k in range(1, max_iterations + 1):
+        cut = {ax: math.exp(v) for ax, v in x.items()}
+        measures = [measure(t, with_cutoffs(cfg, cut)) for t in trials]
+        cal = propose(measures, cfg, rule)
+        h = {ax: math.log(c) - x[ax] for ax, c in cutoffs(cal, base).items()}
+        if max(abs(v) for v in h.values()) <= 2 * tol:  # cut-off ~ factor²: 2 tol in log
+            return replace(cal, ss_cutoff=cut, iterations=k), measures
+        step = {ax: _step(x[ax], h[ax], last.get(ax)) for ax in cfg.axes}
+        last = {ax: (x[ax], h[ax]) for ax in cfg.axes}
+        x = {ax: x[ax] + step[ax] for ax in cfg.axes}
+    return replace(cal, ss_cutoff=cut, iterations=max_iterations, converged=False), measures
+
+
+def _step(x: float, h: float, prev: tuple[float, float] | None, limit: float = 3.0) -> float:
+    """The secant step towards ``h(x) = 0`` from the previous point, else the plain step
+    ``h`` (also when the secant step is longer than ``limit`` in log)."""
+    if prev is not None and h != prev[1]:
+        secant = -h * (x - prev[0]) / (h - prev[1])
+        if abs(secant) <= limit:
+            return secant
+    return h

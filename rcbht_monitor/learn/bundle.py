@@ -53,6 +53,8 @@ def taxonomy_fingerprint(cfg: TaxonomyConfig) -> str:
     blob = {"axes": cfg.axes, "prim": cfg.prim, "mc": cfg.mc, "llb": cfg.llb,
             "profile": prof.name, "thresholds": prof.thresholds,
             "switch": prof.domain_switch.__dict__ if prof.domain_switch else None}
+    if prof.ss_cutoff is not None:  # only then: the fingerprints of other profiles unchanged
+        blob["ss_cutoff"] = prof.ss_cutoff
     return hashlib.sha256(json.dumps(blob, sort_keys=True, default=list).encode()).hexdigest()
 
 

@@ -2,11 +2,16 @@
 ``[pimp, bpos, mpos, spos]`` proposed from the slopes of a task's success trials.
 
 **Which slopes.** The slopes of the *raw segments* (the ``segments`` layer the classifier
-counts): where the growing-window segmenter closes a window depends on R² alone
-(:class:`~.primitives.AxisSegmenter`), never on the thresholds, so a trial's raw slopes are a
-function of its signal and one segmentation serves every threshold set. Calibrating from them
-has no circularity and needs no fixed-point iteration. The primitive clean-up after labelling
-(label-run merging, duration pass) does depend on the thresholds; its slopes are not used.
+counts): where the growing-window segmenter closes a window depends on R² and on the
+sum-of-squares cut-off (``ss_cutoff``: sums of squares below it count as 0, a perfect fit),
+never on the gradient thresholds (:class:`~.primitives.AxisSegmenter`). The primitive
+clean-up after labelling (label-run merging, duration pass) does depend on the thresholds; its
+slopes are not used. The cut-off is in the axis's units squared (HIRO: 1e-4 N² or N²m²), so a
+task at another force scale needs its own: the calibration scales it with the square of the
+axis's threshold factor (:meth:`Calibration.factors`, :func:`cutoffs`) and segments again,
+until the thresholds change by less than a tolerance (a fixed point:
+:func:`rcbht_monitor.features.calibration.calibrate_trials`). For a signal ``a`` times a
+HIRO one the fixed point is the HIRO segmentation and thresholds ``a`` times HIRO's.
 
 **Rules** (``c_k``: the share of a HIRO axis's raw segments with ``|slope| >= T_k`` under the
 HIRO ``online`` profile, measured on the HIRO dev successes: :data:`HIRO_SHARES`):
@@ -73,6 +78,14 @@ class Calibration:
     segments: dict[str, int]  # raw segments per axis used
     shares: dict[str, tuple[float, float, float, float]]  # |slope| >= T_k on those segments
     contact_force: float | None = None
+    ss_cutoff: dict[str, float] | None = None  # the segmentation's cut-offs (fixed point)
+    iterations: int = 1  # segmentations until the fixed point
+    converged: bool = True
+
+    def factors(self, ladder: Mapping[str, Sequence[float]] | None = None) -> dict[str, float]:
+        """Per axis, the geometric mean of ``thresholds / ladder`` (default: HIRO's)."""
+        ladder = HIRO_LADDER if ladder is None else ladder
+        return {ax: float(np.exp(np.mean(np.log(r)))) for ax, r in self.ratios(ladder).items()}
 
     def ratios(self, other: Mapping[str, Sequence[float]]) -> dict[str, np.ndarray]:
         """``thresholds / other`` per axis (e.g. against a published profile)."""
@@ -153,6 +166,12 @@ def calibrate(slopes: Mapping[str, np.ndarray], rule: str = "shares",
         got[ax] = tuple(float(v) for v in exceedance(g, thr))
     force = contact_force(contact_peaks) if len(contact_peaks) else None
     return Calibration(rule, out, counts, got, force)
+
+
+def cutoffs(cal: Calibration, base: float) -> dict[str, float]:
+    """The segmenter's cut-off per axis for ``cal``: ``base`` (HIRO's) times the square of
+    the axis's threshold factor against the HIRO ladder."""
+    return {ax: base * f * f for ax, f in cal.factors().items()}
 
 
 def contact_force(peaks: Sequence[float], share: float = HIRO_CONTACT_SHARE) -> float:
@@ -243,6 +262,12 @@ def calibrated_task_text(task: Task, cal: Calibration, source: str, trials: str,
         got = " ".join(f"{100 * c:.1f}%" for c in cal.shares[ax])
         lines.append(f"      {ax}: [{', '.join(number(v) for v in thr)}]"
                      f"  # {cal.segments[ax]} segments; {got}")
+    if cal.ss_cutoff:
+        lines += [*_comment("the segmenter's sum-of-squares cut-off per axis: HIRO's 1e-4 times "
+                            "the square of the axis's threshold factor (a fixed point after "
+                            f"{cal.iterations} segmentation(s))", 4),
+                  "    ss_cutoff: {" + ", ".join(f"{ax}: {number(v)}"
+                                                 for ax, v in cal.ss_cutoff.items()) + "}"]
     for name, prof in task.profiles.items():
         if name != profile:
             lines += _block({name: prof}, 2)

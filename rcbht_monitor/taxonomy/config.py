@@ -3,6 +3,7 @@ threshold profile, states and sample period (its task file, :mod:`.task`)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import lru_cache
 from importlib import resources
@@ -29,12 +30,15 @@ class DomainSwitch:
 
 @dataclass(frozen=True)
 class Profile:
-    """Gradient thresholds ``(pimp, bpos, mpos, spos)`` per axis, optionally data-scaled."""
+    """Gradient thresholds ``(pimp, bpos, mpos, spos)`` per axis, optionally data-scaled, and
+    optionally the segmenter's sum-of-squares cut-off per axis (None: the taxonomy's
+    ``primitives.ss_cutoff`` for every axis; a calibrated profile scales it with the axis)."""
 
     name: str
     thresholds: dict[str, tuple[float, float, float, float]]
     domain_switch: DomainSwitch | None = None
     description: str = ""
+    ss_cutoff: dict[str, float] | None = None
 
     @property
     def causal(self) -> bool:
@@ -82,7 +86,20 @@ def _profile(name: str, raw: dict[str, Any]) -> Profile:
         ds = DomainSwitch(tuple(switch["axes"]), float(switch["below"]), float(switch["scale"]),
                           int(switch.get("order_statistic", 4)),
                           tuple(float(m) for m in switch.get("margins", (1.02, 0.98))))
-    return Profile(name, thresholds, ds, str(raw.get("description", "")).strip())
+    return Profile(name, thresholds, ds, str(raw.get("description", "")).strip(),
+                   _cutoffs(name, raw.get("ss_cutoff")))
+
+
+def _cutoffs(name: str, raw: Any) -> dict[str, float] | None:
+    if raw is None:
+        return None
+    ok = isinstance(raw, dict) and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0
+        for v in raw.values())
+    if not ok:
+        raise ValueError(f"profile {name!r}: ss_cutoff must map axes to positive numbers, got "
+                         f"{raw!r}")
+    return {str(ax): float(v) for ax, v in raw.items()}
 
 
 @lru_cache(maxsize=32)
@@ -113,6 +130,9 @@ def _config(name: str, t: Task) -> TaxonomyConfig:
     missing = [ax for ax in axes if ax not in prof.thresholds]
     if missing:
         raise TaskError(f"{t.path}: profile {name!r} has no thresholds for axes {missing}")
+    stray = sorted(set(prof.ss_cutoff or {}) - set(axes))
+    if stray:
+        raise TaskError(f"{t.path}: profile {name!r}: ss_cutoff for unknown axes {stray}")
     return TaxonomyConfig(prof, axes, raw["primitives"], raw["composites"], raw["behaviors"], t)
 
 

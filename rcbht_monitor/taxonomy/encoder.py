@@ -146,8 +146,10 @@ class Encoder:
         cfg = self.config
         self.axes = cfg.axes
         self.w = cfg.window
+        cut = cfg.profile.ss_cutoff or {}
         self._segs = [AxisSegmenter(self.w, float(cfg.prim["r2_threshold"]),
-                                    float(cfg.prim["ss_cutoff"])) for _ in self.axes]
+                                    float(cut.get(ax, cfg.prim["ss_cutoff"])))
+                      for ax in self.axes]
         switch = cfg.profile.domain_switch
         self._order = _OrderStats(switch.order_statistic, len(self.axes)) if switch else None
         self._pend_t: list[float] = []

@@ -1,0 +1,245 @@
+"""Validation of ``rcbht calibrate`` (issue #17 item 3) on the HIRO dev trials, where the
+answer is known: the published thresholds, and forces scaled by a known factor.
+
+    python benchmarks/calibration.py [DATA] [--rule shares|scale] [--repeats 5]
+                                     [--scales 10 0.1] [--splits 5] [--no-cv] [--shares]
+
+Printed:
+
+1. the thresholds calibrated on all dev successes, as ratios to the published ``online``
+   ones (the rule's HIRO shares come from these trials: this checks the implementation);
+2. held out: shares measured on a random half of the successes (per dataset), thresholds
+   calibrated on the other half (``--splits`` halvings): the ratio range per axis;
+3. calibrated on the SIM or the REAL successes alone (the trial mix matters);
+4. every trial's forces and moments times each ``--scales`` factor: the calibrated thresholds
+   over factor x published, the raw-segment count against the unscaled trials, and the
+   contact force over factor x 2 N;
+5. (unless ``--no-cv``) repeated stratified 5-fold CV (``evaluation.protocols.repeated_cv``,
+   the same folds for every threshold set: same trials, order and seeds) of every checkpoint
+   per domain: balanced accuracy with the published thresholds, with the calibrated ones,
+   and on the scaled trials with their calibrated thresholds and with the published ones.
+
+``--shares`` prints only the constants of the rule (``HIRO_SHARES``, ``HIRO_CONTACT_SHARE``)
+as measured on DATA. About 2 min per threshold set and 5 CV repeats on 2 cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from rcbht_monitor.evaluation.protocols import _specs, repeated_cv, svm_factory, task
+from rcbht_monitor.features.calibration import (
+    TrialMeasures,
+    calibrate_trials,
+    describe,
+    measure,
+    success_trials,
+)
+from rcbht_monitor.features.checkpoints import EncodedTrial
+from rcbht_monitor.features.labels import domain_of
+from rcbht_monitor.features.prefix import CONTACT_N
+from rcbht_monitor.io.sources import find_inputs
+from rcbht_monitor.io.trials import Trial
+from rcbht_monitor.taxonomy.calibration import (
+    Calibration,
+    calibrate,
+    calibrated_task_text,
+    exceedance,
+    pool,
+)
+from rcbht_monitor.taxonomy.config import TaxonomyConfig, load_config
+from rcbht_monitor.taxonomy.task import load_task
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def load(data: str, cfg: TaxonomyConfig) -> list[Trial]:
+    """Every trial under ``data`` (HIRO folders), with the outcome of its dataset name."""
+    return [r.load(cfg.task) for r in find_inputs([data], cfg.task, report=lambda w: None)]
+
+
+def scaled(trials: Sequence[Trial], factor: float) -> list[Trial]:
+    """The trials with forces and moments times ``factor``."""
+    return [replace(t, wrench=t.wrench * factor) for t in trials]
+
+
+def run_calibration(measures: Sequence[TrialMeasures], cfg: TaxonomyConfig, rule: str,
+                    shares: dict | None = None) -> Calibration:
+    return calibrate(pool([m.slopes for m in measures], cfg.axes), rule, shares,
+                     contact_peaks=[m.contact_peak for m in measures])
+
+
+def calibrated_config(cfg: TaxonomyConfig, cal: Calibration, what: str,
+                      folder: Path) -> TaxonomyConfig:
+    """The configuration of the task file ``rcbht calibrate`` would write (read back)."""
+    path = folder / f"calibrated-{len(list(folder.iterdir()))}.yaml"
+    path.write_text(calibrated_task_text(cfg.task, cal, Path(cfg.task.path).name, what))
+    return load_config(None, load_task(path))
+
+
+def published(cfg: TaxonomyConfig) -> dict[str, np.ndarray]:
+    return {ax: np.asarray(cfg.profile.thresholds[ax], float) for ax in cfg.axes}
+
+
+def ratio_line(cal: Calibration, ref: dict[str, np.ndarray], factor: float = 1.0) -> str:
+    return "  ".join(f"{ax} " + " ".join(f"{r:.2f}" for r in cal.ratios(
+        {a: factor * v for a, v in ref.items()})[ax]) for ax in cal.thresholds)
+
+
+def held_out(measures: Sequence[TrialMeasures], cfg: TaxonomyConfig, rule: str, splits: int,
+             seed: int = 0) -> dict[str, tuple[float, float]]:
+    """Per axis, the range of calibrated / published over ``splits`` halvings (shares from
+    one half of each dataset's successes, thresholds from the other)."""
+    ref, rng = published(cfg), np.random.default_rng(seed)
+    lo = {ax: np.inf for ax in cfg.axes}
+    hi = {ax: -np.inf for ax in cfg.axes}
+    by_set: dict[str, list[TrialMeasures]] = {}
+    for m in measures:
+        by_set.setdefault(m.dataset, []).append(m)
+    for _ in range(splits):
+        a, b = [], []
+        for items in by_set.values():
+            order = rng.permutation(len(items))
+            half = len(items) // 2
+            a += [items[i] for i in order[:half]]
+            b += [items[i] for i in order[half:]]
+        pa = pool([m.slopes for m in a], cfg.axes)
+        shares = {ax: tuple(exceedance(pa[ax], ref[ax])) for ax in cfg.axes}
+        r = run_calibration(b, cfg, rule, shares).ratios(ref)
+        for ax in cfg.axes:
+            lo[ax], hi[ax] = min(lo[ax], r[ax].min()), max(hi[ax], r[ax].max())
+    return {ax: (lo[ax], hi[ax]) for ax in cfg.axes}
+
+
+def _encode(trial: Trial, cfg: TaxonomyConfig) -> EncodedTrial:
+    return EncodedTrial.of(trial, cfg)
+
+
+def encode(trials: Sequence[Trial], cfg: TaxonomyConfig, jobs: int) -> list[EncodedTrial]:
+    import joblib
+
+    return list(joblib.Parallel(n_jobs=jobs)(joblib.delayed(_encode)(t, cfg) for t in trials))
+
+
+def cv_scores(encoded: Sequence[EncodedTrial], repeats: int, seed: int = 0
+              ) -> dict[tuple[str, str], tuple[float, float]]:
+    """Mean and sd over repetitions of the balanced accuracy per (domain, checkpoint)."""
+    domains: dict[str, list[EncodedTrial]] = {}
+    for e in encoded:
+        domains.setdefault(domain_of(e.trial.dataset), []).append(e)
+    if len(domains) > 1:
+        domains["+".join(sorted(domains))] = list(encoded)
+    out = {}
+    specs = _specs(list(encoded))
+    for dom, items in sorted(domains.items()):
+        for cp, spec in specs.items():
+            t = task(items, cp, spec, f"{dom} {cp}")
+            if len(t.y) == 0 or np.bincount(t.y, minlength=2).min() < 2:
+                continue
+            bal = [r["balanced_accuracy"] for r in repeated_cv(t, svm_factory(True), repeats,
+                                                               seed=seed)]
+            out[(dom, cp)] = (float(np.mean(bal)), float(np.std(bal)))
+    return out
+
+
+def print_shares(measures: Sequence[TrialMeasures], cfg: TaxonomyConfig) -> None:
+    ref, slopes = published(cfg), pool([m.slopes for m in measures], cfg.axes)
+    print(f"HIRO_SHARES ({describe(measures)}, profile {cfg.profile.name!r}):")
+    for ax in cfg.axes:
+        print(f'    "{ax}": ({", ".join(f"{c:.4g}" for c in exceedance(slopes[ax], ref[ax]))}),')
+    peak = float(np.median([m.contact_peak for m in measures]))
+    print(f"HIRO_CONTACT_SHARE = {CONTACT_N / peak:.4g}  # {CONTACT_N} N / median peak "
+          f"{peak:.4g} N")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("data", nargs="?", default=str(ROOT.parent / "shared/data/hiro_snap"))
+    ap.add_argument("--rule", choices=("shares", "scale"), default="shares")
+    ap.add_argument("--repeats", type=int, default=5, help="CV repeats (default 5)")
+    ap.add_argument("--scales", type=float, nargs="*", default=[10.0, 0.1])
+    ap.add_argument("--splits", type=int, default=5, help="held-out halvings (default 5)")
+    ap.add_argument("--no-cv", action="store_true", help="thresholds only, no CV")
+    ap.add_argument("--shares", action="store_true", help="print the rule's constants only")
+    ap.add_argument("--jobs", type=int, default=2)
+    args = ap.parse_args(argv)
+    start = time.time()
+    cfg = load_config("online")
+    trials = load(args.data, cfg)
+    succ = success_trials(trials, cfg)
+    meas = [measure(t, cfg) for t in succ]
+    if args.shares:
+        print_shares(meas, cfg)
+        return 0
+    ref = published(cfg)
+    cal, meas = calibrate_trials(succ, cfg, args.rule)
+    print(f"rule '{args.rule}'; {len(trials)} trials, calibrated on {describe(meas)}")
+    print("calibrated / published [pimp bpos mpos spos] per axis:")
+    print(f"  all successes (in sample)   {ratio_line(cal, ref)}; contact force "
+          f"{cal.contact_force:.3g} N; {cal.iterations} segmentations")
+    ho = held_out(meas, cfg, args.rule, args.splits)
+    print(f"  held-out halves ({args.splits}), range  "
+          + "  ".join(f"{ax} {lo:.2f}-{hi:.2f}" for ax, (lo, hi) in ho.items()))
+    for dom in ("SIM", "REAL"):
+        part = [m for m in meas if domain_of(m.dataset) == dom]
+        if part:
+            c, _ = calibrate_trials([t for t in succ if domain_of(t.dataset) == dom], cfg,
+                                    args.rule)
+            print(f"  {dom} successes only ({len(part)})  {ratio_line(c, ref)}")
+    base = float(cfg.prim["ss_cutoff"])
+    segs = {ax: len(v) for ax, v in pool([m.slopes for m in meas], cfg.axes).items()}
+    scaled_sets = {}
+    for a in args.scales:
+        st = scaled(trials, a)
+        sc, _ = calibrate_trials(success_trials(st, cfg), cfg, args.rule)
+        scaled_sets[a] = (st, sc)
+        count = " ".join(f"{ax} {sc.segments[ax] / segs[ax]:.2f}" for ax in cfg.axes)
+        print(f"  forces x{a:g}: calibrated / ({a:g} x published)  {ratio_line(sc, ref, a)}")
+        cut = " ".join(f"{ax} {v / (a * a * base):.2f}" for ax, v in sc.ss_cutoff.items())
+        print(f"      raw segments / unscaled: {count}; contact force "
+              f"{sc.contact_force:.3g} N = {sc.contact_force / (a * CONTACT_N):.2f} x "
+              f"{a:g} x {CONTACT_N:g} N; ss_cutoff / ({a:g}^2 x {base:g}): {cut} "
+              f"({sc.iterations} segmentations{'' if sc.converged else ', not converged'})")
+    if not args.no_cv:
+        with tempfile.TemporaryDirectory() as tmp:
+            folder = Path(tmp)
+            sets = [("published", trials, cfg),
+                    ("calibrated", trials, calibrated_config(cfg, cal, describe(meas), folder))]
+            for a, (st, sc) in scaled_sets.items():
+                sets.append((f"x{a:g} calibrated", st, calibrated_config(cfg, sc, "", folder)))
+                sets.append((f"x{a:g} published", st, cfg))
+            scores = {}
+            for name, ts, c in sets:
+                scores[name] = cv_scores(encode(ts, c, args.jobs), args.repeats)
+                print(f"  ... CV {name} done ({time.time() - start:.0f} s)", flush=True)
+        print_cv(scores, args.repeats)
+    print(f"({time.time() - start:.0f} s)")
+    return 0
+
+
+def print_cv(scores: dict[str, dict], repeats: int) -> None:
+    names = list(scores)
+    base = scores[names[0]]
+    print(f"balanced accuracy, {repeats}x stratified 5-fold CV (mean over repetitions, %); "
+          f"in brackets: difference to '{names[0]}' (points)")
+    print(f"  {'domain':<9} {'checkpoint':<10} " + " ".join(f"{n:>20}" for n in names))
+    for key, (m0, _) in base.items():
+        cells = [f"{100 * m0:>20.1f}"]
+        for n in names[1:]:
+            m = scores[n].get(key, (float("nan"), 0))[0]
+            cells.append(f"{100 * m:>12.1f} ({100 * (m - m0):+5.1f})")
+        print(f"  {key[0]:<9} {key[1]:<10} " + " ".join(cells))
+    for n in names[1:]:
+        diffs = [100 * (scores[n][k][0] - base[k][0]) for k in base if k in scores[n]]
+        print(f"  {n}: largest |difference| {max(abs(d) for d in diffs):.1f} points")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
