@@ -1,0 +1,103 @@
+"""rcbht calibrate end to end: the fixed point on synthetic trials at two force scales, the
+input checks, the written task file and histogram, and training with the file."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rcbht_monitor import cli
+from rcbht_monitor.features.calibration import calibrate_trials, success_trials
+from rcbht_monitor.io.synthetic import synthetic_trial, write_trial
+from rcbht_monitor.taxonomy import load_config, load_task
+from rcbht_monitor.taxonomy.calibration import HIRO_LADDER, CalibrationError
+from rcbht_monitor.taxonomy.config import AXES
+
+DEMO_TASK = Path(__file__).resolve().parents[2] / "config" / "tasks" / "press_fit_demo.yaml"
+
+
+def _successes(n: int = 6, factor: float = 1.0):
+    return [replace(synthetic_trial("success", seed), wrench=factor * synthetic_trial(
+        "success", seed).wrench) for seed in range(n)]
+
+
+@pytest.fixture(scope="module")
+def at_one():
+    return calibrate_trials(_successes(), load_config())
+
+
+def test_a_ten_times_larger_task_gets_ten_times_the_thresholds(at_one):
+    one, _ = at_one
+    ten, _ = calibrate_trials(_successes(factor=10.0), load_config())
+    assert one.converged and ten.converged
+    for ax in AXES:
+        np.testing.assert_allclose(ten.thresholds[ax], 10 * np.asarray(one.thresholds[ax]),
+                                   rtol=0.03)
+        assert ten.ss_cutoff[ax] == pytest.approx(100 * one.ss_cutoff[ax], rel=0.06)
+    assert ten.contact_force == pytest.approx(10 * one.contact_force, rel=1e-6)
+
+
+def test_the_fixed_point_is_consistent(at_one):
+    """Each axis's cut-off is the taxonomy's times its threshold factor squared."""
+    one, measures = at_one
+    assert len(measures) == 6 and 1 <= one.iterations <= 8
+    for ax, f in one.factors(HIRO_LADDER).items():
+        assert one.ss_cutoff[ax] == pytest.approx(1e-4 * f * f, rel=0.021)
+
+
+def test_inputs_without_successes_or_of_another_task_are_refused():
+    cfg = load_config()
+    with pytest.raises(CalibrationError, match="needs success trials.*2 failure"):
+        success_trials([synthetic_trial("failure", s) for s in range(2)], cfg)
+    ok = _successes(1)
+    assert success_trials(ok, cfg) == ok
+
+
+def _write(root: Path, kinds: dict[str, int]) -> Path:
+    for kind, n in kinds.items():
+        for seed in range(n):
+            name = "SYN_SUCCESS" if kind == "success" else "SYN_ERROR"
+            write_trial(synthetic_trial(kind, seed), root / name / f"{kind}-{seed}")
+    return root
+
+
+def test_cli_writes_a_task_file_and_histogram_that_train_accepts(tmp_path, capsys):
+    data = _write(tmp_path / "data", {"success": 6, "failure": 6})
+    out = tmp_path / "cal.yaml"
+    assert cli.main(["calibrate", str(data), "-o", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "6 success trials (SYN_SUCCESS: 6)" in printed and "contact_force" in printed
+    png = out.with_suffix(".png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    task = load_task(out)
+    assert task.default_profile == "calibrated" and task.name == "hiro_snap"
+    assert set(load_config(None, task).profile.ss_cutoff) == set(AXES)
+    assert "rule 'shares'" in out.read_text()
+
+    assert cli.main(["calibrate", str(data), "-o", str(out)]) == 2  # no overwrite
+    assert "exists; give another name or --force" in capsys.readouterr().err
+    assert cli.main(["calibrate", str(data), "-o", str(out), "--force", "--rule", "scale"]) == 0
+    assert "rule 'scale'" in out.read_text()
+
+    model = tmp_path / "m.npz"
+    assert cli.main(["train", str(data), "--task", str(out), "-o", str(model), "--no-search",
+                     "--no-anytime", "--quiet"]) == 0
+    from rcbht_monitor.learn.bundle import load_bundle
+
+    bundle = load_bundle(model, out)
+    assert bundle.profile == "calibrated"
+    assert cli.main(["predict", str(data), "--task", str(out), "--model", str(model)]) == 0
+
+
+def test_cli_errors(tmp_path, capsys):
+    data = _write(tmp_path / "data", {"failure": 2})
+    assert cli.main(["calibrate", str(data), "-o", str(tmp_path / "a.yaml")]) == 2
+    assert "needs success trials; the trials given are 2 failure" in capsys.readouterr().err
+    other = _write(tmp_path / "other", {"success": 1})
+    assert cli.main(["calibrate", str(other), "-o", str(tmp_path / "a.yaml"), "--task",
+                     str(DEMO_TASK)]) == 2  # HIRO-like folders: four states, the task three
+    assert "trials of another task?" in capsys.readouterr().err
+    assert not (tmp_path / "a.yaml").exists()
