@@ -48,7 +48,7 @@ from rcbht_monitor.features.stream import EVAL_PERIOD, walk
 from rcbht_monitor.io.trials import Trial
 from rcbht_monitor.taxonomy.config import TaxonomyConfig, load_config
 from rcbht_monitor.taxonomy.encoder import Encoding
-from rcbht_monitor.taxonomy.task import CONTACT_FORCE
+from rcbht_monitor.taxonomy.task import CONTACT_FORCE, Task
 
 WARMUP = 0.5  # s at the start of a trial outside every feature window
 TRAILING = 1.0  # s, the trailing feature window
@@ -179,6 +179,8 @@ def _cache_key(trial: Trial, cfg: TaxonomyConfig, period: float) -> str:
             "trailing": TRAILING,
             "contact": [cfg.task.contact_force, CONTACT_BASE, CONTACT_SMOOTH],
             "states": trial.reached_states()}
+    if cfg.profile.ss_cutoff is not None:  # only then: the keys of other profiles unchanged
+        blob["ss_cutoff"] = cfg.profile.ss_cutoff
     h.update(json.dumps(blob, sort_keys=True, default=list).encode())
     h.update(np.ascontiguousarray(trial.t).tobytes())
     h.update(np.ascontiguousarray(trial.wrench).tobytes())
@@ -251,26 +253,30 @@ def _load_table(path: Path) -> PrefixTable:
     return PrefixTable(**facts, **arrays, state_starts=starts)
 
 
-def _table_job(trial: Trial, profile: str, period: float, cache_dir) -> PrefixTable:
-    return prefix_table(trial, load_config(profile), period, cache_dir)
+def _table_job(trial: Trial, profile: str, period: float, cache_dir,
+               task: Task | None = None) -> PrefixTable:
+    return prefix_table(trial, load_config(profile, task), period, cache_dir)
 
 
 def prefix_tables(trials: Sequence[Trial], profile: str = "online",
                   period: float = EVAL_PERIOD, cache_dir: str | Path | None = DEFAULT_CACHE,
-                  n_jobs: int = 2, progress: bool = False) -> list[PrefixTable]:
-    """:func:`prefix_table` of many trials, longest first over ``n_jobs`` processes."""
+                  n_jobs: int = 2, progress: bool = False,
+                  task: Task | None = None) -> list[PrefixTable]:
+    """:func:`prefix_table` of many trials, longest first over ``n_jobs`` processes, with
+    ``task``'s profile (None: the default task's)."""
     from tqdm import tqdm
 
     order = sorted(range(len(trials)), key=lambda i: -len(trials[i].t))
     out: list[PrefixTable | None] = [None] * len(trials)
     if n_jobs == 1:
         for i in tqdm(order, desc="prefixes", unit="trial", disable=not progress):
-            out[i] = _table_job(trials[i], profile, period, cache_dir)
+            out[i] = _table_job(trials[i], profile, period, cache_dir, task)
         return out  # type: ignore[return-value]
     import joblib
 
     par = joblib.Parallel(n_jobs=n_jobs, return_as="generator")
-    jobs = (joblib.delayed(_table_job)(trials[i], profile, period, cache_dir) for i in order)
+    jobs = (joblib.delayed(_table_job)(trials[i], profile, period, cache_dir, task)
+            for i in order)
     for i, table in tqdm(zip(order, par(jobs)), total=len(order), desc="prefixes",
                          unit="trial", disable=not progress):
         out[i] = table

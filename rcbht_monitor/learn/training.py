@@ -170,7 +170,8 @@ def _train_anytime(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int,
     tables = [e.prefixes for e in encoded]
     if any(tb is None or not np.array_equal(tb.times, grid_of(e)) for tb, e in
            zip(tables, encoded)):
-        tables = prefix_tables([e.trial for e in encoded], cfg.profile.name, cache_dir=cache)
+        tables = prefix_tables([e.trial for e in encoded], cfg.profile.name, cache_dir=cache,
+                               task=cfg.task)
     return PrefixModel(seed=seed, profile=cfg.profile.name).fit(tables)
 
 
