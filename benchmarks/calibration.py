@@ -184,9 +184,10 @@ def main(argv: list[str] | None = None) -> int:
     print("calibrated / published [pimp bpos mpos spos] per axis:")
     print(f"  all successes (in sample)   {ratio_line(cal, ref)}; contact force "
           f"{cal.contact_force:.3g} N; {cal.iterations} segmentations")
-    ho = held_out(meas, cfg, args.rule, args.splits)
-    print(f"  held-out halves ({args.splits}), range  "
-          + "  ".join(f"{ax} {lo:.2f}-{hi:.2f}" for ax, (lo, hi) in ho.items()))
+    if args.splits > 0:
+        ho = held_out(meas, cfg, args.rule, args.splits)
+        print(f"  held-out halves ({args.splits}), range  "
+              + "  ".join(f"{ax} {lo:.2f}-{hi:.2f}" for ax, (lo, hi) in ho.items()))
     for dom in ("SIM", "REAL"):
         part = [m for m in meas if domain_of(m.dataset) == dom]
         if part:
