@@ -3,6 +3,7 @@ answer is known: the published thresholds, and forces scaled by a known factor.
 
     python benchmarks/calibration.py [DATA] [--rule shares|scale] [--repeats 5]
                                      [--scales 10 0.1] [--splits 5] [--no-cv] [--shares]
+                                     [--max-iterations 8]
 
 Printed:
 
@@ -36,6 +37,7 @@ import numpy as np
 
 from rcbht_monitor.evaluation.protocols import _specs, repeated_cv, svm_factory, task
 from rcbht_monitor.features.calibration import (
+    MAX_ITERATIONS,
     TrialMeasures,
     calibrate_trials,
     describe,
@@ -168,6 +170,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--splits", type=int, default=5, help="held-out halvings (default 5)")
     ap.add_argument("--no-cv", action="store_true", help="thresholds only, no CV")
     ap.add_argument("--shares", action="store_true", help="print the rule's constants only")
+    ap.add_argument("--max-iterations", type=int, default=MAX_ITERATIONS,
+                    help="segmentations of the cut-off fixed point (1: segment once with the "
+                         f"taxonomy's ss_cutoff; default {MAX_ITERATIONS})")
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args(argv)
     start = time.time()
@@ -179,7 +184,8 @@ def main(argv: list[str] | None = None) -> int:
         print_shares(meas, cfg)
         return 0
     ref = published(cfg)
-    cal, meas = calibrate_trials(succ, cfg, args.rule)
+    its = {"max_iterations": args.max_iterations}
+    cal, meas = calibrate_trials(succ, cfg, args.rule, **its)
     print(f"rule '{args.rule}'; {len(trials)} trials, calibrated on {describe(meas)}")
     print("calibrated / published [pimp bpos mpos spos] per axis:")
     print(f"  all successes (in sample)   {ratio_line(cal, ref)}; contact force "
@@ -192,14 +198,14 @@ def main(argv: list[str] | None = None) -> int:
         part = [m for m in meas if domain_of(m.dataset) == dom]
         if part:
             c, _ = calibrate_trials([t for t in succ if domain_of(t.dataset) == dom], cfg,
-                                    args.rule)
+                                    args.rule, **its)
             print(f"  {dom} successes only ({len(part)})  {ratio_line(c, ref)}")
     base = float(cfg.prim["ss_cutoff"])
     segs = {ax: len(v) for ax, v in pool([m.slopes for m in meas], cfg.axes).items()}
     scaled_sets = {}
     for a in args.scales:
         st = scaled(trials, a)
-        sc, _ = calibrate_trials(success_trials(st, cfg), cfg, args.rule)
+        sc, _ = calibrate_trials(success_trials(st, cfg), cfg, args.rule, **its)
         scaled_sets[a] = (st, sc)
         count = " ".join(f"{ax} {sc.segments[ax] / segs[ax]:.2f}" for ax in cfg.axes)
         print(f"  forces x{a:g}: calibrated / ({a:g} x published)  {ratio_line(sc, ref, a)}")
