@@ -9,7 +9,7 @@ clean-up after labelling (label-run merging, duration pass) does depend on the t
 slopes are not used. The cut-off is in the axis's units squared (HIRO: 1e-4 N² or N²m²), so a
 task at another force scale needs its own: the calibration scales it with the square of the
 axis's threshold factor (:meth:`Calibration.factors`, :func:`cutoffs`) and segments again,
-until the thresholds change by less than a tolerance (a fixed point:
+until cut-off and factor agree (a fixed point:
 :func:`rcbht_monitor.features.calibration.calibrate_trials`). For a signal ``a`` times a
 HIRO one the fixed point is the HIRO segmentation and thresholds ``a`` times HIRO's.
 
@@ -263,9 +263,10 @@ def calibrated_task_text(task: Task, cal: Calibration, source: str, trials: str,
         lines.append(f"      {ax}: [{', '.join(number(v) for v in thr)}]"
                      f"  # {cal.segments[ax]} segments; {got}")
     if cal.ss_cutoff:
-        lines += [*_comment("the segmenter's sum-of-squares cut-off per axis: HIRO's 1e-4 times "
-                            "the square of the axis's threshold factor (a fixed point after "
-                            f"{cal.iterations} segmentation(s))", 4),
+        state = "a fixed point" if cal.converged else "NOT converged"
+        lines += [*_comment("the segmenter's sum-of-squares cut-off per axis: the taxonomy's "
+                            "ss_cutoff times the square of the axis's threshold factor against "
+                            f"HIRO's ({state} after {cal.iterations} segmentation(s))", 4),
                   "    ss_cutoff: {" + ", ".join(f"{ax}: {number(v)}"
                                                  for ax, v in cal.ss_cutoff.items()) + "}"]
     for name, prof in task.profiles.items():
