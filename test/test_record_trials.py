@@ -1,12 +1,12 @@
 """Recording your own trials, end to end on the synthetic press_fit_demo task: the wrench
 player plays a session as the cell would run it, trial_recorder writes one bag per trial
 and LABELS.csv (read back with mcap, message for message), the trials are labelled (live on
-rcbht/label, and by hand in the CSV), trained on with `rcbht train`, predicted, and replayed
+rcbht/label, and by hand in the CSV), calibrated (`rcbht calibrate`: the task file's copy with
+thresholds from the recorded successes), trained on with `rcbht train`, predicted, and replayed
 through the node graph with the verdicts of predict. Trained like the session's own bag
 (ros2 bag record's layout, written by rosbags), they give the same verdicts.
 
-The steps are module fixtures in order (record -> label -> train); a step added between
-two (e.g. calibration between labelling and training) is one more fixture.
+The steps are module fixtures in order (record -> label -> calibrate -> train).
 """
 
 from __future__ import annotations
@@ -115,9 +115,24 @@ def labelled(demo, recorded):
 
 
 @pytest.fixture(scope="module")
-def trained(demo, labelled):
-    model = demo / "recorded.npz"
-    assert cli.main(["train", "--task", str(demo / "task.yaml"), "--labels", str(labelled),
+def calibrated(demo, labelled) -> Path:
+    """The task file's copy calibrated on the recorded successes: the task every later step
+    takes (its thresholds, not the hand-set ones, segment the trials)."""
+    from rcbht_monitor.taxonomy import load_config
+
+    task = demo / "calibrated.yaml"
+    assert cli.main(["calibrate", "--task", str(demo / "task.yaml"), "--labels", str(labelled),
+                     "-o", str(task)]) == 0
+    cfg, hand = load_config(None, task), load_config(None, demo / "task.yaml")
+    assert cfg.profile.name == "calibrated" and task.with_suffix(".png").is_file()
+    assert cfg.profile.thresholds != hand.profile.thresholds
+    return task
+
+
+@pytest.fixture(scope="module")
+def trained(calibrated, labelled):
+    model = calibrated.with_name("recorded.npz")
+    assert cli.main(["train", "--task", str(calibrated), "--labels", str(labelled),
                      "-o", str(model), "--no-search", "--quiet"]) == 0
     return model
 
@@ -174,10 +189,10 @@ def test_labels_from_the_topic_are_in_the_csv_and_a_second_one_is_rejected(demo,
     assert sum(s.name == "rcbht: recorder" for s in statuses) == TRIALS
 
 
-def test_trained_on_the_recording_replays_as_predicted(demo, trained, capsys):
+def test_trained_on_the_recording_replays_as_predicted(demo, calibrated, trained, capsys):
     from rcbht_monitor.nodes.replay import replay
 
-    task, bags = str(demo / "task.yaml"), [str(b) for b in _bags(demo / "recorded")]
+    task, bags = str(calibrated), [str(b) for b in _bags(demo / "recorded")]
     want = [(v["trial"], v["checkpoint"], v["verdict"], v["p_failure"]) for v in _predict(
         capsys, [*bags, "--task", task, "--model", str(trained)])]
     assert {v[1] for v in want} >= {"Reach", "PressFit", "end"}
@@ -186,9 +201,9 @@ def test_trained_on_the_recording_replays_as_predicted(demo, trained, capsys):
     assert sorted(got) == sorted(want)
 
 
-def test_the_recording_trains_as_ros2_bag_record_of_the_session(demo, labelled, trained,
-                                                                 capsys):
-    task = str(demo / "task.yaml")
+def test_the_recording_trains_as_ros2_bag_record_of_the_session(demo, calibrated, labelled,
+                                                                 trained, capsys):
+    task = str(calibrated)
     model = demo / "session.npz"
     session = demo / "session-1-labels.csv"
     session.write_text("trial,outcome\n" + "".join(f"{t},{o}\n" for t, o in _truth(demo)))
