@@ -22,7 +22,8 @@ from rcbht_monitor.nodes.processes import stop_processes, wait_for_graph
 
 NODES = ("primitive_segmenter", "behavior_composer", "anytime_composer", "failure_monitor")
 STATE_PATH = ("primitive_segmenter", "behavior_composer", "failure_monitor")
-KEYS = ("trial", "checkpoint", "verdict", "p_failure", "failure_class")
+KEYS = ("trial", "checkpoint", "verdict", "p_failure", "failure_class", "outcome", "novelty",
+        "uncertain_reason")
 PARAMS = monitor_params()
 
 

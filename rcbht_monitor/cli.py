@@ -166,6 +166,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         print(line, file=sys.stderr)
     bundle = train_bundle(encoded, cfg, seed=args.seed, search=not args.no_search,
                           anytime=not args.no_anytime, augment=augment, n_jobs=2,
+                          target_false_alarm=args.target_false_alarm,
                           progress=lambda it: tqdm(list(it), desc="training", unit="checkpoint",
                                                    disable=args.quiet))
     sha = bundle.save(args.output)
@@ -190,8 +191,31 @@ def cmd_train(args: argparse.Namespace) -> int:
         pol = meta["anytime"]["policy"]
         print(f"  anytime alarm: p_failure >= {pol['threshold']:.4f} for {pol['k']} "
               f"evaluations, every {meta['anytime']['eval_period']} s")
+    for line in _decision_lines(meta["decision"]):
+        print(line)
     print(f"wrote {args.output} (sha256 {sha})")
     return 0
+
+
+def _decision_lines(dec: dict) -> list[str]:
+    """What ``rcbht train`` says about the fitted decision policy and its out-of-fold
+    figures on the training trials."""
+    oof = dec["out_of_fold"]
+    lines = [f"  decisions (target trial-level false alarms {100 * dec['target_false_alarm']:g} "
+             f"%; novelty: RMS distance to the {dec['k']}rd nearest training trial, threshold "
+             f"at its {100 * dec['novelty_quantile']:g} % leave-one-out quantile):"]
+    for name, thr in dec["thresholds"].items():
+        c = oof["checkpoints"][name]
+        lines.append(f"    {name:<10} failure if p_failure >= {thr['fail_threshold']:.4f}, "
+                     f"novel above {thr['novelty_threshold']:.3f}; uncertain "
+                     f"{100 * c['uncertain']:.1f} % of {c['n']} (weak evidence "
+                     f"{100 * c['weak-evidence']:.1f} %, novel {100 * c['novel-input']:.1f} %)")
+    lines.append(f"    out of fold on the training trials: uncertain {100 * oof['uncertain']:.1f} "
+                 f"% of checkpoints, false alarms {oof['false_alarms']} of {oof['successes']} "
+                 f"successes ({100 * oof['false_alarm']:.1f} %), failures alarmed by their end "
+                 f"{100 * oof['failures_alarmed']:.1f} % of {oof['failures']} (held-out figures: "
+                 "benchmarks/uncertain.py, docs/evaluation.md)")
+    return lines
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
@@ -259,8 +283,9 @@ def _model_config(args: argparse.Namespace, bundle):
 
 def cmd_predict(args: argparse.Namespace) -> int:
     """Print one verdict per trial and checkpoint reached, and the trial's anytime alarm when one
-    fires. With --json, one JSON line each: {trial, checkpoint, verdict, p_failure,
-    failure_class}; an alarm has checkpoint 'alarm' and t, its message time (s from the
+    fires: its outcome (success, failure, uncertain), p_failure and novelty. With --json, one
+    JSON line each: {trial, checkpoint, verdict, p_failure, failure_class, outcome, novelty,
+    uncertain_reason}; an alarm has checkpoint 'alarm' and t, its message time (s from the
     first sample)."""
     from rcbht_monitor.learn.bundle import load_bundle
 
@@ -278,13 +303,17 @@ def _print_verdict(v: dict, as_json: bool, latency: bool = False) -> None:
         print(json.dumps(v), flush=True)
         return
     why = f"  ({v['failure_class']})" if v["failure_class"] else ""
+    if v.get("uncertain_reason"):
+        why = f"  {v['uncertain_reason']}: leans {v['verdict']}{why}"
+    if v.get("novelty") is not None:
+        why = f"  novelty={v['novelty']:.2f}{why}"
     if v["checkpoint"] == "alarm":
         why = f"  at t={v['t']:.2f} s"
     tail = f"  [{v.get('latency_ms') or 0:.1f} ms]" if latency else ""
     if v.get("flags"):
         tail += f"  {'' if v.get('complete', True) else 'incomplete, '}flags: " \
                 + "; ".join(v["flags"])
-    print(f"{v['trial']:<60} {v['checkpoint']:<10} {v['verdict']:<8} "
+    print(f"{v['trial']:<60} {v['checkpoint']:<10} {v.get('outcome', v['verdict']):<9} "
           f"p_failure={v['p_failure']:.3f}{why}{tail}", flush=True)
 
 
@@ -491,6 +520,7 @@ def build_parser() -> argparse.ArgumentParser:
         SENSOR_FORCE_NOISE,
         SENSOR_MOMENT_NOISE,
     )
+    from rcbht_monitor.learn.uncertainty import TARGET_FALSE_ALARM
     from rcbht_monitor.taxonomy.calibration import RULES
 
     p = argparse.ArgumentParser(
@@ -585,6 +615,12 @@ def build_parser() -> argparse.ArgumentParser:
                          "trial (robustness to sensor noise and rate: "
                          f"rcbht_monitor/learn/augment.py; {COPIES} is what docs/evaluation.md "
                          "measures); default 0: none")
+    tr.add_argument("--target-false-alarm", type=float, default=TARGET_FALSE_ALARM,
+                    metavar="RATE",
+                    help="trial-level false-alarm rate the confident-failure thresholds are "
+                         "fitted for, jointly over the checkpoints and the anytime alarm, on "
+                         "out-of-fold scores of the training trials (default "
+                         f"{TARGET_FALSE_ALARM}); below the thresholds a verdict is uncertain")
     tr.add_argument("--quiet", action="store_true", help="no progress bars")
 
     ca = sub.command(cmd_calibrate, "propose gradient thresholds from success trials: a "

@@ -33,10 +33,11 @@ from rcbht_monitor.features.counts import FeatureSpec
 from rcbht_monitor.features.prefix import FEATURES_VERSION, prefix_table
 from rcbht_monitor.io.trials import Trial
 from rcbht_monitor.learn.scoring import Arrays, ForestScorer, PrefixScorer, SvmScorer
+from rcbht_monitor.learn.uncertainty import DecisionScorer
 from rcbht_monitor.taxonomy.config import TaxonomyConfig, load_config
 from rcbht_monitor.taxonomy.task import Task, TaskError, load_task, task_from_identity
 
-FORMAT = "rcbht.model/2"
+FORMAT = "rcbht.model/3"  # /3: field 'decision' (the uncertain outcome) added
 DEFAULT_MODEL = "default_model.npz"
 META = "meta.json"
 MAX_BYTES = 256 * 2**20  # a bundle larger than this once unpacked is refused
@@ -72,6 +73,7 @@ class ModelBundle:
     models: dict[str, SvmScorer]
     failure_model: ForestScorer | None = None
     anytime: PrefixScorer | None = None  # the anytime (in-state) scorer and alarm policy
+    decisions: dict[str, DecisionScorer] = field(default_factory=dict)  # per classifier
     file_sha256: str | None = None
     path: str | None = None
     _config: TaxonomyConfig | None = field(default=None, repr=False)
@@ -105,15 +107,22 @@ class ModelBundle:
 
     # ------------------------------------------------------------------ predict
     def predict_summary(self, checkpoint: str, summary: dict[str, Any]) -> dict[str, Any]:
-        """Verdict for one checkpoint from its summary (see :func:`checkpoint_summary`)."""
+        """Verdict for one checkpoint from its summary (see :func:`checkpoint_summary`):
+        ``verdict`` the classifier's side (``p_failure >= 0.5``), ``outcome`` the decision
+        (success, failure or uncertain: :mod:`~rcbht_monitor.learn.uncertainty`), its
+        ``novelty`` and ``uncertain_reason`` (None unless uncertain)."""
         name = self.model_for(checkpoint)
-        p = self.models[name].p_failure(self.spec(name).from_summary(summary))
+        x = self.spec(name).from_summary(summary)
+        scorer = self.models[name]
+        p = round(scorer.p_failure(x), 6)
+        outcome, reason, novelty = self.decisions[name].decide(p, scorer.scaler.transform(x))
         failure = p >= 0.5
         pattern = None
         if failure and self.failure_model is not None and summary.get("pattern"):
             pattern = self.failure_pattern(summary["pattern"])
         return {"checkpoint": checkpoint, "verdict": "failure" if failure else "success",
-                "p_failure": round(p, 6), "failure_class": pattern}
+                "p_failure": p, "failure_class": pattern, "outcome": outcome,
+                "novelty": novelty, "uncertain_reason": reason}
 
     def failure_pattern(self, features: list[float]) -> str:
         """The failure class of a trial's pattern features (the last few are remembered: a
@@ -127,8 +136,9 @@ class ModelBundle:
 
     def warm_up(self) -> None:
         """Run every scorer once on zeros, so the first verdict pays no first-call costs."""
-        for m in self.models.values():
+        for name, m in self.models.items():
             m.p_failure(np.zeros(m.n_features))
+            self.decisions[name].decide(0.0, np.zeros(m.n_features))
         if self.failure_model is not None:
             self.failure_model.predict(np.zeros(self.failure_model.n_features))
         if self.anytime is not None:
@@ -175,6 +185,7 @@ class ModelBundle:
         params: dict[str, Any] = {}
         arrays: Arrays = {}
         named: list[tuple[str, Any]] = [(f"checkpoint/{k}", m) for k, m in self.models.items()]
+        named += [(f"decision/{k}", d) for k, d in self.decisions.items()]
         named += [("pattern", self.failure_model), ("anytime", self.anytime)]
         for prefix, scorer in named:
             if scorer is not None:
@@ -222,7 +233,8 @@ def alarm_record(trial: str, t: float, p: float) -> dict[str, Any]:
     """An anytime alarm in the ``rcbht predict`` schema (``t``: message time of the alarm,
     seconds from the trial's first sample)."""
     return {"trial": trial, "checkpoint": "alarm", "verdict": "failure",
-            "p_failure": round(p, 6), "failure_class": None, "t": round(t, 9)}
+            "p_failure": round(p, 6), "failure_class": None, "outcome": "failure",
+            "novelty": None, "uncertain_reason": None, "t": round(t, 9)}
 
 
 def default_model_path() -> Path:
@@ -292,6 +304,11 @@ def _read(path: Path, raw: bytes) -> tuple[dict[str, Any], dict[str, np.ndarray]
     except (KeyError, ValueError) as exc:
         raise ModelBundleError(f"{path} is not an rcbht model bundle: no readable {META} "
                                f"({type(exc).__name__}); train one with `rcbht train`") from None
+    if isinstance(meta, dict) and meta.get("format") == "rcbht.model/2":
+        raise ModelBundleError(f"model bundle {path} is of format rcbht.model/2, which has no "
+                               "field 'decision' (the uncertain outcome's thresholds and "
+                               f"novelty reference); this version reads {FORMAT}: retrain it "
+                               "with `rcbht train`")
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         found = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
         raise ModelBundleError(f"{path} is not an rcbht model bundle of format {FORMAT} "
@@ -363,7 +380,7 @@ def _scorers(meta: dict[str, Any], arrays: Mapping[str, np.ndarray]) -> ModelBun
     params = meta.get("scorers")
     if not isinstance(params, dict):
         raise ValueError("field 'scorers' is missing")
-    models = {}
+    models, decisions = {}, {}
     for name, info in meta["checkpoints"].items():
         if info.get("fallback"):
             if info["fallback"] not in meta["checkpoints"]:
@@ -371,8 +388,10 @@ def _scorers(meta: dict[str, Any], arrays: Mapping[str, np.ndarray]) -> ModelBun
             continue
         prefix = f"checkpoint/{name}"
         models[name] = SvmScorer.from_parts(params.get(prefix, {}), arrays, prefix)
+        decisions[name] = DecisionScorer.from_parts(params.get(f"decision/{name}"), arrays,
+                                                    f"decision/{name}", models[name].scaler)
     pattern = ForestScorer.from_parts(params["pattern"], arrays, "pattern") \
         if "pattern" in params else None
     anytime = PrefixScorer.from_parts(params["anytime"], arrays, "anytime") \
         if "anytime" in params else None
-    return ModelBundle(meta, models, pattern, anytime)
+    return ModelBundle(meta, models, pattern, anytime, decisions=decisions)

@@ -67,7 +67,9 @@ class CheckpointClassifier(BaseEstimator, ClassifierMixin):
     group (a trial and its noisy copies: :mod:`~rcbht_monitor.learn.augment`) in one inner
     fold, for the search and for the out-of-fold values the Platt sigmoid is fitted on;
     ``sample_weight`` weighs the rows in the SVM and the Platt fits (not in the search's
-    score).
+    score). ``oof_p_``: the out-of-fold ``p_failure`` of each training row (the Platt sigmoid
+    of the inner folds' decision values; in-sample without inner CV), which the decision
+    policy (:mod:`~rcbht_monitor.learn.uncertainty`) is fitted on.
     """
 
     def __init__(self, seed: int = 0, search: bool = True, params: dict | None = None) -> None:
@@ -105,6 +107,7 @@ class CheckpointClassifier(BaseEstimator, ClassifierMixin):
             oof.reshape(-1, 1), y, sample_weight=sample_weight)
         self.classes_ = np.array([0, 1])
         self.scorer_ = SvmScorer.from_sklearn(model, self.platt_)
+        self.oof_p_ = self.scorer_.platt(oof)  # out-of-fold p_failure of the training rows
         return self
 
     def decision_function(self, X: np.ndarray) -> np.ndarray:

@@ -115,6 +115,9 @@ class PrefixModel:
             [p for p, tb in zip(oof_p, tables) if tb.label == 0],
             [p for p, tb in zip(oof_p, tables) if tb.label == 1],
             [tb.times for tb in tables if tb.label == 1])
+        # inner-CV alarms of the training trials (the decision policy counts them)
+        self.oof_alarm_ = np.array([self.policy_.first_alarm(list(p)) is not None
+                                    for p in oof_p], bool)
         self.trained_on_ = {"trials": len(tables), "failures": int(y.sum()),
                             "rows": int(len(y_rows))}
         self.scorer_ = self.scorer()

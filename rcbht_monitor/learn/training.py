@@ -25,6 +25,17 @@ from rcbht_monitor.learn.classifier import CheckpointClassifier
 from rcbht_monitor.learn.pattern_model import FailurePatternModel
 from rcbht_monitor.learn.prefix_model import PrefixModel
 from rcbht_monitor.learn.scoring import SvmScorer
+from rcbht_monitor.learn.uncertainty import (
+    K_NEIGHBOURS,
+    MARGIN_LOGIT,
+    MIN_CONFIDENCE,
+    TARGET_FALSE_ALARM,
+    DecisionScorer,
+    NoveltyScorer,
+    TrainingView,
+    fit_decisions,
+)
+from rcbht_monitor.learn.uncertainty import summary as decision_summary
 from rcbht_monitor.taxonomy.config import TaxonomyConfig
 
 MIN_PER_CLASS = 3
@@ -130,8 +141,11 @@ def train_bundle(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int = 0
                  failure_classes: bool = True, anytime: bool = True,
                  anytime_cache: str | Path | None = None,
                  progress: Callable[[Iterable], Iterable] = lambda it: it,
-                 augment: NoiseAugment | None = None, n_jobs: int = 1) -> ModelBundle:
-    """Train every model of a bundle on ``encoded`` (see :func:`train_checkpoints`).
+                 augment: NoiseAugment | None = None, n_jobs: int = 1,
+                 target_false_alarm: float = TARGET_FALSE_ALARM) -> ModelBundle:
+    """Train every model of a bundle on ``encoded`` (see :func:`train_checkpoints`), and fit
+    the decision thresholds for a trial-level false-alarm rate ``target_false_alarm`` on
+    their out-of-fold scores (:func:`fit_decision_policy`).
 
     ``augment``: the checkpoint classifiers also train on noisy copies of every trial
     (:mod:`~rcbht_monitor.learn.augment`, encoded over ``n_jobs`` processes); None or 0
@@ -142,6 +156,10 @@ def train_bundle(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int = 0
                                      augment.weight if copies else None)
     failure_model = FailurePatternModel.train(encoded, seed) if failure_classes else None
     prefix_model = _train_anytime(encoded, cfg, seed, anytime_cache) if anytime else None
+    scorers: dict[str, SvmScorer] = {k: m.scorer_ for k, m in models.items()}
+    anytime_oof = prefix_model.oof_alarm_ if prefix_model else np.zeros(len(encoded), bool)
+    decisions, decision_meta = fit_decision_policy(encoded, models, info, anytime_oof,
+                                                   target_false_alarm)
     meta = {
         "format": FORMAT,
         "task": cfg.task.identity(),
@@ -151,6 +169,7 @@ def train_bundle(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int = 0
         "checkpoints": info,
         "failure_classes": failure_model.summary() if failure_model else None,
         "anytime": prefix_model.summary() if prefix_model else None,
+        "decision": decision_meta,
         "libraries": library_versions(),
         "training": {"trials": len(encoded),
                      "datasets": dict(sorted(Counter(e.trial.dataset for e in encoded).items())),
@@ -158,9 +177,48 @@ def train_bundle(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int = 0
                      "seed": seed, "data_sha256": _fingerprint(encoded),
                      "augment": augment.to_dict() if copies else None},
     }
-    scorers: dict[str, SvmScorer] = {k: m.scorer_ for k, m in models.items()}
     return ModelBundle(meta, scorers, failure_model.scorer_ if failure_model else None,
-                       prefix_model.scorer_ if prefix_model else None, _config=cfg)
+                       prefix_model.scorer_ if prefix_model else None, _config=cfg,
+                       decisions=decisions)
+
+
+def training_view(encoded: list[EncodedTrial], models: dict[str, CheckpointClassifier],
+                  info: dict[str, dict[str, Any]], anytime_oof: np.ndarray
+                  ) -> tuple[TrainingView, dict[str, np.ndarray]]:
+    """The out-of-fold scores of the training trials (their inner-CV ``p_failure``, leave-
+    one-out novelty, inner-CV anytime alarms) and each checkpoint's raw training rows."""
+    labels = np.array([label_of(e.trial) for e in encoded], int)
+    rows, p, nov, raw = {}, {}, {}, {}
+    for name, clf in models.items():
+        spec = FeatureSpec.from_dict(info[name]["spec"])
+        X, _, idx = _xy(encoded, name, spec)
+        rows[name], raw[name] = idx, X
+        p[name] = np.round(clf.oof_p_[:len(idx)], 6)  # the rows of trials, not of copies
+        z = clf.scorer_.scaler.transform(X)
+        nov[name] = np.round(NoveltyScorer(z, K_NEIGHBOURS).leave_one_out(), 6)
+    view = TrainingView(labels, np.asarray(anytime_oof, bool), rows, p, nov)
+    return view, raw
+
+
+def fit_decision_policy(encoded: list[EncodedTrial], models: dict[str, CheckpointClassifier],
+                        info: dict[str, dict[str, Any]], anytime_oof: np.ndarray,
+                        target: float = TARGET_FALSE_ALARM
+                        ) -> tuple[dict[str, DecisionScorer], dict[str, Any]]:
+    """Each checkpoint classifier's decision scorer, fitted on the training trials' out-of-
+    fold scores alone (:func:`~rcbht_monitor.learn.uncertainty.fit_decisions`), and what the
+    bundle's metadata says about it (the thresholds and their out-of-fold figures)."""
+    if not 0 <= target < 1:
+        raise ValueError(f"the target false-alarm rate must be in [0, 1), got {target}")
+    view, raw = training_view(encoded, models, info, anytime_oof)
+    fitted, quantile = fit_decisions(view, target)
+    scorers = {c: DecisionScorer.build(raw[c], models[c].scorer_.scaler, K_NEIGHBOURS, d)
+               for c, d in fitted.items()}
+    meta = {"target_false_alarm": target, "k": K_NEIGHBOURS,
+            "novelty_quantile": quantile, "min_confidence": MIN_CONFIDENCE,
+            "margin_logit": MARGIN_LOGIT,
+            "thresholds": {c: d.to_dict() for c, d in fitted.items()},
+            "out_of_fold": decision_summary(view, fitted)}
+    return scorers, meta
 
 
 def _train_anytime(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int,

@@ -10,17 +10,29 @@ import math
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
 
+def level_of(v: dict) -> int:
+    """OK success, ERROR failure (a confident one), WARN uncertain or incomplete, STALE when
+    the model cannot judge."""
+    outcome = v.get("outcome", v["verdict"])
+    if outcome == "unknown":
+        return DiagnosticStatus.STALE
+    if outcome == "uncertain" or not v["complete"]:
+        return DiagnosticStatus.WARN
+    return DiagnosticStatus.ERROR if outcome == "failure" else DiagnosticStatus.OK
+
+
+def _number(x: float | None) -> str:
+    return "" if x is None else "nan" if math.isnan(x) else f"{x:.6f}"
+
+
 def status(v: dict, model: str) -> DiagnosticStatus:
     """One REP 107 status per checkpoint (and for the anytime alarm, name ``rcbht: alarm``):
-    OK success, ERROR failure, WARN incomplete, STALE when the model cannot judge."""
-    if v["verdict"] == "unknown":
-        level = DiagnosticStatus.STALE
-    elif not v["complete"]:
-        level = DiagnosticStatus.WARN
-    else:
-        level = DiagnosticStatus.ERROR if v["verdict"] == "failure" else DiagnosticStatus.OK
-    p = v["p_failure"]
-    values = {"p_failure": "nan" if math.isnan(p) else f"{p:.6f}",
+    its level (:func:`level_of`), the outcome as the message, the values of
+    docs/messages.md."""
+    outcome = v.get("outcome", v["verdict"])
+    values = {"outcome": outcome, "verdict": v["verdict"], "p_failure": _number(v["p_failure"]),
+              "novelty": _number(v.get("novelty")),
+              "uncertain_reason": v.get("uncertain_reason") or "",
               "failure_class": v["failure_class"] or "", "trial": v["trial"], "model": model,
               "decision_ms": f"{v['decision_ms']:.3f}", "complete": str(v["complete"]).lower(),
               "flags": json.dumps(list(v["flags"]))}  # a JSON array: no name forges a flag
@@ -32,10 +44,11 @@ def status(v: dict, model: str) -> DiagnosticStatus:
         values.update(t=repr(v["t"]), state=v.get("state") or "")
     elif v.get("alarm_t") is not None:
         values["alarm_t"] = repr(v["alarm_t"])
-    message = v["verdict"] + (" (anytime alarm)" if v["checkpoint"] == "alarm" else "") + \
+    message = outcome + (f" ({v['uncertain_reason']})" if v.get("uncertain_reason") else "") + \
+        (" (anytime alarm)" if v["checkpoint"] == "alarm" else "") + \
         ("" if v["complete"] else " (incomplete)")
-    return DiagnosticStatus(level=level, name=f"rcbht: {v['checkpoint']}", message=message,
-                            hardware_id=v["trial"],
+    return DiagnosticStatus(level=level_of(v), name=f"rcbht: {v['checkpoint']}",
+                            message=message, hardware_id=v["trial"],
                             values=[KeyValue(key=k, value=str(x)) for k, x in values.items()])
 
 
@@ -43,10 +56,15 @@ def parse_status(st) -> dict:
     """A ``rcbht/verdict`` DiagnosticStatus back to the ``rcbht predict`` schema."""
     values = {kv.key: kv.value for kv in st.values}
     p = float(values.get("p_failure", "nan"))
+    word = st.message.split(" ")[0]
+    novelty = values.get("novelty")
     out = {"trial": values.get("trial", st.hardware_id),
            "checkpoint": st.name.split(": ", 1)[-1],
-           "verdict": st.message.split(" ")[0], "p_failure": p,
-           "failure_class": values.get("failure_class") or None}
+           "verdict": values.get("verdict", word), "p_failure": p,
+           "failure_class": values.get("failure_class") or None,
+           "outcome": values.get("outcome", word),
+           "novelty": float(novelty) if novelty else None,
+           "uncertain_reason": values.get("uncertain_reason") or None}
     if "t" in values:  # the anytime alarm
         out["t"] = float(values["t"])
     if "latency_ms" in values:

@@ -16,6 +16,10 @@ from rcbht_monitor.learn.scoring import PrefixScorer
 from rcbht_monitor.online.messages import P_FAILURE_SCHEMA, add_latency
 from rcbht_monitor.online.validation import InvalidMessageError, Runs
 
+# what a verdict says when the model cannot judge (another profile or task)
+UNKNOWN = {"verdict": "unknown", "outcome": "unknown", "p_failure": math.nan,
+           "novelty": math.nan, "uncertain_reason": None}
+
 
 @dataclass
 class _Judged:
@@ -31,7 +35,8 @@ class _Judged:
 class MonitorCore:
     """Turns state summaries into verdicts (one per trial and checkpoint) and prefix
     features into ``p_failure`` updates and at most one anytime alarm per trial; latches the
-    failure alarm from the first failure verdict or anytime alarm of the current trial.
+    failure alarm from the first confident failure (``outcome`` failure; an uncertain
+    outcome never latches) or anytime alarm of the current trial.
 
     Summaries and prefix features come from two composers, so a late message of the previous
     trial can follow the first of the next: each (trial, run) keeps its own state (the last
@@ -125,11 +130,11 @@ class MonitorCore:
             summary = {**summary, "pattern": run.pattern or []}
         verdict = {"trial": msg["trial"], **self.bundle.predict_summary(cp, summary)}
         if msg.get("profile") != self.bundle.profile:
-            verdict.update(verdict="unknown", p_failure=math.nan)
+            verdict.update(UNKNOWN)
             theirs, ours = msg.get("profile"), self.bundle.profile
             flags.append(f"profile-mismatch: summaries use {theirs}, model {ours}")
         if msg.get("task") != self.bundle.task.tag:
-            verdict.update(verdict="unknown", p_failure=math.nan)
+            verdict.update(UNKNOWN)
             flags.append(f"task-mismatch: summaries of task {msg.get('task')}, model "
                          f"{self.bundle.task.tag}")
         verdict["complete"] = bool(msg.get("complete", True))
@@ -138,7 +143,8 @@ class MonitorCore:
         add_latency(verdict, msg.get("state_wall"), msg.get("walls"), received)
         if run.alarm_t is not None:
             verdict["alarm_t"] = run.alarm_t
-        if verdict["verdict"] == "failure" and not any(f.startswith("too-short") for f in flags):
+        # only a confident failure latches (an uncertain outcome never does)
+        if verdict["outcome"] == "failure" and not any(f.startswith("too-short") for f in flags):
             self._latch(key)
         return verdict
 
@@ -188,9 +194,13 @@ class MonitorCore:
         return update, alarm
 
 
+RECORD = ("trial", "checkpoint", "verdict", "p_failure", "failure_class", "outcome", "novelty",
+          "uncertain_reason")
+
+
 def verdict_record(v: dict[str, Any]) -> dict[str, Any]:
     """The ``rcbht predict`` schema of a verdict (plus latency when known)."""
-    out = {k: v[k] for k in ("trial", "checkpoint", "verdict", "p_failure", "failure_class")}
+    out = {k: v[k] for k in RECORD}
     if v["checkpoint"] == "alarm":
         out["t"] = v["t"]
     for k in ("latency_ms", "stages_ms"):
