@@ -154,7 +154,7 @@ def test_evaluate_model_scores_the_bundle(data_dir, tmp_path, capsys):
                 for v in vs if v["checkpoint"] == "end")
     assert end["accuracy"] == 1 - wrong / 2
     for k, name in enumerate(("success", "failure")):
-        alarmed = any(v["verdict"] == "failure" for v in verdicts[k])
+        alarmed = any(v["outcome"] == "failure" for v in verdicts[k])
         assert metrics["trials"][name]["alarmed"] == int(alarmed)
     assert "latched alarm per trial" in printed and f"wrote {out / 'metrics.json'}" in printed
 

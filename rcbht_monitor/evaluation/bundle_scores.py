@@ -62,13 +62,14 @@ def checkpoint_scores(rows: Sequence[tuple[int, Verdicts]], order: Sequence[str]
 
 
 def latched_alarms(rows: Sequence[tuple[int, Verdicts]]) -> dict[str, dict[str, Any]]:
-    """Per class, how many trials raised the monitor's latched alarm: a failure verdict at
-    any checkpoint or the anytime alarm (``alarmed``, ``rate``), and the anytime alarm alone
+    """Per class, how many trials raised the monitor's latched alarm: a confident failure
+    (``outcome`` failure; uncertain does not latch) at any checkpoint or the anytime alarm (``alarmed``, ``rate``), and the anytime alarm alone
     (``anytime``)."""
     out = {}
     for label, name in ((0, "success"), (1, "failure")):
         mine = [verdicts for y, verdicts in rows if y == label]
-        alarmed = sum(any(v["verdict"] == "failure" for v in vs) for vs in mine)
+        alarmed = sum(any(v.get("outcome", v["verdict"]) == "failure" for v in vs)
+                      for vs in mine)
         anytime = sum(any(v["checkpoint"] == "alarm" for v in vs) for vs in mine)
         out[name] = {"n": len(mine), "alarmed": alarmed, "anytime": anytime,
                      "rate": _share(alarmed, len(mine))}

@@ -1,5 +1,7 @@
-"""The model bundle: one classifier per checkpoint, the failure-pattern model and the anytime
-model as plain arrays, plus the feature layout, the taxonomy profile, versions and SHA-256s.
+"""The model bundle: one classifier per checkpoint with its decision thresholds and novelty
+reference (:mod:`~rcbht_monitor.learn.uncertainty`: outcome success, failure or uncertain),
+the failure-pattern model and the anytime model as plain arrays, plus the feature layout, the
+taxonomy profile, versions and SHA-256s.
 
 A bundle file is a zip of ``meta.json`` and one ``.npy`` array per fitted field (numpy's own
 format, read with ``allow_pickle=False``): loading runs no code, and scoring needs numpy alone

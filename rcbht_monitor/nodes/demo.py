@@ -137,9 +137,12 @@ class Verdicts:
             return
         self.got.append(v)
         why = f"  why: {v['failure_class']}" if v["failure_class"] else ""
+        if v.get("uncertain_reason"):
+            why = f"  {v['uncertain_reason']} (leans {v['verdict']}){why}"
         if v["checkpoint"] == "alarm":
             why = f"  anytime alarm at t={v['t']:.2f} s, inside the state"
-        self.out(f"verdict  {v['trial']:<54} {v['checkpoint']:<10} {v['verdict'].upper():<8} "
+        self.out(f"verdict  {v['trial']:<54} {v['checkpoint']:<10} "
+                 f"{v.get('outcome', v['verdict']).upper():<9} "
                  f"p_failure={v['p_failure']:.3f}  ({v.get('latency_ms', 0):.1f} ms){why}")
 
     def update(self) -> None:

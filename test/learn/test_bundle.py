@@ -203,7 +203,9 @@ def test_predict_cli_json_lines(data_dir, bundle_file, capsys):
     assert [v["checkpoint"] for v in lines] == ["approach", "rotation", "insertion", "mating",
                                                 "end"]
     for v in lines:
-        assert set(v) == {"trial", "checkpoint", "verdict", "p_failure", "failure_class"}
+        assert set(v) == {"trial", "checkpoint", "verdict", "p_failure", "failure_class",
+                          "outcome", "novelty", "uncertain_reason"}
+        assert v["outcome"] in ("success", "failure", "uncertain")
         assert v["trial"] == "SIM_HIRO_ONE_SA_SUCCESS/20160911-2207-SideApproach-S"
 
 

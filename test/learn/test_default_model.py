@@ -23,6 +23,21 @@ def test_default_bundle_loads_and_describes_itself():
     assert bundle.meta["training"]["trials"] == 374
     assert bundle.meta["training"]["seed"] == 0
     assert bundle.anytime is not None and bundle.failure_model is not None
+    assert set(bundle.decisions) == set(bundle.models)
+
+
+def test_default_policy_meets_its_targets_out_of_fold():
+    """The shipped policy's out-of-fold figures on its training trials (what `rcbht train`
+    printed): at most 5 % of checkpoints uncertain, no more false alarms than the 1 % target
+    allows, at least 99 % of the failures alarmed by their end."""
+    dec = load_bundle().meta["decision"]
+    oof = dec["out_of_fold"]
+    assert dec["target_false_alarm"] == 0.01
+    assert oof["uncertain"] <= 0.05
+    assert oof["false_alarms"] <= int(0.01 * oof["successes"])
+    assert oof["failures_alarmed"] >= 0.99
+    for thr in dec["thresholds"].values():
+        assert thr["fail_threshold"] >= dec["min_confidence"]
 
 
 def _p(bundle, checkpoint, summary):
@@ -65,3 +80,19 @@ def test_anytime_alarms_regenerate(retrained, all_encoded):
         pa, pb = a.p_failure_rows(tb.X), b.p_failure_rows(tb.X)
         np.testing.assert_allclose(pa, pb, rtol=0, atol=TOL, err_msg=tb.trial_id)
         assert a.policy.first_alarm(list(pa)) == b.policy.first_alarm(list(pb)), tb.trial_id
+
+
+def test_decisions_regenerate(retrained, all_encoded):
+    """The same thresholds, novelty references and outcomes (novelty within 1e-6: published
+    rounded to 6 digits)."""
+    shipped, again = load_bundle(), retrained
+    assert set(shipped.decisions) == set(again.decisions)
+    for name, d in shipped.decisions.items():
+        e = again.decisions[name]
+        assert abs(d.decision.fail_threshold - e.decision.fail_threshold) <= TOL, name
+        assert abs(d.decision.novelty_threshold - e.decision.novelty_threshold) <= 1e-6, name
+        np.testing.assert_allclose(d.raw, e.raw, rtol=0, atol=TOL, err_msg=name)
+    for et in all_encoded:
+        a, b = (x.predict_trial(et, anytime=False) for x in (shipped, again))
+        assert [v["outcome"] for v in a] == [v["outcome"] for v in b], et.trial.id
+        assert [v["novelty"] for v in a] == pytest.approx([v["novelty"] for v in b], abs=2e-6)

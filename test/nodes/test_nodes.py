@@ -80,7 +80,41 @@ def test_graph_verdicts_equal_predict(ros, data_dir, bundle):
     # state verdicts count from the state message's publication (its DDS source timestamp)
     assert all(v["stages_ms"]["to_segmenter"] > 0 for v in timed if v["checkpoint"] != "alarm")
     last = [v for v in want if v["trial"] == want[-1]["trial"]]
-    assert alarms and alarms[-1] == any(v["verdict"] == "failure" for v in last)
+    # latched by a confident failure or the anytime alarm (an uncertain outcome never)
+    assert alarms and alarms[-1] == any(v["outcome"] == "failure" for v in last)
+
+
+def test_uncertain_verdicts_warn_over_dds_and_never_latch(ros, data_dir, bundle, tmp_path):
+    """A bundle never confident of a failure (threshold 1): a failure trial's verdicts
+    arrive as WARN, outcome uncertain with its reason, complete; the alarm stays down."""
+    import rclpy
+
+    from rcbht_monitor.learn.bundle import load_bundle
+
+    from helpers.decisions import with_thresholds
+
+    path = tmp_path / "never_confident.npz"
+    with_thresholds(bundle, fail=1.0).save(path)
+    folder = data_dir / "SIM_HIRO_ONE_SA_ERROR_CHARAC" / "XX+x0.0074"
+    want = expected(load_bundle(path), [folder])
+    got, alarms = listen(ros)
+    raw = []
+    probe = ros.add(rclpy.create_node("levels", context=ros.context))
+    probe.create_subscription(DiagnosticStatus, TOPICS["verdict"], raw.append, latched(10))
+    ros.add(*build(ros.context, {"wrench_player": {"trial": str(folder), "rate": 4.0,
+                                                   "start_delay": 0.5},
+                                 "failure_monitor": {"model": str(path)}}))
+    assert ros.spin_until(lambda: len(got) >= len(want) and len(raw) >= len(want), timeout=60)
+    assert split(got) == split(want)
+    uncertain = [(st, v) for st, v in zip(raw, got) if v["outcome"] == "uncertain"]
+    assert uncertain, [v["outcome"] for v in got]
+    for st, v in uncertain:
+        values = {kv.key: kv.value for kv in st.values}
+        assert st.level == DiagnosticStatus.WARN and st.message.startswith("uncertain (")
+        assert values["uncertain_reason"] == v["uncertain_reason"] == "weak-evidence"
+        assert float(values["novelty"]) >= 0 and values["complete"] == "true"
+    ros.spin_until(lambda: False, timeout=0.5)  # a latch would have arrived by now
+    assert alarms and not any(alarms)
 
 
 def test_bag_replay_equals_folder(ros, data_dir, bundle, tmp_path):

@@ -11,6 +11,15 @@ from rcbht_monitor.online.composer import ComposerCore
 from rcbht_monitor.online.monitor import MonitorCore
 from rcbht_monitor.online.segmenter import SegmenterCore, segmenter_messages
 
+from helpers.decisions import with_thresholds
+
+FIELDS = ("checkpoint", "verdict", "p_failure", "failure_class", "outcome", "novelty",
+          "uncertain_reason", "t")
+
+
+def fields(v):
+    return tuple(v.get(k) for k in FIELDS)
+
 
 def wire(msg):
     return json.loads(json.dumps(msg))  # what crosses DDS as a JSON string
@@ -66,10 +75,8 @@ def test_online_verdicts_equal_predict(data_dir, cores):
     bundle = cores[2].bundle
     for folder in _some_trials(data_dir):
         trial = load_trial(folder)
-        online = [(v["checkpoint"], v["verdict"], v["p_failure"], v["failure_class"],
-                   v.get("t")) for v in replay(trial, cores)]
-        offline = [(v["checkpoint"], v["verdict"], v["p_failure"], v["failure_class"],
-                    v.get("t")) for v in bundle.predict_trial(trial)]
+        online = [fields(v) for v in replay(trial, cores)]
+        offline = [fields(v) for v in bundle.predict_trial(trial)]
         assert online == offline, trial.id
 
 
@@ -82,10 +89,8 @@ def test_online_verdicts_equal_predict_at_sensor_rates(data_dir, cores, rate):
     bundle = cores[2].bundle
     for k, folder in enumerate(_some_trials(data_dir, n_per=1)):
         trial = at_rate(load_trial(folder), rate, seed=k)
-        online = [(v["checkpoint"], v["verdict"], v["p_failure"], v["failure_class"],
-                   v.get("t")) for v in replay(trial, cores)]
-        offline = [(v["checkpoint"], v["verdict"], v["p_failure"], v["failure_class"],
-                    v.get("t")) for v in bundle.predict_trial(trial)]
+        online = [fields(v) for v in replay(trial, cores)]
+        offline = [fields(v) for v in bundle.predict_trial(trial)]
         assert online == offline, trial.id
 
 
@@ -109,6 +114,34 @@ def test_online_anytime_scores_equal_offline_prefixes(data_dir, cores):
         assert fired == ([] if first is None else [first]), trial.id
         alarms += len(fired)
     assert alarms, "no trial alarmed: the check above compared nothing but silence"
+
+
+def _outcomes_and_latch(bundle, trial):
+    """The monitor's verdicts of a trial with ``bundle``, whether its alarm latched, and
+    ``bundle.predict_trial``."""
+    cores = SegmenterCore(bundle.config), ComposerCore(bundle.config), MonitorCore(bundle)
+    got = replay(trial, cores)
+    return got, cores[2].alarm, bundle.predict_trial(trial)
+
+
+def test_uncertain_never_latches_a_confident_failure_does(data_dir, bundle):
+    """An uncertain outcome (weak evidence, novel input) leaves the alarm down; a confident
+    failure latches it; online outcomes equal predict's with either policy."""
+    trial = load_trial(data_dir / "SIM_HIRO_ONE_SA_ERROR_CHARAC" / "XX+x0.0074")
+    got, latched, offline = _outcomes_and_latch(with_thresholds(bundle, fail=1.0), trial)
+    assert [fields(v) for v in got] == [fields(v) for v in offline]
+    leaning = [v for v in got if v["verdict"] == "failure"]
+    assert leaning and all(v["outcome"] == "uncertain" and
+                           v["uncertain_reason"] == "weak-evidence" for v in leaning)
+    assert all(v["complete"] for v in got) and not latched
+    got, latched, offline = _outcomes_and_latch(with_thresholds(bundle, novelty=0.0), trial)
+    assert [fields(v) for v in got] == [fields(v) for v in offline]
+    assert {(v["outcome"], v["uncertain_reason"]) for v in got} == {("uncertain",
+                                                                      "novel-input")}
+    assert not latched
+    got, latched, offline = _outcomes_and_latch(with_thresholds(bundle, fail=0.5), trial)
+    assert [fields(v) for v in got] == [fields(v) for v in offline]
+    assert any(v["outcome"] == "failure" for v in got) and latched
 
 
 def test_state_overtaking_samples_lands_exactly(data_dir, cores):
