@@ -9,7 +9,7 @@ their checkpoint's threshold (must be 0). With ``--noisy``, the held-out success
 their false alarms and uncertain share.
 
     python benchmarks/uncertain.py [DATA] [--repeats 3] [--target-false-alarm 0.01]
-                                   [--noisy] [--cache FILE] [--out DIR]
+                                   [--min-confidence 0.8] [--noisy] [--cache FILE] [--out DIR]
 
 DATA: the HIRO dev data (default ../shared/data/hiro_snap). ``--cache FILE``: the encoded
 trials are kept there (a local pickle, not a bundle) for the next run. About 2 minutes per
@@ -34,7 +34,7 @@ from rcbht_monitor.features.stream import EVAL_PERIOD
 from rcbht_monitor.io.synthetic import at_rate
 from rcbht_monitor.learn.bundle import ModelBundle
 from rcbht_monitor.learn.training import train_bundle
-from rcbht_monitor.learn.uncertainty import NOVEL, TARGET_FALSE_ALARM, WEAK
+from rcbht_monitor.learn.uncertainty import MIN_CONFIDENCE, NOVEL, TARGET_FALSE_ALARM, WEAK
 from rcbht_monitor.taxonomy import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -79,8 +79,8 @@ def _below_threshold(bundle: ModelBundle, verdicts: list[dict]) -> int:
                for v in verdicts)
 
 
-def run(enc: list, copies: list | None, repeats: int, target: float, seed: int = 0
-        ) -> dict[str, Any]:
+def run(enc: list, copies: list | None, repeats: int, target: float,
+        min_confidence: float = MIN_CONFIDENCE, seed: int = 0) -> dict[str, Any]:
     """The out-of-fold decisions of every repeat, tallied."""
     cfg = load_config("online")
     y = np.array([label_of(e.trial) for e in enc])
@@ -92,7 +92,7 @@ def run(enc: list, copies: list | None, repeats: int, target: float, seed: int =
         folds = StratifiedKFold(5, shuffle=True, random_state=seed + rep)
         for k, (tr, te) in enumerate(folds.split(np.zeros(len(y)), y)):
             bundle = train_bundle([enc[i] for i in tr], cfg, seed=seed,
-                                  target_false_alarm=target)
+                                  target_false_alarm=target, min_confidence=min_confidence)
             print(f"repeat {rep} fold {k}: thresholds "
                   + " ".join(f"{c}={d['fail_threshold']:.3f}/{d['novelty_threshold']:.2f}"
                              for c, d in bundle.meta["decision"]["thresholds"].items()),
@@ -103,13 +103,17 @@ def run(enc: list, copies: list | None, repeats: int, target: float, seed: int =
                 _tally(per, trials, y[i], d)
                 if copies is not None and copies[i] is not None and rep == 0:
                     _tally({}, noisy, 0, decide(bundle, copies[i]), per_checkpoint=noisy)
-    return _figures(per, trials, below, noisy, repeats, target)
+    fig = _figures(per, trials, below, noisy, repeats, target)
+    return {"min_confidence": min_confidence, **fig}
 
 
 def _tally(per: dict, trials: Counter, label: int, d: dict, per_checkpoint: Counter | None = None
            ) -> None:
-    alarmed = d["anytime"] or any(v["outcome"] == "failure" for v in d["verdicts"])
+    confident = any(v["outcome"] == "failure" for v in d["verdicts"])
+    alarmed = d["anytime"] or confident
     trials[("success", "failure")[label], alarmed] += 1
+    trials[("success", "failure")[label], "checkpoint"] += confident
+    trials[("success", "failure")[label], "anytime"] += d["anytime"]
     for v in d["verdicts"]:
         c = per.setdefault(v["checkpoint"], Counter())
         c["n"] += 1
@@ -134,12 +138,16 @@ def _figures(per: dict, trials: Counter, below: int, noisy: Counter, repeats: in
     fail = trials["failure", True] + trials["failure", False]
     out["false_alarm"] = share(trials["success", True], succ)
     out["false_alarms"], out["successes"] = trials["success", True], succ
+    out["false_alarms_by"] = {"checkpoint": trials["success", "checkpoint"],
+                              "anytime": trials["success", "anytime"]}
     out["failures_alarmed"] = share(trials["failure", True], fail)
     out["failures_missed"], out["failures"] = trials["failure", False], fail
     out["confident_below_threshold"] = below
     if noisy:
         n = noisy["success", True] + noisy["success", False]
         out["noisy_successes"] = {"n": n, "false_alarm": share(noisy["success", True], n),
+                                  "false_alarms_by": {k: noisy["success", k]
+                                                      for k in ("checkpoint", "anytime")},
                                   "uncertain": share(noisy["uncertain"], noisy["checkpoints"])}
     return out
 
@@ -150,22 +158,26 @@ def report(fig: dict[str, Any]) -> str:
         return "-" if v is None else f"{100 * v:.1f} %"
 
     lines = [f"out of fold, {fig['repeats']} x 5-fold CV, target false-alarm rate "
-             f"{pct(fig['target_false_alarm'])}",
+             f"{pct(fig['target_false_alarm'])}, minimum confidence {fig['min_confidence']}",
              f"{'checkpoint':<11}{'n':>6}{'uncertain':>11}{WEAK:>15}{NOVEL:>13}"]
     for name, c in fig["checkpoints"].items():
         lines.append(f"{name:<11}{c['n']:>6}{pct(c['uncertain']):>11}{pct(c[WEAK]):>15}"
                      f"{pct(c[NOVEL]):>13}")
     lines += [f"uncertain, all checkpoints: {pct(fig['uncertain'])}",
               f"false alarms on successes: {fig['false_alarms']} of {fig['successes']} "
-              f"({pct(fig['false_alarm'])})",
+              f"({pct(fig['false_alarm'])}; by a confident failure "
+              f"{fig['false_alarms_by']['checkpoint']}, by the anytime alarm "
+              f"{fig['false_alarms_by']['anytime']})",
               f"failures alarmed by their end: {pct(fig['failures_alarmed'])} "
               f"({fig['failures_missed']} of {fig['failures']} missed)",
               f"confident failures below their threshold: {fig['confident_below_threshold']}"]
     if "noisy_successes" in fig:
         ns = fig["noisy_successes"]
         lines.append(f"successes at 1 kHz with noise (repeat 0): {ns['n']} trials, false "
-                     f"alarms {pct(ns['false_alarm'])}, uncertain {pct(ns['uncertain'])} of "
-                     "their checkpoints")
+                     f"alarms {pct(ns['false_alarm'])} (confident failure "
+                     f"{ns['false_alarms_by']['checkpoint']}, anytime "
+                     f"{ns['false_alarms_by']['anytime']}), uncertain {pct(ns['uncertain'])} "
+                     "of their checkpoints")
     return "\n".join(lines)
 
 
@@ -174,12 +186,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("data", nargs="?", default=str(ROOT.parent / "shared/data/hiro_snap"))
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--target-false-alarm", type=float, default=TARGET_FALSE_ALARM)
+    ap.add_argument("--min-confidence", type=float, default=MIN_CONFIDENCE)
     ap.add_argument("--noisy", action="store_true", help="also the successes with noise")
     ap.add_argument("--cache", help="keep the encoded trials in this file")
     ap.add_argument("--out", help="write uncertain.json and uncertain.txt here")
     args = ap.parse_args(argv)
     enc, copies = _encoded(args.data, args.cache, args.noisy)
-    fig = run(enc, copies if args.noisy else None, args.repeats, args.target_false_alarm)
+    fig = run(enc, copies if args.noisy else None, args.repeats, args.target_false_alarm,
+              args.min_confidence)
     text = report(fig)
     print(text)
     if args.out:

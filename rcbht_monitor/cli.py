@@ -167,6 +167,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     bundle = train_bundle(encoded, cfg, seed=args.seed, search=not args.no_search,
                           anytime=not args.no_anytime, augment=augment, n_jobs=2,
                           target_false_alarm=args.target_false_alarm,
+                          min_confidence=args.min_confidence,
                           progress=lambda it: tqdm(list(it), desc="training", unit="checkpoint",
                                                    disable=args.quiet))
     sha = bundle.save(args.output)
@@ -520,7 +521,7 @@ def build_parser() -> argparse.ArgumentParser:
         SENSOR_FORCE_NOISE,
         SENSOR_MOMENT_NOISE,
     )
-    from rcbht_monitor.learn.uncertainty import TARGET_FALSE_ALARM
+    from rcbht_monitor.learn.uncertainty import MIN_CONFIDENCE, TARGET_FALSE_ALARM
     from rcbht_monitor.taxonomy.calibration import RULES
 
     p = argparse.ArgumentParser(
@@ -621,6 +622,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "fitted for, jointly over the checkpoints and the anytime alarm, on "
                          "out-of-fold scores of the training trials (default "
                          f"{TARGET_FALSE_ALARM}); below the thresholds a verdict is uncertain")
+    tr.add_argument("--min-confidence", type=float, default=MIN_CONFIDENCE, metavar="P",
+                    help="the lowest p_failure a confident failure verdict may have, whatever "
+                         f"the fit gives (default {MIN_CONFIDENCE}; higher: more uncertain "
+                         "verdicts, fewer false alarms)")
     tr.add_argument("--quiet", action="store_true", help="no progress bars")
 
     ca = sub.command(cmd_calibrate, "propose gradient thresholds from success trials: a "

@@ -63,8 +63,8 @@ def checkpoint_scores(rows: Sequence[tuple[int, Verdicts]], order: Sequence[str]
 
 def latched_alarms(rows: Sequence[tuple[int, Verdicts]]) -> dict[str, dict[str, Any]]:
     """Per class, how many trials raised the monitor's latched alarm: a confident failure
-    (``outcome`` failure; uncertain does not latch) at any checkpoint or the anytime alarm (``alarmed``, ``rate``), and the anytime alarm alone
-    (``anytime``)."""
+    (``outcome`` failure; uncertain does not latch) at any checkpoint or the anytime alarm
+    (``alarmed``, ``rate``), and the anytime alarm alone (``anytime``)."""
     out = {}
     for label, name in ((0, "success"), (1, "failure")):
         mine = [verdicts for y, verdicts in rows if y == label]

@@ -117,7 +117,7 @@ class ModelBundle:
         x = self.spec(name).from_summary(summary)
         scorer = self.models[name]
         p = round(scorer.p_failure(x), 6)
-        outcome, reason, novelty = self.decisions[name].decide(p, scorer.scaler.transform(x))
+        outcome, reason, novelty = self.decisions[name].decide(p, x)
         failure = p >= 0.5
         pattern = None
         if failure and self.failure_model is not None and summary.get("pattern"):
@@ -391,7 +391,7 @@ def _scorers(meta: dict[str, Any], arrays: Mapping[str, np.ndarray]) -> ModelBun
         prefix = f"checkpoint/{name}"
         models[name] = SvmScorer.from_parts(params.get(prefix, {}), arrays, prefix)
         decisions[name] = DecisionScorer.from_parts(params.get(f"decision/{name}"), arrays,
-                                                    f"decision/{name}", models[name].scaler)
+                                                    f"decision/{name}", models[name].n_features)
     pattern = ForestScorer.from_parts(params["pattern"], arrays, "pattern") \
         if "pattern" in params else None
     anytime = PrefixScorer.from_parts(params["anytime"], arrays, "anytime") \

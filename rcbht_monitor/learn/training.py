@@ -29,6 +29,7 @@ from rcbht_monitor.learn.uncertainty import (
     K_NEIGHBOURS,
     MARGIN_LOGIT,
     MIN_CONFIDENCE,
+    NOVELTY_QUANTILE,
     TARGET_FALSE_ALARM,
     DecisionScorer,
     NoveltyScorer,
@@ -142,10 +143,12 @@ def train_bundle(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int = 0
                  anytime_cache: str | Path | None = None,
                  progress: Callable[[Iterable], Iterable] = lambda it: it,
                  augment: NoiseAugment | None = None, n_jobs: int = 1,
-                 target_false_alarm: float = TARGET_FALSE_ALARM) -> ModelBundle:
+                 target_false_alarm: float = TARGET_FALSE_ALARM,
+                 min_confidence: float = MIN_CONFIDENCE) -> ModelBundle:
     """Train every model of a bundle on ``encoded`` (see :func:`train_checkpoints`), and fit
-    the decision thresholds for a trial-level false-alarm rate ``target_false_alarm`` on
-    their out-of-fold scores (:func:`fit_decision_policy`).
+    the decision thresholds for a trial-level false-alarm rate ``target_false_alarm``
+    (confident failures at ``p_failure >= min_confidence`` at least) on their out-of-fold
+    scores (:func:`fit_decision_policy`).
 
     ``augment``: the checkpoint classifiers also train on noisy copies of every trial
     (:mod:`~rcbht_monitor.learn.augment`, encoded over ``n_jobs`` processes); None or 0
@@ -159,7 +162,7 @@ def train_bundle(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int = 0
     scorers: dict[str, SvmScorer] = {k: m.scorer_ for k, m in models.items()}
     anytime_oof = prefix_model.oof_alarm_ if prefix_model else np.zeros(len(encoded), bool)
     decisions, decision_meta = fit_decision_policy(encoded, models, info, anytime_oof,
-                                                   target_false_alarm)
+                                                   target_false_alarm, min_confidence)
     meta = {
         "format": FORMAT,
         "task": cfg.task.identity(),
@@ -194,27 +197,29 @@ def training_view(encoded: list[EncodedTrial], models: dict[str, CheckpointClass
         X, _, idx = _xy(encoded, name, spec)
         rows[name], raw[name] = idx, X
         p[name] = np.round(clf.oof_p_[:len(idx)], 6)  # the rows of trials, not of copies
-        z = clf.scorer_.scaler.transform(X)
-        nov[name] = np.round(NoveltyScorer(z, K_NEIGHBOURS).leave_one_out(), 6)
+        nov[name] = np.round(NoveltyScorer.of(X, K_NEIGHBOURS).leave_one_out(), 6)
     view = TrainingView(labels, np.asarray(anytime_oof, bool), rows, p, nov)
     return view, raw
 
 
 def fit_decision_policy(encoded: list[EncodedTrial], models: dict[str, CheckpointClassifier],
                         info: dict[str, dict[str, Any]], anytime_oof: np.ndarray,
-                        target: float = TARGET_FALSE_ALARM
+                        target: float = TARGET_FALSE_ALARM,
+                        min_confidence: float = MIN_CONFIDENCE
                         ) -> tuple[dict[str, DecisionScorer], dict[str, Any]]:
     """Each checkpoint classifier's decision scorer, fitted on the training trials' out-of-
     fold scores alone (:func:`~rcbht_monitor.learn.uncertainty.fit_decisions`), and what the
     bundle's metadata says about it (the thresholds and their out-of-fold figures)."""
     if not 0 <= target < 1:
         raise ValueError(f"the target false-alarm rate must be in [0, 1), got {target}")
+    if not 0.5 <= min_confidence < 1:
+        raise ValueError(f"the minimum confidence must be in [0.5, 1), got {min_confidence}")
     view, raw = training_view(encoded, models, info, anytime_oof)
-    fitted, quantile = fit_decisions(view, target)
-    scorers = {c: DecisionScorer.build(raw[c], models[c].scorer_.scaler, K_NEIGHBOURS, d)
+    fitted = fit_decisions(view, target, floor=min_confidence)
+    scorers = {c: DecisionScorer.build(raw[c], K_NEIGHBOURS, d)
                for c, d in fitted.items()}
     meta = {"target_false_alarm": target, "k": K_NEIGHBOURS,
-            "novelty_quantile": quantile, "min_confidence": MIN_CONFIDENCE,
+            "novelty_quantile": NOVELTY_QUANTILE, "min_confidence": min_confidence,
             "margin_logit": MARGIN_LOGIT,
             "thresholds": {c: d.to_dict() for c, d in fitted.items()},
             "out_of_fold": decision_summary(view, fitted)}

@@ -9,34 +9,42 @@ fail_threshold``; else ``uncertain`` with reason ``weak-evidence`` when ``p_fail
 Only a confident ``failure`` may latch the alarm, so every confident failure has
 ``p_failure >= fail_threshold`` by construction.
 
-**Novelty** (:class:`NoveltyScorer`): the root-mean-square distance, in the checkpoint's
-standardised feature space (its SVM's scaler), from the input to its ``k``-th nearest
-training trial of that checkpoint, either class. Why this and not a Mahalanobis or one-class
-score: the training trials form many small clusters (SIM and REAL, successes, 16 failure
-patterns of 5-30 trials), which one Gaussian ellipsoid describes badly, and with more
-features (144-576) than trials a covariance needs shrinkage that the data cannot fix; the
-k-th-neighbour distance needs no density model, is exact with numpy (the training rows ship
-in the bundle), and ``k > 1`` keeps one stray training trial from vouching for its
-neighbourhood. The RMS (distance over the square root of the feature count) makes the scores
-of checkpoints with different feature counts comparable.
+**Novelty** (:class:`NoveltyScorer`): the root-mean-square distance from the input's feature
+row to its ``k``-th nearest training trial of that checkpoint (either class), each feature in
+units of its training standard deviation (:func:`novelty_scale`: floored, so a label count no
+training trial had makes the input novel instead of counting for nothing). Why this and not a
+Mahalanobis or one-class score: the training trials form many small clusters (SIM and REAL,
+successes, 16 failure patterns of 5-30 trials), which one Gaussian ellipsoid describes
+badly, and with more features (144-552) than trials a covariance needs shrinkage that the
+data cannot fix; the k-th-neighbour distance needs no density model, is exact with numpy
+(the training rows ship in the bundle), and ``k > 1`` keeps one stray training trial from
+vouching for its neighbourhood. The RMS (distance over the square root of the feature count)
+makes the scores of checkpoints with different feature counts comparable.
 
-**Fitting** (:func:`fit_decisions`, in ``rcbht train``, training trials only): each
-training trial's novelty is its leave-one-out score (itself left out of the reference set);
-the novelty threshold is the ``NOVELTY_QUANTILE`` quantile of those times ``NOVELTY_MARGIN``.
-The confident-failure thresholds come from the *out-of-fold* ``p_failure`` of the training
-trials (the inner CV the Platt sigmoid is fitted on) and the inner-CV anytime alarms: the
-operator sees the union over checkpoints, so the thresholds are fitted jointly for a target
-trial-level false-alarm rate ``target`` (``floor(target * n_successes)`` training successes
-may raise a confident failure or anytime alarm anywhere). At level ``r`` each checkpoint's
-threshold is just above the ``r``-th highest success ``p_failure`` that is not novel there
-(``MARGIN_LOGIT`` in logit space, floor 0.5, cap ``THRESHOLD_CAP``); the largest level whose
-union stays within the budget wins (0: every such success below). numpy only.
+**Fitting** (:func:`fit_decisions`, in ``rcbht train``, on the training trials only): each
+training trial's novelty is its leave-one-out score (the trial left out of the reference
+rows and of the scale: what it would score held out). The confident-failure thresholds come
+from the *out-of-fold* ``p_failure`` of the training trials (the inner CV the Platt sigmoid
+is fitted on) and their inner-CV anytime alarms: the operator sees the union over the
+checkpoints and the anytime alarm, so the thresholds are fitted jointly for a target
+trial-level false-alarm rate ``target``: at most ``floor(target * n_successes)`` training
+successes may raise a confident failure anywhere or an anytime alarm. At level ``r`` each
+checkpoint's threshold lies just above its ``r``-th highest success ``p_failure`` that is
+not novel there (``MARGIN_LOGIT`` in logit space, at least ``MIN_CONFIDENCE``, at most
+``THRESHOLD_CAP``); the lowest thresholds (highest level) whose union keeps the budget win.
+A success that is novel at a checkpoint would be uncertain there, so it spends no budget.
+The novelty threshold of each checkpoint is the ``NOVELTY_QUANTILE`` (0.98) quantile of its
+leave-one-out scores: about 2 % of inputs like the training trials are called novel, which
+leaves 3 points of a 5 % uncertain budget to weak evidence. ``MIN_CONFIDENCE`` (0.8) is the
+confidence a failure verdict states at least; higher costs more uncertain verdicts
+(docs/evaluation.md).
+numpy only.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -45,37 +53,59 @@ import numpy as np
 OUTCOMES = ("success", "failure", "uncertain")
 WEAK, NOVEL = "weak-evidence", "novel-input"
 K_NEIGHBOURS = 3
-NOVELTY_QUANTILES = (0.97, 0.98, 0.99, 0.995)
+NOVELTY_QUANTILE = 0.98  # about 2 % of in-distribution inputs novel: 3 % left for weak evidence
 MIN_CONFIDENCE = 0.8
 MARGIN_LOGIT = 0.25
 THRESHOLD_CAP = 1 - 1e-6
 TARGET_FALSE_ALARM = 0.01
 
 
+def novelty_scale(X: np.ndarray) -> np.ndarray:
+    """Per feature, the training rows' standard deviation, at least ``1 / sqrt(n)``: a
+    feature constant in training (a label count no training trial had) weighs a deviation of
+    one unit as if one of the ``n`` trials had shown it, instead of not at all."""
+    X = np.asarray(X, float)
+    return np.maximum(X.std(axis=0), 1.0 / math.sqrt(max(len(X), 1)))
+
+
 @dataclass(frozen=True)
 class NoveltyScorer:
-    """RMS distance to the ``k``-th nearest of the standardised training rows ``reference``."""
+    """RMS distance, in units of :func:`novelty_scale`, to the ``k``-th nearest of the
+    training rows ``reference`` (raw features)."""
 
-    reference: np.ndarray  # (n, d), standardised
+    reference: np.ndarray  # (n, d), raw features
     k: int
+    scale: np.ndarray
 
-    def scores(self, Z: np.ndarray) -> np.ndarray:
-        """Novelty of standardised rows ``Z`` (one row may be given flat)."""
-        Z = np.asarray(Z, float).reshape(-1, self.reference.shape[1])
-        return np.array([self._one(z, np.ones(len(self.reference), bool)) for z in Z])
+    @classmethod
+    def of(cls, reference: np.ndarray, k: int) -> NoveltyScorer:
+        reference = np.asarray(reference, float)
+        return cls(reference, k, novelty_scale(reference))
 
-    def _one(self, z: np.ndarray, keep: np.ndarray) -> float:
-        d2 = ((self.reference[keep] - z) ** 2).mean(axis=1)
+    def scores(self, X: np.ndarray) -> np.ndarray:
+        """Novelty of raw feature rows ``X`` (one row may be given flat)."""
+        X = np.asarray(X, float).reshape(-1, self.reference.shape[1])
+        return np.array([self._kth(((self.reference - x) / self.scale) ** 2) for x in X])
+
+    def _kth(self, sq: np.ndarray) -> float:
+        d2 = sq.mean(axis=1)
         k = min(self.k, len(d2))
-        if k == 0:
-            return math.inf
-        return float(math.sqrt(np.partition(d2, k - 1)[k - 1]))
+        return float(math.sqrt(np.partition(d2, k - 1)[k - 1])) if k else math.inf
 
-    def leave_one_out(self, groups: Sequence[int] | None = None) -> np.ndarray:
-        """Each reference row's novelty against the others (``groups``: the rows of its group
-        left out too)."""
-        g = np.arange(len(self.reference)) if groups is None else np.asarray(groups)
-        return np.array([self._one(z, g != g[i]) for i, z in enumerate(self.reference)])
+    def leave_one_out(self) -> np.ndarray:
+        """Each reference row's novelty as if it were new: against the other rows, in the
+        scale they alone give (so a row alone in showing a feature scores as it would held
+        out)."""
+        R, n = self.reference, len(self.reference)
+        s1, s2 = R.sum(axis=0), (R ** 2).sum(axis=0)
+        out = np.empty(n)
+        for i in range(n):
+            m = max(n - 1, 1)
+            var = np.maximum((s2 - R[i] ** 2) / m - ((s1 - R[i]) / m) ** 2, 0.0)
+            scale = np.maximum(np.sqrt(var), 1.0 / math.sqrt(m))
+            others = np.delete(R, i, axis=0)
+            out[i] = self._kth(((others - R[i]) / scale) ** 2) if n > 1 else math.inf
+        return out
 
 
 @dataclass(frozen=True)
@@ -146,23 +176,12 @@ def novelty_threshold(loo: np.ndarray, quantile: float) -> float:
 
 
 def fit_decisions(view: TrainingView, target: float = TARGET_FALSE_ALARM,
-                  quantiles: Sequence[float] = NOVELTY_QUANTILES,
-                  floor: float = MIN_CONFIDENCE, margin: float = MARGIN_LOGIT
-                  ) -> tuple[dict[str, CheckpointDecision], float]:
+                  quantile: float = NOVELTY_QUANTILE, floor: float = MIN_CONFIDENCE,
+                  margin: float = MARGIN_LOGIT) -> dict[str, CheckpointDecision]:
     """Every checkpoint's thresholds for a trial-level false-alarm ``target`` (module
-    docstring), from the training view alone: for each novelty quantile the confident-failure
-    thresholds (:func:`_thresholds`); the quantile whose policy keeps within the budget with
-    the fewest uncertain outcomes wins (ties: more failures alarmed, then the higher
-    quantile). Returns the thresholds and the chosen quantile."""
+    docstring), from the training view alone."""
     allowed = int(math.floor(target * int((view.labels == 0).sum()) + 1e-9))
-    best, best_q, best_key = {}, math.nan, None
-    for q in quantiles:
-        decisions = _thresholds(view, allowed, q, floor, margin)
-        s = summary(view, decisions)
-        key = (s["false_alarms"] > allowed, s["uncertain"], -s["failures_alarmed"], -q)
-        if best_key is None or key < best_key:
-            best, best_q, best_key = decisions, q, key
-    return best, best_q
+    return _thresholds(view, allowed, quantile, floor, margin)
 
 
 def _thresholds(view: TrainingView, allowed: int, quantile: float, floor: float,
@@ -229,23 +248,24 @@ def summary(view: TrainingView, decisions: Mapping[str, CheckpointDecision]
 
 @dataclass(frozen=True)
 class DecisionScorer:
-    """What a bundle ships per checkpoint classifier: the training rows (raw features, scaled
-    by the classifier's scaler for the novelty), ``k`` and the thresholds."""
+    """What a bundle ships per checkpoint classifier: the training rows (raw features: the
+    novelty reference), ``k`` and the thresholds."""
 
-    raw: np.ndarray
     novelty: NoveltyScorer
     decision: CheckpointDecision
 
     @classmethod
-    def build(cls, raw: np.ndarray, scaler: Any, k: int, decision: CheckpointDecision
-              ) -> DecisionScorer:
-        raw = np.asarray(raw, float)
-        return cls(raw, NoveltyScorer(scaler.transform(raw), k), decision)
+    def build(cls, raw: np.ndarray, k: int, decision: CheckpointDecision) -> DecisionScorer:
+        return cls(NoveltyScorer.of(raw, k), decision)
 
-    def decide(self, p: float, z: np.ndarray) -> tuple[str, str | None, float]:
+    @property
+    def raw(self) -> np.ndarray:
+        return self.novelty.reference
+
+    def decide(self, p: float, x: np.ndarray) -> tuple[str, str | None, float]:
         """``(outcome, uncertain_reason, novelty)`` for ``p_failure`` ``p`` (as published:
-        rounded to 6 digits) and the standardised row ``z``."""
-        novelty = round(float(self.novelty.scores(z)[0]), 6)
+        rounded to 6 digits) and the raw feature row ``x``; the novelty is rounded alike."""
+        novelty = round(float(self.novelty.scores(x)[0]), 6)
         outcome, reason = self.decision.decide(p, novelty)
         return outcome, reason, novelty
 
@@ -255,7 +275,7 @@ class DecisionScorer:
 
     @classmethod
     def from_parts(cls, params: Mapping[str, Any], arrays: Mapping[str, np.ndarray],
-                   prefix: str, scaler: Any) -> DecisionScorer:
+                   prefix: str, n_features: int) -> DecisionScorer:
         if not isinstance(params, Mapping) or params.get("kind") != "knn-novelty":
             raise ValueError(f"field {prefix!r} is missing or not a knn-novelty decision "
                              "(a bundle older than the uncertain outcome: retrain it)")
@@ -268,7 +288,7 @@ class DecisionScorer:
         raw = np.asarray(arrays[name])
         if raw.ndim != 2 or raw.dtype.kind != "f" or not np.isfinite(raw).all() or not len(raw):
             raise ValueError(f"field {name!r} must be a non-empty 2-D finite float array")
-        if raw.shape[1] != scaler.n_features:
-            raise ValueError(f"field {name!r} has {raw.shape[1]} columns, "
-                             f"{scaler.n_features} expected")
-        return cls.build(raw, scaler, k, CheckpointDecision.from_dict(params, prefix))
+        if raw.shape[1] != n_features:
+            raise ValueError(f"field {name!r} has {raw.shape[1]} columns, {n_features} "
+                             "expected")
+        return cls.build(raw, k, CheckpointDecision.from_dict(params, prefix))

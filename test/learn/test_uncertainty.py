@@ -40,17 +40,19 @@ def test_outcome_from_p_and_novelty():
 
 def test_novelty_is_the_kth_neighbour_rms_distance():
     rng = np.random.default_rng(0)
-    ref = rng.normal(size=(30, 4))
-    nov = NoveltyScorer(ref, k=3)
-    z = rng.normal(size=4)
-    d = np.sort(np.sqrt(((ref - z) ** 2).mean(axis=1)))
-    assert nov.scores(z)[0] == pytest.approx(d[2], abs=1e-12)
+    ref = rng.normal(size=(30, 4)) * [1.0, 2.0, 5.0, 0.0]  # the last feature constant
+    nov = NoveltyScorer.of(ref, k=3)
+    scale = np.r_[ref[:, :3].std(axis=0), 1 / np.sqrt(30)]  # the constant one floored
+    np.testing.assert_allclose(nov.scale, scale, rtol=1e-12)
+    x = rng.normal(size=4)
+    d = np.sort(np.sqrt((((ref - x) / scale) ** 2).mean(axis=1)))
+    assert nov.scores(x)[0] == pytest.approx(d[2], abs=1e-12)
     loo = nov.leave_one_out()
-    for i in (0, 7, 29):
+    for i in (0, 7, 29):  # as if held out: the others' rows and the others' scale
         others = np.delete(ref, i, axis=0)
-        want = np.sort(np.sqrt(((others - ref[i]) ** 2).mean(axis=1)))[2]
-        assert loo[i] == pytest.approx(want, abs=1e-12)
-    assert nov.scores(ref[:1] + 100.0)[0] > loo.max()  # far from every training row
+        held_out = NoveltyScorer.of(others, k=3).scores(ref[i])[0]
+        assert loo[i] == pytest.approx(held_out, abs=1e-9)
+    assert nov.scores(ref[:1] + [0, 0, 0, 1.0])[0] > loo.max()  # a value never seen
 
 
 def _view(success_p, failure_p, novelty=None, anytime=None):
@@ -65,18 +67,18 @@ def test_thresholds_keep_the_false_alarm_budget_jointly():
     # 50 successes: 1 % allows none; the confident threshold lies above every success
     succ = np.linspace(0.01, 0.93, 50)
     fail = np.linspace(0.6, 1.0, 80)
-    decisions, _ = fit_decisions(_view(succ, fail), target=0.01)
+    decisions = fit_decisions(_view(succ, fail), target=0.01)
     assert decisions["a"].fail_threshold > 0.93
     assert alarmed(_view(succ, fail), decisions)[0] == 0
     # 300 successes at 1 %: 3 may alarm, no more
     succ = np.linspace(0.01, 0.97, 300)
     view = _view(succ, fail)
-    decisions, _ = fit_decisions(view, target=0.01)
+    decisions = fit_decisions(view, target=0.01)
     assert alarmed(view, decisions)[0] <= 3
     assert decisions["a"].fail_threshold < np.sort(succ)[-3]  # the budget was used
     # an anytime alarm on a success spends the budget too
     view = _view(np.linspace(0.01, 0.7, 50), fail, anytime=np.r_[True, np.zeros(129, bool)])
-    decisions, _ = fit_decisions(view, target=0.01)
+    decisions = fit_decisions(view, target=0.01)
     assert decisions["a"].fail_threshold > 0.7  # no further success may alarm
 
 
@@ -86,7 +88,7 @@ def test_a_novel_training_success_is_not_counted_as_a_false_alarm():
     succ = np.r_[np.linspace(0.01, 0.2, 99), 0.99]
     nov = np.r_[np.linspace(0.5, 1.0, 99), 50.0, np.ones(80)]
     view = _view(succ, np.linspace(0.85, 1.0, 80), novelty=nov)
-    decisions, quantile = fit_decisions(view, target=0.01)
+    decisions = fit_decisions(view, target=0.01)
     assert decisions["a"].fail_threshold < 0.9 and decisions["a"].novelty_threshold < 50
     s = decision_summary(view, decisions)
     assert s["false_alarms"] == 0 and s["failures_alarmed"] == 1.0
@@ -99,7 +101,7 @@ def test_fitting_sees_the_training_trials_only(small_set, monkeypatch):
     seen = []
     real = training.fit_decisions
     monkeypatch.setattr(training, "fit_decisions",
-                        lambda view, target: seen.append(view) or real(view, target))
+                        lambda view, target, **kw: seen.append(view) or real(view, target, **kw))
     train = small_set[::2]
     bundle = training.train_bundle(train, load_config("online"), seed=0, search=False,
                                    anytime=False, failure_classes=False)
