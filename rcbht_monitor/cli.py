@@ -203,8 +203,8 @@ def _decision_lines(dec: dict) -> list[str]:
     figures on the training trials."""
     oof = dec["out_of_fold"]
     lines = [f"  decisions (target trial-level false alarms {100 * dec['target_false_alarm']:g} "
-             f"%; novelty: RMS distance to the {dec['k']}rd nearest training trial, threshold "
-             f"at its {100 * dec['novelty_quantile']:g} % leave-one-out quantile):"]
+             f"%; novelty: RMS distance to the k-th nearest training trial, k = {dec['k']}, "
+             f"threshold at its {100 * dec['novelty_quantile']:g} % leave-one-out quantile):"]
     for name, thr in dec["thresholds"].items():
         c = oof["checkpoints"][name]
         lines.append(f"    {name:<10} failure if p_failure >= {thr['fail_threshold']:.4f}, "
