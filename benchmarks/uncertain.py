@@ -114,6 +114,9 @@ def _tally(per: dict, trials: Counter, label: int, d: dict, per_checkpoint: Coun
     trials[("success", "failure")[label], alarmed] += 1
     trials[("success", "failure")[label], "checkpoint"] += confident
     trials[("success", "failure")[label], "anytime"] += d["anytime"]
+    # the previous rule: any verdict with p_failure >= 0.5 latched the alarm
+    trials[("success", "failure")[label], "before"] += d["anytime"] or any(
+        v["verdict"] == "failure" for v in d["verdicts"])
     for v in d["verdicts"]:
         c = per.setdefault(v["checkpoint"], Counter())
         c["n"] += 1
@@ -143,11 +146,14 @@ def _figures(per: dict, trials: Counter, below: int, noisy: Counter, repeats: in
     out["failures_alarmed"] = share(trials["failure", True], fail)
     out["failures_missed"], out["failures"] = trials["failure", False], fail
     out["confident_below_threshold"] = below
+    out["before"] = {"false_alarm": share(trials["success", "before"], succ),
+                     "failures_alarmed": share(trials["failure", "before"], fail)}
     if noisy:
         n = noisy["success", True] + noisy["success", False]
         out["noisy_successes"] = {"n": n, "false_alarm": share(noisy["success", True], n),
                                   "false_alarms_by": {k: noisy["success", k]
                                                       for k in ("checkpoint", "anytime")},
+                                  "false_alarm_before": share(noisy["success", "before"], n),
                                   "uncertain": share(noisy["uncertain"], noisy["checkpoints"])}
     return out
 
@@ -170,14 +176,18 @@ def report(fig: dict[str, Any]) -> str:
               f"{fig['false_alarms_by']['anytime']})",
               f"failures alarmed by their end: {pct(fig['failures_alarmed'])} "
               f"({fig['failures_missed']} of {fig['failures']} missed)",
-              f"confident failures below their threshold: {fig['confident_below_threshold']}"]
+              f"confident failures below their threshold: {fig['confident_below_threshold']}",
+              f"the previous rule (any p_failure >= 0.5 latches): false alarms "
+              f"{pct(fig['before']['false_alarm'])}, failures alarmed "
+              f"{pct(fig['before']['failures_alarmed'])}"]
     if "noisy_successes" in fig:
         ns = fig["noisy_successes"]
         lines.append(f"successes at 1 kHz with noise (repeat 0): {ns['n']} trials, false "
                      f"alarms {pct(ns['false_alarm'])} (confident failure "
                      f"{ns['false_alarms_by']['checkpoint']}, anytime "
                      f"{ns['false_alarms_by']['anytime']}), uncertain {pct(ns['uncertain'])} "
-                     "of their checkpoints")
+                     f"of their checkpoints; previous rule: false alarms "
+                     f"{pct(ns['false_alarm_before'])}")
     return "\n".join(lines)
 
 

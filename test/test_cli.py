@@ -104,10 +104,14 @@ def _fake_replay(monkeypatch, verdicts: list[dict]) -> None:
 
 REPLAYED = [  # as rcbht_monitor.nodes.verdicts.parse_status gives them
     {"trial": "D/T", "checkpoint": "approach", "verdict": "success", "p_failure": 0.1,
-     "failure_class": None, "latency_ms": 4.2, "complete": False,
-     "flags": ["samples-lost:3", "state-late"]},
+     "failure_class": None, "outcome": "success", "novelty": 0.8, "uncertain_reason": None,
+     "latency_ms": 4.2, "complete": False, "flags": ["samples-lost:3", "state-late"]},
+    {"trial": "D/T", "checkpoint": "rotation", "verdict": "failure", "p_failure": 0.7,
+     "failure_class": "+x", "outcome": "uncertain", "novelty": 0.9,
+     "uncertain_reason": "weak-evidence", "latency_ms": 4.6, "complete": True, "flags": []},
     {"trial": "D/T", "checkpoint": "end", "verdict": "failure", "p_failure": 0.9,
-     "failure_class": "+x", "latency_ms": 5.0, "complete": True, "flags": []},
+     "failure_class": "+x", "outcome": "failure", "novelty": 1.0, "uncertain_reason": None,
+     "latency_ms": 5.0, "complete": True, "flags": []},
 ]
 
 
@@ -118,15 +122,18 @@ def test_replay_json_keeps_flags_and_complete(monkeypatch, capsys):
     assert cli.main(["replay", "T", "--json"]) == 0
     rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert [(r["complete"], r["flags"]) for r in rows] == [
-        (False, ["samples-lost:3", "state-late"]), (True, [])]
+        (False, ["samples-lost:3", "state-late"]), (True, []), (True, [])]
+    assert [(r["outcome"], r["uncertain_reason"]) for r in rows] == [
+        ("success", None), ("uncertain", "weak-evidence"), ("failure", None)]
 
 
 def test_replay_table_shows_flags(monkeypatch, capsys):
     _fake_replay(monkeypatch, REPLAYED)
     assert cli.main(["replay", "T"]) == 0
-    first, second = capsys.readouterr().out.splitlines()
+    first, second, third = capsys.readouterr().out.splitlines()
     assert first.endswith("[4.2 ms]  incomplete, flags: samples-lost:3; state-late")
-    assert second.endswith("[5.0 ms]")
+    assert " uncertain " in second and "weak-evidence: leans failure  (+x)" in second
+    assert " failure " in third and third.endswith("[5.0 ms]")
 
 
 def test_evaluate_model_scores_the_bundle(data_dir, tmp_path, capsys):
