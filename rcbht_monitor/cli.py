@@ -238,7 +238,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     success per 4 failures, PT and RT, early and late; 'cv': repeated stratified 5-fold CV
     per domain (SIM, REAL, pooled), SIM->REAL transfer, the majority, HLB-rule and raw-
     signal SVM baselines, and the failure-pattern model. Writes report.md, metrics.json and
-    learning-curve PNGs. 'anytime': writes anytime.md, anytime.json and figures. With
+    learning-curve PNGs. Every protocol but 'anytime' also gives the operator's latched alarm
+    per trial, out of fold (false alarms on successes, failures alarmed and when); 'session':
+    leave one recording session out (sessions from the trial names' dates); 'boundary': the
+    failures per deviation magnitude (from their names) and the calibration of p_failure per
+    checkpoint; 'operator': the latched alarm under cv, session and boundary, without the
+    per-checkpoint protocols. 'anytime': writes anytime.md, anytime.json and figures. With
     --model instead of a protocol: no training; the bundle's verdicts on the given trials,
     per checkpoint (trials n, accuracy, balanced accuracy, success and failure recall) and
     per trial (the share of success and of failure trials that raise the latched alarm: a
@@ -283,11 +288,45 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.protocol in ("thesis", "all"):
         metrics["thesis"] = ev.thesis_protocol(encoded, args.repetitions, args.seed,
                                                not args.no_search, bar)
+    metrics.update(_operator_protocols(args, encoded, cfg, bar))
     command = "rcbht " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("rcbht") else \
         f"rcbht evaluate ... --protocol {args.protocol}"
     path = write_report(metrics, args.out, command)
     print(f"wrote {path} and {Path(args.out) / 'metrics.json'}")
     return 0
+
+
+def _operator_protocols(args: argparse.Namespace, encoded: list, cfg, bar) -> dict:
+    """The latched-alarm figures of the protocols asked for (evaluation/operator.py,
+    shift.py): ``operator`` (stratified CV), ``session``, ``boundary``, ``thesis``."""
+    from rcbht_monitor.evaluation import operator as op
+    from rcbht_monitor.evaluation import shift
+    from rcbht_monitor.features.prefix import prefix_tables
+
+    wanted = OPERATOR_PARTS[args.protocol]
+    if not wanted:
+        return {}
+    tables = {tb.trial_id: tb for tb in prefix_tables(
+        [e.trial for e in encoded], cfg.profile.name, progress=not args.quiet)}
+    search, out = not args.no_search, {}
+    if "operator" in wanted:
+        out["operator"] = op.operator_cv(encoded, tables, cfg, args.repeats, args.seed,
+                                         search=search, progress=bar)
+    if "thesis" in wanted:
+        out["thesis"] = op.operator_thesis(encoded, tables, cfg, args.seed, search)
+    if "session" in wanted:
+        out["session"] = shift.session_protocol(encoded, tables, cfg, args.repeats, args.seed,
+                                                search, bar)
+    if "boundary" in wanted:
+        out["boundary"] = shift.boundary_protocol(out["operator"])
+    return out
+
+
+# the operator-level parts each protocol adds (the latched alarm, out of fold)
+OPERATOR_PARTS = {"cv": ("operator",), "thesis": ("thesis",), "session": ("session",),
+                  "boundary": ("operator", "boundary"),
+                  "operator": ("operator", "session", "boundary"),
+                  "all": ("operator", "thesis", "session", "boundary")}
 
 
 def _score_model(args: argparse.Namespace) -> int:
@@ -528,10 +567,14 @@ def build_parser() -> argparse.ArgumentParser:
                " (optional with --labels; --protocol anytime: HIRO folders only)")
     mode = ev.add_mutually_exclusive_group()
     # default None, not "cv": argparse takes an explicit "--protocol cv" for its default
-    mode.add_argument("--protocol", choices=("thesis", "cv", "all", "anytime"),
+    mode.add_argument("--protocol", choices=("thesis", "cv", "all", "anytime", "session",
+                                              "boundary", "operator"),
                       help="'anytime': alarms inside a state (prefix model + k-of-threshold "
-                           "policy), detection delay and false-alarm rate by repeated CV "
-                           "(default: cv)")
+                           "policy), detection delay and false-alarm rate by repeated CV; "
+                           "'session': leave one recording session out; 'boundary': the "
+                           "failures by deviation magnitude and the calibration of "
+                           "p_failure; 'operator': cv's latched-alarm figures, session and "
+                           "boundary (default: cv)")
     mode.add_argument("--model", metavar="MODEL",
                       help="score this trained bundle ('default': the shipped one) instead of "
                            "training; the trials are encoded with the bundle's profile, and "

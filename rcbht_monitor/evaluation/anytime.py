@@ -59,12 +59,19 @@ def _trial_result(tb: PrefixTable, p: np.ndarray, policy: AlarmPolicy) -> dict:
     t_alarm = float(tb.times[j]) if j is not None else None
     out = {"trial": tb.trial_id, "label": tb.label, "duration": tb.duration,
            "contact": None if tb.contact is None else tb.contact - tb.t0,
-           "alarm": t_alarm is not None, "policy": policy.to_dict()}
+           "alarm": t_alarm is not None, "policy": policy.to_dict(),
+           "alarmable": alarmable(tb)}
     if t_alarm is not None:
         out["delay_start"] = t_alarm - tb.t0
         out["delay_contact"] = None if tb.contact is None else t_alarm - tb.contact
         out["fraction"] = (t_alarm - tb.t0) / tb.duration
     return out
+
+
+def alarmable(tb: PrefixTable) -> bool:
+    """A failure the contact oracle catches: it has a grid evaluation at or after its first
+    contact (the most a detector that waits for contact can alarm)."""
+    return tb.label == 1 and tb.contact is not None and bool((tb.times >= tb.contact).any())
 
 
 def _summary(results: list[dict]) -> dict:
@@ -79,6 +86,12 @@ def _summary(results: list[dict]) -> dict:
     out["failures_with_contact"] = len(with_contact)
     pre = [r for r in with_contact if r["alarm"] and r["delay_contact"] < 0]
     out["alarms_before_contact"] = len(pre)
+    able = [r for r in fail if r["alarmable"]]
+    out["alarmable"] = len(able)
+    out["alarmed_of_alarmable"] = sum(r["alarm"] for r in able)
+    out["alarmable_share"] = out["alarmed_of_alarmable"] / len(able) if able else None
+    out["alarmable_delay_contact_median"] = _q(
+        [r["delay_contact"] if r["alarm"] else math.inf for r in able], 0.5)
     for key in ("delay_start", "delay_contact", "fraction"):
         pool = with_contact if key == "delay_contact" else fail
         allv = [r[key] if r["alarm"] else math.inf for r in pool]
@@ -172,6 +185,7 @@ def domain_protocol(tables: Sequence[PrefixTable], repeats: int, seed: int = 0,
                 row[key] = _agg([c[j] for c in curves], [key])["mean"]
         curve.append(row)
     keys = [("false_alarm_rate",), ("alarmed_share",), ("alarms_before_contact",),
+            ("alarmable_share",), ("alarmable_delay_contact_median",),
             ("delay_start", "median"), ("delay_start", "p90"), ("delay_contact", "median"),
             ("delay_contact", "p90"), ("fraction", "median"), ("fraction", "p90"),
             ("delay_start", "median_alarmed"), ("delay_contact", "median_alarmed"),
@@ -284,6 +298,10 @@ def targets(metrics: dict) -> list[dict]:
         "min")
     add("SIM median alarm within the first half of the trial", "SIM", "fraction/median", "<=",
         0.5)
+    add("SIM anytime alarms >= 90 % of the contact-alarmable failures", "SIM",
+        "alarmable_share", ">=", 0.90, "min")
+    add("SIM median delay after contact of the alarmable failures <= 0.2 s", "SIM",
+        "alarmable_delay_contact_median", "<=", 0.2)
     rows.append({"target": "SIM median delay after first contact (stated)",
                  "measured": val("SIM", "delay_contact/median"), "statistic": "mean over "
                  "repeats", "met": None})
@@ -358,6 +376,9 @@ def write_anytime_report(metrics: dict, out_dir: str | Path) -> Path:
     rows = (("false_alarm_rate", "false-alarm rate on successes", True, ""),
             ("alarmed_share", "failures alarmed before their end", True, ""),
             ("alarms_before_contact", "alarms before first contact (failures)", False, ""),
+            ("alarmable_share", "alarmed / contact-alarmable failures", True, ""),
+            ("alarmable_delay_contact_median", "median delay after contact, alarmable "
+             "failures (misses: never)", False, " s"),
             ("delay_start/median", "median delay from trial start", False, " s"),
             ("delay_start/p90", "p90 delay from trial start", False, " s"),
             ("delay_contact/median", "median delay from first contact", False, " s"),

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rcbht_monitor.evaluation.operator_report import operator_lines
 from rcbht_monitor.evaluation.protocols import THESIS
 from rcbht_monitor.viz.report import plot_curves
 
@@ -147,6 +148,7 @@ def write_report(metrics: dict, out: str | Path, command: str) -> Path:
              f"({', '.join(f'{k}: {v}' for k, v in info['datasets'].items())}); taxonomy "
              f"profile `{info['profile']}`; seed {info['seed']}.", ""]
     lines += _headline(metrics)
+    lines += operator_lines(metrics, out)
     if "cv" in metrics:
         lines += _cv_section(metrics["cv"]) + _pattern_section(metrics["cv"]["failure_pattern"])
     if "thesis" in metrics:

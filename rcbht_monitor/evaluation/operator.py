@@ -1,0 +1,349 @@
+"""Operator-level figures: what the latched failure alarm of a trial does, out of fold.
+
+The monitor (:class:`~rcbht_monitor.online.monitor.MonitorCore`) latches a trial's failure
+alarm at its first failure verdict (any checkpoint) or its anytime alarm. Here every trial
+gets its decisions from models trained without it (:func:`fold_records`), the same latching
+rule is applied (:func:`latch`), and the trial-level figures are summarised
+(:func:`summarise_records`): the false-alarm rate on successes, the share of failures
+alarmed, and when (fraction of the trial, delay after first contact).
+
+A decision may carry a three-outcome ``outcome`` (``success`` / ``failure`` /
+``uncertain``): only a confident failure (``verdict`` failure and ``outcome`` not
+``uncertain``) raises the alarm; an ``uncertain`` decision is counted, never alarmed.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from rcbht_monitor.features.checkpoints import EncodedTrial
+from rcbht_monitor.features.labels import domain_of, label_of
+from rcbht_monitor.features.prefix import PrefixTable
+from rcbht_monitor.taxonomy.config import TaxonomyConfig
+
+ALARM = "alarm"  # the checkpoint name of an anytime alarm (as ``rcbht predict`` prints it)
+UNCERTAIN = "uncertain"
+FRACTIONS = (0.25, 0.5, 0.75, 1.0)  # "alarmed by this fraction of the trial"
+CONTACT_DELAYS = (0.1, 0.2, 0.3, 0.5)  # s, "alarmed within this delay after contact"
+
+
+@dataclass(frozen=True)
+class Decision:
+    """One decision the monitor gives a trial: a checkpoint verdict or the anytime alarm.
+
+    ``t``: message time from the trial's first sample when the monitor gives it (a
+    checkpoint's last sample; the alarm's grid time). ``outcome``: the three-outcome
+    verdict when the model gives one (None: the verdict is confident)."""
+
+    checkpoint: str
+    t: float
+    verdict: str
+    p_failure: float
+    outcome: str | None = None
+
+    @property
+    def uncertain(self) -> bool:
+        return self.outcome == UNCERTAIN or self.verdict == UNCERTAIN
+
+    def alarms(self, threshold: float | None = None) -> bool:
+        """Whether this decision raises the latched alarm: a confident failure verdict or
+        the anytime alarm; ``threshold`` re-decides a checkpoint verdict as
+        ``p_failure >= threshold`` (a trade-off sweep; the alarm stays as it is)."""
+        if self.checkpoint == ALARM:
+            return True
+        if self.uncertain:
+            return False
+        if threshold is not None:
+            return self.p_failure >= threshold
+        return self.verdict == "failure"
+
+    @classmethod
+    def from_verdict(cls, v: Mapping[str, Any], t: float) -> Decision:
+        """From a ``rcbht predict`` record (``checkpoint``, ``verdict``, ``p_failure``,
+        optional ``outcome``) given at message time ``t``."""
+        return cls(v["checkpoint"], float(t), v["verdict"], float(v["p_failure"]),
+                   v.get("outcome"))
+
+
+def latch(decisions: Iterable[Decision], threshold: float | None = None
+          ) -> Decision | None:
+    """The decision that raises the trial's latched alarm (the earliest that alarms; at a
+    tie the first given), or None: the trial never alarms."""
+    first = None
+    for d in decisions:
+        if d.alarms(threshold) and (first is None or d.t < first.t):
+            first = d
+    return first
+
+
+@dataclass
+class TrialRecord:
+    """One trial's out-of-fold decisions and facts (times in s from its first sample)."""
+
+    trial: str
+    domain: str
+    label: int
+    duration: float
+    contact: float | None
+    decisions: list[Decision]
+    fold: int = -1
+
+    def outcome(self, threshold: float | None = None) -> dict[str, Any]:
+        """When and by what the latched alarm rose (``alarm_t`` None: never)."""
+        first = latch(self.decisions, threshold)
+        out: dict[str, Any] = {"alarm": first is not None, "alarm_t": None, "by": None,
+                               "fraction": math.inf, "delay_contact": math.inf}
+        if first is not None:
+            out.update(alarm_t=first.t, by=first.checkpoint,
+                       fraction=first.t / self.duration if self.duration > 0 else 1.0)
+            if self.contact is not None:
+                out["delay_contact"] = first.t - self.contact
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**asdict(self), "decisions": [asdict(d) for d in self.decisions]}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> TrialRecord:
+        return cls(**{**d, "decisions": [Decision(**x) for x in d["decisions"]]})
+
+
+def _median(v: Sequence[float]) -> float | None:
+    """Median with +inf for misses; None when it lands on a miss or there is no value."""
+    if not len(v):
+        return None
+    x = float(np.quantile(np.minimum(np.asarray(v, float), 1e300), 0.5))
+    return None if x >= 1e299 else x
+
+
+def _share(k: float, n: int) -> float | None:
+    return k / n if n else None
+
+
+def summarise_records(records: Sequence[TrialRecord], threshold: float | None = None
+                      ) -> dict[str, Any]:
+    """Trial-level figures of the latched alarm over ``records``.
+
+    ``false_alarm_rate``: successes alarmed; ``alarmed_share``: failures alarmed by their
+    end; ``by_fraction``/``by_contact_delay``: failures alarmed by that fraction of the
+    trial / within that delay after first contact; medians count a miss as never; the
+    uncertain shares count checkpoint decisions (every failure verdict is confident until
+    the model gives an ``outcome``)."""
+    succ = [r for r in records if r.label == 0]
+    fail = [r for r in records if r.label == 1]
+    so = [r.outcome(threshold) for r in succ]
+    fo = [r.outcome(threshold) for r in fail]
+    touched = [o for r, o in zip(fail, fo) if r.contact is not None]
+    cps = [d for r in records for d in r.decisions if d.checkpoint != ALARM]
+    fail_cps = [d for r in fail for d in r.decisions if d.checkpoint != ALARM]
+    out: dict[str, Any] = {
+        "successes": len(succ), "failures": len(fail),
+        "false_alarms": sum(o["alarm"] for o in so),
+        "false_alarm_rate": _share(sum(o["alarm"] for o in so), len(succ)),
+        "false_alarms_by_anytime": sum(o["by"] == ALARM for o in so),
+        "alarmed": sum(o["alarm"] for o in fo),
+        "alarmed_share": _share(sum(o["alarm"] for o in fo), len(fail)),
+        "alarmed_by_anytime_first": sum(o["by"] == ALARM for o in fo),
+        "by_fraction": {str(f): _share(sum(o["fraction"] <= f for o in fo), len(fail))
+                        for f in FRACTIONS},
+        "fraction_median": _median([o["fraction"] for o in fo]),
+        "failures_with_contact": len(touched),
+        "alarms_before_contact": sum(o["delay_contact"] < 0 for o in touched),
+        "by_contact_delay": {str(s): _share(sum(o["delay_contact"] <= s for o in touched),
+                                            len(touched)) for s in CONTACT_DELAYS},
+        "delay_contact_median": _median([o["delay_contact"] for o in touched]),
+        "uncertain_share": _share(sum(d.uncertain for d in cps), len(cps)),
+        "uncertain_share_failures": _share(sum(d.uncertain for d in fail_cps), len(fail_cps)),
+    }
+    return out
+
+
+# ------------------------------------------------------------------ out-of-fold decisions
+
+def checkpoint_decisions(models: Mapping[str, Any], info: Mapping[str, Mapping[str, Any]],
+                         e: EncodedTrial) -> list[Decision]:
+    """The verdict of every checkpoint ``e`` reaches, from fitted classifiers (``models``,
+    ``info`` as :func:`~rcbht_monitor.learn.training.train_checkpoints` returns them; a
+    fallback checkpoint uses its fallback's classifier and layout), each at the time of the
+    checkpoint's last sample."""
+    from rcbht_monitor.features.counts import FeatureSpec
+
+    t0 = float(e.trial.t[0])
+    out = []
+    for name, cp in e.checkpoints.items():
+        use = info[name].get("fallback") or name
+        spec = FeatureSpec.from_dict(info[use]["spec"])
+        p = float(models[use].p_failure(spec.vector(cp.encoding)))
+        out.append(Decision(name, float(e.trial.t[cp.n_samples - 1]) - t0,
+                            "failure" if p >= 0.5 else "success", p))
+    return out
+
+
+def anytime_decision(model: Any, table: PrefixTable) -> Decision | None:
+    """The anytime alarm of a trial under a fitted prefix model and its policy, or None."""
+    p = model.p_table(table)
+    j = model.policy.first_alarm(p)
+    if j is None:
+        return None
+    return Decision(ALARM, float(table.times[j] - table.t0), "failure", float(p[j]))
+
+
+def fold_records(train: Sequence[EncodedTrial], test: Sequence[EncodedTrial],
+                 tables: Mapping[str, PrefixTable] | None, cfg: TaxonomyConfig,
+                 seed: int = 0, search: bool = True, fold: int = -1) -> list[TrialRecord]:
+    """Train the checkpoint classifiers (and, with ``tables``, the anytime model and its
+    policy) on ``train`` only; the decisions of every ``test`` trial."""
+    from rcbht_monitor.learn.prefix_model import PrefixModel
+    from rcbht_monitor.learn.training import train_checkpoints
+
+    models, info = train_checkpoints(list(train), cfg, seed, search=search)
+    prefix = None
+    if tables is not None:
+        prefix = PrefixModel(seed, profile=cfg.profile.name).fit(
+            [tables[e.trial.id] for e in train])
+    out = []
+    for e in test:
+        dec = checkpoint_decisions(models, info, e)
+        table = tables[e.trial.id] if tables is not None else None
+        alarm = anytime_decision(prefix, table) if prefix is not None and table else None
+        if alarm is not None:
+            dec.append(alarm)
+        contact = None if table is None or table.contact is None else \
+            table.contact - table.t0
+        out.append(TrialRecord(e.trial.id, domain_of(e.trial.dataset), label_of(e.trial),
+                               float(e.trial.t_end - e.trial.t[0]), contact, dec, fold))
+    return out
+
+
+Splits = list[tuple[np.ndarray, np.ndarray]]
+
+
+def stratified_splits(labels: np.ndarray, folds: int, seed: int) -> Splits:
+    """Stratified k-fold splits by trial (k capped by the smaller class)."""
+    from sklearn.model_selection import StratifiedKFold
+
+    k = min(folds, int(np.bincount(labels, minlength=2).min()))
+    if k < 2:
+        return []
+    return list(StratifiedKFold(k, shuffle=True, random_state=seed).split(
+        np.zeros(len(labels)), labels))
+
+
+def run_splits(encoded: Sequence[EncodedTrial], splits: Splits,
+               tables: Mapping[str, PrefixTable] | None, cfg: TaxonomyConfig, seed: int,
+               search: bool = True) -> list[TrialRecord]:
+    """Every trial's out-of-fold record over ``splits`` (each trial in one test fold)."""
+    out: list[TrialRecord] = []
+    for f, (tr, te) in enumerate(splits):
+        out += fold_records([encoded[i] for i in tr], [encoded[i] for i in te], tables, cfg,
+                            seed, search, f)
+    return out
+
+
+# ------------------------------------------------------------------ aggregation
+
+KEYS = ("false_alarm_rate", "alarmed_share", "fraction_median", "delay_contact_median",
+        "alarms_before_contact", "uncertain_share")
+WORSE_HIGH = {"false_alarm_rate", "fraction_median", "delay_contact_median",
+              "alarms_before_contact", "uncertain_share"}
+SWEEP = (0.5, 0.7, 0.9, 0.95, 0.99, 0.999)
+
+
+def aggregate(runs: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Mean and worst repeat (highest false alarms, lowest share alarmed, ...) of the
+    headline keys (a None repeat, e.g. a median that lands on a miss, counts as worst)."""
+    out = {}
+    for key in (*KEYS, "by_fraction/1.0", "by_contact_delay/0.2"):
+        vals = []
+        for r in runs:
+            v: Any = r
+            for k in key.split("/"):
+                v = v.get(k) if isinstance(v, Mapping) else None
+            vals.append(v)
+        ok = [float(v) for v in vals if v is not None]
+        worst: float | None
+        if len(ok) < len(vals) and key in WORSE_HIGH:
+            worst = None  # a repeat where it is undefined (never): the worst
+        elif ok:
+            worst = max(ok) if key in WORSE_HIGH else min(ok)
+        else:
+            worst = None
+        out[key] = {"mean": float(np.mean(ok)) if ok else None, "worst": worst,
+                    "undefined": len(vals) - len(ok), "values": vals}
+    return out
+
+
+def sweep(records_by_repeat: Sequence[Sequence[TrialRecord]],
+          thresholds: Sequence[float] = SWEEP) -> list[dict[str, Any]]:
+    """The trade-off: the latched figures when a checkpoint verdict is a failure at
+    ``p_failure >= threshold`` (the anytime alarm as chosen), mean and worst repeat."""
+    out = []
+    for thr in thresholds:
+        runs = [summarise_records(recs, thr) for recs in records_by_repeat]
+        agg = aggregate(runs)
+        out.append({"threshold": thr, **{k: agg[k] for k in
+                                         ("false_alarm_rate", "alarmed_share",
+                                          "delay_contact_median")}})
+    return out
+
+
+def repeated(make_splits: Callable[[int], Splits], encoded: Sequence[EncodedTrial],
+             tables: Mapping[str, PrefixTable] | None, cfg: TaxonomyConfig, repeats: int,
+             seed: int = 0, search: bool = True,
+             progress: Callable = lambda it, **kw: it, desc: str = "") -> dict[str, Any]:
+    """Repeat :func:`run_splits` (``make_splits(repeat seed)``); per repeat the summary,
+    their aggregate, the checkpoint-threshold sweep and every record."""
+    per_repeat: list[list[TrialRecord]] = []
+    for r in progress(range(repeats), desc=desc, unit="rep"):
+        splits = make_splits(seed + r)
+        if not splits:
+            return {"skipped": "fewer than 2 trials of a class"}
+        per_repeat.append(run_splits(encoded, splits, tables, cfg, seed + r, search))
+    runs = [summarise_records(recs) for recs in per_repeat]
+    return {"repeats": repeats, "folds": len(make_splits(seed)), "runs": runs,
+            "summary": aggregate(runs), "sweep": sweep(per_repeat),
+            "records": [[r.to_dict() for r in recs] for recs in per_repeat]}
+
+
+def by_domain(encoded: Sequence[EncodedTrial]) -> dict[str, list[EncodedTrial]]:
+    """The trials of each recording domain (SIM, REAL), in input order."""
+    out: dict[str, list[EncodedTrial]] = {}
+    for e in encoded:
+        out.setdefault(domain_of(e.trial.dataset), []).append(e)
+    return dict(sorted(out.items()))
+
+
+def operator_cv(encoded: Sequence[EncodedTrial], tables: Mapping[str, PrefixTable] | None,
+                cfg: TaxonomyConfig, repeats: int = 10, seed: int = 0, folds: int = 5,
+                search: bool = True, progress: Callable = lambda it, **kw: it
+                ) -> dict[str, Any]:
+    """The latched alarm under repeated stratified k-fold CV by trial, per domain (one
+    model set per fold: checkpoint classifiers, anytime model and policy)."""
+    out: dict[str, Any] = {"protocol": "stratified CV by trial", "domains": {}}
+    for dom, items in by_domain(encoded).items():
+        y = np.array([label_of(e.trial) for e in items])
+        out["domains"][dom] = repeated(lambda s, y=y: stratified_splits(y, folds, s), items,
+                                       tables, cfg, repeats, seed, search, progress,
+                                       f"operator {dom}")
+    return out
+
+
+def operator_thesis(encoded: Sequence[EncodedTrial], tables: Mapping[str, PrefixTable] | None,
+                    cfg: TaxonomyConfig, seed: int = 0, search: bool = True) -> dict[str, Any]:
+    """The latched alarm on the thesis protocol's fixed SIM test half, every model trained
+    on the whole training half (one repeat)."""
+    from rcbht_monitor.evaluation.protocols import thesis_split
+
+    sim = by_domain(encoded).get("SIM") or list(encoded)
+    y = np.array([label_of(e.trial) for e in sim])
+    train, test = thesis_split(y, seed)
+    recs = run_splits(sim, [(train, test)], tables, cfg, seed, search)
+    run = summarise_records(recs)
+    return {"protocol": "thesis 50/50", "domains": {"SIM": {
+        "repeats": 1, "folds": 1, "runs": [run], "summary": aggregate([run]),
+        "records": [[r.to_dict() for r in recs]]}}}
