@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from sklearn.model_selection import StratifiedKFold
 
+from rcbht_monitor.evaluation.contact_policy import choose_contact_policy
 from rcbht_monitor.features.labels import domain_of
 from rcbht_monitor.features.prefix import (
     CONTACT_N,
@@ -27,6 +28,7 @@ from rcbht_monitor.features.prefix import (
     PrefixTable,
     prefix_tables,
 )
+from rcbht_monitor.features.stream import grid_times
 from rcbht_monitor.learn.policy import (
     FA_TOLERANCE,
     K_CHOICES,
@@ -55,11 +57,15 @@ def _q(v: Sequence[float], q: float) -> float | None:
 
 
 def _trial_result(tb: PrefixTable, p: np.ndarray, policy: AlarmPolicy) -> dict:
-    j = policy.first_alarm(p)
+    return _result_at(tb, policy.first_alarm(p), policy.to_dict())
+
+
+def _result_at(tb: PrefixTable, j: int | None, policy: dict) -> dict:
+    """One trial's anytime result when it alarms at grid index ``j`` (None: never)."""
     t_alarm = float(tb.times[j]) if j is not None else None
     out = {"trial": tb.trial_id, "label": tb.label, "duration": tb.duration,
            "contact": None if tb.contact is None else tb.contact - tb.t0,
-           "alarm": t_alarm is not None, "policy": policy.to_dict(),
+           "alarm": t_alarm is not None, "policy": policy,
            "alarmable": alarmable(tb)}
     if t_alarm is not None:
         out["delay_start"] = t_alarm - tb.t0
@@ -151,20 +157,27 @@ def domain_protocol(tables: Sequence[PrefixTable], repeats: int, seed: int = 0,
                                            [0.97, 0.98, 0.99, 0.995, 0.999, 0.9999,
                                             0.99999, THRESHOLD_CAP]]))
     runs, curves, per_trial, policies, fit_s = [], [], [], [], []
+    gated_runs, gated_policies = [], []
     examples: dict[str, dict] = {}
     ex_idx = _pick_examples(tables)
     for r in progress(range(repeats), desc="repeats", unit="rep"):
         items: list[tuple[PrefixTable, np.ndarray, AlarmPolicy] | None] = [None] * len(tables)
+        gated: list[dict | None] = [None] * len(tables)
         kf = StratifiedKFold(k, shuffle=True, random_state=seed + r)
         for tr, te in kf.split(np.zeros(len(y)), y):
             t_fit = time.perf_counter()
             model = PrefixModel(seed + r, max_rows).fit([tables[i] for i in tr])
             fit_s.append(time.perf_counter() - t_fit)
             policies.append({**model.policy.to_dict(), "candidates": model.policy_candidates_})
+            alt = choose_contact_policy([tables[i] for i in tr], model.oof_p_)
+            gated_policies.append(alt.to_dict())
             for i in te:
                 items[i] = (tables[i], model.p_table(tables[i]), model.policy)
+                gated[i] = _result_at(tables[i], alt.first_alarm_table(tables[i], items[i][1]),
+                                      alt.to_dict())
         res = [_trial_result(*it) for it in items]
         runs.append(_summary(res))
+        gated_runs.append(_summary(gated))
         per_trial.append(res)
         curves.append(_curve(items, thresholds))
         if r == 0:
@@ -210,8 +223,13 @@ def domain_protocol(tables: Sequence[PrefixTable], repeats: int, seed: int = 0,
                                   for c, lab in (("success", 0), ("failure", 1))},
             "summary": {"/".join(kk): _agg(runs, kk) for kk in keys},
             "runs": runs, "curve": curve, "policies": policies, "examples": examples,
+            "contact_policy": {"summary": {"/".join(kk): _agg(gated_runs, kk) for kk in keys},
+                               "runs": gated_runs, "policies": gated_policies},
             "missed_failures": missed, "false_alarm_trials": false_alarms,
             "fit_seconds_mean": float(np.mean(fit_s))}
+
+
+FASTER_GRIDS = (0.1, 0.05, 0.02)  # s: the contact ceiling on a grid this fine
 
 
 def contact_ceiling(tables: Sequence[PrefixTable], short: float = 0.3) -> dict:
@@ -228,7 +246,11 @@ def contact_ceiling(tables: Sequence[PrefixTable], short: float = 0.3) -> dict:
         frac.append((tb.times[int(np.argmax(after))] - tb.t0) / tb.duration if after.any()
                     else math.inf)
     share = (lambda xs: float(np.mean(xs)) if len(xs) else None)  # noqa: E731
+    faster = {str(p): share([tb.contact is not None and bool(
+        (grid_times(tb.t0, tb.t_end, p) >= tb.contact).any()) for tb in fail])
+        for p in FASTER_GRIDS}
     return {"oracle_alarmed_share": share(np.isfinite(frac)) if fail else None,
+            "oracle_alarmed_share_by_grid": faster,
             "oracle_fraction_median": _q(frac, 0.5),
             "contact_after_half_share": share([(tb.contact - tb.t0) / tb.duration > 0.5
                                                for tb in touched]),
@@ -280,14 +302,16 @@ def targets(metrics: dict) -> list[dict]:
     doms = metrics["domains"]
     rows = []
 
-    def val(dom: str, key: str, stat: str = "mean"):
-        d = doms.get(dom, {}).get("summary", {}).get(key)
+    def val(dom: str, key: str, stat: str = "mean", part: str | None = None):
+        res = doms.get(dom, {})
+        d = (res.get(part, {}) if part else res).get("summary", {}).get(key)
         return None if d is None else d[stat]
 
-    def add(name: str, dom: str, key: str, op: str, ref: float, stat: str = "max") -> None:
-        v = val(dom, key, stat)
+    def add(name: str, dom: str, key: str, op: str, ref: float, stat: str = "max",
+            part: str | None = None) -> None:
+        v = val(dom, key, stat, part)
         ok = None if v is None else (v <= ref if op == "<=" else v >= ref)
-        mean = val(dom, key, "mean")
+        mean = val(dom, key, "mean", part)
         ok_mean = None if mean is None else (mean <= ref if op == "<=" else mean >= ref)
         rows.append({"target": name, "measured": v, "statistic": f"{stat} over repeats",
                      "met": ok, "mean": mean, "met_by_mean": ok_mean})
@@ -302,6 +326,15 @@ def targets(metrics: dict) -> list[dict]:
         "alarmable_share", ">=", 0.90, "min")
     add("SIM median delay after contact of the alarmable failures <= 0.2 s", "SIM",
         "alarmable_delay_contact_median", "<=", 0.2)
+    gated = "contact_policy"
+    add("contact-gated policy: SIM false-alarm rate = 0", "SIM", "false_alarm_rate", "<=",
+        0.0, part=gated)
+    add("contact-gated policy: SIM alarms >= 90 % of the contact-alarmable failures", "SIM",
+        "alarmable_share", ">=", 0.90, "min", gated)
+    add("contact-gated policy: SIM median delay after contact <= 0.2 s", "SIM",
+        "alarmable_delay_contact_median", "<=", 0.2, part=gated)
+    add("contact-gated policy: no alarm before contact (SIM)", "SIM",
+        "alarms_before_contact", "<=", 0.0, part=gated)
     rows.append({"target": "SIM median delay after first contact (stated)",
                  "measured": val("SIM", "delay_contact/median"), "statistic": "mean over "
                  "repeats", "met": None})
@@ -402,6 +435,10 @@ def write_anytime_report(metrics: dict, out_dir: str | Path) -> Path:
                  100 * r["failures_scored_after_contact"] / max(r["failures"], 1))),
             ("oracle alarming at the first evaluation at/after contact: median alarm time "
              "/ duration", lambda r: _fmt(r["contact_ceiling"]["oracle_fraction_median"])),
+            ("contact ceiling on a 0.1 / 0.05 / 0.02 s grid (share of failures with an "
+             "evaluation at/after contact)", lambda r: " / ".join(
+                 _fmt(r["contact_ceiling"]["oracle_alarmed_share_by_grid"][str(p)], True)
+                 for p in FASTER_GRIDS)),
             ("failures whose contact comes after half the trial",
              lambda r: _fmt(r["contact_ceiling"]["contact_after_half_share"], True)),
             ("failures whose recording ends within 0.3 s of contact",
@@ -420,6 +457,29 @@ def write_anytime_report(metrics: dict, out_dir: str | Path) -> Path:
                 txt += f" (n/a in {s['undefined']} repeats)"
             cells.append(txt)
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += ["", "## Contact-gated per-state policy (offline)", "",
+              "The same models and folds; the policy of "
+              "`rcbht_monitor/evaluation/contact_policy.py`: no alarm before the (causal) first "
+              "contact, one threshold for the first state and one for the later states, "
+              "chosen on the training trials' out-of-fold p. Not what the monitor runs (it "
+              "runs the policy above).", "",
+              "| | " + " | ".join(doms) + " |", "|---" * (len(doms) + 1) + "|"]
+    for key, name, pct, unit in rows:
+        cells = []
+        for d in doms:
+            s = metrics["domains"][d]["contact_policy"]["summary"][key]
+            txt = f"{_fmt(s['mean'], pct, unit)} [{_fmt(s['min'], pct)}, {_fmt(s['max'], pct)}]"
+            if s["undefined"]:
+                txt += f" (n/a in {s['undefined']} repeats)"
+            cells.append(txt)
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    for d in doms:
+        pols = metrics["domains"][d]["contact_policy"]["policies"]
+        first = [p["threshold_first_state"] for p in pols]
+        later = [p["threshold_later"] for p in pols]
+        lines.append(f"- {d}: first-state threshold {min(first):.6g} - {max(first):.6g}, "
+                     f"later states {min(later):.6g} - {max(later):.6g}, k in "
+                     f"{sorted({p['k'] for p in pols})}.")
     lines += ["", "## Policies chosen on the training folds", ""]
     for d in doms:
         r = metrics["domains"][d]

@@ -27,6 +27,10 @@ from rcbht_monitor.features.prefix import PrefixTable
 from rcbht_monitor.taxonomy.config import TaxonomyConfig
 
 ALARM = "alarm"  # the checkpoint name of an anytime alarm (as ``rcbht predict`` prints it)
+# the alarm the offline contact-gated policy would raise (evaluation/contact_policy.py): kept
+# beside the monitor's own, counted only when a summary asks for it
+ALARM_CONTACT = "alarm:contact-gated"
+ALARMS = (ALARM, ALARM_CONTACT)
 UNCERTAIN = "uncertain"
 FRACTIONS = (0.25, 0.5, 0.75, 1.0)  # "alarmed by this fraction of the trial"
 CONTACT_DELAYS = (0.1, 0.2, 0.3, 0.5)  # s, "alarmed within this delay after contact"
@@ -50,12 +54,13 @@ class Decision:
     def uncertain(self) -> bool:
         return self.outcome == UNCERTAIN or self.verdict == UNCERTAIN
 
-    def alarms(self, threshold: float | None = None) -> bool:
+    def alarms(self, threshold: float | None = None, alarm: str | None = ALARM) -> bool:
         """Whether this decision raises the latched alarm: a confident failure verdict or
-        the anytime alarm; ``threshold`` re-decides a checkpoint verdict as
-        ``p_failure >= threshold`` (a trade-off sweep; the alarm stays as it is)."""
-        if self.checkpoint == ALARM:
-            return True
+        the anytime alarm of kind ``alarm`` (None: no anytime alarm counts); ``threshold``
+        re-decides a checkpoint verdict as ``p_failure >= threshold`` (a trade-off sweep;
+        the alarm stays as it is)."""
+        if self.checkpoint in ALARMS:
+            return self.checkpoint == alarm
         if self.uncertain:
             return False
         if threshold is not None:
@@ -70,13 +75,14 @@ class Decision:
                    v.get("outcome"))
 
 
-def latch(decisions: Iterable[Decision], threshold: float | None = None
-          ) -> Decision | None:
+def latch(decisions: Iterable[Decision], threshold: float | None = None,
+          alarm: str | None = ALARM) -> Decision | None:
     """The decision that raises the trial's latched alarm (the earliest that alarms; at a
-    tie the first given), or None: the trial never alarms."""
+    tie the first given), or None: the trial never alarms (``threshold``, ``alarm``: as
+    :meth:`Decision.alarms`)."""
     first = None
     for d in decisions:
-        if d.alarms(threshold) and (first is None or d.t < first.t):
+        if d.alarms(threshold, alarm) and (first is None or d.t < first.t):
             first = d
     return first
 
@@ -93,9 +99,10 @@ class TrialRecord:
     decisions: list[Decision]
     fold: int = -1
 
-    def outcome(self, threshold: float | None = None) -> dict[str, Any]:
+    def outcome(self, threshold: float | None = None, alarm: str | None = ALARM
+                ) -> dict[str, Any]:
         """When and by what the latched alarm rose (``alarm_t`` None: never)."""
-        first = latch(self.decisions, threshold)
+        first = latch(self.decisions, threshold, alarm)
         out: dict[str, Any] = {"alarm": first is not None, "alarm_t": None, "by": None,
                                "fraction": math.inf, "delay_contact": math.inf}
         if first is not None:
@@ -125,8 +132,8 @@ def _share(k: float, n: int) -> float | None:
     return k / n if n else None
 
 
-def summarise_records(records: Sequence[TrialRecord], threshold: float | None = None
-                      ) -> dict[str, Any]:
+def summarise_records(records: Sequence[TrialRecord], threshold: float | None = None,
+                      alarm: str | None = ALARM) -> dict[str, Any]:
     """Trial-level figures of the latched alarm over ``records``.
 
     ``false_alarm_rate``: successes alarmed; ``alarmed_share``: failures alarmed by their
@@ -136,19 +143,19 @@ def summarise_records(records: Sequence[TrialRecord], threshold: float | None = 
     the model gives an ``outcome``)."""
     succ = [r for r in records if r.label == 0]
     fail = [r for r in records if r.label == 1]
-    so = [r.outcome(threshold) for r in succ]
-    fo = [r.outcome(threshold) for r in fail]
+    so = [r.outcome(threshold, alarm) for r in succ]
+    fo = [r.outcome(threshold, alarm) for r in fail]
     touched = [o for r, o in zip(fail, fo) if r.contact is not None]
-    cps = [d for r in records for d in r.decisions if d.checkpoint != ALARM]
-    fail_cps = [d for r in fail for d in r.decisions if d.checkpoint != ALARM]
+    cps = [d for r in records for d in r.decisions if d.checkpoint not in ALARMS]
+    fail_cps = [d for r in fail for d in r.decisions if d.checkpoint not in ALARMS]
     out: dict[str, Any] = {
         "successes": len(succ), "failures": len(fail),
         "false_alarms": sum(o["alarm"] for o in so),
         "false_alarm_rate": _share(sum(o["alarm"] for o in so), len(succ)),
-        "false_alarms_by_anytime": sum(o["by"] == ALARM for o in so),
+        "false_alarms_by_anytime": sum(o["by"] in ALARMS for o in so),
         "alarmed": sum(o["alarm"] for o in fo),
         "alarmed_share": _share(sum(o["alarm"] for o in fo), len(fail)),
-        "alarmed_by_anytime_first": sum(o["by"] == ALARM for o in fo),
+        "alarmed_by_anytime_first": sum(o["by"] in ALARMS for o in fo),
         "by_fraction": {str(f): _share(sum(o["fraction"] <= f for o in fo), len(fail))
                         for f in FRACTIONS},
         "fraction_median": _median([o["fraction"] for o in fo]),
@@ -184,13 +191,16 @@ def checkpoint_decisions(models: Mapping[str, Any], info: Mapping[str, Mapping[s
     return out
 
 
-def anytime_decision(model: Any, table: PrefixTable) -> Decision | None:
-    """The anytime alarm of a trial under a fitted prefix model and its policy, or None."""
+def anytime_decisions(model: Any, contact_policy: Any, table: PrefixTable) -> list[Decision]:
+    """The anytime alarm of a trial under a fitted prefix model and its policy, and the one
+    ``contact_policy`` would raise (:data:`ALARM_CONTACT`); none, one or both."""
     p = model.p_table(table)
-    j = model.policy.first_alarm(p)
-    if j is None:
-        return None
-    return Decision(ALARM, float(table.times[j] - table.t0), "failure", float(p[j]))
+    out = []
+    for kind, j in ((ALARM, model.policy.first_alarm(p)),
+                    (ALARM_CONTACT, contact_policy.first_alarm_table(table, p))):
+        if j is not None:
+            out.append(Decision(kind, float(table.times[j] - table.t0), "failure", float(p[j])))
+    return out
 
 
 def fold_records(train: Sequence[EncodedTrial], test: Sequence[EncodedTrial],
@@ -198,21 +208,22 @@ def fold_records(train: Sequence[EncodedTrial], test: Sequence[EncodedTrial],
                  seed: int = 0, search: bool = True, fold: int = -1) -> list[TrialRecord]:
     """Train the checkpoint classifiers (and, with ``tables``, the anytime model and its
     policy) on ``train`` only; the decisions of every ``test`` trial."""
+    from rcbht_monitor.evaluation.contact_policy import choose_contact_policy
     from rcbht_monitor.learn.prefix_model import PrefixModel
     from rcbht_monitor.learn.training import train_checkpoints
 
     models, info = train_checkpoints(list(train), cfg, seed, search=search)
-    prefix = None
+    prefix = gated = None
     if tables is not None:
-        prefix = PrefixModel(seed, profile=cfg.profile.name).fit(
-            [tables[e.trial.id] for e in train])
+        mine = [tables[e.trial.id] for e in train]
+        prefix = PrefixModel(seed, profile=cfg.profile.name).fit(mine)
+        gated = choose_contact_policy(mine, prefix.oof_p_)
     out = []
     for e in test:
         dec = checkpoint_decisions(models, info, e)
         table = tables[e.trial.id] if tables is not None else None
-        alarm = anytime_decision(prefix, table) if prefix is not None and table else None
-        if alarm is not None:
-            dec.append(alarm)
+        if prefix is not None and table is not None:
+            dec += anytime_decisions(prefix, gated, table)
         contact = None if table is None or table.contact is None else \
             table.contact - table.t0
         out.append(TrialRecord(e.trial.id, domain_of(e.trial.dataset), label_of(e.trial),
@@ -258,7 +269,7 @@ def aggregate(runs: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
     """Mean and worst repeat (highest false alarms, lowest share alarmed, ...) of the
     headline keys (a None repeat, e.g. a median that lands on a miss, counts as worst)."""
     out = {}
-    for key in (*KEYS, "by_fraction/1.0", "by_contact_delay/0.2"):
+    for key in (*KEYS, "by_fraction/0.5", "by_fraction/1.0", "by_contact_delay/0.2"):
         vals = []
         for r in runs:
             v: Any = r
@@ -305,9 +316,15 @@ def repeated(make_splits: Callable[[int], Splits], encoded: Sequence[EncodedTria
             return {"skipped": "fewer than 2 trials of a class"}
         per_repeat.append(run_splits(encoded, splits, tables, cfg, seed + r, search))
     runs = [summarise_records(recs) for recs in per_repeat]
+    variants = {name: aggregate([summarise_records(recs, alarm=kind) for recs in per_repeat])
+                for name, kind in VARIANTS.items()}
     return {"repeats": repeats, "folds": len(make_splits(seed)), "runs": runs,
-            "summary": aggregate(runs), "sweep": sweep(per_repeat),
+            "summary": aggregate(runs), "variants": variants, "sweep": sweep(per_repeat),
             "records": [[r.to_dict() for r in recs] for recs in per_repeat]}
+
+
+# the latched alarm with another anytime alarm than the monitor's (same models, same folds)
+VARIANTS = {"checkpoint verdicts only": None, "contact-gated anytime policy": ALARM_CONTACT}
 
 
 def by_domain(encoded: Sequence[EncodedTrial]) -> dict[str, list[EncodedTrial]]:

@@ -69,17 +69,22 @@ def _headline(metrics: Mapping[str, Any]) -> list[str]:
         for dom, res in metrics.get(proto, {}).get("domains", {}).items():
             if "summary" not in res:
                 continue
-            a, run = res["summary"], res["runs"][0]
-            half = [r["by_fraction"]["0.5"] for r in res["runs"]]
-            half_s = _pct(sum(half) / len(half)) if None not in half else "n/a"
-            lines.append(
-                f"| {NAMES[proto]} | {dom} | {run['successes']} | "
-                f"{_mw(a, 'false_alarm_rate')} | {run['failures']} | "
-                f"{_mw(a, 'alarmed_share')} | {half_s} | {_mw(a, 'fraction_median', _s)} | "
-                f"{_mw(a, 'by_contact_delay/0.2')} | {_mw(a, 'delay_contact_median', _s)} | "
-                f"{_mw(a, 'alarms_before_contact', lambda v: 'n/a' if v is None else f'{v:g}')}"
-                f" | {_pct(a['uncertain_share']['mean'])} |")
+            run = res["runs"][0]
+            rows = {"": res["summary"], **{f" — {k}": v for k, v in
+                                            res.get("variants", {}).items()}}
+            for label, a in rows.items():
+                lines.append(f"| {NAMES[proto]}{label} | {dom} | {run['successes']} | "
+                             f"{_mw(a, 'false_alarm_rate')} | {run['failures']} | "
+                             + _when(a) + f" | {_pct(a['uncertain_share']['mean'])} |")
     return lines
+
+
+def _when(a: Mapping[str, Any]) -> str:
+    count = (lambda v: "n/a" if v is None else f"{v:g}")  # noqa: E731
+    return " | ".join((_mw(a, "alarmed_share"), _mw(a, "by_fraction/0.5"),
+                       _mw(a, "fraction_median", _s), _mw(a, "by_contact_delay/0.2"),
+                       _mw(a, "delay_contact_median", _s),
+                       _mw(a, "alarms_before_contact", count)))
 
 
 def _sweep(metrics: Mapping[str, Any]) -> tuple[list[str], dict[str, list]]:
@@ -103,14 +108,14 @@ def _sessions(res: Mapping[str, Any]) -> list[str]:
     lines = []
     for dom, r in res.get("domains", {}).items():
         lines.append(f"- {dom}: sessions " + "; ".join(
-            f"`{s}` ({v['successes']} successes, {v['failures']} failures)"
+            f"`{s}` (successes {v['successes']}, failures {v['failures']})"
             for s, v in r["sessions"].items()) + f"; {r['undated']} undated trials dealt "
             "round the folds.")
         if r.get("skipped"):
             lines.append(f"  Not testable: {r['skipped']} ({', '.join(r['not_testable'])}).")
         for s, v in r.get("per_session", {}).items():
             lines.append(f"  - left out `{s}`: {v['false_alarms']} false alarms in "
-                         f"{v['successes']} success verdict sets (all repeats)")
+                         f"{v['successes']} success trials × repeats")
     return lines
 
 

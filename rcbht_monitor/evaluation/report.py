@@ -100,6 +100,8 @@ def _pattern_section(p: dict) -> list[str]:
 
 
 def _headline(metrics: dict) -> list[str]:
+    if "cv" not in metrics and "thesis" not in metrics:
+        return []
     lines = ["## Headline figures next to the thesis", "",
              "| figure | thesis | here |", "|---|---|---|"]
     cv = metrics.get("cv", {}).get("domains", {})

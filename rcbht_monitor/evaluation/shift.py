@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from rcbht_monitor.evaluation.operator import (
-    ALARM,
+    ALARMS,
     Splits,
     TrialRecord,
     summarise_records,
@@ -119,9 +119,9 @@ def magnitude_bin(m: float | None, edges: Sequence[float] = MAGNITUDE_BINS) -> s
 
 
 def boundary_bins(records: Sequence[TrialRecord]) -> dict[str, dict[str, Any]]:
-    """Per magnitude bin of the failures (smallest first): trials, the latched figures
-    (:func:`summarise_records`) and the share of checkpoint verdicts that are confident
-    failures, confident successes and uncertain."""
+    """Per magnitude bin of the failures (smallest first): distinct trials, records (a
+    trial once per repeat), the latched figures (:func:`summarise_records`) and the shares
+    of checkpoint verdicts that are confident failures and uncertain."""
     groups: dict[str, list[TrialRecord]] = {}
     for r in records:
         if r.label == 1:
@@ -131,9 +131,10 @@ def boundary_bins(records: Sequence[TrialRecord]) -> dict[str, dict[str, Any]]:
     out = {}
     for b in [b for b in order if b in groups]:
         s = summarise_records(groups[b])
-        cps = [d for r in groups[b] for d in r.decisions if d.checkpoint != ALARM]
+        cps = [d for r in groups[b] for d in r.decisions if d.checkpoint not in ALARMS]
         p = np.array([d.p_failure for d in cps])
-        out[b] = {"trials": len(groups[b]), "alarmed_share": s["alarmed_share"],
+        out[b] = {"trials": len({r.trial for r in groups[b]}), "records": len(groups[b]),
+                  "alarmed_share": s["alarmed_share"],
                   "fraction_median": s["fraction_median"],
                   "delay_contact_median": s["delay_contact_median"],
                   "verdicts": len(cps),
@@ -151,7 +152,7 @@ def calibration(records: Sequence[TrialRecord], bins: int = CALIBRATION_BINS
     by_cp: dict[str, list[tuple[float, int]]] = {}
     for r in records:
         for d in r.decisions:
-            if d.checkpoint != ALARM:
+            if d.checkpoint not in ALARMS:
                 by_cp.setdefault(d.checkpoint, []).append((d.p_failure, r.label))
     out = {}
     for cp, rows in by_cp.items():

@@ -111,6 +111,7 @@ class PrefixModel:
             d_rows.reshape(-1, 1), y_rows)
         platt = Platt.from_sklearn(self.platt_)
         oof_p = [platt(d) for d in oof_d]
+        self.oof_p_ = oof_p  # the training trials' out-of-fold p (policy experiments)
         self.policy_, self.policy_candidates_ = choose_policy(
             [p for p, tb in zip(oof_p, tables) if tb.label == 0],
             [p for p, tb in zip(oof_p, tables) if tb.label == 1],
