@@ -6,7 +6,7 @@ SHARED ?= ../shared
 export ROS_LOG_DIR ?= $(CURDIR)/.ros_log
 export PYTHONDONTWRITEBYTECODE = 1
 
-.PHONY: setup demo test colcon test-oldstack lint bench model evaluate anytime clean
+.PHONY: setup demo test colcon test-oldstack lint bench model evaluate anytime operator clean
 
 # re-installed when a taxonomy source changes: pip compiles its rule layers with mypyc (setup.py)
 $(BIN)/.installed: setup.py pyproject.toml $(wildcard rcbht_monitor/taxonomy/*.py)
@@ -50,6 +50,12 @@ evaluate: setup
 # anytime detection: delay and false-alarm rate by repeated CV (about 6 minutes)
 anytime: setup
 	$(BIN)/rcbht evaluate $(SHARED)/data/hiro_snap --protocol anytime --repeats 10 --out out/anytime
+
+# the operator's latched alarm per trial, out of fold: stratified CV, leave one recording
+# session out, and the failures by deviation magnitude with the calibration (about 30 minutes;
+# also part of `make evaluate`)
+operator: setup
+	$(BIN)/rcbht evaluate $(SHARED)/data/hiro_snap --protocol operator --repeats 10 --out out/operator
 
 clean:
 	rm -rf $(VENV) .venv-colcon .venv-oldstack .ros_log .pytest_cache *.egg-info build *.so \

@@ -6,6 +6,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Sequence
 from typing import TYPE_CHECKING, Any
 
+from rcbht_monitor.evaluation.operator import ALARM, Decision, TrialRecord, summarise_records
 from rcbht_monitor.features.labels import label_of
 
 if TYPE_CHECKING:
@@ -62,30 +63,49 @@ def checkpoint_scores(rows: Sequence[tuple[int, Verdicts]], order: Sequence[str]
 
 
 def latched_alarms(rows: Sequence[tuple[int, Verdicts]]) -> dict[str, dict[str, Any]]:
-    """Per class, how many trials raised the monitor's latched alarm: a failure verdict at
-    any checkpoint or the anytime alarm (``alarmed``, ``rate``), and the anytime alarm alone
-    (``anytime``)."""
+    """Per class, how many trials raised the monitor's latched alarm: a (confident) failure
+    verdict at any checkpoint or the anytime alarm (``alarmed``, ``rate``), and the anytime
+    alarm alone (``anytime``)."""
     out = {}
     for label, name in ((0, "success"), (1, "failure")):
         mine = [verdicts for y, verdicts in rows if y == label]
-        alarmed = sum(any(v["verdict"] == "failure" for v in vs) for vs in mine)
+        alarmed = sum(any(Decision.from_verdict(v, 0.0).alarms() for v in vs) for vs in mine)
         anytime = sum(any(v["checkpoint"] == "alarm" for v in vs) for vs in mine)
         out[name] = {"n": len(mine), "alarmed": alarmed, "anytime": anytime,
                      "rate": _share(alarmed, len(mine))}
     return out
 
 
+def trial_record(et: EncodedTrial, label: int, verdicts: Verdicts) -> TrialRecord:
+    """A trial's verdicts as an operator-level record: each checkpoint verdict at its last
+    sample, the alarm at its ``t`` (s from the first sample), first contact."""
+    from rcbht_monitor.features.labels import domain_of
+    from rcbht_monitor.features.prefix import first_contact
+
+    t0 = float(et.trial.t[0])
+    dec = [Decision.from_verdict(v, v["t"] if v["checkpoint"] == ALARM else
+                                 float(et.trial.t[et.checkpoints[v["checkpoint"]].n_samples
+                                                  - 1]) - t0) for v in verdicts]
+    contact = first_contact(et.trial)
+    return TrialRecord(et.trial.id, domain_of(et.trial.dataset), label,
+                       float(et.trial.t_end) - t0, None if contact is None else contact - t0,
+                       dec)
+
+
 def score_bundle(bundle: ModelBundle, encoded: Iterable[EncodedTrial],
                  progress: Callable[[Iterable], Iterable] = iter) -> dict[str, Any]:
-    """Score ``bundle`` on ``encoded`` trials: ``{"checkpoints": ..., "trials": ...}`` as
-    :func:`checkpoint_scores` and :func:`latched_alarms` give them.
+    """Score ``bundle`` on ``encoded`` trials: ``{"checkpoints": ..., "trials": ...,
+    "operator": ...}`` as :func:`checkpoint_scores`, :func:`latched_alarms` and
+    :func:`~rcbht_monitor.evaluation.operator.summarise_records` give them.
 
     Raises:
         ValueError: a trial has no known outcome.
     """
+    encoded = list(encoded)
     rows = bundle_verdicts(bundle, progress(encoded))
+    records = [trial_record(et, y, vs) for et, (y, vs) in zip(encoded, rows)]
     return {"checkpoints": checkpoint_scores(rows, bundle.config.task.checkpoints),
-            "trials": latched_alarms(rows)}
+            "trials": latched_alarms(rows), "operator": summarise_records(records)}
 
 
 def _cell(v: Any) -> str:
@@ -107,4 +127,10 @@ def format_scores(scores: dict[str, Any]) -> str:
         rate = "-" if t["rate"] is None else f"{100 * t['rate']:.1f} %"
         lines.append(f"  {name} trials alarmed: {t['alarmed']} of {t['n']} ({rate}); "
                      f"by the anytime alarm: {t['anytime']}")
+    op = scores.get("operator")
+    if op and op["failures"]:
+        half, med = op["by_fraction"]["0.5"], op["delay_contact_median"]
+        lines.append(f"  failures alarmed by half the trial: {100 * half:.1f} %; median delay "
+                     "after first contact: " + ("never" if med is None else f"{med:.2f} s")
+                     + f" (over the {op['failures_with_contact']} with a contact)")
     return "\n".join(lines)

@@ -342,11 +342,27 @@ def operator_cv(encoded: Sequence[EncodedTrial], tables: Mapping[str, PrefixTabl
     """The latched alarm under repeated stratified k-fold CV by trial, per domain (one
     model set per fold: checkpoint classifiers, anytime model and policy)."""
     out: dict[str, Any] = {"protocol": "stratified CV by trial", "domains": {}}
-    for dom, items in by_domain(encoded).items():
+    groups = by_domain(encoded)
+    if len(groups) > 1:  # one model set for every domain, as the shipped bundle
+        groups["+".join(groups)] = list(encoded)
+    for dom, items in groups.items():
         y = np.array([label_of(e.trial) for e in items])
-        out["domains"][dom] = repeated(lambda s, y=y: stratified_splits(y, folds, s), items,
-                                       tables, cfg, repeats, seed, search, progress,
-                                       f"operator {dom}")
+        res = repeated(lambda s, y=y: stratified_splits(y, folds, s), items, tables, cfg,
+                       repeats, seed, search, progress, f"operator {dom}")
+        if "+" in dom and "records" in res:
+            res["parts"] = _parts(res["records"])
+        out["domains"][dom] = res
+    return out
+
+
+def _parts(records: Sequence[Sequence[Mapping[str, Any]]]) -> dict[str, dict[str, Any]]:
+    """Per recording domain, the aggregate of a pooled run's records (and one repeat's
+    summary, for the trial counts)."""
+    out = {}
+    for dom in sorted({r["domain"] for recs in records for r in recs}):
+        runs = [summarise_records([TrialRecord.from_dict(r) for r in recs
+                                   if r["domain"] == dom]) for recs in records]
+        out[dom] = {"summary": aggregate(runs), "runs": runs[:1]}
     return out
 
 

@@ -70,11 +70,14 @@ def _headline(metrics: Mapping[str, Any]) -> list[str]:
             if "summary" not in res:
                 continue
             run = res["runs"][0]
-            rows = {"": res["summary"], **{f" — {k}": v for k, v in
-                                            res.get("variants", {}).items()}}
-            for label, a in rows.items():
-                lines.append(f"| {NAMES[proto]}{label} | {dom} | {run['successes']} | "
-                             f"{_mw(a, 'false_alarm_rate')} | {run['failures']} | "
+            rows = [("", dom, res["summary"], run)]
+            rows += [(f" — {k}", dom, v, run) for k, v in res.get("variants", {}).items()]
+            if "parts" in res:  # the pooled run: only its per-domain figures
+                rows = [(" — one model for both domains", f"{d} (of {dom})", v["summary"],
+                         v["runs"][0]) for d, v in res["parts"].items()]
+            for label, where, a, n in rows:
+                lines.append(f"| {NAMES[proto]}{label} | {where} | {n['successes']} | "
+                             f"{_mw(a, 'false_alarm_rate')} | {n['failures']} | "
                              + _when(a) + f" | {_pct(a['uncertain_share']['mean'])} |")
     return lines
 

@@ -81,20 +81,19 @@ def test_record_round_trip():
     assert TrialRecord.from_dict(r.to_dict()) == r
 
 
-def test_latch_agrees_with_the_bundles_verdicts(bundle, small_set):
-    """The latched alarm from ``rcbht predict``'s records equals bundle_scores' latch (any
-    failure verdict or the alarm), trial by trial."""
-    from rcbht_monitor.features.labels import label_of
+def test_bundle_scores_latch_as_the_operator_records(bundle, small_set):
+    """``rcbht evaluate --model``: the operator summary built from ``rcbht predict``'s
+    records latches the same trials as the per-class latched-alarm counts."""
+    from rcbht_monitor.evaluation.bundle_scores import score_bundle
 
-    for et in small_set[::4]:
-        verdicts = bundle.predict_trial(et)
-        t0 = float(et.trial.t[0])
-        ds = [Decision.from_verdict(v, v["t"] if v["checkpoint"] == "alarm" else
-                                    float(et.trial.t[et.checkpoints[v["checkpoint"]].n_samples
-                                                     - 1]) - t0) for v in verdicts]
-        expect = any(v["verdict"] == "failure" for v in verdicts)
-        assert (op.latch(ds) is not None) == expect, et.trial.id
-        assert label_of(et.trial) in (0, 1)
+    picked = small_set[::3]
+    scores = score_bundle(bundle, picked)
+    op_s, trials = scores["operator"], scores["trials"]
+    assert op_s["successes"] == trials["success"]["n"]
+    assert op_s["false_alarms"] == trials["success"]["alarmed"]
+    assert op_s["alarmed"] == trials["failure"]["alarmed"] > 0
+    assert op_s["by_fraction"]["1.0"] == pytest.approx(trials["failure"]["rate"], abs=1e-6)
+    assert 0.0 < op_s["fraction_median"] <= 1.0
 
 
 def test_out_of_fold_records_on_dev_trials(small_set, tmp_path):
