@@ -33,6 +33,15 @@ def test_small_cross_validation_end_to_end(data_dir, tmp_path):
     hit = run["fraction"]["median_alarmed"]
     assert hit is not None and 0.0 < hit <= 1.0
     assert len(sim["examples"]) == 5 and sim["curve"]
+    # restated recall: alarmed of the failures the contact oracle can catch
+    assert run["alarmable"] == sim["failures_scored_after_contact"] > 0
+    assert 0 <= run["alarmed_of_alarmable"] <= run["alarmable"]
+    gated = sim["contact_policy"]
+    assert gated["summary"]["alarms_before_contact"]["max"] == 0  # never before contact
+    assert gated["runs"][0]["alarmed"] <= run["alarmable"]
+    ceiling = sim["contact_ceiling"]["oracle_alarmed_share_by_grid"]
+    assert ceiling["0.1"] == pytest.approx(sim["failures_scored_after_contact"] / 20)
+    assert ceiling["0.1"] <= ceiling["0.05"] + 1e-9 and ceiling["0.05"] <= ceiling["0.02"] + 1e-9
     rates = [c["false_alarm_rate"] for c in sim["curve"]]
     assert rates == sorted(rates, reverse=True)  # a higher threshold never adds alarms
     assert {t["target"] for t in metrics["targets"]}
