@@ -271,7 +271,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             raise ValueError("--protocol anytime reads HIRO folders only (no --labels)")
 
         run_anytime(args.datasets, args.out, profile=_config(args).profile.name,
-                    repeats=args.repeats, seed=args.seed, progress=not args.quiet)
+                    repeats=args.repeats, seed=args.seed, progress=not args.quiet,
+                    eval_period=args.eval_period)
         print(f"wrote {Path(args.out) / 'anytime.md'} and {Path(args.out) / 'anytime.json'}")
         return 0
     cfg = _config(args)
@@ -590,6 +591,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--repetitions", type=int, default=100,
                     help="thesis-protocol repetitions (default 100)")
     ev.add_argument("--no-search", action="store_true", help="no inner-CV search (faster)")
+    ev.add_argument("--eval-period", type=float, default=0.1,
+                    help="--protocol anytime: the evaluation grid's period in s, for training "
+                         "and scoring (default 0.1, the nodes')")
     ev.add_argument("--quiet", action="store_true", help="no progress bars")
 
     rp = sub.command(cmd_replay, "replay trials through the ROS 2 node graph")

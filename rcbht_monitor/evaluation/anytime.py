@@ -509,15 +509,17 @@ def write_anytime_report(metrics: dict, out_dir: str | Path) -> Path:
 
 
 def run_anytime(paths: Sequence[str | Path], out: str | Path, profile: str = "online",
-                repeats: int = 3, seed: int = 0, progress: bool = False) -> dict:
-    """Load the trials under ``paths``, run :func:`anytime_protocol`, write the report to
-    ``out``; returns the metrics (what ``rcbht evaluate --protocol anytime`` calls)."""
+                repeats: int = 3, seed: int = 0, progress: bool = False,
+                eval_period: float = EVAL_PERIOD) -> dict:
+    """Load the trials under ``paths``, run :func:`anytime_protocol` (on the grid of
+    ``eval_period``), write the report to ``out``; returns the metrics (what ``rcbht
+    evaluate --protocol anytime`` calls)."""
     from rcbht_monitor.io.trials import iter_trials
 
     trials = list(iter_trials(list(paths), report=lambda w: None))
     if not trials:
         raise ValueError("no trials found under the given folders")
     metrics = anytime_protocol(trials, repeats=repeats, seed=seed, profile=profile,
-                               progress=progress)
+                               eval_period=eval_period, progress=progress)
     write_anytime_report(metrics, out)
     return metrics

@@ -96,27 +96,51 @@ def test_bundle_scores_latch_as_the_operator_records(bundle, small_set):
     assert 0.0 < op_s["fraction_median"] <= 1.0
 
 
-def test_out_of_fold_records_on_dev_trials(small_set, tmp_path):
-    """Every trial gets one record per repeat from models that never saw it."""
+@pytest.fixture(scope="module")
+def sim_tables(small_set, tmp_path_factory):
+    """The small set's SIM trials and their prefix tables."""
     from rcbht_monitor.features.prefix import prefix_tables
+
+    sim = [e for e in small_set if e.trial.dataset.startswith("SIM")]
+    cache = tmp_path_factory.mktemp("prefixes")
+    return sim, {tb.trial_id: tb for tb in prefix_tables([e.trial for e in sim], "online",
+                                                         cache_dir=cache, n_jobs=1)}
+
+
+def test_out_of_fold_records_on_dev_trials(sim_tables):
+    """Every trial gets one record per repeat from models that never saw it."""
     from rcbht_monitor.taxonomy import load_config
 
     cfg = load_config("online")
-    sim = [e for e in small_set if e.trial.dataset.startswith("SIM")]
-    tables = {tb.trial_id: tb for tb in prefix_tables([e.trial for e in sim], "online",
-                                                      cache_dir=tmp_path, n_jobs=1)}
+    sim, tables = sim_tables
     res = op.operator_cv(sim, tables, cfg, repeats=1, folds=2, search=False)["domains"]["SIM"]
     recs = [TrialRecord.from_dict(r) for r in res["records"][0]]
     assert sorted(r.trial for r in recs) == sorted(e.trial.id for e in sim)
     assert {r.fold for r in recs} == {0, 1}
     for r in recs:
-        assert r.decisions[-1].checkpoint in ("end", "alarm")
+        names = [d.checkpoint for d in r.decisions]
+        cps = [n for n in names if n not in op.ALARMS]
+        assert cps[-1] == "end" and len(cps) == len(set(cps))  # each checkpoint once, end last
+        assert len(names) - len(cps) == len(set(names) - set(cps))  # at most one alarm a kind
         assert all(0.0 <= d.t <= r.duration + 1e-9 for d in r.decisions)
     run = res["runs"][0]
     assert run["successes"] + run["failures"] == len(sim)
     assert 0.0 <= run["false_alarm_rate"] <= 1.0 and run["alarmed_share"] > 0.5
     rates = [row["false_alarm_rate"]["mean"] for row in res["sweep"]]
     assert rates == sorted(rates, reverse=True)  # a higher threshold never adds alarms
+
+
+def test_thesis_split_scores_only_the_test_half(sim_tables):
+    from rcbht_monitor.evaluation.protocols import thesis_split
+    from rcbht_monitor.features.labels import label_of
+    from rcbht_monitor.taxonomy import load_config
+
+    sim, tables = sim_tables
+    res = op.operator_thesis(sim, tables, load_config("online"), search=False)["domains"]
+    recs = res["SIM"]["records"][0]
+    _, test = thesis_split(np.array([label_of(e.trial) for e in sim]), 0)
+    assert sorted(r["trial"] for r in recs) == sorted(sim[i].trial.id for i in test)
+    assert res["SIM"]["runs"][0]["successes"] + res["SIM"]["runs"][0]["failures"] == len(test)
 
 
 def test_stratified_splits_cover_every_trial_once():
