@@ -313,8 +313,8 @@ def _operator_protocols(args: argparse.Namespace, encoded: list, cfg, bar) -> di
     if "operator" in wanted:
         out["operator"] = op.operator_cv(encoded, tables, cfg, args.repeats, args.seed,
                                          search=search, progress=bar)
-    if "thesis" in wanted:
-        out["thesis"] = op.operator_thesis(encoded, tables, cfg, args.seed, search)
+    if "thesis" in wanted:  # beside metrics["thesis"], the thesis protocol's own
+        out["thesis_operator"] = op.operator_thesis(encoded, tables, cfg, args.seed, search)
     if "session" in wanted:
         out["session"] = shift.session_protocol(encoded, tables, cfg, args.repeats, args.seed,
                                                 search, bar)

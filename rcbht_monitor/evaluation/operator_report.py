@@ -23,7 +23,7 @@ TARGETS = (  # (protocol key, domain, summary key, op, bound, text)
      "SIM failures alarmed by their end, session protocol ≥ 99 %"),
 )
 NAMES = {"operator": "stratified 5-fold CV", "session": "leave one session out",
-         "thesis": "thesis 50/50 split"}
+         "thesis_operator": "thesis 50/50 split"}
 
 
 def _pct(v: float | None) -> str:
@@ -65,7 +65,7 @@ def _headline(metrics: Mapping[str, Any]) -> list[str]:
              "by half the trial | median alarm / duration | ≤ 0.2 s after contact | "
              "median delay after contact (s) | alarms before contact | uncertain |",
              "|---" * 12 + "|"]
-    for proto in ("operator", "session", "thesis"):
+    for proto in ("operator", "session", "thesis_operator"):
         for dom, res in metrics.get(proto, {}).get("domains", {}).items():
             if "summary" not in res:
                 continue
@@ -151,7 +151,7 @@ def _boundary(res: Mapping[str, Any]) -> list[str]:
 
 def operator_lines(metrics: Mapping[str, Any], out: Path) -> list[str]:
     """The operator-level sections of report.md (and their figures in ``out``)."""
-    if not any(k in metrics for k in ("operator", "session", "boundary")):
+    if not any(k in metrics for k in NAMES):
         return []
     lines = ["## The operator's alarm (latched: first failure verdict or anytime alarm)", "",
              "Per trial, out of fold: the checkpoint classifiers, the anytime model and its "

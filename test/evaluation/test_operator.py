@@ -128,19 +128,30 @@ def test_out_of_fold_records_on_dev_trials(sim_tables):
     assert 0.0 <= run["false_alarm_rate"] <= 1.0 and run["alarmed_share"] > 0.5
     rates = [row["false_alarm_rate"]["mean"] for row in res["sweep"]]
     assert rates == sorted(rates, reverse=True)  # a higher threshold never adds alarms
+    gated = res["variants"]["contact-gated anytime policy"]["alarms_before_contact"]["values"]
+    only = res["variants"]["checkpoint verdicts only"]["alarmed_share"]["mean"]
+    assert only <= run["alarmed_share"] + 1e-12  # an anytime alarm only adds alarms
+    assert gated[0] <= run["alarms_before_contact"]
 
 
-def test_thesis_split_scores_only_the_test_half(sim_tables):
+def test_thesis_split_scores_only_the_test_half(sim_tables, tmp_path):
     from rcbht_monitor.evaluation.protocols import thesis_split
     from rcbht_monitor.features.labels import label_of
     from rcbht_monitor.taxonomy import load_config
 
     sim, tables = sim_tables
-    res = op.operator_thesis(sim, tables, load_config("online"), search=False)["domains"]
+    full = op.operator_thesis(sim, tables, load_config("online"), search=False)
+    res = full["domains"]
     recs = res["SIM"]["records"][0]
     _, test = thesis_split(np.array([label_of(e.trial) for e in sim]), 0)
     assert sorted(r["trial"] for r in recs) == sorted(sim[i].trial.id for i in test)
     assert res["SIM"]["runs"][0]["successes"] + res["SIM"]["runs"][0]["failures"] == len(test)
+    # the report: its own key, beside the thesis protocol's metrics["thesis"]
+    from rcbht_monitor.evaluation.operator_report import operator_lines
+
+    lines = operator_lines({"thesis": {"tasks": {}}, "thesis_operator": full}, tmp_path)
+    row = next(x for x in lines if x.startswith("| thesis 50/50 split | SIM |"))
+    assert f"| {len(test) - res['SIM']['runs'][0]['failures']} |" in row
 
 
 def test_stratified_splits_cover_every_trial_once():
