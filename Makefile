@@ -6,7 +6,7 @@ SHARED ?= ../shared
 export ROS_LOG_DIR ?= $(CURDIR)/.ros_log
 export PYTHONDONTWRITEBYTECODE = 1
 
-.PHONY: setup demo test colcon test-oldstack lint bench model evaluate anytime operator clean
+.PHONY: setup demo test colcon test-oldstack lint bench record-check model evaluate anytime operator calibrate-check clean
 
 # re-installed when a taxonomy source changes: pip compiles its rule layers with mypyc (setup.py)
 $(BIN)/.installed: setup.py pyproject.toml $(wildcard rcbht_monitor/taxonomy/*.py)
@@ -39,6 +39,12 @@ lint: setup
 bench: setup
 	$(BIN)/python benchmarks/offline.py $(SHARED)/data/hiro_snap
 
+# the trial recorder at 1 kHz for 10 minutes: every published sample in the bags
+# (RECORD_SECONDS=30 for a short run)
+RECORD_SECONDS ?= 600
+record-check: setup
+	$(BIN)/python benchmarks/record.py --duration $(RECORD_SECONDS)
+
 # regenerate the shipped default model bundle (same verdicts, p_failure within 1e-9, on any CPU)
 model: setup
 	$(BIN)/rcbht train $(SHARED)/data/hiro_snap -o rcbht_monitor/data/default_model.npz --seed 0
@@ -56,6 +62,11 @@ anytime: setup
 # also part of `make evaluate`)
 operator: setup
 	$(BIN)/rcbht evaluate $(SHARED)/data/hiro_snap --protocol operator --repeats 10 --out out/operator
+
+# rcbht calibrate validated on the dev trials: thresholds against the published ones, forces
+# x10 and x0.1, and the CV balanced accuracy with each threshold set (about 20 minutes)
+calibrate-check: setup
+	$(BIN)/python benchmarks/calibration.py $(SHARED)/data/hiro_snap --repeats 5
 
 clean:
 	rm -rf $(VENV) .venv-colcon .venv-oldstack .ros_log .pytest_cache *.egg-info build *.so \

@@ -16,6 +16,17 @@
     wait_for_subscribers: 5.0   # s to wait for a subscriber on wrench, controller_state, rcbht/trial
     executor: events            # events (rclpy's C++ events executor) | single (single-threaded)
 
+/**/trial_recorder:
+  ros__parameters:
+    output: ""                  # folder of the bags (one per trial) and LABELS.csv; created; required
+    task: ""                    # task file: topics, states, end_states, idle_timeout ("" = the shipped hiro_snap)
+    wrench_qos: sensor_data     # wrench subscription, as the segmenter's: sensor_data (best effort) | reliable
+    wrench_depth: 5000          # wrench subscription queue depth (samples buffered between two polls)
+    reorder_window: 0.2         # s each message is held so both topics are recorded in publication order
+    prefix: trial-              # bag names: <prefix><YYYYmmdd-HHMMSS-mmm>, the trial's start (local time)
+    labels: true                # take live labels from rcbht/label (success | failure[:class])
+    tick_period: 0.01           # s between polls of the inputs (each records what the window released)
+
 /**/primitive_segmenter:
   ros__parameters:
     task: ""                    # task file (states, sample period, thresholds, topics; "" = the shipped hiro_snap)
@@ -31,7 +42,7 @@
     startup_hold: 4.0           # s after start that samples wait (unencoded) for the latched state history
                                 # (Fast DDS sends it to a late joiner after a heartbeat: up to 3 s)
     executor: events            # events: a timer polls the inputs (node <name>_input) | single: callbacks
-    poll_period: 0.001          # s between polls of the inputs (events; a state wakes one)
+    poll_period: 0.005          # s between polls of the inputs (events; a state wakes one at once)
     await_sample: 0.01          # s a poll waits for the first sample after a state message (applies it at once)
     nice: 0                     # added to the niceness of the node's process (< 0 needs privileges)
     realtime_priority: 0        # 1-99: SCHED_FIFO at this priority where allowed (CAP_SYS_NICE / rtprio limit)

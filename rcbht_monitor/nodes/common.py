@@ -8,6 +8,7 @@ import gc
 import json
 import os
 import signal
+import sys
 import traceback
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -160,6 +161,17 @@ class Inputs:
         self.pub.publish(arr)
 
 
+def take_message(sub) -> bool:
+    """Take one message of a subscription no executor spins and run its callback with the
+    message info; False when none waits (polled inputs: the segmenter, the recorder)."""
+    with sub.handle:
+        got = sub.handle.take_message(sub.msg_type, sub.raw)
+    if got is None:
+        return False
+    sub.callback(*got)
+    return True
+
+
 def declare(node: Node, params: dict[str, Any]) -> dict[str, Any]:
     """Declare parameters with defaults; return their values."""
     return {name: node.declare_parameter(name, default).value for name, default in params.items()}
@@ -251,13 +263,21 @@ def run(make_nodes: Callable[[], Sequence[Node]], args: list[str] | None = None,
         until: Callable[[], bool] | None = None) -> int:
     """Init rclpy without its signal handlers, set the process priority the nodes ask for
     (:func:`set_priority`), spin them on the executor they ask for (:func:`make_executor`)
-    until SIGINT/SIGTERM (or ``until()``), then shut down cleanly (exit within ~0.1 s)."""
+    until SIGINT/SIGTERM (or ``until()``), then shut down cleanly (exit within ~0.1 s).
+    A node that cannot start (a missing file, a bad parameter, task or bundle) exits with 1
+    after one error line naming the cause, no traceback."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop: list[int] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(1))
-    nodes = list(make_nodes())
-    set_priority(nodes)
+    try:
+        nodes = list(make_nodes())
+        set_priority(nodes)
+    except (OSError, ValueError) as exc:  # a bad parameter, file, task or bundle: say which
+        name = os.path.basename(args[0]) if args else "rcbht node"
+        print(f"[ERROR] [{name}]: {exc}", file=sys.stderr, flush=True)
+        rclpy.shutdown()
+        return 1
     quiet_gc()
     executor = make_executor(nodes)
     for n in nodes:

@@ -1,0 +1,129 @@
+"""What ``rcbht calibrate`` measures of a task's success trials -- the raw-segment slopes per
+axis and each trial's peak first-contact deviation -- and the fixed point of thresholds and
+segmentation cut-offs (:func:`calibrate_trials`); the rule that turns slopes into thresholds
+is :mod:`rcbht_monitor.taxonomy.calibration`."""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from rcbht_monitor.features.prefix import WARMUP, contact_deviation
+from rcbht_monitor.io.trials import Trial, at_period
+from rcbht_monitor.taxonomy.calibration import (
+    Calibration,
+    CalibrationError,
+    calibrate,
+    cutoffs,
+    pool,
+)
+from rcbht_monitor.taxonomy.calibration import trial_slopes as _slopes
+from rcbht_monitor.taxonomy.config import TaxonomyConfig
+
+TOLERANCE = 0.01  # fixed point: each axis's threshold factor consistent within 1 %
+MAX_ITERATIONS = 8
+
+
+@dataclass
+class TrialMeasures:
+    """A trial's raw-segment slopes per axis and its peak contact deviation (N)."""
+
+    trial_id: str
+    dataset: str
+    slopes: dict[str, np.ndarray]
+    contact_peak: float
+
+
+def measure(trial: Trial, cfg: TaxonomyConfig) -> TrialMeasures:
+    """The measures of one trial, brought to the task's sample period first."""
+    trial = at_period(trial, cfg.task.sample_period)
+    dev = contact_deviation(trial)
+    after = dev[trial.t >= float(trial.t[0]) + WARMUP]
+    return TrialMeasures(trial.id, trial.dataset, _slopes(trial.t, trial.wrench, cfg),
+                         float(after.max()) if len(after) else 0.0)
+
+
+def success_trials(trials: Sequence[Trial], cfg: TaxonomyConfig) -> list[Trial]:
+    """The success trials of ``trials``, checked to be of the task.
+
+    Raises:
+        CalibrationError: a trial with more state entries than the task has states (a trial
+            of another task), or no success trial (the message counts the outcomes).
+    """
+    foreign = [t.id for t in trials if any(w.code == "extra-states" for w in t.warnings)]
+    if foreign:
+        raise CalibrationError(
+            f"{len(foreign)} trial(s) have more state entries than task {cfg.task.name!r} has "
+            f"states ({len(cfg.task.states)}: {', '.join(cfg.task.states)}), e.g. "
+            f"{foreign[0]}: trials of another task? (give its task file with --task)")
+    ok = [t for t in trials if t.outcome == "success"]
+    if not ok:
+        seen = Counter(t.outcome or "unknown" for t in trials)
+        raise CalibrationError(
+            "calibration needs success trials; the trials given are "
+            + ", ".join(f"{n} {k}" for k, n in sorted(seen.items()))
+            + " (label them with --labels LABELS.csv or --outcome success)")
+    return ok
+
+
+def propose(measures: Sequence[TrialMeasures], cfg: TaxonomyConfig,
+            rule: str = "shares") -> Calibration:
+    """The thresholds (and contact force) ``rule`` proposes from the measures of success
+    trials. Raises as :func:`~rcbht_monitor.taxonomy.calibration.calibrate`."""
+    return calibrate(pool([m.slopes for m in measures], cfg.axes), rule,
+                     contact_peaks=[m.contact_peak for m in measures])
+
+
+def describe(measures: Sequence[TrialMeasures]) -> str:
+    """``"64 success trials (SIM_X: 30, REAL_Y: 34)"``: what a calibration came from."""
+    per = Counter(m.dataset or "-" for m in measures)
+    return (f"{len(measures)} success trial{'s' * (len(measures) != 1)} ("
+            + ", ".join(f"{k}: {n}" for k, n in sorted(per.items())) + ")")
+
+
+def with_cutoffs(cfg: TaxonomyConfig, cut: dict[str, float]) -> TaxonomyConfig:
+    """``cfg`` whose profile segments with the cut-offs ``cut`` per axis."""
+    return replace(cfg, profile=replace(cfg.profile, ss_cutoff=dict(cut)))
+
+
+def calibrate_trials(trials: Sequence[Trial], cfg: TaxonomyConfig, rule: str = "shares",
+                     tol: float = TOLERANCE, max_iterations: int = MAX_ITERATIONS
+                     ) -> tuple[Calibration, list[TrialMeasures]]:
+    """Thresholds, contact force and segmenter cut-offs for the success ``trials``.
+
+    The fixed point: an axis's cut-off ``c`` must equal the taxonomy's ``ss_cutoff`` times
+    the square of the threshold factor (:meth:`Calibration.factors`) its slopes give when
+    segmented with ``c``. Each axis segments on its own, so each is solved on its own, in
+    ``log c``: a plain step first (from the profile's cut-offs), then secant steps, until every
+    axis is consistent within ``tol`` in its factor or after ``max_iterations``
+    segmentations. Returns the calibration (with the cut-offs its slopes came from) and its
+    measures. Raises as :func:`propose`."""
+    base = float(cfg.prim["ss_cutoff"])
+    trials = [at_period(t, cfg.task.sample_period) for t in trials]
+    x = {ax: math.log((cfg.profile.ss_cutoff or {}).get(ax, base)) for ax in cfg.axes}
+    last: dict[str, tuple[float, float]] = {}  # axis -> previous (x, h)
+    for k in range(1, max_iterations + 1):
+        cut = {ax: math.exp(v) for ax, v in x.items()}
+        measures = [measure(t, with_cutoffs(cfg, cut)) for t in trials]
+        cal = propose(measures, cfg, rule)
+        h = {ax: math.log(c) - x[ax] for ax, c in cutoffs(cal, base).items()}
+        if max(abs(v) for v in h.values()) <= 2 * tol:  # cut-off ~ factor²: 2 tol in log
+            return replace(cal, ss_cutoff=cut, iterations=k), measures
+        step = {ax: _step(x[ax], h[ax], last.get(ax)) for ax in cfg.axes}
+        last = {ax: (x[ax], h[ax]) for ax in cfg.axes}
+        x = {ax: x[ax] + step[ax] for ax in cfg.axes}
+    return replace(cal, ss_cutoff=cut, iterations=max_iterations, converged=False), measures
+
+
+def _step(x: float, h: float, prev: tuple[float, float] | None, limit: float = 3.0) -> float:
+    """The secant step towards ``h(x) = 0`` from the previous point, else the plain step
+    ``h`` (also when the secant step is longer than ``limit`` in log)."""
+    if prev is not None and h != prev[1]:
+        secant = -h * (x - prev[0]) / (h - prev[1])
+        if abs(secant) <= limit:
+            return secant
+    return h
