@@ -363,7 +363,7 @@ def _operator_protocols(args: argparse.Namespace, encoded: list, cfg, bar) -> di
     if not wanted:
         return {}
     tables = {tb.trial_id: tb for tb in prefix_tables(
-        [e.trial for e in encoded], cfg.profile.name, progress=not args.quiet)}
+        [e.trial for e in encoded], cfg.profile.name, progress=not args.quiet, task=cfg.task)}
     search, out = not args.no_search, {}
     if "operator" in wanted:
         out["operator"] = op.operator_cv(encoded, tables, cfg, args.repeats, args.seed,
