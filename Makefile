@@ -58,7 +58,7 @@ anytime: setup
 	$(BIN)/rcbht evaluate $(SHARED)/data/hiro_snap --protocol anytime --repeats 10 --out out/anytime
 
 # the operator's latched alarm per trial, out of fold: stratified CV, leave one recording
-# session out, and the failures by deviation magnitude with the calibration (about 30 minutes;
+# session out, and the failures by deviation magnitude with the calibration (about 20 minutes;
 # also part of `make evaluate`)
 operator: setup
 	$(BIN)/rcbht evaluate $(SHARED)/data/hiro_snap --protocol operator --repeats 10 --out out/operator
