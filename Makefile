@@ -6,7 +6,7 @@ SHARED ?= ../shared
 export ROS_LOG_DIR ?= $(CURDIR)/.ros_log
 export PYTHONDONTWRITEBYTECODE = 1
 
-.PHONY: setup demo test colcon test-oldstack lint bench record-check model evaluate anytime calibrate-check clean
+.PHONY: setup demo test colcon test-oldstack lint bench record-check model evaluate anytime operator calibrate-check clean
 
 # re-installed when a taxonomy source changes: pip compiles its rule layers with mypyc (setup.py)
 $(BIN)/.installed: setup.py pyproject.toml $(wildcard rcbht_monitor/taxonomy/*.py)
@@ -56,6 +56,12 @@ evaluate: setup
 # anytime detection: delay and false-alarm rate by repeated CV (about 6 minutes)
 anytime: setup
 	$(BIN)/rcbht evaluate $(SHARED)/data/hiro_snap --protocol anytime --repeats 10 --out out/anytime
+
+# the operator's latched alarm per trial, out of fold: stratified CV, leave one recording
+# session out, and the failures by deviation magnitude with the calibration (about 20 minutes;
+# also part of `make evaluate`)
+operator: setup
+	$(BIN)/rcbht evaluate $(SHARED)/data/hiro_snap --protocol operator --repeats 10 --out out/operator
 
 # rcbht calibrate validated on the dev trials: thresholds against the published ones, forces
 # x10 and x0.1, and the CV balanced accuracy with each threshold set (about 20 minutes)

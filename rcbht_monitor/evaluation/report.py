@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rcbht_monitor.evaluation.operator_report import operator_lines
 from rcbht_monitor.evaluation.protocols import THESIS
 from rcbht_monitor.viz.report import plot_curves
 
@@ -99,6 +100,8 @@ def _pattern_section(p: dict) -> list[str]:
 
 
 def _headline(metrics: dict) -> list[str]:
+    if "cv" not in metrics and "thesis" not in metrics:
+        return []
     lines = ["## Headline figures next to the thesis", "",
              "| figure | thesis | here |", "|---|---|---|"]
     cv = metrics.get("cv", {}).get("domains", {})
@@ -147,6 +150,7 @@ def write_report(metrics: dict, out: str | Path, command: str) -> Path:
              f"({', '.join(f'{k}: {v}' for k, v in info['datasets'].items())}); taxonomy "
              f"profile `{info['profile']}`; seed {info['seed']}.", ""]
     lines += _headline(metrics)
+    lines += operator_lines(metrics, out)
     if "cv" in metrics:
         lines += _cv_section(metrics["cv"]) + _pattern_section(metrics["cv"]["failure_pattern"])
     if "thesis" in metrics:
