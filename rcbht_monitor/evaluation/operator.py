@@ -173,11 +173,14 @@ def summarise_records(records: Sequence[TrialRecord], threshold: float | None = 
 # ------------------------------------------------------------------ out-of-fold decisions
 
 def checkpoint_decisions(models: Mapping[str, Any], info: Mapping[str, Mapping[str, Any]],
-                         e: EncodedTrial) -> list[Decision]:
+                         e: EncodedTrial, decisions: Mapping[str, Any] | None = None
+                         ) -> list[Decision]:
     """The verdict of every checkpoint ``e`` reaches, from fitted classifiers (``models``,
     ``info`` as :func:`~rcbht_monitor.learn.training.train_checkpoints` returns them; a
     fallback checkpoint uses its fallback's classifier and layout), each at the time of the
-    checkpoint's last sample."""
+    checkpoint's last sample; with ``decisions`` (the decision scorers fitted on the same
+    training trials, :func:`~rcbht_monitor.learn.training.fit_decision_policy`) each carries
+    the monitor's three-outcome ``outcome``."""
     from rcbht_monitor.features.counts import FeatureSpec
 
     t0 = float(e.trial.t[0])
@@ -185,9 +188,11 @@ def checkpoint_decisions(models: Mapping[str, Any], info: Mapping[str, Mapping[s
     for name, cp in e.checkpoints.items():
         use = info[name].get("fallback") or name
         spec = FeatureSpec.from_dict(info[use]["spec"])
-        p = float(models[use].p_failure(spec.vector(cp.encoding)))
+        x = spec.vector(cp.encoding)
+        p = round(float(models[use].p_failure(x)), 6)  # as the monitor publishes and decides
+        outcome = decisions[use].decide(p, np.asarray(x, float))[0] if decisions else None
         out.append(Decision(name, float(e.trial.t[cp.n_samples - 1]) - t0,
-                            "failure" if p >= 0.5 else "success", p))
+                            "failure" if p >= 0.5 else "success", p, outcome))
     return out
 
 
@@ -210,7 +215,7 @@ def fold_records(train: Sequence[EncodedTrial], test: Sequence[EncodedTrial],
     policy) on ``train`` only; the decisions of every ``test`` trial."""
     from rcbht_monitor.evaluation.contact_policy import choose_contact_policy
     from rcbht_monitor.learn.prefix_model import PrefixModel
-    from rcbht_monitor.learn.training import train_checkpoints
+    from rcbht_monitor.learn.training import fit_decision_policy, train_checkpoints
 
     models, info = train_checkpoints(list(train), cfg, seed, search=search)
     prefix = gated = None
@@ -218,9 +223,12 @@ def fold_records(train: Sequence[EncodedTrial], test: Sequence[EncodedTrial],
         mine = [tables[e.trial.id] for e in train]
         prefix = PrefixModel(seed, profile=cfg.profile.name).fit(mine)
         gated = choose_contact_policy(mine, prefix.oof_p_)
+    # the decision thresholds as `rcbht train` fits them, on this fold's training trials
+    fired = prefix.oof_alarm_ if prefix is not None else np.zeros(len(train), bool)
+    decisions, _ = fit_decision_policy(list(train), models, info, fired)
     out = []
     for e in test:
-        dec = checkpoint_decisions(models, info, e)
+        dec = checkpoint_decisions(models, info, e, decisions)
         table = tables[e.trial.id] if tables is not None else None
         if prefix is not None and table is not None:
             dec += anytime_decisions(prefix, gated, table)
