@@ -86,9 +86,9 @@ class PrimitiveSegmenter(Node):
                 owner.create_subscription(WrenchStamped, wrench, guard(wrench, self.on_wrench),
                                           wrench_qos(p["wrench_qos"], int(p["wrench_depth"])),
                                           raw=True)]
+        self.polled = subs
+        self.batch = max(1, int(p["reorder_samples"]) // 2)
         if self.inputs is not None:
-            self.polled = subs
-            self.batch = max(1, int(p["reorder_samples"]) // 2)
             self.await_sample = float(p["await_sample"])
             self.create_timer(float(p["poll_period"]), guard("poll", self.poll), clock=steady)
             # an announcement wakes a poll at once (its copy here carries no info, the
@@ -96,9 +96,10 @@ class PrimitiveSegmenter(Node):
             for topic, qos in ((TOPICS["trial"], latched(1)), (state, latched(10)),
                                (state, reliable(100))):
                 self.create_subscription(String, topic, guard(topic, self.wake), qos)
-        else:  # the trial-end hold and the wrench timeout run even with a stopped /clock (a
-            # poll runs them after its takes, so a stalled node takes the waiting samples first)
-            self.create_timer(0.02, guard("tick", self.on_tick), clock=steady)
+        else:  # the trial-end hold and the wrench timeout run even with a stopped /clock,
+            # after the waiting messages are taken (as a poll does): a stalled executor does
+            # not end a trial ahead of the samples still queued for it
+            self.create_timer(0.02, guard("tick", self.take_then_tick), clock=steady)
         self.after_end = 0
         self.started_ns = time.time_ns()
 
@@ -115,6 +116,12 @@ class PrimitiveSegmenter(Node):
         most ``batch`` samples, again until no sample waits. An announcement that arrives
         while a backlog of samples is taken is so overtaken by at most ``batch`` of them,
         fewer than ``reorder_samples`` (it still lands exactly)."""
+        self.take_waiting()
+        self.await_next_sample(self.polled[-1])
+        self.on_tick()
+
+    def take_waiting(self) -> None:
+        """The announcements, then at most ``batch`` samples, again until no sample waits."""
         *announcements, wrench = self.polled
         while True:
             for sub in announcements:
@@ -122,7 +129,10 @@ class PrimitiveSegmenter(Node):
                     pass
             if not all(take_message(wrench) for _ in range(self.batch)):
                 break
-        self.await_next_sample(wrench)
+
+    def take_then_tick(self) -> None:
+        """(``executor: single``) The tick, once the messages already waiting are taken."""
+        self.take_waiting()
         self.on_tick()
 
     def wake(self, _msg: String) -> None:
