@@ -69,7 +69,7 @@ def decide(bundle: ModelBundle, e: EncodedTrial) -> dict[str, Any]:
     fired = False
     if bundle.anytime is not None and e.prefixes is not None:
         p = [float(bundle.anytime.p_failure_rows(x)[0]) for x in e.prefixes.X]
-        fired = bundle.anytime.policy.first_alarm(p) is not None
+        fired = bundle.anytime.policy.first_alarm_table(e.prefixes, p) is not None
     return {"verdicts": verdicts, "anytime": fired}
 
 

@@ -189,13 +189,20 @@ def cmd_train(args: argparse.Namespace) -> int:
     if meta["failure_classes"]:
         print(f"  failure patterns: {len(meta['failure_classes']['classes'])} classes")
     if meta["anytime"]:
-        pol = meta["anytime"]["policy"]
-        print(f"  anytime alarm: p_failure >= {pol['threshold']:.4f} for {pol['k']} "
-              f"evaluations, every {meta['anytime']['eval_period']} s")
+        print("  " + anytime_policy_line(meta["anytime"]))
     for line in _decision_lines(meta["decision"]):
         print(line)
     print(f"wrote {args.output} (sha256 {sha})")
     return 0
+
+
+def anytime_policy_line(anytime: dict) -> str:
+    """The anytime alarm policy of a bundle's ``anytime`` metadata, in one line."""
+    pol = anytime["policy"]
+    return (f"anytime alarm, after first contact only: p_failure >= "
+            f"{pol['threshold_first_state']:.6g} in the first state, >= "
+            f"{pol['threshold_later']:.6g} in later states, for {pol['k']} evaluation(s) in a "
+            f"row, every {anytime['eval_period']} s")
 
 
 def _decision_lines(dec: dict) -> list[str]:
@@ -698,10 +705,11 @@ def build_parser() -> argparse.ArgumentParser:
     # default None, not "cv": argparse takes an explicit "--protocol cv" for its default
     mode.add_argument("--protocol", choices=("thesis", "cv", "all", "anytime", "session",
                                               "boundary", "operator"),
-                      help="'anytime': alarms inside a state (prefix model + k-of-threshold "
-                           "policy), detection delay and false-alarm rate by repeated CV; "
-                           "'session': leave one recording session out; 'boundary': the "
-                           "failures by deviation magnitude and the calibration of "
+                      help="'anytime': alarms inside a state (prefix model + contact-gated, "
+                           "per-state policy), detection delay and false-alarm rate by "
+                           "repeated CV; 'session': leave one recording session out; "
+                           "'boundary': the failures by deviation magnitude and the "
+                           "calibration of "
                            "p_failure; 'operator': cv's latched-alarm figures, session and "
                            "boundary (default: cv)")
     mode.add_argument("--model", metavar="MODEL",

@@ -3,7 +3,10 @@ alarm policy, on SIM and on REAL separately (the scored trial is never in its mo
 set), the contact ceiling, the targets, and the report.
 
 The grid and the prefix features are :mod:`rcbht_monitor.features.prefix`, the model
-:mod:`rcbht_monitor.learn.prefix_model`, the policy :mod:`rcbht_monitor.learn.policy`."""
+:mod:`rcbht_monitor.learn.prefix_model`, the policies :mod:`rcbht_monitor.learn.policy`: the
+shipped contact-gated, per-state one (what the monitor runs) and, for comparison on the same
+models and folds, the ungated k-of-threshold one (shipped up to bundle format
+``rcbht.model/3``)."""
 
 from __future__ import annotations
 
@@ -17,7 +20,6 @@ from typing import Any
 import numpy as np
 from sklearn.model_selection import StratifiedKFold
 
-from rcbht_monitor.evaluation.contact_policy import choose_contact_policy
 from rcbht_monitor.features.labels import domain_of
 from rcbht_monitor.features.prefix import (
     CONTACT_N,
@@ -35,6 +37,8 @@ from rcbht_monitor.learn.policy import (
     MARGIN_LOGIT,
     THRESHOLD_CAP,
     AlarmPolicy,
+    ContactStatePolicy,
+    choose_policy,
 )
 from rcbht_monitor.learn.prefix_model import C_REG, MAX_ROWS, PrefixModel
 from rcbht_monitor.viz.anytime import plot_alarm_curve, plot_examples
@@ -56,8 +60,22 @@ def _q(v: Sequence[float], q: float) -> float | None:
     return None if x >= big / 10 else x
 
 
-def _trial_result(tb: PrefixTable, p: np.ndarray, policy: AlarmPolicy) -> dict:
-    return _result_at(tb, policy.first_alarm(p), policy.to_dict())
+Policy = AlarmPolicy | ContactStatePolicy
+
+
+def _first_alarm(tb: PrefixTable, p: np.ndarray, policy: Policy) -> int | None:
+    if isinstance(policy, ContactStatePolicy):
+        return policy.first_alarm_table(tb, p)
+    return policy.first_alarm(p)
+
+
+def _trial_result(tb: PrefixTable, p: np.ndarray, policy: Policy) -> dict:
+    return _result_at(tb, _first_alarm(tb, p, policy), policy.to_dict())
+
+
+def _swept(policy: ContactStatePolicy, thr: float) -> ContactStatePolicy:
+    """The policy with one threshold ``thr`` for every state (the trade-off sweep)."""
+    return ContactStatePolicy(thr, thr, policy.k)
 
 
 def _result_at(tb: PrefixTable, j: int | None, policy: dict) -> dict:
@@ -107,11 +125,13 @@ def _summary(results: list[dict]) -> dict:
     return out
 
 
-def _curve(fold_items: list[tuple[PrefixTable, np.ndarray, AlarmPolicy]],
+def _curve(fold_items: list[tuple[PrefixTable, np.ndarray, ContactStatePolicy]],
            thresholds: np.ndarray) -> list[dict]:
+    """The summary figures with the threshold of every state swept (each fold keeps its
+    model, its k and the contact gate)."""
     out = []
     for thr in thresholds:
-        res = [_trial_result(tb, p, AlarmPolicy(float(thr), pol.k)) for tb, p, pol in fold_items]
+        res = [_trial_result(tb, p, _swept(pol, float(thr))) for tb, p, pol in fold_items]
         s = _summary(res)
         out.append({"threshold": float(thr), "false_alarm_rate": s["false_alarm_rate"],
                     "alarmed_share": s["alarmed_share"],
@@ -147,7 +167,8 @@ def _agg(runs: list[dict], key: Sequence[str]) -> dict:
 def domain_protocol(tables: Sequence[PrefixTable], repeats: int, seed: int = 0,
                     folds: int = 5, max_rows: int = MAX_ROWS,
                     progress: Callable = lambda it, **kw: it) -> dict:
-    """Repeated stratified k-fold CV of the prefix model + policy on one domain's tables."""
+    """Repeated stratified k-fold CV of the prefix model + its (contact-gated) policy on one
+    domain's tables; the ungated policy chosen on the same out-of-fold p, for comparison."""
     tables = list(tables)
     y = np.array([tb.label for tb in tables])
     k = min(folds, int(np.bincount(y, minlength=2).min()))
@@ -157,27 +178,27 @@ def domain_protocol(tables: Sequence[PrefixTable], repeats: int, seed: int = 0,
                                            [0.97, 0.98, 0.99, 0.995, 0.999, 0.9999,
                                             0.99999, THRESHOLD_CAP]]))
     runs, curves, per_trial, policies, fit_s = [], [], [], [], []
-    gated_runs, gated_policies = [], []
+    ungated_runs, ungated_policies = [], []
     examples: dict[str, dict] = {}
     ex_idx = _pick_examples(tables)
     for r in progress(range(repeats), desc="repeats", unit="rep"):
-        items: list[tuple[PrefixTable, np.ndarray, AlarmPolicy] | None] = [None] * len(tables)
-        gated: list[dict | None] = [None] * len(tables)
+        items: list[tuple[PrefixTable, np.ndarray, ContactStatePolicy] | None] = \
+            [None] * len(tables)
+        ungated: list[dict | None] = [None] * len(tables)
         kf = StratifiedKFold(k, shuffle=True, random_state=seed + r)
         for tr, te in kf.split(np.zeros(len(y)), y):
             t_fit = time.perf_counter()
             model = PrefixModel(seed + r, max_rows).fit([tables[i] for i in tr])
             fit_s.append(time.perf_counter() - t_fit)
             policies.append({**model.policy.to_dict(), "candidates": model.policy_candidates_})
-            alt = choose_contact_policy([tables[i] for i in tr], model.oof_p_)
-            gated_policies.append(alt.to_dict())
+            alt = ungated_policy([tables[i] for i in tr], model.oof_p_)
+            ungated_policies.append(alt.to_dict())
             for i in te:
                 items[i] = (tables[i], model.p_table(tables[i]), model.policy)
-                gated[i] = _result_at(tables[i], alt.first_alarm_table(tables[i], items[i][1]),
-                                      alt.to_dict())
+                ungated[i] = _trial_result(tables[i], items[i][1], alt)
         res = [_trial_result(*it) for it in items]
         runs.append(_summary(res))
-        gated_runs.append(_summary(gated))
+        ungated_runs.append(_summary(ungated))
         per_trial.append(res)
         curves.append(_curve(items, thresholds))
         if r == 0:
@@ -185,7 +206,8 @@ def domain_protocol(tables: Sequence[PrefixTable], repeats: int, seed: int = 0,
                 tb, p, pol = items[i]
                 examples[tb.trial_id] = {
                     "label": tb.label, "t": (tb.times - tb.t0).round(4).tolist(),
-                    "p": p.round(5).tolist(), "threshold": pol.threshold, "k": pol.k,
+                    "p": p.round(5).tolist(), "threshold": pol.first,
+                    "threshold_later": pol.later, "k": pol.k,
                     "alarm": next((x["delay_start"] for x in res if x["trial"] == tb.trial_id
                                    and x["alarm"]), None),
                     "contact": None if tb.contact is None else tb.contact - tb.t0,
@@ -223,10 +245,17 @@ def domain_protocol(tables: Sequence[PrefixTable], repeats: int, seed: int = 0,
                                   for c, lab in (("success", 0), ("failure", 1))},
             "summary": {"/".join(kk): _agg(runs, kk) for kk in keys},
             "runs": runs, "curve": curve, "policies": policies, "examples": examples,
-            "contact_policy": {"summary": {"/".join(kk): _agg(gated_runs, kk) for kk in keys},
-                               "runs": gated_runs, "policies": gated_policies},
+            "ungated_policy": {"summary": {"/".join(kk): _agg(ungated_runs, kk) for kk in keys},
+                               "runs": ungated_runs, "policies": ungated_policies},
             "missed_failures": missed, "false_alarm_trials": false_alarms,
             "fit_seconds_mean": float(np.mean(fit_s))}
+
+
+def ungated_policy(tables: Sequence[PrefixTable], oof_p: Sequence[np.ndarray]) -> AlarmPolicy:
+    """The ungated k-of-threshold policy chosen on the training tables' out-of-fold p."""
+    return choose_policy([p for p, tb in zip(oof_p, tables) if tb.label == 0],
+                         [p for p, tb in zip(oof_p, tables) if tb.label == 1],
+                         [tb.times for tb in tables if tb.label == 1])[0]
 
 
 FASTER_GRIDS = (0.1, 0.05, 0.02)  # s: the contact ceiling on a grid this fine
@@ -326,15 +355,7 @@ def targets(metrics: dict) -> list[dict]:
         "alarmable_share", ">=", 0.90, "min")
     add("SIM median delay after contact of the alarmable failures <= 0.2 s", "SIM",
         "alarmable_delay_contact_median", "<=", 0.2)
-    gated = "contact_policy"
-    add("contact-gated policy: SIM false-alarm rate = 0", "SIM", "false_alarm_rate", "<=",
-        0.0, part=gated)
-    add("contact-gated policy: SIM alarms >= 90 % of the contact-alarmable failures", "SIM",
-        "alarmable_share", ">=", 0.90, "min", gated)
-    add("contact-gated policy: SIM median delay after contact <= 0.2 s", "SIM",
-        "alarmable_delay_contact_median", "<=", 0.2, part=gated)
-    add("contact-gated policy: no alarm before contact (SIM)", "SIM",
-        "alarms_before_contact", "<=", 0.0, part=gated)
+    add("no alarm before first contact (SIM)", "SIM", "alarms_before_contact", "<=", 0.0)
     rows.append({"target": "SIM median delay after first contact (stated)",
                  "measured": val("SIM", "delay_contact/median"), "statistic": "mean over "
                  "repeats", "met": None})
@@ -393,11 +414,13 @@ def write_anytime_report(metrics: dict, out_dir: str | Path) -> Path:
              f"- Model: standardised L2 logistic regression (C={metrics.get('c_reg')}, "
              "class-balanced) + Platt sigmoid on out-of-fold decision values (inner 3-fold "
              "split by trial).",
-             f"- Policy: k consecutive evaluations >= threshold; per k in "
-             f"{metrics['k_choices']} the smallest threshold with at most "
-             f"floor({metrics.get('fa_tolerance', 0):.3g} n) false alarms on the n training "
-             f"successes (out-of-fold), + {metrics['margin_logit']} in logit; then the k with "
-             "most training failures alarmed, then the earliest median alarm.",
+             "- Policy (the monitor's): only at evaluations at or after the causal first "
+             "contact (detected on the samples up to the grid time), k consecutive such "
+             "evaluations >= the threshold of their state (one for the first state, one for "
+             f"the later states); per k in {metrics['k_choices']} each threshold is the "
+             "smallest with no false alarm among the training successes' gated evaluations "
+             f"it governs (out-of-fold p), + {metrics['margin_logit']} in logit; then the k "
+             "with most training failures alarmed, then the earliest median alarm.",
              "", "## Targets", "",
              "| target | measured | met (worst repeat) | met (mean) |", "|---|---|---|---|"]
     yes = {True: "yes", False: "**no**", None: "(stated)"}
@@ -457,44 +480,41 @@ def write_anytime_report(metrics: dict, out_dir: str | Path) -> Path:
                 txt += f" (n/a in {s['undefined']} repeats)"
             cells.append(txt)
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    lines += ["", "## Contact-gated per-state policy (offline)", "",
-              "The same models and folds; the policy of "
-              "`rcbht_monitor/evaluation/contact_policy.py`: no alarm before the (causal) first "
-              "contact, one threshold for the first state and one for the later states, "
-              "chosen on the training trials' out-of-fold p. Not what the monitor runs (it "
-              "runs the policy above).", "",
+    lines += ["", "## For comparison: the ungated policy", "",
+              "The same models and folds; alarm at k consecutive evaluations >= one "
+              "threshold, contact or not (shipped up to bundle format rcbht.model/3), chosen "
+              "on the same out-of-fold p: per k the smallest threshold with at most "
+              f"floor({metrics.get('fa_tolerance', 0):.3g} n) false alarms on the n training "
+              f"successes, + {metrics['margin_logit']} in logit.", "",
               "| | " + " | ".join(doms) + " |", "|---" * (len(doms) + 1) + "|"]
-    for key, name, pct, unit in rows:
+    for key, name, pct, unit in rows[:5]:
         cells = []
         for d in doms:
-            s = metrics["domains"][d]["contact_policy"]["summary"][key]
+            s = metrics["domains"][d]["ungated_policy"]["summary"][key]
             txt = f"{_fmt(s['mean'], pct, unit)} [{_fmt(s['min'], pct)}, {_fmt(s['max'], pct)}]"
             if s["undefined"]:
                 txt += f" (n/a in {s['undefined']} repeats)"
             cells.append(txt)
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    for d in doms:
-        pols = metrics["domains"][d]["contact_policy"]["policies"]
-        first = [p["threshold_first_state"] for p in pols]
-        later = [p["threshold_later"] for p in pols]
-        lines.append(f"- {d}: first-state threshold {min(first):.6g} - {max(first):.6g}, "
-                     f"later states {min(later):.6g} - {max(later):.6g}, k in "
-                     f"{sorted({p['k'] for p in pols})}.")
     lines += ["", "## Policies chosen on the training folds", ""]
     for d in doms:
         r = metrics["domains"][d]
         ks = sorted({p["k"] for p in r["policies"]})
-        thr = [p["threshold"] for p in r["policies"]]
+        first = [p["threshold_first_state"] for p in r["policies"]]
+        later = [p["threshold_later"] for p in r["policies"]]
         chosen = [p["k"] for p in r["policies"]]
         lines.append(f"- {d}: k in {ks} (most often {max(ks, key=chosen.count)}), "
-                     f"threshold {min(thr):.6g} - {max(thr):.6g} (median {np.median(thr):.6g}); "
-                     f"model fit {r['fit_seconds_mean']:.1f} s per fold.")
+                     f"first-state threshold {min(first):.6g} - {max(first):.6g} (median "
+                     f"{np.median(first):.6g}), later states {min(later):.6g} - "
+                     f"{max(later):.6g} (median {np.median(later):.6g}); model fit "
+                     f"{r['fit_seconds_mean']:.1f} s per fold.")
         if r["false_alarm_trials"]:
             lines.append(f"  - successes with a false alarm in some repeat: "
                          f"{', '.join(r['false_alarm_trials'])}")
         lines.append(f"  - failures missed in some repeat: {len(r['missed_failures'])}")
     lines += ["", "## Figures", "", "- `anytime_curve.png`: false-alarm rate against median "
-              "delay while sweeping the threshold (each fold keeps its own model and k).", ""]
+              "delay while sweeping one threshold for every state (each fold keeps its own "
+              "model, k and the contact gate).", ""]
     for d in doms:
         name = f"anytime_examples_{d}.png"
         plot_examples(d, metrics["domains"][d], out / name)

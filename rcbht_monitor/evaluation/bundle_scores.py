@@ -12,6 +12,7 @@ from rcbht_monitor.features.labels import label_of
 if TYPE_CHECKING:
     from rcbht_monitor.features.checkpoints import EncodedTrial
     from rcbht_monitor.learn.bundle import ModelBundle
+    from rcbht_monitor.taxonomy.config import TaxonomyConfig
 
 Verdicts = list[dict[str, Any]]
 COLUMNS = ("n", "success", "failure", "accuracy", "balanced_accuracy", "success_recall",
@@ -76,17 +77,20 @@ def latched_alarms(rows: Sequence[tuple[int, Verdicts]]) -> dict[str, dict[str, 
     return out
 
 
-def trial_record(et: EncodedTrial, label: int, verdicts: Verdicts) -> TrialRecord:
+def trial_record(et: EncodedTrial, label: int, verdicts: Verdicts,
+                 cfg: TaxonomyConfig | None = None) -> TrialRecord:
     """A trial's verdicts as an operator-level record: each checkpoint verdict at its last
-    sample, the alarm at its ``t`` (s from the first sample), first contact."""
+    sample, the alarm at its ``t`` (s from the first sample), first contact (as the
+    monitor finds it with ``cfg``'s task; None: the default task's)."""
     from rcbht_monitor.features.labels import domain_of
-    from rcbht_monitor.features.prefix import first_contact
+    from rcbht_monitor.features.prefix import trial_contact
+    from rcbht_monitor.taxonomy.config import load_config
 
     t0 = float(et.trial.t[0])
     dec = [Decision.from_verdict(v, v["t"] if v["checkpoint"] == ALARM else
                                  float(et.trial.t[et.checkpoints[v["checkpoint"]].n_samples
                                                   - 1]) - t0) for v in verdicts]
-    contact = first_contact(et.trial)
+    contact = trial_contact(et.trial, cfg or load_config())
     return TrialRecord(et.trial.id, domain_of(et.trial.dataset), label,
                        float(et.trial.t_end) - t0, None if contact is None else contact - t0,
                        dec)
@@ -103,7 +107,7 @@ def score_bundle(bundle: ModelBundle, encoded: Iterable[EncodedTrial],
     """
     encoded = list(encoded)
     rows = bundle_verdicts(bundle, progress(encoded))
-    records = [trial_record(et, y, vs) for et, (y, vs) in zip(encoded, rows)]
+    records = [trial_record(et, y, vs, bundle.config) for et, (y, vs) in zip(encoded, rows)]
     return {"checkpoints": checkpoint_scores(rows, bundle.config.task.checkpoints),
             "trials": latched_alarms(rows), "operator": summarise_records(records)}
 

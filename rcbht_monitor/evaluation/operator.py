@@ -27,10 +27,10 @@ from rcbht_monitor.features.prefix import PrefixTable
 from rcbht_monitor.taxonomy.config import TaxonomyConfig
 
 ALARM = "alarm"  # the checkpoint name of an anytime alarm (as ``rcbht predict`` prints it)
-# the alarm the offline contact-gated policy would raise (evaluation/contact_policy.py): kept
-# beside the monitor's own, counted only when a summary asks for it
-ALARM_CONTACT = "alarm:contact-gated"
-ALARMS = (ALARM, ALARM_CONTACT)
+# the alarm the ungated k-of-threshold policy (shipped up to bundle format rcbht.model/3)
+# would raise: kept beside the monitor's own, counted only when a summary asks for it
+ALARM_UNGATED = "alarm:ungated"
+ALARMS = (ALARM, ALARM_UNGATED)
 UNCERTAIN = "uncertain"
 FRACTIONS = (0.25, 0.5, 0.75, 1.0)  # "alarmed by this fraction of the trial"
 CONTACT_DELAYS = (0.1, 0.2, 0.3, 0.5)  # s, "alarmed within this delay after contact"
@@ -196,13 +196,14 @@ def checkpoint_decisions(models: Mapping[str, Any], info: Mapping[str, Mapping[s
     return out
 
 
-def anytime_decisions(model: Any, contact_policy: Any, table: PrefixTable) -> list[Decision]:
-    """The anytime alarm of a trial under a fitted prefix model and its policy, and the one
-    ``contact_policy`` would raise (:data:`ALARM_CONTACT`); none, one or both."""
+def anytime_decisions(model: Any, ungated: Any, table: PrefixTable) -> list[Decision]:
+    """The anytime alarm of a trial under a fitted prefix model and its (contact-gated)
+    policy, and the one the ``ungated`` policy would raise (:data:`ALARM_UNGATED`); none,
+    one or both."""
     p = model.p_table(table)
     out = []
-    for kind, j in ((ALARM, model.policy.first_alarm(p)),
-                    (ALARM_CONTACT, contact_policy.first_alarm_table(table, p))):
+    for kind, j in ((ALARM, model.policy.first_alarm_table(table, p)),
+                    (ALARM_UNGATED, ungated.first_alarm(p))):
         if j is not None:
             out.append(Decision(kind, float(table.times[j] - table.t0), "failure", float(p[j])))
     return out
@@ -213,16 +214,16 @@ def fold_records(train: Sequence[EncodedTrial], test: Sequence[EncodedTrial],
                  seed: int = 0, search: bool = True, fold: int = -1) -> list[TrialRecord]:
     """Train the checkpoint classifiers (and, with ``tables``, the anytime model and its
     policy) on ``train`` only; the decisions of every ``test`` trial."""
-    from rcbht_monitor.evaluation.contact_policy import choose_contact_policy
+    from rcbht_monitor.evaluation.anytime import ungated_policy
     from rcbht_monitor.learn.prefix_model import PrefixModel
     from rcbht_monitor.learn.training import fit_decision_policy, train_checkpoints
 
     models, info = train_checkpoints(list(train), cfg, seed, search=search)
-    prefix = gated = None
+    prefix = ungated = None
     if tables is not None:
         mine = [tables[e.trial.id] for e in train]
         prefix = PrefixModel(seed, profile=cfg.profile.name).fit(mine)
-        gated = choose_contact_policy(mine, prefix.oof_p_)
+        ungated = ungated_policy(mine, prefix.oof_p_)
     # the decision thresholds as `rcbht train` fits them, on this fold's training trials
     fired = prefix.oof_alarm_ if prefix is not None else np.zeros(len(train), bool)
     decisions, _ = fit_decision_policy(list(train), models, info, fired)
@@ -231,7 +232,7 @@ def fold_records(train: Sequence[EncodedTrial], test: Sequence[EncodedTrial],
         dec = checkpoint_decisions(models, info, e, decisions)
         table = tables[e.trial.id] if tables is not None else None
         if prefix is not None and table is not None:
-            dec += anytime_decisions(prefix, gated, table)
+            dec += anytime_decisions(prefix, ungated, table)
         contact = None if table is None or table.contact is None else \
             table.contact - table.t0
         out.append(TrialRecord(e.trial.id, domain_of(e.trial.dataset), label_of(e.trial),
@@ -332,7 +333,8 @@ def repeated(make_splits: Callable[[int], Splits], encoded: Sequence[EncodedTria
 
 
 # the latched alarm with another anytime alarm than the monitor's (same models, same folds)
-VARIANTS = {"checkpoint verdicts only": None, "contact-gated anytime policy": ALARM_CONTACT}
+VARIANTS = {"checkpoint verdicts only": None,
+            "ungated anytime policy (shipped up to rcbht.model/3)": ALARM_UNGATED}
 
 
 def by_domain(encoded: Sequence[EncodedTrial]) -> dict[str, list[EncodedTrial]]:

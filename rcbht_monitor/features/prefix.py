@@ -36,8 +36,9 @@ import json
 import math
 import time
 import zipfile
+from collections import deque
 from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -45,7 +46,7 @@ import numpy as np
 from rcbht_monitor.features.counts import LAYER_LABELS, window_counts
 from rcbht_monitor.features.labels import label_of
 from rcbht_monitor.features.stream import EVAL_PERIOD, walk
-from rcbht_monitor.io.trials import Trial
+from rcbht_monitor.io.trials import Trial, at_period
 from rcbht_monitor.taxonomy.config import TaxonomyConfig, load_config
 from rcbht_monitor.taxonomy.encoder import Encoding
 from rcbht_monitor.taxonomy.task import CONTACT_FORCE, Task
@@ -68,18 +69,82 @@ def states_until(states: Sequence[tuple[str, float]], t_last: float) -> list[tup
     return [(name, s) for name, s in states if s <= t_last]
 
 
-def first_contact(trial: Trial, threshold: float = CONTACT_N, base: float = CONTACT_BASE,
-                  smooth: float = CONTACT_SMOOTH, warmup: float = WARMUP) -> float | None:
-    """Time of the first contact (see the module doc), or None when there is none."""
-    t, dev = trial.t, contact_deviation(trial, base, smooth)
-    hit = (dev > threshold) & (t >= float(t[0]) + warmup)
-    return float(t[int(np.argmax(hit))]) if hit.any() else None
+class ContactDetector:
+    """First contact, streaming and causal: push each sample at the task's period in order;
+    :attr:`contact` is the time of the first contact once detected (None before).
+
+    The rule (the module doc): the start level is the median ``|F|`` of the samples within
+    ``base`` s of the first one, known once they have passed (``base <= warmup``); from
+    ``warmup`` s on, a sample whose ``smooth`` s causal moving mean of ``|F|`` (the last
+    ``round(smooth / period)`` samples) is more than ``threshold`` N off that level is the
+    first contact. Times are compared in integer nanoseconds from the first sample, so the
+    online segmenter (message time) and the offline trial (file time) agree exactly; this one
+    class is both (:func:`first_contact` runs it over a whole trial)."""
+
+    def __init__(self, threshold: float = CONTACT_N, period: float = 0.005,
+                 base: float = CONTACT_BASE, smooth: float = CONTACT_SMOOTH,
+                 warmup: float = WARMUP) -> None:
+        if base > warmup:
+            raise ValueError(f"contact base ({base} s) must not exceed the warm-up "
+                             f"({warmup} s): the level must be known when the test starts")
+        self.threshold = float(threshold)
+        self.base_ns, self.warmup_ns = int(round(base * 1e9)), int(round(warmup * 1e9))
+        self.recent: deque[float] = deque(maxlen=max(1, int(round(smooth / period))))
+        self.start: list[float] = []  # |F| of the first ``base`` s
+        self.level: float | None = None
+        self.t0_ns: int | None = None
+        self.contact: float | None = None
+
+    def push(self, t: float, force: Sequence[float]) -> float | None:
+        """One sample (time in s, at least the three forces); the contact time or None."""
+        if self.contact is not None:
+            return self.contact
+        f = math.sqrt(float(force[0]) ** 2 + float(force[1]) ** 2 + float(force[2]) ** 2)
+        t_ns = int(round(t * 1e9))
+        if self.t0_ns is None:
+            self.t0_ns = t_ns
+        self.recent.append(f)
+        since = t_ns - self.t0_ns
+        if since <= self.base_ns:
+            self.start.append(f)
+        if since >= self.warmup_ns:
+            if self.level is None:
+                self.level, self.start = float(np.median(self.start)), []
+            if abs(sum(self.recent) / len(self.recent) - self.level) > self.threshold:
+                self.contact = t
+        return self.contact
+
+
+def first_contact(trial: Trial, threshold: float = CONTACT_N, period: float | None = None,
+                  base: float = CONTACT_BASE, smooth: float = CONTACT_SMOOTH,
+                  warmup: float = WARMUP) -> float | None:
+    """Time of the first contact (:class:`ContactDetector` over the samples of ``trial``,
+    the moving mean over ``period`` s samples: default the trial's period, else its median
+    sample step), or None when there is none. Give it the trial at the task's period
+    (:func:`~rcbht_monitor.io.trials.at_period`) for what the online segmenter finds."""
+    if period is None:
+        period = trial.period or (float(np.median(np.diff(trial.t))) if len(trial.t) > 1
+                                  else smooth)
+    det = ContactDetector(threshold, period, base, smooth, warmup)
+    for t, w in zip(trial.t.tolist(), trial.wrench[:, :3].tolist()):
+        if det.push(t, w) is not None:
+            break
+    return det.contact
+
+
+def trial_contact(trial: Trial, cfg: TaxonomyConfig) -> float | None:
+    """The first contact of ``trial`` as the online segmenter finds it: on the trial at the
+    task's sample period, with the task's ``contact_force``."""
+    period = cfg.task.sample_period
+    return first_contact(at_period(trial, period), cfg.task.contact_force, period)
 
 
 def contact_deviation(trial: Trial, base: float = CONTACT_BASE,
                       smooth: float = CONTACT_SMOOTH) -> np.ndarray:
     """Per sample, how far the ``smooth`` s causal moving mean of ``|F|`` is from its median
-    over the first ``base`` s (N): what :func:`first_contact` compares with its threshold."""
+    over the first ``base`` s (N): what :func:`first_contact` compares with its threshold
+    (vectorised, for statistics over whole trials; the contact time itself is always
+    :class:`ContactDetector`'s)."""
     t, f = trial.t, np.linalg.norm(trial.wrench[:, :3], axis=1)
     t0 = float(t[0])
     level = float(np.median(f[t <= t0 + base]))
@@ -209,7 +274,7 @@ def table_of(trial: Trial, cfg: TaxonomyConfig, period: float,
     return PrefixTable(trial.id, trial.dataset, label, np.array(times, float),
                        np.array(ns, int), np.array(rows, float).reshape(-1, d),
                        np.array(st, int), float(trial.t[0]), trial.t_end,
-                       first_contact(trial, cfg.task.contact_force),
+                       trial_contact(trial, cfg),
                        trial.reached_states())
 
 
@@ -220,8 +285,8 @@ def prefix_table(trial: Trial, cfg: TaxonomyConfig, period: float = EVAL_PERIOD,
     if cache_dir is not None:
         path = Path(cache_dir) / f"{_cache_key(trial, cfg, period)}.npz"
         if path.is_file():
-            try:
-                return _load_table(path)
+            try:  # the contact recomputed (cheap): tables cached before it ran at the period
+                return replace(_load_table(path), contact=trial_contact(trial, cfg))
             except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile):  # broken: redo
                 pass
     table = table_of(trial, cfg, period, stream_prefixes(trial, cfg, period))

@@ -39,7 +39,7 @@ from rcbht_monitor.learn.uncertainty import DecisionScorer
 from rcbht_monitor.taxonomy.config import TaxonomyConfig, load_config
 from rcbht_monitor.taxonomy.task import Task, TaskError, load_task, task_from_identity
 
-FORMAT = "rcbht.model/3"  # /3: field 'decision' (the uncertain outcome) added
+FORMAT = "rcbht.model/4"  # /4: the anytime field 'policy' is contact-gated, per state
 DEFAULT_MODEL = "default_model.npz"
 META = "meta.json"
 MAX_BYTES = 256 * 2**20  # a bundle larger than this once unpacked is refused
@@ -176,7 +176,7 @@ class ModelBundle:
         table = prefix_table(trial, self.config, self.anytime.eval_period, cache_dir=None)
         # row by row, as the online monitor scores them (a batch may round differently)
         p = [float(self.anytime.p_failure_rows(x)[0]) for x in table.X]
-        j = self.anytime.policy.first_alarm(p)
+        j = self.anytime.policy.first_alarm_table(table, p)
         if j is None:
             return None
         return alarm_record(trial.id, float(table.times[j]) - table.t0, float(p[j]))
@@ -311,6 +311,12 @@ def _read(path: Path, raw: bytes) -> tuple[dict[str, Any], dict[str, np.ndarray]
                                "field 'decision' (the uncertain outcome's thresholds and "
                                f"novelty reference); this version reads {FORMAT}: retrain it "
                                "with `rcbht train`")
+    if isinstance(meta, dict) and meta.get("format") == "rcbht.model/3":
+        raise ModelBundleError(f"model bundle {path} is of format rcbht.model/3, whose field "
+                               "'scorers.anytime.policy' is the ungated k-of-threshold alarm "
+                               "policy; this version reads " + FORMAT + " (a contact-gated "
+                               "policy with 'threshold_first_state', 'threshold_later' and "
+                               "'k'): retrain it with `rcbht train`")
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         found = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
         raise ModelBundleError(f"{path} is not an rcbht model bundle of format {FORMAT} "

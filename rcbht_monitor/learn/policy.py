@@ -1,17 +1,29 @@
-"""The anytime alarm policy: alarm when ``p_failure >= threshold`` for ``k`` consecutive grid
-evaluations, at most once per trial; and how the policy is chosen on training trials.
+"""The anytime alarm policies and how they are chosen on training trials. numpy only.
 
-The policy is chosen on the training trials only, from out-of-fold ``p_failure`` sequences
-(:func:`choose_policy`): for each ``k`` in ``K_CHOICES`` the threshold is the smallest that
-gives at most ``floor(FA_TOLERANCE * n)`` false alarms on the ``n`` training successes
-(default ``FA_TOLERANCE`` = 0: none), plus a margin of ``MARGIN_LOGIT`` in logit space (floor
-0.5, cap 1 - 1e-6); then the ``k`` that alarms most training failures, ties broken by the
-earlier median alarm, then the smaller k. One atypical training success (the 2012 SIM success,
-rotation at 2.65 s instead of 3.77 s) pins the SIM threshold near the cap in most folds;
-``FA_TOLERANCE = 1/20`` (1 of the 24-27 training successes of a fold may alarm) trades more
-alarmed failures for more false alarms (docs/anytime.md).
+**The shipped policy** (:class:`ContactStatePolicy`, chosen by
+:func:`choose_contact_policy`): alarm at a grid evaluation only once first contact has been
+detected by its grid time (:class:`~rcbht_monitor.features.prefix.ContactDetector`, causal:
+the 50 ms moving mean of |F| over the samples up to the grid time), when ``p_failure`` has
+reached the threshold of the current state for ``k`` such gated evaluations in a row, at most
+once per trial. So it never alarms before contact. The first state of the task (HIRO:
+Approach, where most failures end) has its own threshold; every later state shares one.
+Chosen on the training trials' out-of-fold ``p``: per ``k`` in ``K_CHOICES``, each threshold
+is the smallest with no training success alarming among the gated evaluations it governs,
+plus ``MARGIN_LOGIT`` in logit space (floor 0.5, cap 1 - 1e-6); then the ``k`` that alarms
+most training failures, ties broken by the earlier median alarm, then the smaller k.
 
-numpy only."""
+Online, :meth:`ContactStatePolicy.start` gives a per-trial :class:`ContactAlarmState`:
+``step(p, state_index, contact_seen)`` once per grid evaluation; offline,
+:meth:`ContactStatePolicy.first_alarm` runs that same state over a trial's sequences.
+
+**The ungated policy** (:class:`AlarmPolicy`, :func:`choose_policy`; shipped up to bundle
+format ``rcbht.model/3``, now a comparison in ``rcbht evaluate`` only): ``p_failure >=
+threshold`` for ``k`` consecutive evaluations, contact or not; for each ``k`` the smallest
+threshold giving at most ``floor(FA_TOLERANCE * n)`` false alarms on the ``n`` training
+successes (default 0), plus the margin, then the k alarming most training failures. One
+atypical training success (the 2012 SIM success, rotation at 2.65 s instead of 3.77 s) pins
+its SIM threshold near the cap in most folds (docs/anytime.md).
+"""
 
 from __future__ import annotations
 
@@ -115,3 +127,138 @@ def choose_policy(success_p: Sequence[np.ndarray], failure_p: Sequence[np.ndarra
         rows.append({"k": k, "threshold": thr, "alarmed": alarmed, "median_delay": med})
     best = min(rows, key=lambda r: (-round(r["alarmed"], 9), r["median_delay"], r["k"]))
     return AlarmPolicy(best["threshold"], best["k"]), rows
+
+
+# --------------------------------------------------------------------- contact-gated
+
+POLICY_KIND = "contact-state"  # the ``kind`` of the shipped policy in a bundle
+
+
+@dataclass(frozen=True)
+class ContactStatePolicy:
+    """Alarm after first contact when ``p >= first`` (the task's first state) or ``p >=
+    later`` (any later state) for ``k`` gated evaluations in a row (module doc)."""
+
+    first: float
+    later: float
+    k: int = 1
+
+    def threshold(self, state_index: int) -> float:
+        """The threshold that governs an evaluation in the state of index ``state_index``."""
+        return self.first if state_index == 0 else self.later
+
+    def start(self) -> ContactAlarmState:
+        """A fresh per-trial policy state for online stepping."""
+        return ContactAlarmState(self)
+
+    def first_alarm(self, p: Sequence[float], state: Sequence[int],
+                    contact_seen: Sequence[bool]) -> int | None:
+        """Index of the evaluation at which the (single) alarm fires, or None: the online
+        state stepped over the sequences."""
+        st = self.start()
+        for j, (v, s, c) in enumerate(zip(p, state, contact_seen)):
+            if st.step(float(v), int(s), bool(c)):
+                return j
+        return None
+
+    def first_alarm_table(self, tb, p: Sequence[float]) -> int | None:
+        """:meth:`first_alarm` of a prefix table (anything with ``times``, ``state`` and
+        ``contact``) and its ``p``."""
+        return self.first_alarm(p, tb.state, contact_seen(tb.times, tb.contact))
+
+    def to_dict(self) -> dict:
+        return {"kind": POLICY_KIND, "threshold_first_state": self.first,
+                "threshold_later": self.later, "k": self.k, "gate": "contact"}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ContactStatePolicy:
+        """From :meth:`to_dict`'s fields (``ValueError`` naming a missing or bad one)."""
+        if not isinstance(d, dict) or d.get("kind") != POLICY_KIND:
+            found = d.get("kind") if isinstance(d, dict) else type(d).__name__
+            raise ValueError(f"parameter 'policy' must be of kind {POLICY_KIND!r} (found "
+                             f"{found!r})")
+        k = d.get("k")
+        if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+            raise ValueError(f"parameter 'policy.k' is {k!r}, an integer >= 1 expected")
+        thr = []
+        for name in ("threshold_first_state", "threshold_later"):
+            v = d.get(name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v <= 1:
+                raise ValueError(f"parameter 'policy.{name}' is {v!r}, a number in [0, 1] "
+                                 "expected")
+            thr.append(float(v))
+        return cls(thr[0], thr[1], k)
+
+
+@dataclass
+class ContactAlarmState:
+    """Online state of one trial under a :class:`ContactStatePolicy`."""
+
+    policy: ContactStatePolicy
+    run: int = 0
+    steps: int = 0
+    fired: bool = False
+    fired_at: int | None = None
+
+    def step(self, p: float, state_index: int, contact_seen: bool) -> bool:
+        """Feed the next evaluation: its ``p_failure``, the index of the state it is in, and
+        whether first contact was detected by its grid time. True exactly once, at the
+        evaluation that alarms."""
+        self.steps += 1
+        if self.fired:
+            return False
+        hit = contact_seen and p >= self.policy.threshold(state_index)
+        self.run = self.run + 1 if hit else 0
+        if self.run >= self.policy.k:
+            self.fired, self.fired_at = True, self.steps - 1
+            return True
+        return False
+
+
+def contact_seen(times: np.ndarray, contact: float | None) -> np.ndarray:
+    """Per grid time, whether first contact (a sample time, or None) was detected by then
+    (compared in integer ns, as the online monitor's message times)."""
+    times = np.asarray(times, float)
+    if contact is None:
+        return np.zeros(len(times), bool)
+    return np.round(times * 1e9).astype(np.int64) >= int(round(contact * 1e9))
+
+
+def _threshold(stats: Sequence[float], margin: float) -> float:
+    top = max(max(stats, default=0.5), 0.5)
+    return min(THRESHOLD_CAP, max(0.5, 1 / (1 + math.exp(-(_logit(top) + margin)))))
+
+
+def _masked(tb, p: np.ndarray, first: bool) -> np.ndarray:
+    """``p`` where the threshold of the first state (or of the later ones) governs a gated
+    evaluation, else 0."""
+    state = np.asarray(tb.state)
+    keep = contact_seen(tb.times, tb.contact) & ((state == 0) if first else (state != 0))
+    return np.where(keep, np.asarray(p, float), 0.0)
+
+
+def choose_contact_policy(tables: Sequence, p: Sequence[np.ndarray],
+                          ks: Sequence[int] = K_CHOICES, margin: float = MARGIN_LOGIT
+                          ) -> tuple[ContactStatePolicy, list[dict]]:
+    """The policy from the training ``tables`` (prefix tables: ``label``, ``times``,
+    ``state``, ``contact``, ``t0``) and their out-of-fold ``p`` (module doc); also the
+    table of candidates, one per ``k``."""
+    succ = [(tb, q) for tb, q in zip(tables, p) if tb.label == 0]
+    fail = [(tb, q) for tb, q in zip(tables, p) if tb.label == 1]
+    rows, best, key = [], None, None
+    for k in ks:
+        pol = ContactStatePolicy(
+            _threshold([_run_stat(_masked(tb, q, True), k) for tb, q in succ], margin),
+            _threshold([_run_stat(_masked(tb, q, False), k) for tb, q in succ], margin), k)
+        delays = []
+        for tb, q in fail:
+            j = pol.first_alarm_table(tb, q)
+            delays.append(tb.times[j] - tb.t0 if j is not None else math.inf)
+        alarmed = float(np.mean(np.isfinite(delays))) if delays else 0.0
+        med = float(np.median(delays)) if delays else math.inf
+        rows.append({**pol.to_dict(), "alarmed": alarmed, "median_delay": med})
+        rank = (-alarmed, med, k)
+        if key is None or rank < key:
+            best, key = pol, rank
+    assert best is not None
+    return best, rows

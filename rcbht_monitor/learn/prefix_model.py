@@ -31,9 +31,16 @@ from sklearn.model_selection import StratifiedKFold
 from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import StandardScaler
 
-from rcbht_monitor.features.prefix import FEATURES_VERSION, TRAILING, WARMUP, PrefixTable
+from rcbht_monitor.features.prefix import (
+    FEATURES_VERSION,
+    TRAILING,
+    WARMUP,
+    ContactDetector,
+    PrefixTable,
+    current_state,
+)
 from rcbht_monitor.features.stream import EVAL_PERIOD, to_ns
-from rcbht_monitor.learn.policy import AlarmPolicy, choose_policy
+from rcbht_monitor.learn.policy import ContactStatePolicy, choose_contact_policy
 from rcbht_monitor.learn.scoring import LogisticScorer, Platt, PrefixScorer
 from rcbht_monitor.taxonomy.config import TaxonomyConfig, load_config
 from rcbht_monitor.taxonomy.encoder import Encoder, Encoding
@@ -112,20 +119,17 @@ class PrefixModel:
         platt = Platt.from_sklearn(self.platt_)
         oof_p = [platt(d) for d in oof_d]
         self.oof_p_ = oof_p  # the training trials' out-of-fold p (policy experiments)
-        self.policy_, self.policy_candidates_ = choose_policy(
-            [p for p, tb in zip(oof_p, tables) if tb.label == 0],
-            [p for p, tb in zip(oof_p, tables) if tb.label == 1],
-            [tb.times for tb in tables if tb.label == 1])
+        self.policy_, self.policy_candidates_ = choose_contact_policy(tables, oof_p)
         # inner-CV alarms of the training trials (the decision policy counts them)
-        self.oof_alarm_ = np.array([self.policy_.first_alarm(list(p)) is not None
-                                    for p in oof_p], bool)
+        self.oof_alarm_ = np.array([self.policy_.first_alarm_table(tb, p) is not None
+                                    for tb, p in zip(tables, oof_p)], bool)
         self.trained_on_ = {"trials": len(tables), "failures": int(y.sum()),
                             "rows": int(len(y_rows))}
         self.scorer_ = self.scorer()
         return self
 
     @property
-    def policy(self) -> AlarmPolicy:
+    def policy(self) -> ContactStatePolicy:
         return self.policy_
 
     def scorer(self) -> PrefixScorer:
@@ -157,14 +161,18 @@ class AnytimeMonitor:
 
     ``push_state(name, t)`` announces a state starting at ``t``; it enters the encoding
     with the first sample at or after ``t`` (stamped with that sample's time, as
-    :meth:`Trial.reached_states`). ``push(t, wrench)`` returns the evaluations that became
-    due, each ``{"t": grid time, "n": samples, "p_failure": p, "alarm": bool}``.
+    :meth:`Trial.reached_states`). ``push(t, wrench)`` (samples at the task's period) returns
+    the evaluations that became due, each ``{"t": grid time, "n": samples, "p_failure": p,
+    "contact": first contact detected by then or None, "alarm": bool}``.
     """
 
-    def __init__(self, model: PrefixModel, policy: AlarmPolicy | None = None,
+    def __init__(self, model: PrefixModel, policy: ContactStatePolicy | None = None,
                  config: TaxonomyConfig | None = None) -> None:
         self.model = model
-        self.encoder = Encoder(config or load_config(model.profile))
+        self.config = config or load_config(model.profile)
+        self.encoder = Encoder(self.config)
+        self.contact = ContactDetector(self.config.task.contact_force,
+                                       self.config.task.sample_period)
         self.alarm = (policy or model.policy).start()
         self.period_ns = int(round(model.eval_period * 1e9))
         self.next_ns: int | None = None
@@ -177,8 +185,10 @@ class AnytimeMonitor:
     def _evaluate(self) -> dict:
         enc = self.encoder.snapshot()
         p = self.model.p_failure(enc)
-        row = {"t": self.next_ns / 1e9, "n": enc.n_samples, "p_failure": p,
-               "alarm": self.alarm.step(p)}
+        state = self.config.states.index(current_state(enc)[0])
+        c = self.contact.contact
+        row = {"t": self.next_ns / 1e9, "n": enc.n_samples, "p_failure": p, "contact": c,
+               "alarm": self.alarm.step(p, state, c is not None)}
         self.history.append(row)
         self.next_ns += self.period_ns
         return row
@@ -193,6 +203,7 @@ class AnytimeMonitor:
         while self.pending and self.pending[0][1] <= t:
             self.encoder.push_state(self.pending.pop(0)[0], t)
         self.encoder.push(t, wrench)
+        self.contact.push(t, wrench)
         if t_ns == self.next_ns:
             out.append(self._evaluate())
         return out

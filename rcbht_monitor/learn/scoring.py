@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from rcbht_monitor.features.prefix import FEATURES_VERSION, prefix_features
-from rcbht_monitor.learn.policy import AlarmPolicy
+from rcbht_monitor.learn.policy import ContactStatePolicy
 from rcbht_monitor.taxonomy.encoder import Encoding
 
 
@@ -33,7 +33,7 @@ class PrefixScorer:
     the grid period and the taxonomy profile its features were computed with."""
 
     model: LogisticScorer
-    policy: AlarmPolicy
+    policy: ContactStatePolicy
     eval_period: float
     profile: str
 
@@ -56,16 +56,15 @@ class PrefixScorer:
         if params.get("features") != FEATURES_VERSION:
             raise ValueError(f"{prefix}: features {params.get('features')!r}, this version "
                              f"computes {FEATURES_VERSION!r}")
-        policy = params.get("policy")
-        if not isinstance(policy, dict) or isinstance(policy.get("k"), bool) \
-                or not isinstance(policy.get("k"), int) or policy["k"] < 1:
-            raise ValueError(f"{prefix}: parameter 'policy' must hold a threshold and k >= 1")
+        try:
+            policy = ContactStatePolicy.from_dict(params.get("policy"))
+        except ValueError as exc:
+            raise ValueError(f"{prefix}: {exc}") from None
         period = finite_number(params, "eval_period")
         if period <= 0:
             raise ValueError(f"{prefix}: parameter 'eval_period' must be positive")
         model = LogisticScorer.from_parts(params, arrays, prefix)
-        return cls(model, AlarmPolicy(finite_number(policy, "threshold"), policy["k"]), period,
-                   str(params.get("profile")))
+        return cls(model, policy, period, str(params.get("profile")))
 
 
 Arrays = dict[str, np.ndarray]

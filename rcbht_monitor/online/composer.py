@@ -124,7 +124,8 @@ class ComposerCore:
         flags, complete, _ = self._check(msg)
         enc = self.last_prefix = self._encoding(msg)
         return {"schema": PREFIX_SCHEMA, "trial": msg["trial"], "run": msg.get("run"),
-                "t": msg["t"], "t_first": msg["t_first"], "state": current_state(enc)[0],
+                "t": msg["t"], "t_first": msg["t_first"], "contact": msg["contact"],
+                "state": current_state(enc)[0],
                 "complete": complete,
                 "flags": flags, "profile": msg.get("profile"), "task": msg.get("task"),
                 "wall": msg.get("wall"), "eval_period": msg.get("eval_period"),

@@ -8,9 +8,9 @@ from typing import Any
 
 from rcbht_monitor.taxonomy.primitives import Primitive
 
-PRIMITIVE_SCHEMA = "rcbht.primitive/2"
+PRIMITIVE_SCHEMA = "rcbht.primitive/3"  # /3: prefix field 'contact'
 SUMMARY_SCHEMA = "rcbht.state_summary/2"
-PREFIX_SCHEMA = "rcbht.prefix/1"
+PREFIX_SCHEMA = "rcbht.prefix/2"  # /2: field 'contact'
 P_FAILURE_SCHEMA = "rcbht.p_failure/1"
 STAGES = ("to_segmenter", "segmenter", "to_composer", "composer", "to_monitor", "monitor")
 SENT_PLAUSIBLE = 5.0  # s: a source timestamp older than this (or in the future) is a skewed clock

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from rcbht_monitor.learn.bundle import ModelBundle, alarm_record
-from rcbht_monitor.learn.policy import AlarmState
+from rcbht_monitor.learn.policy import ContactAlarmState
 from rcbht_monitor.learn.scoring import PrefixScorer
 from rcbht_monitor.online.messages import P_FAILURE_SCHEMA, add_latency
 from rcbht_monitor.online.validation import InvalidMessageError, Runs
@@ -27,7 +27,7 @@ class _Judged:
 
     done: set[str] = field(default_factory=set)
     pattern: list[float] | None = None  # the last pattern features a summary carried
-    policy: AlarmState | None = None
+    policy: ContactAlarmState | None = None
     alarm_t: float | None = None
     last_t: float = -math.inf
 
@@ -104,6 +104,12 @@ class MonitorCore:
             self.key, self.trial, self.alarm = key, msg["trial"], False
         return key, self.runs[key]
 
+    def _state_index(self, state: str | None) -> int:
+        """The index of a prefix's state in the task (one past the last for a state the
+        task does not know: a later state's threshold)."""
+        states = self.bundle.config.states
+        return states.index(state) if state in states else len(states)
+
     def _latch(self, key: tuple) -> None:
         if key == self.key:
             self.alarm = True
@@ -177,7 +183,8 @@ class MonitorCore:
                          f"{model.eval_period} s (set the segmenter's eval_period)")
         else:
             p = float(model.p_failure_rows(np.asarray(msg["features"], float))[0])
-            fired = run.policy.step(p)
+            fired = run.policy.step(p, self._state_index(msg.get("state")),
+                                    contact_by(msg.get("contact"), msg["t"]))
         update = {"schema": P_FAILURE_SCHEMA, "trial": msg["trial"], "run": msg.get("run"),
                   "t": msg["t"], "state": msg.get("state"), "p_failure": p, "alarm": fired,
                   "complete": complete, "flags": flags}
@@ -192,6 +199,13 @@ class MonitorCore:
                  "decision_ms": round(1000 * (time.perf_counter() - t0), 3)}
         add_latency(alarm, msg.get("wall"), msg.get("walls"), received)
         return update, alarm
+
+
+def contact_by(contact: float | None, t: float) -> bool:
+    """Whether the first contact a prefix message carries (message time, or None) was
+    detected by its grid time ``t`` (in integer ns, as offline:
+    :func:`~rcbht_monitor.learn.policy.contact_seen`)."""
+    return contact is not None and round(contact * 1e9) <= round(t * 1e9)
 
 
 RECORD = ("trial", "checkpoint", "verdict", "p_failure", "failure_class", "outcome", "novelty",

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rcbht_monitor.features.pattern import pattern_or_empty
+from rcbht_monitor.features.prefix import ContactDetector
 from rcbht_monitor.features.stream import EVAL_PERIOD
 from rcbht_monitor.io.playback import Playback, playback_of
 from rcbht_monitor.io.trials import Trial
@@ -96,6 +97,7 @@ class _Trial:
     trial: str
     encoder: Encoder
     resampler: Resampler
+    contact: ContactDetector  # first contact, on the samples at the task's period
     current: str | None = None
     pending: list[str] = field(default_factory=list)
     published: dict[str, int] = field(default_factory=dict)
@@ -444,7 +446,9 @@ class SegmenterCore:
         name = self.trial_name or f"trial-{self.count}"
         self.trial_name = None
         period = int(round(self.config.task.sample_period * 1e9))
+        task = self.config.task
         self.trial = _Trial(name, Encoder(self.config), Resampler(period),
+                            ContactDetector(task.contact_force, task.sample_period),
                             run=f"{self.instance}-{self.count}-{secrets.token_hex(4)}")
         if joined:  # the node came up while a trial ran (latched history seen)
             self.trial.flags.append("joined-mid-trial")
@@ -511,6 +515,7 @@ class SegmenterCore:
                 tr.encoder.push_state(self.states[0], t)
                 tr.current = self.states[0]
             tr.encoder.push(t, values)
+            tr.contact.push(t, values)
             if tr.current == self.states[0] and tr.app_n < APPROACH_BUFFER:
                 tr.app_t[tr.app_n] = t
                 tr.app_w[tr.app_n] = values
@@ -538,10 +543,12 @@ class SegmenterCore:
         return out
 
     def _prefix(self) -> dict:
-        """A prefix message: the encoder's state for an anytime evaluation at the grid time."""
+        """A prefix message: the encoder's state for an anytime evaluation at the grid time,
+        and the first contact detected on the samples up to it (None: none yet)."""
         tr = self.trial
         msg = {**self._payload(), "kind": "prefix", "t": tr.next_eval_ns / 1e9,
-               "eval_period": self.eval_ns / 1e9, "wall": time.time()}
+               "eval_period": self.eval_ns / 1e9, "contact": tr.contact.contact,
+               "wall": time.time()}
         tr.next_eval_ns += self.eval_ns
         return msg
 

@@ -192,7 +192,8 @@ KINDS: dict[str, Check] = {
                                                 "min")}}),
     "checkpoint": fields({**PAYLOAD, "checkpoint": STATE, "pattern": optional(list_of(number)),
                           "state_wall": WALL, "state_sent": WALL, "wall": WALL}),
-    "prefix": fields({**PAYLOAD, "t": finite, "eval_period": finite, "wall": WALL}),
+    "prefix": fields({**PAYLOAD, "t": finite, "eval_period": finite,
+                      "contact": optional(finite), "wall": WALL}),
 }
 SUMMARY = fields({"trial": TRIAL, "run": RUN, "checkpoint": STATE, "complete": boolean,
                   "flags": FLAGS, "profile": optional(TEXT), "task": optional(TEXT),
@@ -204,6 +205,7 @@ SUMMARY = fields({"trial": TRIAL, "run": RUN, "checkpoint": STATE, "complete": b
 PREFIX = fields({"trial": TRIAL, "run": RUN, "t": finite, "state": optional(STATE),
                  "complete": boolean, "flags": FLAGS, "profile": optional(TEXT),
                  "task": optional(TEXT), "t_first": optional(finite), "wall": WALL,
+                 "contact": optional(finite),
                  "walls": optional(list_of(number, size=5)),
                  "eval_period": optional(number), "features": list_of(number)})
 
@@ -214,7 +216,7 @@ def _schema(data: dict[str, Any], schema: str) -> None:
 
 
 def segmenter_message(text_: Any) -> dict[str, Any]:
-    """A ``rcbht/primitives`` (or ``rcbht/runs``) message: schema ``rcbht.primitive/2``, a
+    """A ``rcbht/primitives`` (or ``rcbht/runs``) message: schema ``rcbht.primitive/3``, a
     known kind, its fields. Raises :class:`InvalidMessageError`."""
     data = parse_json(text_)
     _schema(data, PRIMITIVE_SCHEMA)

@@ -27,7 +27,8 @@ def plot_alarm_curve(metrics: dict, path: Path) -> None:
                     ax.annotate(f"{ti:.6g}", (xi, fi * 100), fontsize=6, alpha=0.7)
         ax.set_xlabel("median alarm delay of failures [s] (misses count as never)")
         ax.set_ylabel("false-alarm rate on successes [%]")
-        ax.set_title(f"{dom}: sweep of the threshold (per-fold models and k)", fontsize=9)
+        ax.set_title(f"{dom}: sweep of the threshold (per-fold models, k, contact gate)",
+                     fontsize=9)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     fig.tight_layout()
@@ -45,6 +46,8 @@ def plot_examples(dom: str, res: dict, path: Path) -> None:
         ax = fig.add_subplot(len(ex), 1, j + 1)
         ax.plot(e["t"], e["p"], lw=1.2, color="tab:red" if e["label"] else "tab:green")
         ax.axhline(e["threshold"], color="grey", ls="--", lw=0.8)
+        if e.get("threshold_later") is not None:
+            ax.axhline(e["threshold_later"], color="grey", ls=":", lw=0.8)
         for name, s in e["states"]:
             ax.axvline(s, color="tab:blue", lw=0.6, alpha=0.5)
             ax.text(s, 1.02, name[:3], fontsize=6, color="tab:blue", va="bottom")
@@ -54,8 +57,11 @@ def plot_examples(dom: str, res: dict, path: Path) -> None:
             ax.axvline(e["alarm"], color="tab:red", lw=2)
         outcome = "failure" if e["label"] else "success"
         alarm = f"alarm at {e['alarm']:.2f} s" if e["alarm"] is not None else "no alarm"
-        ax.set_title(f"{tid} ({outcome}): {alarm}; threshold {e['threshold']:.6g}, "
-                     f"k={e['k']}", fontsize=8, loc="left")
+        later = e.get("threshold_later")
+        bars = f"threshold {e['threshold']:.6g}" if later is None else \
+            f"after contact: first state {e['threshold']:.6g}, later {later:.6g}"
+        ax.set_title(f"{tid} ({outcome}): {alarm}; {bars}, k={e['k']}", fontsize=8,
+                     loc="left")
         ax.set_ylim(-0.03, 1.12)
         ax.set_ylabel("p_failure", fontsize=7)
         ax.tick_params(labelsize=7)

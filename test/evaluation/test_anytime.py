@@ -10,6 +10,7 @@ import pytest
 from rcbht_monitor.evaluation import anytime as at
 from rcbht_monitor.features import prefix as px
 from rcbht_monitor.learn import prefix_model as pm
+from rcbht_monitor.learn.policy import contact_seen as policy_contact_seen
 from rcbht_monitor.taxonomy import load_config
 
 from helpers.trials import pick
@@ -36,9 +37,10 @@ def test_small_cross_validation_end_to_end(data_dir, tmp_path):
     # restated recall: alarmed of the failures the contact oracle can catch
     assert run["alarmable"] == sim["failures_scored_after_contact"] > 0
     assert 0 <= run["alarmed_of_alarmable"] <= run["alarmable"]
-    gated = sim["contact_policy"]
-    assert gated["summary"]["alarms_before_contact"]["max"] == 0  # never before contact
-    assert gated["runs"][0]["alarmed"] <= run["alarmable"]
+    assert sim["summary"]["alarms_before_contact"]["max"] == 0  # never before contact
+    assert run["alarmed"] <= run["alarmable"]
+    ungated = sim["ungated_policy"]["runs"][0]  # the comparison row, same models and folds
+    assert ungated["failures"] == run["failures"] and 0.0 <= ungated["alarmed_share"] <= 1.0
     ceiling = sim["contact_ceiling"]["oracle_alarmed_share_by_grid"]
     assert ceiling["0.1"] == pytest.approx(sim["failures_scored_after_contact"] / 20)
     assert ceiling["0.1"] <= ceiling["0.05"] + 1e-9 and ceiling["0.05"] <= ceiling["0.02"] + 1e-9
@@ -66,7 +68,9 @@ def test_small_cross_validation_end_to_end(data_dir, tmp_path):
     assert [r["n"] for r in rows] == table.n.tolist()
     np.testing.assert_allclose([r["p_failure"] for r in rows], model.p_table(table), rtol=0,
                                atol=1e-12)
-    j = model.policy.first_alarm(model.p_table(table))
+    assert [r["contact"] is not None for r in rows] == \
+        policy_contact_seen(table.times, table.contact).tolist()
+    j = model.policy.first_alarm_table(table, model.p_table(table))
     assert [i for i, r in enumerate(rows) if r["alarm"]] == ([] if j is None else [j])
 
 

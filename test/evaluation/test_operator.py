@@ -128,10 +128,14 @@ def test_out_of_fold_records_on_dev_trials(sim_tables):
     assert 0.0 <= run["false_alarm_rate"] <= 1.0 and run["alarmed_share"] > 0.5
     rates = [row["false_alarm_rate"]["mean"] for row in res["sweep"]]
     assert rates == sorted(rates, reverse=True)  # a higher threshold never adds alarms
-    gated = res["variants"]["contact-gated anytime policy"]["alarms_before_contact"]["values"]
+    ungated = res["variants"]["ungated anytime policy (shipped up to rcbht.model/3)"]
     only = res["variants"]["checkpoint verdicts only"]["alarmed_share"]["mean"]
     assert only <= run["alarmed_share"] + 1e-12  # an anytime alarm only adds alarms
-    assert gated[0] <= run["alarms_before_contact"]
+    # the shipped anytime policy waits for contact: no alarm before it that the checkpoint
+    # verdicts alone would not raise
+    only_pre = res["variants"]["checkpoint verdicts only"]["alarms_before_contact"]["values"]
+    assert run["alarms_before_contact"] == only_pre[0]
+    assert ungated["alarmed_share"]["values"][0] is not None
 
 
 def test_thesis_split_scores_only_the_test_half(sim_tables, tmp_path):
@@ -161,31 +165,3 @@ def test_stratified_splits_cover_every_trial_once():
     test = np.concatenate([te for _, te in splits])
     assert sorted(test) == list(range(14))
     assert all(set(y[te]) == {0, 1} for _, te in splits)
-
-
-def _table(label: int, p_state: list[int], contact: float | None) -> object:
-    from rcbht_monitor.features.prefix import PrefixTable
-
-    n = len(p_state)
-    times = 0.1 * np.arange(1, n + 1)
-    return PrefixTable("t", "SIM", label, times, np.arange(n), np.zeros((n, 1)),
-                       np.array(p_state), 0.0, 0.1 * n + 0.05, contact)
-
-
-def test_contact_policy_never_alarms_before_contact():
-    from rcbht_monitor.evaluation.contact_policy import ContactStatePolicy, choose_contact_policy
-
-    pol = ContactStatePolicy(first=0.7, later=0.99, k=1)
-    tb = _table(1, [0, 0, 0, 0, 1, 1], contact=0.25)
-    p = np.array([0.99, 0.99, 0.5, 0.8, 0.9, 0.995])
-    assert pol.first_alarm_table(tb, p) == 3  # 0.1 and 0.2 s: before contact
-    assert ContactStatePolicy(0.95, 0.99).first_alarm_table(tb, p) == 5  # later state's bar
-    assert pol.first_alarm_table(_table(1, [0] * 6, None), p) is None  # no contact: never
-    assert ContactStatePolicy(0.7, 0.99, k=2).first_alarm_table(tb, p) is None
-    # chosen: no training success alarms; the first state's bar from its own evaluations
-    succ = _table(0, [0, 0, 1, 1, 1, 1], contact=0.15)
-    ps = np.array([0.99, 0.3, 0.97, 0.6, 0.5, 0.4])
-    chosen = choose_contact_policy([succ, tb], [ps, p], ks=(1,))
-    assert chosen.first_alarm_table(succ, ps) is None
-    assert 0.5 <= chosen.first < 0.8 and 0.97 < chosen.later < 1.0
-    assert chosen.first_alarm_table(tb, p) == 3

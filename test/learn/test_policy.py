@@ -1,4 +1,5 @@
-"""The anytime alarm policy: k in a row, one alarm, chosen without training false alarms."""
+"""The anytime alarm policies: k in a row, one alarm, chosen without training false alarms;
+the shipped one only after first contact, with a threshold per state."""
 
 from __future__ import annotations
 
@@ -37,3 +38,58 @@ def test_choose_policy_gives_no_training_false_alarm():
     assert all(pol.first_alarm(p) is None for p in succ)
     assert all(pol.first_alarm(p) is not None for p in fail)
     assert {r["k"] for r in rows} == set(policy.K_CHOICES)
+
+
+def _table(label: int, p_state: list[int], contact: float | None) -> object:
+    from rcbht_monitor.features.prefix import PrefixTable
+
+    n = len(p_state)
+    times = 0.1 * np.arange(1, n + 1)
+    return PrefixTable("t", "SIM", label, times, np.arange(n), np.zeros((n, 1)),
+                       np.array(p_state), 0.0, 0.1 * n + 0.05, contact)
+
+
+def test_contact_policy_never_alarms_before_contact():
+    pol = policy.ContactStatePolicy(first=0.7, later=0.99, k=1)
+    tb = _table(1, [0, 0, 0, 0, 1, 1], contact=0.25)
+    p = np.array([0.99, 0.99, 0.5, 0.8, 0.9, 0.995])
+    assert pol.first_alarm_table(tb, p) == 3  # 0.1 and 0.2 s: before contact
+    assert policy.ContactStatePolicy(0.95, 0.99).first_alarm_table(tb, p) == 5  # later bar
+    assert pol.first_alarm_table(_table(1, [0] * 6, None), p) is None  # no contact: never
+    assert policy.ContactStatePolicy(0.7, 0.99, k=2).first_alarm_table(tb, p) is None
+    # a contact exactly at a grid time is detected by it
+    assert pol.first_alarm_table(_table(1, [0] * 6, contact=0.4), p) == 3
+    # chosen: no training success alarms; the first state's bar from its own evaluations
+    succ = _table(0, [0, 0, 1, 1, 1, 1], contact=0.15)
+    ps = np.array([0.99, 0.3, 0.97, 0.6, 0.5, 0.4])
+    chosen, rows = policy.choose_contact_policy([succ, tb], [ps, p], ks=(1,))
+    assert chosen.first_alarm_table(succ, ps) is None
+    assert 0.5 <= chosen.first < 0.8 and 0.97 < chosen.later < 1.0
+    assert chosen.first_alarm_table(tb, p) == 3
+    assert [r["k"] for r in rows] == [1] and rows[0]["alarmed"] == 1.0
+
+
+def test_contact_policy_online_state_steps_as_offline():
+    pol = policy.ContactStatePolicy(0.7, 0.9, k=2)
+    p = [0.95, 0.95, 0.8, 0.8, 0.8, 0.95, 0.95, 0.99]
+    state = [0, 0, 0, 1, 1, 1, 1, 1]
+    seen = [False, False, True, True, True, True, True, True]
+    st = pol.start()
+    fired = [st.step(v, s, c) for v, s, c in zip(p, state, seen)]
+    # gated from index 2; index 2 passes the first state's 0.7, index 3 is Rotation's 0.9
+    # bar: the run breaks; 5 and 6 pass it
+    assert fired == [False] * 6 + [True, False]
+    assert st.fired_at == pol.first_alarm(p, state, seen) == 6 and st.steps == len(p)
+
+
+def test_contact_policy_round_trips_and_refuses_bad_fields():
+    import pytest
+
+    pol = policy.ContactStatePolicy(0.62, 0.999, 2)
+    assert policy.ContactStatePolicy.from_dict(pol.to_dict()) == pol
+    with pytest.raises(ValueError, match="kind 'contact-state'"):
+        policy.ContactStatePolicy.from_dict({"threshold": 0.9, "k": 1})  # a /3 policy
+    with pytest.raises(ValueError, match="policy.threshold_later"):
+        policy.ContactStatePolicy.from_dict({**pol.to_dict(), "threshold_later": "x"})
+    with pytest.raises(ValueError, match="policy.k"):
+        policy.ContactStatePolicy.from_dict({**pol.to_dict(), "k": 0})
