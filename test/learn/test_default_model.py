@@ -24,6 +24,10 @@ def test_default_bundle_loads_and_describes_itself():
     assert bundle.meta["training"]["seed"] == 0
     assert bundle.anytime is not None and bundle.failure_model is not None
     assert set(bundle.decisions) == set(bundle.models)
+    assert bundle.meta["format"] == "rcbht.model/4"
+    pol = bundle.anytime.policy  # the contact-gated policy, a threshold per state
+    assert bundle.meta["anytime"]["policy"] == pol.to_dict()
+    assert pol.to_dict()["gate"] == "contact" and 0.5 <= pol.first <= 1 and 0.5 <= pol.later <= 1
 
 
 def test_default_policy_meets_its_targets_out_of_fold():
@@ -75,11 +79,13 @@ def test_checkpoint_verdicts_regenerate(retrained, all_encoded):
 def test_anytime_alarms_regenerate(retrained, all_encoded):
     shipped, again = load_bundle(), retrained
     a, b = shipped.anytime, again.anytime
-    assert a.policy.k == b.policy.k and abs(a.policy.threshold - b.policy.threshold) <= TOL
+    assert a.policy.k == b.policy.k and abs(a.policy.first - b.policy.first) <= TOL
+    assert abs(a.policy.later - b.policy.later) <= TOL
     for tb in (e.prefixes for e in all_encoded):
         pa, pb = a.p_failure_rows(tb.X), b.p_failure_rows(tb.X)
         np.testing.assert_allclose(pa, pb, rtol=0, atol=TOL, err_msg=tb.trial_id)
-        assert a.policy.first_alarm(list(pa)) == b.policy.first_alarm(list(pb)), tb.trial_id
+        assert a.policy.first_alarm_table(tb, list(pa)) == \
+            b.policy.first_alarm_table(tb, list(pb)), tb.trial_id
 
 
 def test_decisions_regenerate(retrained, all_encoded):

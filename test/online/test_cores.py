@@ -109,7 +109,7 @@ def test_online_anytime_scores_equal_offline_prefixes(data_dir, cores):
         offline = [float(bundle.anytime.p_failure_rows(x)[0]) for x in table.X]
         assert [u["t"] for u in updates] == pytest.approx(table.times.tolist(), abs=1e-9)
         assert [u["p_failure"] for u in updates] == offline, trial.id
-        first = bundle.anytime.policy.first_alarm(offline)
+        first = bundle.anytime.policy.first_alarm_table(table, offline)
         fired = [k for k, u in enumerate(updates) if u["alarm"]]
         assert fired == ([] if first is None else [first]), trial.id
         alarms += len(fired)
