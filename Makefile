@@ -45,9 +45,10 @@ RECORD_SECONDS ?= 600
 record-check: setup
 	$(BIN)/python benchmarks/record.py --duration $(RECORD_SECONDS)
 
-# regenerate the shipped default model bundle (same verdicts, p_failure within 1e-9, on any CPU)
+# regenerate the shipped default model bundle (same verdicts, p_failure within 1e-9, on any CPU;
+# the noisy and 1 kHz / 500 Hz copies make the verdicts robust to sensor noise and rate)
 model: setup
-	$(BIN)/rcbht train $(SHARED)/data/hiro_snap -o rcbht_monitor/data/default_model.npz --seed 0
+	$(BIN)/rcbht train $(SHARED)/data/hiro_snap -o rcbht_monitor/data/default_model.npz --seed 0 --augment-noise 4
 
 # the evaluation the README quotes (about 25 minutes on 2 cores)
 evaluate: setup

@@ -2,7 +2,10 @@
 another rate records them (:func:`rcbht_monitor.io.synthetic.at_rate`: interpolated, with or
 without its per-sample noise of 0.02 N / 0.002 N·m), brought to the task's period as the
 segmenter does, get the verdicts of a bundle; printed: the share of checkpoints whose verdict
-equals the one of the original 200 Hz trial (acceptance: >= 99 %).
+equals the one of the original 200 Hz trial (acceptance: >= 99 %), both the classifier's side
+(``p_failure >= 0.5``) and the decision's outcome (success, failure or uncertain), and how
+many outcomes turned from success to failure or back ("opposite"; the other changes are to or
+from uncertain).
 
     python benchmarks/rates.py [DATA] [--model M] [--per-dataset 10] [--rates 1000 500]
                                [--seeds 0 1 2] [--flips] [--jobs 2]
@@ -36,8 +39,30 @@ def pick(dataset: Path, n: int) -> list[Path]:
     return [folders[i] for i in sorted(set(idx))]
 
 
-def _verdicts(bundle, et: EncodedTrial) -> dict[str, float]:
-    return {v["checkpoint"]: v["p_failure"] for v in bundle.predict_trial(et, anytime=False)}
+def _verdicts(bundle, et: EncodedTrial) -> dict[str, tuple[float, str]]:
+    """Per checkpoint: p_failure and the outcome."""
+    return {v["checkpoint"]: (v["p_failure"], v["outcome"])
+            for v in bundle.predict_trial(et, anytime=False)}
+
+
+def _agreement(rows: list, k: int) -> tuple[int, int, int, int, list[str]]:
+    """Case ``k`` against the 200 Hz verdicts: checkpoints, same side of 0.5, same outcome,
+    outcome success <-> failure (the others changed to or from uncertain), the changed
+    ones."""
+    n = side = outcome = opposite = 0
+    flips = []
+    for tid, base, outs in rows:
+        for cp, (p, o) in base.items():
+            n += 1
+            q, qo = outs[k].get(cp, (None, None))
+            same_side = q is not None and (p >= 0.5) == (q >= 0.5)
+            side += same_side
+            outcome += qo == o
+            opposite += {o, qo} == {"success", "failure"}
+            if not same_side or qo != o:
+                flips.append(f"    {tid} {cp}: p_failure {p:.3f} {o} -> "
+                             f"{'missing' if q is None else f'{q:.3f} {qo}'}")
+    return n, side, outcome, opposite, flips
 
 
 def _job(model, folder: Path, cases: list[tuple[float, bool, int]]):
@@ -81,30 +106,22 @@ def main(argv: list[str] | None = None) -> int:
     print(f"model {bundle.path} (sha256 {bundle.file_sha256[:12]}), {len(folders)} trials "
           f"({args.per_dataset or 'all'} per dataset), {took:.0f} s")
     print(f"noise: {FORCE_NOISE} N on forces, {MOMENT_NOISE} N·m on moments, per sample")
-    print(f"{'rate Hz':>8} {'noise':>6} {'seed':>5} {'agree %':>8} {'checkpoints':>12} "
-          f"{'changed':>8}")
-    shares: dict[tuple[float, bool], list[float]] = {}
+    print(f"{'rate Hz':>8} {'noise':>6} {'seed':>5} {'checkpoints':>12} {'p side %':>9} "
+          f"{'outcome %':>10} {'opposite':>9}")
+    shares: dict[tuple[float, bool], list[tuple[float, float]]] = {}
     for k, (rate, noisy, seed) in enumerate(cases):
-        n = same = 0
-        flips = []
-        for tid, base, outs in rows:
-            for cp, p in base.items():
-                n += 1
-                q = outs[k].get(cp)
-                if q is not None and (p >= 0.5) == (q >= 0.5):
-                    same += 1
-                else:
-                    flips.append(f"    {tid} {cp}: p_failure {p:.3f} -> "
-                                 f"{'missing' if q is None else f'{q:.3f}'}")
-        share = same / n if n else float("nan")
+        n, side, outcome, opposite, flips = _agreement(rows, k)
+        share = (side / n, outcome / n) if n else (float("nan"),) * 2
         shares.setdefault((rate, noisy), []).append(share)
         print(f"{rate:>8g} {'yes' if noisy else 'no':>6} {seed if noisy else '-':>5} "
-              f"{100 * share:>8.1f} {n:>12} {n - same:>8}")
+              f"{n:>12} {100 * share[0]:>9.1f} {100 * share[1]:>10.1f} {opposite:>9}")
         if args.flips and flips:
             print("\n".join(flips))
-    ok = all(min(v) >= 0.99 for v in shares.values())
-    print("per rate and noise, mean (worst seed): " + ", ".join(
-        f"{r:g} Hz {'noisy' if z else 'clean'} {100 * np.mean(v):.1f} % ({100 * min(v):.1f})"
+    ok = all(min(min(s) for s in v) >= 0.99 for v in shares.values())
+    print("p side / outcome agreement per rate and noise, mean (worst seed): " + ", ".join(
+        f"{r:g} Hz {'noisy' if z else 'clean'} "
+        + " / ".join(f"{100 * np.mean([s[i] for s in v]):.1f} % "
+                     f"({100 * min(s[i] for s in v):.1f})" for i in (0, 1))
         for (r, z), v in shares.items())
         + f"  -> {'meets' if ok else 'misses'} the >= 99 % acceptance at every seed")
     return 0

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,6 +15,7 @@ from rcbht_monitor.features.checkpoints import checkpoint_summary
 from rcbht_monitor.learn.bundle import default_model_path, load_bundle
 
 TOL = 1e-9
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_default_bundle_loads_and_describes_itself():
@@ -45,12 +47,27 @@ def _p(bundle, checkpoint, summary):
     return bundle.models[name].p_failure(bundle.spec(name).from_summary(summary))
 
 
+MAKE_MODEL_ARGS = ["--seed", "0", "--augment-noise", "4"]  # the Makefile's `model` recipe
+
+
+def test_make_model_trains_as_the_retrain_below():
+    """The options this file retrains with are the Makefile's (a change to one shows here)."""
+    recipe = next(line for line in (ROOT / "Makefile").read_text().splitlines()
+                  if "default_model.npz" in line and "rcbht train" in line)
+    assert recipe.split("default_model.npz", 1)[1].split() == MAKE_MODEL_ARGS
+
+
+def test_default_bundle_is_trained_with_noise_copies():
+    aug = load_bundle().meta["training"]["augment"]
+    assert aug is not None and aug["copies"] == 4
+
+
 @pytest.fixture(scope="module")
 def retrained(data_dir, tmp_path_factory):
     """The default bundle trained again as `make model` does, in a fresh process."""
     out = tmp_path_factory.mktemp("retrain") / "again.npz"
     cmd = [sys.executable, "-m", "rcbht_monitor.cli", "train", str(data_dir), "-o", str(out),
-           "--seed", "0", "--quiet"]
+           *MAKE_MODEL_ARGS, "--quiet"]
     subprocess.run(cmd, check=True, capture_output=True)
     return load_bundle(out)
 
