@@ -328,7 +328,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     leave one recording session out (sessions from the trial names' dates); 'boundary': the
     failures per deviation magnitude (from their names) and the calibration of p_failure per
     checkpoint; 'operator': the latched alarm under cv, session and boundary, without the
-    per-checkpoint protocols. 'anytime': writes anytime.md, anytime.json and figures. With
+    per-checkpoint protocols. 'anytime': the prefix model and its alarm policy by repeated
+    CV on the same inputs (HIRO datasets: SIM and REAL apart; any other input: one domain
+    named after the labels file, else 'all'; the task's states and contact_force); writes
+    anytime.md, anytime.json and figures. With
     --model instead of a protocol: no training; the bundle's verdicts on the given trials,
     per checkpoint (trials n, accuracy, balanced accuracy, success and failure recall) and
     per trial (the share of success and of failure trials that raise the latched alarm: a
@@ -350,16 +353,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.outcome is not None:
         raise ValueError("--outcome applies to --model only (the protocols need both classes)")
     if args.protocol == "anytime":
-        from rcbht_monitor.evaluation.anytime import run_anytime
-
-        if args.labels:
-            raise ValueError("--protocol anytime reads HIRO folders only (no --labels)")
-
-        run_anytime(args.datasets, args.out, profile=_config(args).profile.name,
-                    repeats=args.repeats, seed=args.seed, progress=not args.quiet,
-                    eval_period=args.eval_period)
-        print(f"wrote {Path(args.out) / 'anytime.md'} and {Path(args.out) / 'anytime.json'}")
-        return 0
+        return _anytime(args)
     cfg = _config(args)
     encoded = _inputs(args, args.datasets, cfg, training=True, progress=not args.quiet)
 
@@ -379,6 +373,23 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         f"rcbht evaluate ... --protocol {args.protocol}"
     path = write_report(metrics, args.out, command)
     print(f"wrote {path} and {Path(args.out) / 'metrics.json'}")
+    return 0
+
+
+def _anytime(args: argparse.Namespace) -> int:
+    """``rcbht evaluate --protocol anytime``: the inputs as every protocol reads them
+    (:func:`_inputs`: folders, bags, ``--labels``), the task's states, profile and contact
+    force; HIRO datasets split SIM / REAL, any other input one domain named after the labels
+    file (else ``all``)."""
+    from rcbht_monitor.evaluation.anytime import SINGLE_DOMAIN, run_anytime
+
+    cfg = _config(args)
+    encoded = _inputs(args, args.datasets, cfg, training=True, progress=not args.quiet,
+                      n_jobs=2)
+    run_anytime(encoded, args.out, cfg.task, profile=cfg.profile.name, repeats=args.repeats,
+                seed=args.seed, progress=not args.quiet, eval_period=args.eval_period,
+                domain=Path(args.labels).stem if args.labels else SINGLE_DOMAIN)
+    print(f"wrote {Path(args.out) / 'anytime.md'} and {Path(args.out) / 'anytime.json'}")
     return 0
 
 
@@ -692,14 +703,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     ev = sub.command(cmd_evaluate, "evaluate the classifier (thesis protocol, repeated CV), "
                      "or score a trained bundle (--model)")
-    input_args(ev, "datasets", "evaluate on exactly the trials this file labels",
-               " (optional with --labels; --protocol anytime: HIRO folders only)")
+    input_args(ev, "datasets", "evaluate on exactly the trials this file labels")
     mode = ev.add_mutually_exclusive_group()
     # default None, not "cv": argparse takes an explicit "--protocol cv" for its default
     mode.add_argument("--protocol", choices=("thesis", "cv", "all", "anytime", "session",
                                               "boundary", "operator"),
                       help="'anytime': alarms inside a state (prefix model + k-of-threshold "
-                           "policy), detection delay and false-alarm rate by repeated CV; "
+                           "policy), detection delay and false-alarm rate by repeated CV "
+                           "(HIRO datasets: SIM and REAL apart; other inputs: one domain; "
+                           "2 success and 2 failure trials at least); "
                            "'session': leave one recording session out; 'boundary': the "
                            "failures by deviation magnitude and the calibration of "
                            "p_failure; 'operator': cv's latched-alarm figures, session and "

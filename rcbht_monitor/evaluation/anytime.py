@@ -1,6 +1,11 @@
 """The anytime protocol: repeated stratified 5-fold CV by trial of the prefix model and its
-alarm policy, on SIM and on REAL separately (the scored trial is never in its model's training
-set), the contact ceiling, the targets, and the report.
+alarm policy, per domain (the scored trial is never in its model's training set), the contact
+ceiling, the targets, and the report.
+
+Domains (:func:`split_domains`): when every trial comes from a HIRO dataset (``SIM_*`` /
+``REAL_*`` names), SIM and REAL separately, as the HIRO results are reported; any other input
+(bags, a labels file's trials of another task) is one domain. The states, the profile and the
+first-contact force (``contact_force``) are the task's.
 
 The grid and the prefix features are :mod:`rcbht_monitor.features.prefix`, the model
 :mod:`rcbht_monitor.learn.prefix_model`, the policy :mod:`rcbht_monitor.learn.policy`."""
@@ -18,9 +23,8 @@ import numpy as np
 from sklearn.model_selection import StratifiedKFold
 
 from rcbht_monitor.evaluation.contact_policy import choose_contact_policy
-from rcbht_monitor.features.labels import domain_of
+from rcbht_monitor.features.labels import DOMAINS, domain_of, label_of
 from rcbht_monitor.features.prefix import (
-    CONTACT_N,
     DEFAULT_CACHE,
     EVAL_PERIOD,
     TRAILING,
@@ -37,10 +41,13 @@ from rcbht_monitor.learn.policy import (
     AlarmPolicy,
 )
 from rcbht_monitor.learn.prefix_model import C_REG, MAX_ROWS, PrefixModel
+from rcbht_monitor.taxonomy.task import Task, load_task
 from rcbht_monitor.viz.anytime import plot_alarm_curve, plot_examples
 
 TARGETS = {"sim_false_alarm_rate": 0.0, "real_false_alarm_rate": 1 / 20,
            "sim_alarmed_share": 0.95, "sim_median_fraction": 0.5}
+MIN_PER_CLASS = 2  # trials of each class a domain needs (stratified CV: two folds at least)
+SINGLE_DOMAIN = "all"  # the one domain of inputs that are not all HIRO datasets (default name)
 
 
 def _finite(v: float) -> float | None:
@@ -259,32 +266,95 @@ def contact_ceiling(tables: Sequence[PrefixTable], short: float = 0.3) -> dict:
             "end_soon_s": short}
 
 
+def split_domains(items: Sequence[Any], single: str = SINGLE_DOMAIN) -> dict[str, list]:
+    """``items`` (trials or prefix tables: anything with a ``dataset``) per domain, in input
+    order: SIM and REAL (:func:`~rcbht_monitor.features.labels.domain_of`) when every one comes
+    from a HIRO dataset, else all of them in one domain named ``single``."""
+    names = [domain_of(x.dataset) for x in items]
+    if not all(n in DOMAINS for n in names):
+        return {single: list(items)} if items else {}
+    out: dict[str, list] = {}
+    for name, x in zip(names, items):
+        out.setdefault(name, []).append(x)
+    return out
+
+
+def check_classes(domains: dict[str, Sequence[Any]]) -> None:
+    """Refuse a domain with fewer than :data:`MIN_PER_CLASS` success or failure trials
+    (``Trial`` objects).
+
+    Raises:
+        ValueError: naming the domain, its counts and what is needed.
+    """
+    for dom, trials in sorted(domains.items()):
+        y = [label_of(t) for t in trials]
+        succ, fail = y.count(0), y.count(1)
+        if min(succ, fail) < MIN_PER_CLASS:
+            raise ValueError(
+                f"--protocol anytime needs at least {MIN_PER_CLASS} success and "
+                f"{MIN_PER_CLASS} failure trials per domain (stratified CV by trial); domain "
+                f"{dom} has {succ} successes and {fail} failures: label or add more trials"
+                + (" (or leave that domain's datasets out)" if dom in DOMAINS else ""))
+
+
+def check_contacts(domains: dict[str, Sequence[PrefixTable]], contact_force: float) -> None:
+    """Refuse a domain with fewer than :data:`MIN_PER_CLASS` failures that make contact (the
+    prefix model learns from a failure's prefixes after its first contact only).
+
+    Raises:
+        ValueError: naming the domain, its count and the task's ``contact_force``.
+    """
+    for dom, tables in sorted(domains.items()):
+        fail = [tb for tb in tables if tb.label == 1]
+        touched = sum(tb.contact is not None for tb in fail)
+        if touched < MIN_PER_CLASS:
+            raise ValueError(
+                f"--protocol anytime needs at least {MIN_PER_CLASS} failure trials per domain "
+                f"whose |F| departs from its start level by more than the task's "
+                f"contact_force ({contact_force:g} N); domain {dom} has {touched} of "
+                f"{len(fail)} failures: add failures with contact or lower contact_force")
+
+
 def anytime_protocol(encoded_or_trials: Sequence[Any], repeats: int = 3, seed: int = 0,
-                     profile: str = "online", eval_period: float = EVAL_PERIOD,
+                     profile: str | None = None, eval_period: float = EVAL_PERIOD,
                      cache_dir: str | Path | None = DEFAULT_CACHE, n_jobs: int = 2,
-                     folds: int = 5, max_rows: int = MAX_ROWS, progress: bool = False) -> dict:
-    """Repeated stratified CV of anytime detection on SIM and on REAL separately.
+                     folds: int = 5, max_rows: int = MAX_ROWS, progress: bool = False,
+                     task: Task | str | Path | None = None,
+                     domain: str = SINGLE_DOMAIN) -> dict:
+    """Repeated stratified CV of anytime detection, per domain (:func:`split_domains`; the
+    one domain of non-HIRO inputs is named ``domain``).
 
     ``encoded_or_trials``: :class:`Trial` or ``EncodedTrial`` objects (only ``.trial`` is
-    used; the prefixes are re-encoded on the grid, cached in ``cache_dir``). Returns a
-    JSON-able dict (see :func:`write_anytime_report`).
+    used; the prefixes are re-encoded on the grid with ``task``'s ``profile`` (None: its
+    default) and ``contact_force``, cached in ``cache_dir``). Returns a JSON-able dict (see
+    :func:`write_anytime_report`).
+
+    Raises:
+        ValueError: a domain with too few trials of a class (:func:`check_classes`) or too few
+            failures with a contact (:func:`check_contacts`).
     """
     from tqdm import tqdm
 
+    from rcbht_monitor.taxonomy import load_config
+
+    task = load_task(task)
+    profile = load_config(profile, task).profile.name
     trials = [getattr(x, "trial", x) for x in encoded_or_trials]
+    check_classes(split_domains(trials, domain))
     t_start = time.perf_counter()
-    tables = prefix_tables(trials, profile, eval_period, cache_dir, n_jobs, progress)
+    tables = prefix_tables(trials, profile, eval_period, cache_dir, n_jobs, progress, task)
     t_tables = time.perf_counter() - t_start
-    domains: dict[str, list[PrefixTable]] = {}
-    for tb in tables:
-        domains.setdefault(domain_of(tb.dataset), []).append(tb)
+    domains = split_domains(tables, domain)
+    check_contacts(domains, task.contact_force)
 
     def bar(it, **kw):
         return tqdm(it, disable=not progress, **kw)
 
     out: dict[str, Any] = {"protocol": "anytime", "profile": profile, "seed": seed,
+                           "task": task.name, "states": list(task.states),
                            "repeats": repeats, "eval_period": eval_period, "warmup": WARMUP,
-                           "trailing_window": TRAILING, "contact_threshold_n": CONTACT_N,
+                           "trailing_window": TRAILING,
+                           "contact_threshold_n": task.contact_force,
                            "k_choices": list(K_CHOICES), "margin_logit": MARGIN_LOGIT,
                            "fa_tolerance": FA_TOLERANCE, "c_reg": C_REG,
                            "max_rows": max_rows, "domains": {}}
@@ -293,7 +363,8 @@ def anytime_protocol(encoded_or_trials: Sequence[Any], repeats: int = 3, seed: i
         out["domains"][dom] = domain_protocol(items, repeats, seed, folds, max_rows, bar)
         out["domains"][dom]["seconds"] = time.perf_counter() - t0
     out["timing"] = {"prefix_tables_s": t_tables, "total_s": time.perf_counter() - t_start}
-    out["targets"] = targets(out)
+    # the issue's targets are stated for the HIRO domains; other inputs have none
+    out["targets"] = targets(out) if set(domains) & set(DOMAINS) else []
     return out
 
 
@@ -375,12 +446,15 @@ def write_anytime_report(metrics: dict, out_dir: str | Path) -> Path:
     lines = ["# Anytime failure detection", "",
              f"Profile `{metrics['profile']}`, evaluation every {metrics['eval_period']} s of "
              f"message time (grid from the first sample), repeated stratified 5-fold CV by "
-             f"trial, {metrics['repeats']} repeats, seed {metrics['seed']}, SIM and REAL "
-             "separately. Every figure is the mean over repeats [min, max]; medians and p90 "
-             "count a failure that never alarmed as 'never' (n/a when that is where the "
-             "quantile lands). Delay from contact is over the failures that have a contact "
-             f"(|F| {metrics['contact_threshold_n']} N off its start level); negative = the "
-             "alarm came before contact.", "", "## Design", "",
+             f"trial, {metrics['repeats']} repeats, seed {metrics['seed']}, per domain "
+             f"({', '.join(metrics['domains'])}). Every figure is the mean over repeats "
+             "[min, max]; medians and p90 count a failure that never alarmed as 'never' "
+             "(n/a when that is where the quantile lands). Delay from contact is over the "
+             f"failures that have a contact (|F| {metrics['contact_threshold_n']} N off its "
+             "start level); negative = the alarm came before contact.", "",
+             f"Task `{metrics.get('task', '')}`, states: "
+             + ", ".join(f"`{s}`" for s in metrics.get("states", [])) + ".",
+             "", "## Design", "",
              "- Prefixes: the encoding of exactly the samples up to each grid time (streaming "
              "`Encoder.snapshot()`), states counted from their first sample.",
              "- Features: label counts of segments, motion composites and LLBs per axis over "
@@ -400,6 +474,8 @@ def write_anytime_report(metrics: dict, out_dir: str | Path) -> Path:
              "most training failures alarmed, then the earliest median alarm.",
              "", "## Targets", "",
              "| target | measured | met (worst repeat) | met (mean) |", "|---|---|---|---|"]
+    if not metrics["targets"]:
+        lines[-2:] = ["None: the targets are stated for the HIRO domains (SIM, REAL) only."]
     yes = {True: "yes", False: "**no**", None: "(stated)"}
     for t in metrics["targets"]:
         mean = f"mean {_fmt(t['mean'])}, " if t.get("mean") is not None else ""
@@ -508,18 +584,21 @@ def write_anytime_report(metrics: dict, out_dir: str | Path) -> Path:
     return path
 
 
-def run_anytime(paths: Sequence[str | Path], out: str | Path, profile: str = "online",
-                repeats: int = 3, seed: int = 0, progress: bool = False,
-                eval_period: float = EVAL_PERIOD) -> dict:
-    """Load the trials under ``paths``, run :func:`anytime_protocol` (on the grid of
-    ``eval_period``), write the report to ``out``; returns the metrics (what ``rcbht
-    evaluate --protocol anytime`` calls)."""
-    from rcbht_monitor.io.trials import iter_trials
+def run_anytime(trials: Sequence[Any], out: str | Path, task: Task | str | Path | None = None,
+                profile: str | None = None, repeats: int = 3, seed: int = 0,
+                progress: bool = False, eval_period: float = EVAL_PERIOD,
+                domain: str = SINGLE_DOMAIN) -> dict:
+    """Run :func:`anytime_protocol` on ``trials`` (loaded as every protocol loads its inputs:
+    ``rcbht evaluate``; on the grid of ``eval_period``, with ``task``), write the report to
+    ``out``; returns the metrics (what ``rcbht evaluate --protocol anytime`` calls).
 
-    trials = list(iter_trials(list(paths), report=lambda w: None))
+    Raises:
+        ValueError: no trials, or as :func:`anytime_protocol`.
+    """
     if not trials:
-        raise ValueError("no trials found under the given folders")
+        raise ValueError("no trials found under the given paths")
     metrics = anytime_protocol(trials, repeats=repeats, seed=seed, profile=profile,
-                               eval_period=eval_period, progress=progress)
+                               eval_period=eval_period, progress=progress, task=task,
+                               domain=domain)
     write_anytime_report(metrics, out)
     return metrics
