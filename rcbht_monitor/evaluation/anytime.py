@@ -293,26 +293,31 @@ def check_classes(domains: dict[str, Sequence[Any]]) -> None:
             raise ValueError(
                 f"--protocol anytime needs at least {MIN_PER_CLASS} success and "
                 f"{MIN_PER_CLASS} failure trials per domain (stratified CV by trial); domain "
-                f"{dom} has {succ} successes and {fail} failures: label or add more trials"
+                f"{dom} has {succ} success and {fail} failure trials: label or add more"
                 + (" (or leave that domain's datasets out)" if dom in DOMAINS else ""))
 
 
+def _contact_advice(contact_force: float) -> str:
+    return (f"a failure trains the model from its first contact on (|F| off its start level "
+            f"by more than the task's contact_force, {contact_force:g} N) with a grid "
+            "evaluation at or after it: add such failures or lower contact_force")
+
+
 def check_contacts(domains: dict[str, Sequence[PrefixTable]], contact_force: float) -> None:
-    """Refuse a domain with fewer than :data:`MIN_PER_CLASS` failures that make contact (the
-    prefix model learns from a failure's prefixes after its first contact only).
+    """Refuse a domain with fewer than :data:`MIN_PER_CLASS` failures the prefix model can
+    learn from (:func:`alarmable`: a grid evaluation at or after first contact).
 
     Raises:
         ValueError: naming the domain, its count and the task's ``contact_force``.
     """
     for dom, tables in sorted(domains.items()):
         fail = [tb for tb in tables if tb.label == 1]
-        touched = sum(tb.contact is not None for tb in fail)
-        if touched < MIN_PER_CLASS:
+        able = sum(alarmable(tb) for tb in fail)
+        if able < MIN_PER_CLASS:
             raise ValueError(
                 f"--protocol anytime needs at least {MIN_PER_CLASS} failure trials per domain "
-                f"whose |F| departs from its start level by more than the task's "
-                f"contact_force ({contact_force:g} N); domain {dom} has {touched} of "
-                f"{len(fail)} failures: add failures with contact or lower contact_force")
+                f"with a contact; domain {dom} has {able} of {len(fail)}; "
+                + _contact_advice(contact_force))
 
 
 def anytime_protocol(encoded_or_trials: Sequence[Any], repeats: int = 3, seed: int = 0,
@@ -360,7 +365,11 @@ def anytime_protocol(encoded_or_trials: Sequence[Any], repeats: int = 3, seed: i
                            "max_rows": max_rows, "domains": {}}
     for dom, items in sorted(domains.items()):
         t0 = time.perf_counter()
-        out["domains"][dom] = domain_protocol(items, repeats, seed, folds, max_rows, bar)
+        try:
+            out["domains"][dom] = domain_protocol(items, repeats, seed, folds, max_rows, bar)
+        except ValueError as e:  # a (training) fold without a failure after contact
+            raise ValueError(f"--protocol anytime, domain {dom}: {e} in a training fold; "
+                             + _contact_advice(task.contact_force)) from e
         out["domains"][dom]["seconds"] = time.perf_counter() - t0
     out["timing"] = {"prefix_tables_s": t_tables, "total_s": time.perf_counter() - t_start}
     # the issue's targets are stated for the HIRO domains; other inputs have none
