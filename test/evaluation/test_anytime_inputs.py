@@ -132,3 +132,29 @@ def test_anytime_on_hiro_folders_keeps_its_figures(data_dir, tmp_path, capsys):
     # the former loader (HIRO folders only), the same protocol: every figure equal
     old = anytime_protocol(list(iter_trials(paths, report=lambda w: None)), repeats=1)
     assert json.loads(json.dumps(_without_timing(_clean(old)))) == _without_timing(m)
+
+
+def _table(dataset: str, label: int, contact: float | None, t_end: float = 4.0):
+    from rcbht_monitor.features.prefix import PrefixTable
+
+    times = np.arange(0.1, t_end + 1e-9, 0.1)
+    return PrefixTable(f"{dataset}/t", dataset, label, times, np.arange(len(times)),
+                       np.zeros((len(times), 1)), np.zeros(len(times), int), 0.0, t_end,
+                       contact)
+
+
+def test_domains_hiro_apart_anything_else_one():
+    from rcbht_monitor.evaluation.anytime import check_contacts, split_domains
+
+    hiro = [_table("SIM_HIRO_X", 0, None), _table("REAL_HIRO_X", 1, 1.0),
+            _table("SIM_HIRO_Y", 1, 2.0)]
+    assert {d: len(v) for d, v in split_domains(hiro).items()} == {"SIM": 2, "REAL": 1}
+    mixed = [*hiro, _table("bags", 0, None)]  # one input that is no HIRO dataset: one domain
+    assert {d: len(v) for d, v in split_domains(mixed, "cell").items()} == {"cell": 4}
+    assert split_domains([]) == {}
+    # failures the model can learn from: a grid evaluation at or after first contact
+    check_contacts({"cell": [_table("b", 1, 1.0), _table("b", 1, 3.0)]}, 2.0)
+    with pytest.raises(ValueError, match=r"at least 2 failure trials per domain with a "
+                       r"contact; domain cell has 1 of 3; .*contact_force, 1.5 N"):
+        check_contacts({"cell": [_table("b", 1, 1.0), _table("b", 1, None),
+                                 _table("b", 1, 3.98, t_end=3.99), _table("b", 0, None)]}, 1.5)
