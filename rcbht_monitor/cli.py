@@ -331,12 +331,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     per-checkpoint protocols. 'anytime': the prefix model and its alarm policy by repeated
     CV on the same inputs (HIRO datasets: SIM and REAL apart; any other input: one domain
     named after the labels file, else 'all'; the task's states and contact_force); writes
-    anytime.md, anytime.json and figures. With
-    --model instead of a protocol: no training; the bundle's verdicts on the given trials,
-    per checkpoint (trials n, accuracy, balanced accuracy, success and failure recall) and
-    per trial (the share of success and of failure trials that raise the latched alarm: a
-    failure verdict at any checkpoint, or the anytime alarm); a table, and metrics.json in
-    --out if given."""
+    anytime.md, anytime.json and figures. With --model instead of a protocol: no training;
+    the bundle's verdicts on the given trials, per checkpoint (trials n, accuracy, balanced
+    accuracy, success and failure recall) and per trial (the share of success and of failure
+    trials that raise the latched alarm: a failure verdict at any checkpoint, or the anytime
+    alarm); a table, and metrics.json in --out if given."""
     from collections import Counter
 
     from tqdm import tqdm

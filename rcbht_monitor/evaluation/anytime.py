@@ -266,16 +266,21 @@ def contact_ceiling(tables: Sequence[PrefixTable], short: float = 0.3) -> dict:
             "end_soon_s": short}
 
 
+def all_hiro(items: Sequence[Any]) -> bool:
+    """Whether every one of ``items`` (trials or prefix tables) comes from a HIRO dataset
+    (``SIM_*`` / ``REAL_*``: :func:`~rcbht_monitor.features.labels.domain_of`)."""
+    return all(domain_of(x.dataset) in DOMAINS for x in items)
+
+
 def split_domains(items: Sequence[Any], single: str = SINGLE_DOMAIN) -> dict[str, list]:
     """``items`` (trials or prefix tables: anything with a ``dataset``) per domain, in input
-    order: SIM and REAL (:func:`~rcbht_monitor.features.labels.domain_of`) when every one comes
-    from a HIRO dataset, else all of them in one domain named ``single``."""
-    names = [domain_of(x.dataset) for x in items]
-    if not all(n in DOMAINS for n in names):
+    order: SIM and REAL when :func:`all_hiro`, else all of them in one domain named
+    ``single``."""
+    if not all_hiro(items):
         return {single: list(items)} if items else {}
     out: dict[str, list] = {}
-    for name, x in zip(names, items):
-        out.setdefault(name, []).append(x)
+    for x in items:
+        out.setdefault(domain_of(x.dataset), []).append(x)
     return out
 
 
@@ -373,7 +378,7 @@ def anytime_protocol(encoded_or_trials: Sequence[Any], repeats: int = 3, seed: i
         out["domains"][dom]["seconds"] = time.perf_counter() - t0
     out["timing"] = {"prefix_tables_s": t_tables, "total_s": time.perf_counter() - t_start}
     # the issue's targets are stated for the HIRO domains; other inputs have none
-    out["targets"] = targets(out) if set(domains) & set(DOMAINS) else []
+    out["targets"] = targets(out) if all_hiro(tables) else []
     return out
 
 
