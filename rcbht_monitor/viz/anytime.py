@@ -30,7 +30,8 @@ def plot_alarm_curve(metrics: dict, path: Path) -> None:
         ax.set_title(f"{dom}: sweep of the threshold (per-fold models, k, contact gate)",
                      fontsize=9)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+        if ax.lines:  # a sweep whose medians all land on misses draws nothing
+            ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path)
 
