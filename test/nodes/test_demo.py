@@ -52,7 +52,8 @@ def test_without_warm_up_everything_is_printed():
 @pytest.mark.ros
 def test_demo_warms_up_then_prints_only_the_trials(tmp_path):
     """Without the dev data (``--shared`` elsewhere) the demo replays two synthetic trials:
-    7 verdicts, all printed after the warm-up line, none of the warm-up trial."""
+    7 checkpoint verdicts (and any anytime alarm), all printed after the warm-up line, none
+    of the warm-up trial."""
     pytest.importorskip("rclpy", reason="rclpy is not installed (pip install .[ros])")
     env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain()),
                PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
@@ -63,8 +64,9 @@ def test_demo_warms_up_then_prints_only_the_trials(tmp_path):
     warmed = next((k for k, line in enumerate(lines) if line.startswith("graph warmed up")),
                   None)
     assert warmed is not None, res.stdout
-    verdicts = [k for k, line in enumerate(lines) if line.startswith("verdict ")]
-    assert len(verdicts) == 7 and min(verdicts) > warmed
+    printed = [k for k, line in enumerate(lines) if line.startswith("verdict ")]
+    verdicts = [k for k in printed if lines[k].split()[2] != "alarm"]  # not anytime alarms
+    assert len(verdicts) == 7 and min(printed) > warmed
     assert not [line for line in lines if WARM_ID in line]
     assert "7 of 7 verdicts received" in lines[-1]
 
