@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from rcbht_monitor.learn.bundle import ModelBundle, alarm_record
-from rcbht_monitor.learn.policy import ContactAlarmState
+from rcbht_monitor.learn.policy import ContactAlarmState, contact_seen
 from rcbht_monitor.learn.scoring import PrefixScorer
 from rcbht_monitor.online.messages import P_FAILURE_SCHEMA, add_latency
 from rcbht_monitor.online.validation import InvalidMessageError, Runs
@@ -184,7 +184,7 @@ class MonitorCore:
         else:
             p = float(model.p_failure_rows(np.asarray(msg["features"], float))[0])
             fired = run.policy.step(p, self._state_index(msg.get("state")),
-                                    contact_by(msg.get("contact"), msg["t"]))
+                                    bool(contact_seen([msg["t"]], msg.get("contact"))[0]))
         update = {"schema": P_FAILURE_SCHEMA, "trial": msg["trial"], "run": msg.get("run"),
                   "t": msg["t"], "state": msg.get("state"), "p_failure": p, "alarm": fired,
                   "complete": complete, "flags": flags}
@@ -199,13 +199,6 @@ class MonitorCore:
                  "decision_ms": round(1000 * (time.perf_counter() - t0), 3)}
         add_latency(alarm, msg.get("wall"), msg.get("walls"), received)
         return update, alarm
-
-
-def contact_by(contact: float | None, t: float) -> bool:
-    """Whether the first contact a prefix message carries (message time, or None) was
-    detected by its grid time ``t`` (in integer ns, as offline:
-    :func:`~rcbht_monitor.learn.policy.contact_seen`)."""
-    return contact is not None and round(contact * 1e9) <= round(t * 1e9)
 
 
 RECORD = ("trial", "checkpoint", "verdict", "p_failure", "failure_class", "outcome", "novelty",
