@@ -18,7 +18,7 @@ import numpy as np
 
 from rcbht_monitor.nodes.paths import bindir as node_bindir
 from rcbht_monitor.nodes.paths import monitor_params
-from rcbht_monitor.nodes.processes import stop_processes, wait_for_graph
+from rcbht_monitor.nodes.processes import ready_counts, stop_processes, wait_for_graph
 
 NODES = ("primitive_segmenter", "behavior_composer", "anytime_composer", "failure_monitor")
 STATE_PATH = ("primitive_segmenter", "behavior_composer", "failure_monitor")
@@ -72,6 +72,7 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
     import rclpy
     from diagnostic_msgs.msg import DiagnosticStatus
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.serialization import deserialize_message
     from std_msgs.msg import String
 
     from benchmarks.offline import cpu_probe_ms
@@ -105,13 +106,13 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
     node.create_subscription(DiagnosticStatus, TOPICS["verdict"],
                              lambda st: got.append(parse_status(st)), latched(10))
 
-    def on_primitive(m: String) -> None:
-        if '"checkpoint": "end"' in m.data:  # cheap test first: most are primitives
-            d = json.loads(m.data)
+    def on_primitive(raw: bytes) -> None:
+        if b'"checkpoint": "end"' in raw:  # cheap test first, on the bytes: most are primitives
+            d = json.loads(deserialize_message(raw, String).data)
             if d.get("checkpoint") == "end":
                 ends.append({"n_samples": d["n_samples"], "flags": d.get("flags", [])})
 
-    node.create_subscription(String, TOPICS["primitives"], on_primitive, reliable())
+    node.create_subscription(String, TOPICS["primitives"], on_primitive, reliable(), raw=True)
     try:  # the listener must steal as little CPU from the nodes as it can
         from rclpy.experimental import EventsExecutor
 
@@ -120,7 +121,7 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
         ex = SingleThreadedExecutor()
     ex.add_node(node)
     probe = [cpu_probe_ms()]
-    ready = wait_for_graph(node)
+    ready = wait_for_graph(node, ready=ready_counts(together))
     time.sleep(1.0)  # the nodes' own discovery of each other may trail this view of it
     cpu0 = {n: cpu_seconds(p.pid) for n, p in procs.items()}
     memory = [{"t": 0.0, **{n: rss_mib(p.pid) for n, p in procs.items()}}]

@@ -7,11 +7,13 @@
 trained for it), when given, override the parameters file for every node; unset: the
 parameters file's (by default the shipped hiro_snap task and bundle).
 
-By default (``container:=true``) the behavior_composer and the failure_monitor share one
-``rcbht_container`` process: the monitor takes each state summary straight from the composer
-(the lowest state-to-verdict latency; docs/performance.md). ``container:=false`` runs every
-node as a process of its own. ``record:=FOLDER`` adds a trial_recorder writing a bag per
-trial and LABELS.csv into FOLDER (docs/tasks.md, "Record your trials").
+By default (``container:=true``) the primitive_segmenter, the behavior_composer and the
+failure_monitor share one ``rcbht_container`` process: the composer takes each segmenter
+message, and the monitor each state summary, straight from the node before it (the lowest
+state-to-verdict latency and CPU; docs/performance.md); the anytime_composer runs in a process
+of its own. ``container:=false`` runs every node as a process of its own.
+``record:=FOLDER`` adds a trial_recorder writing a bag per trial and LABELS.csv into FOLDER
+(docs/tasks.md, "Record your trials").
 """
 
 import os
@@ -23,8 +25,9 @@ from launch.conditions import IfCondition, UnlessCondition
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-ALWAYS = ("primitive_segmenter", "anytime_composer")
-PAIRED = ("behavior_composer", "failure_monitor")  # one process with container:=true
+ALWAYS = ("anytime_composer",)
+# one process with container:=true: the state path
+PAIRED = ("primitive_segmenter", "behavior_composer", "failure_monitor")
 
 
 def _nodes(context):
@@ -47,7 +50,7 @@ def _nodes(context):
         *[Node(package="rcbht_monitor", executable=name, name=name, namespace=ns,
                parameters=params, output="screen", condition=UnlessCondition(together))
           for name in PAIRED],
-        # no name: it would rename both nodes of the process
+        # no name: it would rename every node of the process
         Node(package="rcbht_monitor", executable="rcbht_container", arguments=list(PAIRED),
              namespace=ns, parameters=params, output="screen",
              condition=IfCondition(together)),
@@ -61,7 +64,7 @@ def generate_launch_description():
         DeclareLaunchArgument("params_file", default_value=default),
         DeclareLaunchArgument("namespace", default_value=""),
         DeclareLaunchArgument("container", default_value="true",
-                              description="composer and monitor in one process"),
+                              description="segmenter, composer and monitor in one process"),
         DeclareLaunchArgument("task", default_value="",
                               description="task file for every node ('': the parameters')"),
         DeclareLaunchArgument("model", default_value="",

@@ -30,7 +30,7 @@ def generate_launch_description():
         DeclareLaunchArgument("trial"),
         DeclareLaunchArgument("rate", default_value="1.0"),
         DeclareLaunchArgument("container", default_value="true",
-                              description="composer and monitor in one process"),
+                              description="segmenter, composer and monitor in one process"),
         monitor,
         player,
     ])

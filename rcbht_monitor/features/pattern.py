@@ -43,16 +43,20 @@ def contact_time(t: np.ndarray, w: np.ndarray) -> float:
 def _bin_means(t: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Mean of ``y`` over each ``GRID`` bin ``[g_k, g_k+1)`` of the ascending times ``t``; an
     empty bin takes the last sample before it (the last sample past the data). Each bin is a
-    contiguous slice, so this equals masking ``t`` bin by bin, bit for bit, at a fraction of
-    the cost (it runs on the segmenter's path at the end of Approach)."""
-    out = np.empty((len(GRID) - 1, y.shape[1]))
+    contiguous slice, summed by one ``add.reduceat`` and divided by its count: the mean of
+    the bin up to the order of the additions (last bits), at a fifth of the cost of a mean
+    per bin (it runs on the segmenter's path at the end of Approach; online and offline both
+    call it, so they agree bit for bit)."""
     starts = np.searchsorted(t, GRID, side="left")  # first sample at or after each edge
-    for k in range(len(GRID) - 1):
-        i0, i1 = int(starts[k]), int(starts[k + 1])
-        if i1 > i0:
-            out[k] = y[i0:i1].mean(0)
-        else:
-            out[k] = y[max(i0 - 1, 0)] if GRID[k] < t[-1] else y[-1]
+    i0, i1 = starts[:-1], starts[1:]
+    full = i1 > i0
+    out = np.empty((len(GRID) - 1, y.shape[1]))
+    if full.any():
+        sums = np.add.reduceat(y[: i1[full][-1]], i0[full], axis=0)
+        out[full] = sums / (i1 - i0)[full][:, None]
+    empty = ~full
+    before = np.maximum(i0[empty] - 1, 0)
+    out[empty] = y[np.where(GRID[:-1][empty] < t[-1], before, len(y) - 1)]
     return out
 
 

@@ -56,13 +56,20 @@ def build(context=None, overrides: dict[str, dict] | None = None, with_player: b
 
 
 def connect_in_process(nodes: list) -> None:
-    """Hand each state summary of a composer in this process straight to the failure
-    monitor in it: no serialisation, no executor round, no primitives queued in between
-    (the topic still carries it, for everyone else; the monitor skips that copy)."""
+    """Hand each message of a segmenter in this process straight to the composers in it, and
+    each state summary of a composer straight to the failure monitor in it: no
+    serialisation, no executor round, no primitives queued in between. The topics still
+    carry them, for everyone else; a composer fed directly takes no copy from the topic
+    (it drops its subscription), a monitor skips the copies it judged."""
     monitors = [n for n in nodes if isinstance(n, FailureMonitor)]
+    composers = [n for n in nodes if isinstance(n, BehaviorComposer)]
     for n in nodes:
         if isinstance(n, BehaviorComposer) and n.summaries:
             n.local_monitors += [m.handed_over for m in monitors]
+        if isinstance(n, PrimitiveSegmenter) and composers:
+            n.local_composers += [c.take_local for c in composers]
+            for c in composers:
+                c.destroy_subscription(c.sub_primitives)
 
 
 def _host(names: list[str] | None, argv: list[str]) -> int:

@@ -80,8 +80,11 @@ class BehaviorComposer(Node):
         self.pub_prefix = self.create_publisher(String, TOPICS["prefix"], reliable())
         self.create_subscription(String, TOPICS["runs"], guard(TOPICS["runs"], self.on_run),
                                  latched(10))
-        self.create_subscription(String, TOPICS["primitives"],
-                                 guard(TOPICS["primitives"], self.on_primitive), reliable())
+        self.sub_primitives = self.create_subscription(
+            String, TOPICS["primitives"], guard(TOPICS["primitives"], self.on_primitive),
+            reliable())
+        self.take_local = guard(TOPICS["primitives"], self.handed_over)
+        self.handed = 0  # segmenter messages handed over in-process (see all_in_one)
         state = input_topic(self.config.task, "state")  # volatile: publishers of any durability
         self.create_subscription(String, state, guard(state, self.on_state), reliable(10))
         self.period = float(p["publish_period"])
@@ -96,7 +99,20 @@ class BehaviorComposer(Node):
 
     def on_primitive(self, msg: String) -> None:
         received = time.time()
-        data = segmenter_message(msg.data)
+        self.take(segmenter_message(msg.data), received)
+
+    def handed_over(self, data: dict) -> None:
+        """A segmenter message that a segmenter in this process hands over as it sends it
+        (see ``all_in_one``): no serialisation, no DDS, no check of a message this package
+        built; the composer then takes no copy from the topic. A ``trial_start`` also
+        announces its run (as ``rcbht/runs`` does)."""
+        self.handed += 1
+        if data.get("kind") == "trial_start":
+            self.core.runs.announce(data)
+        self.take(data, time.time())
+
+    def take(self, data: dict, received: float) -> None:
+        """A segmenter message, checked, that arrived at ``received`` (wall time)."""
         if data.get("kind") == "checkpoint":
             if self.summaries:
                 summary = self.core.checkpoint(data, received)

@@ -1,8 +1,8 @@
 """The README's main job: replay a SIM failure and a SIM success trial through the real node
-graph on a private ROS domain, in the lowest-latency layout (segmenter, anytime composer, and the
-composer with the monitor in one ``rcbht_container`` process; ``--separate``: every node a
-process of its own) and print every verdict and alarm as it arrives. Without the dev data it replays
-synthetic trials.
+graph on a private ROS domain, in the lowest-latency layout (the segmenter, the composer and the
+monitor in one ``rcbht_container`` process, the anytime composer in another; ``--separate``:
+every node a process of its own) and print every verdict and alarm as it arrives. Without the
+dev data it replays synthetic trials.
 
 Before the first trial the graph is warmed up: the demo waits until every node subscribes to
 its inputs, then plays a short synthetic trial whose verdicts are not printed, so that the
@@ -25,12 +25,13 @@ from rcbht_monitor.nodes.paths import monitor_params
 DEMO_TRIALS = ("SIM_HIRO_ONE_SA_ERROR_CHARAC/XX+x0.0074",
                "SIM_HIRO_ONE_SA_SUCCESS/20160911-2207-SideApproach-S")
 NODES = ("primitive_segmenter", "behavior_composer", "anytime_composer", "failure_monitor")
-TOGETHER = ("behavior_composer", "failure_monitor")  # one process: the monitor is handed over
+# one process: the composer and the monitor are handed each message of the node before them
+TOGETHER = ("primitive_segmenter", "behavior_composer", "failure_monitor")
 
 
 def commands(bindir: Path, params: str, separate: bool = False) -> list[list[str]]:
-    """The node processes to start: every node alone, or the composer and the monitor in one
-    ``rcbht_container`` (the default layout of the launch files too)."""
+    """The node processes to start: every node alone, or the segmenter, the composer and the
+    monitor in one ``rcbht_container`` (the default layout of the launch files too)."""
     ros = ["--ros-args", "--params-file", params]
     if separate:
         return [[str(bindir / n), *ros] for n in NODES]
@@ -38,8 +39,9 @@ def commands(bindir: Path, params: str, separate: bool = False) -> list[list[str
     return [*[[str(bindir / n), *ros] for n in alone],
             [str(bindir / "rcbht_container"), *TOGETHER, *ros]]
 WARM_UP = ("WARMUP_SUCCESS", "warm-up")  # dataset, trial: its verdicts are not printed
-# the fewest subscribers per topic once every node is up: the segmenter's inputs, both
-# composers' (primitives, and states with the segmenter's), the monitor's
+# the fewest subscribers per topic once every node is up, every node a process: the
+# segmenter's inputs, both composers' (primitives, and states with the segmenter's), the
+# monitor's (processes.ready_counts: fewer on the primitives where a composer is handed them)
 READY = {"trial": 1, "wrench": 1, "state": 3, "primitives": 2, "summary": 1, "prefix": 1}
 QUIET = 0.5  # s without an anytime evaluation: the anytime composer has caught up
 
@@ -69,13 +71,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--shared", default="../shared", help="folder holding data/hiro_snap")
     ap.add_argument("--rate", type=float, default=5.0, help="replay real-time factor")
     ap.add_argument("--separate", action="store_true",
-                    help="every node a process of its own (default: the composer and the "
-                         "monitor share one rcbht_container process)")
+                    help="every node a process of its own (default: the segmenter, the "
+                         "composer and the monitor share one rcbht_container process)")
     ap.add_argument("--no-warm-up", action="store_true",
                     help="start the trials at once (the first verdicts then include the "
                          "graph's cold start)")
     args = ap.parse_args(argv)
-    from rcbht_monitor.nodes.processes import stop_processes
+    from rcbht_monitor.nodes.processes import ready_counts, stop_processes
     from rcbht_monitor.nodes.replay import private_domain
 
     domain = private_domain()
@@ -94,7 +96,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"ROS domain {domain}: starting {shown} and wrench_player", flush=True)
         procs = [subprocess.Popen(c, env=env) for c in cmds]
         try:
-            return _listen(trials, warm, procs, _Player(bindir, params, env, args.rate))
+            ready = ready_counts(() if args.separate else TOGETHER, READY)
+            return _listen(trials, warm, procs, _Player(bindir, params, env, args.rate), ready)
         finally:
             stop_processes(procs)
 
@@ -177,14 +180,15 @@ def _spin_until(ex, done: Callable[[], bool], procs: Sequence[subprocess.Popen],
 
 
 def _warm_up(ex, node, seen: Verdicts, warm: Path, procs: list[subprocess.Popen],
-             player: _Player) -> bool:
-    """Wait for the graph's subscriptions, then play ``warm`` and wait for its verdicts and
-    for the anytime composer to catch up (no evaluation for ``QUIET`` s)."""
+             player: _Player, ready: dict[str, int]) -> bool:
+    """Wait for the graph's subscriptions (``ready``: the fewest subscribers per topic), then
+    play ``warm`` and wait for its verdicts and for the anytime composer to catch up (no
+    evaluation for ``QUIET`` s)."""
     from rcbht_monitor.nodes.processes import wait_for_graph
 
     t0 = time.monotonic()
-    ready = wait_for_graph(node, ready=READY)
-    if ready is None:
+    waited = wait_for_graph(node, ready=ready)
+    if waited is None:
         print("the nodes did not all subscribe within 30 s", file=sys.stderr)
         return False
     want = expected_verdicts([warm])
@@ -195,12 +199,12 @@ def _warm_up(ex, node, seen: Verdicts, warm: Path, procs: list[subprocess.Popen]
     _spin_until(ex, lambda: procs[-1].poll() is not None and seen.quiet_for() > QUIET,
                 procs, 30)
     print(f"graph warmed up in {time.monotonic() - t0:.1f} s (subscriptions matched after "
-          f"{ready:.1f} s, then a {warm.name} trial, not shown)", flush=True)
+          f"{waited:.1f} s, then a {warm.name} trial, not shown)", flush=True)
     return True
 
 
 def _listen(trials: list[Path], warm: Path | None, procs: list[subprocess.Popen],
-            player: _Player) -> int:
+            player: _Player, ready: dict[str, int]) -> int:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticStatus
     from rclpy.executors import SingleThreadedExecutor
@@ -221,7 +225,7 @@ def _listen(trials: list[Path], warm: Path | None, procs: list[subprocess.Popen]
     ex = SingleThreadedExecutor()
     ex.add_node(node)
     try:
-        if warm is not None and not _warm_up(ex, node, seen, warm, procs, player):
+        if warm is not None and not _warm_up(ex, node, seen, warm, procs, player, ready):
             return 1
         seen.printing = True
         procs.append(player.play(trials))

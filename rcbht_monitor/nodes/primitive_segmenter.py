@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
@@ -59,6 +60,8 @@ class PrimitiveSegmenter(Node):
                                   float(p["end_hold"]), float(p["eval_period"]),
                                   float(p["startup_hold"]))
         self.out = self.create_publisher(String, TOPICS["primitives"], reliable())
+        # composers hosted in this process take each message directly (see all_in_one)
+        self.local_composers: list[Callable[[dict], None]] = []
         self.pub_diag = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], 10)
         self.reported_states: set[str] = set()
         self.pub_runs = self.create_publisher(String, TOPICS["runs"], latched(10))
@@ -151,6 +154,9 @@ class PrimitiveSegmenter(Node):
                 time.sleep(0.0001)
 
     def send(self, msgs: list[dict]) -> None:
+        for hand_over in self.local_composers:  # all before the topic: a checkpoint's
+            for m in msgs:  # verdict does not wait for the primitives published before it
+                hand_over(m)
         for m in msgs:
             if m["kind"] == "trial_start":  # the announcement the composers and monitor check
                 self.pub_runs.publish(to_json(m))

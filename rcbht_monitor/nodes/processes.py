@@ -15,6 +15,18 @@ from collections.abc import Sequence
 READY = {"wrench": 1, "state": 3, "primitives": 3, "summary": 1, "prefix": 1}
 
 
+def ready_counts(together: Sequence[str], ready: dict[str, int] | None = None
+                 ) -> dict[str, int]:
+    """``ready`` (default :data:`READY`) for a layout hosting the ``together`` nodes in one
+    process: composers beside the segmenter take its messages directly, not from the
+    primitives topic."""
+    ready = READY if ready is None else ready
+    if "primitive_segmenter" not in together:
+        return dict(ready)
+    direct = sum(n in together for n in ("behavior_composer", "anytime_composer"))
+    return {**ready, "primitives": ready["primitives"] - direct}
+
+
 def wait_for_graph(node, timeout: float = 30.0, ready: dict[str, int] | None = None
                    ) -> float | None:
     """Wait until every node of the graph subscribes to its inputs (seen from ``node``):

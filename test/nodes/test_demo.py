@@ -72,12 +72,13 @@ def test_demo_warms_up_then_prints_only_the_trials(tmp_path):
 
 
 def test_demo_runs_the_lowest_latency_layout_by_default(tmp_path):
-    """The composer and the monitor share one rcbht_container process unless --separate."""
+    """The segmenter, the composer and the monitor share one rcbht_container process unless
+    --separate."""
     from rcbht_monitor.nodes.demo import NODES, commands
 
     default = commands(tmp_path, "p.yaml")
     names = [Path(c[0]).name for c in default]
-    assert names == ["primitive_segmenter", "anytime_composer", "rcbht_container"]
-    assert default[-1][1:3] == ["behavior_composer", "failure_monitor"]
+    assert names == ["anytime_composer", "rcbht_container"]
+    assert default[-1][1:4] == ["primitive_segmenter", "behavior_composer", "failure_monitor"]
     assert all(c[-2:] == ["--params-file", "p.yaml"] for c in default)
     assert [Path(c[0]).name for c in commands(tmp_path, "p.yaml", separate=True)] == list(NODES)

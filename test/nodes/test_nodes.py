@@ -22,7 +22,7 @@ from rcbht_monitor.io.trials import find_trials, load_trial  # noqa: E402
 from rcbht_monitor.nodes.all_in_one import build  # noqa: E402
 from rcbht_monitor.nodes.common import TOPICS, latched  # noqa: E402
 from rcbht_monitor.nodes.paths import bindir  # noqa: E402
-from rcbht_monitor.nodes.processes import wait_for_graph  # noqa: E402
+from rcbht_monitor.nodes.processes import ready_counts, wait_for_graph  # noqa: E402
 from rcbht_monitor.nodes.verdicts import parse_status  # noqa: E402
 
 from conftest import ROOT, next_domain  # noqa: E402
@@ -72,6 +72,11 @@ def test_graph_verdicts_equal_predict(ros, data_dir, bundle):
     # the monitor took every state summary from the composer beside it, not from the topic
     monitor = next(n for n in nodes if n.get_name() == "failure_monitor")
     assert monitor.handed == sum(v["checkpoint"] != "alarm" for v in want)
+    # and both composers every segmenter message from the segmenter, none from the topic
+    for name in ("behavior_composer", "anytime_composer"):
+        composer = next(n for n in nodes if n.get_name() == name)
+        assert composer.handed > len(folders) * 10, (name, composer.handed)
+        assert not [s for s in composer.subscriptions if s.topic_name.endswith("primitives")]
     assert split(want)[1], "no anytime alarm among these trials: nothing compared"
     assert all(v["complete"] for v in got)
     timed = [v for v in got if "latency_ms" in v]  # where the latency went, over DDS too
@@ -174,14 +179,18 @@ def _outputs(procs, names) -> str:
 
 @pytest.mark.parametrize("layout", ["separate", "container"])
 def test_console_scripts_as_processes(ros, data_dir, bundle, layout):
-    """Each node its own process, or the composer and the monitor in one rcbht_container."""
+    """Each node its own process, or the segmenter, the composer and the monitor in one
+    rcbht_container (the default layout), the composer fed directly: the primitives topic
+    then has the anytime composer alone as subscriber."""
     import rclpy
 
     folder = data_dir / "SIM_HIRO_ONE_SA_ERROR_CHARAC" / "XX+x0.0074"
     params = str(ROOT / "config" / "monitor.yaml")
-    scripts = [("primitive_segmenter",), ("anytime_composer",)]
-    scripts += ([("behavior_composer",), ("failure_monitor",)] if layout == "separate" else
-                [("rcbht_container", "behavior_composer", "failure_monitor")])
+    together = ("primitive_segmenter", "behavior_composer", "failure_monitor")
+    scripts = ([(n,) for n in together] if layout == "separate" else
+               [("rcbht_container", *together)])
+    scripts.append(("anytime_composer",))
+    ready = ready_counts(() if layout == "separate" else together, GRAPH_READY)
     procs = [_spawn_args(s, "--params-file", params, domain=ros.domain_id) for s in scripts]
     try:
         got, _ = listen(ros)
@@ -189,7 +198,7 @@ def test_console_scripts_as_processes(ros, data_dir, bundle, layout):
         # a node still starting when the player plays sees a fragment of the trial (a loaded
         # machine: 'trial-1' verdicts from the samples before the trial name reached it)
         probe = ros.add(rclpy.create_node("graph_probe", context=ros.context))
-        assert wait_for_graph(probe, timeout=60, ready=GRAPH_READY) is not None, (
+        assert wait_for_graph(probe, timeout=60, ready=ready) is not None, (
             _outputs(procs, [s[0] for s in scripts]))
         time.sleep(1.0)  # their discovery of each other may trail this view of it
         player = _spawn("wrench_player", "--params-file", params, "-p", f"trial:={folder}",

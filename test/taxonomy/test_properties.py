@@ -550,13 +550,14 @@ def _bin_means_by_mask(t, y):
        st.integers(0, 2**32 - 1))
 @example([2.9, 2.9, 2.91, 3.0], 0)  # samples on bin edges, a repeated stamp
 def test_pattern_bins_equal_their_mask_definition(times, seed):
-    """The slice-based bin means equal the mask-by-mask definition bit for bit (sorted
-    times with repeats, empty bins, data ending inside the grid)."""
+    """The slice-based bin means equal the mask-by-mask definition up to the order of the
+    additions (sorted times with repeats, empty bins, data ending inside the grid)."""
     from rcbht_monitor.features.pattern import _bin_means
 
     t = np.sort(np.round(np.asarray(times), 3))
     y = np.random.default_rng(seed).normal(size=(len(t), 6))
-    assert np.array_equal(_bin_means(t, y), _bin_means_by_mask(t, y))
+    np.testing.assert_allclose(_bin_means(t, y), _bin_means_by_mask(t, y), rtol=1e-12,
+                               atol=1e-15)
 
 
 def in_window(s, e, w0, w1):
