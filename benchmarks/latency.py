@@ -1,4 +1,5 @@
-"""ROS 2 benchmark: the node graph as separate processes, replaying dev trials.
+"""ROS 2 benchmark: the node graph as processes (the launch files' layout unless told
+otherwise), replaying dev trials.
 
 Measures, per replay rate: samples published vs samples encoded (lost), the wall latency from
 the state message to its verdict (p50, p99) and from a prefix to its anytime alarm, CPU of
@@ -8,8 +9,9 @@ and model. Prints JSON.
     .venv/bin/python benchmarks/latency.py ../shared/data/hiro_snap --rates 1 5 --trials 12
     .venv/bin/python benchmarks/latency.py ../shared/data/hiro_snap --rates 5 --trials 0   # all
     .venv/bin/python benchmarks/latency.py ../shared/data/hiro_snap --realtime 50  # SCHED_FIFO
+    .venv/bin/python benchmarks/latency.py ../shared/data/hiro_snap --separate  # a process each
     .venv/bin/python benchmarks/latency.py ../shared/data/hiro_snap --together behavior_composer \
-        failure_monitor                                       # the two in one process
+        failure_monitor                                       # only these two in one process
     .venv/bin/python benchmarks/latency.py ../shared/data/hiro_snap --sensor-rate 1000 --rates 1
                                 # real 1 kHz input: the trials interpolated, noise added
 """

@@ -261,13 +261,19 @@ def compare(got: list[dict], want: list[dict]) -> dict:
 
 
 def add_layout_arguments(ap) -> None:
-    """``--realtime`` and ``--together`` for the benchmark scripts (see :func:`layout`)."""
+    """``--realtime``, ``--together`` and ``--separate`` for the benchmark scripts (see
+    :func:`layout`); the default layout is the launch files' (``nodes.demo.TOGETHER``)."""
+    from rcbht_monitor.nodes.demo import TOGETHER
+
     ap.add_argument("--realtime", type=int, default=0, metavar="PRIORITY",
                     help="SCHED_FIFO priority (1-99) for the segmenter, composer and monitor "
                          "(the state path; needs CAP_SYS_NICE or an rtprio limit)")
-    ap.add_argument("--together", nargs="+", default=[], metavar="NODE",
-                    help="host these nodes in one rcbht_container process, e.g. "
-                         "behavior_composer failure_monitor")
+    group = ap.add_mutually_exclusive_group()
+    group.add_argument("--together", nargs="+", default=list(TOGETHER), metavar="NODE",
+                       help="host these nodes in one rcbht_container process (default: the "
+                            f"launch files' layout, {' '.join(TOGETHER)})")
+    group.add_argument("--separate", dest="together", action="store_const", const=[],
+                       help="every node a process of its own")
 
 
 def layout(args) -> dict:

@@ -9,8 +9,9 @@ nothing was lost, every verdict arrived and equals predict.
 
     .venv/bin/python benchmarks/soak.py ../shared/data/hiro_snap --repeat 6        # ~65 min
     .venv/bin/python benchmarks/soak.py ../shared/data/hiro_snap --trials 8 --repeat 2  # ~1 min
-    .venv/bin/python benchmarks/soak.py ../shared/data/hiro_snap --repeat 1 --together \
-        behavior_composer failure_monitor --realtime 50   # the low-latency layout, ~11 min
+    .venv/bin/python benchmarks/soak.py ../shared/data/hiro_snap --repeat 1   # one pass, ~11 min
+    .venv/bin/python benchmarks/soak.py ../shared/data/hiro_snap --repeat 1 --realtime 50
+                                # the state path on SCHED_FIFO (--separate: a process each)
 """
 
 from __future__ import annotations

@@ -51,8 +51,8 @@ def _spawn(script: str, *ros_args: str, domain: int) -> subprocess.Popen:
 @pytest.mark.ros
 def test_soak_script_short_variant(ros, data_dir, tmp_path):
     """The CI variant of benchmarks/soak.py (the hour-long soak through the node graph as
-    processes): 8 trials twice at 1 kHz; nothing lost, every verdict and alarm as predicted,
-    the memory series reported."""
+    processes, in the launch files' layout): 8 trials twice at 1 kHz; nothing lost, every
+    verdict and alarm as predicted, the memory series reported."""
     out = tmp_path / "soak.json"
     proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "soak.py"), str(data_dir),
                            "--trials", "8", "--repeat", "2", "--memory-every", "5",
@@ -65,8 +65,9 @@ def test_soak_script_short_variant(ros, data_dir, tmp_path):
     assert report["verdicts_equal_predict"] and report["node_died"] is None
     assert report["graph_ready_s"] is not None  # every node listened before the first sample
     mem = report["memory_summary_mib"]
-    assert set(mem) == {"primitive_segmenter", "behavior_composer", "anytime_composer",
-                        "failure_monitor"}
+    # the launch files' layout: the state path in one process, the anytime composer apart
+    assert set(mem) == {"primitive_segmenter+behavior_composer+failure_monitor",
+                        "anytime_composer"}
     assert all(m["warm"] > 0 and m["end"] > 0 for m in mem.values())
 
 
