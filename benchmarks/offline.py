@@ -1,7 +1,8 @@
-"""Offline vs streaming encoding speed, the online == offline check, and the composer core's
-time per state checkpoint.
+"""Offline vs streaming encoding speed, the online == offline check, the composer core's
+time per state checkpoint, and the compute of the state path per state verdict.
 
     python benchmarks/offline.py DATASET... [--profile online] [--limit N] [--composer]
+    python benchmarks/offline.py DATASET... --state-path
 
 prints one JSON report (``make bench`` runs it on the dev data)."""
 
@@ -180,16 +181,64 @@ def composer_bench(trials: list[Trial], profile: str | None = "online") -> dict:
             "summaries_equal": equal}
 
 
+def state_path_bench(trials: list[Trial], profile: str | None = "online") -> dict:
+    """The compute between a state message and its verdict, per state that a later one
+    closes, as the default layout runs it in one process (no ROS, no waiting): the segmenter
+    core from the state message to the checkpoint (the first sample after it, the Approach
+    pattern features), the composer core's summary, the monitor core's verdict (shipped
+    bundle). p50/p99/max ms of each and of their sum: the floor under the ROS latency."""
+    from rcbht_monitor.io.playback import playback_of
+    from rcbht_monitor.learn.bundle import load_bundle
+    from rcbht_monitor.online.composer import ComposerCore
+    from rcbht_monitor.online.monitor import MonitorCore
+    from rcbht_monitor.online.segmenter import SegmenterCore
+
+    cfg = load_config(profile)
+    bundle = load_bundle(None)
+    bundle.warm_up()
+    ms: dict[str, list[float]] = {"segmenter": [], "composer": [], "monitor": [], "total": []}
+    for tr in trials:
+        play = playback_of(tr)
+        seg, composer, monitor = SegmenterCore(cfg), ComposerCore(cfg), MonitorCore(bundle)
+        seg.set_trial_name(play.trial_id)
+        for k, names in play.events():
+            t0 = time.perf_counter()
+            out = [m for name in names for m in seg.state(name, 2 * k + 1)]
+            out += seg.wrench(round(float(play.t[k]) * 1e9), play.wrench[k].tolist(), 2 * k + 2)
+            t1 = time.perf_counter()
+            for m in out:
+                if m["kind"] != "checkpoint":
+                    composer.primitive(m)
+                    continue
+                t2 = time.perf_counter()
+                summary = composer.checkpoint(m)
+                t3 = time.perf_counter()
+                monitor.summary(summary)
+                t4 = time.perf_counter()
+                if m["checkpoint"] != "end":  # a state's verdict (the end waits for quiet)
+                    stages = (t1 - t0, t3 - t2, t4 - t3)
+                    for name, x in zip(ms, (*stages, sum(stages))):
+                        ms[name].append(1000 * x)
+
+    def pct(a: list[float]) -> dict:
+        return {"p50": round(float(np.percentile(a, 50)), 2),
+                "p99": round(float(np.percentile(a, 99)), 2), "max": round(max(a), 2)}
+
+    return {"profile": cfg.profile.name, "trials": len(trials), "machine": machine(),
+            "state_verdicts": len(ms["total"]), "compute_ms": {k: pct(a) for k, a in ms.items()}}
+
+
 def main(argv: list[str] | None = None) -> int:
     import argparse
     import json
 
-    from rcbht_monitor.taxonomy.config import PROFILES, default_profile
+    from rcbht_monitor.taxonomy.config import default_profile
 
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("datasets", nargs="+", help="dataset or trial folders")
-    ap.add_argument("--profile", choices=PROFILES, default=default_profile(),
+    ap.add_argument("--profile", choices=sorted(load_config().task.profiles),
+                    default=default_profile(),
                     help="taxonomy threshold profile (default: %(default)s)")
     ap.add_argument("--limit", type=int, default=None, help="at most this many trials")
     ap.add_argument("--repeat", type=int, default=3,
@@ -198,7 +247,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--composer", action="store_true",
                     help="instead: the composer core's time per state checkpoint, on its "
                     "settled rows and from scratch (p50/p99/max ms and their ratio)")
+    ap.add_argument("--state-path", action="store_true",
+                    help="instead: the compute of the state path per state verdict (segmenter, "
+                    "composer and monitor cores, p50/p99/max ms)")
     args = ap.parse_args(argv)
+    if args.state_path:
+        trials = list(islice(iter_trials(args.datasets), args.limit))
+        if not trials:
+            raise SystemExit("no trials found in the given paths")
+        print(json.dumps(state_path_bench(trials, args.profile), indent=1))
+        return 0
     if args.composer:
         trials = list(islice(iter_trials(args.datasets), args.limit))
         if not trials:
