@@ -19,6 +19,7 @@ import json
 import math
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -81,8 +82,9 @@ def _trial_result(tb: PrefixTable, p: np.ndarray, policy: Policy) -> dict:
 
 
 def _swept(policy: ContactStatePolicy, thr: float) -> ContactStatePolicy:
-    """The policy with one threshold ``thr`` for every state (the trade-off sweep)."""
-    return ContactStatePolicy(thr, thr, policy.k)
+    """The policy with one threshold ``thr`` for every state (the trade-off sweep; its k
+    and novelty gate kept)."""
+    return replace(policy, first=thr, later=thr)
 
 
 def _result_at(tb: PrefixTable, j: int | None, policy: dict) -> dict:
@@ -185,13 +187,14 @@ def domain_protocol(tables: Sequence[PrefixTable], repeats: int, seed: int = 0,
                                            [0.97, 0.98, 0.99, 0.995, 0.999, 0.9999,
                                             0.99999, THRESHOLD_CAP]]))
     runs, curves, per_trial, policies, fit_s = [], [], [], [], []
-    ungated_runs, ungated_policies = [], []
+    ungated_runs, ungated_policies, no_gate_runs = [], [], []
     examples: dict[str, dict] = {}
     ex_idx = _pick_examples(tables)
     for r in progress(range(repeats), desc="repeats", unit="rep"):
         items: list[tuple[PrefixTable, np.ndarray, ContactStatePolicy] | None] = \
             [None] * len(tables)
         ungated: list[dict | None] = [None] * len(tables)
+        no_gate: list[dict | None] = [None] * len(tables)
         kf = StratifiedKFold(k, shuffle=True, random_state=seed + r)
         for tr, te in kf.split(np.zeros(len(y)), y):
             t_fit = time.perf_counter()
@@ -203,9 +206,12 @@ def domain_protocol(tables: Sequence[PrefixTable], repeats: int, seed: int = 0,
             for i in te:
                 items[i] = (tables[i], model.p_table(tables[i]), model.policy)
                 ungated[i] = _trial_result(tables[i], items[i][1], alt)
+                no_gate[i] = _trial_result(tables[i], items[i][1],
+                                           replace(model.policy, novelty_gate=None))
         res = [_trial_result(*it) for it in items]
         runs.append(_summary(res))
         ungated_runs.append(_summary(ungated))
+        no_gate_runs.append(_summary(no_gate))
         per_trial.append(res)
         curves.append(_curve(items, thresholds))
         if r == 0:
@@ -254,6 +260,8 @@ def domain_protocol(tables: Sequence[PrefixTable], repeats: int, seed: int = 0,
             "runs": runs, "curve": curve, "policies": policies, "examples": examples,
             "ungated_policy": {"summary": {"/".join(kk): _agg(ungated_runs, kk) for kk in keys},
                                "runs": ungated_runs, "policies": ungated_policies},
+            "no_novelty_gate": {"summary": {"/".join(kk): _agg(no_gate_runs, kk)
+                                            for kk in keys}, "runs": no_gate_runs},
             "missed_failures": missed, "false_alarm_trials": false_alarms,
             "fit_seconds_mean": float(np.mean(fit_s))}
 
@@ -450,6 +458,22 @@ def targets(metrics: dict) -> list[dict]:
     return rows
 
 
+
+def _comparison_rows(metrics: dict, doms: Sequence[str], rows: Sequence[tuple],
+                     part: str) -> list[str]:
+    """Table rows of a comparison policy's summary (``part`` of each domain's metrics)."""
+    lines = []
+    for key, name, pct, unit in rows:
+        cells = []
+        for d in doms:
+            s = metrics["domains"][d][part]["summary"][key]
+            txt = f"{_fmt(s['mean'], pct, unit)} [{_fmt(s['min'], pct)}, {_fmt(s['max'], pct)}]"
+            if s["undefined"]:
+                txt += f" (n/a in {s['undefined']} repeats)"
+            cells.append(txt)
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return lines
+
 def _fmt(v, pct: bool = False, unit: str = "") -> str:
     if v is None:
         return "n/a"
@@ -570,6 +594,11 @@ def write_anytime_report(metrics: dict, out_dir: str | Path) -> Path:
                 txt += f" (n/a in {s['undefined']} repeats)"
             cells.append(txt)
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += ["", "## For comparison: without the novelty gate", "",
+              "The same models, folds and policies, the novelty gate left out (the policy of "
+              "bundle format rcbht.model/4).", "",
+              "| | " + " | ".join(doms) + " |", "|---" * (len(doms) + 1) + "|"]
+    lines += _comparison_rows(metrics, doms, rows[:5], "no_novelty_gate")
     lines += ["", "## For comparison: the ungated policy", "",
               "The same models and folds; alarm at k consecutive evaluations >= one "
               "threshold, contact or not (shipped up to bundle format rcbht.model/3), chosen "
@@ -577,15 +606,7 @@ def write_anytime_report(metrics: dict, out_dir: str | Path) -> Path:
               f"floor({metrics.get('fa_tolerance', 0):.3g} n) false alarms on the n training "
               f"successes, + {metrics['margin_logit']} in logit.", "",
               "| | " + " | ".join(doms) + " |", "|---" * (len(doms) + 1) + "|"]
-    for key, name, pct, unit in rows[:5]:
-        cells = []
-        for d in doms:
-            s = metrics["domains"][d]["ungated_policy"]["summary"][key]
-            txt = f"{_fmt(s['mean'], pct, unit)} [{_fmt(s['min'], pct)}, {_fmt(s['max'], pct)}]"
-            if s["undefined"]:
-                txt += f" (n/a in {s['undefined']} repeats)"
-            cells.append(txt)
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += _comparison_rows(metrics, doms, rows[:5], "ungated_policy")
     lines += ["", "## Policies chosen on the training folds", ""]
     for d in doms:
         r = metrics["domains"][d]

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -30,7 +30,9 @@ ALARM = "alarm"  # the checkpoint name of an anytime alarm (as ``rcbht predict``
 # the alarm the ungated k-of-threshold policy (shipped up to bundle format rcbht.model/3)
 # would raise: kept beside the monitor's own, counted only when a summary asks for it
 ALARM_UNGATED = "alarm:ungated"
-ALARMS = (ALARM, ALARM_UNGATED)
+# the monitor's contact-gated alarm without its novelty gate (bundle format rcbht.model/4)
+ALARM_NO_NOVELTY = "alarm:no-novelty-gate"
+ALARMS = (ALARM, ALARM_UNGATED, ALARM_NO_NOVELTY)
 UNCERTAIN = "uncertain"
 FRACTIONS = (0.25, 0.5, 0.75, 1.0)  # "alarmed by this fraction of the trial"
 CONTACT_DELAYS = (0.1, 0.2, 0.3, 0.5)  # s, "alarmed within this delay after contact"
@@ -42,13 +44,15 @@ class Decision:
 
     ``t``: message time from the trial's first sample when the monitor gives it (a
     checkpoint's last sample; the alarm's grid time). ``outcome``: the three-outcome
-    verdict when the model gives one (None: the verdict is confident)."""
+    verdict when the model gives one (None: the verdict is confident). ``novelty``: the
+    input's (a checkpoint's features; the alarm's prefix row), when known."""
 
     checkpoint: str
     t: float
     verdict: str
     p_failure: float
     outcome: str | None = None
+    novelty: float | None = None
 
     @property
     def uncertain(self) -> bool:
@@ -190,22 +194,32 @@ def checkpoint_decisions(models: Mapping[str, Any], info: Mapping[str, Mapping[s
         spec = FeatureSpec.from_dict(info[use]["spec"])
         x = spec.vector(cp.encoding)
         p = round(float(models[use].p_failure(x)), 6)  # as the monitor publishes and decides
-        outcome = decisions[use].decide(p, np.asarray(x, float))[0] if decisions else None
+        outcome, novelty = None, None
+        if decisions:
+            outcome, _, novelty = decisions[use].decide(p, np.asarray(x, float))
         out.append(Decision(name, float(e.trial.t[cp.n_samples - 1]) - t0,
-                            "failure" if p >= 0.5 else "success", p, outcome))
+                            "failure" if p >= 0.5 else "success", p, outcome, novelty))
     return out
 
 
 def anytime_decisions(model: Any, ungated: Any, table: PrefixTable) -> list[Decision]:
-    """The anytime alarm of a trial under a fitted prefix model and its (contact-gated)
-    policy, and the one the ``ungated`` policy would raise (:data:`ALARM_UNGATED`); none,
-    one or both."""
+    """The anytime alarm of a trial under a fitted prefix model and its (contact- and
+    novelty-gated) policy, the one the ``ungated`` policy would raise
+    (:data:`ALARM_UNGATED`) and the one of the policy without its novelty gate
+    (:data:`ALARM_NO_NOVELTY`); none, one or more. Each carries its prefix row's novelty
+    (None without a gate)."""
     p = model.p_table(table)
+    policy = model.policy
+    gate = policy.novelty_gate
     out = []
-    for kind, j in ((ALARM, model.policy.first_alarm_table(table, p)),
-                    (ALARM_UNGATED, ungated.first_alarm(p))):
+    for kind, j in ((ALARM, policy.first_alarm_table(table, p)),
+                    (ALARM_UNGATED, ungated.first_alarm(p)),
+                    (ALARM_NO_NOVELTY, replace(policy, novelty_gate=None).first_alarm_table(
+                        table, p))):
         if j is not None:
-            out.append(Decision(kind, float(table.times[j] - table.t0), "failure", float(p[j])))
+            novelty = gate.score(table.X[j]) if gate is not None else None
+            out.append(Decision(kind, float(table.times[j] - table.t0), "failure", float(p[j]),
+                                novelty=novelty))
     return out
 
 
@@ -334,7 +348,8 @@ def repeated(make_splits: Callable[[int], Splits], encoded: Sequence[EncodedTria
 
 # the latched alarm with another anytime alarm than the monitor's (same models, same folds)
 VARIANTS = {"checkpoint verdicts only": None,
-            "ungated anytime policy (shipped up to rcbht.model/3)": ALARM_UNGATED}
+            "ungated anytime policy (shipped up to rcbht.model/3)": ALARM_UNGATED,
+            "anytime policy without its novelty gate (rcbht.model/4)": ALARM_NO_NOVELTY}
 
 
 def by_domain(encoded: Sequence[EncodedTrial]) -> dict[str, list[EncodedTrial]]:

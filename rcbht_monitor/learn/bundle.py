@@ -39,7 +39,7 @@ from rcbht_monitor.learn.uncertainty import DecisionScorer
 from rcbht_monitor.taxonomy.config import TaxonomyConfig, load_config
 from rcbht_monitor.taxonomy.task import Task, TaskError, load_task, task_from_identity
 
-FORMAT = "rcbht.model/4"  # /4: the anytime field 'policy' is contact-gated, per state
+FORMAT = "rcbht.model/5"  # /5: the anytime policy has a novelty gate ('anytime.novelty')
 DEFAULT_MODEL = "default_model.npz"
 META = "meta.json"
 MAX_BYTES = 256 * 2**20  # a bundle larger than this once unpacked is refused
@@ -176,10 +176,13 @@ class ModelBundle:
         table = prefix_table(trial, self.config, self.anytime.eval_period, cache_dir=None)
         # row by row, as the online monitor scores them (a batch may round differently)
         p = [float(self.anytime.p_failure_rows(x)[0]) for x in table.X]
-        j = self.anytime.policy.first_alarm_table(table, p)
+        policy = self.anytime.policy
+        j = policy.first_alarm_table(table, p)
         if j is None:
             return None
-        return alarm_record(trial.id, float(table.times[j]) - table.t0, float(p[j]))
+        gate = policy.novelty_gate
+        novelty = gate.score(table.X[j]) if gate is not None else None
+        return alarm_record(trial.id, float(table.times[j]) - table.t0, float(p[j]), novelty)
 
     # ------------------------------------------------------------------ persistence
     def parts(self) -> tuple[dict[str, Any], Arrays]:
@@ -231,12 +234,13 @@ def _payload_sha(blobs: Mapping[str, bytes]) -> str:
     return h.hexdigest()
 
 
-def alarm_record(trial: str, t: float, p: float) -> dict[str, Any]:
+def alarm_record(trial: str, t: float, p: float, novelty: float | None = None
+                 ) -> dict[str, Any]:
     """An anytime alarm in the ``rcbht predict`` schema (``t``: message time of the alarm,
-    seconds from the trial's first sample)."""
+    seconds from the trial's first sample; ``novelty``: its prefix's, from the gate)."""
     return {"trial": trial, "checkpoint": "alarm", "verdict": "failure",
             "p_failure": round(p, 6), "failure_class": None, "outcome": "failure",
-            "novelty": None, "uncertain_reason": None, "t": round(t, 9)}
+            "novelty": novelty, "uncertain_reason": None, "t": round(t, 9)}
 
 
 def default_model_path() -> Path:
@@ -317,6 +321,11 @@ def _read(path: Path, raw: bytes) -> tuple[dict[str, Any], dict[str, np.ndarray]
                                "policy; this version reads " + FORMAT + " (a contact-gated "
                                "policy with 'threshold_first_state', 'threshold_later' and "
                                "'k'): retrain it with `rcbht train`")
+    if isinstance(meta, dict) and meta.get("format") == "rcbht.model/4":
+        raise ModelBundleError(f"model bundle {path} is of format rcbht.model/4, which has no "
+                               "field 'scorers.anytime.novelty' (the anytime alarm's novelty "
+                               f"gate and its reference rows); this version reads {FORMAT}: "
+                               "retrain it with `rcbht train`")
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         found = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
         raise ModelBundleError(f"{path} is not an rcbht model bundle of format {FORMAT} "

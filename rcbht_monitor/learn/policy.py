@@ -12,9 +12,18 @@ is the smallest with no training success alarming among the gated evaluations it
 plus ``MARGIN_LOGIT`` in logit space (floor 0.5, cap 1 - 1e-6); then the ``k`` that alarms
 most training failures, ties broken by the earlier median alarm, then the smaller k.
 
+**The novelty gate** (``novelty_gate``, a :class:`~rcbht_monitor.learn.uncertainty.PrefixNovelty`
+fitted on the training trials' prefix rows at or after contact): an evaluation that would
+count (contact seen, ``p`` at the state's threshold) but whose prefix row is novel (its
+novelty above the gate's threshold) does not count, and breaks a run of ``k``: a prefix
+unlike every training trial's never raises the alarm, as a novel checkpoint input is
+``uncertain`` and never latches. The novelty is computed only for evaluations that would
+count (the others cannot alarm anyway).
+
 Online, :meth:`ContactStatePolicy.start` gives a per-trial :class:`ContactAlarmState`:
-``step(p, state_index, contact_seen)`` once per grid evaluation; offline,
-:meth:`ContactStatePolicy.first_alarm` runs that same state over a trial's sequences.
+``step(p, state_index, contact_seen, x)`` once per grid evaluation (``x``: the prefix
+feature row, for the gate); offline, :meth:`ContactStatePolicy.first_alarm` runs that same
+state over a trial's sequences.
 
 **The ungated policy** (:class:`AlarmPolicy`, :func:`choose_policy`; shipped up to bundle
 format ``rcbht.model/3``, now a comparison in ``rcbht evaluate`` only): ``p_failure >=
@@ -29,9 +38,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
+
+from rcbht_monitor.learn.uncertainty import PrefixNovelty
 
 
 @dataclass(frozen=True)
@@ -137,11 +148,13 @@ POLICY_KIND = "contact-state"  # the ``kind`` of the shipped policy in a bundle
 @dataclass(frozen=True)
 class ContactStatePolicy:
     """Alarm after first contact when ``p >= first`` (the task's first state) or ``p >=
-    later`` (any later state) for ``k`` gated evaluations in a row (module doc)."""
+    later`` (any later state) for ``k`` gated evaluations in a row, none of them novel to
+    ``novelty_gate`` (None: no novelty gate) (module doc)."""
 
     first: float
     later: float
     k: int = 1
+    novelty_gate: PrefixNovelty | None = field(default=None, compare=False, repr=False)
 
     def threshold(self, state_index: int) -> float:
         """The threshold that governs an evaluation in the state of index ``state_index``."""
@@ -152,23 +165,29 @@ class ContactStatePolicy:
         return ContactAlarmState(self)
 
     def first_alarm(self, p: Sequence[float], state: Sequence[int],
-                    contact_seen: Sequence[bool]) -> int | None:
+                    contact_seen: Sequence[bool], X: np.ndarray | None = None,
+                    novelty: Sequence[float] | None = None) -> int | None:
         """Index of the evaluation at which the (single) alarm fires, or None: the online
-        state stepped over the sequences."""
+        state stepped over the sequences (for the gate, ``X``: the prefix feature rows, or
+        ``novelty``: their scores, e.g. leave-one-trial-out ones of a training trial)."""
         st = self.start()
         for j, (v, s, c) in enumerate(zip(p, state, contact_seen)):
-            if st.step(float(v), int(s), bool(c)):
+            x = None if X is None else X[j]
+            if st.step(float(v), int(s), bool(c), x,
+                       None if novelty is None else float(novelty[j])):
                 return j
         return None
 
     def first_alarm_table(self, tb, p: Sequence[float]) -> int | None:
-        """:meth:`first_alarm` of a prefix table (anything with ``times``, ``state`` and
-        ``contact``) and its ``p``."""
-        return self.first_alarm(p, tb.state, contact_seen(tb.times, tb.contact))
+        """:meth:`first_alarm` of a prefix table (anything with ``times``, ``state``,
+        ``contact`` and ``X``) and its ``p``."""
+        return self.first_alarm(p, tb.state, contact_seen(tb.times, tb.contact), tb.X)
 
     def to_dict(self) -> dict:
         return {"kind": POLICY_KIND, "threshold_first_state": self.first,
-                "threshold_later": self.later, "k": self.k, "gate": "contact"}
+                "threshold_later": self.later, "k": self.k, "gate": "contact",
+                "novelty_threshold": None if self.novelty_gate is None
+                else self.novelty_gate.threshold}
 
     @classmethod
     def from_dict(cls, d: dict) -> ContactStatePolicy:
@@ -199,15 +218,25 @@ class ContactAlarmState:
     steps: int = 0
     fired: bool = False
     fired_at: int | None = None
+    novelty: float | None = None  # the last evaluation's prefix novelty, when computed
 
-    def step(self, p: float, state_index: int, contact_seen: bool) -> bool:
-        """Feed the next evaluation: its ``p_failure``, the index of the state it is in, and
-        whether first contact was detected by its grid time. True exactly once, at the
-        evaluation that alarms."""
+    def step(self, p: float, state_index: int, contact_seen: bool,
+             x: np.ndarray | None = None, novelty: float | None = None) -> bool:
+        """Feed the next evaluation: its ``p_failure``, the index of the state it is in,
+        whether first contact was detected by its grid time and, with a novelty gate, its
+        prefix feature row ``x`` (or its score ``novelty``). True exactly once, at the
+        evaluation that alarms; :attr:`novelty` is the score when the gate computed one."""
         self.steps += 1
+        self.novelty = None
         if self.fired:
             return False
         hit = contact_seen and p >= self.policy.threshold(state_index)
+        gate = self.policy.novelty_gate
+        if hit and gate is not None:
+            if novelty is None and x is None:
+                raise ValueError("a novelty-gated policy needs the prefix feature row")
+            self.novelty = gate.score(x) if novelty is None else novelty
+            hit = not gate.novel(self.novelty)
         self.run = self.run + 1 if hit else 0
         if self.run >= self.policy.k:
             self.fired, self.fired_at = True, self.steps - 1

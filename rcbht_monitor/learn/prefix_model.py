@@ -13,7 +13,11 @@ one by up to 1.7 N before contact, and contact forces reach 10-60 N.)
 **Model.** Standardised features, a class-balanced L2 logistic regression, and a Platt
 sigmoid (class-balanced) fitted on out-of-fold decision values of an inner 3-fold split *by
 trial* of the training trials, so ``p_failure`` is calibrated on prefixes of trials the
-scoring model did not see. The training rows are subsampled to at most ``max_rows``
+scoring model did not see. The policy's novelty gate
+(:func:`~rcbht_monitor.learn.uncertainty.fit_prefix_novelty`) is fitted on the training
+trials' prefix rows at or after their first contact, after the policy's thresholds; the
+training trials' inner-CV alarms (:attr:`PrefixModel.oof_alarm_`) are gated with their
+leave-one-trial-out novelty. The training rows are subsampled to at most ``max_rows``
 (deterministic with the seed). The fitted model ships as a
 :class:`~rcbht_monitor.learn.scoring.PrefixScorer`.
 
@@ -24,6 +28,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 from sklearn.linear_model import LogisticRegression
@@ -38,10 +43,12 @@ from rcbht_monitor.features.prefix import (
     ContactDetector,
     PrefixTable,
     current_state,
+    prefix_features,
 )
 from rcbht_monitor.features.stream import EVAL_PERIOD, to_ns
-from rcbht_monitor.learn.policy import ContactStatePolicy, choose_contact_policy
+from rcbht_monitor.learn.policy import ContactStatePolicy, choose_contact_policy, contact_seen
 from rcbht_monitor.learn.scoring import LogisticScorer, Platt, PrefixScorer
+from rcbht_monitor.learn.uncertainty import fit_prefix_novelty
 from rcbht_monitor.taxonomy.config import TaxonomyConfig, load_config
 from rcbht_monitor.taxonomy.encoder import Encoder, Encoding
 
@@ -88,11 +95,12 @@ class PrefixModel:
     """Scores a prefix: ``p_failure`` of the trial so far, plus its default alarm policy."""
 
     def __init__(self, seed: int = 0, max_rows: int = MAX_ROWS, profile: str = "online",
-                 eval_period: float = EVAL_PERIOD) -> None:
+                 eval_period: float = EVAL_PERIOD, novelty_gate: bool = True) -> None:
         self.seed = seed
         self.max_rows = max_rows
         self.profile = profile
         self.eval_period = eval_period
+        self.novelty_gate = novelty_gate
 
     def fit(self, tables: Sequence[PrefixTable]) -> PrefixModel:
         """Train on the prefixes of ``tables`` (their trials only); choose the policy on
@@ -120,13 +128,28 @@ class PrefixModel:
         oof_p = [platt(d) for d in oof_d]
         self.oof_p_ = oof_p  # the training trials' out-of-fold p (policy experiments)
         self.policy_, self.policy_candidates_ = choose_contact_policy(tables, oof_p)
+        loo = self._fit_gate(tables) if self.novelty_gate else [None] * len(tables)
         # inner-CV alarms of the training trials (the decision policy counts them)
-        self.oof_alarm_ = np.array([self.policy_.first_alarm_table(tb, p) is not None
-                                    for tb, p in zip(tables, oof_p)], bool)
+        self.oof_alarm_ = np.array([self.policy_.first_alarm(
+            p, tb.state, contact_seen(tb.times, tb.contact), novelty=nov) is not None
+            for tb, p, nov in zip(tables, oof_p, loo)], bool)
         self.trained_on_ = {"trials": len(tables), "failures": int(y.sum()),
                             "rows": int(len(y_rows))}
         self.scorer_ = self.scorer()
         return self
+
+    def _fit_gate(self, tables: Sequence[PrefixTable]) -> list[np.ndarray]:
+        """Attach the novelty gate to the chosen policy; per training trial the leave-one-
+        trial-out novelty of each of its rows (NaN before contact, where it is not used)."""
+        seen = [contact_seen(tb.times, tb.contact) for tb in tables]
+        gate, loo = fit_prefix_novelty([tb.X[m] for tb, m in zip(tables, seen)])
+        self.policy_ = replace(self.policy_, novelty_gate=gate)
+        out = []
+        for m, scores in zip(seen, loo):
+            nov = np.full(len(m), np.nan)
+            nov[m] = scores
+            out.append(nov)
+        return out
 
     @property
     def policy(self) -> ContactStatePolicy:
@@ -184,11 +207,13 @@ class AnytimeMonitor:
 
     def _evaluate(self) -> dict:
         enc = self.encoder.snapshot()
-        p = self.model.p_failure(enc)
+        x = prefix_features(enc)
+        p = float(self.model.p_failure_rows(x)[0])
         state = self.config.states.index(current_state(enc)[0])
         c = self.contact.contact
         row = {"t": self.next_ns / 1e9, "n": enc.n_samples, "p_failure": p, "contact": c,
-               "alarm": self.alarm.step(p, state, c is not None)}
+               "alarm": self.alarm.step(p, state, c is not None, x)}
+        row["novelty"] = self.alarm.novelty
         self.history.append(row)
         self.next_ns += self.period_ns
         return row

@@ -17,20 +17,23 @@ presence, dtype and shape and raises :class:`ValueError` naming the field that d
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from rcbht_monitor.features.prefix import FEATURES_VERSION, prefix_features
 from rcbht_monitor.learn.policy import ContactStatePolicy
+from rcbht_monitor.learn.uncertainty import PrefixNovelty
 from rcbht_monitor.taxonomy.encoder import Encoding
 
 
 @dataclass(frozen=True)
 class PrefixScorer:
-    """What a bundle ships for anytime detection: the prefix model's scorer, the alarm policy,
-    the grid period and the taxonomy profile its features were computed with."""
+    """What a bundle ships for anytime detection: the prefix model's scorer, the alarm policy
+    (with its novelty gate: field ``novelty``, the reference rows under
+    ``anytime/novelty/...``), the grid period and the taxonomy profile its features were
+    computed with."""
 
     model: LogisticScorer
     policy: ContactStatePolicy
@@ -47,8 +50,13 @@ class PrefixScorer:
 
     def parts(self, prefix: str) -> tuple[dict[str, Any], Arrays]:
         params, arrays = self.model.parts(prefix)
+        gate = self.policy.novelty_gate
+        if gate is None:
+            raise ValueError("an anytime scorer without a novelty gate cannot be saved")
+        gate_params, gate_arrays = gate.parts(f"{prefix}/novelty")
         return {**params, "eval_period": self.eval_period, "profile": self.profile,
-                "policy": self.policy.to_dict(), "features": FEATURES_VERSION}, arrays
+                "policy": self.policy.to_dict(), "features": FEATURES_VERSION,
+                "novelty": gate_params}, {**arrays, **gate_arrays}
 
     @classmethod
     def from_parts(cls, params: Mapping[str, Any], arrays: Mapping[str, np.ndarray],
@@ -64,7 +72,10 @@ class PrefixScorer:
         if period <= 0:
             raise ValueError(f"{prefix}: parameter 'eval_period' must be positive")
         model = LogisticScorer.from_parts(params, arrays, prefix)
-        return cls(model, policy, period, str(params.get("profile")))
+        gate = PrefixNovelty.from_parts(params.get("novelty"), arrays, f"{prefix}/novelty",
+                                        model.n_features)
+        return cls(model, replace(policy, novelty_gate=gate), period,
+                   str(params.get("profile")))
 
 
 Arrays = dict[str, np.ndarray]

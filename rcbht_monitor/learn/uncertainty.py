@@ -44,7 +44,7 @@ numpy only.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -292,3 +292,140 @@ class DecisionScorer:
             raise ValueError(f"field {name!r} has {raw.shape[1]} columns, {n_features} "
                              "expected")
         return cls.build(raw, k, CheckpointDecision.from_dict(params, prefix))
+
+
+# --------------------------------------------------------------------- anytime prefixes
+
+PREFIX_ROWS_PER_TRIAL = 5  # reference rows kept per training trial (evenly spaced)
+
+
+def _spread(n: int, keep: int) -> np.ndarray:
+    """``keep`` indices spread evenly over ``range(n)`` (all of them when ``n <= keep``)."""
+    if n <= keep:
+        return np.arange(n)
+    return np.unique(np.round(np.linspace(0, n - 1, keep)).astype(int))
+
+
+@dataclass(frozen=True)
+class PrefixNovelty:
+    """Novelty of an anytime prefix row: the RMS distance, in units of
+    :func:`novelty_scale`, to its ``k``-th nearest training *trial*, a trial's distance being
+    that of its nearest reference row (rows of one trial are near each other, so counting
+    rows would let one trial vouch for its neighbourhood). ``reference``: raw prefix feature
+    rows of the training trials at or after their first contact (at most
+    :data:`PREFIX_ROWS_PER_TRIAL` a trial, evenly spaced), ``group``: the training trial of
+    each row (non-decreasing). ``threshold``: a row scoring above it is novel, and never
+    raises the anytime alarm (:class:`~rcbht_monitor.learn.policy.ContactAlarmState`)."""
+
+    reference: np.ndarray  # (n, d)
+    group: np.ndarray  # (n,) int, non-decreasing
+    k: int
+    threshold: float
+    scale: np.ndarray
+
+    @classmethod
+    def of(cls, reference: np.ndarray, group: np.ndarray, k: int, threshold: float
+           ) -> PrefixNovelty:
+        reference = np.asarray(reference, float)
+        return cls(reference, np.asarray(group, np.int64), k, float(threshold),
+                   novelty_scale(reference))
+
+    @property
+    def starts(self) -> np.ndarray:
+        """The first reference row of each trial."""
+        return np.flatnonzero(np.r_[True, np.diff(self.group) != 0])
+
+    def score(self, x: np.ndarray) -> float:
+        """Novelty of one raw prefix feature row (the online and offline path alike)."""
+        x = np.asarray(x, float).ravel()
+        d2 = (((self.reference - x) / self.scale) ** 2).mean(axis=1)
+        per_trial = np.minimum.reduceat(d2, self.starts)
+        k = min(self.k, len(per_trial))
+        return round(float(math.sqrt(np.partition(per_trial, k - 1)[k - 1])), 6)
+
+    def novel(self, novelty: float) -> bool:
+        """Whether a score is novel (NaN counts as novel)."""
+        return not novelty <= self.threshold
+
+    def parts(self, prefix: str) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        params = {"kind": "knn-trial-novelty", "k": self.k, "threshold": self.threshold}
+        return params, {f"{prefix}/reference": self.reference, f"{prefix}/group": self.group}
+
+    @classmethod
+    def from_parts(cls, params: Any, arrays: Mapping[str, np.ndarray], prefix: str,
+                   n_features: int) -> PrefixNovelty:
+        if not isinstance(params, Mapping) or params.get("kind") != "knn-trial-novelty":
+            raise ValueError(f"field {prefix!r} is missing or not a knn-trial-novelty gate "
+                             "(a bundle older than the anytime novelty gate: retrain it)")
+        k, thr = params.get("k"), params.get("threshold")
+        if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+            raise ValueError(f"{prefix}: parameter 'k' is {k!r}, a count >= 1 expected")
+        if isinstance(thr, bool) or not isinstance(thr, (int, float)) or not thr >= 0:
+            raise ValueError(f"{prefix}: parameter 'threshold' is {thr!r}, a number >= 0 "
+                             "expected")
+        for name in (f"{prefix}/reference", f"{prefix}/group"):
+            if name not in arrays:
+                raise ValueError(f"field {name!r} is missing")
+        ref, group = np.asarray(arrays[f"{prefix}/reference"]), \
+            np.asarray(arrays[f"{prefix}/group"])
+        if ref.ndim != 2 or ref.dtype.kind != "f" or not len(ref) or \
+                not np.isfinite(ref).all() or ref.shape[1] != n_features:
+            raise ValueError(f"field {prefix + '/reference'!r} must be a non-empty finite "
+                             f"float array of {n_features} columns")
+        if group.shape != (len(ref),) or group.dtype.kind != "i" or (np.diff(group) < 0).any():
+            raise ValueError(f"field {prefix + '/group'!r} must be one non-decreasing integer "
+                             "per reference row")
+        return cls.of(ref, group, k, float(thr))
+
+
+def fit_prefix_novelty(rows: Sequence[np.ndarray], k: int = K_NEIGHBOURS,
+                       quantile: float = NOVELTY_QUANTILE,
+                       per_trial: int = PREFIX_ROWS_PER_TRIAL
+                       ) -> tuple[PrefixNovelty, list[np.ndarray]]:
+    """The anytime novelty gate from the training trials' gated prefix rows (``rows[i]``:
+    the raw feature rows of trial ``i`` at or after its first contact; may be empty), and
+    each training trial's leave-one-trial-out scores of all its gated rows (against the other
+    trials' reference rows, in the scale they alone give: what it would score held out).
+    The threshold is the ``quantile`` of those scores, each trial weighing 1 (a long trial
+    counts no more than a short one)."""
+    keep = [np.asarray(r, float)[_spread(len(r), per_trial)] for r in rows]
+    ref = np.concatenate([r for r in keep if len(r)]) if any(len(r) for r in keep) else \
+        np.empty((0, 0))
+    group = np.concatenate([np.full(len(r), i) for i, r in enumerate(keep) if len(r)]) \
+        if len(ref) else np.empty(0, np.int64)
+    loo = [_loo_rows(ref, group, i, np.asarray(r, float), k) for i, r in enumerate(rows)]
+    thr = _weighted_quantile(loo, quantile)
+    return PrefixNovelty.of(ref, group, k, thr), loo
+
+
+def _loo_rows(ref: np.ndarray, group: np.ndarray, i: int, X: np.ndarray, k: int
+              ) -> np.ndarray:
+    """Novelty of rows ``X`` of training trial ``i`` against the other trials' rows."""
+    others = group != i
+    if not len(X) or not others.any():
+        return np.full(len(X), math.inf)
+    R, g = ref[others], group[others]
+    scale = novelty_scale(R)
+    Rs, Xs = R / scale, X / scale
+    d2 = ((Xs ** 2).sum(1)[:, None] + (Rs ** 2).sum(1)[None, :] - 2 * Xs @ Rs.T)
+    d2 = np.maximum(d2, 0.0) / R.shape[1]
+    starts = np.flatnonzero(np.r_[True, np.diff(g) != 0])
+    per_trial = np.minimum.reduceat(d2, starts, axis=1)
+    kk = min(k, per_trial.shape[1])
+    return np.sqrt(np.partition(per_trial, kk - 1, axis=1)[:, kk - 1])
+
+
+def _weighted_quantile(scores: Sequence[np.ndarray], q: float) -> float:
+    """The ``q`` quantile of every finite score, each group's scores weighing 1 together."""
+    vals, w = [], []
+    for s in scores:
+        s = s[np.isfinite(s)]
+        if len(s):
+            vals.append(s)
+            w.append(np.full(len(s), 1.0 / len(s)))
+    if not vals:
+        return math.inf
+    v, wt = np.concatenate(vals), np.concatenate(w)
+    order = np.argsort(v)
+    cum = np.cumsum(wt[order]) / wt.sum()
+    return round(float(v[order][min(np.searchsorted(cum, q), len(v) - 1)]), 6)

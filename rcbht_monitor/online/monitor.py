@@ -182,19 +182,21 @@ class MonitorCore:
             flags.append(f"eval-period-mismatch: segmenter {msg.get('eval_period')} s, model "
                          f"{model.eval_period} s (set the segmenter's eval_period)")
         else:
-            p = float(model.p_failure_rows(np.asarray(msg["features"], float))[0])
+            x = np.asarray(msg["features"], float)
+            p = float(model.p_failure_rows(x)[0])
             fired = run.policy.step(p, self._state_index(msg.get("state")),
-                                    bool(contact_seen([msg["t"]], msg.get("contact"))[0]))
+                                    bool(contact_seen([msg["t"]], msg.get("contact"))[0]), x)
+        novelty = run.policy.novelty if not math.isnan(p) else None
         update = {"schema": P_FAILURE_SCHEMA, "trial": msg["trial"], "run": msg.get("run"),
                   "t": msg["t"], "state": msg.get("state"), "p_failure": p, "alarm": fired,
-                  "complete": complete, "flags": flags}
+                  "novelty": novelty, "complete": complete, "flags": flags}
         if not fired:
             return update, None
         # from the first sample at the task's period, as offline (a resampled stream's first
         # sample is the mean of the first period's)
         run.alarm_t = msg["t"] - float(msg.get("t_first", 0.0))
         self._latch(key)
-        alarm = {**alarm_record(msg["trial"], run.alarm_t, p), "state": msg.get("state"),
+        alarm = {**alarm_record(msg["trial"], run.alarm_t, p, novelty), "state": msg.get("state"),
                  "complete": complete, "flags": flags,
                  "decision_ms": round(1000 * (time.perf_counter() - t0), 3)}
         add_latency(alarm, msg.get("wall"), msg.get("walls"), received)

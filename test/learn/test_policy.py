@@ -93,3 +93,45 @@ def test_contact_policy_round_trips_and_refuses_bad_fields():
         policy.ContactStatePolicy.from_dict({**pol.to_dict(), "threshold_later": "x"})
     with pytest.raises(ValueError, match="policy.k"):
         policy.ContactStatePolicy.from_dict({**pol.to_dict(), "k": 0})
+
+
+def _gate(threshold: float = 1.0):
+    from rcbht_monitor.learn.uncertainty import PrefixNovelty
+
+    ref = np.array([[0.0], [0.2], [0.4], [0.6]])
+    return PrefixNovelty.of(ref, np.arange(4), k=2, threshold=threshold)
+
+
+def test_a_novel_prefix_never_alarms_and_breaks_the_run():
+    from dataclasses import replace
+
+    import pytest
+
+    gate = _gate()
+    near, far = np.array([0.3]), np.array([50.0])
+    assert gate.score(near) <= gate.threshold < gate.score(far)
+    pol = policy.ContactStatePolicy(0.7, 0.9, k=2, novelty_gate=gate)
+    p, state, seen = [0.95] * 6, [0] * 6, [True] * 6
+    X = np.array([near, far, near, near, far, near])
+    assert replace(pol, novelty_gate=None).first_alarm(p, state, seen) == 1
+    assert pol.first_alarm(p, state, seen, X) == 3  # row 1 is novel: the run starts again
+    assert pol.first_alarm(p, state, seen, np.array([far] * 6)) is None
+    st = pol.start()
+    assert [st.step(v, s, c, x) for v, s, c, x in zip(p, state, seen, X)] == \
+        [False, False, False, True, False, False]
+    # precomputed scores (a training trial's leave-one-out ones) decide alike
+    scores = [gate.score(x) for x in X]
+    assert pol.first_alarm(p, state, seen, novelty=scores) == 3
+    with pytest.raises(ValueError, match="needs the prefix feature row"):
+        pol.start().step(0.95, 0, True)
+
+
+def test_the_gate_scores_only_evaluations_that_could_alarm():
+    gate = _gate()
+    far = np.array([50.0])
+    st = policy.ContactStatePolicy(0.7, 0.9, novelty_gate=gate).start()
+    assert not st.step(0.99, 0, False, far) and st.novelty is None  # before contact
+    assert not st.step(0.5, 0, True, far) and st.novelty is None  # below the threshold
+    assert not st.step(0.99, 0, True, far) and st.novelty == gate.score(far)
+    assert st.step(0.99, 0, True, np.array([0.3])) and st.novelty == gate.score([0.3])
+    assert not st.step(0.99, 0, True, far) and st.novelty is None  # fired: nothing scored

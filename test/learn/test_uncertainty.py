@@ -174,3 +174,32 @@ def test_the_bundle_records_the_policy_and_its_figures(small_bundle):
     for thr in dec["thresholds"].values():
         assert 0.5 <= thr["fail_threshold"] <= 1 and thr["novelty_threshold"] > 0
     assert 0 <= dec["out_of_fold"]["uncertain"] <= 1
+
+
+def test_prefix_novelty_is_the_kth_nearest_trial_not_row():
+    from rcbht_monitor.learn.uncertainty import PrefixNovelty
+
+    ref = np.array([[0.0, 0.0], [0.1, 0.0], [1.0, 0.0], [3.0, 0.0]])
+    gate = PrefixNovelty(ref, np.array([0, 0, 1, 2]), 2, 1.0, np.ones(2))
+    # trials at 0, sqrt(1/2), sqrt(9/2): the second nearest trial, not trial 0's second row
+    assert gate.score([0.0, 0.0]) == pytest.approx(np.sqrt(0.5), abs=1e-6)
+    assert PrefixNovelty(ref, np.array([0, 0, 1, 2]), 3, 1.0, np.ones(2)).score(
+        [0.0, 0.0]) == pytest.approx(np.sqrt(4.5), abs=1e-6)
+    assert not gate.novel(1.0) and gate.novel(1.000001) and gate.novel(float("nan"))
+
+
+def test_prefix_novelty_fit_leaves_each_trial_out_and_weighs_trials_alike():
+    from rcbht_monitor.learn.uncertainty import PREFIX_ROWS_PER_TRIAL, fit_prefix_novelty
+
+    rng = np.random.default_rng(0)
+    usual = [rng.normal(0, 1, (3, 4)) for _ in range(10)]
+    odd = rng.normal(0, 1, (60, 4)) + 30  # one long trial far from the rest
+    gate, loo = fit_prefix_novelty(usual + [odd, np.empty((0, 4))], k=1, quantile=0.5)
+    assert np.bincount(gate.group).max() <= PREFIX_ROWS_PER_TRIAL
+    assert 11 not in gate.group  # an empty trial adds no reference row
+    assert len(loo[10]) == 60 and len(loo[11]) == 0
+    # held out, the odd trial's rows are far (its own rows never vouch for it) ...
+    assert loo[10].min() > 3 * max(s.max() for s in loo[:10])
+    # ... but as one trial of eleven it does not move the median, though most rows are its
+    assert gate.threshold <= max(s.max() for s in loo[:10])
+    assert gate.score(odd[0]) < loo[10][0]  # in the reference, it vouches for itself
