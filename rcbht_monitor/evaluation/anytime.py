@@ -532,7 +532,10 @@ def write_anytime_report(metrics: dict, out_dir: str | Path) -> Path:
              f"the later states); per k in {metrics['k_choices']} each threshold is the "
              "smallest with no false alarm among the training successes' gated evaluations "
              f"it governs (out-of-fold p), + {metrics['margin_logit']} in logit; then the k "
-             "with most training failures alarmed, then the earliest median alarm.",
+             "with most training failures alarmed, then the earliest median alarm. A "
+             "novel prefix (RMS distance to its 3rd nearest training trial's rows at/after "
+             "contact above the 0.98 quantile of the training trials' leave-one-trial-out "
+             "scores) does not count and breaks the run (the novelty gate).",
              "", "## Targets", "",
              "| target | measured | met (worst repeat) | met (mean) |", "|---|---|---|---|"]
     if not metrics["targets"]:

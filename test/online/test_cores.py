@@ -317,3 +317,54 @@ def test_pattern_features_cross_once_per_trial_run(data_dir, bundle):
     later = wire(ComposerCore(bundle.config).checkpoint(msgs[-1]))
     v = MonitorCore(bundle).summary(later)
     assert v["failure_class"] is None and any("pattern-missing" in f for f in v["flags"])
+
+
+def _tight_gate(bundle, table, p):
+    """A copy of ``bundle`` whose anytime novelty gate refuses the prefix its ungated-by-
+    novelty policy would alarm at (threshold just below that row's novelty), and that
+    index; None when the trial does not alarm."""
+    import copy
+    from dataclasses import replace
+
+    policy = bundle.anytime.policy
+    j = replace(policy, novelty_gate=None).first_alarm_table(table, p)
+    if j is None:
+        return None, None
+    gate = policy.novelty_gate
+    tight = replace(gate, threshold=gate.score(table.X[j]) - 1e-6)
+    out = copy.copy(bundle)
+    out.anytime = replace(bundle.anytime, policy=replace(policy, novelty_gate=tight))
+    return out, j
+
+
+def test_online_novelty_gated_alarm_equals_offline(data_dir, bundle):
+    """With a gate that refuses the prefix the alarm would fire at, the monitor alarms where
+    the offline gated policy (and `rcbht predict`) does, later or never, not at that
+    prefix; each p_failure update carries the novelty the gate computed (null where it
+    could not alarm)."""
+    from rcbht_monitor.features.prefix import prefix_table
+
+    checked = 0
+    for folder in _some_trials(data_dir, n_per=2):
+        trial = load_trial(folder)
+        table = prefix_table(trial, bundle.config, bundle.anytime.eval_period, cache_dir=None)
+        p = [float(bundle.anytime.p_failure_rows(x)[0]) for x in table.X]
+        gated, j = _tight_gate(bundle, table, p)
+        if gated is None:
+            continue
+        cores = SegmenterCore(gated.config), ComposerCore(gated.config), MonitorCore(gated)
+        updates = []
+        online = replay(trial, cores, updates=updates)
+        policy = gated.anytime.policy
+        first = policy.first_alarm_table(table, p)
+        fired = [k for k, u in enumerate(updates) if u["alarm"]]
+        assert fired == ([] if first is None else [first]) and j not in fired, trial.id
+        assert [fields(v) for v in online] == [fields(v) for v in gated.predict_trial(trial)]
+        gate = policy.novelty_gate
+        assert updates[j]["novelty"] == gate.score(table.X[j]) and gate.novel(
+            updates[j]["novelty"]), trial.id
+        before = [u for u, t in zip(updates, table.times) if table.contact is None or
+                  t < table.contact]
+        assert all(u["novelty"] is None for u in before), trial.id
+        checked += 1
+    assert checked, "no trial alarmed: nothing was gated"
