@@ -202,7 +202,13 @@ def anytime_policy_line(anytime: dict) -> str:
     return (f"anytime alarm, after first contact only: p_failure >= "
             f"{pol['threshold_first_state']:.6g} in the first state, >= "
             f"{pol['threshold_later']:.6g} in later states, for {pol['k']} evaluation(s) in a "
-            f"row, every {anytime['eval_period']} s")
+            f"row, every {anytime['eval_period']} s" + _gate_words(pol))
+
+
+def _gate_words(pol: dict) -> str:
+    """The novelty gate of an anytime policy's metadata, as the end of its line."""
+    thr = pol.get("novelty_threshold")
+    return "" if thr is None else f"; a prefix of novelty above {thr:.6g} never alarms"
 
 
 def _decision_lines(dec: dict) -> list[str]:

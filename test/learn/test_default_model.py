@@ -26,10 +26,13 @@ def test_default_bundle_loads_and_describes_itself():
     assert bundle.meta["training"]["seed"] == 0
     assert bundle.anytime is not None and bundle.failure_model is not None
     assert set(bundle.decisions) == set(bundle.models)
-    assert bundle.meta["format"] == "rcbht.model/4"
+    assert bundle.meta["format"] == "rcbht.model/5"
     pol = bundle.anytime.policy  # the contact-gated policy, a threshold per state
     assert bundle.meta["anytime"]["policy"] == pol.to_dict()
     assert pol.to_dict()["gate"] == "contact" and 0.5 <= pol.first <= 1 and 0.5 <= pol.later <= 1
+    gate = pol.novelty_gate  # its novelty gate: at most 5 rows of each trial scored after contact
+    assert gate is not None and gate.threshold > 0 and gate.k == 3
+    assert np.bincount(gate.group).max() <= 5 and len(set(gate.group.tolist())) >= 290
 
 
 def test_default_policy_meets_its_targets_out_of_fold():
