@@ -46,6 +46,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -330,15 +331,20 @@ class PrefixNovelty:
         return cls(reference, np.asarray(group, np.int64), k, float(threshold),
                    novelty_scale(reference))
 
-    @property
+    @cached_property
     def starts(self) -> np.ndarray:
         """The first reference row of each trial."""
         return np.flatnonzero(np.r_[True, np.diff(self.group) != 0])
 
+    @cached_property
+    def scaled(self) -> np.ndarray:
+        """The reference rows in units of the scale."""
+        return self.reference / self.scale
+
     def score(self, x: np.ndarray) -> float:
         """Novelty of one raw prefix feature row (the online and offline path alike)."""
-        x = np.asarray(x, float).ravel()
-        d2 = (((self.reference - x) / self.scale) ** 2).mean(axis=1)
+        z = np.asarray(x, float).ravel() / self.scale
+        d2 = ((self.scaled - z) ** 2).mean(axis=1)
         per_trial = np.minimum.reduceat(d2, self.starts)
         k = min(self.k, len(per_trial))
         return round(float(math.sqrt(np.partition(per_trial, k - 1)[k - 1])), 6)
