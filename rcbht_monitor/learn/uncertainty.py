@@ -35,10 +35,9 @@ not novel there (``MARGIN_LOGIT`` in logit space, at least ``MIN_CONFIDENCE``, a
 A success that is novel at a checkpoint would be uncertain there, so it spends no budget.
 The novelty threshold of each checkpoint is the ``NOVELTY_QUANTILE`` (0.98) quantile of its
 leave-one-out scores: about 2 % of inputs like the training trials are called novel, which
-leaves 3 points of a 5 % uncertain budget to weak evidence. ``MIN_CONFIDENCE`` (0.6) is the
-confidence a failure verdict states at least; higher costs more uncertain verdicts at no
-fewer false alarms on the dev data (docs/evaluation.md, "The uncertain share: other
-settings").
+leaves 3 points of a 5 % uncertain budget to weak evidence. ``MIN_CONFIDENCE`` (0.8) is the
+confidence a failure verdict states at least; lower gives fewer uncertain verdicts and more
+false alarms on the dev data (docs/evaluation.md, "The uncertain share: other settings").
 numpy only.
 """
 
@@ -56,7 +55,7 @@ OUTCOMES = ("success", "failure", "uncertain")
 WEAK, NOVEL = "weak-evidence", "novel-input"
 K_NEIGHBOURS = 3
 NOVELTY_QUANTILE = 0.98  # about 2 % of in-distribution inputs novel: 3 % left for weak evidence
-MIN_CONFIDENCE = 0.6  # the sweep in docs/evaluation.md: 0.8 left 5-7 % uncertain, same alarms
+MIN_CONFIDENCE = 0.8  # 0.6: <= 5 % uncertain, but more false alarms (docs/evaluation.md)
 MARGIN_LOGIT = 0.25
 THRESHOLD_CAP = 1 - 1e-6
 TARGET_FALSE_ALARM = 0.01
