@@ -24,7 +24,7 @@ from benchmarks.ros_graph import split  # noqa: E402
 from rcbht_monitor.io.trials import load_trial  # noqa: E402
 from rcbht_monitor.nodes.all_in_one import build  # noqa: E402
 from rcbht_monitor.nodes.common import TOPICS, latched, reliable  # noqa: E402
-from rcbht_monitor.nodes.processes import wait_for_graph  # noqa: E402
+from rcbht_monitor.nodes.processes import ready_counts, wait_for_graph  # noqa: E402
 from rcbht_monitor.nodes.wrench_player import WrenchPlayer  # noqa: E402
 from rcbht_monitor.online.composer import ComposerCore  # noqa: E402
 from rcbht_monitor.online.segmenter import segmenter_messages  # noqa: E402
@@ -120,7 +120,10 @@ def _graph(ros):
     nodes = {n.get_name(): n for n in build(ros.context, with_player=False)}
     ros.add(*nodes.values())
     probe = ros.add(rclpy.create_node("hostile_probe", context=ros.context))
-    assert wait_for_graph(probe, timeout=30, ready=GRAPH_READY) is not None
+    # one process: the composers take the segmenter's messages directly, not from the topic
+    # (a forged primitive reaches no composer; the fuzz still hits every other input)
+    ready = ready_counts(list(nodes), GRAPH_READY)
+    assert wait_for_graph(probe, timeout=30, ready=ready) is not None
     statuses: list[DiagnosticStatus] = []
     probe.create_subscription(DiagnosticArray, TOPICS["diagnostics"],
                               lambda a: statuses.extend(a.status), 100)
