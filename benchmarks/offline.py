@@ -144,6 +144,12 @@ def cpu_probe_ms() -> float:
     return round(1000 * best, 1)
 
 
+def pct(a: list[float]) -> dict:
+    """p50, p99 and max of timings (ms), rounded to 0.01."""
+    return {"p50": round(float(np.percentile(a, 50)), 2),
+            "p99": round(float(np.percentile(a, 99)), 2), "max": round(max(a), 2)}
+
+
 def composer_bench(trials: list[Trial], profile: str | None = "online") -> dict:
     """The composer core's time per state checkpoint (rebuilding every layer and counting),
     on its settled rows and from scratch, in one run: both cores get the same messages, in
@@ -168,10 +174,6 @@ def composer_bench(trials: list[Trial], profile: str | None = "online") -> dict:
                 got[name] = core.checkpoint(m)["summary"]
                 times[name].append(1000 * (time.perf_counter() - t0))
             equal = equal and got["settled"] == got["scratch"]
-
-    def pct(a: list[float]) -> dict:
-        return {"p50": round(float(np.percentile(a, 50)), 2),
-                "p99": round(float(np.percentile(a, 99)), 2), "max": round(max(a), 2)}
 
     ms = {name: pct(a) for name, a in times.items()}
     return {"profile": cfg.profile.name, "trials": len(trials), "machine": machine(),
@@ -219,10 +221,6 @@ def state_path_bench(trials: list[Trial], profile: str | None = "online") -> dic
                     stages = (t1 - t0, t3 - t2, t4 - t3)
                     for name, x in zip(ms, (*stages, sum(stages))):
                         ms[name].append(1000 * x)
-
-    def pct(a: list[float]) -> dict:
-        return {"p50": round(float(np.percentile(a, 50)), 2),
-                "p99": round(float(np.percentile(a, 99)), 2), "max": round(max(a), 2)}
 
     return {"profile": cfg.profile.name, "trials": len(trials), "machine": machine(),
             "state_verdicts": len(ms["total"]), "compute_ms": {k: pct(a) for k, a in ms.items()}}
