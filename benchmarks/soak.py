@@ -4,8 +4,10 @@ The dev trials are replayed back to back at ``--rate`` (5: the 200 Hz data as 1 
 whole list ``--repeat`` times (one pass over the 374 dev trials is 588 134 samples, so 6
 passes are 59 minutes of 1 kHz data). Reports as JSON: samples published vs encoded, verdicts
 vs started states (+ ends), whether every verdict and alarm equals `rcbht predict`, CPU, and
-each node's RSS at the start, every ``--memory-every`` s and at the end. Exit status 0 when
-nothing was lost, every verdict arrived and equals predict.
+each node's RSS at the start, every ``--memory-every`` s and at the end, and
+``latency_target``: whether the state -> verdict p99 is within ``--target-p99-ms`` (5). Exit
+status 0 when nothing was lost, every verdict arrived and equals predict (the latency is
+reported, not a pass condition: it depends on the machine).
 
     .venv/bin/python benchmarks/soak.py ../shared/data/hiro_snap --repeat 6        # ~65 min
     .venv/bin/python benchmarks/soak.py ../shared/data/hiro_snap --trials 8 --repeat 2  # ~1 min
@@ -47,6 +49,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--memory-every", type=float, default=30.0, help="s between RSS samples")
     ap.add_argument("--domain", type=int, default=220, help="ROS domain (tests use 110-209)")
     ap.add_argument("--out", help="also write the JSON report (with the RSS series) here")
+    ap.add_argument("--target-p99-ms", type=float, default=5.0,
+                    help="the state -> verdict p99 reported against (default 5 ms)")
     from benchmarks.ros_graph import add_layout_arguments
 
     add_layout_arguments(ap)
@@ -66,6 +70,9 @@ def main(argv: list[str] | None = None) -> int:
     r.update(compare(r.pop("got"), want))
     r["samples_of_1khz_minutes"] = round(r["samples_published"] / 1000 / 60, 1)
     r["memory_summary_mib"] = memory_summary(r["memory_mib"])
+    p99 = r["latency_ms"]["p99"]
+    r["latency_target"] = {"p99_ms": args.target_p99_ms, "measured_p99_ms": p99,
+                           "met": p99 is not None and p99 <= args.target_p99_ms}
     full = {"model_sha256": bundle.file_sha256, "machine": machine(), "repeat": args.repeat,
             "realtime_priority": args.realtime, "together": args.together, **r}
     if args.out:

@@ -64,6 +64,8 @@ def test_soak_script_short_variant(ros, data_dir, tmp_path):
     assert report["verdicts"] == report["expected_verdicts"] > 0
     assert report["verdicts_equal_predict"] and report["node_died"] is None
     assert report["graph_ready_s"] is not None  # every node listened before the first sample
+    target = report["latency_target"]  # reported against 5 ms; met or not depends on the host
+    assert target["p99_ms"] == 5.0 and target["measured_p99_ms"] == report["latency_ms"]["p99"]
     mem = report["memory_summary_mib"]
     # the launch files' layout: the state path in one process, the anytime composer apart
     assert set(mem) == {"primitive_segmenter+behavior_composer+failure_monitor",
