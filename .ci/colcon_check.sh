@@ -26,27 +26,20 @@ DEFAULT_TESTS="test/io/test_trials.py test/test_lint.py test/test_package_xml.py
   test/nodes/test_nodes.py::test_launch_files_parse"
 read -r -d '' -a TESTS <<< "${COLCON_TESTS:-$DEFAULT_TESTS}" || true
 
-# pip without the machine's notes about index folders it does not have
-pip_q() { "$@" 2> >(grep -v 'is ignored: it is neither a file nor a directory' >&2); }
-step() { echo; echo "=== colcon check: $* ($(( SECONDS - T0 )) s)"; }
-T0=$SECONDS
+STEP_NAME="colcon check"
+source "$ROOT/.ci/common.sh"
 
 # ---------------------------------------------------------------- the venv (the "ROS install")
-REQS="$("$PY" "$ROOT/.ci/requirements.py" core ros test --override "$ROOT/.ci/requirements-colcon.txt")"
-if [ ! -x "$VENV/bin/python" ] || [ "$(cat "$VENV/.requirements" 2>/dev/null)" != "$REQS" ]; then
-  step "venv $VENV"
-  rm -rf "$VENV"
-  "$PY" -m venv "$VENV"
-  pip_q "$VENV/bin/pip" install -q --upgrade pip
-  printf '%s\n' "$REQS" > "$VENV/requirements.txt"
-  pip_q "$VENV/bin/pip" install -q -r "$VENV/requirements.txt"
+# it must have neither the package nor mypy (a ROS machine without mypy builds pure Python)
+no_package_no_mypy() {
   if (cd / && "$VENV/bin/python" -c 'import rcbht_monitor' 2>/dev/null) || \
      (cd / && "$VENV/bin/python" -c 'import mypy' 2>/dev/null); then
     echo "colcon check: $VENV must have neither rcbht_monitor nor mypy" >&2
-    exit 1
+    return 1
   fi
-  printf '%s' "$REQS" > "$VENV/.requirements"
-fi
+}
+REQS="$("$PY" "$ROOT/.ci/requirements.py" core ros test --override "$ROOT/.ci/requirements-colcon.txt")"
+ensure_venv "$VENV" "$REQS" no_package_no_mypy
 
 # ---------------------------------------------------------------- a clean ROS-like environment
 unset RMW_IMPLEMENTATION ROS_LOCALHOST_ONLY PYTHONPATH PYTHONDONTWRITEBYTECODE COLCON_PREFIX_PATH \

@@ -28,20 +28,10 @@ DEFAULT_TESTS="test/online/test_cores.py
   test/nodes/test_node_faults.py::test_failure_monitor_refuses_bad_bundle"
 read -r -d '' -a TESTS <<< "${OLDSTACK_TESTS:-$DEFAULT_TESTS}" || true
 
-pip_q() { "$@" 2> >(grep -v 'is ignored: it is neither a file nor a directory' >&2); }
-T0=$SECONDS
-step() { echo; echo "=== old stack: $* ($(( SECONDS - T0 )) s)"; }
-
+STEP_NAME="old stack"
+source "$ROOT/.ci/common.sh"
 REQS="$("$PY" .ci/requirements.py core ros test --override .ci/requirements-oldstack.txt)"
-if [ ! -x "$VENV/bin/python" ] || [ "$(cat "$VENV/.requirements" 2>/dev/null)" != "$REQS" ]; then
-  step "venv $VENV"
-  rm -rf "$VENV"
-  "$PY" -m venv "$VENV"
-  pip_q "$VENV/bin/pip" install -q --upgrade pip
-  printf '%s\n' "$REQS" > "$VENV/requirements.txt"
-  pip_q "$VENV/bin/pip" install -q -r "$VENV/requirements.txt"
-  printf '%s' "$REQS" > "$VENV/.requirements"
-fi
+ensure_venv "$VENV" "$REQS"
 # the package itself, editable, without its pinned dependencies (re-installed like make setup)
 if [ ! -f "$VENV/.installed" ] || [ -n "$(find setup.py pyproject.toml rcbht_monitor/taxonomy \
      -name '*.py' -newer "$VENV/.installed" -o -name pyproject.toml -newer "$VENV/.installed" \
