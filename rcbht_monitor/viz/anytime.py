@@ -6,14 +6,12 @@ from pathlib import Path
 
 import numpy as np
 
+from rcbht_monitor.viz import new_figure
+
 
 def plot_alarm_curve(metrics: dict, path: Path) -> None:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
     doms = [(d, r) for d, r in metrics["domains"].items() if "curve" in r]
-    fig = Figure(figsize=(5.2 * max(1, len(doms)), 4.2), dpi=110)
-    FigureCanvasAgg(fig)
+    fig = new_figure(5.2 * max(1, len(doms)), 4.2)
     for j, (dom, res) in enumerate(doms):
         ax = fig.add_subplot(1, len(doms), j + 1)
         for key, lab in (("median_delay_start", "from trial start"),
@@ -37,12 +35,8 @@ def plot_alarm_curve(metrics: dict, path: Path) -> None:
 
 
 def plot_examples(dom: str, res: dict, path: Path) -> None:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
     ex = res["examples"]
-    fig = Figure(figsize=(10, 1.9 * len(ex) + 0.6), dpi=110)
-    FigureCanvasAgg(fig)
+    fig = new_figure(10, 1.9 * len(ex) + 0.6)
     for j, (tid, e) in enumerate(ex.items()):
         ax = fig.add_subplot(len(ex), 1, j + 1)
         ax.plot(e["t"], e["p"], lw=1.2, color="tab:red" if e["label"] else "tab:green")

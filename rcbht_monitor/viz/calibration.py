@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from rcbht_monitor.taxonomy.calibration import Calibration
+from rcbht_monitor.viz import new_figure
 
 NAMES = ("pimp", "bpos", "mpos", "spos")
 COLOURS = ("tab:red", "tab:orange", "tab:green", "tab:blue")
@@ -19,12 +20,8 @@ def plot_slopes(slopes: Mapping[str, np.ndarray], cal: Calibration, path: str | 
                 title: str = "") -> Path:
     """One panel per axis: histogram of ``|slopes|`` (log bins), ``cal``'s thresholds (solid,
     with the share of segments at or above each) and ``reference``'s (dashed); a PNG."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
     axes = list(slopes)
-    fig = Figure(figsize=(13, 3.2 * ((len(axes) + 2) // 3)), dpi=100)
-    FigureCanvasAgg(fig)
+    fig = new_figure(13, 3.2 * ((len(axes) + 2) // 3), dpi=100)
     for k, ax_name in enumerate(axes):
         ax = fig.add_subplot((len(axes) + 2) // 3, 3, k + 1)
         _panel(ax, ax_name, np.abs(np.asarray(slopes[ax_name], float)), cal,

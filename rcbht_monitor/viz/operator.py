@@ -7,20 +7,13 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-
-def _figure(width: float, height: float) -> Any:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width, height), dpi=110)
-    FigureCanvasAgg(fig)
-    return fig
+from rcbht_monitor.viz import new_figure
 
 
 def plot_tradeoff(curves: Mapping[str, list[dict[str, Any]]], path: Path) -> None:
     """Trial-level false alarms on successes against failures alarmed by their end, one
     line per protocol/domain, as the checkpoint threshold rises (mean over repeats)."""
-    fig = _figure(6.0, 4.4)
+    fig = new_figure(6.0, 4.4)
     ax = fig.add_subplot(1, 1, 1)
     for name, rows in curves.items():
         pts = [(r["false_alarm_rate"]["mean"], r["alarmed_share"]["mean"], r["threshold"])
@@ -45,7 +38,7 @@ def plot_calibration(domains: Mapping[str, Mapping[str, list[dict[str, Any]]]],
     """Reliability diagram per domain: share of failures against mean ``p_failure`` in each
     bin, one line per checkpoint (out of fold)."""
     doms = [(d, c) for d, c in domains.items() if c]
-    fig = _figure(4.6 * max(1, len(doms)), 4.2)
+    fig = new_figure(4.6 * max(1, len(doms)), 4.2)
     for j, (dom, cal) in enumerate(doms):
         ax = fig.add_subplot(1, len(doms), j + 1)
         ax.plot([0, 1], [0, 1], "k:", lw=0.8)

@@ -6,14 +6,12 @@ from pathlib import Path
 
 import numpy as np
 
+from rcbht_monitor.viz import new_figure
+
 
 def plot_curves(name: str, res: dict, path: Path) -> None:
     """Thesis Figs. 4.1-4.3 style: test accuracy against training-set size, PT and RT."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(10, 4.2), dpi=110)
-    FigureCanvasAgg(fig)
+    fig = new_figure(10, 4.2)
     sizes = res["sizes"]
     for k, method in enumerate(("PT", "RT")):
         ax = fig.add_subplot(1, 2, k + 1)
