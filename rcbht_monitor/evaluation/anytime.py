@@ -44,6 +44,7 @@ from rcbht_monitor.learn.policy import (
     AlarmPolicy,
     ContactStatePolicy,
     choose_policy,
+    contact_seen,
 )
 from rcbht_monitor.learn.prefix_model import C_REG, MAX_ROWS, PrefixModel
 from rcbht_monitor.taxonomy.task import Task, load_task
@@ -107,6 +108,20 @@ def alarmable(tb: PrefixTable) -> bool:
     return tb.label == 1 and tb.contact is not None and bool((tb.times >= tb.contact).any())
 
 
+MISS_REASONS = ("novelty gate", "first state", "later states only")
+
+
+def miss_reason(tb: PrefixTable, alarmed_without_gate: bool) -> str:
+    """Why a contact-alarmable failure never alarmed: the novelty gate blocked the alarm the
+    policy would raise without it; else it had evaluations after contact in the task's first
+    state (below that state's threshold, or not ``k`` in a row); else all of them came in
+    later states (below the later states' threshold)."""
+    if alarmed_without_gate:
+        return MISS_REASONS[0]
+    after = contact_seen(tb.times, tb.contact)
+    return MISS_REASONS[1] if bool((np.asarray(tb.state)[after] == 0).any()) else MISS_REASONS[2]
+
+
 def _summary(results: list[dict]) -> dict:
     succ = [r for r in results if r["label"] == 0]
     fail = [r for r in results if r["label"] == 1]
@@ -123,6 +138,8 @@ def _summary(results: list[dict]) -> dict:
     out["alarmable"] = len(able)
     out["alarmed_of_alarmable"] = sum(r["alarm"] for r in able)
     out["alarmable_share"] = out["alarmed_of_alarmable"] / len(able) if able else None
+    missed = [r.get("miss_reason") for r in able if not r["alarm"]]
+    out["alarmable_missed_by_reason"] = {m: missed.count(m) for m in MISS_REASONS}
     out["alarmable_delay_contact_median"] = _q(
         [r["delay_contact"] if r["alarm"] else math.inf for r in able], 0.5)
     for key in ("delay_start", "delay_contact", "fraction"):
@@ -209,6 +226,9 @@ def domain_protocol(tables: Sequence[PrefixTable], repeats: int, seed: int = 0,
                 no_gate[i] = _trial_result(tables[i], items[i][1],
                                            replace(model.policy, novelty_gate=None))
         res = [_trial_result(*it) for it in items]
+        for x, it, ng in zip(res, items, no_gate):
+            if x["alarmable"] and not x["alarm"]:
+                x["miss_reason"] = miss_reason(it[0], ng["alarm"])
         runs.append(_summary(res))
         ungated_runs.append(_summary(ungated))
         no_gate_runs.append(_summary(no_gate))
@@ -237,7 +257,8 @@ def domain_protocol(tables: Sequence[PrefixTable], repeats: int, seed: int = 0,
             ("delay_start", "median"), ("delay_start", "p90"), ("delay_contact", "median"),
             ("delay_contact", "p90"), ("fraction", "median"), ("fraction", "p90"),
             ("delay_start", "median_alarmed"), ("delay_contact", "median_alarmed"),
-            ("fraction", "median_alarmed")]
+            ("fraction", "median_alarmed"),
+            *(("alarmable_missed_by_reason", m) for m in MISS_REASONS)]
     missed = sorted({x["trial"] for res in per_trial for x in res if x["label"] == 1
                      and not x["alarm"]})
     false_alarms = sorted({x["trial"] for res in per_trial for x in res
@@ -597,6 +618,11 @@ def write_anytime_report(metrics: dict, out_dir: str | Path) -> Path:
                 txt += f" (n/a in {s['undefined']} repeats)"
             cells.append(txt)
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines.append("| contact-alarmable failures missed, per repeat: blocked by the novelty gate / "
+                 "after contact in the first state / after contact in later states only | "
+                 + " | ".join(" / ".join(
+                     _fmt(metrics["domains"][d]["summary"][f"alarmable_missed_by_reason/{m}"]
+                          ["mean"]) for m in MISS_REASONS) for d in doms) + " |")
     lines += ["", "## For comparison: without the novelty gate", "",
               "The same models, folds and policies, the novelty gate left out (the policy of "
               "bundle format rcbht.model/4).", "",

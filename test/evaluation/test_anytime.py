@@ -39,6 +39,9 @@ def test_small_cross_validation_end_to_end(data_dir, tmp_path):
     assert 0 <= run["alarmed_of_alarmable"] <= run["alarmable"]
     assert sim["summary"]["alarms_before_contact"]["max"] == 0  # never before contact
     assert run["alarmed"] <= run["alarmable"]
+    # every contact-alarmable miss has one reason
+    assert sum(run["alarmable_missed_by_reason"].values()) == \
+        run["alarmable"] - run["alarmed_of_alarmable"]
     ungated = sim["ungated_policy"]["runs"][0]  # the comparison row, same models and folds
     assert ungated["failures"] == run["failures"] and 0.0 <= ungated["alarmed_share"] <= 1.0
     ceiling = sim["contact_ceiling"]["oracle_alarmed_share_by_grid"]
@@ -49,6 +52,8 @@ def test_small_cross_validation_end_to_end(data_dir, tmp_path):
     assert {t["target"] for t in metrics["targets"]}
     path = at.write_anytime_report(metrics, tmp_path / "report")
     assert path.read_text().startswith("# Anytime failure detection")
+    assert "| contact-alarmable failures missed, per repeat: blocked by the novelty gate" in \
+        path.read_text()
     assert json.loads((tmp_path / "report" / "anytime.json").read_text())["protocol"] == \
         "anytime"
     assert (tmp_path / "report" / "anytime_curve.png").stat().st_size > 0
@@ -99,3 +104,18 @@ def test_contact_ceiling_is_the_oracle_at_contact():
     assert c["oracle_fraction_median"] == pytest.approx(0.775)  # of .25 .5 .775 inf inf
     assert c["contact_after_half_share"] == pytest.approx(2 / 4)
     assert c["end_soon_after_contact_share"] == pytest.approx(1 / 4)
+
+
+def test_miss_reason_names_the_gate_the_first_state_or_later_states():
+    """A contact-alarmable failure that never alarmed: the novelty gate when the policy
+    without it alarms; else whether any evaluation after contact was in the first state."""
+    times = np.array([1.0, 1.1, 1.2, 1.3])
+
+    def table(state):
+        return px.PrefixTable("D/t", "D", 1, times, np.arange(4), np.zeros((4, 1)),
+                              np.array(state), 0.0, 1.35, 1.1)
+
+    assert at.miss_reason(table([0, 0, 1, 1]), alarmed_without_gate=True) == "novelty gate"
+    assert at.miss_reason(table([0, 0, 1, 1]), alarmed_without_gate=False) == "first state"
+    assert at.miss_reason(table([0, 1, 1, 1]), alarmed_without_gate=False) == \
+        "later states only"  # the first state only before contact (t 1.0)
