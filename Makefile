@@ -50,16 +50,16 @@ record-check: setup
 model: setup
 	$(BIN)/rcbht train $(SHARED)/data/hiro_snap -o rcbht_monitor/data/default_model.npz --seed 0 --augment-noise 4
 
-# the evaluation the README quotes (about 25 minutes on 2 cores)
+# the evaluation the README quotes (11-45 minutes on 2 cores)
 evaluate: setup
 	$(BIN)/rcbht evaluate $(SHARED)/data/hiro_snap --protocol all --out out/evaluation
 
-# anytime detection: delay and false-alarm rate by repeated CV (about 6 minutes)
+# anytime detection: delay and false-alarm rate by repeated CV (4-12 minutes)
 anytime: setup
 	$(BIN)/rcbht evaluate $(SHARED)/data/hiro_snap --protocol anytime --repeats 10 --out out/anytime
 
 # the operator's latched alarm per trial, out of fold: stratified CV, leave one recording
-# session out, and the failures by deviation magnitude with the calibration (about 20 minutes;
+# session out, and the failures by deviation magnitude with the calibration (7-20 minutes;
 # also part of `make evaluate`)
 operator: setup
 	$(BIN)/rcbht evaluate $(SHARED)/data/hiro_snap --protocol operator --repeats 10 --out out/operator
