@@ -439,6 +439,8 @@ def test_nice_applies_to_every_thread_of_the_process():
     """`nice` reaches every thread, DDS's included (os.nice alone would change one), and the
     anytime composer runs at nice 10 by default; a bad realtime_priority stops the node."""
     base = os.getpriority(os.PRIO_PROCESS, 0)
+    if base + 10 > 19:  # nice is capped at 19: +5 and +10 could not be told apart
+        pytest.skip(f"the tests run at nice {base}; this one needs nice <= 9")
     domain = next_domain()
     procs = [_spawn("failure_monitor", "-p", "nice:=5", domain=domain),
              _spawn("anytime_composer", domain=domain)]
