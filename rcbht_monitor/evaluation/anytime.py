@@ -226,9 +226,11 @@ def domain_protocol(tables: Sequence[PrefixTable], repeats: int, seed: int = 0,
                 no_gate[i] = _trial_result(tables[i], items[i][1],
                                            replace(model.policy, novelty_gate=None))
         res = [_trial_result(*it) for it in items]
-        for x, it, ng in zip(res, items, no_gate):
-            if x["alarmable"] and not x["alarm"]:
-                x["miss_reason"] = miss_reason(it[0], ng["alarm"])
+        for j, tb in enumerate(tables):  # every variant's summary counts its misses by reason
+            for results, gated in ((res, True), (no_gate, False), (ungated, False)):
+                x = results[j]
+                if x["alarmable"] and not x["alarm"]:
+                    x["miss_reason"] = miss_reason(tb, gated and no_gate[j]["alarm"])
         runs.append(_summary(res))
         ungated_runs.append(_summary(ungated))
         no_gate_runs.append(_summary(no_gate))

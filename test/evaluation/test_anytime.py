@@ -39,9 +39,11 @@ def test_small_cross_validation_end_to_end(data_dir, tmp_path):
     assert 0 <= run["alarmed_of_alarmable"] <= run["alarmable"]
     assert sim["summary"]["alarms_before_contact"]["max"] == 0  # never before contact
     assert run["alarmed"] <= run["alarmable"]
-    # every contact-alarmable miss has one reason
-    assert sum(run["alarmable_missed_by_reason"].values()) == \
-        run["alarmable"] - run["alarmed_of_alarmable"]
+    # every contact-alarmable miss has one reason, in each variant's summary too
+    for r in (run, sim["ungated_policy"]["runs"][0], sim["no_novelty_gate"]["runs"][0]):
+        assert sum(r["alarmable_missed_by_reason"].values()) == \
+            r["alarmable"] - r["alarmed_of_alarmable"]
+    assert sim["no_novelty_gate"]["runs"][0]["alarmable_missed_by_reason"]["novelty gate"] == 0
     ungated = sim["ungated_policy"]["runs"][0]  # the comparison row, same models and folds
     assert ungated["failures"] == run["failures"] and 0.0 <= ungated["alarmed_share"] <= 1.0
     ceiling = sim["contact_ceiling"]["oracle_alarmed_share_by_grid"]
