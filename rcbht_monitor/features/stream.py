@@ -15,7 +15,10 @@ the rule the wrench player announces states with
 ``g_j = t0 + j * eval_period`` (``j = 1, 2, ...``, ``g_j <= t_last``) of *message* time from
 the first sample ``t0``, computed in integer nanoseconds (sample stamps are on the ns grid).
 The prefix evaluated at ``g_j`` holds every sample with ``t <= g_j`` and every controller
-state whose (snapped) start is at or before the last of those samples.
+state whose (snapped) start is at or before the last of those samples. A grid time whose prefix
+holds the same samples as the one before it is not evaluated (:func:`grid_prefixes`): a gap in
+the stream (lost samples, a forward jump of the sensor's stamps) costs one evaluation, not one
+per period of it.
 """
 
 from __future__ import annotations
@@ -59,10 +62,14 @@ def grid_times(t0: float, t_last: float, period: float = EVAL_PERIOD) -> np.ndar
 
 
 def grid_prefixes(t: np.ndarray, period: float = EVAL_PERIOD) -> tuple[np.ndarray, np.ndarray]:
-    """Grid times of a trial and, for each, the number of samples with ``t <= g``."""
+    """The evaluated grid times of a trial and, for each, the number of samples with
+    ``t <= g``: every grid time but those whose prefix holds the same samples as the grid
+    time before it."""
     g = grid_times(float(t[0]), float(t[-1]), period)
     n = np.searchsorted(to_ns(t), to_ns(g), side="right")
-    return g, n
+    new = np.ones(len(n), bool)
+    new[1:] = n[1:] != n[:-1]
+    return g[new], n[new]
 
 
 def walk(trial: Trial, cfg: TaxonomyConfig, period: float | None = None,

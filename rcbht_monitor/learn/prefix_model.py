@@ -199,6 +199,7 @@ class AnytimeMonitor:
         self.alarm = (policy or model.policy).start()
         self.period_ns = int(round(model.eval_period * 1e9))
         self.next_ns: int | None = None
+        self.evaluated_n = -1  # samples of the last evaluation
         self.pending: list[tuple[str, float]] = []
         self.history: list[dict] = []
 
@@ -216,6 +217,7 @@ class AnytimeMonitor:
         row["novelty"] = self.alarm.novelty
         self.history.append(row)
         self.next_ns += self.period_ns
+        self.evaluated_n = enc.n_samples
         return row
 
     def push(self, t: float, wrench: Sequence[float]) -> list[dict]:
@@ -224,7 +226,10 @@ class AnytimeMonitor:
         if self.next_ns is None:
             self.next_ns = t_ns + self.period_ns
         while self.next_ns < t_ns and self.encoder.n:
-            out.append(self._evaluate())
+            if self.encoder.n != self.evaluated_n:
+                out.append(self._evaluate())
+            else:  # the prefix of the last evaluation: no grid time before this sample
+                self.next_ns += -(-(t_ns - self.next_ns) // self.period_ns) * self.period_ns
         while self.pending and self.pending[0][1] <= t:
             self.encoder.push_state(self.pending.pop(0)[0], t)
         self.encoder.push(t, wrench)

@@ -18,7 +18,7 @@ from rcbht_monitor.features.checkpoints import EncodedTrial
 from rcbht_monitor.features.counts import FeatureSpec
 from rcbht_monitor.features.labels import label_of
 from rcbht_monitor.features.prefix import prefix_tables
-from rcbht_monitor.features.stream import EVAL_PERIOD, grid_times
+from rcbht_monitor.features.stream import EVAL_PERIOD, grid_prefixes
 from rcbht_monitor.learn.augment import NoiseAugment, augmented
 from rcbht_monitor.learn.bundle import FORMAT, ModelBundle, feature_names_sha, taxonomy_fingerprint
 from rcbht_monitor.learn.classifier import CheckpointClassifier
@@ -240,4 +240,4 @@ def _train_anytime(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int,
 
 def grid_of(e: EncodedTrial) -> np.ndarray:
     """The default anytime grid of a trial (what its prefix table must cover)."""
-    return grid_times(float(e.trial.t[0]), float(e.trial.t[-1]), EVAL_PERIOD)
+    return grid_prefixes(e.trial.t, EVAL_PERIOD)[0]

@@ -78,15 +78,13 @@ class BehaviorComposer(Node):
         self.pub_llb = self.create_publisher(String, TOPICS["behaviors"], reliable(100))
         self.pub_sum = self.create_publisher(String, TOPICS["summary"], latched(20))
         self.pub_prefix = self.create_publisher(String, TOPICS["prefix"], reliable())
-        self.create_subscription(String, TOPICS["runs"], guard(TOPICS["runs"], self.on_run),
-                                 latched(10))
-        self.sub_primitives = self.create_subscription(
-            String, TOPICS["primitives"], guard(TOPICS["primitives"], self.on_primitive),
-            reliable())
+        self.checks.subscribe(String, TOPICS["runs"], self.on_run, latched(10))
+        self.sub_primitives = self.checks.subscribe(String, TOPICS["primitives"],
+                                                    self.on_primitive, reliable())
         self.take_local = guard(TOPICS["primitives"], self.handed_over)
         self.handed = 0  # segmenter messages handed over in-process (see all_in_one)
         state = input_topic(self.config.task, "state")  # volatile: publishers of any durability
-        self.create_subscription(String, state, guard(state, self.on_state), reliable(10))
+        self.checks.subscribe(String, state, self.on_state, reliable(10))
         self.period = float(p["publish_period"])
         self.published_at = 0.0
         # one axis per tick: a state summary never waits behind all six recomputations

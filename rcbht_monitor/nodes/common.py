@@ -15,6 +15,7 @@ from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import (
@@ -110,6 +111,8 @@ class Inputs:
 
     def __init__(self, node: Node, period: float = 1.0) -> None:
         self.node = node
+        self.borrowed: list = []  # event handlers of subscriptions of an unspun input node
+        self.incompatible: dict[tuple[str, str], int] = {}  # (topic, policy) -> count
         self.stats = InputStats()
         self.pub = node.create_publisher(DiagnosticArray, TOPICS["diagnostics"], 10)
         node.create_timer(period, self.guard("diagnostics", self.report))
@@ -128,6 +131,57 @@ class Inputs:
                         f"{topic}: callback raised {type(e).__name__}: {str(e)[:200]} "
                         f"(dropped; the node goes on)\n{traceback.format_exc(limit=4)[-2000:]}")
         return call
+
+    def subscribe(self, msg_type: Any, topic: str, callback: Callable, qos: QoSProfile,
+                  owner: Node | None = None, raw: bool = False,
+                  expected: tuple[str, ...] = ()):
+        """A subscription of ``owner`` (default: the node) whose callback runs through
+        :meth:`guard` and whose incompatible-QoS events the node reports
+        (:meth:`qos_incompatible`; but for the ``expected`` policies, e.g. ``DURABILITY`` on
+        the latched one of a topic's two subscriptions), also when ``owner`` is an input
+        node no executor spins (its event handlers are then waited on by this node)."""
+        owner = owner or self.node
+
+        def incompatible(info: Any) -> None:
+            if qos_policy_name(info.last_policy_kind) not in expected:
+                self.qos_incompatible(topic, info)
+
+        events = SubscriptionEventCallbacks(incompatible_qos=self.guard(topic, incompatible))
+        sub = owner.create_subscription(msg_type, topic, self.guard(topic, callback), qos,
+                                        event_callbacks=events, raw=raw)
+        if owner is not self.node:
+            for handler in sub.event_handlers:
+                self.node.add_waitable(handler)
+                self.borrowed.append(handler)
+        return sub
+
+    def release(self) -> None:
+        """Hand the borrowed event handlers back (before the input node is destroyed)."""
+        for handler in self.borrowed:
+            self.node.remove_waitable(handler)
+        self.borrowed = []
+
+    def qos_incompatible(self, topic: str, info: Any) -> None:
+        """A publisher on ``topic`` whose QoS does not match the subscription (its messages
+        never arrive): an error on the log and an ERROR status ``rcbht: qos`` on
+        /diagnostics naming the topic and the policy."""
+        policy = qos_policy_name(info.last_policy_kind)
+        key = (topic, policy)
+        if int(info.total_count) <= self.incompatible.get(key, 0):
+            return  # reported (by the topic's other subscription)
+        self.incompatible[key] = int(info.total_count)
+        text = (f"{topic}: a publisher offers QoS incompatible with this node's subscription "
+                f"({policy}; {info.total_count} so far): none of its messages is received"
+                f"{QOS_FIX.get(policy, '')}")
+        self.node.get_logger().error(text)
+        st = DiagnosticStatus(level=DiagnosticStatus.ERROR, name="rcbht: qos", message=text,
+                              hardware_id=self.node.get_fully_qualified_name(),
+                              values=[KeyValue(key="topic", value=topic),
+                                      KeyValue(key="policy", value=policy),
+                                      KeyValue(key="count", value=str(info.total_count))])
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.node.get_clock().now().to_msg()
+        self.pub.publish(arr)
 
     def reject(self, topic: str, reason: str, detail: str = "", n: int = 1) -> None:
         """Count ``n`` messages of ``topic`` dropped for ``reason`` (logged rate-limited)."""
@@ -159,6 +213,19 @@ class Inputs:
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.node.get_clock().now().to_msg()
         self.pub.publish(arr)
+
+
+QOS_FIX = {
+    "RELIABILITY": " (publish it reliable; for the wrench, or subscribe with wrench_qos: "
+                   "sensor_data)",
+    "DURABILITY": " (a transient-local subscription needs a transient-local publisher)",
+}
+
+
+def qos_policy_name(kind: Any) -> str:
+    """``RELIABILITY`` for the policy kind of a QoS event."""
+    name = getattr(kind, "name", str(kind))
+    return name.removeprefix("RMW_QOS_POLICY_")
 
 
 def take_message(sub) -> bool:

@@ -37,20 +37,18 @@ class FailureMonitor(Node):
         bundle = load_bundle(p["model"] or None, p["task"] or None)
         self.model = f"{bundle.path} sha256:{bundle.file_sha256}"
         bundle.warm_up()
-        self.core = MonitorCore(bundle, announced=Runs())
+        # summaries composed before now (latched, of the trials before a restart) come
+        # flagged `reissued`
+        self.core = MonitorCore(bundle, announced=Runs(), started=time.time())
         self.checks = Inputs(self)
-        guard = self.checks.guard
         self.dropped = 0  # held messages of runs never announced, reported
         self.pub_verdict = self.create_publisher(DiagnosticStatus, TOPICS["verdict"], latched(10))
         self.pub_diag = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], 10)
         self.pub_alarm = self.create_publisher(Bool, TOPICS["alarm"], latched(1))
         self.pub_p = self.create_publisher(String, TOPICS["p_failure"], reliable(100))
-        self.create_subscription(String, TOPICS["runs"], guard(TOPICS["runs"], self.on_run),
-                                 latched(10))
-        self.create_subscription(String, TOPICS["summary"],
-                                 guard(TOPICS["summary"], self.on_summary), latched(20))
-        self.create_subscription(String, TOPICS["prefix"],
-                                 guard(TOPICS["prefix"], self.on_prefix), reliable())
+        self.checks.subscribe(String, TOPICS["runs"], self.on_run, latched(10))
+        self.checks.subscribe(String, TOPICS["summary"], self.on_summary, latched(20))
+        self.checks.subscribe(String, TOPICS["prefix"], self.on_prefix, reliable())
         self.alarm: bool | None = None
         self.handed = 0  # state summaries handed over in-process (see all_in_one)
         self.get_logger().info(f"model {self.model}")
@@ -84,11 +82,7 @@ class FailureMonitor(Node):
     def judge(self, summary: dict, received: float) -> None:
         """Publish the verdict of a state summary that arrived at ``received`` (wall time)."""
         before = self.core.key
-        v = self.core.summary(summary, received)
-        if self.core.key != before:  # a new trial run: its latch starts false
-            self.set_alarm(False)
-        if v is not None:
-            self.publish_verdict(v)
+        self.publish(before, [self.core.summary(summary, received)])
 
     def on_prefix(self, msg: String) -> None:
         self.prefix(prefix_message(msg.data), time.time())
@@ -97,12 +91,19 @@ class FailureMonitor(Node):
         """Publish the p_failure update (and alarm) of prefix features."""
         before = self.core.key
         update, alarm = self.core.prefix(data, received)
-        if self.core.key != before:
-            self.set_alarm(False)
         if update is not None:
             self.pub_p.publish(to_json(update))
-        if alarm is not None:
-            self.publish_verdict(alarm)
+        self.publish(before, [alarm])
+
+    def publish(self, before: tuple | None, verdicts: list[dict | None]) -> None:
+        """Publish the verdicts; the alarm: reset when the current trial run changed (from
+        ``before``), then the core's latch."""
+        if self.core.key != before:
+            self.set_alarm(False)
+        for v in verdicts:
+            if v is not None:
+                self.publish_verdict(v)
+        self.set_alarm(self.core.alarm)
 
     def publish_verdict(self, v: dict) -> None:
         st = status(v, self.model)
@@ -110,8 +111,6 @@ class FailureMonitor(Node):
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()
         self.pub_diag.publish(arr)
-        if self.core.alarm:
-            self.set_alarm(True)
 
     def set_alarm(self, on: bool) -> None:
         if on != self.alarm:

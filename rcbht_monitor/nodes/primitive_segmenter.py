@@ -80,15 +80,14 @@ class PrimitiveSegmenter(Node):
         state, wrench = input_topic(task, "state"), input_topic(task, "wrench")
         self.topics = {"wrench": wrench, "state": state}
         self.seen_state = Deduplicate()
-        on_state = guard(state, self.on_state)
-        subs = [owner.create_subscription(String, TOPICS["trial"],
-                                          guard(TOPICS["trial"], self.on_trial), latched(1)),
-                owner.create_subscription(String, state, on_state, latched(10)),
-                owner.create_subscription(String, state, on_state, reliable(100)),
+        sub = self.checks.subscribe
+        subs = [sub(String, TOPICS["trial"], self.on_trial, latched(1), owner),
+                # a volatile publisher matches the second one
+                sub(String, state, self.on_state, latched(10), owner, expected=("DURABILITY",)),
+                sub(String, state, self.on_state, reliable(100), owner),
                 # raw: the samples are read from their bytes (nodes/cdr.py), 8x cheaper
-                owner.create_subscription(WrenchStamped, wrench, guard(wrench, self.on_wrench),
-                                          wrench_qos(p["wrench_qos"], int(p["wrench_depth"])),
-                                          raw=True)]
+                sub(WrenchStamped, wrench, self.on_wrench,
+                    wrench_qos(p["wrench_qos"], int(p["wrench_depth"])), owner, raw=True)]
         self.polled = subs
         self.batch = max(1, int(p["reorder_samples"]) // 2)
         if self.inputs is not None:
@@ -236,6 +235,7 @@ class PrimitiveSegmenter(Node):
         self.send(self.core.end("shutdown"))
 
     def destroy_node(self) -> None:
+        self.checks.release()
         if self.inputs is not None:
             self.inputs.destroy_node()
         super().destroy_node()

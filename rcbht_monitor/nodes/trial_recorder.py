@@ -58,20 +58,19 @@ class TrialRecorderNode(Node):
         self.seen_state = Deduplicate()
         self.started_ns = time.time_ns()
         self.history = 0
-        on_state = guard(state, self.on_state)
         # polled every tick (no executor wakes per sample): a node of their own, not spun
         self.inputs = Node(f"{self.get_name()}_input", namespace=self.get_namespace(),
                            context=self.context, start_parameter_services=False)
         # the state topic twice, as the segmenter: latched and volatile publishers both match
+        sub = self.checks.subscribe
         subs = self.polled = [
-            self.inputs.create_subscription(String, state, on_state, latched(10), raw=True),
-            self.inputs.create_subscription(String, state, on_state, reliable(100), raw=True),
-            self.inputs.create_subscription(
-                WrenchStamped, wrench, guard(wrench, self.on_wrench),
-                wrench_qos(p["wrench_qos"], int(p["wrench_depth"])), raw=True)]
+            sub(String, state, self.on_state, latched(10), self.inputs, raw=True,
+                expected=("DURABILITY",)),
+            sub(String, state, self.on_state, reliable(100), self.inputs, raw=True),
+            sub(WrenchStamped, wrench, self.on_wrench,
+                wrench_qos(p["wrench_qos"], int(p["wrench_depth"])), self.inputs, raw=True)]
         if p["labels"]:
-            self.create_subscription(String, LABEL_TOPIC, guard(LABEL_TOPIC, self.on_label),
-                                     reliable(10))
+            sub(String, LABEL_TOPIC, self.on_label, reliable(10))
         # the resolved names (namespace, remapping), as ros2 bag record names the topics
         self.core = TrialRecorder(str(p["output"]), task, subs[2].topic_name,
                                   subs[0].topic_name, float(p["reorder_window"]),
@@ -159,6 +158,7 @@ class TrialRecorderNode(Node):
 
 
     def destroy_node(self) -> None:
+        self.checks.release()
         self.inputs.destroy_node()
         super().destroy_node()
 

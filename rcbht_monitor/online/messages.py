@@ -1,5 +1,6 @@
 """What the online cores send each other: schema names, the flags that make a verdict
-incomplete, primitives as dicts, and the wall stamps a verdict's latency is computed from."""
+incomplete (and a trial's flags, one per kind), primitives as dicts, and the wall stamps a
+verdict's latency is computed from."""
 
 from __future__ import annotations
 
@@ -16,7 +17,74 @@ STAGES = ("to_segmenter", "segmenter", "to_composer", "composer", "to_monitor", 
 SENT_PLAUSIBLE = 5.0  # s: a source timestamp older than this (or in the future) is a skewed clock
 INCOMPLETE = ("state-late", "samples-lost", "sample-rejected", "joined-mid-trial",
               "primitives-missing", "profile-mismatch", "too-few-samples", "interrupted",
-              "unknown-state", "task-mismatch", "too-short", "second-writer")
+              "unknown-state", "task-mismatch", "too-short", "second-writer", "no-states",
+              "sparse-samples")
+# a failure on such input never latches the alarm (nor fires the anytime alarm): too little of
+# the trial, no controller state ever (the whole stream taken as the first state), or samples
+# sparser than the task's period (the taxonomy's windows span more time than it assumes)
+NO_ALARM = ("too-short", "no-states", "sparse-samples")
+MAX_VALUES = 8  # values one flag kind lists (the first ones); more are counted
+MAX_VALUE_CHARS = 200  # characters of one flag's value
+MAX_SENT = 40  # flags one message of the segmenter carries; the next nodes add a few
+
+
+def may_alarm(flags: list[str]) -> bool:
+    """Whether a failure with these flags may latch the alarm (see :data:`NO_ALARM`)."""
+    return not any(f.startswith(NO_ALARM) for f in flags)
+
+
+class Flags:
+    """A trial's flags, aggregated: one flag per kind and value (``kind:value``, `` (xN)``
+    when it happened N > 1 times), at most :data:`MAX_VALUES` values per kind (then
+    ``kind:+N more``), counted kinds summed (``samples-lost:<total>``). So a trial with
+    thousands of repeated states or loss events still sends a few short flags."""
+
+    def __init__(self) -> None:
+        self._values: dict[str, dict[str, int]] = {}  # kind -> value -> times (in order)
+        self._more: dict[str, int] = {}  # kind -> values beyond MAX_VALUES
+        self._sums: dict[str, int] = {}  # counted kinds -> total
+
+    def add(self, kind: str, value: str = "") -> None:
+        """One occurrence of ``kind`` (with ``value``, e.g. the state's name)."""
+        value = value[:MAX_VALUE_CHARS]
+        values = self._values.setdefault(kind, {})
+        if value in values:
+            values[value] += 1
+        elif len(values) < MAX_VALUES:
+            values[value] = 1
+        else:
+            self._more[kind] = self._more.get(kind, 0) + 1
+
+    def count(self, kind: str, n: int) -> None:
+        """``n`` more of a counted kind (``kind:<total>``)."""
+        self._values.setdefault(kind, {})
+        self._sums[kind] = self._sums.get(kind, 0) + int(n)
+
+    def has(self, kind: str) -> bool:
+        return kind in self._values
+
+    def keep_only(self, *kinds: str) -> None:
+        """Forget every kind but ``kinds``."""
+        for kind in [k for k in self._values if k not in kinds]:
+            del self._values[kind]
+            self._more.pop(kind, None)
+            self._sums.pop(kind, None)
+
+    def render(self) -> list[str]:
+        """The flags as message strings, at most :data:`MAX_SENT`."""
+        out: list[str] = []
+        for kind, values in self._values.items():
+            if kind in self._sums:
+                out.append(f"{kind}:{self._sums[kind]}")
+                continue
+            for value, times in values.items():
+                out.append((f"{kind}:{value}" if value else kind) +
+                           (f" (x{times})" if times > 1 else ""))
+            if kind in self._more:
+                out.append(f"{kind}:+{self._more[kind]} more")
+        if len(out) > MAX_SENT:
+            out = [*out[:MAX_SENT - 1], f"flags-cut:{len(out) - MAX_SENT + 1}"]
+        return out
 
 
 def stage_walls(sent: float | None, start: float | None, emitted: float | None, received: float

@@ -13,9 +13,10 @@ import numpy as np
 from rcbht_monitor.learn.bundle import ModelBundle, alarm_record
 from rcbht_monitor.learn.policy import ContactAlarmState, contact_seen
 from rcbht_monitor.learn.scoring import PrefixScorer
-from rcbht_monitor.online.messages import P_FAILURE_SCHEMA, add_latency
+from rcbht_monitor.online.messages import P_FAILURE_SCHEMA, add_latency, may_alarm
 from rcbht_monitor.online.validation import InvalidMessageError, Runs
 
+REISSUED = "reissued: composed before this monitor started"  # a repeat, maybe judged before
 # what a verdict says when the model cannot judge (another profile or task)
 UNKNOWN = {"verdict": "unknown", "outcome": "unknown", "p_failure": math.nan,
            "novelty": math.nan, "uncertain_reason": None}
@@ -46,13 +47,21 @@ class MonitorCore:
     announced on ``rcbht/runs`` (:meth:`announce`); one that comes first waits (the last
     :attr:`HOLD`) until its run is announced, and is dropped two announcements later (a run
     that never ran: no verdict, no alarm); a run older than the current one never becomes
-    current again (a replay). A too-short trial's failure verdict never latches the alarm."""
+    current again (a replay). A failure with a flag of
+    :data:`~rcbht_monitor.online.messages.NO_ALARM` (too short, no states, sparse samples)
+    never latches the alarm, nor fires the anytime alarm.
+
+    A summary composed before ``started`` (wall time: a restarted monitor gets the latched
+    summaries of the trials before) is judged again, its verdict flagged :data:`REISSUED`;
+    one of a run older than the newest announced never touches the alarm."""
 
     KEEP = 4
     HOLD = 32
 
-    def __init__(self, bundle: ModelBundle, announced: Runs | None = None) -> None:
+    def __init__(self, bundle: ModelBundle, announced: Runs | None = None,
+                 started: float | None = None) -> None:
         self.bundle = bundle
+        self.started = started
         self.key: tuple | None = None  # the current trial run
         self.trial: str | None = None
         self.alarm = False  # the current trial's latch
@@ -94,15 +103,27 @@ class MonitorCore:
             raise InvalidMessageError("stale-run", f"{msg['run']} is older than {self.key[1]}")
         return True
 
-    def _enter(self, msg: dict[str, Any]) -> tuple[tuple, _Judged]:
+    def _enter(self, msg: dict[str, Any], current: bool = True) -> tuple[tuple, _Judged]:
+        """The message's trial run (a new one becomes the current trial, with ``current``)."""
         key = (msg["trial"], msg.get("run"))
         if key not in self.runs:
             model: PrefixScorer | None = self.bundle.anytime
             self.runs[key] = _Judged(policy=model.policy.start() if model else None)
             while len(self.runs) > self.KEEP:
                 self.runs.pop(next(iter(self.runs)))
-            self.key, self.trial, self.alarm = key, msg["trial"], False
+            if current:
+                self.key, self.trial, self.alarm = key, msg["trial"], False
         return key, self.runs[key]
+
+    def _reissued(self, msg: dict[str, Any]) -> bool:
+        """A summary composed before this monitor started (its last wall stamp)."""
+        walls = msg.get("walls")
+        return bool(self.started and walls and walls[-1] < self.started)
+
+    def _newest(self, msg: dict[str, Any]) -> bool:
+        """The message's run is the newest announced (or runs are not checked)."""
+        runs = self.announced
+        return runs is None or runs.index(msg.get("run")) == runs.announced
 
     def _state_index(self, state: str | None) -> int:
         """The index of a prefix's state in the task (one past the last for a state the
@@ -121,8 +142,11 @@ class MonitorCore:
         received = received or time.time()
         if not self._admit("summary", msg, received):
             return None
-        key, run = self._enter(msg)
+        reissued = self._reissued(msg)
+        key, run = self._enter(msg, current=not reissued or self._newest(msg))
         summary, flags = msg["summary"], list(msg.get("flags", []))
+        if reissued:
+            flags.append(REISSUED)
         if summary.get("pattern") is not None:
             run.pattern = summary["pattern"]
         cp = msg["checkpoint"]
@@ -150,7 +174,7 @@ class MonitorCore:
         if run.alarm_t is not None:
             verdict["alarm_t"] = run.alarm_t
         # only a confident failure latches (an uncertain outcome never does)
-        if verdict["outcome"] == "failure" and not any(f.startswith("too-short") for f in flags):
+        if verdict["outcome"] == "failure" and may_alarm(flags):
             self._latch(key)
         return verdict
 
@@ -184,8 +208,9 @@ class MonitorCore:
         else:
             x = np.asarray(msg["features"], float)
             p = float(model.p_failure_rows(x)[0])
-            fired = run.policy.step(p, self._state_index(msg.get("state")),
-                                    bool(contact_seen([msg["t"]], msg.get("contact"))[0]), x)
+            fired = may_alarm(flags) and run.policy.step(
+                p, self._state_index(msg.get("state")),
+                bool(contact_seen([msg["t"]], msg.get("contact"))[0]), x)
         novelty = run.policy.novelty if not math.isnan(p) else None
         update = {"schema": P_FAILURE_SCHEMA, "trial": msg["trial"], "run": msg.get("run"),
                   "t": msg["t"], "state": msg.get("state"), "p_failure": p, "alarm": fired,

@@ -24,7 +24,7 @@ from rcbht_monitor.features.prefix import ContactDetector
 from rcbht_monitor.features.stream import EVAL_PERIOD
 from rcbht_monitor.io.playback import Playback, playback_of
 from rcbht_monitor.io.trials import Trial
-from rcbht_monitor.online.messages import PRIMITIVE_SCHEMA, primitive_dict, sent_wall
+from rcbht_monitor.online.messages import PRIMITIVE_SCHEMA, Flags, primitive_dict, sent_wall
 from rcbht_monitor.taxonomy.config import TaxonomyConfig
 from rcbht_monitor.taxonomy.encoder import (
     Encoder,
@@ -39,6 +39,8 @@ MIN_TRIAL_SAMPLES = 50  # a checkpoint of a shorter trial so far is WARN `too-sh
 MIN_TRIAL_SECONDS = 0.5  # (message time from its first sample), and never latches the alarm
 STORM_STARTS = 10  # more trial starts than this within STORM_WINDOW s (wall) are a storm:
 STORM_WINDOW = 2.0  # the too-short trials that end during it send no checkpoints at all
+SPARSE_SHARE = 0.1  # more than this share of the steps between samples (at the task's
+SPARSE_MIN = 5  # period) skipping a period, and at least SPARSE_MIN: `sparse-samples`
 
 
 class Writers:
@@ -101,7 +103,7 @@ class _Trial:
     current: str | None = None
     pending: list[str] = field(default_factory=list)
     published: dict[str, int] = field(default_factory=dict)
-    flags: list[str] = field(default_factory=list)
+    flags: Flags = field(default_factory=Flags)
     state_wall: float | None = None
     state_sent: float | None = None  # the state message's publication (wall), if known
     rejected: int = 0
@@ -110,7 +112,9 @@ class _Trial:
     writer: int | None = None  # the wrench writer whose samples the trial takes
     state_writer: int | None = None  # the controller_state writer it follows
     stated: bool = False  # a state message started or moved this trial
+    named: bool = False  # its name came on the trial topic (not generated)
     next_eval_ns: int | None = None  # the next anytime grid time (ns from the first sample)
+    eval_n: int = -1  # samples in the last anytime evaluation
     # the Approach samples, in arrays filled as they come (no list-to-array conversion on the
     # way of the Approach verdict)
     app_t: np.ndarray = field(default_factory=lambda: np.empty(APPROACH_BUFFER))
@@ -174,6 +178,7 @@ class SegmenterCore:
         self.starts: deque[float] = deque()  # monotonic times of the recent trial starts
         self.storms = 0  # storms of trial starts seen
         self.storm_dropped = 0  # too-short trials ended in a storm: no checkpoints sent
+        self.unstated_dropped = 0  # samples before a trial's first state: not a trial
         self.rejected = 0
         self.accepted = 0  # samples taken into a trial (several may make one at the period)
         self.last_wall = time.monotonic()
@@ -190,6 +195,8 @@ class SegmenterCore:
         self.hist_state: str | None = None
         self.hist_name: str | None = None
         self.hist_wall = 0.0
+        self.live = False  # the start-up hold ended: latched history is old news from now on
+        self.stale_history = 0  # history messages that came after it: ignored
 
     # ----------------------------------------------------------------------- input
     def wrench(self, stamp_ns: int, values: list[float], source_ns: int = 0,
@@ -233,7 +240,12 @@ class SegmenterCore:
         trial and state that run now. The samples held since the start belong to them (a
         fragment: flagged ``joined-mid-trial``); applied ``HISTORY_SETTLE`` s after the last
         of them once both are known (a latched topic replays several), at the first live
-        message, or when the start-up hold runs out."""
+        message, or when the start-up hold runs out. Once the hold has ended, a history message
+        (a latched one that arrives late, e.g. in a storm of state messages) is ignored: the
+        live messages have said what runs."""
+        if self.live:
+            self.stale_history += 1
+            return []
         if kind == "state":
             self.hist_state = self.state_name(value)
         else:
@@ -246,13 +258,14 @@ class SegmenterCore:
     def _resume(self) -> list[dict]:
         """End the start-up hold, applying the history (if any) before the held samples."""
         state, name = self.hist_state, self.hist_name
+        self.live = self.live or self.hold_until is not None
         self.hold_until = None
         self.hist_state = self.hist_name = None
         running = state is not None and state not in self.end_states
         tr = self.trial
         if tr is not None:  # started before the history came: a fragment unless live
-            if (running or name) and not tr.stated and "joined-mid-trial" not in tr.flags:
-                tr.flags.append("joined-mid-trial")
+            if (running or name) and not tr.stated:
+                tr.flags.add("joined-mid-trial")
             return self._drain()
         if name and state not in self.end_states:  # after an end: the finished trial's name
             self.trial_name = name
@@ -304,10 +317,10 @@ class SegmenterCore:
             return out
         out += self._bins(tr.resampler.flush())
         if tr.pending:
-            tr.flags.append("states-without-samples:" + ",".join(tr.pending))
+            tr.flags.add("states-without-samples", ",".join(tr.pending))
         tr.state_wall, tr.state_sent = wall or time.time(), sent
         if tr.stated and why not in (f"state {s}" for s in self.end_states):
-            tr.flags.append(f"interrupted:{why}")  # no end message: the last state is cut
+            tr.flags.add("interrupted", why)  # no end message: the last state is cut
         if tr.encoder.n and self._storming() and self._too_short():
             self.storm_dropped += 1  # a fragment of a storm: no verdicts at all
         elif tr.encoder.n:
@@ -362,17 +375,23 @@ class SegmenterCore:
             return self.end(f"state {value}", flush=False, wall=wall, sent=sent)
         tr = self.trial
         if value not in self.states:
-            if tr and f"unknown-state:{value}" not in tr.flags:
-                tr.flags.append(f"unknown-state:{value}")
+            if tr:
+                tr.flags.add("unknown-state", value)
             return []
         out: list[dict] = []
         first = self.states[0]
         if value == first and tr is not None and first in (tr.current, *tr.pending):
-            tr.flags.append(f"repeated-state:{value}")  # a republished state, same trial
-            return out
+            if tr.stated or late:  # a republished state, same trial (or its own, late)
+                tr.flags.add("state-late" if not tr.stated else "repeated-state", value)
+                tr.stated = True
+                return out
+            # samples with no state before the first state: not of this trial (e.g. a sensor
+            # that streams between trials); the trial starts now, under the fragment's name
+            out += self._drop_unstated()
+            tr = None
         if value == self.states[0] and tr is not None and tr.current is not None:
             if late:
-                tr.flags.append("state-late:approach")  # the start of this very trial
+                tr.flags.add("state-late", value)  # the start of this very trial
                 return out
             out += self.end(f"{value} restarts", flush=False)
             tr = None
@@ -381,10 +400,10 @@ class SegmenterCore:
             tr = self.trial
         last = tr.pending[-1] if tr.pending else tr.current
         if value == last:
-            tr.flags.append(f"repeated-state:{value}")
+            tr.flags.add("repeated-state", value)
             return out
         if late:
-            tr.flags.append(f"state-late:{value}")
+            tr.flags.add("state-late", value)
         out += self._bins(tr.resampler.flush())  # the old state's last samples: a bin of theirs
         tr.stated = True
         tr.state_wall, tr.state_sent = wall, sent
@@ -393,14 +412,25 @@ class SegmenterCore:
         tr.pending.append(value)
         return out
 
+    def _drop_unstated(self) -> list[dict]:
+        """End the running trial, which no state message started, with no checkpoints: its
+        samples came before the first state (a sensor streaming between trials). An
+        announced trial name passes to the trial the state starts."""
+        tr = self.trial
+        self.unstated_dropped += 1
+        if tr.named and self.trial_name is None:
+            self.trial_name = tr.trial
+        self.trial = None
+        return []
+
     def _foreign_state(self, writer: int) -> bool:
         """A state message of another writer than the running trial's: flagged, ignored."""
         tr = self.trial
         if tr is None or not writer or tr.state_writer in (None, 0, writer):
             return False  # 0: a message without a sequence number (the latched history)
         self.second_writer["state"] += 1
-        if "second-writer:controller_state" not in tr.flags:
-            tr.flags.append("second-writer:controller_state")
+        if not tr.flags.has("second-writer"):
+            tr.flags.add("second-writer", "controller_state")
         return True
 
     def _storming(self) -> bool:
@@ -425,10 +455,10 @@ class SegmenterCore:
             return out
         if tr is not None and tr.resampler.base is None and not tr.published and \
                 not tr.rejected:  # no sample yet: nothing was sent under the old name
-            tr.trial = name or tr.trial
+            tr.trial, tr.named = name, True
             tr.state_writer = None  # the named trial's states may come from another writer
             # what the state messages before the name said was of the unnamed fragment
-            tr.flags = [f for f in tr.flags if f == "joined-mid-trial"]
+            tr.flags.keep_only("joined-mid-trial")
             return [self._start_msg()]
         if tr is not None:
             out += self.end("next trial announced", flush=False)
@@ -444,14 +474,15 @@ class SegmenterCore:
         if self._storming() and not storming:
             self.storms += 1
         name = self.trial_name or f"trial-{self.count}"
-        self.trial_name = None
+        named, self.trial_name = self.trial_name is not None, None
         period = int(round(self.config.task.sample_period * 1e9))
         task = self.config.task
         self.trial = _Trial(name, Encoder(self.config), Resampler(period),
                             ContactDetector(task.contact_force, task.sample_period),
-                            run=f"{self.instance}-{self.count}-{secrets.token_hex(4)}")
+                            run=f"{self.instance}-{self.count}-{secrets.token_hex(4)}",
+                            named=named)
         if joined:  # the node came up while a trial ran (latched history seen)
-            self.trial.flags.append("joined-mid-trial")
+            self.trial.flags.add("joined-mid-trial")
         return [self._start_msg()]
 
     def _start_msg(self) -> dict:
@@ -468,8 +499,8 @@ class SegmenterCore:
         tr = self.trial
         if tr.writer and writer and writer != tr.writer:  # a second writer: never encoded
             self.second_writer["wrench"] += 1
-            if "second-writer:wrench" not in tr.flags:
-                tr.flags.append("second-writer:wrench")
+            if not tr.flags.has("second-writer"):
+                tr.flags.add("second-writer", "wrench")
             return out
         try:
             bins = tr.resampler.push(stamp_ns, values)
@@ -530,8 +561,8 @@ class SegmenterCore:
 
     def _prefixes_due(self, t_ns: int) -> list[dict]:
         """Anytime evaluations whose grid time lies before this sample (the rule of
-        :class:`~rcbht_monitor.learn.prefix_model.AnytimeMonitor`: grid
-        ``t0 + j * eval_period``)."""
+        :func:`~rcbht_monitor.features.stream.grid_prefixes`: grid ``t0 + j * eval_period``,
+        at most one evaluation of the same samples: a gap of an hour costs one message)."""
         tr = self.trial
         if not self.eval_ns:
             return []
@@ -539,7 +570,11 @@ class SegmenterCore:
             tr.next_eval_ns = t_ns + self.eval_ns
         out = []
         while tr.next_eval_ns < t_ns and tr.encoder.n:
-            out.append(self._prefix())
+            if tr.encoder.n != tr.eval_n:
+                out.append(self._prefix())
+            else:  # the same samples as the last evaluation: no grid time before this sample
+                steps = -(-(t_ns - tr.next_eval_ns) // self.eval_ns)
+                tr.next_eval_ns += steps * self.eval_ns
         return out
 
     def _prefix(self) -> dict:
@@ -550,6 +585,7 @@ class SegmenterCore:
                "eval_period": self.eval_ns / 1e9, "contact": tr.contact.contact,
                "wall": time.time()}
         tr.next_eval_ns += self.eval_ns
+        tr.eval_n = tr.encoder.n
         return msg
 
     def _closed(self) -> list[dict]:
@@ -574,12 +610,18 @@ class SegmenterCore:
         """What the composer needs to rebuild every layer of the trial so far."""
         tr = self.trial
         if self.lost > self.lost_reported:
-            tr.flags.append(f"samples-lost:{self.lost - self.lost_reported}")
+            tr.flags.count("samples-lost", self.lost - self.lost_reported)
             self.lost_reported = self.lost
         rejected = ([f"sample-rejected:{tr.rejected} (first: {tr.first_rejection})"]
                     if tr.rejected else [])
         if tr.encoder.n < 2:
             rejected.append(f"too-few-samples:{tr.encoder.n}")  # no line can be fitted
+        if not tr.stated:  # the whole stream taken as the first state: no confident verdict
+            rejected.append("no-states")
+        sparse = tr.resampler.gaps
+        if sparse >= SPARSE_MIN and sparse > SPARSE_SHARE * tr.encoder.n:
+            rejected.append(f"sparse-samples:{sparse} of {tr.encoder.n} steps skip a period of "
+                            f"{self.config.task.sample_period * 1e3:g} ms")
         enc = tr.encoder
         opened = enc.open_segments()
         return {"schema": PRIMITIVE_SCHEMA, "trial": tr.trial, "run": tr.run,
@@ -589,7 +631,7 @@ class SegmenterCore:
                 "thresholds": {ax: list(v) for ax, v in enc.thresholds().items()},
                 "n_closed": enc.closed_count(),
                 "open": {ax: (primitive_dict(p) if p else None) for ax, p in opened.items()},
-                "flags": list(tr.flags) + rejected, "final": enc.finished}
+                "flags": tr.flags.render() + rejected, "final": enc.finished}
 
     def _checkpoint(self, name: str, final: bool, why: str = "") -> dict:
         tr = self.trial

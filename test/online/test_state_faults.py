@@ -11,7 +11,17 @@ from rcbht_monitor.io.trials import Trial, load_trial
 from rcbht_monitor.online.segmenter import SegmenterCore
 from rcbht_monitor.taxonomy import load_config
 
-from helpers.chain import SIM_S, Chain, delay_states, deliver, offline, publish, with_states
+from helpers.chain import (
+    _SOURCE,
+    SIM_F,
+    SIM_S,
+    Chain,
+    delay_states,
+    deliver,
+    offline,
+    publish,
+    with_states,
+)
 
 
 def _insert_after_sample(events: list[tuple], k: int, new: list[tuple]) -> list[tuple]:
@@ -48,8 +58,8 @@ def test_repeated_state_flagged_one_verdict_per_state(data_dir, bundle, name):
     deliver(chain, events, source=False)
     assert chain.keys() == offline(bundle, trial)  # one verdict per state, unchanged
     assert len(chain.starts) == 1
-    flagged = [v for v in chain.verdicts if f"repeated-state:{name}" in v["flags"]]
-    assert flagged and flagged[-1]["checkpoint"] == "end"
+    flagged = [v for v in chain.verdicts if f"repeated-state:{name} (x3)" in v["flags"]]
+    assert flagged and flagged[-1]["checkpoint"] == "end"  # one flag for the three
     assert all(v["complete"] for v in chain.verdicts)
 
 
@@ -139,9 +149,11 @@ def test_huge_finite_samples(bundle):
 
 
 @pytest.mark.parametrize("finish", ["end", "timeout"])
-def test_wrench_without_any_state(data_dir, bundle, clock, finish):
-    """No state ever: the trial starts in Approach at its first sample; approach + end."""
-    trial = load_trial(data_dir / SIM_S)
+@pytest.mark.parametrize("name", [SIM_S, SIM_F])
+def test_wrench_without_any_state(data_dir, bundle, clock, finish, name):
+    """No state ever: the trial starts in Approach at its first sample; approach + end, WARN
+    `no-states`; not even a failure latches the alarm, and the anytime alarm stays off."""
+    trial = load_trial(data_dir / name)
     chain = Chain(bundle)
     deliver(chain, publish(trial, states=[], name=False, end=finish == "end"))
     if finish == "timeout":
@@ -151,6 +163,29 @@ def test_wrench_without_any_state(data_dir, bundle, clock, finish):
     want = offline(bundle, bare)
     assert [w[0] for w in want] == ["approach", "end"]
     assert chain.keys() == want
+    assert all(not v["complete"] and "no-states" in v["flags"] for v in chain.verdicts)
+    assert not chain.mon.alarm and not chain.alarms
+    if name == SIM_F:  # a confident failure, had its states come
+        assert any(v["outcome"] == "failure" for v in chain.verdicts)
+
+
+def test_samples_before_the_first_state_are_not_the_trial(data_dir, bundle):
+    """A sensor that streams between trials: the samples after one trial's end and before
+    the next one's first state make no trial (no verdict, no alarm); the next trial is exact,
+    also without trial names."""
+    first, second = load_trial(data_dir / SIM_F), load_trial(data_dir / SIM_S)
+    chain = Chain(bundle)
+    events = publish(first, name=False)
+    events[-1] = ("state", "end", next(_SOURCE))  # the end in publication order
+    seq = len(first.t)
+    idle = [("wrench", round((first.t[-1] + 0.005 * (k + 1)) * 1e9), [0.0] * 6, next(_SOURCE),
+             seq + k + 1) for k in range(400)]
+    later = round((first.t[-1] + 3.0) * 1e9)
+    deliver(chain, events + idle + publish(second, name=False, seq0=seq + 400, offset_ns=later))
+    chain.end("test")
+    names = [v["trial"] for v in chain.verdicts]
+    assert len(set(names)) == 2 and chain.seg.unstated_dropped == 1
+    assert chain.keys(names[-1]) == offline(bundle, second)
     assert all(v["complete"] for v in chain.verdicts)
 
 
@@ -170,7 +205,7 @@ def test_startup_hold_without_history_feeds_a_fresh_trial(data_dir, bundle, cloc
     chain.end("done")
     bare = Trial(trial.name, trial.dataset, None, trial.t, trial.wrench, [], trial.outcome)
     assert chain.keys() == offline(bundle, bare)
-    assert all(v["complete"] for v in chain.verdicts)
+    assert all("no-states" in v["flags"] for v in chain.verdicts)  # never a state
 
 
 @pytest.mark.parametrize("reorder", [20, 5])
