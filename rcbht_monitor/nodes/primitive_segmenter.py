@@ -67,7 +67,7 @@ class PrimitiveSegmenter(Node):
         self.pub_runs = self.create_publisher(String, TOPICS["runs"], latched(10))
         self.checks = Inputs(self)
         guard = self.checks.guard
-        self.reported = {"wrench": 0, "state": 0, "storms": 0}
+        self.reported = {"wrench": 0, "state": 0, "storms": 0, "sparse": 0, "history": 0}
         steady = Clock(clock_type=ClockType.STEADY_TIME)  # runs when /clock has stopped too
         # polled inputs only where the events executor runs (on the single-threaded one a
         # 1 ms timer would cost more than the callbacks)
@@ -206,6 +206,16 @@ class PrimitiveSegmenter(Node):
                 self.checks.reject(topic, "second-writer", f"{n} message(s) of a second writer "
                                   "on the topic: not taken into the running trial", n)
                 self.reported[kind] += n
+        if self.core.sparse_trials > self.reported["sparse"]:
+            self.reported["sparse"] = self.core.sparse_trials
+            self.checks.note("sparse-samples", f"wrench samples sparser than the task's period "
+                             f"({self.task.sample_period * 1e3:g} ms; {self.core.sparse_trials} "
+                             "trial(s) so far): verdicts WARN `sparse-samples`, no alarm; use a "
+                             "task (and model) whose sample_period matches the sensor")
+        if self.core.stale_history > self.reported["history"]:
+            self.reported["history"] = self.core.stale_history
+            self.checks.note("stale-history", "latched controller_state / rcbht/trial messages "
+                             "from before this node started came after live ones: ignored")
         if self.core.storms > self.reported["storms"]:
             self.reported["storms"] = self.core.storms
             self.checks.note("trial-storm", f"storm of trial starts (> {STORM_STARTS} in "

@@ -113,6 +113,7 @@ class _Trial:
     state_writer: int | None = None  # the controller_state writer it follows
     stated: bool = False  # a state message started or moved this trial
     named: bool = False  # its name came on the trial topic (not generated)
+    sparse: bool = False  # flagged sparse-samples
     next_eval_ns: int | None = None  # the next anytime grid time (ns from the first sample)
     eval_n: int = -1  # samples in the last anytime evaluation
     # the Approach samples, in arrays filled as they come (no list-to-array conversion on the
@@ -179,6 +180,7 @@ class SegmenterCore:
         self.storms = 0  # storms of trial starts seen
         self.storm_dropped = 0  # too-short trials ended in a storm: no checkpoints sent
         self.unstated_dropped = 0  # samples before a trial's first state: not a trial
+        self.sparse_trials = 0  # trials flagged sparse-samples
         self.rejected = 0
         self.accepted = 0  # samples taken into a trial (several may make one at the period)
         self.last_wall = time.monotonic()
@@ -620,6 +622,8 @@ class SegmenterCore:
             rejected.append("no-states")
         sparse = tr.resampler.gaps
         if sparse >= SPARSE_MIN and sparse > SPARSE_SHARE * tr.encoder.n:
+            if not tr.sparse:
+                tr.sparse, self.sparse_trials = True, self.sparse_trials + 1
             rejected.append(f"sparse-samples:{sparse} of {tr.encoder.n} steps skip a period of "
                             f"{self.config.task.sample_period * 1e3:g} ms")
         enc = tr.encoder

@@ -296,3 +296,64 @@ def test_segmenter_restart_order(ros, data_dir, bundle, order):
     assert [v["checkpoint"] for v in after] == ["mating", "end"], after  # in the right state
     assert all(not v["complete"] and "joined-mid-trial" in v["flags"] for v in after), \
         [(v["trial"], v["checkpoint"], v["verdict"], v["complete"]) for v in after]
+
+
+@pytest.mark.ros
+def test_incompatible_qos_on_an_input_is_an_error_on_diagnostics(ros):
+    """A best-effort publisher against a reliable subscription (controller_state; the wrench
+    with ``wrench_qos: reliable``, a subscription of the segmenter's unspun input node;
+    the monitor's state summaries): an ERROR status ``rcbht: qos`` on /diagnostics naming
+    the topic and the policy, once per topic."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.parameter import Parameter
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+
+    from rcbht_monitor.nodes.failure_monitor import FailureMonitor
+    from rcbht_monitor.nodes.primitive_segmenter import PrimitiveSegmenter
+
+    got: list[tuple[str, str, int]] = []
+    listener = ros.add(rclpy_node(ros, "qos_listener"))
+    listener.create_subscription(
+        DiagnosticArray, "/diagnostics",
+        lambda arr: got.extend(({kv.key: kv.value for kv in s.values}["topic"],
+                                {kv.key: kv.value for kv in s.values}["policy"], s.level)
+                               for s in arr.status if s.name == "rcbht: qos"), 100)
+    ros.add(PrimitiveSegmenter(context=ros.context, parameter_overrides=[
+        Parameter("wrench_qos", value="reliable")]))
+    ros.add(FailureMonitor(context=ros.context))
+    best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+    for msg_type, topic in ((String, "controller_state"), (WrenchStamped, "wrench"),
+                            (String, "rcbht/state_summary")):
+        listener.create_publisher(msg_type, topic, best_effort)
+    want = {("controller_state", "RELIABILITY"), ("wrench", "RELIABILITY"),
+            ("rcbht/state_summary", "RELIABILITY")}
+    assert ros.spin_until(lambda: want <= {(t, p) for t, p, _ in got}, timeout=20), got
+    ros.spin_until(lambda: False, timeout=0.5)
+    assert all(level == DiagnosticStatus.ERROR for *_, level in got)
+    assert len(got) == len({(t, p) for t, p, _ in got}), got  # once per topic and policy
+
+
+def rclpy_node(ros, name: str):
+    import rclpy
+
+    return rclpy.create_node(name, context=ros.context)
+
+
+@pytest.mark.ros
+def test_monitor_killed_mid_trial_marks_what_it_issues_again(ros, data_dir, bundle):
+    """SIGKILL the failure_monitor mid-trial and restart it: it judges the latched state
+    summaries again, and every verdict it had published before is flagged `reissued`; no
+    verdict is issued twice unmarked; the next trial is exact."""
+    first, after, long_trial, short = _kill_and_restart(ros, bundle, data_dir, "failure_monitor")
+    before = {(v["trial"], v["checkpoint"]) for v in first}
+    assert any("reissued" in v["flags"] for v in after)  # the latched summaries came again
+    for v in after:
+        if (v["trial"], v["checkpoint"]) in before:
+            assert "reissued" in v["flags"], v
+    fresh = [(v["trial"], v["checkpoint"]) for v in first + after if "reissued" not in v["flags"]]
+    assert len(fresh) == len(set(fresh)), fresh
+    nxt = [v for v in after if v["trial"] == short.id]
+    assert [tuple(v[k] for k in KEYS) for v in nxt] == offline(bundle, short)
+    assert all("reissued" not in v["flags"] for v in nxt)
