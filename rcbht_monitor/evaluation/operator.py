@@ -24,6 +24,7 @@ import numpy as np
 from rcbht_monitor.features.checkpoints import EncodedTrial
 from rcbht_monitor.features.labels import domain_of, label_of
 from rcbht_monitor.features.prefix import PrefixTable
+from rcbht_monitor.learn.policy import checkpoint_alarms
 from rcbht_monitor.taxonomy.config import TaxonomyConfig
 
 ALARM = "alarm"  # the checkpoint name of an anytime alarm (as ``rcbht predict`` prints it)
@@ -69,7 +70,7 @@ class Decision:
             return False
         if threshold is not None:
             return self.p_failure >= threshold
-        return (self.outcome or self.verdict) == "failure"
+        return checkpoint_alarms(self.outcome or self.verdict)
 
     @classmethod
     def from_verdict(cls, v: Mapping[str, Any], t: float) -> Decision:

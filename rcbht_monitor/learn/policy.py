@@ -1,4 +1,6 @@
-"""The anytime alarm policies and how they are chosen on training trials. numpy only.
+"""The alarm rules: the latch rule of a checkpoint verdict (:func:`checkpoint_alarms`, the
+one every caller uses: the monitor core, the operator protocol, the bundle scores), the anytime
+alarm policies, and how they are chosen on training trials. numpy only.
 
 **The shipped policy** (:class:`ContactStatePolicy`, chosen by
 :func:`choose_contact_policy`): alarm at a grid evaluation only once first contact has been
@@ -43,6 +45,23 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rcbht_monitor.learn.uncertainty import PrefixNovelty
+
+# input flags on which no decision raises the alarm: too little of the trial, no controller
+# state ever (the whole stream taken as the first state), or samples sparser than the task's
+# period (the taxonomy's windows span more time than its constants assume)
+NO_ALARM_FLAGS = ("too-short", "no-states", "sparse-samples")
+
+
+def may_alarm(flags: Sequence[str] = ()) -> bool:
+    """Whether a decision on input with these flags may raise the alarm."""
+    return not any(f.startswith(NO_ALARM_FLAGS) for f in flags)
+
+
+def checkpoint_alarms(outcome: str, flags: Sequence[str] = ()) -> bool:
+    """The latch rule: a checkpoint verdict raises the trial's alarm when its outcome is a
+    confident ``failure`` (``uncertain`` never does) on input that may alarm
+    (:func:`may_alarm`)."""
+    return outcome == "failure" and may_alarm(flags)
 
 
 @dataclass(frozen=True)

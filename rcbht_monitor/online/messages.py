@@ -19,18 +19,9 @@ INCOMPLETE = ("state-late", "samples-lost", "sample-rejected", "joined-mid-trial
               "primitives-missing", "profile-mismatch", "too-few-samples", "interrupted",
               "unknown-state", "task-mismatch", "too-short", "second-writer", "no-states",
               "sparse-samples")
-# a failure on such input never latches the alarm (nor fires the anytime alarm): too little of
-# the trial, no controller state ever (the whole stream taken as the first state), or samples
-# sparser than the task's period (the taxonomy's windows span more time than it assumes)
-NO_ALARM = ("too-short", "no-states", "sparse-samples")
 MAX_VALUES = 8  # values one flag kind lists (the first ones); more are counted
 MAX_VALUE_CHARS = 200  # characters of one flag's value
 MAX_SENT = 40  # flags one message of the segmenter carries; the next nodes add a few
-
-
-def may_alarm(flags: list[str]) -> bool:
-    """Whether a failure with these flags may latch the alarm (see :data:`NO_ALARM`)."""
-    return not any(f.startswith(NO_ALARM) for f in flags)
 
 
 class Flags:

@@ -11,9 +11,14 @@ from typing import Any
 import numpy as np
 
 from rcbht_monitor.learn.bundle import ModelBundle, alarm_record
-from rcbht_monitor.learn.policy import ContactAlarmState, contact_seen
+from rcbht_monitor.learn.policy import (
+    ContactAlarmState,
+    checkpoint_alarms,
+    contact_seen,
+    may_alarm,
+)
 from rcbht_monitor.learn.scoring import PrefixScorer
-from rcbht_monitor.online.messages import P_FAILURE_SCHEMA, add_latency, may_alarm
+from rcbht_monitor.online.messages import P_FAILURE_SCHEMA, add_latency
 from rcbht_monitor.online.validation import InvalidMessageError, Runs
 
 REISSUED = "reissued: composed before this monitor started"  # a repeat, maybe judged before
@@ -47,9 +52,10 @@ class MonitorCore:
     announced on ``rcbht/runs`` (:meth:`announce`); one that comes first waits (the last
     :attr:`HOLD`) until its run is announced, and is dropped two announcements later (a run
     that never ran: no verdict, no alarm); a run older than the current one never becomes
-    current again (a replay). A failure with a flag of
-    :data:`~rcbht_monitor.online.messages.NO_ALARM` (too short, no states, sparse samples)
-    never latches the alarm, nor fires the anytime alarm.
+    current again (a replay). A verdict latches the alarm by
+    :func:`~rcbht_monitor.learn.policy.checkpoint_alarms`; with a flag of
+    :data:`~rcbht_monitor.learn.policy.NO_ALARM_FLAGS` (too short, no states, sparse samples)
+    the anytime alarm does not fire either.
 
     A summary composed before ``started`` (wall time: a restarted monitor gets the latched
     summaries of the trials before) is judged again, its verdict flagged :data:`REISSUED`;
@@ -173,8 +179,7 @@ class MonitorCore:
         add_latency(verdict, msg.get("state_wall"), msg.get("walls"), received)
         if run.alarm_t is not None:
             verdict["alarm_t"] = run.alarm_t
-        # only a confident failure latches (an uncertain outcome never does)
-        if verdict["outcome"] == "failure" and may_alarm(flags):
+        if checkpoint_alarms(verdict["outcome"], flags):
             self._latch(key)
         return verdict
 
