@@ -181,6 +181,7 @@ class SegmenterCore:
         self.storm_dropped = 0  # too-short trials ended in a storm: no checkpoints sent
         self.unstated_dropped = 0  # samples before a trial's first state: not a trial
         self.sparse_trials = 0  # trials flagged sparse-samples
+        self.states_seen = False  # a state message of the task came (the controller sends them)
         self.rejected = 0
         self.accepted = 0  # samples taken into a trial (several may make one at the period)
         self.last_wall = time.monotonic()
@@ -373,6 +374,8 @@ class SegmenterCore:
         (the latency reference, when known)."""
         if kind == "trial":
             return self._new_trial_name(value)
+        if value in self.end_states or value in self.states:
+            self.states_seen = True
         if value in self.end_states:
             return self.end(f"state {value}", flush=False, wall=wall, sent=sent)
         tr = self.trial
@@ -416,8 +419,9 @@ class SegmenterCore:
 
     def _drop_unstated(self) -> list[dict]:
         """End the running trial, which no state message started, with no checkpoints: its
-        samples came before the first state (a sensor streaming between trials). An
-        announced trial name passes to the trial the state starts."""
+        samples came before the first state or the next trial's name of a controller that
+        sends states (a sensor streaming between trials). An announced trial name passes to
+        the trial the state starts."""
         tr = self.trial
         self.unstated_dropped += 1
         if tr.named and self.trial_name is None:
@@ -462,7 +466,9 @@ class SegmenterCore:
             # what the state messages before the name said was of the unnamed fragment
             tr.flags.keep_only("joined-mid-trial")
             return [self._start_msg()]
-        if tr is not None:
+        if tr is not None and not tr.stated and self.states_seen:
+            out += self._drop_unstated()  # samples between trials: not a trial of its own
+        elif tr is not None:
             out += self.end("next trial announced", flush=False)
         self.trial_name = name or None
         return out
