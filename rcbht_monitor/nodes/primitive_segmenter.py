@@ -55,10 +55,11 @@ class PrimitiveSegmenter(Node):
         p = declare(self, PARAMS)
         self.timeout = float(p["wrench_timeout"])
         task = self.task = node_task(self)
+        self.started_ns = time.time_ns()  # state/trial messages published before: history
         self.core = SegmenterCore(load_config(p["profile"] or None, task),
                                   int(p["reorder_samples"]),
                                   float(p["end_hold"]), float(p["eval_period"]),
-                                  float(p["startup_hold"]))
+                                  float(p["startup_hold"]), self.started_ns)
         self.out = self.create_publisher(String, TOPICS["primitives"], reliable())
         # composers hosted in this process take each message directly (see all_in_one)
         self.local_composers: list[Callable[[dict], None]] = []
@@ -67,7 +68,6 @@ class PrimitiveSegmenter(Node):
         self.pub_runs = self.create_publisher(String, TOPICS["runs"], latched(10))
         self.checks = Inputs(self)
         guard = self.checks.guard
-        self.reported = {"wrench": 0, "state": 0, "storms": 0, "sparse": 0, "history": 0}
         steady = Clock(clock_type=ClockType.STEADY_TIME)  # runs when /clock has stopped too
         # polled inputs only where the events executor runs (on the single-threaded one a
         # 1 ms timer would cost more than the callbacks)
@@ -102,8 +102,6 @@ class PrimitiveSegmenter(Node):
             # after the waiting messages are taken (as a poll does): a stalled executor does
             # not end a trial ahead of the samples still queued for it
             self.create_timer(0.02, guard("tick", self.take_then_tick), clock=steady)
-        self.after_end = 0
-        self.started_ns = time.time_ns()
 
     def _input_node(self) -> Node:
         """The node that owns the input subscriptions when they are polled. Jazzy's events
@@ -174,53 +172,45 @@ class PrimitiveSegmenter(Node):
         if not self.seen_state.first(msg.data, info):
             return  # the same message, from the other subscription
         name = state_name(msg.data)  # a longer one is rejected
-        source = int(info.get("source_timestamp", 0))
-        if source and source < self.started_ns:  # history of a latched topic: what runs now
-            self.send(self.core.history("state", name))
-            return
-        self.send(self.core.state(name, source, info.get("publication_sequence_number")))
+        self.send(self.core.state(name, int(info.get("source_timestamp", 0)),
+                                  info.get("publication_sequence_number")))
 
     def on_trial(self, msg: String, info) -> None:
         name, cut = trial_name(msg.data)
         if cut:
             self.checks.reject(TOPICS["trial"], "name-cut",
                               f"a trial name over {MAX_TRIAL_NAME} characters: cut")
-        source = int(info.get("source_timestamp", 0))
-        if source and source < self.started_ns:  # history: the trial that is running now
-            self.send(self.core.history("trial", name))
-            return
-        self.send(self.core.set_trial_name(name, source))
+        self.send(self.core.set_trial_name(name, int(info.get("source_timestamp", 0))))
 
     def on_tick(self) -> None:
         self.send(self.core.tick(self.timeout))
         if len(self.core.unknown_states) > len(self.reported_states):
             self.report_unknown_states()
-        if self.core.after_end > self.after_end:
-            self.get_logger().warning(
-                f"{self.core.after_end - self.after_end} sample(s) published before an end "
-                f"message came more than end_hold after it was applied: dropped")
-            self.after_end = self.core.after_end
-        for kind, topic in self.topics.items():
-            n = self.core.second_writer[kind] - self.reported[kind]
-            if n:
-                self.checks.reject(topic, "second-writer", f"{n} message(s) of a second writer "
-                                  "on the topic: not taken into the running trial", n)
-                self.reported[kind] += n
-        if self.core.sparse_trials > self.reported["sparse"]:
-            self.reported["sparse"] = self.core.sparse_trials
-            self.checks.note("sparse-samples", f"wrench samples sparser than the task's period "
-                             f"({self.task.sample_period * 1e3:g} ms; {self.core.sparse_trials} "
+        for what, n in self.core.news():
+            self.report(what, n)
+
+    def report(self, what: str, n: int) -> None:
+        """Say what the core counted anew (``n`` more of ``what``, :meth:`SegmenterCore.news`)."""
+        core = self.core
+        if what == "after_end":
+            self.get_logger().warning(f"{n} sample(s) published before an end message came "
+                                      "more than end_hold after it was applied: dropped")
+        elif what.startswith("second_writer:"):
+            topic = self.topics[what.split(":")[1]]
+            self.checks.reject(topic, "second-writer", f"{n} message(s) of a second writer on "
+                               "the topic: not taken into the running trial", n)
+        elif what == "sparse_trials":
+            self.checks.note("sparse-samples", "wrench samples sparser than the task's period "
+                             f"({self.task.sample_period * 1e3:g} ms; {core.sparse_trials} "
                              "trial(s) so far): verdicts WARN `sparse-samples`, no alarm; use a "
                              "task (and model) whose sample_period matches the sensor")
-        if self.core.stale_history > self.reported["history"]:
-            self.reported["history"] = self.core.stale_history
+        elif what == "stale_history":
             self.checks.note("stale-history", "latched controller_state / rcbht/trial messages "
                              "from before this node started came after live ones: ignored")
-        if self.core.storms > self.reported["storms"]:
-            self.reported["storms"] = self.core.storms
+        elif what == "storms":
             self.checks.note("trial-storm", f"storm of trial starts (> {STORM_STARTS} in "
-                            f"{STORM_WINDOW:g} s; {self.core.storms} so far): the too-short "
-                            "trials that end during it get no verdicts")
+                             f"{STORM_WINDOW:g} s; {core.storms} so far): the too-short "
+                             "trials that end during it get no verdicts")
 
     def report_unknown_states(self) -> None:
         """Once per name: a state message outside the task, as an error on the log and on

@@ -16,6 +16,7 @@ import secrets
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -41,6 +42,26 @@ STORM_STARTS = 10  # more trial starts than this within STORM_WINDOW s (wall) ar
 STORM_WINDOW = 2.0  # the too-short trials that end during it send no checkpoints at all
 SPARSE_SHARE = 0.1  # more than this share of the steps between samples (at the task's
 SPARSE_MIN = 5  # period) skipping a period, and at least SPARSE_MIN: `sparse-samples`
+
+
+class Sample(NamedTuple):
+    """A wrench sample waiting in the reorder queue."""
+
+    source: int  # DDS source timestamp, ns (0: unknown)
+    stamp: int  # header stamp, ns
+    values: list[float]
+    writer: int  # the writer key (:class:`Writers`)
+
+
+class Announcement(NamedTuple):
+    """A state or trial message waiting for the first sample published after it."""
+
+    source: int  # DDS source timestamp, ns (0: unknown, applied at once)
+    kind: str  # "state" or "trial"
+    value: str
+    arrived: float  # monotonic
+    wall: float  # wall time of arrival
+    writer: int
 
 
 class Writers:
@@ -150,16 +171,20 @@ class SegmenterCore:
     Samples and announcements (states, trial names) are merged by DDS source timestamp: an
     announcement takes effect once a sample published after it has arrived (samples of one
     writer arrive in order), or once no sample has arrived for ``hold`` s (the end of a
-    stream); samples
-    wait in a queue of ``reorder`` samples for announcements that arrive late.
+    stream); samples wait in a queue of ``reorder`` samples for announcements that arrive
+    late. A state or trial message published before ``started_ns`` (wall, ns: the node's
+    start) is latched history (:meth:`history`).
     """
 
     def __init__(self, config: TaxonomyConfig, reorder: int = 4, hold: float = 0.05,
-                 eval_period: float = EVAL_PERIOD, startup_hold: float = 0.0) -> None:
+                 eval_period: float = EVAL_PERIOD, startup_hold: float = 0.0,
+                 started_ns: int = 0) -> None:
         if eval_period < 0:
             raise ValueError(f"eval_period must be >= 0 (0: no anytime evaluation), got "
                              f"{eval_period}")
         self.config = config
+        self.started_ns = started_ns
+        self.reported: dict[str, int] = {}  # what :meth:`news` said so far, per counter
         self.states = config.task.states
         self.end_states = config.task.end_states
         # a state name matches the task's case-insensitively (a controller sending APPROACH)
@@ -168,8 +193,8 @@ class SegmenterCore:
         self.reorder = reorder
         self.hold = hold
         self.eval_ns = int(round(eval_period * 1e9))
-        self.queue: deque[tuple[int, int, list[float], int]] = deque()
-        self.pending: list[tuple[int, str, str, float, float, int]] = []
+        self.queue: deque[Sample] = deque()
+        self.pending: list[Announcement] = []
         self.trial: _Trial | None = None
         self.trial_name: str | None = None
         self.count = 0
@@ -213,12 +238,14 @@ class SegmenterCore:
         if source_ns and source_ns < self.end_source:
             self.after_end += 1  # its trial has ended (after end_hold of quiet): dropped
             return []
-        self.queue.append((source_ns, stamp_ns, values, writer))
+        self.queue.append(Sample(source_ns, stamp_ns, values, writer))
         return self._drain()
 
     def state(self, name: str, source_ns: int = 0, seq: int | None = None) -> list[dict]:
         """One controller-state message (a state of the task, or one that ends a trial;
         ``seq``: the publisher's sequence number, which tells a second writer apart)."""
+        if self._is_history(source_ns):
+            return self.history("state", name)
         out = self._resume() if self.hold_until is not None else []  # live: in sync now
         writer = self.writers["state"].which(seq, source_ns)[0]
         return out + self._announce(source_ns, "state", self.state_name(name), writer)
@@ -235,8 +262,26 @@ class SegmenterCore:
 
     def set_trial_name(self, name: str, source_ns: int = 0) -> list[dict]:
         """A new trial is announced (the player's ``rcbht/trial`` topic)."""
+        if self._is_history(source_ns):
+            return self.history("trial", name)
         out = self._resume() if self.hold_until is not None else []
         return out + self._announce(source_ns, "trial", name.strip())
+
+    def _is_history(self, source_ns: int) -> bool:
+        """Published before this segmenter started: a latched topic's history."""
+        return bool(source_ns and self.started_ns and source_ns < self.started_ns)
+
+    def news(self) -> list[tuple[str, int]]:
+        """The counters that grew since the last call, with the growth: ``after_end``,
+        ``second_writer:wrench``, ``second_writer:state``, ``storms``, ``sparse_trials``,
+        ``stale_history`` (for the node's log and /diagnostics)."""
+        now = {"after_end": self.after_end, "storms": self.storms,
+               "sparse_trials": self.sparse_trials, "stale_history": self.stale_history,
+               **{f"second_writer:{k}": n for k, n in self.second_writer.items()}}
+        out = [(k, n - self.reported.get(k, 0)) for k, n in now.items()
+               if n > self.reported.get(k, 0)]
+        self.reported.update(now)
+        return out
 
     def history(self, kind: str, value: str) -> list[dict]:
         """A latched ``state`` or ``trial`` message published before this node started: the
@@ -283,7 +328,7 @@ class SegmenterCore:
         or None."""
         if not self.pending or self.hold_until is not None:
             return None
-        return self.pending[0][3]
+        return self.pending[0].arrived
 
     def _holding(self) -> bool:
         return self.hold_until is not None and time.monotonic() < self.hold_until
@@ -293,7 +338,7 @@ class SegmenterCore:
         (wall) without a sample."""
         out: list[dict] = []
         now = time.monotonic()
-        if self.pending and now - max(self.last_wall, self.pending[0][3]) > self.hold:
+        if self.pending and now - max(self.last_wall, self.pending[0].arrived) > self.hold:
             out += self._drain(force=True)  # the stream went quiet: no later sample coming
         elif self.hold_until is not None and (not self._holding() or (
                 self.hist_state and self.hist_name and now - self.hist_wall > HISTORY_SETTLE)):
@@ -305,7 +350,7 @@ class SegmenterCore:
             out += self.end("wrench timeout")  # no sample of the trial's writer
         if self.writers["wrench"].forget(timeout):  # their samples still queued are stale
             live = self.writers["wrench"].last
-            self.queue = deque(q for q in self.queue if not q[3] or q[3] in live)
+            self.queue = deque(q for q in self.queue if not q.writer or q.writer in live)
         return out
 
     def end(self, why: str, flush: bool = True, wall: float | None = None,
@@ -337,9 +382,9 @@ class SegmenterCore:
 
     # ---------------------------------------------------------------- ordering
     def _announce(self, source_ns: int, kind: str, value: str, writer: int = 0) -> list[dict]:
-        item = (source_ns, kind, value, time.monotonic(), time.time(), writer)
+        item = Announcement(source_ns, kind, value, time.monotonic(), time.time(), writer)
         k = len(self.pending)
-        while k and source_ns and self.pending[k - 1][0] > source_ns:
+        while k and source_ns and self.pending[k - 1].source > source_ns:
             k -= 1
         self.pending.insert(k, item)
         return self._drain()
@@ -349,13 +394,13 @@ class SegmenterCore:
             return self._resume()  # the start-up hold ran out (with or without history)
         out: list[dict] = []
         while self.pending:
-            src = self.pending[0][0]
-            while self.queue and (not src or self.queue[0][0] <= src):
+            src = self.pending[0].source
+            while self.queue and (not src or self.queue[0].source <= src):
                 out += self._feed(*self.queue.popleft())
             seen_later = bool(self.queue) or self.last_fed_source > src
             if not (src == 0 or seen_later or force):
                 return out
-            _, kind, value, _, wall, writer = self.pending.pop(0)
+            _, kind, value, _, wall, writer = self.pending.pop(0)  # an Announcement
             late = bool(src) and self.last_fed_source > src
             if kind == "state" and self._foreign_state(writer):
                 continue
