@@ -23,10 +23,12 @@ _VALUE = st.one_of(st.floats(-60, 60, allow_nan=False), st.just(math.nan), st.ju
 
 
 # steps between stamps (ns): a sample of the task's period (5 ms) barely after the last one,
-# the same stamp, backwards, a second's gap; never two accepted samples in one period (those
-# become one sample at the period: test_resample), so every accepted sample is encoded
+# the same stamp, backwards, a second's gap, stamp jumps of an hour back and forth and of a
+# day forward; never two accepted samples in one period (those become one sample at the
+# period: test_resample), so every accepted sample is encoded
+_HOUR = 3_600_000_000_000
 _STEP = st.sampled_from([5_000_000] * 12 + [5_000_001, 0, -5_000_000, -1_000_000_000,
-                                            1_000_000_000])
+                                            1_000_000_000, _HOUR, -_HOUR, 24 * _HOUR])
 
 
 _ROW = st.one_of(st.lists(st.floats(-60, 60, allow_nan=False), min_size=6, max_size=6),
