@@ -54,8 +54,8 @@ import numpy as np
 OUTCOMES = ("success", "failure", "uncertain")
 WEAK, NOVEL = "weak-evidence", "novel-input"
 K_NEIGHBOURS = 3
-NOVELTY_QUANTILE = 0.98  # about 2 % of in-distribution inputs novel: 3 % left for weak evidence
-MIN_CONFIDENCE = 0.8  # 0.6: <= 5 % uncertain, but more false alarms (docs/evaluation.md)
+NOVELTY_QUANTILE = 0.98  # of the leave-one-out scores: the novelty threshold
+MIN_CONFIDENCE = 0.8  # the least confidence of a failure verdict (trade-off: docs/evaluation.md)
 MARGIN_LOGIT = 0.25
 THRESHOLD_CAP = 1 - 1e-6
 TARGET_FALSE_ALARM = 0.01

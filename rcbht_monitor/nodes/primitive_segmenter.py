@@ -85,7 +85,7 @@ class PrimitiveSegmenter(Node):
                 # a volatile publisher matches the second one
                 sub(String, state, self.on_state, latched(10), owner, expected=("DURABILITY",)),
                 sub(String, state, self.on_state, reliable(100), owner),
-                # raw: the samples are read from their bytes (nodes/cdr.py), 8x cheaper
+                # raw: the samples are read from their bytes (nodes/cdr.py), no message objects
                 sub(WrenchStamped, wrench, self.on_wrench,
                     wrench_qos(p["wrench_qos"], int(p["wrench_depth"])), owner, raw=True)]
         self.polled = subs

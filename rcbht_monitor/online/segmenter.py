@@ -155,7 +155,7 @@ class _Trial:
 
     def new_pattern(self) -> list[float] | None:
         """The pattern features for a checkpoint message, or None when they are those the
-        previous checkpoint of this trial run carried (601 numbers, 13 kB of JSON, not sent
+        previous checkpoint of this trial run carried (hundreds of numbers, not sent
         again on the way of every later verdict)."""
         pattern = self.pattern()
         if pattern is self._sent_pattern:
