@@ -76,7 +76,7 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
     from std_msgs.msg import String
 
     from benchmarks.offline import cpu_probe_ms
-    from rcbht_monitor.io.playback import load_playback
+    from rcbht_monitor.io.loading import load_playback
     from rcbht_monitor.nodes.common import TOPICS, latched, reliable
     from rcbht_monitor.nodes.verdicts import parse_status
 

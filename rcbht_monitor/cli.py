@@ -47,12 +47,17 @@ def _config(args: argparse.Namespace):
 
 
 def _load(args: argparse.Namespace):
-    from rcbht_monitor.io.trials import load_trial
+    """The one trial ``args.trial`` names (a trial folder, a bag of one trial, ``BAG#n``),
+    read by ``--task`` and the topics given, at the task's sample period as the monitor
+    encodes it (:func:`~rcbht_monitor.io.trials.at_period`)."""
+    from rcbht_monitor.io.loading import load_trial_input
+    from rcbht_monitor.io.trials import at_period
 
-    trial = load_trial(args.trial, task=_config(args).task)
+    task = _config(args).task
+    trial = load_trial_input(args.trial, task, args.wrench_topic, args.state_topic, _warn)
     for w in trial.warnings:
         _warn(w)
-    return trial
+    return at_period(trial, task.sample_period)
 
 
 def _inputs(args: argparse.Namespace, paths: list[str], cfg, outcome: str | None = None,
@@ -66,6 +71,7 @@ def _inputs(args: argparse.Namespace, paths: list[str], cfg, outcome: str | None
     """
     from rcbht_monitor.features.checkpoints import encode_trials
     from rcbht_monitor.io.labels import read_labels
+    from rcbht_monitor.io.sources import nothing_found
 
     if not paths and not args.labels:
         raise ValueError("give trial folders, datasets or bags, or --labels LABELS.csv")
@@ -77,7 +83,7 @@ def _inputs(args: argparse.Namespace, paths: list[str], cfg, outcome: str | None
                             wrench_topic=args.wrench_topic, state_topic=args.state_topic,
                             require_outcome=training, **kw)
     if not encoded:
-        raise ValueError("no trials found under the given paths")
+        raise ValueError(nothing_found(paths))
     return encoded
 
 
@@ -110,8 +116,9 @@ def _check_classes(encoded: list, cfg) -> list[str]:
 
 
 def cmd_encode(args: argparse.Namespace) -> int:
-    """Encode a trial folder (R_Torques.dat + R_State.dat) into primitives, motion composites,
-    low- and high-level behaviours."""
+    """Encode one trial (a trial folder with R_Torques.dat + R_State.dat, a bag of one trial,
+    or BAG#n: the bag's n-th trial), at the task's sample period, into primitives, motion
+    composites, low- and high-level behaviours."""
     from rcbht_monitor.io.reference_format import write_reference
     from rcbht_monitor.io.serialize import encoding_dict
     from rcbht_monitor.taxonomy import encode
@@ -131,17 +138,35 @@ def cmd_encode(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    """One panel per axis: signal, primitive line fits, MC labels above, LLB labels below, state
-    bands; per state the model's verdict and p_failure at its end, the end verdict, and the
-    anytime alarm (a dashed line) if one fires."""
-    from rcbht_monitor.learn.bundle import load_bundle
+    """Draw one trial (a trial folder, a bag of one trial, or BAG#n) at the task's sample
+    period: one panel per axis with the wrench, primitive line fits, MC labels above, LLB
+    labels below, the states by name; per state the model's verdict (outcome and p_failure)
+    at its end, the end verdict, and the anytime alarm's time (a dashed line) if one fires.
+    The model: --model (refused unless trained for --task), else the shipped bundle when
+    the task is its task (else no verdicts: said in the figure)."""
     from rcbht_monitor.viz.trial import plot_trial
 
+    cfg = _config(args)
     trial = _load(args)
-    bundle = load_bundle(args.model, args.task)
-    path = plot_trial(trial, args.output, profile=args.profile, bundle=bundle)
+    bundle, why = _plot_bundle(args, cfg.task)
+    if why:
+        print(f"note: {why}", file=sys.stderr)
+    path = plot_trial(trial, args.output, bundle=bundle, config=cfg, note=why)
     print(f"{trial.id}: wrote {path}")
     return 0
+
+
+def _plot_bundle(args: argparse.Namespace, task):
+    """The bundle whose verdicts ``rcbht plot`` draws, and why there is none (or "")."""
+    from rcbht_monitor.learn.bundle import load_bundle
+
+    if args.model:
+        return load_bundle(args.model, args.task), ""
+    shipped = load_bundle(None)
+    if task.differences(shipped.config.task.identity()):
+        return None, (f"no verdicts: the shipped model is of task {shipped.config.task.name!r},"
+                      f" not {task.name!r} (give --model MODEL trained for it)")
+    return shipped, ""
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -493,7 +518,7 @@ def cmd_labels(args: argparse.Namespace) -> int:
     failure_class). Fill in success or failure, then train with --labels. Never overwrites
     a file."""
     from rcbht_monitor.io.labels import write_labels
-    from rcbht_monitor.io.sources import find_inputs, template_rows
+    from rcbht_monitor.io.sources import find_inputs, nothing_found, template_rows
 
     out = Path(args.output)
     if out.exists():  # before reading every bag
@@ -502,7 +527,7 @@ def cmd_labels(args: argparse.Namespace) -> int:
     refs = find_inputs(args.paths, _config(args).task, None, args.wrench_topic,
                        args.state_topic, _warn)
     if not refs:
-        raise ValueError("no trials found under the given paths")
+        raise ValueError(nothing_found(args.paths))
     rows = template_rows(refs, out.parent)
     write_labels(out, rows)
     named = sum(o is not None for _, o, _ in rows)
@@ -530,13 +555,16 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 
 def cmd_convert(args: argparse.Namespace) -> int:
-    """Write a trial folder as a rosbag2 bag (MCAP) with /wrench (WrenchStamped),
-    /controller_state (String) and /rcbht/trial, which `ros2 bag play` and the wrench
-    player accept."""
-    from rcbht_monitor.io.bags import convert
+    """Write one trial (a trial folder, a bag of one trial, or BAG#n) as a rosbag2 bag
+    (MCAP) with the task's wrench (WrenchStamped) and state (String) topics (/wrench and
+    /controller_state for the default task) and /rcbht/trial, which `ros2 bag play`, the
+    wrench player and every command read back with the same --task."""
+    from rcbht_monitor.io.loading import bag_topic, convert
 
-    out = convert(args.trial, args.output)
-    print(f"wrote {out} (topics /wrench, /controller_state, /rcbht/trial; MCAP)")
+    task = _config(args).task
+    out = convert(args.trial, args.output, task)
+    print(f"wrote {out} (topics {bag_topic(task, 'wrench')}, {bag_topic(task, 'state')}, "
+          "/rcbht/trial; MCAP)")
     return 0
 
 
@@ -602,7 +630,9 @@ def build_parser() -> argparse.ArgumentParser:
                        [common])
 
     def trial_args(sp):
-        sp.add_argument("trial", help="trial folder")
+        sp.add_argument("trial", help="one trial: a HIRO trial folder, a rosbag2 bag holding "
+                        "one trial (a bag folder or its .mcap / .db3 file), or <bag>#<n>: the "
+                        "bag's n-th trial (by the task's states; rcbht labels BAG lists them)")
 
     def output_arg(sp, what: str):
         sp.add_argument("-o", "--output", required=True, help=what)
@@ -640,8 +670,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "whole trial; 'online' is causal; default: the task's default_profile, "
                         "online for hiro_snap)")
 
-    e = sub.command(cmd_encode, "encode a trial folder into the taxonomy layers")
+    e = sub.command(cmd_encode, "encode a trial into the taxonomy layers")
     trial_args(e)
+    topic_args(e)
     e.add_argument("--format", choices=("reference", "json"), default="reference",
                    help="'reference': the original tool's Segments/Composites/llBehaviors/"
                         "hlBehaviors text files (diff them against it; with --profile "
@@ -652,8 +683,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     pl = sub.command(cmd_plot, "draw the layers of a trial (thesis Fig. A.5 view)")
     trial_args(pl)
+    topic_args(pl)
     output_arg(pl, "PNG file to write")
-    model_arg(pl, "model bundle whose verdicts to show (default: the shipped one)")
+    model_arg(pl, "model bundle whose verdicts to show (default: the shipped one, when "
+                  "--task is its task)")
     profile_arg(pl)
 
     tr = sub.command(cmd_train, "train a model bundle (one SVM per checkpoint)")
@@ -749,7 +782,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--quiet", action="store_true", help="no progress bars")
 
     rp = sub.command(cmd_replay, "replay trials through the ROS 2 node graph")
-    rp.add_argument("trials", nargs="+", help="trial folders or rosbag2 bags")
+    rp.add_argument("trials", nargs="+", metavar="PATH", help=inputs_help + "; <bag>#<n>: "
+                    "the bag's n-th trial only")
     model_arg(rp)
     task_arg(rp)
     rp.add_argument("--json", action="store_true", help="JSON lines (rcbht predict schema + "
@@ -771,9 +805,10 @@ def build_parser() -> argparse.ArgumentParser:
     task_arg(rc)
     rc.add_argument("--no-labels", action="store_true", help="ignore rcbht/label")
 
-    cv = sub.command(cmd_convert, "write a trial as a rosbag2 MCAP bag")
+    cv = sub.command(cmd_convert, "write a trial as a rosbag2 MCAP bag", profile=None)
     trial_args(cv)
     output_arg(cv, "bag folder to create")
+    task_arg(cv)
 
     dt = sub.command(cmd_demo_task,
                      "write a synthetic task of your own kind: task file, bags, labels")

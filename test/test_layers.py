@@ -114,3 +114,83 @@ def test_no_import_cycle():
             "    importlib.import_module(m)\n")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr[-3000:]
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _type_checking(node: ast.If) -> bool:
+    test = node.test
+    return getattr(test, "id", getattr(test, "attr", None)) == "TYPE_CHECKING"
+
+
+def _module_imports(source: str, modules: set[str]) -> set[str]:
+    """The package's modules a source imports anywhere -- at the top or nested in a function
+    or class body (an ast walk of every body), but not under ``if TYPE_CHECKING``; ``from
+    package import name`` counts as the submodule ``name`` when there is one."""
+    out: set[str] = set()
+
+    def visit(node: ast.AST) -> None:
+        if isinstance(node, ast.If) and _type_checking(node):
+            for child in node.orelse:
+                visit(child)
+            return
+        if isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            for alias in node.names:
+                sub = f"{node.module}.{alias.name}"
+                out.add(sub if sub in modules else node.module)
+        elif isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        for child in ast.iter_child_nodes(node):
+            visit(child)
+
+    visit(ast.parse(source))
+    return out & modules
+
+
+def _cycle(graph: dict[str, set[str]]) -> list[str]:
+    """One import cycle of ``graph`` (module -> the modules it imports), or []."""
+    state: dict[str, int] = {}  # 1: on the path, 2: done
+    path: list[str] = []
+
+    def dfs(m: str) -> list[str]:
+        state[m] = 1
+        path.append(m)
+        for n in sorted(graph[m]):
+            if state.get(n) == 1:
+                return path[path.index(n):] + [n]
+            if n not in state and (found := dfs(n)):
+                return found
+        state[m] = 2
+        path.pop()
+        return []
+
+    for m in sorted(graph):
+        if m not in state and (found := dfs(m)):
+            return found
+    return []
+
+
+def _import_graph() -> dict[str, set[str]]:
+    files = {_module_name(p): p for p in PACKAGE.rglob("*.py")}
+    return {m: _module_imports(p.read_text(), set(files)) - {m} for m, p in files.items()}
+
+
+def test_no_import_cycle_even_in_function_bodies():
+    """No cycle among the package's modules counting every import, also those nested in
+    function bodies (which the import test above cannot see: they run late)."""
+    cycle = _cycle(_import_graph())
+    assert not cycle, "import cycle: " + " -> ".join(cycle)
+
+
+def test_the_cycle_check_sees_nested_imports():
+    mods = {"p.a", "p.b", "p.c"}
+    nested = "def f():\n    from p.b import x\n"
+    assert _module_imports(nested, mods) == {"p.b"}
+    assert _module_imports("if TYPE_CHECKING:\n    import p.c\n", mods) == set()
+    assert _module_imports("from p import c\n", mods) == {"p.c"}
+    assert _cycle({"p.a": {"p.b"}, "p.b": {"p.c"}, "p.c": {"p.a"}}) == ["p.a", "p.b", "p.c",
+                                                                         "p.a"]
+    assert _cycle({"p.a": {"p.b"}, "p.b": set(), "p.c": {"p.a"}}) == []

@@ -1,5 +1,6 @@
-"""rosbag2 I/O with rosbags (no ROS needed): the trials of a recorded bag, a bag as one
-playback, and bags written as ``ros2 bag record`` lays them out.
+"""rosbag2 I/O with rosbags (no ROS needed): the trials of a recorded bag, a bag of one trial
+as a playback, and bags written as ``ros2 bag record`` lays them out. Reading any input
+kind (folders, bags, ``<bag>#<n>``): :mod:`.loading`.
 
 **Trials in a bag** (:func:`read_bag_trials`). A bag (MCAP or sqlite3) holds a wrench topic
 (``geometry_msgs/msg/WrenchStamped``) and a state topic (``std_msgs/msg/String``), named by
@@ -36,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rcbht_monitor.io.playback import Playback, announce_at, load_playback
+from rcbht_monitor.io.playback import Playback, playback_of
 from rcbht_monitor.io.splitting import OpenTrial, TrialSplitter
 from rcbht_monitor.io.trials import Trial, TrialWarning, outcome_from_name
 from rcbht_monitor.taxonomy.task import Task, load_task
@@ -58,6 +59,11 @@ def _typestore():
     from rosbags.typesys import Stores, get_typestore
 
     return get_typestore(Stores.ROS2_JAZZY)
+
+
+def is_bag(path: Path) -> bool:
+    """A rosbag2 bag: a ``.mcap`` / ``.db3`` file or a folder holding ``metadata.yaml``."""
+    return path.suffix in (".mcap", ".db3") or (path / "metadata.yaml").is_file()
 
 
 def bag_name(path: Path) -> str:
@@ -149,19 +155,34 @@ def _find(conns: dict, topic: str, msgtype: str, path: Path, required: bool = Tr
     return c
 
 
-def read_bag(path: Path) -> Playback:
-    """A rosbag2 bag (MCAP or sqlite3) with ``/wrench`` and ``/controller_state`` as one
-    playback (every sample; the states before ``end`` / ``idle``). Raises as
-    :func:`read_messages`."""
-    m = read_messages(path)
-    name = m.names[0][1] if m.names else bag_name(path)
-    warns = []
+def read_bag(path: str | Path, task: Task | str | Path | None = None,
+             wrench_topic: str | None = None, state_topic: str | None = None) -> Playback:
+    """A bag of one trial as a playback, on ``task``'s topics (or those given) and by its
+    states and end states (:func:`read_bag_trials`); a bag without the state topic as one
+    playback of every sample, no state announced (the segmenter takes it as the task's
+    first state; a ``bag-no-states`` warning).
+
+    Raises:
+        BagError: as :func:`read_messages`; a bag holding no trial or several (the message
+            names them as ``<bag>#<n>``), or as :func:`read_bag_trials`.
+    """
+    path, task = Path(path), load_task(task)
+    state_topic = state_topic or task.topics["state"]
+    m = read_messages(path, wrench_topic or task.topics["wrench"], state_topic)
     if m.state_topic is None:
-        warns.append(TrialWarning(path.name, "bag-no-states",
-                                  f"no {STATE_TOPIC} topic: the whole bag is one Approach"))
-    state_at = announce_at(m.stamp, [(s, ts) for ts, s in m.states if s not in ("end", "idle")])
-    t_rel = (m.stamp - m.stamp[0]) / 1e9
-    return Playback(name, t_rel, m.wrench, dict(state_at), warns)
+        name = m.names[0][1] if m.names else bag_name(path)
+        warn = TrialWarning(path.name, "bag-no-states", f"no {'/' + state_topic.lstrip('/')} "
+                            f"topic: the whole bag is one {task.states[0]}")
+        return Playback(name, (m.stamp - m.stamp[0]) / 1e9, m.wrench, {}, [warn])
+    trials, warns = split_trials(m, task)
+    if len(trials) != 1:
+        several = f"{len(trials)} trials: give one as {path}#1 .. {path}#{len(trials)}"
+        raise BagError(f"{path}: the bag holds " + (several if trials else
+                       f"no trial (no state message of task {task.name!r} on "
+                       f"{m.state_topic})"))
+    play = playback_of(trials[0])
+    play.warnings.extend(warns)
+    return play
 
 
 def read_bag_trials(path: str | Path, task: Task | str | Path | None = None,
@@ -186,6 +207,16 @@ def read_bag_trials(path: str | Path, task: Task | str | Path | None = None,
     path, task = Path(path), load_task(task)
     m = read_messages(path, wrench_topic or task.topics["wrench"],
                       state_topic or task.topics["state"], need_state=True)
+    return split_trials(m, task)
+
+
+def split_trials(m: BagMessages, task: Task) -> tuple[list[Trial], list[TrialWarning]]:
+    """The trials of a bag's messages by ``task``'s rules (:func:`read_bag_trials`).
+
+    Raises:
+        BagError: a state name outside the task, or a trial without wrench samples.
+    """
+    path = m.path
     splitter = TrialSplitter(task)  # the rule the trial recorder applies too
     names = list(m.names)
     done: list[OpenTrial] = []
@@ -396,11 +427,3 @@ def write_bag(out: str | Path, playbacks: Sequence[Playback], storage: str = "mc
         raise
     writer.close()
     return out
-
-
-def convert(trial_path: str | Path, out: str | Path) -> Path:
-    """Write a trial (folder or bag) as a rosbag2 MCAP bag (``/wrench``, ``/controller_state``
-    and ``/rcbht/trial``) that ``ros2 bag play`` accepts; stamps are the recorded times.
-    Raises as :func:`load_playback` and :func:`write_bag`."""
-    rp = load_playback(trial_path)
-    return write_bag(out, [rp], trial_topic=TRIAL_TOPIC, start=float(rp.t[0]))

@@ -1,5 +1,6 @@
 """The one stream a trial is played as: wrench samples in order, and the controller states
-announced just before the sample they start at -- from a trial folder or a rosbag2 bag.
+announced just before the sample they start at -- of a trial folder or a rosbag2 bag
+(reading either: :mod:`.loading`).
 
 The wrench player publishes it, the segmenter core is fed it offline
 (:func:`rcbht_monitor.online.segmenter.segmenter_messages`), and the offline checkpoints use its
@@ -12,18 +13,10 @@ from __future__ import annotations
 from collections import defaultdict
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from rcbht_monitor.io.trials import (
-    TORQUES,
-    TRIAL_FOLDER,
-    Trial,
-    TrialWarning,
-    load_trial,
-    require_folder,
-)
+from rcbht_monitor.io.trials import Trial, TrialWarning
 
 
 @dataclass
@@ -67,64 +60,3 @@ def playback_of(trial: Trial) -> Playback:
     """A loaded trial as a playback (its reached states)."""
     return Playback(trial.id, trial.t, trial.wrench, announce_at(trial.t, trial.reached_states()),
                     list(trial.warnings))
-
-
-def is_bag(path: Path) -> bool:
-    """A rosbag2 bag: a ``.mcap`` / ``.db3`` file or a folder holding ``metadata.yaml``."""
-    return path.suffix in (".mcap", ".db3") or (path / "metadata.yaml").is_file()
-
-
-def load_playback(path: str | Path, task=None) -> Playback:
-    """A trial folder (its states those of ``task``, default the default task) or a rosbag2
-    bag (MCAP or sqlite3) as a playback.
-
-    Raises:
-        NotADirectoryError: ``path`` is a file other than a bag.
-        FileNotFoundError: nothing exists at ``path``, or the folder has no R_Torques.dat.
-        BagError: a bag without the topics, or unreadable.
-    """
-    path = Path(path)
-    if is_bag(path):
-        from rcbht_monitor.io.bags import read_bag
-
-        return read_bag(path)
-    require_folder(path, f"{TRIAL_FOLDER}, or a rosbag2 bag (a folder holding "
-                         "metadata.yaml, or a .mcap / .db3 file)")
-    return playback_of(load_trial(path, task=task))
-
-
-def load_playbacks(path: str | Path, task=None) -> list[Playback]:
-    """Every trial under ``path`` as playbacks: a trial folder, a rosbag2 bag (split into its
-    trials by ``task``'s states on its topics, :func:`~rcbht_monitor.io.bags.read_bag_trials`),
-    or a folder of them (a dataset, a folder of datasets or of bags; in order, as every
-    command finds them: :func:`~rcbht_monitor.io.sources.find_inputs`).
-
-    Raises as :func:`load_playback` and :func:`~rcbht_monitor.io.bags.read_bag_trials`;
-    FileNotFoundError for a folder holding no trial.
-    """
-    path = Path(path)
-    if is_bag(path):
-        from rcbht_monitor.io.bags import read_bag_trials
-
-        trials, warns = read_bag_trials(path, task)
-    elif (path.is_dir() and not (path / TORQUES).is_file()) or not path.exists():
-        # a folder of trials or bags, or <bag>#<n> (a missing path is reported by its finder)
-        trials, warns = _trials_under(path, task)
-    else:
-        return [load_playback(path, task)]
-    plays = [playback_of(t) for t in trials]
-    if plays:
-        plays[0].warnings.extend(warns)
-    return plays
-
-
-def _trials_under(folder: Path, task) -> tuple[list[Trial], list[TrialWarning]]:
-    from rcbht_monitor.io.sources import find_inputs
-
-    warns: list[TrialWarning] = []
-    refs = find_inputs([folder], task, report=warns.append)
-    if not refs:
-        names = ", ".join(sorted(p.name for p in folder.iterdir())[:10]) or "nothing"
-        raise FileNotFoundError(f"{folder}: no trial folder (holding {TORQUES}) or bag in it "
-                                f"(found: {names})")
-    return [ref.load(task) for ref in refs], warns

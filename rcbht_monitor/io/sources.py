@@ -13,9 +13,10 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from rcbht_monitor.io.bags import is_bag, read_bag_trials
 from rcbht_monitor.io.labels import Label, LabelError, Labels, relative, split_index
-from rcbht_monitor.io.playback import is_bag
 from rcbht_monitor.io.trials import (
+    STATE_FILES,
     TORQUES,
     TRIAL_FOLDER,
     Trial,
@@ -29,6 +30,20 @@ from rcbht_monitor.taxonomy.task import Task, load_task
 
 INPUTS = (f"{TRIAL_FOLDER}, or a dataset folder of trial folders, or a rosbag2 bag (a folder "
           "holding metadata.yaml, or a .mcap / .db3 file), or a folder of bags")
+LOOKED_FOR = (f"looked for trial folders with {TORQUES} + {STATE_FILES[0]}, bag directories "
+              "with metadata.yaml, .mcap / .db3 files, and <bag>#<n> for a bag's n-th trial")
+
+
+def nothing_found(paths: Iterable[str | Path]) -> str:
+    """The error text for input paths under which no trial was found: each path (with what
+    a folder holds), and what would have counted."""
+    names = []
+    for p in map(Path, paths):
+        held = sorted(c.name for c in p.iterdir()) if p.is_dir() else []
+        more = f", ... ({len(held) - 8} more)" if len(held) > 8 else ""
+        names.append(f"{p} (holding {', '.join(held[:8]) or 'nothing'}{more})"
+                     if p.is_dir() else str(p))
+    return f"no trials under {'; '.join(names) or '(no path given)'}: {LOOKED_FOR}"
 
 
 @dataclass
@@ -91,6 +106,10 @@ class _Finder:
                 raise FileNotFoundError(f"{root}: the bag holds {len(trials)} trial(s), "
                                         f"numbered from 1")
             return [trials[index - 1]]
+        if index is not None and not root.exists() and Path(bag).exists():
+            raise FileNotFoundError(f"{root}: #{index} selects the n-th trial of a rosbag2 "
+                                    f"bag, and {bag} is no bag (a folder holding "
+                                    "metadata.yaml, or a .mcap / .db3 file)")
         if not is_bag(root):
             require_folder(root, INPUTS)
         found: list[Path] = []
@@ -105,8 +124,6 @@ class _Finder:
             return [TrialRef(path)]
         key = path.resolve()
         if key not in self.bags:
-            from rcbht_monitor.io.bags import read_bag_trials
-
             trials, warns = read_bag_trials(path, self.task, *self.topics)
             for w in warns:
                 self.report(w)

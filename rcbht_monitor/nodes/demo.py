@@ -117,7 +117,7 @@ class _Player:
 
 def expected_verdicts(trials: Sequence[Path]) -> int:
     """Verdicts the trials give: one per state reached, and the end."""
-    from rcbht_monitor.io.playback import load_playback
+    from rcbht_monitor.io.loading import load_playback
 
     return sum(load_playback(t).states_reached() + 1 for t in trials)
 

@@ -7,7 +7,7 @@ import os
 import time
 from collections.abc import Iterator
 
-from rcbht_monitor.io.playback import load_playbacks
+from rcbht_monitor.io.loading import load_playbacks
 from rcbht_monitor.nodes.verdicts import parse_status
 
 

@@ -12,7 +12,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
-from rcbht_monitor.io.playback import load_playbacks
+from rcbht_monitor.io.loading import load_playbacks
 from rcbht_monitor.nodes.common import (
     TOPICS,
     declare,

@@ -1,5 +1,6 @@
-"""The thesis Fig. A.5 view of a trial: signal, primitives, MC/LLB labels, states, and the
-monitor's verdicts (a model bundle's verdict and p_failure per state, its anytime alarm).
+"""The thesis Fig. A.5 view of a trial: signal, primitives, MC/LLB labels, states by name,
+and the monitor's verdicts (a model bundle's outcome and p_failure per state, the end
+verdict, the anytime alarm's time).
 
 One panel per axis (Fx..Mz) on a shared time axis. Drawn on a bare
 :class:`matplotlib.figure.Figure` rendered by Agg, so no pyplot state is touched.
@@ -26,6 +27,7 @@ from rcbht_monitor.taxonomy.primitives import Primitive
 
 if TYPE_CHECKING:
     from rcbht_monitor.learn.bundle import ModelBundle
+    from rcbht_monitor.taxonomy.config import TaxonomyConfig
 
 FIGSIZE = (16.0, 14.0)
 DPI = 110
@@ -40,7 +42,8 @@ GRAD_COLORS = {
 }
 BAND_COLORS = ("#e8eef8", "#fbf3e0")
 LLB_COLORS = ("#b2182b", "#f08a8a")  # alternating span bars, so neighbours stay apart
-SUCCESS, FAILURE = "#1a7f37", "#cf222e"
+SUCCESS, FAILURE, UNCERTAIN = "#1a7f37", "#cf222e", "#b35900"
+MARKS = {"success": ("✓", SUCCESS), "failure": ("✗", FAILURE), "uncertain": ("?", UNCERTAIN)}
 ALARM = "#d4001a"
 MC_NAMES = {"a": "adjustment", "i": "increase", "d": "decrease", "k": "constant",
             "pc": "positive contact", "nc": "negative contact", "c": "contact"}
@@ -97,27 +100,33 @@ class _Rows:
 
 
 def plot_trial(trial: Trial, output: str | Path, profile: str | None = None,
-               encoding: Encoding | None = None, bundle: ModelBundle | None = None) -> Path:
+               encoding: Encoding | None = None, bundle: ModelBundle | None = None,
+               config: TaxonomyConfig | None = None, note: str = "") -> Path:
     """Draw :func:`trial_figure` into the PNG ``output`` (its folder is created); returns
     its path."""
     out = Path(output)
     out.parent.mkdir(parents=True, exist_ok=True)
-    trial_figure(trial, profile, encoding, bundle).savefig(out, dpi=DPI)
+    trial_figure(trial, profile, encoding, bundle, config, note).savefig(out, dpi=DPI)
     return out
 
 
 def trial_figure(trial: Trial, profile: str | None = None, encoding: Encoding | None = None,
-                 bundle: ModelBundle | None = None) -> Figure:
+                 bundle: ModelBundle | None = None, config: TaxonomyConfig | None = None,
+                 note: str = "") -> Figure:
     """The Fig. A.5 view of ``trial`` as a Figure on an Agg canvas.
 
     Args:
         profile: the taxonomy profile of the drawn layers (None: the default, ``online``).
         encoding: draw this encoding (e.g. a prefix snapshot) instead of encoding the trial.
-        bundle: a model bundle whose verdicts to show: verdict and p_failure per state, the
-            end verdict, and the anytime alarm (a marker) if one fires; only those that
-            fall inside ``encoding``. None: state names only.
+        bundle: a model bundle whose verdicts to show: outcome and p_failure per state, the
+            end verdict, and the anytime alarm's time (a dashed line) if one fires; only
+            those that fall inside ``encoding``. None: state names only.
+        config: the taxonomy configuration (task and profile) the layers are encoded with
+            (None: that of ``profile`` in the default task).
+        note: a line for the title, e.g. why no verdicts are shown.
     """
-    enc = encoding or encode(trial.t, trial.wrench, trial.states(), profile=profile)
+    enc = encoding or encode(trial.t, trial.wrench, trial.states(), config=config,
+                             profile=None if config else profile)
     verdicts = _shown_verdicts(bundle.predict_trial(trial), trial, enc) if bundle else None
     fig = Figure(figsize=FIGSIZE, dpi=DPI)
     FigureCanvasAgg(fig)
@@ -145,7 +154,7 @@ def trial_figure(trial: Trial, profile: str | None = None, encoding: Encoding | 
     _draw_state_names(axes[0], enc, verdicts, placer)
     if verdicts and "alarm" in verdicts:
         _draw_alarm(axes, span[0] + verdicts["alarm"]["t"], placer)
-    _title(fig, trial, enc, mc_count, llb_count, bundle, verdicts)
+    _title(fig, trial, enc, mc_count, llb_count, bundle, verdicts, note)
     _legend(fig, verdicts is not None)
     return fig
 
@@ -258,12 +267,19 @@ def _style_panel(ax: Axes, name: str, thresholds: Sequence[float], mcs: _Shown,
             va="center", fontsize=6.5, color="#555555", linespacing=1.3)
 
 
+def _outcome(v: dict[str, Any]) -> str:
+    """A verdict's outcome (success, failure, uncertain; a record without one: its verdict)."""
+    return v.get("outcome") or v["verdict"]
+
+
 def _verdict_mark(v: dict[str, Any] | None) -> tuple[str, str]:
-    """`` ✓ p=0.012`` / `` ✗ p=0.987`` and its colour; ``("", "black")`` without a verdict."""
+    """`` ✓ success p=0.012`` / `` ✗ failure p=0.987`` / `` ? uncertain p=0.640`` and its
+    colour; ``("", "black")`` without a verdict."""
     if v is None:
         return "", "black"
-    failure = v["verdict"] == "failure"
-    return f" {'✗' if failure else '✓'} p={v['p_failure']:.3f}", FAILURE if failure else SUCCESS
+    outcome = _outcome(v)
+    mark, color = MARKS.get(outcome, ("", "black"))
+    return f" {mark} {outcome} p={v['p_failure']:.3f}", color
 
 
 def _draw_state_names(ax: Axes, enc: Encoding, verdicts: dict[str, dict] | None,
@@ -311,7 +327,7 @@ def _monitor_line(bundle: ModelBundle, verdicts: dict[str, dict]) -> str:
              f"{f' (sha256 {sha})' if sha else ''}, profile {bundle.profile}"]
     end = verdicts.get("end")
     if end is not None:
-        parts.append(f"end verdict {end['verdict']} (p_failure {end['p_failure']:.3f})")
+        parts.append(f"end verdict {_outcome(end)} (p_failure {end['p_failure']:.3f})")
     alarm = verdicts.get("alarm")
     parts.append(f"anytime alarm at t = {alarm['t']:.2f} s (p_failure "
                  f"{alarm['p_failure']:.3f})" if alarm else "no anytime alarm")
@@ -319,7 +335,7 @@ def _monitor_line(bundle: ModelBundle, verdicts: dict[str, dict]) -> str:
 
 
 def _title(fig: Figure, trial: Trial, enc: Encoding, mcs: _Shown, llbs: _Shown,
-           bundle: ModelBundle | None, verdicts: dict[str, dict] | None) -> None:
+           bundle: ModelBundle | None, verdicts: dict[str, dict] | None, note: str = "") -> None:
     head = (f"{trial.id}    outcome: {trial.outcome or 'unknown'}    profile: {enc.profile}"
             f"    {enc.n_samples} samples, {enc.t_end - enc.t_start:.2f} s")
     notes = []
@@ -333,12 +349,14 @@ def _title(fig: Figure, trial: Trial, enc: Encoding, mcs: _Shown, llbs: _Shown,
         notes.append("not reached in the data: " + ", ".join(unreached))
     if not enc.finished or enc.t_end < trial.t_end:
         notes.append(f"encoding snapshot up to {enc.t_end:g} s")
+    if note:
+        notes.append(note)
     fig.suptitle(head, fontsize=13, fontweight="bold", y=0.985)
     y = 0.958
     if bundle is not None and verdicts is not None:
         end = verdicts.get("end")
-        color = FAILURE if (end and end["verdict"] == "failure") or "alarm" in verdicts \
-            else SUCCESS if end else "#333333"
+        color = FAILURE if (end and _outcome(end) == "failure") or "alarm" in verdicts \
+            else MARKS[_outcome(end)][1] if end and _outcome(end) in MARKS else "#333333"
         fig.text(0.5, y, _monitor_line(bundle, verdicts), ha="center", va="center",
                  fontsize=10, fontweight="bold", color=color)
         y -= 0.02
@@ -360,17 +378,19 @@ def _legend(fig: Figure, with_verdicts: bool) -> None:
         Line2D([], [], color=LLB_COLORS[0], lw=2.2, label="LLB span + label (below)"),
     ]
     state = Patch(fc=BAND_COLORS[0], ec="#9aa5b1", label="state interval")
-    if with_verdicts:  # ncol=8 fills by column: the two verdict marks share one
+    if with_verdicts:  # ncol=9 fills by column: two rows
         handles += [
             Line2D([], [], ls="", marker="$✓$", color=SUCCESS,
                    label="success verdict at the state's end"),
             Line2D([], [], ls="", marker="$✗$", color=FAILURE,
                    label="failure verdict (p = p_failure)"),
+            Line2D([], [], ls="", marker="$?$", color=UNCERTAIN,
+                   label="uncertain verdict (check it)"),
             state, Line2D([], [], color=ALARM, lw=1.4, ls="--", label="anytime alarm"),
         ]
     else:
         handles.append(state)
-    fig.legend(handles=handles, loc="lower center", ncol=8, fontsize=8, frameon=False,
+    fig.legend(handles=handles, loc="lower center", ncol=9, fontsize=8, frameon=False,
                bbox_to_anchor=(0.5, 0.027))
     fig.text(0.5, 0.021, "MC labels:   " + _abbreviations(MC_NAMES), ha="center",
              va="center", fontsize=8.5)

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from rcbht_monitor.io.bags import BagError, convert
-from rcbht_monitor.io.playback import load_playback
+from rcbht_monitor.io.bags import BagError
+from rcbht_monitor.io.loading import convert, load_playback
 
 from helpers.chain import SIM_S, Chain, deliver, publish
 

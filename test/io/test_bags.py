@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 import yaml
 
-from rcbht_monitor.io.bags import BagError, convert, read_bag_trials, write_bag
-from rcbht_monitor.io.playback import Playback, load_playback, playback_of
+from rcbht_monitor.io.bags import BagError, read_bag_trials, write_bag
+from rcbht_monitor.io.loading import convert, load_playback
+from rcbht_monitor.io.playback import Playback, playback_of
 from rcbht_monitor.io.synthetic import synthetic_trial, write_trial
 from rcbht_monitor.io.trials import load_trial
 
@@ -164,7 +165,7 @@ def test_the_writer_records_qos_and_an_independent_reader_agrees(tmp_path):
 
 
 def test_the_player_plays_every_trial_of_a_folder_of_bags_and_trial_folders(tmp_path):
-    from rcbht_monitor.io.playback import load_playbacks
+    from rcbht_monitor.io.loading import load_playbacks
 
     task = cell_task(tmp_path)
     trials = synthetic_trials()
@@ -177,12 +178,13 @@ def test_the_player_plays_every_trial_of_a_folder_of_bags_and_trial_folders(tmp_
     assert all(np.allclose(p.wrench, t.wrench, rtol=1e-7, atol=1e-9)  # folders: 9 digits
                for p, t in zip(plays, trials + trials[:2]))
     (tmp_path / "empty").mkdir()
-    with pytest.raises(FileNotFoundError, match="no trial folder .* or bag in it"):
+    with pytest.raises(FileNotFoundError, match=r"no trials under .*empty \(holding nothing\): "
+                       r"looked for trial folders with R_Torques.dat"):
         load_playbacks(tmp_path / "empty", task)
 
 
 def test_bag_hash_n_selects_one_trial_everywhere_a_path_is_taken(tmp_path):
-    from rcbht_monitor.io.playback import load_playbacks
+    from rcbht_monitor.io.loading import load_playbacks
     from rcbht_monitor.io.sources import find_inputs
 
     task = cell_task(tmp_path)

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from rcbht_monitor import cli
-from rcbht_monitor.io.playback import load_playback
+from rcbht_monitor.io.loading import load_playback
 from rcbht_monitor.io.trials import TrialFormatError, load_trial
 from rcbht_monitor.online.segmenter import SegmenterCore
 from rcbht_monitor.taxonomy import load_task
@@ -127,10 +127,11 @@ def test_folder_without_torques_player_and_cli(tmp_path, capsys):
     folder = tmp_path / "SYN_SUCCESS" / "T"
     folder.mkdir(parents=True)
     (folder / "R_State.dat").write_text(_STATES)
-    with pytest.raises(FileNotFoundError, match=r"SYN_SUCCESS/T: no R_Torques.dat .*R_State"):
+    with pytest.raises(FileNotFoundError, match=r"no trials under .*SYN_SUCCESS/T \(holding "
+                       r"R_State.dat\): looked for trial folders with R_Torques.dat"):
         load_playback(folder)
     assert cli.main(["predict", str(folder)]) == 2
-    assert "no trials found" in capsys.readouterr().err
+    assert f"no trials under {folder} (holding R_State.dat)" in capsys.readouterr().err
     assert cli.main(["predict", str(folder.parent)]) == 2  # a dataset: the skip names the file
     assert "skipped: no R_Torques.dat (found: R_State.dat)" in capsys.readouterr().err
 

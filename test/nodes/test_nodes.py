@@ -17,7 +17,7 @@ from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
 from std_msgs.msg import Bool  # noqa: E402
 
 from benchmarks.ros_graph import split  # noqa: E402
-from rcbht_monitor.io.bags import convert  # noqa: E402
+from rcbht_monitor.io.loading import convert  # noqa: E402
 from rcbht_monitor.io.trials import find_trials, load_trial  # noqa: E402
 from rcbht_monitor.nodes.all_in_one import build  # noqa: E402
 from rcbht_monitor.nodes.common import TOPICS, latched  # noqa: E402

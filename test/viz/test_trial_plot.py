@@ -89,12 +89,16 @@ class _Bundle:
         return [{"trial": trial.id, "failure_class": None, **v} for v in self.verdicts]
 
 
-FAKE = [{"checkpoint": "approach", "verdict": "success", "p_failure": 0.0123},
-        {"checkpoint": "rotation", "verdict": "failure", "p_failure": 0.75},
-        {"checkpoint": "alarm", "verdict": "failure", "p_failure": 0.9, "t": 3.5},
-        {"checkpoint": "insertion", "verdict": "failure", "p_failure": 0.8},
-        {"checkpoint": "mating", "verdict": "failure", "p_failure": 0.95},
-        {"checkpoint": "end", "verdict": "failure", "p_failure": 0.97}]
+FAKE = [{"checkpoint": "approach", "verdict": "success", "p_failure": 0.0123,
+         "outcome": "success"},
+        {"checkpoint": "rotation", "verdict": "failure", "p_failure": 0.75,
+         "outcome": "uncertain"},
+        {"checkpoint": "alarm", "verdict": "failure", "p_failure": 0.9, "t": 3.5,
+         "outcome": "failure"},
+        {"checkpoint": "insertion", "verdict": "failure", "p_failure": 0.8,
+         "outcome": "failure"},
+        {"checkpoint": "mating", "verdict": "failure", "p_failure": 0.95},  # no outcome: verdict
+        {"checkpoint": "end", "verdict": "failure", "p_failure": 0.97, "outcome": "failure"}]
 
 
 def _texts(fig) -> list[str]:
@@ -111,8 +115,8 @@ def test_banners_show_the_bundle_verdicts_not_hlb() -> None:
 
     fig = trial_figure(_synthetic([0.0, 2.0, 3.0, 4.0]), bundle=_Bundle(FAKE))
     texts = _texts(fig)
-    for banner in ("approach ✓ p=0.012", "rotation ✗ p=0.750", "insertion ✗ p=0.800",
-                   "mating ✗ p=0.950", "alarm 3.50 s"):
+    for banner in ("approach ✓ success p=0.012", "rotation ? uncertain p=0.750",
+                   "insertion ✗ failure p=0.800", "mating ✗ failure p=0.950", "alarm 3.50 s"):
         assert banner in texts
     monitor = next(t for t in texts if t.startswith("monitor: fake.npz"))
     assert "end verdict failure (p_failure 0.970)" in monitor
@@ -141,7 +145,7 @@ def test_prefix_snapshot_shows_only_verdicts_inside_it() -> None:
     trial = _synthetic([0.0, 2.0, 3.0, 4.0])
     enc = encode(trial.t[:500], trial.wrench[:500], trial.states(), profile="online")  # 2.5 s
     texts = _texts(trial_figure(trial, encoding=enc, bundle=_Bundle(FAKE)))
-    assert "approach ✓ p=0.012" in texts and "rotation" in texts
+    assert "approach ✓ success p=0.012" in texts and "rotation" in texts
     assert not [t for t in texts if "✗" in t or "alarm 3.50" in t or "end verdict" in t]
 
 
@@ -155,8 +159,8 @@ def test_plot_dev_trial_with_shipped_bundle(data_dir: Path) -> None:
     texts = _texts(trial_figure(trial, profile="reference", bundle=bundle))
     for v in bundle.predict_trial(trial):
         if v["checkpoint"] in ("approach", "rotation", "insertion", "mating"):
-            mark = "✗" if v["verdict"] == "failure" else "✓"
-            assert f"{v['checkpoint']} {mark} p={v['p_failure']:.3f}" in texts
+            mark = {"failure": "✗", "success": "✓", "uncertain": "?"}[v["outcome"]]
+            assert f"{v['checkpoint']} {mark} {v['outcome']} p={v['p_failure']:.3f}" in texts
 
 
 def test_cli_plot_uses_the_given_model(tmp_path: Path, capsys) -> None:
