@@ -81,9 +81,7 @@ def test_a_file_given_for_a_trial_folder(tmp_path, capsys, command):
     assert f"{file} is a file; expected a trial folder holding R_Torques.dat and R_State.dat" \
         in err
     assert f"give {folder}, the trial folder" in err
-    assert ("or a dataset folder" in err) == (command[0] in ("predict", "train"))
-    assert ("or a rosbag2 bag" in err) == (command[0] in ("replay", "convert", "predict",
-                                                           "train"))
+    assert "or a rosbag2 bag (a folder holding metadata.yaml, or a .mcap / .db3 file)" in err
 
 
 def test_any_file_given_for_a_trial_folder(tmp_path, capsys):

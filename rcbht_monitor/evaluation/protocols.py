@@ -155,7 +155,7 @@ def learning_sizes(y_train: np.ndarray, step: int = 5) -> list[int]:
     n_s = int((y_train == 0).sum())
     cap = min(len(y_train), 5 * n_s)
     sizes = list(range(step, cap + 1, step))
-    if sizes[-1] != len(y_train):
+    if not sizes or sizes[-1] != len(y_train):  # fewer than ``step`` trials: the whole half
         sizes.append(len(y_train))
     return sizes
 

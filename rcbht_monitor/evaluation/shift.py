@@ -4,7 +4,9 @@
 successes) or ``YYYYMMDD`` (the REAL trials) was recorded then; trials of one domain whose
 recording times are less than :data:`SESSION_GAP_H` hours apart (sorted, each to the
 previous) form one session, so an evening that runs past midnight stays one session and a
-date alone is one. Trials without a date (the SIM failures, ``XX...``) belong to no session:
+date alone is one. A bag's trial without a date (``<bag>#<n>``) belongs to its bag's
+session (a bag of back-to-back trials is one recording session). Trials without a date
+otherwise (the SIM failures, ``XX...``) belong to no session:
 :func:`session_splits` spreads them over the folds (stratified by failure class, shuffled
 per repeat), so every fold holds a left-out session plus failures; a fold whose training
 part lacks a class is left out and reported.
@@ -36,6 +38,7 @@ from rcbht_monitor.io.trials import parse_deviation
 
 SESSION_GAP_H = 6.0
 _STAMP = re.compile(r"^(\d{8})(?:-(\d{4}))?(?!\d)")
+_BAG_TRIAL = re.compile(r"^(.+)#\d+$")  # the n-th trial of a bag: <bag>#<n>
 SCALES = {"x": 0.010, "y": 0.010, "r": 0.5}
 MAGNITUDE_BINS = (0.0, 0.25, 0.5, 0.75, 1.0, np.inf)
 CALIBRATION_BINS = 10
@@ -55,7 +58,8 @@ def recorded_at(name: str) -> datetime | None:
 def sessions(names: Sequence[str], domains: Sequence[str],
              gap_h: float = SESSION_GAP_H) -> list[str | None]:
     """Each trial's session label (``DOMAIN:`` and the stamp of the session's first trial,
-    e.g. ``SIM:20160729-2221``), or None for a name without a date."""
+    e.g. ``SIM:20160729-2221``; an undated bag trial's: ``DOMAIN:<bag>``), or None for
+    another name without a date."""
     stamps = [recorded_at(n) for n in names]
     out: list[str | None] = [None] * len(names)
     for dom in sorted(set(domains)):
@@ -69,6 +73,10 @@ def sessions(names: Sequence[str], domains: Sequence[str],
                 stamp = _STAMP.match(names[i])
                 label = f"{dom}:{stamp.group(0) if stamp else t}"
             out[i], last = label, t
+    for i, name in enumerate(names):
+        bag = _BAG_TRIAL.match(name)
+        if out[i] is None and bag:
+            out[i] = f"{domains[i]}:{bag.group(1)}"
     return out
 
 
