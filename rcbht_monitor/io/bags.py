@@ -24,9 +24,9 @@ their header stamps. One bag may hold many trials back to back:
   bag, the message's time and the task's states (a wrong state list would make every verdict
   after it wrong, so no trial of such a bag is used);
 - trials are named ``<bag>#<n>`` (n from 1; ``<bag>``: the bag folder's name, or the file's
-  stem), unless the bag carries ``/rcbht/trial`` messages (as :func:`convert` writes): such a
-  message names the trial that starts after it (``DATASET/NAME``; the outcome then comes from
-  the dataset name, as for a HIRO folder).
+  stem), unless the bag carries ``/rcbht/trial`` messages (as :func:`.loading.convert`
+  writes): such a message names the trial that starts after it (``DATASET/NAME``; the outcome
+  then comes from the dataset name, as for a HIRO folder).
 """
 
 from __future__ import annotations
