@@ -195,3 +195,30 @@ def test_bag_hash_n_selects_one_trial_everywhere_a_path_is_taken(tmp_path):
         load_playbacks(f"{bag}#4", task)
     with pytest.raises(FileNotFoundError, match="not found"):
         load_playbacks(tmp_path / "nothing#1", task)
+
+
+def test_read_bag_and_load_playback_honour_the_task(tmp_path):
+    """The task's topics and end states, not the defaults: a one-trial bag is its trial
+    (as the player plays it), a bag of several names them, a bag without the task's state
+    topic is one playback of its first state."""
+    from rcbht_monitor.io.bags import read_bag
+
+    task = cell_task(tmp_path)
+    trials = synthetic_trials()
+    one = cell_bag(tmp_path / "one", trials[:1])
+    play = read_bag(one, task)
+    assert play.trial_id == f"{tmp_path.name}/one#1"
+    assert [s for names in play.state_at.values() for s in names] == CELL_STATES  # no 'done'
+    assert load_playback(one, task).state_at == play.state_at
+    default = read_bag(one)  # the default task's: 'wrench' matches /ft/wrench, no state topic
+    assert default.state_at == {} and [w.code for w in default.warnings] == ["bag-no-states"]
+    three = cell_bag(tmp_path / "three", trials)
+    with pytest.raises(BagError, match=rf"holds 3 trials: give one as {three}#1 .. {three}#3"):
+        load_playback(three, task)
+    assert load_playback(f"{three}#2", task).trial_id == f"{tmp_path.name}/three#2"
+    bare = write_bag(tmp_path / "bare", [playback_of(trials[0])], wrench_topic="/ft/wrench",
+                     state_topic="/other")
+    rp = load_playback(bare, task)
+    assert rp.state_at == {} and len(rp.t) == len(trials[0].t)
+    assert [str(w) for w in rp.warnings] == [
+        "bare: no /cell/state topic: the whole bag is one Reach [bag-no-states]"]
