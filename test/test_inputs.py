@@ -236,3 +236,10 @@ def test_the_player_names_what_it_did_not_find(tmp_path, ros):
     with pytest.raises(FileNotFoundError, match=r"no trials under .*empty \(holding nothing\)"):
         WrenchPlayer(context=ros.context, parameter_overrides=[
             Parameter("trial", value=str(tmp_path / "empty"))])
+
+
+def test_a_bag_file_names_the_trials_of_its_bag_folder(inputs, capsys):
+    """``<bag>/<bag>_0.db3#2`` is ``<bag>#2``: one trial, one name, one labels row."""
+    by_file = _predict(capsys, inputs, inputs["db3#n"])
+    by_folder = _predict(capsys, inputs, f"{inputs['db3'].parent}#2")
+    assert {v["trial"] for v in by_file} == {"bags/session-2#2"} and by_file == by_folder

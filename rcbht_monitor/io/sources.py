@@ -101,7 +101,7 @@ class _Finder:
         bag's trials."""
         bag, index = split_index(str(root))
         if index is not None and not root.exists() and is_bag(Path(bag)):
-            trials = self._refs(Path(bag))
+            trials = self._refs(_bag_folder(Path(bag)))
             if not 1 <= index <= len(trials):
                 raise FileNotFoundError(f"{root}: the bag holds {len(trials)} trial(s), "
                                         f"numbered from 1")
@@ -131,11 +131,16 @@ class _Finder:
         return self.bags[key]
 
 
+def _bag_folder(bag: Path) -> Path:
+    """A bag as one path: its folder, also when given as the storage file inside it."""
+    return bag.parent if is_bag(bag.parent) else bag
+
+
 def _walk(root: Path, found: list[Path], skipped: list[TrialWarning]) -> None:
     """Append the trial folders and bags under ``root`` (sorted) to ``found``; a warning
     for each sub-folder holding neither."""
     if is_bag(root):
-        found.append(root.parent if is_bag(root.parent) else root)  # a bag folder's file
+        found.append(_bag_folder(root))
         return
     if (root / TORQUES).is_file():
         found.append(root)

@@ -336,7 +336,7 @@ def _monitor_line(bundle: ModelBundle, verdicts: dict[str, dict]) -> str:
 
 def _title(fig: Figure, trial: Trial, enc: Encoding, mcs: _Shown, llbs: _Shown,
            bundle: ModelBundle | None, verdicts: dict[str, dict] | None, note: str = "") -> None:
-    head = (f"{trial.id}    outcome: {trial.outcome or 'unknown'}    profile: {enc.profile}"
+    head = (f"{trial.id}    label: {trial.outcome or 'none'}    profile: {enc.profile}"
             f"    {enc.n_samples} samples, {enc.t_end - enc.t_start:.2f} s")
     notes = []
     if mcs.hidden or llbs.hidden:
