@@ -267,7 +267,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     (docs/tasks.md, "Calibrating the thresholds")."""
     from rcbht_monitor.features.calibration import calibrate_trials, describe, success_trials
     from rcbht_monitor.io.labels import read_labels
-    from rcbht_monitor.io.sources import find_inputs
+    from rcbht_monitor.io.sources import find_inputs, nothing_found
     from rcbht_monitor.taxonomy import load_config, load_task
     from rcbht_monitor.taxonomy.calibration import calibrated_task_text, pool
     from rcbht_monitor.viz.calibration import plot_slopes
@@ -282,6 +282,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         raise ValueError("give trial folders, datasets or bags, or --labels LABELS.csv")
     refs = find_inputs(args.trials, cfg.task, read_labels(args.labels) if args.labels else None,
                        args.wrench_topic, args.state_topic, _warn)
+    if not refs:
+        raise ValueError(nothing_found(args.trials))
     trials = [r.load(cfg.task, args.outcome) for r in refs]
     used = success_trials(trials, cfg)
     for w in (w for t in used for w in t.warnings):

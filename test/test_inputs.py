@@ -202,12 +202,15 @@ LOOKED = ("looked for trial folders with R_Torques.dat + R_State.dat, bag direct
 
 @pytest.mark.parametrize("command", [["predict"], ["labels", "-o", "L.csv"],
                                      ["train", "-o", "M.npz"], ["evaluate", "--out", "E"],
+                                     ["evaluate", "--model", "default"],
+                                     ["calibrate", "-o", "c.yaml"],
                                      ["plot", "-o", "x.png"], ["encode", "--out", "O"],
                                      ["convert", "-o", "B"], ["replay"]])
 def test_nothing_found_names_the_path_and_what_would_count(tmp_path, capsys, command):
     empty = tmp_path / "empty"
     (empty / "notes").mkdir(parents=True)
-    argv = [command[0], empty, *[tmp_path / a if a[0] != "-" else a for a in command[1:]]]
+    argv = [command[0], empty, *[a if a[0] == "-" or a == "default" else tmp_path / a
+                                 for a in command[1:]]]
     code, _, err = _run(capsys, argv)
     assert code == 2
     assert f"no trials under {empty} (holding notes): {LOOKED}" in err
