@@ -50,11 +50,14 @@ def _load(args: argparse.Namespace):
     """The one trial ``args.trial`` names (a trial folder, a bag of one trial, ``BAG#n``),
     read by ``--task`` and the topics given, at the task's sample period as the monitor
     encodes it (:func:`~rcbht_monitor.io.trials.at_period`)."""
+    from rcbht_monitor.io.labels import read_labels
     from rcbht_monitor.io.loading import load_trial_input
     from rcbht_monitor.io.trials import at_period
 
     task = _config(args).task
-    trial = load_trial_input(args.trial, task, args.wrench_topic, args.state_topic, _warn)
+    labels = read_labels(args.labels) if getattr(args, "labels", None) else None
+    trial = load_trial_input(args.trial, task, args.wrench_topic, args.state_topic, _warn,
+                             labels)
     for w in trial.warnings:
         _warn(w)
     return at_period(trial, task.sample_period)
@@ -689,6 +692,8 @@ def build_parser() -> argparse.ArgumentParser:
     output_arg(pl, "PNG file to write")
     model_arg(pl, "model bundle whose verdicts to show (default: the shipped one, when "
                   "--task is its task)")
+    pl.add_argument("--labels", metavar="LABELS.csv", help="a labels file labelling the "
+                    "trial: its outcome in the title (default: from a HIRO dataset name)")
     profile_arg(pl)
 
     tr = sub.command(cmd_train, "train a model bundle (one SVM per checkpoint)")

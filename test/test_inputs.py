@@ -246,3 +246,13 @@ def test_a_bag_file_names_the_trials_of_its_bag_folder(inputs, capsys):
     by_file = _predict(capsys, inputs, inputs["db3#n"])
     by_folder = _predict(capsys, inputs, f"{inputs['db3'].parent}#2")
     assert {v["trial"] for v in by_file} == {"bags/session-2#2"} and by_file == by_folder
+
+
+def test_plot_labels_give_the_trial_its_outcome(inputs):
+    """``rcbht plot --labels``: the trial's label (the figure's title) from the labels file."""
+    truth = dict(r.split(",")[:2] for r in inputs["labels"].read_text().splitlines()[1:])
+    for path, row in ((inputs["db3#n"], "bags/session-2#2"), (inputs["bag#n"],
+                                                              "bags/session-1#3")):
+        args = cli.build_parser().parse_args(["plot", str(path), "--task", str(inputs["task"]),
+                                              "--labels", str(inputs["labels"]), "-o", "x"])
+        assert cli._load(args).outcome == truth[row]

@@ -14,7 +14,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from rcbht_monitor.io.bags import TRIAL_TOPIC, is_bag, read_bag, write_bag
-from rcbht_monitor.io.labels import split_index
+from rcbht_monitor.io.labels import Labels, split_index
 from rcbht_monitor.io.playback import Playback, playback_of
 from rcbht_monitor.io.sources import TrialRef, find_inputs, nothing_found
 from rcbht_monitor.io.trials import Trial, TrialWarning
@@ -24,16 +24,17 @@ TaskLike = Task | str | Path | None
 
 
 def _refs(path: str | Path, task: Task, wrench_topic: str | None, state_topic: str | None,
-          report) -> list[TrialRef]:
+          report, labels: Labels | None = None) -> list[TrialRef]:
     """The trials found under ``path``. Raises FileNotFoundError when there are none."""
-    refs = find_inputs([path], task, None, wrench_topic, state_topic, report)
+    refs = find_inputs([path], task, labels, wrench_topic, state_topic, report)
     if not refs:
         raise FileNotFoundError(nothing_found([path]))
     return refs
 
 
 def load_trial_input(path: str | Path, task: TaskLike = None, wrench_topic: str | None = None,
-                     state_topic: str | None = None, report=None) -> Trial:
+                     state_topic: str | None = None, report=None,
+                     labels: Labels | None = None) -> Trial:
     """The one trial at ``path``: a trial folder, a bag holding one trial, or ``<bag>#<n>``.
 
     Args:
@@ -41,15 +42,17 @@ def load_trial_input(path: str | Path, task: TaskLike = None, wrench_topic: str 
             the default task).
         wrench_topic, state_topic: a bag's topics instead of the task's.
         report: where the finder's warnings go (default: printed).
+        labels: a labels file that labels the trial (its outcome and failure class).
 
     Raises:
         FileNotFoundError, NotADirectoryError: ``path`` is no input, or holds no trial (the
             message names the path and what would have counted).
         ValueError: ``path`` holds several trials (the message says how to give one).
-        BagError: as :func:`~.bags.read_bag_trials`.
+        BagError: as :func:`~.bags.read_bag_trials`; LabelError: as
+            :func:`~.sources.find_inputs` (``labels`` does not label the trial).
     """
     task = load_task(task)
-    refs = _refs(path, task, wrench_topic, state_topic, report)
+    refs = _refs(path, task, wrench_topic, state_topic, report, labels)
     if len(refs) > 1:
         p = Path(path)
         one = (f"give one as {p}#1 .. {p}#{len(refs)}" if is_bag(p) else
