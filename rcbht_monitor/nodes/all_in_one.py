@@ -20,7 +20,7 @@ import sys
 from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
 
-from rcbht_monitor.nodes.behavior_composer import ANYTIME, BehaviorComposer
+from rcbht_monitor.nodes.behavior_composer import ANYTIME_PARAMS, BehaviorComposer
 from rcbht_monitor.nodes.common import run
 from rcbht_monitor.nodes.failure_monitor import FailureMonitor
 from rcbht_monitor.nodes.primitive_segmenter import PrimitiveSegmenter
@@ -29,7 +29,7 @@ from rcbht_monitor.nodes.wrench_player import WrenchPlayer
 FACTORIES = {
     "primitive_segmenter": PrimitiveSegmenter,
     "behavior_composer": BehaviorComposer,
-    "anytime_composer": lambda **kw: BehaviorComposer("anytime_composer", ANYTIME, **kw),
+    "anytime_composer": lambda **kw: BehaviorComposer("anytime_composer", ANYTIME_PARAMS, **kw),
     "failure_monitor": FailureMonitor,
     "wrench_player": WrenchPlayer,
 }

@@ -35,36 +35,47 @@ from rcbht_monitor.online.validation import (
 from rcbht_monitor.taxonomy import load_config
 
 from .common import (
-    PRIORITY,
     TOPICS,
     Inputs,
-    declare,
     latched,
     reliable,
     run,
     to_json,
 )
+from .parameters import PRIORITY, Param, declare, executor_param, variant, watch
 from .task_params import input_topic, node_task
 
-PARAMS = {
-    "task": "",              # task file ("" = the shipped hiro_snap task); the segmenter's
-    "profile": "",           # taxonomy threshold profile ("" = the task's); the segmenter's
-    "publish_period": 0.2,   # s between updates of an axis on rcbht/composites, ... (0: none)
-    "state_summaries": True,     # answer checkpoints on rcbht/state_summary
-    "anytime_features": False,   # answer prefix messages on rcbht/prefix (anytime_composer)
-    "executor": "events",        # events (less CPU and latency) | single (single-threaded)
-    **PRIORITY,
-}
+PARAMS = (
+    Param("task", "", "task file (\"\" = the shipped hiro_snap); must be the segmenter's"),
+    Param("profile", "", "threshold profile (\"\" = the task's default); must be the "
+          "segmenter's"),
+    Param("publish_period", 0.2, "s between updates of one axis on rcbht/composites and "
+          "rcbht/behaviors (0: none); computed only while someone subscribes, and then it "
+          "delays state summaries (one axis's rebuild per tick): set 0 here and 0.2 on the "
+          "anytime_composer", runtime="applied at once", low=0.0),
+    Param("state_summaries", True, "answer checkpoints with rcbht/state_summary"),
+    Param("anytime_features", False, "answer prefix messages with rcbht/prefix (the "
+          "anytime_composer's job)"),
+    executor_param(),
+    *PRIORITY,
+)
 # the anytime work yields the CPU to the state path: a state's verdict never waits for it
-ANYTIME = {"publish_period": 0.0, "state_summaries": False, "anytime_features": True,
-           "nice": 10}
+ANYTIME_PARAMS = variant(PARAMS, {
+    "publish_period": (0.0, "> 0: publish rcbht/composites, rcbht/behaviors from each prefix "
+                       "encoding (every axis, at most this often; no extra cost; open segments "
+                       "included)"),
+    "state_summaries": (False, "the behavior_composer answers checkpoints"),
+    "anytime_features": (True, "answer prefix messages with rcbht/prefix (features for "
+                         "rcbht/p_failure)"),
+    "nice": (10, "lower CPU priority: on a busy machine the state verdicts go first"),
+})
 
 
 class BehaviorComposer(Node):
-    def __init__(self, name: str = "behavior_composer", defaults: dict | None = None,
+    def __init__(self, name: str = "behavior_composer", params: tuple[Param, ...] = PARAMS,
                  **kwargs) -> None:
         super().__init__(name, **kwargs)
-        p = declare(self, {**PARAMS, **(defaults or {})})
+        p = declare(self, params)
         self.summaries, self.prefixes = bool(p["state_summaries"]), bool(p["anytime_features"])
         self.config = load_config(p["profile"] or None, node_task(self))
         self.core = ComposerCore(self.config, runs=Runs())
@@ -87,11 +98,21 @@ class BehaviorComposer(Node):
         self.handed = 0  # segmenter messages handed over in-process (see all_in_one)
         state = input_topic(self.config.task, "state")  # volatile: publishers of any durability
         self.create_subscription(String, state, guard(state, self.on_state), reliable(10))
-        self.period = float(p["publish_period"])
         self.published_at = 0.0
-        # one axis per tick: a state summary never waits behind all six recomputations
+        self.layer_timer = None
+        self.set_period(p["publish_period"])
+        watch(self, params, {"publish_period": self.set_period})
+
+    def set_period(self, value: float) -> None:
+        """The ``publish_period``: one axis per tick (a state summary never waits behind all
+        six recomputations), or at most this often from the prefix encodings."""
+        self.period = float(value)
+        if self.layer_timer is not None:
+            self.destroy_timer(self.layer_timer)
+            self.layer_timer = None
         if self.period > 0 and not self.prefixes:
-            self.create_timer(self.period / 6, guard("layers", self.on_timer))
+            self.layer_timer = self.create_timer(self.period / 6,
+                                                 self.checks.guard("layers", self.on_timer))
 
     def on_run(self, msg: String) -> None:
         """A trial run the segmenter announced (``rcbht/runs``)."""
@@ -168,7 +189,7 @@ def main(args: list[str] | None = None) -> int:
 def anytime_main(args: list[str] | None = None) -> int:
     """``anytime_composer``: the composer answering prefix messages only, at a lower CPU
     priority (``nice`` 10 by default)."""
-    return run(lambda: [BehaviorComposer("anytime_composer", ANYTIME)],
+    return run(lambda: [BehaviorComposer("anytime_composer", ANYTIME_PARAMS)],
                args if args is not None else sys.argv)
 
 

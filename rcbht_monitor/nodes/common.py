@@ -27,6 +27,7 @@ from rclpy.qos import (
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
+from rcbht_monitor.nodes.parameters import PRIORITY
 from rcbht_monitor.online.validation import InputStats, InvalidMessageError
 
 TOPICS = {
@@ -172,11 +173,6 @@ def take_message(sub) -> bool:
     return True
 
 
-def declare(node: Node, params: dict[str, Any]) -> dict[str, Any]:
-    """Declare parameters with defaults; return their values."""
-    return {name: node.declare_parameter(name, default).value for name, default in params.items()}
-
-
 def stamp_ns(stamp) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
@@ -220,18 +216,13 @@ def events_executor():
     return EventsExecutor
 
 
-PRIORITY = {
-    "nice": 0,               # added to the niceness of the node's process (< 0 needs privileges)
-    "realtime_priority": 0,  # 1-99: SCHED_FIFO at this priority, where allowed (0: normal)
-}
-
-
 def set_priority(nodes: Sequence[Node]) -> None:
     """Apply the nodes' ``nice`` and ``realtime_priority`` to every thread of their process
     (DDS's included; threads started later inherit them); nodes sharing a process give it
     the lowest nice and the highest realtime priority among them. A priority the process
     may not take (no CAP_SYS_NICE, no rtprio limit) is a warning; scheduling stays normal."""
-    asked = [{k: int(n.get_parameter(k).value) for k in PRIORITY if n.has_parameter(k)}
+    asked = [{k.name: int(n.get_parameter(k.name).value) for k in PRIORITY
+              if n.has_parameter(k.name)}
              for n in nodes]
     bad = [a["realtime_priority"] for a in asked if not 0 <= a.get("realtime_priority", 0) <= 99]
     if bad:

@@ -5,13 +5,13 @@ from __future__ import annotations
 import sys
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from std_msgs.msg import Bool, String
 
-from rcbht_monitor.learn.bundle import load_bundle
+from rcbht_monitor.learn.bundle import ModelBundle, load_bundle
 from rcbht_monitor.nodes.verdicts import status
-from rcbht_monitor.online.monitor import MonitorCore
+from rcbht_monitor.online.model_swap import SwappingMonitor
 from rcbht_monitor.online.validation import (
     Runs,
     prefix_message,
@@ -19,14 +19,24 @@ from rcbht_monitor.online.validation import (
     summary_message,
 )
 
-from .common import PRIORITY, TOPICS, Inputs, declare, latched, reliable, run, to_json
+from .common import TOPICS, Inputs, latched, reliable, run, to_json
+from .parameters import PRIORITY, Param, declare, executor_param, watch
 
-PARAMS = {
-    "model": "",   # model bundle path ("" = the bundle shipped with the package)
-    "task": "",    # task file: the bundle must have been trained for it ("" = no check)
-    "executor": "events",  # events (less CPU and latency) | single (single-threaded)
-    **PRIORITY,
-}
+PARAMS = (
+    Param("model", "", "model bundle path; \"\" = the bundle shipped with the package",
+          runtime="loaded and checked at once (refused with the reason if it does not load or "
+                  "is of another task or profile); the running trial finishes on the old "
+                  "bundle, the next trial uses the new one"),
+    Param("task", "", "task file the bundle must have been trained for (\"\" = no check; a "
+          "summary of another task than the bundle's gets no verdict anyway)"),
+    executor_param(),
+    *PRIORITY,
+)
+
+
+def model_id(bundle: ModelBundle) -> str:
+    """A bundle as verdicts and logs name it: its path and file SHA-256."""
+    return f"{bundle.path} sha256:{bundle.file_sha256}"
 
 
 class FailureMonitor(Node):
@@ -35,9 +45,9 @@ class FailureMonitor(Node):
         p = declare(self, PARAMS)
         # refuses a bundle that does not fit this code, or (given) the task
         bundle = load_bundle(p["model"] or None, p["task"] or None)
-        self.model = f"{bundle.path} sha256:{bundle.file_sha256}"
+        self.model = model_id(bundle)
         bundle.warm_up()
-        self.core = MonitorCore(bundle, announced=Runs())
+        self.core = SwappingMonitor(bundle, announced=Runs())
         self.checks = Inputs(self)
         guard = self.checks.guard
         self.dropped = 0  # held messages of runs never announced, reported
@@ -57,11 +67,69 @@ class FailureMonitor(Node):
         if bundle.anytime is None:
             self.get_logger().warning("the bundle has no anytime model: verdicts at the end of "
                                       "each state only, no rcbht/p_failure")
+        watch(self, PARAMS, {"model": self.request_swap}, {"model": self.load_model})
+
+    # ------------------------------------------------------------------ live model swap
+    def load_model(self, path: str) -> ModelBundle:
+        """(on-set ``model``) The bundle at ``path``, loaded and warmed up; raises
+        ValueError with the reason when it does not load or does not fit what runs now (the
+        ``task`` parameter, else the current bundle's task; its profile and anytime grid)."""
+        current = self.core.pending or self.core.current
+        task = str(self.get_parameter("task").value) or current.task
+        try:
+            bundle = load_bundle(path or None, task)
+        except (OSError, ValueError) as exc:  # ModelBundleError, TaskError are ValueErrors
+            raise ValueError(f"model not changed: {exc}") from None
+        if bundle.profile != current.profile:
+            raise ValueError(f"model not changed: bundle {bundle.path} uses threshold profile "
+                             f"{bundle.profile!r}, the running one {current.profile!r} (the "
+                             "segmenter's and composers'; restart them with it)")
+        theirs, ours = (b.anytime.eval_period if b.anytime else None for b in (bundle, current))
+        if theirs is not None and ours is not None and theirs != ours:
+            raise ValueError(f"model not changed: bundle {bundle.path} has an anytime grid of "
+                             f"{theirs} s, the running one {ours} s (the segmenter's "
+                             "eval_period; restart it with the new one)")
+        bundle.warm_up()
+        return bundle
+
+    def request_swap(self, bundle: ModelBundle) -> None:
+        """(post-set ``model``) Judge the trials that start from now on with ``bundle``."""
+        old = self.core.current
+        replaced = self.core.swap(bundle)
+        note = f" (replaces the pending {model_id(replaced)})" if replaced is not None else ""
+        text = (f"model change {model_id(old)} -> {model_id(bundle)}: from the next trial"
+                f"{note}")
+        self.get_logger().info(text)
+        self.report_model(old, bundle, "pending", text)
+
+    def report_swaps(self) -> None:
+        """Log and report the swaps that took effect (at a new run's announcement)."""
+        done, self.core.swaps = self.core.swaps, []
+        for sw in done:
+            self.model = model_id(sw.new)
+            text = f"model swapped at trial {sw.trial!r}: {model_id(sw.old)} -> {self.model}"
+            self.get_logger().info(text)
+            self.report_model(sw.old, sw.new, "applied", text, {"trial": sw.trial,
+                                                               "run": sw.run})
+
+    def report_model(self, old: ModelBundle, new: ModelBundle, state: str, text: str,
+                     extra: dict[str, str] | None = None) -> None:
+        """The ``rcbht: model`` status on /diagnostics: both bundles, both SHA-256."""
+        values = {"state": state, "old_model": str(old.path), "old_sha256": old.file_sha256,
+                  "new_model": str(new.path), "new_sha256": new.file_sha256, **(extra or {})}
+        st = DiagnosticStatus(level=DiagnosticStatus.OK, name="rcbht: model", message=text,
+                              hardware_id=self.get_fully_qualified_name(),
+                              values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(arr)
 
     def on_run(self, msg: String) -> None:
         """A run the segmenter announced: judge what waited for it; count what was dropped
         (messages of runs never announced)."""
-        for kind, data, received in self.core.announce(run_announcement(msg.data)):
+        held = self.core.announce(run_announcement(msg.data))
+        self.report_swaps()
+        for kind, data, received in held:
             if kind == "summary":
                 self.judge(data, received)
             else:
@@ -88,7 +156,7 @@ class FailureMonitor(Node):
         if self.core.key != before:  # a new trial run: its latch starts false
             self.set_alarm(False)
         if v is not None:
-            self.publish_verdict(v)
+            self.publish_verdict(v, model_id(self.core.bundle_of(summary)))
 
     def on_prefix(self, msg: String) -> None:
         self.prefix(prefix_message(msg.data), time.time())
@@ -102,10 +170,10 @@ class FailureMonitor(Node):
         if update is not None:
             self.pub_p.publish(to_json(update))
         if alarm is not None:
-            self.publish_verdict(alarm)
+            self.publish_verdict(alarm, model_id(self.core.bundle_of(data)))
 
-    def publish_verdict(self, v: dict) -> None:
-        st = status(v, self.model)
+    def publish_verdict(self, v: dict, model: str) -> None:
+        st = status(v, model)
         self.pub_verdict.publish(st)
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()

@@ -14,11 +14,9 @@ from std_msgs.msg import String
 
 from rcbht_monitor.nodes.cdr import CdrError, wrench_from_cdr
 from rcbht_monitor.nodes.common import (
-    PRIORITY,
     TOPICS,
     Deduplicate,
     Inputs,
-    declare,
     events_executor,
     latched,
     reliable,
@@ -27,26 +25,42 @@ from rcbht_monitor.nodes.common import (
     to_json,
     wrench_qos,
 )
+from rcbht_monitor.nodes.parameters import PRIORITY, Param, declare, executor_param, watch
 from rcbht_monitor.nodes.task_params import input_topic, node_task
 from rcbht_monitor.online.segmenter import STORM_STARTS, STORM_WINDOW, SegmenterCore
 from rcbht_monitor.online.validation import MAX_TRIAL_NAME, state_name, trial_name
 from rcbht_monitor.taxonomy import load_config
 
-PARAMS = {
-    "task": "",                   # task file ("" = the shipped hiro_snap task)
-    "profile": "",                # taxonomy threshold profile ("" = the task's default)
-    "wrench_qos": "sensor_data",  # sensor_data (best effort) | reliable
-    "wrench_depth": 5000,         # subscription queue depth of the wrench topic
-    "reorder_samples": 4,         # samples held back to place a late state message exactly
-    "wrench_timeout": 1.0,        # s without a sample that end the trial
-    "end_hold": 0.05,             # s of quiet after `end` before the trial's last verdicts
-    "eval_period": 0.1,           # s of message time between anytime evaluations (0: none)
-    "startup_hold": 4.0,          # s after start that samples wait for the latched state history
-    "executor": "events",         # events: inputs polled (below) | single: input callbacks
-    "poll_period": 0.005,         # s between polls of the inputs (events; a state wakes one)
-    "await_sample": 0.01,         # s a poll waits for the sample that lets a state apply
-    **PRIORITY,
-}
+PARAMS = (
+    Param("task", "", "task file (states, sample period, thresholds, topics; \"\" = the "
+          "shipped hiro_snap)"),
+    Param("profile", "", "threshold profile of the task (\"\" = its default_profile; "
+          "hiro_snap: online)"),
+    Param("wrench_qos", "sensor_data", "wrench subscription: sensor_data (best effort) | "
+          "reliable", choices=("sensor_data", "reliable")),
+    Param("wrench_depth", 5000, "wrench subscription queue depth (samples buffered while "
+          "busy)", low=1),
+    Param("reorder_samples", 4, "samples held back so a late state message still lands "
+          "exactly (4 ms at 1 kHz; each costs ~0.05 ms of encoding on the way of a state "
+          "verdict)", low=0),
+    Param("wrench_timeout", 1.0, "s (wall) without a wrench sample that end the running "
+          "trial", runtime="applied at the next tick (also to the running trial)", low=0.001),
+    Param("end_hold", 0.05, "s without a later sample before an announcement (e.g. end) is "
+          "applied; a sample published before an end that comes later still is dropped "
+          "(logged)", low=0.0),
+    Param("eval_period", 0.1, "s of message time between anytime evaluations (rcbht/prefix); "
+          "0 = none; must be the anytime model's", low=0.0),
+    Param("startup_hold", 4.0, "s after start that samples wait (unencoded) for the latched "
+          "state history (Fast DDS sends it to a late joiner after a heartbeat: up to 3 s)",
+          low=0.0),
+    executor_param("events: a timer polls the inputs (node <name>_input) | single: callbacks"),
+    Param("poll_period", 0.005, "s between polls of the inputs (events; a state wakes one at "
+          "once)", runtime="applied at once", low=0.0001, high=1.0),
+    Param("await_sample", 0.01, "s a poll waits for the first sample after a state message "
+          "(applies it at once; events executor)", runtime="applied at once", low=0.0,
+          high=1.0),
+    *PRIORITY,
+)
 
 
 class PrimitiveSegmenter(Node):
@@ -91,9 +105,11 @@ class PrimitiveSegmenter(Node):
                                           raw=True)]
         self.polled = subs
         self.batch = max(1, int(p["reorder_samples"]) // 2)
+        self.await_sample = float(p["await_sample"])
+        self.poll_timer = None
         if self.inputs is not None:
-            self.await_sample = float(p["await_sample"])
-            self.create_timer(float(p["poll_period"]), guard("poll", self.poll), clock=steady)
+            self.poll_timer = self.create_timer(float(p["poll_period"]), guard("poll", self.poll),
+                                                clock=steady)
             # an announcement wakes a poll at once (its copy here carries no info, the
             # poll takes the input node's): a state does not wait for the next period
             for topic, qos in ((TOPICS["trial"], latched(1)), (state, latched(10)),
@@ -105,6 +121,20 @@ class PrimitiveSegmenter(Node):
             self.create_timer(0.02, guard("tick", self.take_then_tick), clock=steady)
         self.after_end = 0
         self.started_ns = time.time_ns()
+        watch(self, PARAMS, {"wrench_timeout": self.set_timeout,
+                             "poll_period": self.set_poll_period,
+                             "await_sample": self.set_await_sample})
+
+    def set_timeout(self, value: float) -> None:
+        self.timeout = float(value)
+
+    def set_poll_period(self, value: float) -> None:
+        if self.poll_timer is not None:  # (executor single: no poll, nothing to change)
+            self.poll_timer.timer_period_ns = round(float(value) * 1e9)
+            self.poll_timer.reset()
+
+    def set_await_sample(self, value: float) -> None:
+        self.await_sample = float(value)
 
     def _input_node(self) -> Node:
         """The node that owns the input subscriptions when they are polled. Jazzy's events

@@ -18,27 +18,33 @@ from rcbht_monitor.nodes.common import (
     TOPICS,
     Deduplicate,
     Inputs,
-    declare,
     latched,
     reliable,
     run,
     take_message,
     wrench_qos,
 )
+from rcbht_monitor.nodes.parameters import Param, declare, watch
 from rcbht_monitor.nodes.task_params import input_topic, node_task
 from rcbht_monitor.online.validation import MAX_TEXT, state_name
 
 LABEL_TOPIC = "rcbht/label"
-PARAMS = {
-    "output": "",                 # folder of the bags and LABELS.csv (created; required)
-    "task": "",                   # task file: topics, states, end states, idle_timeout
-    "wrench_qos": "sensor_data",  # as the segmenter's: sensor_data (best effort) | reliable
-    "wrench_depth": 5000,         # subscription queue depth of the wrench topic
-    "reorder_window": 0.2,        # s a message is held so both topics are recorded in order
-    "prefix": "trial-",           # bag names: <prefix><YYYYmmdd-HHMMSS-mmm> (start time)
-    "labels": True,               # take live labels from rcbht/label
-    "tick_period": 0.01,          # s between recordings of the held messages
-}
+PARAMS = (
+    Param("output", "", "folder of the bags (one per trial) and LABELS.csv; created; required"),
+    Param("task", "", "task file: topics, states, end_states, idle_timeout (\"\" = the "
+          "shipped hiro_snap)"),
+    Param("wrench_qos", "sensor_data", "wrench subscription, as the segmenter's: sensor_data "
+          "(best effort) | reliable", choices=("sensor_data", "reliable")),
+    Param("wrench_depth", 5000, "wrench subscription queue depth (samples buffered between "
+          "two polls)", low=1),
+    Param("reorder_window", 0.2, "s each message is held so both topics are recorded in "
+          "publication order", low=0.0),
+    Param("prefix", "trial-", "bag names: <prefix><YYYYmmdd-HHMMSS-mmm>, the trial's start "
+          "(local time)"),
+    Param("labels", True, "take live labels from rcbht/label (success | failure[:class])"),
+    Param("tick_period", 0.01, "s between polls of the inputs (each records what the window "
+          "released)", runtime="applied at once", low=0.0001, high=1.0),
+)
 CLOCK_SKEW_NS = 5_000_000_000  # a source timestamp further from this clock: arrival time used
 
 
@@ -77,9 +83,15 @@ class TrialRecorderNode(Node):
                                   subs[0].topic_name, float(p["reorder_window"]),
                                   str(p["prefix"]))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(float(p["tick_period"]), guard("tick", self.on_tick), clock=steady)
+        self.tick_timer = self.create_timer(float(p["tick_period"]), guard("tick", self.on_tick),
+                                            clock=steady)
+        watch(self, PARAMS, {"tick_period": self.set_tick_period})
         self.get_logger().info(f"recording task {task.name!r} ({wrench}, {state}) into "
                                f"{self.core.out}")
+
+    def set_tick_period(self, value: float) -> None:
+        self.tick_timer.timer_period_ns = round(float(value) * 1e9)
+        self.tick_timer.reset()
 
     def _log_time(self, info) -> int:
         """The publication time (DDS source timestamp), else the arrival time."""

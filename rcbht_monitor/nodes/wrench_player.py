@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
 import threading
@@ -15,27 +16,38 @@ from std_msgs.msg import String
 from rcbht_monitor.io.playback import load_playbacks
 from rcbht_monitor.nodes.common import (
     TOPICS,
-    declare,
     latched,
     reliable,
     run,
 )
+from rcbht_monitor.nodes.parameters import Param, declare, executor_param, watch
 from rcbht_monitor.nodes.task_params import input_topic, node_task
 
-PARAMS = {
-    "trial": "",          # trial folder(s) or bag(s); several separated by ':'
-    "task": "",           # task file: topic names and end state ("" = the shipped hiro_snap)
-    "rate": 1.0,          # real-time factor (1.0 = as recorded, 5.0 = five times faster)
-    "loop": False,        # start again after the last trial, for ever
-    "repeat": 1,          # play the list this many times (without loop)
-    "start_delay": 1.0,   # s to wait before the first sample (lets subscribers match)
-    "trial_gap": 0.5,     # s between trials
-    "publish_clock": False,  # publish /clock with the recorded time (for use_sim_time)
-    "frame_id": "ft_sensor",  # header.frame_id of the wrench messages
-    "exit_when_done": True,   # stop the process after the last trial (unless loop)
-    "wait_for_subscribers": 5.0,  # s to wait for a subscriber on every topic before playing
-    "executor": "events",  # events | single (it publishes from a thread of its own)
-}
+NEXT = "from the next trial"
+PARAMS = (
+    Param("trial", "", "trial folder(s) or rosbag2 bag(s) to replay; several separated by ':'"),
+    Param("task", "", "task file: topic names, state names, end state (\"\" = the shipped "
+          "hiro_snap)"),
+    Param("rate", 1.0, "real-time factor (1.0 = as recorded; 5.0 = 1 kHz for the 200 Hz data)",
+          runtime=NEXT, low=0.001),
+    Param("loop", False, "start again after the last trial, for ever", runtime="applied at "
+          "the end of the list"),
+    Param("repeat", 1, "play the list of trials this many times (without loop)",
+          runtime="applied at the end of the list", low=1),
+    Param("start_delay", 1.0, "s to wait before the first sample, after the subscribers "
+          "matched", low=0.0),
+    Param("trial_gap", 0.5, "s between two trials", runtime=NEXT, low=0.0),
+    Param("publish_clock", False, "publish /clock with the recorded time (for use_sim_time "
+          "nodes)"),
+    Param("frame_id", "ft_sensor", "header.frame_id of the published wrench messages",
+          runtime=NEXT),
+    Param("exit_when_done", True, "stop the process after the last trial (ignored with loop)",
+          runtime="applied at once"),
+    Param("wait_for_subscribers", 5.0, "s to wait for a subscriber on wrench, "
+          "controller_state, rcbht/trial", low=0.0),
+    executor_param("events (rclpy's C++ events executor) | single (single-threaded); it "
+                   "publishes from a thread of its own"),
+)
 
 
 class WrenchPlayer(Node):
@@ -60,6 +72,8 @@ class WrenchPlayer(Node):
         self.done = threading.Event()
         self.stop = threading.Event()
         self.published = 0
+        watch(self, PARAMS, {p.name: functools.partial(self.p.__setitem__, p.name)
+                             for p in PARAMS if p.runtime})
         self.thread = threading.Thread(target=self._play, daemon=True)
         self.thread.start()
 
@@ -72,7 +86,6 @@ class WrenchPlayer(Node):
         return False
 
     def _play(self) -> None:
-        rate = float(self.p["rate"])
         give_up = time.monotonic() + float(self.p["wait_for_subscribers"])
         pubs = (self.pub_w, self.pub_s, self.pub_t)
         while time.monotonic() < give_up and not self.stop.is_set():
@@ -84,7 +97,7 @@ class WrenchPlayer(Node):
         passes = 0
         while not self.stop.is_set():
             for r in self.replays:
-                if not self._play_one(r, rate):
+                if not self._play_one(r, float(self.p["rate"])):
                     return
                 self._sleep_until(time.monotonic() + float(self.p["trial_gap"]))
             passes += 1

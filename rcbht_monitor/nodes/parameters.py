@@ -1,0 +1,248 @@
+"""The nodes' parameters, declared once: each node's :class:`Param` table gives its name,
+default, description, range or choices, and whether a change at run time is applied (how) or
+refused (read-only). :func:`declare` declares a table with rclpy ``ParameterDescriptor`` s;
+:func:`watch` validates run-time changes in the on-set callback and applies them in the
+post-set callback, so ``ros2 param set`` is either applied or refused with a reason, never
+accepted and ignored. ``config/monitor.yaml`` is generated from the tables
+(``python -m rcbht_monitor.nodes.parameters config/monitor.yaml``; a test checks it is up to
+date)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import textwrap
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.exceptions import ParameterException
+from rclpy.node import Node
+
+
+@dataclass(frozen=True)
+class Param:
+    """One node parameter.
+
+    Attributes:
+        name, default, description: as declared (the default's type is the parameter's).
+        runtime: how a change on a running node is applied ("" = read-only: refused).
+        low, high: the inclusive range of a number (None: unbounded on that side).
+        choices: the allowed values of a string (empty: any).
+    """
+
+    name: str
+    default: Any
+    description: str
+    runtime: str = ""
+    low: float | None = None
+    high: float | None = None
+    choices: tuple[str, ...] = ()
+
+    def descriptor(self) -> ParameterDescriptor:
+        """The rclpy descriptor: description (with the run-time behaviour), range, read-only."""
+        d = ParameterDescriptor(name=self.name, description=self.full_description(),
+                                read_only=not self.runtime)
+        if self.choices:
+            d.additional_constraints = "one of: " + ", ".join(self.choices)
+        if isinstance(self.default, bool) or (self.low is None and self.high is None):
+            return d
+        if isinstance(self.default, int):
+            d.integer_range = [IntegerRange(from_value=int(_bound(self.low, -2**63)),
+                                            to_value=int(_bound(self.high, 2**63 - 1)), step=0)]
+        else:
+            d.floating_point_range = [FloatingPointRange(
+                from_value=float(_bound(self.low, -sys.float_info.max)),
+                to_value=float(_bound(self.high, sys.float_info.max)), step=0.0)]
+        return d
+
+    def full_description(self) -> str:
+        """The description and what a change at run time does."""
+        how = f"run time: {self.runtime}" if self.runtime else "read-only"
+        return f"{self.description} [{how}]"
+
+    def check(self, value: Any) -> None:
+        """Raises ValueError naming the choices when ``value`` is not one of them."""
+        if self.choices and value not in self.choices:
+            raise ValueError(f"parameter {self.name!r} must be one of "
+                             f"{', '.join(self.choices)}; got {value!r}")
+
+    def with_default(self, default: Any, description: str | None = None) -> Param:
+        """This parameter with another default (and description), for a variant node."""
+        return dataclasses.replace(self, default=default,
+                                   description=description or self.description)
+
+
+def _bound(x: float | None, unbounded: float) -> float:
+    return unbounded if x is None else x
+
+
+def variant(params: Sequence[Param], changes: Mapping[str, tuple[Any, str | None]]
+            ) -> tuple[Param, ...]:
+    """``params`` with other defaults (and descriptions): ``name -> (default, description)``."""
+    return tuple(p.with_default(*changes[p.name]) if p.name in changes else p for p in params)
+
+
+PRIORITY = (
+    Param("nice", 0, "added to the niceness of the node's process (< 0 needs privileges)"),
+    Param("realtime_priority", 0, "1-99: SCHED_FIFO at this priority where allowed "
+          "(CAP_SYS_NICE / rtprio limit); 0: normal scheduling", low=0, high=99),
+)
+
+
+def executor_param(description: str = "events (rclpy's events executor: less CPU and "
+                   "latency) | single (single-threaded)") -> Param:
+    return Param("executor", "events", description, choices=("events", "single"))
+
+
+def declare(node: Node, params: Sequence[Param]) -> dict[str, Any]:
+    """Declare ``params`` with their descriptors; return their values.
+
+    Raises:
+        ValueError: a value of the wrong type, out of range or not among the choices (the
+            message names the node, the parameter and what it must be).
+    """
+    out = {}
+    for p in params:
+        try:
+            out[p.name] = node.declare_parameter(p.name, p.default, p.descriptor()).value
+        except ParameterException as exc:
+            raise ValueError(f"{node.get_name()}: parameter {p.name!r}: {_range_text(p)}"
+                             f"({exc})") from None
+        try:
+            p.check(out[p.name])
+        except ValueError as exc:
+            raise ValueError(f"{node.get_name()}: {exc}") from None
+    return out
+
+
+def _range_text(p: Param) -> str:
+    if p.low is None and p.high is None:
+        return f"must be a {type(p.default).__name__} "
+    return f"must be a {type(p.default).__name__} in {_fmt(p.low)}-{_fmt(p.high)} "
+
+
+def _fmt(x: float | None) -> str:
+    return "" if x is None else f"{x:g}"
+
+
+def watch(node: Node, params: Sequence[Param], apply: Mapping[str, Callable[[Any], None]],
+          check: Mapping[str, Callable[[Any], Any]] | None = None) -> None:
+    """Handle run-time changes of ``params`` (read-only ones rclpy refuses itself): the
+    on-set callback checks the choices, then ``check[name](value)`` (raises ValueError with
+    the reason to refuse; returns what ``apply`` gets, default the value); the post-set
+    callback calls ``apply[name]`` with it. Parameters of other owners (``use_sim_time``)
+    pass through.
+
+    Raises:
+        ValueError: a parameter that is not read-only has no ``apply`` (it would be
+            accepted and ignored), or ``apply`` names a read-only one.
+    """
+    table = {p.name: p for p in params}
+    mutable = {p.name for p in params if p.runtime}
+    if mutable != set(apply):
+        raise ValueError(f"{node.get_name()}: run-time parameters {sorted(mutable)} and their "
+                         f"handlers {sorted(apply)} differ")
+    check = check or {}
+    prepared: dict[str, Any] = {}
+
+    def on_set(changes) -> SetParametersResult:
+        ready = {}
+        for change in changes:
+            p = table.get(change.name)
+            if p is None:
+                continue
+            try:
+                p.check(change.value)
+                fn = check.get(p.name)
+                ready[p.name] = fn(change.value) if fn else change.value
+            except ValueError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        prepared.clear()
+        prepared.update(ready)
+        return SetParametersResult(successful=True)
+
+    def after_set(changes) -> None:
+        for change in changes:
+            if change.name in prepared:
+                apply[change.name](prepared.pop(change.name))
+
+    node.add_on_set_parameters_callback(on_set)
+    node.add_post_set_parameters_callback(after_set)
+
+
+# ---------------------------------------------------------------------------- the YAML
+HEADER = """\
+# Parameters of the rcbht_monitor nodes (ros2 run ... --ros-args --params-file config/monitor.yaml).
+# Generated from the nodes' declarations (rcbht_monitor/nodes/*.py PARAMS); do not edit, rewrite:
+#   python -m rcbht_monitor.nodes.parameters config/monitor.yaml
+# Every parameter has its default here; topic names are relative, so namespaces and remapping work;
+# the keys match the node name in any namespace (/**/<node>). [run time: ...] says how a change on a
+# running node (ros2 param set) is applied; [read-only] ones are refused (restart the node).
+"""
+COLUMN = 32  # where the comments start
+WIDTH = 100
+
+
+def node_params() -> dict[str, tuple[Param, ...]]:
+    """Every node's table, by node name, in the order of config/monitor.yaml."""
+    from rcbht_monitor.nodes import (
+        behavior_composer,
+        failure_monitor,
+        primitive_segmenter,
+        trial_recorder,
+        wrench_player,
+    )
+
+    return {"wrench_player": wrench_player.PARAMS, "trial_recorder": trial_recorder.PARAMS,
+            "primitive_segmenter": primitive_segmenter.PARAMS,
+            "behavior_composer": behavior_composer.PARAMS,
+            "anytime_composer": behavior_composer.ANYTIME_PARAMS,
+            "failure_monitor": failure_monitor.PARAMS}
+
+
+def yaml_value(x: Any) -> str:
+    """A default as YAML (strings quoted, booleans lower case)."""
+    if isinstance(x, bool):
+        return "true" if x else "false"
+    if isinstance(x, str):
+        return json.dumps(x)
+    return repr(x)
+
+
+def yaml_text(nodes: Mapping[str, Sequence[Param]] | None = None) -> str:
+    """config/monitor.yaml: every node's parameters with their defaults and descriptions."""
+    lines = [HEADER.rstrip("\n")]
+    for name, params in (nodes or node_params()).items():
+        lines += ["", f"/**/{name}:", "  ros__parameters:"]
+        for p in params:
+            head = f"    {p.name}: {yaml_value(p.default)}"
+            text = p.full_description() + (f" (one of: {', '.join(p.choices)})"
+                                           if p.choices else "")
+            wrapped = textwrap.wrap(text, WIDTH - COLUMN - 2, break_on_hyphens=False) or [""]
+            lines.append(f"{head.ljust(COLUMN - 1)} # {wrapped[0]}")
+            lines += [" " * COLUMN + f"# {w}" for w in wrapped[1:]]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Write config/monitor.yaml (the path given) from the declarations."""
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) != 1:
+        print("usage: python -m rcbht_monitor.nodes.parameters config/monitor.yaml",
+              file=sys.stderr)
+        return 2
+    with open(argv[0], "w") as fh:
+        fh.write(yaml_text())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
