@@ -55,7 +55,7 @@ PARAMS = (
           low=0.0),
     executor_param("events: a timer polls the inputs (node <name>_input) | single: callbacks"),
     Param("poll_period", 0.005, "s between polls of the inputs (events; a state wakes one at "
-          "once)", runtime="applied at once", low=0.0001, high=1.0),
+          "once)", runtime="applied at once", low=0.0001),
     Param("await_sample", 0.01, "s a poll waits for the first sample after a state message "
           "(applies it at once; events executor)", runtime="applied at once", low=0.0,
           high=1.0),

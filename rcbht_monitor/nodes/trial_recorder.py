@@ -43,7 +43,7 @@ PARAMS = (
           "(local time)"),
     Param("labels", True, "take live labels from rcbht/label (success | failure[:class])"),
     Param("tick_period", 0.01, "s between polls of the inputs (each records what the window "
-          "released)", runtime="applied at once", low=0.0001, high=1.0),
+          "released)", runtime="applied at once", low=0.0001),
 )
 CLOCK_SKEW_NS = 5_000_000_000  # a source timestamp further from this clock: arrival time used
 
