@@ -99,6 +99,7 @@ PRIORITY = (
 
 def executor_param(description: str = "events (rclpy's events executor: less CPU and "
                    "latency) | single (single-threaded)") -> Param:
+    """The ``executor`` parameter every node has (:func:`~.common.make_executor` reads it)."""
     return Param("executor", "events", description, choices=("events", "single"))
 
 
@@ -123,10 +124,14 @@ def declare(node: Node, params: Sequence[Param]) -> dict[str, Any]:
     return out
 
 
+KINDS = {bool: "a boolean", int: "an integer", float: "a number", str: "a string"}
+
+
 def _range_text(p: Param) -> str:
+    kind = KINDS.get(type(p.default), type(p.default).__name__)
     if p.low is None and p.high is None:
-        return f"must be a {type(p.default).__name__} "
-    return f"must be a {type(p.default).__name__} in {_fmt(p.low)}-{_fmt(p.high)} "
+        return f"must be {kind} "
+    return f"must be {kind} in {_fmt(p.low)}-{_fmt(p.high)} "
 
 
 def _fmt(x: float | None) -> str:
