@@ -6,7 +6,7 @@ SHARED ?= ../shared
 export ROS_LOG_DIR ?= $(CURDIR)/.ros_log
 export PYTHONDONTWRITEBYTECODE = 1
 
-.PHONY: setup demo test colcon test-oldstack lint bench record-check model evaluate anytime operator calibrate-check clean
+.PHONY: setup demo test colcon test-oldstack lint params bench record-check model evaluate anytime operator calibrate-check clean
 
 # re-installed when a taxonomy source changes: pip compiles its rule layers with mypyc (setup.py)
 $(BIN)/.installed: setup.py pyproject.toml $(wildcard rcbht_monitor/taxonomy/*.py)
@@ -35,6 +35,10 @@ test-oldstack:
 
 lint: setup
 	$(BIN)/ruff check rcbht_monitor test scripts launch benchmarks
+
+# config/monitor.yaml from the nodes' parameter declarations (a test fails when it is stale)
+params: setup
+	$(BIN)/python -m rcbht_monitor.nodes.parameters config/monitor.yaml
 
 bench: setup
 	$(BIN)/python benchmarks/offline.py $(SHARED)/data/hiro_snap

@@ -33,7 +33,7 @@ YAML = ROOT / "config" / "monitor.yaml"
 def test_monitor_yaml_is_generated_from_the_declarations():
     assert YAML.read_text() == yaml_text(), (
         "config/monitor.yaml differs from the nodes' declarations: rewrite it with "
-        "`python -m rcbht_monitor.nodes.parameters config/monitor.yaml`")
+        "`make params`")
     loaded = yaml.safe_load(YAML.read_text())  # what --params-file gives each node
     tables = node_params()
     assert list(loaded) == [f"/**/{n}" for n in tables]
