@@ -62,6 +62,9 @@ def test_declared_with_descriptors(ros, tmp_path):
             assert d.read_only == (not p.runtime), (node.get_name(), p.name)
             if p.low is not None and isinstance(p.default, float):
                 assert d.floating_point_range[0].from_value == p.low
+            if p.runtime:  # its handler takes a valid value (the default, again)
+                [res] = node.set_parameters([Parameter(p.name, value=p.default)])
+                assert res.successful, (node.get_name(), p.name, res.reason)
     seg = nodes[0]
     assert seg.describe_parameter("realtime_priority").integer_range[0].to_value == 99
     with pytest.raises(ValueError, match="handlers"):
