@@ -16,7 +16,8 @@ KEYS = {
     "joblib": "python3-joblib", "yaml": "python3-yaml", "matplotlib": "python3-matplotlib",
     "tqdm": "python3-tqdm", "rclpy": "rclpy", "std_msgs": "std_msgs",
     "geometry_msgs": "geometry_msgs", "diagnostic_msgs": "diagnostic_msgs",
-    "rosgraph_msgs": "rosgraph_msgs", "ament_index_python": "ament_index_python",
+    "rosgraph_msgs": "rosgraph_msgs", "rcl_interfaces": "rcl_interfaces",
+    "ament_index_python": "ament_index_python",
     "launch": "launch", "launch_ros": "launch_ros", "rosbags": None,
 }
 
