@@ -20,10 +20,11 @@ from rcbht_monitor.learn.bundle import load_bundle  # noqa: E402
 from rcbht_monitor.nodes.all_in_one import build  # noqa: E402
 from rcbht_monitor.nodes.common import TOPICS, latched  # noqa: E402
 from rcbht_monitor.nodes.parameters import Param, node_params, watch, yaml_text  # noqa: E402
+from rcbht_monitor.nodes.processes import ready_counts, stop_processes, wait_for_graph  # noqa: E402
 from rcbht_monitor.nodes.verdicts import parse_status  # noqa: E402
 
 from conftest import ROOT  # noqa: E402
-from helpers.chain import SIM_F, SIM_S  # noqa: E402
+from helpers.chain import BIN, SIM_F, SIM_S  # noqa: E402
 from helpers.decisions import with_thresholds  # noqa: E402
 from helpers.params import get_remote, set_remote  # noqa: E402
 
@@ -148,30 +149,63 @@ def _listen(ros):
     return verdicts, models
 
 
-def test_model_swapped_mid_trial_over_dds(ros, client, data_dir, bundle, tmp_path):
-    """The in-process graph (the monitor beside the composer, as in rcbht_container): the
-    model set during trial A; A's verdicts all from the old bundle, B's from the new one,
+TOGETHER = ("primitive_segmenter", "behavior_composer", "failure_monitor")
+GRAPH_READY = {"trial": 1, "wrench": 1, "state": 3, "primitives": 2, "summary": 1, "prefix": 1}
+
+
+def _start(ros, layout: str, player: dict) -> tuple[list, list]:
+    """The graph with the player's parameters: in this process (``build``, the monitor beside
+    the composer as in rcbht_container) or as processes (the segmenter, composer and monitor
+    in one ``rcbht_container``, the anytime composer and the player apart). Returns (nodes,
+    processes)."""
+    import subprocess
+
+    import rclpy
+
+    if layout == "in_process":
+        nodes = build(ros.context, {"wrench_player": player})
+        ros.add(*nodes)
+        return nodes, []
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros.domain_id))
+    ros_args = ["--ros-args", "--params-file", str(YAML)]
+    procs = [subprocess.Popen([str(BIN / c[0]), *c[1:], *ros_args], env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+             for c in (("rcbht_container", *TOGETHER), ("anytime_composer",))]
+    probe = ros.add(rclpy.create_node("graph_probe", context=ros.context))
+    ready = ready_counts(TOGETHER, GRAPH_READY)
+    assert wait_for_graph(probe, timeout=60, ready=ready) is not None
+    ros.spin_until(lambda: False, timeout=1.0)  # their discovery of each other may trail
+    settings = [x for k, v in player.items() for x in ("-p", f"{k}:={v}")]
+    procs.append(subprocess.Popen([str(BIN / "wrench_player"), *ros_args, *settings], env=env,
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+    return [], procs
+
+
+@pytest.mark.parametrize("layout", ["in_process", "container"])
+def test_model_swapped_mid_trial_over_dds(ros, client, data_dir, bundle, tmp_path, layout):
+    """The model set during trial A, the monitor beside the composer (in this process, or in
+    an rcbht_container process): A's verdicts all from the old bundle, B's from the new one,
     each as `rcbht predict` gives them with that bundle, none lost or doubled; the swap on
     /diagnostics with both SHA-256."""
     a, b = data_dir / SIM_S, data_dir / SIM_F
     path = tmp_path / "never_confident.npz"
     with_thresholds(bundle, fail=1.0).save(path)
     new = load_bundle(path)
-    want_a = [v for v in bundle.predict_trial(load_trial(a))]
-    want_b = [v for v in new.predict_trial(load_trial(b))]
-    assert split(want_a) != split(new.predict_trial(load_trial(a))) or \
-        split(want_b) != split(bundle.predict_trial(load_trial(b)))  # told apart
+    want_a = bundle.predict_trial(load_trial(a))
+    want_b = new.predict_trial(load_trial(b))
+    assert split(want_b) != split(bundle.predict_trial(load_trial(b)))  # told apart
     got, models = _listen(ros)
-    nodes = build(ros.context, {"wrench_player": {
-        "trial": os.pathsep.join(map(str, (a, b))), "rate": 2.0, "start_delay": 0.5,
-        "trial_gap": 2.0}})
-    ros.add(*nodes)
-    assert ros.spin_until(lambda: got, timeout=60)  # A's first verdict: A is running
-    [res] = set_remote(ros, client, "failure_monitor", model=str(path))
-    assert res.successful, res.reason
-    at_swap = len(got)
-    assert ros.spin_until(lambda: len(got) >= len(want_a) + len(want_b), timeout=90), got
-    ros.spin_until(lambda: False, timeout=1.0)  # a doubled verdict would have come by now
+    nodes, procs = _start(ros, layout, {"trial": os.pathsep.join(map(str, (a, b))),
+                                        "rate": 2.0, "start_delay": 0.5, "trial_gap": 2.0})
+    try:
+        assert ros.spin_until(lambda: got, timeout=60)  # A's first verdict: A is running
+        [res] = set_remote(ros, client, "failure_monitor", model=str(path))
+        assert res.successful, res.reason
+        at_swap = len(got)
+        assert ros.spin_until(lambda: len(got) >= len(want_a) + len(want_b), timeout=90), got
+        ros.spin_until(lambda: False, timeout=1.0)  # a doubled verdict would have come by now
+    finally:
+        stop_processes(procs)
     trial_a, trial_b = want_a[0]["trial"], want_b[0]["trial"]
     got_a = [v for v in got if v["trial"] == trial_a]
     got_b = [v for v in got if v["trial"] == trial_b]
@@ -184,8 +218,9 @@ def test_model_swapped_mid_trial_over_dds(ros, client, data_dir, bundle, tmp_pat
     for m in models:
         assert (m["old_sha256"], m["new_sha256"]) == (bundle.file_sha256, new.file_sha256)
     assert models[1]["trial"] == trial_b and trial_b in models[1]["message"]
-    monitor = next(n for n in nodes if n.get_name() == "failure_monitor")
-    assert monitor.model == new_id and monitor.core.current is not bundle
+    if nodes:
+        monitor = next(n for n in nodes if n.get_name() == "failure_monitor")
+        assert monitor.model == new_id and monitor.core.current is not bundle
 
 
 def test_wrench_timeout_applied_at_run_time(ros, client):
