@@ -38,7 +38,7 @@ lint: setup
 
 # config/monitor.yaml from the nodes' parameter declarations (a test fails when it is stale)
 params: setup
-	$(BIN)/python -m rcbht_monitor.nodes.parameters config/monitor.yaml
+	$(BIN)/python -m rcbht_monitor.nodes.params_file config/monitor.yaml
 
 bench: setup
 	$(BIN)/python benchmarks/offline.py $(SHARED)/data/hiro_snap

@@ -1,6 +1,6 @@
 # Parameters of the rcbht_monitor nodes (ros2 run ... --ros-args --params-file config/monitor.yaml).
 # Generated from the nodes' declarations (rcbht_monitor/nodes/*.py PARAMS) by `make params`
-# (python -m rcbht_monitor.nodes.parameters config/monitor.yaml): edit those, not this file.
+# (python -m rcbht_monitor.nodes.params_file config/monitor.yaml): edit those, not this file.
 # Every parameter has its default here; topic names are relative, so namespaces and remapping work;
 # the keys match the node name in any namespace (/**/<node>). [run time: ...] says how a change on a
 # running node (ros2 param set) is applied; [read-only] ones are refused (restart the node).

@@ -19,7 +19,8 @@ from rcbht_monitor.io.trials import load_trial  # noqa: E402
 from rcbht_monitor.learn.bundle import load_bundle  # noqa: E402
 from rcbht_monitor.nodes.all_in_one import build  # noqa: E402
 from rcbht_monitor.nodes.common import TOPICS, latched  # noqa: E402
-from rcbht_monitor.nodes.parameters import Param, node_params, watch, yaml_text  # noqa: E402
+from rcbht_monitor.nodes.parameters import Param, watch  # noqa: E402
+from rcbht_monitor.nodes.params_file import node_params, yaml_text  # noqa: E402
 from rcbht_monitor.nodes.processes import ready_counts, stop_processes, wait_for_graph  # noqa: E402
 from rcbht_monitor.nodes.verdicts import parse_status  # noqa: E402
 
