@@ -24,6 +24,8 @@ ALLOWED = {
     "evaluation": {"taxonomy", "io", "features", "learn", "viz"},
     "online": {"taxonomy", "io", "features", "learn"},
     "nodes": {"taxonomy", "io", "features", "learn", "online"},
+    "cli": {"taxonomy", "io", "features", "learn", "viz", "evaluation", "online", "nodes",
+            "<package root>"},
 }
 ONLINE_MAY_USE_LEARN = {"monitor"}  # only the monitor core scores with the bundle
 
@@ -61,20 +63,18 @@ def _imports(source: str, layer: str) -> set[str]:
 
 
 def _modules() -> list[Path]:
-    return sorted(p for p in PACKAGE.rglob("*.py") if p.name != "__init__.py")
+    return sorted(p for p in PACKAGE.rglob("*.py") if p.name not in ("__init__.py", "__main__.py"))
 
 
 def test_every_module_belongs_to_a_layer():
     stray = [str(p.relative_to(PACKAGE)) for p in _modules()
-             if _layer(p)[0] not in ALLOWED and p.name not in ("cli.py",)]
+             if _layer(p)[0] not in ALLOWED]
     assert not stray, f"modules outside every layer folder: {stray}"
 
 
 @pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(PACKAGE)))
 def test_imports_stay_below(path):
     layer, module = _layer(path)
-    if layer == "cli":
-        return
     allowed = set(ALLOWED[layer])
     if layer == "online" and module not in ONLINE_MAY_USE_LEARN:
         allowed.discard("learn")

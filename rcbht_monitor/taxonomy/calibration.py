@@ -33,6 +33,7 @@ import math
 import textwrap
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import yaml
@@ -283,3 +284,23 @@ def _comment(text: str, indent: int) -> list[str]:
 def _wrap(text: str, indent: int, width: int = 94) -> list[str]:
     return textwrap.wrap(" ".join(text.split()), width - indent, initial_indent=" " * indent,
                          subsequent_indent=" " * indent, break_on_hyphens=False)
+
+
+def write_calibrated_task(out: Path, task: Task, cal: Calibration, source: str,
+                          trials: str) -> None:
+    """Write :func:`calibrated_task_text` to ``out`` only once it loads as every command and
+    node will read it (else nothing is written).
+
+    Raises:
+        TaskError, ValueError: the calibrated task does not load.
+    """
+    from .config import load_config
+    from .task import load_task
+
+    tmp = out.with_name(f".{out.name}.tmp")
+    try:
+        tmp.write_text(calibrated_task_text(task, cal, source, trials))
+        load_config(None, load_task(tmp))
+        tmp.replace(out)
+    finally:
+        tmp.unlink(missing_ok=True)
