@@ -50,6 +50,8 @@ from rcbht_monitor.features.prefix import CONTACT_N
 from rcbht_monitor.io.sources import find_inputs
 from rcbht_monitor.io.trials import Trial
 from rcbht_monitor.taxonomy.calibration import (
+    DEFAULT_RULE,
+    RULES,
     Calibration,
     calibrate,
     calibrated_task_text,
@@ -153,9 +155,11 @@ def cv_scores(encoded: Sequence[EncodedTrial], repeats: int, seed: int = 0
 
 def print_shares(measures: Sequence[TrialMeasures], cfg: TaxonomyConfig) -> None:
     ref, slopes = published(cfg), pool([m.slopes for m in measures], cfg.axes)
-    print(f"HIRO_SHARES ({describe(measures)}, profile {cfg.profile.name!r}):")
+    dur = pool([m.durations for m in measures], cfg.axes)
+    print(f"HIRO_SHARES ({describe(measures)}, profile {cfg.profile.name!r}; shares of time):")
     for ax in cfg.axes:
-        print(f'    "{ax}": ({", ".join(f"{c:.4g}" for c in exceedance(slopes[ax], ref[ax]))}),')
+        c = exceedance(slopes[ax], ref[ax], dur[ax])
+        print(f'    "{ax}": ({", ".join(f"{v:.4g}" for v in c)}),')
     peak = float(np.median([m.contact_peak for m in measures]))
     print(f"HIRO_CONTACT_SHARE = {CONTACT_N / peak:.4g}  # {CONTACT_N} N / median peak "
           f"{peak:.4g} N")
@@ -164,7 +168,7 @@ def print_shares(measures: Sequence[TrialMeasures], cfg: TaxonomyConfig) -> None
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("data", nargs="?", default=str(ROOT.parent / "shared/data/hiro_snap"))
-    ap.add_argument("--rule", choices=("shares", "scale"), default="shares")
+    ap.add_argument("--rule", choices=RULES, default=DEFAULT_RULE)
     ap.add_argument("--repeats", type=int, default=5, help="CV repeats (default 5)")
     ap.add_argument("--scales", type=float, nargs="*", default=[10.0, 0.1])
     ap.add_argument("--splits", type=int, default=5, help="held-out halvings (default 5)")

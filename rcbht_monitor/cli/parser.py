@@ -32,6 +32,7 @@ class _Subcommands:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from rcbht_monitor.evaluation.calibration_check import FOLDS
     from rcbht_monitor.learn.augment import (
         COPIES,
         FORCE_NOISE,
@@ -41,7 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
         SENSOR_MOMENT_NOISE,
     )
     from rcbht_monitor.learn.uncertainty import MIN_CONFIDENCE, TARGET_FALSE_ALARM
-    from rcbht_monitor.taxonomy.calibration import RULES
+    from rcbht_monitor.taxonomy.calibration import DEFAULT_RULE, RULES
 
     p = argparse.ArgumentParser(
         prog="rcbht",
@@ -161,10 +162,14 @@ def build_parser() -> argparse.ArgumentParser:
     output_arg(ca, "calibrated task file to write (.yaml)")
     ca.add_argument("--plot", metavar="PNG", help="slope histograms with the thresholds "
                     "(default: the output's name with .png)")
-    ca.add_argument("--rule", choices=RULES, default="shares",
-                    help="'shares' (default): each threshold at the |slope| quantile that "
-                         "keeps its label class's share in the HIRO profile; 'scale': the HIRO "
-                         "ladder 70:46:23:1 times one factor per axis")
+    ca.add_argument("--rule", choices=RULES, default=DEFAULT_RULE,
+                    help="'scale' (default): the HIRO ladder 70:46:23:1 times one factor per "
+                         "axis; 'shares': each threshold at the |slope| quantile that keeps its "
+                         "label class's share of the time in the HIRO profile")
+    ca.add_argument("--folds", type=int, default=FOLDS,
+                    help=f"folds of the check's CV by trial (default {FOLDS})")
+    ca.add_argument("--no-check", action="store_true",
+                    help="do not compare the proposal with the given thresholds out of fold")
     ca.add_argument("--outcome", choices=("success", "failure"),
                     help="outcome of every trial given (overrides the dataset names)")
     ca.add_argument("--force", action="store_true", help="overwrite existing output files")

@@ -99,17 +99,30 @@ def _decision_lines(dec: dict) -> list[str]:
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
     """Propose per-axis gradient thresholds for a task from its success trials: the
-    raw-segment slopes (independent of the thresholds) give each threshold by --rule
-    (shares: each label class keeps its share in the HIRO profile; scale: the HIRO ladder
-    times one factor per axis), and the trials' peak contact deviation gives contact_force.
-    Writes a copy of the task file with them as its default profile 'calibrated' (the other
-    profiles unchanged) and a PNG of the slope histograms with the thresholds
-    (docs/tasks.md, "Calibrating the thresholds")."""
+    raw-segment slopes (independent of the thresholds) give each axis's thresholds by --rule
+    (scale: the HIRO ladder times one factor per axis; shares: each label class keeps its
+    share of the time in the HIRO profile; shares of time, so that sensor noise does not pull
+    them down), and the trials' peak contact deviation gives contact_force. Then checks it:
+    with labelled successes and failures, the model trained on the proposal, on the given
+    task's thresholds and on the proposal x0.5 and x2 are compared out of fold (--folds-fold
+    CV by trial) on false alarms, failures alarmed, uncertain share and balanced accuracy;
+    the table is printed and written into the file, and the best is recommended. Writes a copy
+    of the task file with the proposal (or the recommended scaling of it) as its default
+    profile 'calibrated' (the other profiles unchanged) and a PNG of the slope histograms
+    with the thresholds (docs/tasks.md, "Calibrating the thresholds")."""
+    from rcbht_monitor.evaluation.calibration_check import (
+        GIVEN,
+        PROPOSAL,
+        CheckError,
+        best,
+        check,
+        table,
+    )
     from rcbht_monitor.features.calibration import calibrate_trials, describe, success_trials
     from rcbht_monitor.io.labels import read_labels
     from rcbht_monitor.io.sources import find_inputs, nothing_found
     from rcbht_monitor.taxonomy import load_config
-    from rcbht_monitor.taxonomy.calibration import pool, write_calibrated_task
+    from rcbht_monitor.taxonomy.calibration import pool, scaled, write_calibrated_task
     from rcbht_monitor.viz.calibration import plot_slopes
 
     cfg = load_config(None, args.task)
@@ -120,6 +133,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             raise FileExistsError(f"{path} exists; give another name or --force")
     if not args.trials and not args.labels:
         raise ValueError("give trial folders, datasets or bags, or --labels LABELS.csv")
+    if args.folds < 2:
+        raise ValueError(f"--folds must be 2 or more, got {args.folds}")
     refs = find_inputs(args.trials, cfg.task, read_labels(args.labels) if args.labels else None,
                        args.wrench_topic, args.state_topic, _warn)
     if not refs:
@@ -130,10 +145,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         _warn(w)
     cal, measures = calibrate_trials(used, cfg, args.rule)
     source = Path(cfg.task.path).name
-    write_calibrated_task(out, cfg.task, cal, source, describe(measures))
     ref = cfg.profile.thresholds
-    plot_slopes(pool([m.slopes for m in measures], cfg.axes), cal, png, ref,
-                f"{cfg.task.name}: rule '{cal.rule}', {describe(measures)}")
     print(f"{describe(measures)}; rule '{cal.rule}'; thresholds [pimp, bpos, mpos, spos], and "
           f"their ratio to profile {cfg.profile.name!r} of {source}:")
     for ax, thr in cal.thresholds.items():
@@ -144,5 +156,25 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
           "segmenter ss_cutoff " + " ".join(f"{ax} {v:.3g}" for ax, v in cal.ss_cutoff.items())
           + f" after {cal.iterations} segmentations"
           + ("" if cal.converged else " (NOT converged: the thresholds still move)"))
+    notes = ["not checked (--no-check)"]
+    if not args.no_check:
+        try:
+            rows = check(trials, cfg, cal, args.folds, progress=lambda name: print(
+                f"  ... checking {name}", file=sys.stderr, flush=True))
+        except CheckError as e:
+            notes = [f"not checked: {e}"]
+        else:
+            notes = table(rows, args.folds, f"profile {cfg.profile.name!r} of {source}")
+            top = best(rows).name
+            if top == GIVEN:
+                notes.append(f"written: the proposal; keep training with {source}")
+            elif top != PROPOSAL:
+                cal = scaled(cal, float(top.rsplit("x", 1)[1]))
+                notes.append(f"written: the {top} thresholds")
+    for line in notes:
+        print(line)
+    write_calibrated_task(out, cfg.task, cal, source, describe(measures), notes)
+    plot_slopes(pool([m.slopes for m in measures], cfg.axes), cal, png, ref,
+                f"{cfg.task.name}: rule '{cal.rule}', {describe(measures)}")
     print(f"wrote {out} (default profile 'calibrated') and {png}")
     return 0

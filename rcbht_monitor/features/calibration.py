@@ -16,12 +16,13 @@ from rcbht_monitor.features.prefix import WARMUP, contact_deviation
 from rcbht_monitor.io.trials import Trial, at_period
 from rcbht_monitor.taxonomy.calibration import (
     Calibration,
+    DEFAULT_RULE,
     CalibrationError,
     calibrate,
     cutoffs,
     pool,
 )
-from rcbht_monitor.taxonomy.calibration import trial_slopes as _slopes
+from rcbht_monitor.taxonomy.calibration import trial_segments as _segments
 from rcbht_monitor.taxonomy.config import TaxonomyConfig
 
 TOLERANCE = 0.01  # fixed point: each axis's threshold factor consistent within 1 %
@@ -30,12 +31,14 @@ MAX_ITERATIONS = 8
 
 @dataclass
 class TrialMeasures:
-    """A trial's raw-segment slopes per axis and its peak contact deviation (N)."""
+    """A trial's raw-segment slopes and durations (s) per axis and its peak contact
+    deviation (N)."""
 
     trial_id: str
     dataset: str
     slopes: dict[str, np.ndarray]
     contact_peak: float
+    durations: dict[str, np.ndarray]
 
 
 def measure(trial: Trial, cfg: TaxonomyConfig) -> TrialMeasures:
@@ -43,8 +46,10 @@ def measure(trial: Trial, cfg: TaxonomyConfig) -> TrialMeasures:
     trial = at_period(trial, cfg.task.sample_period)
     dev = contact_deviation(trial)
     after = dev[trial.t >= float(trial.t[0]) + WARMUP]
-    return TrialMeasures(trial.id, trial.dataset, _slopes(trial.t, trial.wrench, cfg),
-                         float(after.max()) if len(after) else 0.0)
+    segs = _segments(trial.t, trial.wrench, cfg)
+    return TrialMeasures(trial.id, trial.dataset, {ax: g for ax, (g, _) in segs.items()},
+                         float(after.max()) if len(after) else 0.0,
+                         {ax: d for ax, (_, d) in segs.items()})
 
 
 def success_trials(trials: Sequence[Trial], cfg: TaxonomyConfig) -> list[Trial]:
@@ -71,11 +76,15 @@ def success_trials(trials: Sequence[Trial], cfg: TaxonomyConfig) -> list[Trial]:
 
 
 def propose(measures: Sequence[TrialMeasures], cfg: TaxonomyConfig,
-            rule: str = "shares") -> Calibration:
+            rule: str = DEFAULT_RULE) -> Calibration:
     """The thresholds (and contact force) ``rule`` proposes from the measures of success
-    trials. Raises as :func:`~rcbht_monitor.taxonomy.calibration.calibrate`."""
+    trials, each label class at its HIRO share of the segments' time (not of their count:
+    sensor noise splits a quiet stretch into many short segments of small slopes, which
+    would pull every count quantile down; the time they cover stays the same). Raises as
+    :func:`~rcbht_monitor.taxonomy.calibration.calibrate`."""
     return calibrate(pool([m.slopes for m in measures], cfg.axes), rule,
-                     contact_peaks=[m.contact_peak for m in measures])
+                     contact_peaks=[m.contact_peak for m in measures],
+                     durations=pool([m.durations for m in measures], cfg.axes))
 
 
 def describe(measures: Sequence[TrialMeasures]) -> str:
@@ -90,7 +99,7 @@ def with_cutoffs(cfg: TaxonomyConfig, cut: dict[str, float]) -> TaxonomyConfig:
     return replace(cfg, profile=replace(cfg.profile, ss_cutoff=dict(cut)))
 
 
-def calibrate_trials(trials: Sequence[Trial], cfg: TaxonomyConfig, rule: str = "shares",
+def calibrate_trials(trials: Sequence[Trial], cfg: TaxonomyConfig, rule: str = DEFAULT_RULE,
                      tol: float = TOLERANCE, max_iterations: int = MAX_ITERATIONS
                      ) -> tuple[Calibration, list[TrialMeasures]]:
     """Thresholds, contact force and segmenter cut-offs for the success ``trials``.

@@ -13,14 +13,22 @@ until cut-off and factor agree (a fixed point:
 :func:`rcbht_monitor.features.calibration.calibrate_trials`). For a signal ``a`` times a
 HIRO one the fixed point is the HIRO segmentation and thresholds ``a`` times HIRO's.
 
-**Rules** (``c_k``: the share of a HIRO axis's raw segments with ``|slope| >= T_k`` under the
-HIRO ``online`` profile, measured on the HIRO dev successes: :data:`HIRO_SHARES`):
+**Rules** (``c_k``: the share of a HIRO axis's raw-segment *time* -- the summed durations of
+the segments -- with ``|slope| >= T_k`` under the HIRO ``online`` profile, measured on the HIRO
+dev successes: :data:`HIRO_SHARES`):
 
-- ``shares``: each ``T_k`` is the ``1 - c_k`` quantile of the axis's ``|slope|``, so every
-  label class keeps its HIRO share of the calibration trials' segments;
 - ``scale``: the HIRO ladder (:data:`HIRO_LADDER`) times one factor per axis, the geometric
   mean of the ``shares`` rule's four ratios ``T_k / ladder_k``: the ladder's proportions
-  (70 : 46 : 23 : 1) are kept, the shares only on average.
+  (70 : 46 : 23 : 1) are kept, the shares only on average;
+- ``shares``: each ``T_k`` is the duration-weighted ``1 - c_k`` quantile of the axis's
+  ``|slope|``, so every label class keeps its HIRO share of the calibration trials' time.
+
+**Why time, not count.** Sensor noise splits a quiet stretch into many short segments with
+small noise slopes (a 500 Hz or 1 kHz sensor averaged to the task's period still leaves
+~0.01 N per sample, and the segmenter closes a window whenever R² drops); counted, those
+segments dilute every share and pull every threshold down (the fixed point's cut-off, which
+follows the thresholds, then lets even more noise segments through). The time they cover is
+the quiet stretch's, noisy or not.
 
 Both are equivariant: slopes ``a`` times larger give thresholds ``a`` times larger. The
 contact force (:func:`contact_force`) is proposed the same way, from the peak first-contact
@@ -32,7 +40,7 @@ from __future__ import annotations
 import math
 import textwrap
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -42,22 +50,23 @@ from .config import AXES, TaxonomyConfig
 from .encoder import Encoder
 from .task import Task
 
-RULES = ("shares", "scale")
+RULES = ("scale", "shares")
+DEFAULT_RULE = RULES[0]
 # The HIRO online profile (config/tasks/hiro_snap.yaml), the reference of both rules.
 HIRO_LADDER: dict[str, tuple[float, float, float, float]] = {
     **{ax: (70.0, 46.0, 23.0, 1.0) for ax in ("Fx", "Fy", "Fz")},
     **{ax: (7.0, 4.6, 2.3, 0.1) for ax in ("Mx", "My", "Mz")},
 }
-# Share of raw segments with |slope| >= pimp, bpos, mpos, spos of HIRO_LADDER, per axis, on
-# the 64 HIRO dev success trials (SIM and REAL; `benchmarks/calibration.py --shares` prints
-# them again).
+# Share of the raw segments' time (summed durations) with |slope| >= pimp, bpos, mpos, spos of
+# HIRO_LADDER, per axis, on the 64 HIRO dev success trials (SIM and REAL;
+# `benchmarks/calibration.py --shares` prints them again).
 HIRO_SHARES: dict[str, tuple[float, float, float, float]] = {
-    "Fx": (0.03363, 0.05969, 0.1115, 0.5989),
-    "Fy": (0.005018, 0.01326, 0.04055, 0.4572),
-    "Fz": (0.01807, 0.03513, 0.09225, 0.5993),
-    "Mx": (0.01342, 0.03256, 0.1019, 0.7100),
-    "My": (0.07003, 0.1058, 0.1805, 0.7708),
-    "Mz": (0.0007573, 0.003534, 0.02651, 0.6456),
+    "Fx": (0.01992, 0.04898, 0.1187, 0.7624),
+    "Fy": (0.002238, 0.006341, 0.02379, 0.6066),
+    "Fz": (0.02364, 0.04316, 0.1423, 0.7253),
+    "Mx": (0.00267, 0.007096, 0.02589, 0.4447),
+    "My": (0.02051, 0.03896, 0.09034, 0.6674),
+    "Mz": (0.0001258, 0.0005928, 0.005691, 0.2635),
 }
 # The HIRO contact force (N) over the median peak first-contact deviation of the HIRO dev
 # successes (features.prefix.contact_deviation; `benchmarks/calibration.py --shares`).
@@ -94,35 +103,68 @@ class Calibration:
                 for ax, v in self.thresholds.items()}
 
 
-def trial_slopes(t: np.ndarray, wrench: np.ndarray, cfg: TaxonomyConfig) -> dict[str, np.ndarray]:
-    """The slopes of a trial's raw segments per axis (the whole trial; independent of the
-    profile's thresholds, see the module doc). ``t`` should be at the task's period."""
+def trial_segments(t: np.ndarray, wrench: np.ndarray, cfg: TaxonomyConfig
+                   ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The slopes and durations (s) of a trial's raw segments per axis (the whole trial;
+    independent of the profile's thresholds, see the module doc). ``t`` should be at the
+    task's period."""
     enc = Encoder(cfg)
     enc.push_block(t, wrench)
     opened = enc.open_segments()
     out = {}
     for ax in cfg.axes:
-        segs = enc.closed_segments(ax) + ([opened[ax]] if opened[ax] else [])
-        out[ax] = np.array([p.gradient for p in segs if math.isfinite(p.gradient)], float)
+        segs = [p for p in enc.closed_segments(ax) + ([opened[ax]] if opened[ax] else [])
+                if math.isfinite(p.gradient)]
+        out[ax] = (np.array([p.gradient for p in segs], float),
+                   np.array([p.t_end - p.t_start for p in segs], float))
     return out
 
 
-def exceedance(slopes: np.ndarray, thresholds: Sequence[float]) -> np.ndarray:
-    """The share of ``|slopes|`` at or above each threshold."""
-    mag = np.abs(np.asarray(slopes, float))
-    return np.array([float((mag >= thr).mean()) for thr in thresholds])
+def trial_slopes(t: np.ndarray, wrench: np.ndarray, cfg: TaxonomyConfig) -> dict[str, np.ndarray]:
+    """The slopes of :func:`trial_segments` per axis."""
+    return {ax: g for ax, (g, _) in trial_segments(t, wrench, cfg).items()}
 
 
-def share_thresholds(slopes: np.ndarray, shares: Sequence[float]) -> np.ndarray:
-    """The ``1 - c`` quantiles of ``|slopes|`` for each share ``c`` (the ``shares`` rule)."""
+def _weights(slopes: np.ndarray, weights: np.ndarray | None) -> np.ndarray:
+    """``weights`` as floats (None: 1 each), checked against ``slopes``."""
+    if weights is None:
+        return np.ones(len(slopes))
+    w = np.asarray(weights, float)
+    if w.shape != np.shape(slopes) or not (w >= 0).all():
+        raise ValueError(f"need one weight >= 0 per slope, got {w.shape} for "
+                         f"{np.shape(slopes)}")
+    return w
+
+
+def exceedance(slopes: np.ndarray, thresholds: Sequence[float],
+               weights: np.ndarray | None = None) -> np.ndarray:
+    """The share of ``|slopes|`` (weighted by ``weights``, e.g. the segments' durations;
+    None: counted) at or above each threshold."""
     mag = np.abs(np.asarray(slopes, float))
-    return np.quantile(mag, 1.0 - np.asarray(shares, float))
+    w = _weights(mag, weights)
+    total = w.sum()
+    return np.array([float(w[mag >= thr].sum() / total) if total > 0 else 0.0
+                     for thr in thresholds])
+
+
+def share_thresholds(slopes: np.ndarray, shares: Sequence[float],
+                     weights: np.ndarray | None = None) -> np.ndarray:
+    """The ``1 - c`` quantiles of ``|slopes|`` (weighted as :func:`exceedance`) for each
+    share ``c`` (the ``shares`` rule)."""
+    mag = np.abs(np.asarray(slopes, float))
+    w = _weights(mag, weights)
+    if weights is None:
+        return np.quantile(mag, 1.0 - np.asarray(shares, float))
+    order = np.argsort(mag)
+    m, w = mag[order], w[order]
+    cum = (np.cumsum(w) - w / 2) / w.sum()  # the weighted mid-point of each sorted value
+    return np.interp(1.0 - np.asarray(shares, float), cum, m)
 
 
 def axis_thresholds(slopes: np.ndarray, rule: str, shares: Sequence[float],
-                    ladder: Sequence[float]) -> np.ndarray:
+                    ladder: Sequence[float], weights: np.ndarray | None = None) -> np.ndarray:
     """One axis's thresholds by ``rule`` (module doc), not yet checked."""
-    q = share_thresholds(slopes, shares)
+    q = share_thresholds(slopes, shares, weights)
     if rule == "shares":
         return q
     if rule == "scale":
@@ -132,12 +174,15 @@ def axis_thresholds(slopes: np.ndarray, rule: str, shares: Sequence[float],
     raise ValueError(f"unknown calibration rule {rule!r}; one of {RULES}")
 
 
-def calibrate(slopes: Mapping[str, np.ndarray], rule: str = "shares",
+def calibrate(slopes: Mapping[str, np.ndarray], rule: str = DEFAULT_RULE,
               shares: Mapping[str, Sequence[float]] | None = None,
               ladder: Mapping[str, Sequence[float]] | None = None,
-              contact_peaks: Sequence[float] = ()) -> Calibration:
+              contact_peaks: Sequence[float] = (),
+              durations: Mapping[str, np.ndarray] | None = None) -> Calibration:
     """Thresholds for every axis of ``slopes`` (raw-segment slopes of success trials, pooled
-    per axis) by ``rule``; with ``contact_peaks`` (one per trial), a contact force too.
+    per axis) by ``rule``; with ``contact_peaks`` (one per trial), a contact force too. With
+    ``durations`` (the segments' durations, as ``slopes``) the shares are shares of time (as
+    :data:`HIRO_SHARES`), else of the segment count (``shares`` must then be count shares).
 
     Raises:
         ValueError: an unknown rule, or an axis without reference shares.
@@ -157,14 +202,15 @@ def calibrate(slopes: Mapping[str, np.ndarray], rule: str = "shares",
         if len(g) < MIN_SEGMENTS:
             raise CalibrationError(f"axis {ax}: {len(g)} segments, at least {MIN_SEGMENTS} "
                                    "are needed (more or longer success trials)")
-        thr = axis_thresholds(g, rule, shares[ax], ladder[ax])
+        w = None if durations is None else np.asarray(durations[ax], float)
+        thr = axis_thresholds(g, rule, shares[ax], ladder[ax], w)
         if not (np.isfinite(thr).all() and thr[3] > 0 and (np.diff(thr) < 0).all()):
             raise CalibrationError(
                 f"axis {ax}: the slopes give thresholds {[float(v) for v in thr]}, not four "
                 "decreasing positive numbers (is the axis constant or quantised?)")
         out[ax] = tuple(float(v) for v in thr)
         counts[ax] = len(g)
-        got[ax] = tuple(float(v) for v in exceedance(g, thr))
+        got[ax] = tuple(float(v) for v in exceedance(g, thr, w))
     force = contact_force(contact_peaks) if len(contact_peaks) else None
     return Calibration(rule, out, counts, got, force)
 
@@ -224,13 +270,14 @@ def _block(value: object, indent: int) -> list[str]:
 
 
 def calibrated_task_text(task: Task, cal: Calibration, source: str, trials: str,
-                         profile: str = PROFILE) -> str:
+                         profile: str = PROFILE, notes: Sequence[str] = ()) -> str:
     """A copy of ``task`` as YAML with ``cal``'s thresholds as
     profile ``profile`` (its default profile) and, if proposed, its contact force; the other
     profiles are kept. ``source`` names the task file it was made from, ``trials`` the
-    calibration trials (both go into comments and the profile's description)."""
+    calibration trials (both go into comments and the profile's description); ``notes``:
+    comment lines after the head (e.g. the check's table)."""
     rule_doc = {"shares": "each threshold at the |slope| quantile that gives its label class "
-                          "the share it has in the HIRO online profile",
+                          "the share of the segments' time it has in the HIRO online profile",
                 "scale": "the HIRO online ladder (70:46:23:1) times one factor per axis, "
                          "matched to the HIRO label shares on average (geometric mean)"}
     head = (f"Calibrated copy of {source}, written by `rcbht calibrate --rule {cal.rule}`. "
@@ -238,7 +285,7 @@ def calibrated_task_text(task: Task, cal: Calibration, source: str, trials: str,
             f"raw-segment slopes of {trials}. Rule '{cal.rule}': {rule_doc[cal.rule]} "
             "(docs/tasks.md, \"Calibrating the thresholds\"). The other profiles are the "
             "source's, not calibrated.")
-    lines = [*_comment(head, 0),
+    lines = [*_comment(head, 0), *(f"# {n}".rstrip() for n in notes),
              f"schema: {_flow('rcbht.task/1')}",
              f"name: {_flow(task.name)}"]
     if task.description:
@@ -286,8 +333,27 @@ def _wrap(text: str, indent: int, width: int = 94) -> list[str]:
                          subsequent_indent=" " * indent, break_on_hyphens=False)
 
 
+def scaled(cal: Calibration, factor: float) -> Calibration:
+    """``cal`` with every threshold times ``factor`` (and its cut-offs times its square)."""
+    return replace(cal, thresholds={ax: tuple(factor * v for v in thr)
+                                    for ax, thr in cal.thresholds.items()},
+                   ss_cutoff=None if cal.ss_cutoff is None else
+                   {ax: factor * factor * v for ax, v in cal.ss_cutoff.items()})
+
+
+def calibrated_config(task: Task, cal: Calibration, folder: Path) -> TaxonomyConfig:
+    """The configuration of the task file :func:`write_calibrated_task` writes for ``cal``
+    (written to a new file in ``folder`` and read back)."""
+    from .config import load_config
+    from .task import load_task
+
+    path = folder / f"calibrated-{len(list(folder.iterdir()))}.yaml"
+    path.write_text(calibrated_task_text(task, cal, Path(task.path or "task").name, "-"))
+    return load_config(None, load_task(path))
+
+
 def write_calibrated_task(out: Path, task: Task, cal: Calibration, source: str,
-                          trials: str) -> None:
+                          trials: str, notes: Sequence[str] = ()) -> None:
     """Write :func:`calibrated_task_text` to ``out`` only once it loads as every command and
     node will read it (else nothing is written).
 
@@ -299,7 +365,7 @@ def write_calibrated_task(out: Path, task: Task, cal: Calibration, source: str,
 
     tmp = out.with_name(f".{out.name}.tmp")
     try:
-        tmp.write_text(calibrated_task_text(task, cal, source, trials))
+        tmp.write_text(calibrated_task_text(task, cal, source, trials, notes=notes))
         load_config(None, load_task(tmp))
         tmp.replace(out)
     finally:

@@ -75,12 +75,13 @@ def test_cli_writes_a_task_file_and_histogram_that_train_accepts(tmp_path, capsy
     task = load_task(out)
     assert task.default_profile == "calibrated" and task.name == "hiro_snap"
     assert set(load_config(None, task).profile.ss_cutoff) == set(AXES)
-    assert "rule 'shares'" in out.read_text()
+    assert "rule 'scale'" in out.read_text()
 
     assert cli.main(["calibrate", str(data), "-o", str(out)]) == 2  # no overwrite
     assert "exists; give another name or --force" in capsys.readouterr().err
-    assert cli.main(["calibrate", str(data), "-o", str(out), "--force", "--rule", "scale"]) == 0
-    assert "rule 'scale'" in out.read_text()
+    assert cli.main(["calibrate", str(data), "-o", str(out), "--force", "--rule", "scale",
+                     "--no-check"]) == 0
+    assert "not checked (--no-check)" in out.read_text()
 
     model = tmp_path / "m.npz"
     assert cli.main(["train", str(data), "--task", str(out), "-o", str(model), "--no-search",

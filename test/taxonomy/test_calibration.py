@@ -24,7 +24,7 @@ def _slopes(n: int = 200_000, seed: int = 0, factor: float = 1.0) -> dict[str, n
 
 
 def test_shares_rule_puts_each_threshold_at_its_known_quantile():
-    got = cal.calibrate(_slopes())
+    got = cal.calibrate(_slopes(), "shares")
     for ax in AXES:
         want = np.exp(L * (1 - np.asarray(cal.HIRO_SHARES[ax])) - 4)
         np.testing.assert_allclose(got.thresholds[ax], want, rtol=0.05)
@@ -56,7 +56,7 @@ def test_reference_shares_reproduce_their_thresholds():
     slopes = _slopes(50_000, seed=1)
     ref = {ax: (30.0, 9.0, 2.0, 0.05) for ax in AXES}
     shares = {ax: tuple(cal.exceedance(slopes[ax], ref[ax])) for ax in AXES}
-    got = cal.calibrate(slopes, shares=shares)
+    got = cal.calibrate(slopes, "shares", shares=shares)
     for ax in AXES:
         np.testing.assert_allclose(got.thresholds[ax], ref[ax], rtol=0.01)
 

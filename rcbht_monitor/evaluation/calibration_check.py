@@ -1,0 +1,169 @@
+"""The check of ``rcbht calibrate``: is the proposal better than the thresholds it replaces, on
+the user's own labelled trials?
+
+Every candidate threshold set (the task's own profile, the proposal and a few scalings of
+it) encodes the same trials and is scored out of fold with the same stratified k-fold splits
+by trial (:func:`~rcbht_monitor.evaluation.operator.run_splits`: the checkpoint classifiers
+and the three-outcome decision policy, as ``rcbht train`` fits them, on each fold's training
+trials; without the hyper-parameter search, the anytime model and the noise copies, which
+cost the most and change every candidate alike). The figures are the operator's, of the
+latched alarm of each held-out trial: false alarms on successes, failures alarmed, the
+uncertain share of the checkpoint verdicts, and their balanced accuracy. The best candidate
+(:func:`best`) is recommended.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rcbht_monitor.evaluation.operator import run_splits, stratified_splits, summarise_records
+from rcbht_monitor.features.checkpoints import EncodedTrial
+from rcbht_monitor.io.trials import Trial
+from rcbht_monitor.taxonomy.calibration import Calibration, calibrated_config, scaled
+from rcbht_monitor.taxonomy.config import TaxonomyConfig
+
+FOLDS = 3
+SCALINGS = (0.5, 2.0)  # the proposal times these, also checked
+GIVEN, PROPOSAL = "given", "proposal"
+
+
+class CheckError(ValueError):
+    """Trials that cannot check a calibration (no failure, too few of a class)."""
+
+
+@dataclass(frozen=True)
+class Row:
+    """One candidate's out-of-fold figures."""
+
+    name: str
+    successes: int
+    false_alarms: int
+    failures: int
+    alarmed: int
+    uncertain_share: float
+
+    @property
+    def false_alarm_rate(self) -> float:
+        return self.false_alarms / self.successes
+
+    @property
+    def alarmed_share(self) -> float:
+        return self.alarmed / self.failures
+
+    @property
+    def balanced_accuracy(self) -> float:
+        return (1.0 - self.false_alarm_rate + self.alarmed_share) / 2
+
+    def key(self) -> tuple[float, float, float]:
+        """Larger is better: balanced accuracy, then fewer false alarms, then fewer
+        uncertain verdicts."""
+        return (round(self.balanced_accuracy, 9), -self.false_alarm_rate,
+                -round(self.uncertain_share, 9))
+
+
+def labelled(trials: Sequence[Trial]) -> list[Trial]:
+    """The trials with a known outcome, checked to hold both classes twice or more.
+
+    Raises:
+        CheckError: fewer than 2 successes or 2 failures (the message counts them).
+    """
+    out = [t for t in trials if t.outcome in ("success", "failure")]
+    n = {k: sum(t.outcome == k for t in out) for k in ("success", "failure")}
+    if min(n.values()) < 2:
+        raise CheckError(
+            f"cannot check the proposal: it needs labelled trials of both classes, 2 or more "
+            f"each; the trials given have {n['success']} success(es) and {n['failure']} "
+            "failure(s) (label failures with --labels LABELS.csv; --no-check skips the check)")
+    return out
+
+
+def candidates(cfg: TaxonomyConfig, cal: Calibration, folder: Path,
+               scalings: Sequence[float] = SCALINGS) -> dict[str, TaxonomyConfig]:
+    """The threshold sets checked: the task's profile, the proposal, its ``scalings``."""
+    out = {GIVEN: cfg, PROPOSAL: calibrated_config(cfg.task, cal, folder)}
+    for s in scalings:
+        out[f"{PROPOSAL} x{s:g}"] = calibrated_config(cfg.task, scaled(cal, s), folder)
+    return out
+
+
+def score(trials: Sequence[Trial], cfg: TaxonomyConfig, name: str, folds: int,
+          seed: int = 0) -> Row:
+    """``name``'s out-of-fold figures: ``trials`` encoded with ``cfg``, ``folds``-fold
+    stratified CV by trial (the same splits for any ``cfg``: they depend on the labels and
+    ``seed`` only)."""
+    encoded = [EncodedTrial.of(t, cfg) for t in trials]
+    y = np.array([t.outcome == "failure" for t in trials], int)
+    recs = run_splits(encoded, stratified_splits(y, folds, seed), None, cfg, seed,
+                      search=False)
+    s = summarise_records(recs)
+    return Row(name, s["successes"], s["false_alarms"], s["failures"], s["alarmed"],
+               float(s["uncertain_share"] or 0.0))
+
+
+def check(trials: Sequence[Trial], cfg: TaxonomyConfig, cal: Calibration,
+          folds: int = FOLDS, scalings: Sequence[float] = SCALINGS, seed: int = 0,
+          progress: Callable[[str], None] = lambda name: None) -> list[Row]:
+    """Every candidate's figures (:func:`candidates`, :func:`score`) on the labelled
+    ``trials``; ``progress(name)`` before each. Raises as :func:`labelled`, and
+    ValueError for fewer than 2 folds."""
+    if folds < 2:
+        raise ValueError(f"the check needs 2 folds or more, got {folds}")
+    used = labelled(trials)
+    with tempfile.TemporaryDirectory() as tmp:
+        sets = candidates(cfg, cal, Path(tmp), scalings)
+        rows = []
+        for name, c in sets.items():
+            progress(name)
+            rows.append(score(used, c, name, folds, seed))
+    return rows
+
+
+def best(rows: Sequence[Row]) -> Row:
+    """The best row by :meth:`Row.key`; at a tie the first (the given thresholds come
+    first, so a proposal must be better to be recommended)."""
+    top = rows[0]
+    for r in rows[1:]:
+        if r.key() > top.key():
+            top = r
+    return top
+
+
+def table(rows: Sequence[Row], folds: int, given: str) -> list[str]:
+    """The check's table and verdict, line by line (``given``: what the given thresholds
+    are, e.g. ``profile 'online' of hiro_snap.yaml``)."""
+    r0 = rows[0]
+    lines = [f"check: {folds}-fold stratified CV by trial on {r0.successes} successes and "
+             f"{r0.failures} failures (out of fold; the latched alarm of the checkpoint "
+             "verdicts)",
+             f"  {'thresholds':<16} {'false alarms':>14} {'failures alarmed':>17} "
+             f"{'uncertain':>10} {'balanced acc':>13}"]
+    for r in rows:
+        lines.append(f"  {r.name:<16} {f'{r.false_alarms}/{r.successes}':>7} "
+                     f"{100 * r.false_alarm_rate:5.1f}% {f'{r.alarmed}/{r.failures}':>10} "
+                     f"{100 * r.alarmed_share:5.1f}% {100 * r.uncertain_share:9.1f}% "
+                     f"{100 * r.balanced_accuracy:12.1f}%")
+    lines.append(f"  ({GIVEN}: {given})")
+    return lines + verdict(rows)
+
+
+def verdict(rows: Sequence[Row]) -> list[str]:
+    """What the table says: whether the proposal is better than the given thresholds, and
+    the recommendation."""
+    by = {r.name: r for r in rows}
+    top, prop, given = best(rows), by[PROPOSAL], by[GIVEN]
+    out = []
+    if prop.key() > given.key():
+        out.append("the proposal is better than the given thresholds on these trials")
+    elif prop.key() == given.key():
+        out.append("the proposal is NOT better than the given thresholds on these trials "
+                   "(as good)")
+    else:
+        out.append("the proposal is NOT better than the given thresholds on these trials: "
+                   "it is worse")
+    out.append(f"recommended: {top.name}")
+    return out
