@@ -20,6 +20,16 @@ Printed:
    per domain: balanced accuracy with the published thresholds, with the calibrated ones,
    and on the scaled trials with their calibrated thresholds and with the published ones.
 
+``--hidden`` runs instead the case of a sensor this project has not seen: every trial (or
+``--trials N`` per class, drawn with ``--seed``) as a ``--rates`` sensor records it
+(``io.synthetic.at_rate``: interpolated, gaussian noise of FORCE_NOISE / MOMENT_NOISE per
+sample) with each axis then scaled by its own factor, drawn log-uniform in [0.1, 10] with
+``--seed`` (forces and moments apart; the noise scales with its axis). Printed per rate: the
+calibrated thresholds over the true ones (factor x published; target within 15 %), and the
+check of ``rcbht calibrate`` (``evaluation.calibration_check``, ``--folds``): the uncalibrated
+and the calibrated model out of fold on the operator's figures (target: calibrated at least as
+good on every figure).
+
 ``--shares`` prints only the constants of the rule (``HIRO_SHARES``, ``HIRO_CONTACT_SHARE``)
 as measured on DATA. About 2 min per threshold set and 5 CV repeats on 2 cores.
 """
@@ -35,6 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rcbht_monitor.evaluation.calibration_check import FOLDS
 from rcbht_monitor.evaluation.protocols import _specs, repeated_cv, svm_factory, task
 from rcbht_monitor.features.calibration import (
     MAX_ITERATIONS,
@@ -48,18 +59,18 @@ from rcbht_monitor.features.checkpoints import EncodedTrial
 from rcbht_monitor.features.labels import domain_of
 from rcbht_monitor.features.prefix import CONTACT_N
 from rcbht_monitor.io.sources import find_inputs
+from rcbht_monitor.io.synthetic import at_rate
 from rcbht_monitor.io.trials import Trial
 from rcbht_monitor.taxonomy.calibration import (
     DEFAULT_RULE,
     RULES,
     Calibration,
     calibrate,
-    calibrated_task_text,
+    calibrated_config,
     exceedance,
     pool,
 )
 from rcbht_monitor.taxonomy.config import TaxonomyConfig, load_config
-from rcbht_monitor.taxonomy.task import load_task
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -78,14 +89,6 @@ def run_calibration(measures: Sequence[TrialMeasures], cfg: TaxonomyConfig, rule
                     shares: dict | None = None) -> Calibration:
     return calibrate(pool([m.slopes for m in measures], cfg.axes), rule, shares,
                      contact_peaks=[m.contact_peak for m in measures])
-
-
-def calibrated_config(cfg: TaxonomyConfig, cal: Calibration, what: str,
-                      folder: Path) -> TaxonomyConfig:
-    """The configuration of the task file ``rcbht calibrate`` would write (read back)."""
-    path = folder / f"calibrated-{len(list(folder.iterdir()))}.yaml"
-    path.write_text(calibrated_task_text(cfg.task, cal, Path(cfg.task.path).name, what))
-    return load_config(None, load_task(path))
 
 
 def published(cfg: TaxonomyConfig) -> dict[str, np.ndarray]:
@@ -165,6 +168,62 @@ def print_shares(measures: Sequence[TrialMeasures], cfg: TaxonomyConfig) -> None
           f"{peak:.4g} N")
 
 
+def axis_scales(seed: int, axes: Sequence[str]) -> np.ndarray:
+    """One factor per axis, log-uniform in [0.1, 10] (seeded)."""
+    return 10.0 ** np.random.default_rng(seed).uniform(-1.0, 1.0, len(axes))
+
+
+def sensor(trials: Sequence[Trial], rate: float, scales: np.ndarray) -> list[Trial]:
+    """The trials as a ``rate`` Hz sensor with noise records them, each axis times its
+    scale (the noise too)."""
+    return [replace(z, name=t.name, wrench=z.wrench * scales)
+            for k, t in enumerate(trials) for z in [at_rate(t, rate, seed=k)]]
+
+
+def subset(trials: Sequence[Trial], n: int, seed: int) -> list[Trial]:
+    """``n`` trials of each outcome (all when ``n`` is 0 or more than there are)."""
+    rng, out = np.random.default_rng(seed), []
+    for kind in ("success", "failure"):
+        items = [t for t in trials if t.outcome == kind]
+        pick = sorted(rng.choice(len(items), min(n, len(items)), replace=False)) if n else \
+            range(len(items))
+        out += [items[i] for i in pick]
+    return out
+
+
+def hidden(trials: Sequence[Trial], cfg: TaxonomyConfig, args: argparse.Namespace) -> bool:
+    """The hidden-like case (module doc); True when every target is met."""
+    from rcbht_monitor.evaluation.calibration_check import GIVEN, PROPOSAL, check, table
+
+    scales = axis_scales(args.seed, cfg.axes)
+    used = subset(trials, args.trials, args.seed)
+    ref, ok = published(cfg), True
+    print(f"hidden-like sensor: {len(used)} trials; axis scales "
+          + " ".join(f"{ax} x{s:.3g}" for ax, s in zip(cfg.axes, scales)))
+    for rate in args.rates:
+        st = sensor(used, rate, scales)
+        cal, meas = calibrate_trials(success_trials(st, cfg), cfg, args.rule)
+        true = {ax: s * ref[ax] for ax, s in zip(cfg.axes, scales)}
+        r = cal.ratios(true)
+        lo, hi = min(v.min() for v in r.values()), max(v.max() for v in r.values())
+        hit = lo >= 0.85 and hi <= 1.15
+        print(f"  {rate:g} Hz: calibrated / true thresholds {lo:.2f}-{hi:.2f} "
+              f"({'within' if hit else 'NOT within'} 15 %): "
+              + "  ".join(f"{ax} " + " ".join(f"{v:.2f}" for v in r[ax]) for ax in cfg.axes))
+        rows = check(st, cfg, cal, args.folds, scalings=())
+        for line in table(rows, args.folds, f"profile {cfg.profile.name!r}, not calibrated"):
+            print("    " + line)
+        by = {row.name: row for row in rows}
+        c, u = by[PROPOSAL], by[GIVEN]
+        good = (c.false_alarm_rate <= u.false_alarm_rate and c.alarmed_share >= u.alarmed_share
+                and c.uncertain_share <= u.uncertain_share
+                and c.balanced_accuracy >= u.balanced_accuracy)
+        print(f"    calibrated at least as good as uncalibrated on every figure: "
+              f"{'yes' if good else 'NO'}", flush=True)
+        ok = ok and hit and good
+    return ok
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("data", nargs="?", default=str(ROOT.parent / "shared/data/hiro_snap"))
@@ -178,10 +237,20 @@ def main(argv: list[str] | None = None) -> int:
                     help="segmentations of the cut-off fixed point (1: segment once with the "
                          f"taxonomy's ss_cutoff; default {MAX_ITERATIONS})")
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--hidden", action="store_true", help="the hidden-like sensor case only")
+    ap.add_argument("--rates", type=float, nargs="*", default=[1000.0, 500.0])
+    ap.add_argument("--trials", type=int, default=0,
+                    help="--hidden: trials per class (default 0: all)")
+    ap.add_argument("--folds", type=int, default=FOLDS, help="--hidden: the check's folds")
+    ap.add_argument("--seed", type=int, default=0, help="--hidden: scales and trial draw")
     args = ap.parse_args(argv)
     start = time.time()
     cfg = load_config("online")
     trials = load(args.data, cfg)
+    if args.hidden:
+        ok = hidden(trials, cfg, args)
+        print(f"targets {'met' if ok else 'NOT met'} ({time.time() - start:.0f} s)")
+        return 0
     succ = success_trials(trials, cfg)
     meas = [measure(t, cfg) for t in succ]
     if args.shares:
@@ -222,9 +291,9 @@ def main(argv: list[str] | None = None) -> int:
         with tempfile.TemporaryDirectory() as tmp:
             folder = Path(tmp)
             sets = [("published", trials, cfg),
-                    ("calibrated", trials, calibrated_config(cfg, cal, describe(meas), folder))]
+                    ("calibrated", trials, calibrated_config(cfg.task, cal, folder))]
             for a, (st, sc) in scaled_sets.items():
-                sets.append((f"x{a:g} calibrated", st, calibrated_config(cfg, sc, "", folder)))
+                sets.append((f"x{a:g} calibrated", st, calibrated_config(cfg.task, sc, folder)))
                 sets.append((f"x{a:g} published", st, cfg))
             scores = {}
             for name, ts, c in sets:

@@ -15,8 +15,8 @@ import numpy as np
 from rcbht_monitor.features.prefix import WARMUP, contact_deviation
 from rcbht_monitor.io.trials import Trial, at_period
 from rcbht_monitor.taxonomy.calibration import (
-    Calibration,
     DEFAULT_RULE,
+    Calibration,
     CalibrationError,
     calibrate,
     cutoffs,

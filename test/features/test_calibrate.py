@@ -1,5 +1,6 @@
-"""rcbht calibrate end to end: the fixed point on synthetic trials at two force scales, the
-input checks, the written task file and histogram, and training with the file."""
+"""rcbht calibrate end to end: the fixed point on synthetic trials at two force scales, sensor
+noise at other rates and per-axis scales, the check against the given thresholds, the input
+checks, the written task file and histogram, and training with the file."""
 
 from __future__ import annotations
 
@@ -10,8 +11,19 @@ import numpy as np
 import pytest
 
 from rcbht_monitor import cli
+from rcbht_monitor.evaluation.calibration_check import (
+    GIVEN,
+    PROPOSAL,
+    CheckError,
+    Row,
+    best,
+    check,
+    labelled,
+    table,
+    verdict,
+)
 from rcbht_monitor.features.calibration import calibrate_trials, success_trials
-from rcbht_monitor.io.synthetic import synthetic_trial, write_trial
+from rcbht_monitor.io.synthetic import at_rate, synthetic_trial, write_trial
 from rcbht_monitor.taxonomy import load_config, load_task
 from rcbht_monitor.taxonomy.calibration import HIRO_LADDER, CalibrationError
 from rcbht_monitor.taxonomy.config import AXES
@@ -102,3 +114,78 @@ def test_cli_errors(tmp_path, capsys):
                      str(DEMO_TASK)]) == 2  # HIRO-like folders: four states, the task three
     assert "trials of another task?" in capsys.readouterr().err
     assert not (tmp_path / "a.yaml").exists()
+
+
+SCALES = np.array([4.0, 0.3, 7.0, 0.15, 6.0, 0.5])  # per axis: forces and moments apart
+
+
+def _sensor(trials, rate: float, scales: np.ndarray = SCALES):
+    """As a ``rate`` Hz sensor with noise records them (at_rate), each axis then scaled."""
+    return [replace(z, wrench=z.wrench * scales)
+            for k, t in enumerate(trials) for z in [at_rate(t, rate, seed=k)]]
+
+
+@pytest.mark.parametrize("rate", [1000.0, 500.0])
+def test_sensor_noise_does_not_pull_the_thresholds(at_one, rate):
+    """A copy at a faster noisy sensor, each axis scaled by its own factor, gets the
+    scaled thresholds back (the time shares are not diluted by noise segments)."""
+    one, _ = at_one
+    noisy, _ = calibrate_trials(_sensor(_successes(), rate), load_config())
+    for ax, s in zip(AXES, SCALES):
+        np.testing.assert_allclose(noisy.thresholds[ax], s * np.asarray(one.thresholds[ax]),
+                                   rtol=0.15)
+
+
+def _rows(*figures):
+    return [Row(name, 10, fa, 10, al, unc) for name, fa, al, unc in figures]
+
+
+def test_the_recommendation_is_the_best_row_and_a_tie_keeps_the_given():
+    worse = _rows((GIVEN, 1, 10, 0.05), (PROPOSAL, 4, 10, 0.3), ("proposal x2", 0, 10, 0.1))
+    assert best(worse).name == "proposal x2"
+    said = verdict(worse)
+    assert said[0].startswith("the proposal is NOT better") and "worse" in said[0]
+    assert said[1] == "recommended: proposal x2"
+    better = _rows((GIVEN, 5, 8, 0.2), (PROPOSAL, 0, 10, 0.0))
+    assert verdict(better) == ["the proposal is better than the given thresholds on these "
+                               "trials", "recommended: proposal"]
+    tie = _rows((GIVEN, 0, 10, 0.0), (PROPOSAL, 0, 10, 0.0))
+    assert best(tie).name == GIVEN and "(as good)" in verdict(tie)[0]
+
+
+def test_the_check_scores_every_candidate_on_the_same_trials():
+    """Trials 10x HIRO's forces: the given thresholds, the proposal and a scaling of it, each
+    scored out of fold on all 12 trials; the recommendation is the best row."""
+    cfg = load_config()
+    trials = [replace(t, wrench=10 * t.wrench) for kind in ("success", "failure")
+              for t in (synthetic_trial(kind, s) for s in range(6))]
+    cal, _ = calibrate_trials([t for t in trials if t.outcome == "success"], cfg)
+    rows = check(trials, cfg, cal, folds=3, scalings=(0.01,))
+    assert [r.name for r in rows] == [GIVEN, PROPOSAL, "proposal x0.01"]
+    assert all((r.successes, r.failures) == (6, 6) for r in rows)
+    assert best(rows).key() == max(r.key() for r in rows)
+    lines = table(rows, 3, "profile 'online'")
+    assert "false alarms" in lines[1] and lines[-1] == f"recommended: {best(rows).name}"
+
+
+def test_the_check_needs_both_classes():
+    with pytest.raises(CheckError, match="6 success.*0 failure.*--no-check"):
+        labelled(_successes())
+
+
+def test_cli_prints_and_writes_the_check(tmp_path, capsys):
+    data = _write(tmp_path / "data", {"success": 6, "failure": 6})
+    out = tmp_path / "cal.yaml"
+    assert cli.main(["calibrate", str(data), "-o", str(out), "--folds", "2"]) == 0
+    printed = capsys.readouterr().out
+    assert "check: 2-fold stratified CV by trial on 6 successes and 6 failures" in printed
+    assert "recommended: " in printed and "balanced acc" in printed
+    text = out.read_text()
+    assert "# check: 2-fold" in text and "# recommended: " in text
+    assert load_task(out).default_profile == "calibrated"
+    only = _write(tmp_path / "only", {"success": 6})
+    assert cli.main(["calibrate", str(only), "-o", str(tmp_path / "b.yaml")]) == 0
+    assert "not checked: cannot check the proposal" in capsys.readouterr().out
+    assert cli.main(["calibrate", str(data), "-o", str(tmp_path / "c.yaml"), "--folds",
+                     "1"]) == 2
+    assert "--folds must be 2 or more" in capsys.readouterr().err
