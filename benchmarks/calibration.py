@@ -210,7 +210,7 @@ def hidden(trials: Sequence[Trial], cfg: TaxonomyConfig, args: argparse.Namespac
         print(f"  {rate:g} Hz: calibrated / true thresholds {lo:.2f}-{hi:.2f} "
               f"({'within' if hit else 'NOT within'} 15 %): "
               + "  ".join(f"{ax} " + " ".join(f"{v:.2f}" for v in r[ax]) for ax in cfg.axes))
-        rows = check(st, cfg, cal, args.folds, scalings=())
+        rows = check(st, cfg, cal, args.folds)
         for line in table(rows, args.folds, f"profile {cfg.profile.name!r}, not calibrated"):
             print("    " + line)
         by = {row.name: row for row in rows}
