@@ -118,11 +118,16 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         check,
         table,
     )
-    from rcbht_monitor.features.calibration import calibrate_trials, describe, success_trials
+    from rcbht_monitor.features.calibration import (
+        calibrate_trials,
+        describe,
+        rescaled,
+        success_trials,
+    )
     from rcbht_monitor.io.labels import read_labels
     from rcbht_monitor.io.sources import find_inputs, nothing_found
     from rcbht_monitor.taxonomy import load_config
-    from rcbht_monitor.taxonomy.calibration import pool, scaled, write_calibrated_task
+    from rcbht_monitor.taxonomy.calibration import pool, write_calibrated_task
     from rcbht_monitor.viz.calibration import plot_slopes
 
     cfg = load_config(None, args.task)
@@ -169,12 +174,13 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             if top == GIVEN:
                 notes.append(f"written: the proposal; keep training with {source}")
             elif top != PROPOSAL:
-                cal = scaled(cal, float(top.rsplit("x", 1)[1]))
+                cal = rescaled(cal, measures, float(top.rsplit("x", 1)[1]), cfg.axes)
                 notes.append(f"written: the {top} thresholds")
     for line in notes:
         print(line)
     write_calibrated_task(out, cfg.task, cal, source, describe(measures), notes)
     plot_slopes(pool([m.slopes for m in measures], cfg.axes), cal, png, ref,
-                f"{cfg.task.name}: rule '{cal.rule}', {describe(measures)}")
+                f"{cfg.task.name}: rule '{cal.rule}', {describe(measures)}",
+                pool([m.durations for m in measures], cfg.axes))
     print(f"wrote {out} (default profile 'calibrated') and {png}")
     return 0

@@ -20,7 +20,9 @@ from rcbht_monitor.taxonomy.calibration import (
     CalibrationError,
     calibrate,
     cutoffs,
+    exceedance,
     pool,
+    scaled,
 )
 from rcbht_monitor.taxonomy.calibration import trial_segments as _segments
 from rcbht_monitor.taxonomy.config import TaxonomyConfig
@@ -85,6 +87,17 @@ def propose(measures: Sequence[TrialMeasures], cfg: TaxonomyConfig,
     return calibrate(pool([m.slopes for m in measures], cfg.axes), rule,
                      contact_peaks=[m.contact_peak for m in measures],
                      durations=pool([m.durations for m in measures], cfg.axes))
+
+
+def rescaled(cal: Calibration, measures: Sequence[TrialMeasures], factor: float,
+             axes: Sequence[str]) -> Calibration:
+    """``cal`` times ``factor`` (:func:`~rcbht_monitor.taxonomy.calibration.scaled`), its
+    shares measured again on the same segments."""
+    out = scaled(cal, factor)
+    slopes = pool([m.slopes for m in measures], axes)
+    dur = pool([m.durations for m in measures], axes)
+    return replace(out, shares={ax: tuple(float(v) for v in exceedance(
+        slopes[ax], out.thresholds[ax], dur[ax])) for ax in axes})
 
 
 def describe(measures: Sequence[TrialMeasures]) -> str:

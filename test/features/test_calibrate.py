@@ -22,7 +22,7 @@ from rcbht_monitor.evaluation.calibration_check import (
     table,
     verdict,
 )
-from rcbht_monitor.features.calibration import calibrate_trials, success_trials
+from rcbht_monitor.features.calibration import calibrate_trials, rescaled, success_trials
 from rcbht_monitor.io.synthetic import at_rate, synthetic_trial, write_trial
 from rcbht_monitor.taxonomy import load_config, load_task
 from rcbht_monitor.taxonomy.calibration import HIRO_LADDER, CalibrationError
@@ -189,3 +189,13 @@ def test_cli_prints_and_writes_the_check(tmp_path, capsys):
     assert cli.main(["calibrate", str(data), "-o", str(tmp_path / "c.yaml"), "--folds",
                      "1"]) == 2
     assert "--folds must be 2 or more" in capsys.readouterr().err
+
+
+def test_a_rescaled_proposal_has_its_own_shares(at_one):
+    one, measures = at_one
+    two = rescaled(one, measures, 2.0, AXES)
+    for ax in AXES:
+        np.testing.assert_allclose(two.thresholds[ax], 2 * np.asarray(one.thresholds[ax]))
+        assert two.ss_cutoff[ax] == pytest.approx(4 * one.ss_cutoff[ax])
+        assert all(b <= a for a, b in zip(one.shares[ax], two.shares[ax]))
+        assert two.shares[ax][3] < one.shares[ax][3]
