@@ -193,7 +193,13 @@ def subset(trials: Sequence[Trial], n: int, seed: int) -> list[Trial]:
 
 def hidden(trials: Sequence[Trial], cfg: TaxonomyConfig, args: argparse.Namespace) -> bool:
     """The hidden-like case (module doc); True when every target is met."""
-    from rcbht_monitor.evaluation.calibration_check import GIVEN, PROPOSAL, check, table
+    from rcbht_monitor.evaluation.calibration_check import (
+        GIVEN,
+        PROPOSAL,
+        check,
+        compare,
+        table,
+    )
 
     scales = axis_scales(args.seed, cfg.axes)
     used = subset(trials, args.trials, args.seed)
@@ -218,8 +224,10 @@ def hidden(trials: Sequence[Trial], cfg: TaxonomyConfig, args: argparse.Namespac
         good = (c.false_alarm_rate <= u.false_alarm_rate and c.alarmed_share >= u.alarmed_share
                 and c.uncertain_share <= u.uncertain_share
                 and c.balanced_accuracy >= u.balanced_accuracy)
+        held = compare(c, u)[0] >= 0
         print(f"    calibrated at least as good as uncalibrated on every figure: "
-              f"{'yes' if good else 'NO'}", flush=True)
+              f"{'yes' if good else 'NO'}; not worse by the paired sign test: "
+              f"{'yes' if held else 'NO'}", flush=True)
         ok = ok and hit and good
     return ok
 

@@ -8,8 +8,15 @@ and the three-outcome decision policy, as ``rcbht train`` fits them, on each fol
 trials; without the hyper-parameter search, the anytime model and the noise copies, which
 cost the most and change every candidate alike). The figures are the operator's, of the
 latched alarm of each held-out trial: false alarms on successes, failures alarmed, the
-uncertain share of the checkpoint verdicts, and their balanced accuracy. The best candidate
-(:func:`best`) is recommended.
+uncertain share of the checkpoint verdicts, and their balanced accuracy.
+
+One such CV moves by a trial or two with any change of the thresholds (a proposal equal to
+the given thresholds within 2 % differed by one false alarm on 128 dev trials), so two
+candidates are compared paired, on the same trials (:func:`compare`): the one with fewer
+wrong trials (a false alarm or a missed failure) is better only when an exact sign test on
+the trials where they differ says so (p < :data:`ALPHA`); when their errors do not differ so,
+the one with fewer uncertain checkpoint verdicts, by the same test. The proposal is
+recommended unless another candidate is better than it (:func:`best`).
 """
 
 from __future__ import annotations
@@ -21,13 +28,19 @@ from pathlib import Path
 
 import numpy as np
 
-from rcbht_monitor.evaluation.operator import run_splits, stratified_splits, summarise_records
+from rcbht_monitor.evaluation.operator import (
+    ALARMS,
+    run_splits,
+    stratified_splits,
+    summarise_records,
+)
 from rcbht_monitor.features.checkpoints import EncodedTrial
 from rcbht_monitor.io.trials import Trial
 from rcbht_monitor.taxonomy.calibration import Calibration, calibrated_config, scaled
 from rcbht_monitor.taxonomy.config import TaxonomyConfig
 
 FOLDS = 3
+ALPHA = 0.05  # the sign test's level (two-sided) for "better"
 SCALINGS = (0.5, 2.0)  # the proposal times these, also checked
 GIVEN, PROPOSAL = "given", "proposal"
 
@@ -38,7 +51,9 @@ class CheckError(ValueError):
 
 @dataclass(frozen=True)
 class Row:
-    """One candidate's out-of-fold figures."""
+    """One candidate's out-of-fold figures; ``errors`` (per trial, by trial id: a false
+    alarm or a missed failure) and ``uncertain`` (per checkpoint verdict, in the same order)
+    pair it with another candidate's on the same trials."""
 
     name: str
     successes: int
@@ -46,6 +61,8 @@ class Row:
     failures: int
     alarmed: int
     uncertain_share: float
+    errors: tuple[bool, ...] = ()
+    uncertain: tuple[bool, ...] = ()
 
     @property
     def false_alarm_rate(self) -> float:
@@ -101,8 +118,11 @@ def score(trials: Sequence[Trial], cfg: TaxonomyConfig, name: str, folds: int,
     recs = run_splits(encoded, stratified_splits(y, folds, seed), None, cfg, seed,
                       search=False)
     s = summarise_records(recs)
+    recs = sorted(recs, key=lambda r: r.trial)
+    errors = tuple(bool(r.outcome()["alarm"]) != bool(r.label) for r in recs)
+    uncertain = tuple(d.uncertain for r in recs for d in r.decisions if d.checkpoint not in ALARMS)
     return Row(name, s["successes"], s["false_alarms"], s["failures"], s["alarmed"],
-               float(s["uncertain_share"] or 0.0))
+               float(s["uncertain_share"] or 0.0), errors, uncertain)
 
 
 def check(trials: Sequence[Trial], cfg: TaxonomyConfig, cal: Calibration,
@@ -123,14 +143,47 @@ def check(trials: Sequence[Trial], cfg: TaxonomyConfig, cal: Calibration,
     return rows
 
 
-def best(rows: Sequence[Row]) -> Row:
-    """The best row by :meth:`Row.key`; at a tie the first (the given thresholds come
-    first, so a proposal must be better to be recommended)."""
-    top = rows[0]
-    for r in rows[1:]:
-        if r.key() > top.key():
-            top = r
-    return top
+def sign_test(a: Sequence[bool], b: Sequence[bool], alpha: float = ALPHA
+              ) -> tuple[int, int, float]:
+    """Paired ``a`` and ``b`` (True: bad): ``(sign, differing, p)``, sign +1 when ``a`` is
+    bad on significantly fewer items than ``b`` (exact two-sided sign test on the items where
+    they differ, p < ``alpha``), -1 when on more, 0 when the test cannot tell.
+
+    Raises:
+        ValueError: ``a`` and ``b`` of different lengths (not paired).
+    """
+    from scipy.stats import binomtest
+
+    if len(a) != len(b):
+        raise ValueError(f"not paired: {len(a)} and {len(b)} items")
+    only_a = sum(x and not y for x, y in zip(a, b))
+    only_b = sum(y and not x for x, y in zip(a, b))
+    n = only_a + only_b
+    p = float(binomtest(only_a, n, 0.5).pvalue) if n else 1.0
+    sign = 0 if p >= alpha else (1 if only_a < only_b else -1)
+    return sign, n, p
+
+
+def compare(a: Row, b: Row, alpha: float = ALPHA) -> tuple[int, str]:
+    """+1 when ``a`` is better than ``b`` (:func:`sign_test` on the wrong trials, then on
+    the uncertain verdicts), -1 when worse, 0 when the check cannot tell; and why."""
+    sign, n, p = sign_test(a.errors, b.errors, alpha)
+    if sign:
+        return sign, f"{'fewer' if sign > 0 else 'more'} wrong trials ({n} differ, p = {p:.2g})"
+    why = f"wrong on {n} different trial(s), p = {p:.2g}"
+    usign, un, up = sign_test(a.uncertain, b.uncertain, alpha)
+    if usign:
+        return usign, (f"as many wrong trials ({why}), {'fewer' if usign > 0 else 'more'} "
+                       f"uncertain verdicts ({un} differ, p = {up:.2g})")
+    return 0, f"{why}; uncertain on {un} different verdict(s), p = {up:.2g}"
+
+
+def best(rows: Sequence[Row], alpha: float = ALPHA) -> Row:
+    """The proposal, unless candidates are better than it (:func:`compare`): then the best
+    of those by :meth:`Row.key`."""
+    prop = next(r for r in rows if r.name == PROPOSAL)
+    better = [r for r in rows if r is not prop and compare(r, prop, alpha)[0] > 0]
+    return max(better, key=Row.key) if better else prop
 
 
 def table(rows: Sequence[Row], folds: int, given: str) -> list[str]:
@@ -151,19 +204,23 @@ def table(rows: Sequence[Row], folds: int, given: str) -> list[str]:
     return lines + verdict(rows)
 
 
-def verdict(rows: Sequence[Row]) -> list[str]:
-    """What the table says: whether the proposal is better than the given thresholds, and
-    the recommendation."""
+def verdict(rows: Sequence[Row], alpha: float = ALPHA) -> list[str]:
+    """What the table says: whether the proposal is better than the given thresholds (and
+    why), and the recommendation."""
     by = {r.name: r for r in rows}
-    top, prop, given = best(rows), by[PROPOSAL], by[GIVEN]
-    out = []
-    if prop.key() > given.key():
-        out.append("the proposal is better than the given thresholds on these trials")
-    elif prop.key() == given.key():
-        out.append("the proposal is NOT better than the given thresholds on these trials "
-                   "(as good)")
+    prop, given = by[PROPOSAL], by[GIVEN]
+    sign, why = compare(prop, given, alpha)
+    if sign > 0:
+        out = [f"the proposal is better than the given thresholds: {why}"]
+    elif sign < 0:
+        out = [f"the proposal is NOT better than the given thresholds: it is worse, {why}"]
     else:
-        out.append("the proposal is NOT better than the given thresholds on these trials: "
-                   "it is worse")
-    out.append(f"recommended: {top.name}")
+        out = ["the proposal is NOT better than the given thresholds: the check cannot tell "
+               f"them apart ({why})"]
+    top = best(rows, alpha)
+    if top is prop:
+        out.append(f"recommended: {PROPOSAL} (no candidate is better than it)")
+    else:
+        out.append(f"recommended: {top.name} (better than the proposal: "
+                   f"{compare(top, prop, alpha)[1]})")
     return out

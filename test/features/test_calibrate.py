@@ -19,6 +19,7 @@ from rcbht_monitor.evaluation.calibration_check import (
     best,
     check,
     labelled,
+    sign_test,
     table,
     verdict,
 )
@@ -136,26 +137,44 @@ def test_sensor_noise_does_not_pull_the_thresholds(at_one, rate):
                                    rtol=0.15)
 
 
-def _rows(*figures):
-    return [Row(name, 10, fa, 10, al, unc) for name, fa, al, unc in figures]
+def _row(name: str, false_alarms: int, missed: int, uncertain: int, n: int = 40) -> Row:
+    """``n`` successes and ``n`` failures; the first trials of each class wrong, the first
+    of ``2 n`` checkpoint verdicts uncertain (so rows differ on nested items)."""
+    errors = [k < false_alarms for k in range(n)] + [k < missed for k in range(n)]
+    unc = [k < uncertain for k in range(2 * n)]
+    return Row(name, n, false_alarms, n, n - missed, uncertain / (2 * n), tuple(errors),
+               tuple(unc))
 
 
-def test_the_recommendation_is_the_best_row_and_a_tie_keeps_the_given():
-    worse = _rows((GIVEN, 1, 10, 0.05), (PROPOSAL, 4, 10, 0.3), ("proposal x2", 0, 10, 0.1))
+def test_the_recommendation_needs_a_difference_the_sign_test_sees():
+    worse = [_row(GIVEN, 1, 0, 4), _row(PROPOSAL, 12, 0, 30), _row("proposal x2", 0, 0, 5)]
     assert best(worse).name == "proposal x2"
     said = verdict(worse)
-    assert said[0].startswith("the proposal is NOT better") and "worse" in said[0]
-    assert said[1] == "recommended: proposal x2"
-    better = _rows((GIVEN, 5, 8, 0.2), (PROPOSAL, 0, 10, 0.0))
-    assert verdict(better) == ["the proposal is better than the given thresholds on these "
-                               "trials", "recommended: proposal"]
-    tie = _rows((GIVEN, 0, 10, 0.0), (PROPOSAL, 0, 10, 0.0))
-    assert best(tie).name == GIVEN and "(as good)" in verdict(tie)[0]
+    assert said[0].startswith("the proposal is NOT better than the given thresholds: it is "
+                              "worse, more wrong trials (11 differ")
+    assert said[1].startswith("recommended: proposal x2 (better than the proposal")
+    better = [_row(GIVEN, 3, 8, 20), _row(PROPOSAL, 0, 0, 20)]
+    assert verdict(better)[0].startswith("the proposal is better than the given thresholds: "
+                                         "fewer wrong trials")
+    assert best(better).name == PROPOSAL
+    close = [_row(GIVEN, 0, 0, 10), _row(PROPOSAL, 1, 0, 12), _row("proposal x0.5", 0, 0, 9)]
+    said = verdict(close)  # one trial and a few verdicts: the check cannot tell
+    assert "the check cannot tell them apart" in said[0]
+    assert said[1] == "recommended: proposal (no candidate is better than it)"
+    fewer_uncertain = [_row(GIVEN, 0, 0, 40), _row(PROPOSAL, 0, 0, 2)]
+    assert "fewer uncertain verdicts" in verdict(fewer_uncertain)[0]
+
+
+def test_the_sign_test_needs_paired_items():
+    assert sign_test([True] * 10, [False] * 10)[0] == -1
+    assert sign_test([False] * 10, [True] * 10)[:2] == (1, 10)
+    with pytest.raises(ValueError, match="not paired: 2 and 3"):
+        sign_test([True, False], [True, False, True])
 
 
 def test_the_check_scores_every_candidate_on_the_same_trials():
     """Trials 10x HIRO's forces: the given thresholds, the proposal and a scaling of it, each
-    scored out of fold on all 12 trials; the recommendation is the best row."""
+    scored out of fold on all 12 trials, paired trial by trial."""
     cfg = load_config()
     trials = [replace(t, wrench=10 * t.wrench) for kind in ("success", "failure")
               for t in (synthetic_trial(kind, s) for s in range(6))]
@@ -163,9 +182,11 @@ def test_the_check_scores_every_candidate_on_the_same_trials():
     rows = check(trials, cfg, cal, folds=3, scalings=(0.01,))
     assert [r.name for r in rows] == [GIVEN, PROPOSAL, "proposal x0.01"]
     assert all((r.successes, r.failures) == (6, 6) for r in rows)
-    assert best(rows).key() == max(r.key() for r in rows)
+    # 12 trials: no difference the sign test sees, so the proposal
+    assert best(rows).name == PROPOSAL
     lines = table(rows, 3, "profile 'online'")
-    assert "false alarms" in lines[1] and lines[-1] == f"recommended: {best(rows).name}"
+    assert "false alarms" in lines[1] and lines[-1].startswith(f"recommended: {best(rows).name}")
+    assert all(len(r.errors) == 12 and len(r.uncertain) == len(rows[0].uncertain) for r in rows)
 
 
 def test_the_check_needs_both_classes():
