@@ -15,7 +15,8 @@ the given thresholds within 2 % differed by one false alarm on 128 dev trials), 
 candidates are compared paired, on the same trials (:func:`compare`): the one with fewer
 wrong trials (a false alarm or a missed failure) is better only when an exact sign test on
 the trials where they differ says so (p < :data:`ALPHA`); when their errors do not differ so,
-the one with fewer uncertain checkpoint verdicts, by the same test. The proposal is
+the one with fewer uncertain checkpoint verdicts per trial, by the same test (the trial is
+the unit: a trial's verdicts are not independent). The proposal is
 recommended unless another candidate is better than it (:func:`best`).
 """
 
@@ -52,8 +53,8 @@ class CheckError(ValueError):
 @dataclass(frozen=True)
 class Row:
     """One candidate's out-of-fold figures; ``errors`` (per trial, by trial id: a false
-    alarm or a missed failure) and ``uncertain`` (per checkpoint verdict, in the same order)
-    pair it with another candidate's on the same trials."""
+    alarm or a missed failure) and ``uncertain`` (per trial, the same order: its uncertain
+    checkpoint verdicts) pair it with another candidate's on the same trials."""
 
     name: str
     successes: int
@@ -62,7 +63,7 @@ class Row:
     alarmed: int
     uncertain_share: float
     errors: tuple[bool, ...] = ()
-    uncertain: tuple[bool, ...] = ()
+    uncertain: tuple[int, ...] = ()
 
     @property
     def false_alarm_rate(self) -> float:
@@ -120,7 +121,8 @@ def score(trials: Sequence[Trial], cfg: TaxonomyConfig, name: str, folds: int,
     s = summarise_records(recs)
     recs = sorted(recs, key=lambda r: r.trial)
     errors = tuple(bool(r.outcome()["alarm"]) != bool(r.label) for r in recs)
-    uncertain = tuple(d.uncertain for r in recs for d in r.decisions if d.checkpoint not in ALARMS)
+    uncertain = tuple(sum(d.uncertain for d in r.decisions if d.checkpoint not in ALARMS)
+                      for r in recs)
     return Row(name, s["successes"], s["false_alarms"], s["failures"], s["alarmed"],
                float(s["uncertain_share"] or 0.0), errors, uncertain)
 
@@ -143,11 +145,12 @@ def check(trials: Sequence[Trial], cfg: TaxonomyConfig, cal: Calibration,
     return rows
 
 
-def sign_test(a: Sequence[bool], b: Sequence[bool], alpha: float = ALPHA
+def sign_test(a: Sequence[float], b: Sequence[float], alpha: float = ALPHA
               ) -> tuple[int, int, float]:
-    """Paired ``a`` and ``b`` (True: bad): ``(sign, differing, p)``, sign +1 when ``a`` is
-    bad on significantly fewer items than ``b`` (exact two-sided sign test on the items where
-    they differ, p < ``alpha``), -1 when on more, 0 when the test cannot tell.
+    """Paired ``a`` and ``b`` (how bad each item is; True: bad): ``(sign, differing, p)``,
+    sign +1 when ``a`` is worse than ``b`` on significantly fewer items than the reverse
+    (exact two-sided sign test on the items where they differ, p < ``alpha``), -1 when on
+    more, 0 when the test cannot tell.
 
     Raises:
         ValueError: ``a`` and ``b`` of different lengths (not paired).
@@ -156,8 +159,8 @@ def sign_test(a: Sequence[bool], b: Sequence[bool], alpha: float = ALPHA
 
     if len(a) != len(b):
         raise ValueError(f"not paired: {len(a)} and {len(b)} items")
-    only_a = sum(x and not y for x, y in zip(a, b))
-    only_b = sum(y and not x for x, y in zip(a, b))
+    only_a = sum(x > y for x, y in zip(a, b))
+    only_b = sum(y > x for x, y in zip(a, b))
     n = only_a + only_b
     p = float(binomtest(only_a, n, 0.5).pvalue) if n else 1.0
     sign = 0 if p >= alpha else (1 if only_a < only_b else -1)
@@ -174,8 +177,8 @@ def compare(a: Row, b: Row, alpha: float = ALPHA) -> tuple[int, str]:
     usign, un, up = sign_test(a.uncertain, b.uncertain, alpha)
     if usign:
         return usign, (f"as many wrong trials ({why}), {'fewer' if usign > 0 else 'more'} "
-                       f"uncertain verdicts ({un} differ, p = {up:.2g})")
-    return 0, f"{why}; uncertain on {un} different verdict(s), p = {up:.2g}"
+                       f"uncertain verdicts ({un} trials differ, p = {up:.2g})")
+    return 0, f"{why}; uncertain verdicts differ on {un} trial(s), p = {up:.2g}"
 
 
 def best(rows: Sequence[Row], alpha: float = ALPHA) -> Row:

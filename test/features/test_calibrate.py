@@ -139,10 +139,11 @@ def test_sensor_noise_does_not_pull_the_thresholds(at_one, rate):
 
 def _row(name: str, false_alarms: int, missed: int, uncertain: int, n: int = 40) -> Row:
     """``n`` successes and ``n`` failures; the first trials of each class wrong, the first
-    of ``2 n`` checkpoint verdicts uncertain (so rows differ on nested items)."""
+    ``uncertain`` trials with one uncertain verdict of two (so rows differ on nested
+    trials)."""
     errors = [k < false_alarms for k in range(n)] + [k < missed for k in range(n)]
-    unc = [k < uncertain for k in range(2 * n)]
-    return Row(name, n, false_alarms, n, n - missed, uncertain / (2 * n), tuple(errors),
+    unc = [int(k < uncertain) for k in range(2 * n)]
+    return Row(name, n, false_alarms, n, n - missed, uncertain / (4 * n), tuple(errors),
                tuple(unc))
 
 
@@ -186,7 +187,7 @@ def test_the_check_scores_every_candidate_on_the_same_trials():
     assert best(rows).name == PROPOSAL
     lines = table(rows, 3, "profile 'online'")
     assert "false alarms" in lines[1] and lines[-1].startswith(f"recommended: {best(rows).name}")
-    assert all(len(r.errors) == 12 and len(r.uncertain) == len(rows[0].uncertain) for r in rows)
+    assert all(len(r.errors) == 12 and len(r.uncertain) == 12 for r in rows)
 
 
 def test_the_check_needs_both_classes():
