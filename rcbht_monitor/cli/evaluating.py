@@ -72,7 +72,8 @@ def _anytime(args: argparse.Namespace) -> int:
     (:func:`_inputs`: folders, bags, ``--labels``), the task's states, profile and contact
     force; HIRO datasets split SIM / REAL, any other input one domain named after the labels
     file (else ``all``)."""
-    from rcbht_monitor.evaluation.anytime import SINGLE_DOMAIN, run_anytime
+    from rcbht_monitor.evaluation.anytime import SINGLE_DOMAIN
+    from rcbht_monitor.evaluation.anytime_report import run_anytime
 
     cfg = _config(args)
     encoded = _inputs(args, args.datasets, cfg, training=True, progress=not args.quiet,

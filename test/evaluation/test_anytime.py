@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from rcbht_monitor.evaluation import anytime as at
+from rcbht_monitor.evaluation import anytime_report
 from rcbht_monitor.features import prefix as px
 from rcbht_monitor.learn import prefix_model as pm
 from rcbht_monitor.learn.policy import contact_seen as policy_contact_seen
@@ -52,7 +53,7 @@ def test_small_cross_validation_end_to_end(data_dir, tmp_path):
     rates = [c["false_alarm_rate"] for c in sim["curve"]]
     assert rates == sorted(rates, reverse=True)  # a higher threshold never adds alarms
     assert {t["target"] for t in metrics["targets"]}
-    path = at.write_anytime_report(metrics, tmp_path / "report")
+    path = anytime_report.write_anytime_report(metrics, tmp_path / "report")
     assert path.read_text().startswith("# Anytime failure detection")
     assert "| contact-alarmable failures missed, per repeat: blocked by the novelty gate" in \
         path.read_text()

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from rcbht_monitor import cli
-from rcbht_monitor.evaluation.anytime import _clean, anytime_protocol
+from rcbht_monitor.evaluation.anytime import anytime_protocol
+from rcbht_monitor.evaluation.anytime_report import _clean
 from rcbht_monitor.features.prefix import first_contact
 from rcbht_monitor.features.stream import grid_times
 from rcbht_monitor.io.trials import iter_trials
