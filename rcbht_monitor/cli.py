@@ -83,21 +83,22 @@ def _inputs(args: argparse.Namespace, paths: list[str], cfg, outcome: str | None
 
 def _check_classes(encoded: list, cfg) -> list[str]:
     """Lines saying which checkpoints fall back to the end classifier for too few trials of a
-    class. Raises ValueError when ``end`` lacks a class (nothing can be trained)."""
+    class, or that the bundle is success-only (no failure labelled). Raises ValueError when
+    nothing can be trained (no success, or no failure and too few successes)."""
     from collections import Counter
 
     from rcbht_monitor.features.labels import label_of
-    from rcbht_monitor.learn.training import MIN_PER_CLASS
+    from rcbht_monitor.learn.training import MIN_PER_CLASS, check_outcomes
 
     def counts(name: str) -> dict[str, int]:
         c = Counter(label_of(e.trial) for e in encoded if name in e.checkpoints)
         return {"success": c[0], "failure": c[1]}
 
+    check_outcomes(encoded)
     end = counts("end")
-    if not min(end.values()):
-        raise ValueError(f"training needs at least one success and one failure trial; got "
-                         f"{end['success']} successes and {end['failure']} failures (label "
-                         "more trials)")
+    if not end["failure"]:
+        return [f"note: no failure labelled: a success-only bundle ({end['success']} "
+                "successes; a checkpoint unlike every success is a failure; no anytime alarm)"]
     out = []
     for name in cfg.task.states:
         c = counts(name)
@@ -178,7 +179,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     for name, info in meta["checkpoints"].items():
         c = info["trained_on"]
         how = ("falls back to the end classifier (too few trials of a class)"
-               if info["fallback"] else
+               if info["fallback"] else "success-only: unlike every success"
+               if info.get("decision") == "success-only" else
                f"{info['params'].get('svc__kernel')} SVM {info['params']}")
         print(f"  {name:<10} {c['success']:>4} successes {c['failure']:>4} failures  {how}")
     aug = meta["training"]["augment"]
@@ -190,7 +192,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         print(f"  failure patterns: {len(meta['failure_classes']['classes'])} classes")
     if meta["anytime"]:
         print("  " + anytime_policy_line(meta["anytime"]))
-    for line in _decision_lines(meta["decision"]):
+    for line in (_success_only_lines if meta["decision"].get("kind") == "success-only"
+                 else _decision_lines)(meta["decision"]):
         print(line)
     print(f"wrote {args.output} (sha256 {sha})")
     return 0
@@ -230,6 +233,19 @@ def _decision_lines(dec: dict) -> list[str]:
                  f"{100 * oof['failures_alarmed']:.1f} % of {oof['failures']} (held-out figures: "
                  "benchmarks/uncertain.py, docs/evaluation.md)")
     return lines
+
+
+def _success_only_lines(dec: dict) -> list[str]:
+    """What ``rcbht train`` says about a success-only decision policy."""
+    oos = dec["out_of_sample"]
+    return [f"  success-only decisions (target trial-level false alarms "
+            f"{100 * dec['target_false_alarm']:g} %): per checkpoint the standardised log "
+            f"distance z to the nearest training success (k = {dec['k']}); failure at z >= "
+            f"{dec['threshold']:.3f}, uncertain at z >= {dec['warn']:.3f}",
+            f"    calibrated {dec['calibration']} ({dec['groups']} groups of "
+            f"{dec['successes']} successes): {oos['false_alarms']} of them would alarm, "
+            f"{oos['uncertain_trials']} be uncertain; no anytime alarm (held-out figures: "
+            "benchmarks/learning_curve.py, docs/first-day.md)"]
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
@@ -584,6 +600,7 @@ def build_parser() -> argparse.ArgumentParser:
         SENSOR_FORCE_NOISE,
         SENSOR_MOMENT_NOISE,
     )
+    from rcbht_monitor.learn.success_only import TARGET_SUCCESS_ONLY
     from rcbht_monitor.learn.uncertainty import MIN_CONFIDENCE, TARGET_FALSE_ALARM
     from rcbht_monitor.taxonomy.calibration import RULES
 
@@ -679,12 +696,14 @@ def build_parser() -> argparse.ArgumentParser:
                          "trial (robustness to sensor noise and rate: "
                          f"rcbht_monitor/learn/augment.py; {COPIES} is what docs/evaluation.md "
                          "measures); default 0: none")
-    tr.add_argument("--target-false-alarm", type=float, default=TARGET_FALSE_ALARM,
+    tr.add_argument("--target-false-alarm", type=float, default=None,
                     metavar="RATE",
                     help="trial-level false-alarm rate the confident-failure thresholds are "
                          "fitted for, jointly over the checkpoints and the anytime alarm, on "
                          "out-of-fold scores of the training trials (default "
-                         f"{TARGET_FALSE_ALARM}); below the thresholds a verdict is uncertain")
+                         f"{TARGET_FALSE_ALARM}; a success-only bundle, trained without "
+                         f"failures: on leave-one-session-out scores, default "
+                         f"{TARGET_SUCCESS_ONLY}); below the thresholds a verdict is uncertain")
     tr.add_argument("--min-confidence", type=float, default=MIN_CONFIDENCE, metavar="P",
                     help="the lowest p_failure a confident failure verdict may have, whatever "
                          f"the fit gives (default {MIN_CONFIDENCE}; higher: more uncertain "

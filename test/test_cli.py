@@ -286,8 +286,8 @@ def test_labels_template_and_training_errors(tmp_path, capsys):
         capsys.readouterr().err
     out.write_text("trial,outcome\nbags/run1#1,success\nbags/run1#3,success\n")
     assert cli.main([*train, "--labels", str(out)]) == 2
-    assert "training needs at least one success and one failure trial; got 2 successes and " \
-           "0 failures" in capsys.readouterr().err
+    assert "a success-only bundle (no failure labelled) needs at least 3 successes; got 2" \
+        in capsys.readouterr().err
     assert cli.main([*train, "--labels", str(out), str(tmp_path / "bags")]) == 2
     assert "found but not labelled" in capsys.readouterr().err
     assert cli.main(train) == 2

@@ -1,6 +1,7 @@
 """Shift protocols: leave one recording session out, and the deviation boundary.
 
-**Sessions** (:func:`session_of`): a trial name starting ``YYYYMMDD-HHMM`` (the SIM
+**Sessions** (:func:`~rcbht_monitor.features.labels.sessions`, shared with the success-only
+calibration): a trial name starting ``YYYYMMDD-HHMM`` (the SIM
 successes) or ``YYYYMMDD`` (the REAL trials) was recorded then; trials of one domain whose
 recording times are less than :data:`SESSION_GAP_H` hours apart (sorted, each to the
 previous) form one session, so an evening that runs past midnight stays one session and a
@@ -18,9 +19,7 @@ unnamed failures have no magnitude.
 
 from __future__ import annotations
 
-import re
 from collections.abc import Mapping, Sequence
-from datetime import datetime
 from functools import partial
 from typing import Any
 
@@ -32,44 +31,14 @@ from rcbht_monitor.evaluation.operator import (
     TrialRecord,
     summarise_records,
 )
+from rcbht_monitor.features.labels import SESSION_GAP_H, recorded_at, sessions
 from rcbht_monitor.io.trials import parse_deviation
 
-SESSION_GAP_H = 6.0
-_STAMP = re.compile(r"^(\d{8})(?:-(\d{4}))?(?!\d)")
+__all__ = ["SESSION_GAP_H", "recorded_at", "sessions"]  # their home: features/labels.py
+
 SCALES = {"x": 0.010, "y": 0.010, "r": 0.5}
 MAGNITUDE_BINS = (0.0, 0.25, 0.5, 0.75, 1.0, np.inf)
 CALIBRATION_BINS = 10
-
-
-def recorded_at(name: str) -> datetime | None:
-    """The recording time a trial name starts with (``YYYYMMDD[-HHMM]``), or None."""
-    m = _STAMP.match(name)
-    if not m:
-        return None
-    try:
-        return datetime.strptime(m.group(1) + (m.group(2) or "0000"), "%Y%m%d%H%M")
-    except ValueError:
-        return None
-
-
-def sessions(names: Sequence[str], domains: Sequence[str],
-             gap_h: float = SESSION_GAP_H) -> list[str | None]:
-    """Each trial's session label (``DOMAIN:`` and the stamp of the session's first trial,
-    e.g. ``SIM:20160729-2221``), or None for a name without a date."""
-    stamps = [recorded_at(n) for n in names]
-    out: list[str | None] = [None] * len(names)
-    for dom in sorted(set(domains)):
-        idx = sorted((i for i, d in enumerate(domains) if d == dom and stamps[i]),
-                     key=lambda i: stamps[i])  # type: ignore[arg-type, return-value]
-        label, last = None, None
-        for i in idx:
-            t = stamps[i]
-            assert t is not None
-            if last is None or (t - last).total_seconds() > 3600 * gap_h:
-                stamp = _STAMP.match(names[i])
-                label = f"{dom}:{stamp.group(0) if stamp else t}"
-            out[i], last = label, t
-    return out
 
 
 def session_splits(session: Sequence[str | None], labels: np.ndarray, strata: Sequence[str],

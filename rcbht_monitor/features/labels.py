@@ -3,9 +3,15 @@ recording domain."""
 
 from __future__ import annotations
 
+import re
+from collections.abc import Sequence
+from datetime import datetime
+
 from rcbht_monitor.io.trials import Trial, named_failure_class
 
 DOMAINS = ("SIM", "REAL")
+SESSION_GAP_H = 6.0
+_STAMP = re.compile(r"^(\d{8})(?:-(\d{4}))?(?!\d)")
 
 
 def label_of(trial: Trial) -> int:
@@ -33,3 +39,34 @@ def domain_of(dataset: str) -> str:
     """``SIM`` or ``REAL`` from the dataset name's prefix (anything else: ``ALL``)."""
     head = dataset.split("_", 1)[0].upper()
     return head if head in DOMAINS else "ALL"
+
+
+def recorded_at(name: str) -> datetime | None:
+    """The recording time a trial name starts with (``YYYYMMDD[-HHMM]``), or None."""
+    m = _STAMP.match(name)
+    if not m:
+        return None
+    try:
+        return datetime.strptime(m.group(1) + (m.group(2) or "0000"), "%Y%m%d%H%M")
+    except ValueError:
+        return None
+
+
+def sessions(names: Sequence[str], domains: Sequence[str],
+             gap_h: float = SESSION_GAP_H) -> list[str | None]:
+    """Each trial's session label (``DOMAIN:`` and the stamp of the session's first trial,
+    e.g. ``SIM:20160729-2221``), or None for a name without a date."""
+    stamps = [recorded_at(n) for n in names]
+    out: list[str | None] = [None] * len(names)
+    for dom in sorted(set(domains)):
+        idx = sorted((i for i, d in enumerate(domains) if d == dom and stamps[i]),
+                     key=lambda i: stamps[i])  # type: ignore[arg-type, return-value]
+        label, last = None, None
+        for i in idx:
+            t = stamps[i]
+            assert t is not None
+            if last is None or (t - last).total_seconds() > 3600 * gap_h:
+                stamp = _STAMP.match(names[i])
+                label = f"{dom}:{stamp.group(0) if stamp else t}"
+            out[i], last = label, t
+    return out

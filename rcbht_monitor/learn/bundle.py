@@ -35,11 +35,17 @@ from rcbht_monitor.features.counts import FeatureSpec
 from rcbht_monitor.features.prefix import FEATURES_VERSION, prefix_table
 from rcbht_monitor.io.trials import Trial
 from rcbht_monitor.learn.scoring import Arrays, ForestScorer, PrefixScorer, SvmScorer
+from rcbht_monitor.learn.success_only import SuccessOnlyDecision
 from rcbht_monitor.learn.uncertainty import DecisionScorer
 from rcbht_monitor.taxonomy.config import TaxonomyConfig, load_config
 from rcbht_monitor.taxonomy.task import Task, TaskError, load_task, task_from_identity
 
 FORMAT = "rcbht.model/5"  # /5: the anytime policy has a novelty gate ('anytime.novelty')
+# a bundle with success-only checkpoints ('success-only/<checkpoint>'): a reader of FORMAT
+# alone refuses it, naming this format; supervised bundles keep FORMAT (and their bytes)
+FORMAT_SUCCESS_ONLY = FORMAT + "+success-only"
+FORMATS = (FORMAT, FORMAT_SUCCESS_ONLY)
+SUPERVISED, SUCCESS_ONLY, ANYTIME = "supervised", "success-only", "anytime"  # 'decision'
 DEFAULT_MODEL = "default_model.npz"
 META = "meta.json"
 MAX_BYTES = 256 * 2**20  # a bundle larger than this once unpacked is refused
@@ -76,6 +82,7 @@ class ModelBundle:
     failure_model: ForestScorer | None = None
     anytime: PrefixScorer | None = None  # the anytime (in-state) scorer and alarm policy
     decisions: dict[str, DecisionScorer] = field(default_factory=dict)  # per classifier
+    success_only: dict[str, SuccessOnlyDecision] = field(default_factory=dict)
     file_sha256: str | None = None
     path: str | None = None
     _config: TaxonomyConfig | None = field(default=None, repr=False)
@@ -112,19 +119,26 @@ class ModelBundle:
         """Verdict for one checkpoint from its summary (see :func:`checkpoint_summary`):
         ``verdict`` the classifier's side (``p_failure >= 0.5``), ``outcome`` the decision
         (success, failure or uncertain: :mod:`~rcbht_monitor.learn.uncertainty`), its
-        ``novelty`` and ``uncertain_reason`` (None unless uncertain)."""
+        ``novelty`` and ``uncertain_reason`` (None unless uncertain), and ``decision``,
+        which kind of decision made it: ``supervised`` (the checkpoint's classifier) or
+        ``success-only`` (:mod:`~rcbht_monitor.learn.success_only`: "unlike every success";
+        its ``p_failure`` is a score, 0.5 at the most unlike calibration success)."""
         name = self.model_for(checkpoint)
         x = self.spec(name).from_summary(summary)
-        scorer = self.models[name]
-        p = round(scorer.p_failure(x), 6)
-        outcome, reason, novelty = self.decisions[name].decide(p, x)
+        if name in self.success_only:
+            p, outcome, reason, novelty = self.success_only[name].decide(x)
+            kind = SUCCESS_ONLY
+        else:
+            p = round(self.models[name].p_failure(x), 6)
+            outcome, reason, novelty = self.decisions[name].decide(p, x)
+            kind = SUPERVISED
         failure = p >= 0.5
         pattern = None
         if failure and self.failure_model is not None and summary.get("pattern"):
             pattern = self.failure_pattern(summary["pattern"])
         return {"checkpoint": checkpoint, "verdict": "failure" if failure else "success",
                 "p_failure": p, "failure_class": pattern, "outcome": outcome,
-                "novelty": novelty, "uncertain_reason": reason}
+                "novelty": novelty, "uncertain_reason": reason, "decision": kind}
 
     def failure_pattern(self, features: list[float]) -> str:
         """The failure class of a trial's pattern features (the last few are remembered: a
@@ -141,6 +155,8 @@ class ModelBundle:
         for name, m in self.models.items():
             m.p_failure(np.zeros(m.n_features))
             self.decisions[name].decide(0.0, np.zeros(m.n_features))
+        for d in self.success_only.values():
+            d.decide(np.zeros(d.n_features))
         if self.failure_model is not None:
             self.failure_model.predict(np.zeros(self.failure_model.n_features))
         if self.anytime is not None:
@@ -191,6 +207,7 @@ class ModelBundle:
         arrays: Arrays = {}
         named: list[tuple[str, Any]] = [(f"checkpoint/{k}", m) for k, m in self.models.items()]
         named += [(f"decision/{k}", d) for k, d in self.decisions.items()]
+        named += [(f"success-only/{k}", d) for k, d in self.success_only.items()]
         named += [("pattern", self.failure_model), ("anytime", self.anytime)]
         for prefix, scorer in named:
             if scorer is not None:
@@ -202,7 +219,8 @@ class ModelBundle:
         """Write the bundle; returns the file's SHA-256."""
         params, arrays = self.parts()
         blobs = {f"{k}.npy": _npy(v) for k, v in sorted(arrays.items())}
-        meta = dict(self.meta, format=FORMAT, scorers=params,
+        meta = dict(self.meta, format=FORMAT_SUCCESS_ONLY if self.success_only else FORMAT,
+                    scorers=params,
                     payload_sha256=_payload_sha(blobs))
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -240,7 +258,8 @@ def alarm_record(trial: str, t: float, p: float, novelty: float | None = None
     seconds from the trial's first sample; ``novelty``: its prefix's, from the gate)."""
     return {"trial": trial, "checkpoint": "alarm", "verdict": "failure",
             "p_failure": round(p, 6), "failure_class": None, "outcome": "failure",
-            "novelty": novelty, "uncertain_reason": None, "t": round(t, 9)}
+            "novelty": novelty, "uncertain_reason": None, "decision": ANYTIME,
+            "t": round(t, 9)}
 
 
 def default_model_path() -> Path:
@@ -326,10 +345,11 @@ def _read(path: Path, raw: bytes) -> tuple[dict[str, Any], dict[str, np.ndarray]
                                "field 'scorers.anytime.novelty' (the anytime alarm's novelty "
                                f"gate and its reference rows); this version reads {FORMAT}: "
                                "retrain it with `rcbht train`")
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+    if not isinstance(meta, dict) or meta.get("format") not in FORMATS:
         found = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
         raise ModelBundleError(f"{path} is not an rcbht model bundle of format {FORMAT} "
-                               f"(found {found!r}); train one with `rcbht train`")
+                               f"or {FORMAT_SUCCESS_ONLY} (found {found!r}); train one with "
+                               "`rcbht train`")
     if _payload_sha(blobs) != meta.get("payload_sha256"):
         raise ModelBundleError(f"model bundle {path} is corrupt: payload SHA-256 does not match "
                                "its metadata; retrain or re-download it")
@@ -397,11 +417,20 @@ def _scorers(meta: dict[str, Any], arrays: Mapping[str, np.ndarray]) -> ModelBun
     params = meta.get("scorers")
     if not isinstance(params, dict):
         raise ValueError("field 'scorers' is missing")
-    models, decisions = {}, {}
+    models, decisions, success_only = {}, {}, {}
     for name, info in meta["checkpoints"].items():
         if info.get("fallback"):
             if info["fallback"] not in meta["checkpoints"]:
                 raise ValueError(f"checkpoint {name!r} falls back to an unknown checkpoint")
+            continue
+        if info.get("decision", SUPERVISED) == SUCCESS_ONLY:
+            if meta.get("format") != FORMAT_SUCCESS_ONLY:
+                raise ValueError(f"checkpoint {name!r} is success-only in a bundle of format "
+                                 f"{meta.get('format')!r} ({FORMAT_SUCCESS_ONLY} expected)")
+            prefix = f"success-only/{name}"
+            n = len(FeatureSpec.from_dict(info["spec"]).names(*_layout(meta)))
+            success_only[name] = SuccessOnlyDecision.from_parts(params.get(prefix), arrays,
+                                                                prefix, n)
             continue
         prefix = f"checkpoint/{name}"
         models[name] = SvmScorer.from_parts(params.get(prefix, {}), arrays, prefix)
@@ -411,4 +440,11 @@ def _scorers(meta: dict[str, Any], arrays: Mapping[str, np.ndarray]) -> ModelBun
         if "pattern" in params else None
     anytime = PrefixScorer.from_parts(params["anytime"], arrays, "anytime") \
         if "anytime" in params else None
-    return ModelBundle(meta, models, pattern, anytime, decisions=decisions)
+    return ModelBundle(meta, models, pattern, anytime, decisions=decisions,
+                       success_only=success_only)
+
+
+def _layout(meta: dict[str, Any]) -> tuple[list[str], list[str]]:
+    """The axes and states of a bundle's task (what its feature names are made of)."""
+    cfg = load_config(meta.get("taxonomy_profile"), bundle_task(meta))
+    return list(cfg.axes), list(cfg.states)

@@ -20,11 +20,23 @@ from rcbht_monitor.features.labels import label_of
 from rcbht_monitor.features.prefix import prefix_tables
 from rcbht_monitor.features.stream import EVAL_PERIOD, grid_times
 from rcbht_monitor.learn.augment import NoiseAugment, augmented
-from rcbht_monitor.learn.bundle import FORMAT, ModelBundle, feature_names_sha, taxonomy_fingerprint
+from rcbht_monitor.learn.bundle import (
+    FORMAT,
+    SUCCESS_ONLY,
+    ModelBundle,
+    feature_names_sha,
+    taxonomy_fingerprint,
+)
 from rcbht_monitor.learn.classifier import CheckpointClassifier
 from rcbht_monitor.learn.pattern_model import FailurePatternModel
 from rcbht_monitor.learn.prefix_model import PrefixModel
 from rcbht_monitor.learn.scoring import SvmScorer
+from rcbht_monitor.learn.success_only import (
+    MIN_SUCCESSES,
+    TARGET_SUCCESS_ONLY,
+    fit_success_only,
+    trial_groups,
+)
 from rcbht_monitor.learn.uncertainty import (
     K_NEIGHBOURS,
     MARGIN_LOGIT,
@@ -143,17 +155,23 @@ def train_bundle(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int = 0
                  anytime_cache: str | Path | None = None,
                  progress: Callable[[Iterable], Iterable] = lambda it: it,
                  augment: NoiseAugment | None = None, n_jobs: int = 1,
-                 target_false_alarm: float = TARGET_FALSE_ALARM,
+                 target_false_alarm: float | None = None,
                  min_confidence: float = MIN_CONFIDENCE) -> ModelBundle:
     """Train every model of a bundle on ``encoded`` (see :func:`train_checkpoints`), and fit
     the decision thresholds for a trial-level false-alarm rate ``target_false_alarm``
-    (confident failures at ``p_failure >= min_confidence`` at least) on their out-of-fold
-    scores (:func:`fit_decision_policy`).
+    (None: ``TARGET_FALSE_ALARM``; confident failures at ``p_failure >= min_confidence`` at
+    least) on their out-of-fold scores (:func:`fit_decision_policy`). Without a failure
+    among ``encoded``: a success-only bundle (:func:`train_success_only`).
 
     ``augment``: the checkpoint classifiers also train on noisy copies of every trial
     (:mod:`~rcbht_monitor.learn.augment`, encoded over ``n_jobs`` processes); None or 0
     copies: on the trials only. The failure-pattern and anytime models never see copies.
     """
+    check_outcomes(encoded)
+    if not any(label_of(e.trial) for e in encoded):
+        return train_success_only(encoded, cfg, specs, target_false_alarm)
+    if target_false_alarm is None:
+        target_false_alarm = TARGET_FALSE_ALARM
     copies = augmented(encoded, cfg, augment, n_jobs) if augment and augment.copies else None
     models, info = train_checkpoints(encoded, cfg, seed, specs, search, progress, copies,
                                      augment.weight if copies else None)
@@ -163,26 +181,84 @@ def train_bundle(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int = 0
     anytime_oof = prefix_model.oof_alarm_ if prefix_model else np.zeros(len(encoded), bool)
     decisions, decision_meta = fit_decision_policy(encoded, models, info, anytime_oof,
                                                    target_false_alarm, min_confidence)
-    meta = {
+    meta = _bundle_meta(encoded, cfg, info, decision_meta, seed,
+                        failure_model.summary() if failure_model else None,
+                        prefix_model.summary() if prefix_model else None,
+                        augment.to_dict() if copies else None)
+    return ModelBundle(meta, scorers, failure_model.scorer_ if failure_model else None,
+                       prefix_model.scorer_ if prefix_model else None, _config=cfg,
+                       decisions=decisions)
+
+
+def _bundle_meta(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
+                 info: dict[str, dict[str, Any]], decision: dict[str, Any], seed: int,
+                 failure_classes: dict[str, Any] | None = None,
+                 anytime: dict[str, Any] | None = None,
+                 augment: dict[str, Any] | None = None) -> dict[str, Any]:
+    """A bundle's metadata: its task, taxonomy, checkpoints, models and training data."""
+    return {
         "format": FORMAT,
         "task": cfg.task.identity(),
         "taxonomy_profile": cfg.profile.name,
         "taxonomy_sha256": taxonomy_fingerprint(cfg),
         "axes": list(cfg.axes),
         "checkpoints": info,
-        "failure_classes": failure_model.summary() if failure_model else None,
-        "anytime": prefix_model.summary() if prefix_model else None,
-        "decision": decision_meta,
+        "failure_classes": failure_classes,
+        "anytime": anytime,
+        "decision": decision,
         "libraries": library_versions(),
         "training": {"trials": len(encoded),
                      "datasets": dict(sorted(Counter(e.trial.dataset for e in encoded).items())),
                      "outcomes": dict(sorted(Counter(e.trial.outcome for e in encoded).items())),
                      "seed": seed, "data_sha256": _fingerprint(encoded),
-                     "augment": augment.to_dict() if copies else None},
+                     "augment": augment},
     }
-    return ModelBundle(meta, scorers, failure_model.scorer_ if failure_model else None,
-                       prefix_model.scorer_ if prefix_model else None, _config=cfg,
-                       decisions=decisions)
+
+
+def check_outcomes(encoded: list[EncodedTrial]) -> None:
+    """Raises ``ValueError`` saying what is needed when ``encoded`` can train no bundle: no
+    success at all (only failures), or no failure and fewer than ``MIN_SUCCESSES``
+    successes (too few for a success-only bundle)."""
+    labels = [label_of(e.trial) for e in encoded]
+    n_fail = sum(labels)
+    n_succ = len(labels) - n_fail
+    if not n_succ:
+        raise ValueError(f"training needs successes: got {n_fail} failures and no success "
+                         f"(label at least {MIN_SUCCESSES} successful trials for a "
+                         "success-only bundle, or one success and one failure for a "
+                         "supervised one)")
+    if not n_fail and n_succ < MIN_SUCCESSES:
+        raise ValueError(f"a success-only bundle (no failure labelled) needs at least "
+                         f"{MIN_SUCCESSES} successes; got {n_succ} (record and label more "
+                         "successful trials, or label a failure too)")
+
+
+def train_success_only(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
+                       specs: dict[str, FeatureSpec] | None = None,
+                       target: float | None = None) -> ModelBundle:
+    """A success-only bundle (:mod:`~rcbht_monitor.learn.success_only`) from successes only:
+    per checkpoint "unlike every success", calibrated out of sample for a trial-level
+    false-alarm rate ``target`` (None: ``TARGET_SUCCESS_ONLY``); no anytime or failure-
+    pattern model. Raises ``ValueError`` for a failure among ``encoded`` or too few
+    successes (:func:`check_outcomes`)."""
+    check_outcomes(encoded)
+    if any(label_of(e.trial) for e in encoded):
+        raise ValueError("success-only training takes successes only")
+    target = TARGET_SUCCESS_ONLY if target is None else target
+    specs = specs or default_specs(cfg.task.checkpoints)
+    groups = trial_groups([e.trial for e in encoded])
+    raw, info = {}, {}
+    for name in cfg.task.checkpoints:
+        spec = specs[name]
+        X, _, idx = _xy(encoded, name, spec)
+        raw[name] = (X.reshape(len(idx), -1), idx)
+        info[name] = {"spec": spec.to_dict(), "trained_on": {"success": len(idx), "failure": 0},
+                      "feature_names_sha256": feature_names_sha(spec.names(cfg.axes,
+                                                                           cfg.states)),
+                      "fallback": None, "decision": SUCCESS_ONLY}
+    decisions, meta = fit_success_only(raw, groups, target)
+    return ModelBundle(_bundle_meta(encoded, cfg, info, meta, 0), {}, _config=cfg,
+                       success_only=decisions)
 
 
 def training_view(encoded: list[EncodedTrial], models: dict[str, CheckpointClassifier],

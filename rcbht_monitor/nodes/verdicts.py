@@ -33,6 +33,7 @@ def status(v: dict, model: str) -> DiagnosticStatus:
     values = {"outcome": outcome, "verdict": v["verdict"], "p_failure": _number(v["p_failure"]),
               "novelty": _number(v.get("novelty")),
               "uncertain_reason": v.get("uncertain_reason") or "",
+              "decision": v.get("decision") or "",
               "failure_class": v["failure_class"] or "", "trial": v["trial"], "model": model,
               "decision_ms": f"{v['decision_ms']:.3f}", "complete": str(v["complete"]).lower(),
               "flags": json.dumps(list(v["flags"]))}  # a JSON array: no name forges a flag
@@ -64,7 +65,8 @@ def parse_status(st) -> dict:
            "failure_class": values.get("failure_class") or None,
            "outcome": values.get("outcome", word),
            "novelty": float(novelty) if novelty else None,
-           "uncertain_reason": values.get("uncertain_reason") or None}
+           "uncertain_reason": values.get("uncertain_reason") or None,
+           "decision": values.get("decision") or None}
     if "t" in values:  # the anytime alarm
         out["t"] = float(values["t"])
     if "latency_ms" in values:

@@ -204,12 +204,12 @@ class MonitorCore:
 
 
 RECORD = ("trial", "checkpoint", "verdict", "p_failure", "failure_class", "outcome", "novelty",
-          "uncertain_reason")
+          "uncertain_reason", "decision")
 
 
 def verdict_record(v: dict[str, Any]) -> dict[str, Any]:
     """The ``rcbht predict`` schema of a verdict (plus latency when known)."""
-    out = {k: v[k] for k in RECORD}
+    out = {k: v[k] if k != "decision" else v.get(k) for k in RECORD}  # None: an older node
     if v["checkpoint"] == "alarm":
         out["t"] = v["t"]
     for k in ("latency_ms", "stages_ms"):

@@ -223,7 +223,8 @@ def test_predict_cli_json_lines(data_dir, bundle_file, capsys):
                                                 "end"]
     for v in lines:
         assert set(v) == {"trial", "checkpoint", "verdict", "p_failure", "failure_class",
-                          "outcome", "novelty", "uncertain_reason"}
+                          "outcome", "novelty", "uncertain_reason", "decision"}
+        assert v["decision"] == "supervised"
         assert v["outcome"] in ("success", "failure", "uncertain")
         assert v["trial"] == "SIM_HIRO_ONE_SA_SUCCESS/20160911-2207-SideApproach-S"
 

@@ -14,7 +14,7 @@ from rcbht_monitor.online.segmenter import SegmenterCore, segmenter_messages
 from helpers.decisions import with_thresholds
 
 FIELDS = ("checkpoint", "verdict", "p_failure", "failure_class", "outcome", "novelty",
-          "uncertain_reason", "t")
+          "uncertain_reason", "decision", "t")
 
 
 def fields(v):

@@ -1,0 +1,248 @@
+"""Success-only decisions: "unlike every success" per checkpoint, for a team that has
+recorded successes only, with thresholds calibrated out of sample for a trial-level
+false-alarm rate.
+
+**Score** (:class:`SuccessOnlyDecision`): at each checkpoint, the novelty score of the
+supervised path (:class:`~rcbht_monitor.learn.uncertainty.NoveltyScorer`: RMS distance, each
+feature in units of its training standard deviation, to the ``k``-th nearest training
+success) on the checkpoint's own features (the supervised layout,
+:func:`~rcbht_monitor.learn.training.default_specs`), standardised per checkpoint as
+``z = (log s - mu) / sigma`` with ``mu``, ``sigma`` the mean and standard deviation of the
+log calibration scores there. Why this score: the successes of one task form a few tight
+clusters (one per session and robot), which a nearest-neighbour distance follows without a
+density model or a covariance that 20 trials cannot estimate in 144-552 features; it needs
+numpy alone (the training rows ship in the bundle), and it is the novelty the supervised
+verdicts already report. The log makes the distances of checkpoints with different feature
+counts and spreads comparable, so that one threshold on ``z`` serves every checkpoint.
+
+**Calibration** (:func:`fit_success_only`): each training success is scored *out of sample*:
+against the successes of the other recording groups only (:func:`trial_groups`: the session
+of a dated name, else the bag, else the trial itself), in the scale they alone give, so that
+near-duplicates of one session do not make the scores optimistic (one group only: leave one
+trial out). A trial's statistic is the largest ``z`` over the checkpoints it reaches: the
+latched alarm rises at the first checkpoint whose ``z`` passes the threshold, so the
+trial-level false-alarm rate is that of the maximum. The failure threshold on ``z`` is the
+larger of the split-conformal quantile of the calibration maxima (rank ``ceil((n + 1) (1 -
+target))``; with fewer than ``1 / target - 1`` successes it does not exist and the largest
+maximum stands in) and a normal tail fitted to them (``mean + z_(1 - target) sd``: with 20
+successes the conformal rank alone cannot reach 2 %); ``warn`` is the largest calibration
+maximum when it lies below: between the two a checkpoint is ``uncertain`` (``weak-evidence``:
+unlike every success, less than the rate vouches for).
+
+**Verdict** (:meth:`SuccessOnlyDecision.decide`): ``failure`` at ``z >= threshold``, else
+``uncertain`` at ``z >= warn``, else ``success``; ``novelty`` is the distance ``s``;
+``p_failure`` is ``1 / (1 + exp(warn - z))`` -- not a probability of failure (no failure was
+seen): 0.5 at the most unlike calibration success, so that ``p_failure >= 0.5`` means, as for
+a supervised verdict, "leans to failure". A success-only bundle has no anytime model.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from statistics import NormalDist
+from typing import Any
+
+import numpy as np
+
+from rcbht_monitor.features.labels import domain_of, sessions
+from rcbht_monitor.io.trials import Trial
+from rcbht_monitor.learn.uncertainty import WEAK, NoveltyScorer
+
+KIND = "success-only-knn"
+MIN_SUCCESSES = 3
+K_SUCCESS = 1  # the nearest success: with 5 successes of 2 sessions, k = 3 reaches across
+SIGMA_FLOOR = 0.05  # of the log scores: a checkpoint whose successes all score alike
+WARN_FACTOR = 5  # uncertain above the tail at 5 x the target
+TARGET_SUCCESS_ONLY = 0.02  # the default trial-level false-alarm rate of a success-only bundle
+
+
+def trial_groups(trials: Sequence[Trial]) -> list[str]:
+    """Each trial's calibration group: its recording session when its name is dated
+    (:func:`~rcbht_monitor.features.labels.sessions`), else its bag (``<bag>#<n>``), else
+    the trial alone."""
+    sess = sessions([t.name for t in trials], [domain_of(t.dataset) for t in trials])
+    out = []
+    for t, s in zip(trials, sess):
+        if s is None and "#" in t.name:
+            s = f"bag:{t.path if t.path is not None else t.dataset}:{t.name.rpartition('#')[0]}"
+        out.append(s or f"trial:{t.id}")
+    return out
+
+
+def out_of_group_scores(X: np.ndarray, groups: Sequence[str], k: int) -> np.ndarray:
+    """Each row's novelty as if it came from a new session: against the rows of the other
+    groups, in the scale they alone give, when they are at least half of the rows (a
+    reference as large as the bundle's, near enough); else -- its group is most of the
+    successes, or there is one group -- against every other row (leave one out)."""
+    X = np.asarray(X, float)
+    g = np.asarray(groups)
+    out = NoveltyScorer.of(X, k).leave_one_out()
+    for name in sorted(set(g.tolist())):
+        mine = g == name
+        if (~mine).sum() >= max(len(X) / 2, k):
+            out[mine] = NoveltyScorer.of(X[~mine], k).scores(X[mine])
+    return out
+
+
+def _log(s: np.ndarray | float) -> np.ndarray:
+    return np.log(np.maximum(np.asarray(s, float), 1e-12))
+
+
+def trial_threshold(maxima: np.ndarray, target: float) -> tuple[float, float]:
+    """``(warn, threshold)`` on ``z`` from the calibration successes' maxima (module
+    docstring)."""
+    t = np.sort(np.asarray(maxima, float))
+    n = len(t)
+    rank = math.ceil((n + 1) * (1 - target))
+    conformal = float(t[rank - 1]) if rank <= n else -math.inf
+    sd = float(t.std(ddof=1)) if n > 1 else 0.0
+    z = NormalDist().inv_cdf
+    tail = float(t.mean()) + z(1 - target) * sd if target > 0 else math.inf
+    threshold = max(conformal, tail)
+    warn = float(t.mean()) + z(1 - min(WARN_FACTOR * target, 0.5)) * sd
+    return min(warn, threshold), threshold
+
+
+@dataclass(frozen=True)
+class SuccessOnlyDecision:
+    """One checkpoint's success-only decision: the successes' rows (``novelty``), the
+    standardisation of their log scores and the thresholds on ``z`` (module docstring)."""
+
+    novelty: NoveltyScorer
+    mu: float
+    sigma: float
+    warn: float
+    threshold: float
+
+    @property
+    def n_features(self) -> int:
+        return int(self.novelty.reference.shape[1])
+
+    def z(self, s: float) -> float:
+        """The standardised log score of a distance ``s``."""
+        return float((_log(s) - self.mu) / self.sigma) if math.isfinite(s) else math.inf
+
+    def decide(self, x: np.ndarray) -> tuple[float, str, str | None, float]:
+        """``(p_failure, outcome, uncertain_reason, novelty)`` of a raw feature row, rounded
+        to 6 digits as published."""
+        s = round(float(self.novelty.scores(x)[0]), 6)
+        z = self.z(s)
+        if not z < self.threshold:  # NaN counts as unlike
+            outcome, reason = "failure", None
+        elif z >= self.warn:
+            outcome, reason = "uncertain", WEAK
+        else:
+            outcome, reason = "success", None
+        p = 1.0 / (1.0 + math.exp(min(self.warn - z, 700.0))) if z == z else 1.0
+        return round(p, 6), outcome, reason, s
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": KIND, "k": self.novelty.k, "mu": self.mu, "sigma": self.sigma,
+                "warn": self.warn, "threshold": self.threshold}
+
+    def parts(self, prefix: str) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        return self.to_dict(), {f"{prefix}/reference": self.novelty.reference}
+
+    @classmethod
+    def from_parts(cls, params: Any, arrays: Mapping[str, np.ndarray], prefix: str,
+                   n_features: int) -> SuccessOnlyDecision:
+        """Raises ``ValueError`` naming the field that is missing or malformed."""
+        if not isinstance(params, Mapping) or params.get("kind") != KIND:
+            raise ValueError(f"field {prefix!r} is missing or not a {KIND} decision")
+        k = params.get("k")
+        if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+            raise ValueError(f"{prefix}: parameter 'k' is {k!r}, a count >= 1 expected")
+        vals = []
+        for name in ("mu", "sigma", "warn", "threshold"):
+            v = params.get(name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or math.isnan(v) or \
+                    (name in ("mu", "sigma") and not math.isfinite(v)):
+                raise ValueError(f"{prefix}: parameter {name!r} is {v!r}, a number expected")
+            vals.append(float(v))
+        if vals[1] <= 0 or vals[2] > vals[3]:
+            raise ValueError(f"{prefix}: sigma {vals[1]} <= 0 or warn {vals[2]} above "
+                             f"threshold {vals[3]}")
+        ref = np.asarray(arrays.get(f"{prefix}/reference", np.empty((0, 0))))
+        if ref.ndim != 2 or ref.dtype.kind != "f" or not len(ref) or \
+                not np.isfinite(ref).all() or ref.shape[1] != n_features:
+            raise ValueError(f"field {prefix + '/reference'!r} must be a non-empty finite "
+                             f"float array of {n_features} columns")
+        return cls(NoveltyScorer.of(ref, k), *vals)
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """The out-of-sample scores a success-only policy is fitted on: per checkpoint, the rows
+    (``rows[c]``: indices of the trials reaching it) and their out-of-group distances."""
+
+    n_trials: int
+    rows: Mapping[str, np.ndarray]
+    scores: Mapping[str, np.ndarray]
+    groups: list[str]
+
+    def standardised(self, c: str) -> tuple[float, float, np.ndarray]:
+        """``(mu, sigma, z)`` of checkpoint ``c``'s calibration scores."""
+        logs = _log(self.scores[c])
+        finite = logs[np.isfinite(logs)]
+        mu = float(finite.mean()) if len(finite) else 0.0
+        sigma = max(float(finite.std(ddof=1)) if len(finite) > 1 else 0.0, SIGMA_FLOOR)
+        return mu, sigma, (logs - mu) / sigma
+
+    def maxima(self, checkpoints: Sequence[str] | None = None) -> np.ndarray:
+        """Each trial's largest standardised score over the checkpoints it reaches (of
+        ``checkpoints``, default all)."""
+        out = np.full(self.n_trials, -math.inf)
+        for c in checkpoints if checkpoints is not None else list(self.rows):
+            z = self.standardised(c)[2]
+            np.maximum.at(out, self.rows[c], z)
+        return out
+
+
+def calibrate(raw: Mapping[str, tuple[np.ndarray, np.ndarray]], groups: Sequence[str],
+              k: int = K_SUCCESS) -> Calibration:
+    """The calibration of success rows ``raw[c] = (X, trial indices)`` grouped by
+    ``groups`` (one per trial)."""
+    rows, scores = {}, {}
+    for c, (X, idx) in raw.items():
+        rows[c] = np.asarray(idx, int)
+        scores[c] = out_of_group_scores(X, [groups[i] for i in rows[c]], k)
+    return Calibration(len(groups), rows, scores, list(groups))
+
+
+def fit_success_only(raw: Mapping[str, tuple[np.ndarray, np.ndarray]], groups: Sequence[str],
+                     target: float = TARGET_SUCCESS_ONLY, k: int = K_SUCCESS
+                     ) -> tuple[dict[str, SuccessOnlyDecision], dict[str, Any]]:
+    """Every checkpoint's success-only decision from the training successes' raw rows
+    (``raw[c] = (X, trial indices)``, the successes grouped by ``groups``) for a trial-level
+    false-alarm rate ``target``, and what the bundle's metadata says about it.
+
+    Raises:
+        ValueError: fewer than :data:`MIN_SUCCESSES` successes reach a checkpoint, or the
+            target is outside [0, 1).
+    """
+    if not 0 <= target < 1:
+        raise ValueError(f"the target false-alarm rate must be in [0, 1), got {target}")
+    short = {c: len(X) for c, (X, _) in raw.items() if len(X) < MIN_SUCCESSES}
+    if short:
+        raise ValueError(f"success-only training needs at least {MIN_SUCCESSES} successes "
+                         f"reaching every checkpoint; got {short} (record more successes)")
+    cal = calibrate(raw, groups, k)
+    maxima = cal.maxima()
+    warn, thr = trial_threshold(maxima[np.isfinite(maxima)], target)
+    out = {}
+    for c, (X, _) in raw.items():
+        mu, sigma, _ = cal.standardised(c)
+        out[c] = SuccessOnlyDecision(NoveltyScorer.of(X, k), round(mu, 9), round(sigma, 9),
+                                     round(warn, 9), round(thr, 9))
+    n_groups = len(set(groups))
+    meta = {"kind": "success-only", "target_false_alarm": target, "k": k,
+            "score": "z = (log kNN distance - mu) / sigma, per checkpoint",
+            "warn": round(warn, 9), "threshold": round(thr, 9),
+            "calibration": "leave one group out" if n_groups > 1 else "leave one trial out",
+            "groups": n_groups, "successes": len(groups),
+            "out_of_sample": {"false_alarms": int((maxima >= thr).sum()),
+                              "uncertain_trials": int(((maxima >= warn) &
+                                                       (maxima < thr)).sum())}}
+    return out, meta
