@@ -192,8 +192,11 @@ def cmd_train(args: argparse.Namespace) -> int:
         print(f"  failure patterns: {len(meta['failure_classes']['classes'])} classes")
     if meta["anytime"]:
         print("  " + anytime_policy_line(meta["anytime"]))
-    for line in (_success_only_lines if meta["decision"].get("kind") == "success-only"
-                 else _decision_lines)(meta["decision"]):
+    dec = meta["decision"]
+    lines = _success_only_lines(dec) if dec.get("kind") == "success-only" else \
+        _decision_lines(dec) + (_success_only_lines(dec["success_only"])
+                                if dec.get("success_only") else [])
+    for line in lines:
         print(line)
     print(f"wrote {args.output} (sha256 {sha})")
     return 0

@@ -5,6 +5,7 @@ anytime model, fitted with scikit-learn and exported as plain arrays
 from __future__ import annotations
 
 import hashlib
+import math
 import platform
 from collections import Counter
 from collections.abc import Callable, Iterable
@@ -34,6 +35,7 @@ from rcbht_monitor.learn.scoring import SvmScorer
 from rcbht_monitor.learn.success_only import (
     MIN_SUCCESSES,
     TARGET_SUCCESS_ONLY,
+    SuccessOnlyDecision,
     fit_success_only,
     trial_groups,
 )
@@ -181,13 +183,88 @@ def train_bundle(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int = 0
     anytime_oof = prefix_model.oof_alarm_ if prefix_model else np.zeros(len(encoded), bool)
     decisions, decision_meta = fit_decision_policy(encoded, models, info, anytime_oof,
                                                    target_false_alarm, min_confidence)
+    success_only = mix_success_only(encoded, cfg, models, info, decisions, decision_meta,
+                                    anytime_oof, specs, target_false_alarm)
+    for name in success_only:
+        scorers.pop(name, None)
+        decisions.pop(name, None)
     meta = _bundle_meta(encoded, cfg, info, decision_meta, seed,
                         failure_model.summary() if failure_model else None,
                         prefix_model.summary() if prefix_model else None,
                         augment.to_dict() if copies else None)
     return ModelBundle(meta, scorers, failure_model.scorer_ if failure_model else None,
                        prefix_model.scorer_ if prefix_model else None, _config=cfg,
-                       decisions=decisions)
+                       decisions=decisions, success_only=success_only)
+
+
+def _success_rows(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
+                  specs: dict[str, FeatureSpec], only: Iterable[str] | None = None
+                  ) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], list[int]]:
+    """Per checkpoint (of ``only``, default all), the raw rows of the successes reaching it
+    and their indices among the successes; the successes' indices in ``encoded``."""
+    succ = [i for i, e in enumerate(encoded) if label_of(e.trial) == 0]
+    raw = {}
+    for name in (only if only is not None else cfg.task.checkpoints):
+        X, _, idx = _xy([encoded[i] for i in succ], name, specs[name])
+        raw[name] = (X.reshape(len(idx), -1), idx)
+    return raw, succ
+
+
+def _caught(outcomes: Iterable[str]) -> int:
+    return sum(o == "failure" for o in outcomes)
+
+
+def mix_success_only(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
+                     models: dict[str, CheckpointClassifier], info: dict[str, dict[str, Any]],
+                     decisions: dict[str, DecisionScorer], decision_meta: dict[str, Any],
+                     anytime_oof: np.ndarray, specs: dict[str, FeatureSpec] | None,
+                     target: float) -> dict[str, SuccessOnlyDecision]:
+    """Every label counts: the checkpoints whose supervised classifier the labels do not
+    support decide success-only instead (:mod:`~rcbht_monitor.learn.success_only`), and
+    their decisions; ``info`` and ``decision_meta`` are updated to say so.
+
+    A checkpoint that falls back to another's classifier (too few failures reach it) has no
+    out-of-fold support: success-only. Else the training failures reaching it are decided
+    both ways out of sample (the supervised classifier's inner-CV ``p_failure`` at its fitted
+    thresholds; the success-only decision, whose reference holds successes only): it turns
+    success-only when that catches more of them than the supervised one by more than the
+    noise (``sqrt`` of the failures reaching it). The success-only thresholds are then
+    calibrated over the checkpoints that use them, for the same trial-level ``target``.
+    Fewer than ``MIN_SUCCESSES`` successes: none."""
+    specs = specs or default_specs(cfg.task.checkpoints)
+    if sum(label_of(e.trial) == 0 for e in encoded) < MIN_SUCCESSES:
+        return {}
+    raw, succ = _success_rows(encoded, cfg, specs)
+    groups = trial_groups([encoded[i].trial for i in succ])
+    trial_wide, _ = fit_success_only(raw, groups, target)
+    view, _ = training_view(encoded, models, info, anytime_oof)
+    chosen, why = [], {}
+    for name in cfg.task.checkpoints:
+        if info[name]["fallback"]:
+            chosen.append(name)
+            why[name] = "falls back: no out-of-fold support"
+            continue
+        fail = view.labels[view.rows[name]] == 1
+        X, _, _ = _xy(encoded, name, specs[name])
+        d = decisions[name].decision
+        sup = _caught(d.decide(float(p), float(n))[0] for p, n in
+                      zip(view.p[name][fail], view.novelty[name][fail]))
+        one = _caught(trial_wide[name].decide(x)[1] for x in X[fail])
+        why[name] = f"out of fold, failures caught: supervised {sup}, success-only {one}"
+        if one - sup > math.sqrt(max(int(fail.sum()), 1)):
+            chosen.append(name)
+    if not chosen:
+        return {}
+    raw, _ = _success_rows(encoded, cfg, specs, chosen)
+    mixed, meta = fit_success_only(raw, groups, target)
+    for name in chosen:
+        spec = specs[name]
+        info[name].update(spec=spec.to_dict(), fallback=None, decision=SUCCESS_ONLY,
+                          feature_names_sha256=feature_names_sha(spec.names(cfg.axes,
+                                                                            cfg.states)))
+        decision_meta["thresholds"].pop(name, None)
+    decision_meta["success_only"] = {**meta, "checkpoints": chosen, "why": why}
+    return mixed
 
 
 def _bundle_meta(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
@@ -247,12 +324,12 @@ def train_success_only(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
     target = TARGET_SUCCESS_ONLY if target is None else target
     specs = specs or default_specs(cfg.task.checkpoints)
     groups = trial_groups([e.trial for e in encoded])
-    raw, info = {}, {}
+    raw, _ = _success_rows(encoded, cfg, specs)
+    info = {}
     for name in cfg.task.checkpoints:
         spec = specs[name]
-        X, _, idx = _xy(encoded, name, spec)
-        raw[name] = (X.reshape(len(idx), -1), idx)
-        info[name] = {"spec": spec.to_dict(), "trained_on": {"success": len(idx), "failure": 0},
+        info[name] = {"spec": spec.to_dict(),
+                      "trained_on": {"success": len(raw[name][1]), "failure": 0},
                       "feature_names_sha256": feature_names_sha(spec.names(cfg.axes,
                                                                            cfg.states)),
                       "fallback": None, "decision": SUCCESS_ONLY}
