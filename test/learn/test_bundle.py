@@ -13,7 +13,13 @@ import numpy as np
 import pytest
 
 from rcbht_monitor import cli
-from rcbht_monitor.learn.bundle import FORMAT, ModelBundleError, default_model_path, load_bundle
+from rcbht_monitor.learn.bundle import (
+    FORMAT,
+    FORMAT_SUCCESS_ONLY,
+    ModelBundleError,
+    default_model_path,
+    load_bundle,
+)
 from rcbht_monitor.learn.training import train_bundle
 from rcbht_monitor.taxonomy import load_config
 
@@ -52,7 +58,8 @@ def _rewrite(src, dst, meta=None, arrays=None, drop=()):
 
 def test_bundle_round_trip_and_predict(small_set, bundle_file):
     bundle = load_bundle(bundle_file)
-    assert bundle.meta["format"] == FORMAT
+    # few failures reach insertion and mating: they decide success-only (issue #29)
+    assert bundle.meta["format"] == (FORMAT_SUCCESS_ONLY if bundle.success_only else FORMAT)
     assert bundle.meta["taxonomy_profile"] == "online"
     assert set(bundle.meta["checkpoints"]) == {"approach", "rotation", "insertion", "mating",
                                                "end"}
@@ -224,7 +231,9 @@ def test_predict_cli_json_lines(data_dir, bundle_file, capsys):
     for v in lines:
         assert set(v) == {"trial", "checkpoint", "verdict", "p_failure", "failure_class",
                           "outcome", "novelty", "uncertain_reason", "decision"}
-        assert v["decision"] == "supervised"
+        kind = load_bundle(bundle_file).meta["checkpoints"][v["checkpoint"]].get(
+            "decision", "supervised")
+        assert v["decision"] == kind
         assert v["outcome"] in ("success", "failure", "uncertain")
         assert v["trial"] == "SIM_HIRO_ONE_SA_SUCCESS/20160911-2207-SideApproach-S"
 
