@@ -6,7 +6,7 @@ SHARED ?= ../shared
 export ROS_LOG_DIR ?= $(CURDIR)/.ros_log
 export PYTHONDONTWRITEBYTECODE = 1
 
-.PHONY: setup demo test colcon test-oldstack lint bench record-check model evaluate anytime operator calibrate-check clean
+.PHONY: setup demo test colcon test-oldstack lint bench record-check model evaluate anytime operator calibrate-check learning-curve clean
 
 # re-installed when a taxonomy source changes: pip compiles its rule layers with mypyc (setup.py)
 $(BIN)/.installed: setup.py pyproject.toml $(wildcard rcbht_monitor/taxonomy/*.py)
@@ -68,6 +68,11 @@ operator: setup
 # x10 and x0.1, and the CV balanced accuracy with each threshold set (about 20 minutes)
 calibrate-check: setup
 	$(BIN)/python benchmarks/calibration.py $(SHARED)/data/hiro_snap --repeats 5
+
+# a new team's learning curve: 5/10/20/all successes x 0/2/5/10/20 failures, 5 seeds, the
+# successes held out by session; dev SIM and the synthetic task (about 30 minutes on 2 cores)
+learning-curve: setup
+	$(BIN)/python benchmarks/learning_curve.py $(SHARED)/data/hiro_snap --seeds 5 --out out/learning_curve
 
 clean:
 	rm -rf $(VENV) .venv-colcon .venv-oldstack .ros_log .pytest_cache *.egg-info build *.so \
