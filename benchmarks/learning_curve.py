@@ -3,14 +3,16 @@ trained on 5 / 10 / 20 / all successes x 0 / 2 / 5 / 10 / 20 failures, >= 5 seed
 successes held out by recording session (:mod:`rcbht_monitor.evaluation.learning_curve`),
 on the HIRO dev data (SIM: its two sessions of 13 and 16 successes held out in turn; REAL
 has one session of successes, which cannot be held out by session) and on the synthetic
-press_fit_demo task (``rcbht demo-task``'s trials: two sessions of 12 successes and 12
-failures, regenerated here in memory). Prints a table per task and the success-only target.
+press_fit_demo task (``rcbht demo-task``'s trials, generated here in memory: two sessions
+of 20 successes and 20 failures). Prints a table per task and the success-only target.
 
     python benchmarks/learning_curve.py [DATA] [--seeds 5] [--quick] [--cache FILE]
-                                        [--out DIR] [--no-dev] [--no-synthetic]
+                                        [--sweep 0.02,0.05,0.1] [--out DIR] [--no-dev]
+                                        [--no-synthetic]
 
 DATA: the HIRO dev data (default ../shared/data/hiro_snap). ``--cache FILE``: the encoded dev
-trials are kept there (a local pickle, not a bundle) for the next run. ``--quick``: 2 seeds,
+trials are kept there (a local pickle, not a bundle) for the next run. ``--sweep``: the
+success-only trade-off, all successes trained for other false-alarm rates. ``--quick``: 2 seeds,
 5 / 10 successes x 0 / 2 failures, at most 40 test failures per cell, the inner-CV search
 off (the test runs it). About 10 minutes on 2 cores in full once encoded (encoding: 2 min)."""
 
@@ -73,19 +75,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", help="folder for learning_curve.json/.md and the plot")
     ap.add_argument("--no-dev", action="store_true")
     ap.add_argument("--no-synthetic", action="store_true")
-    ap.add_argument("--dev-trials", type=int, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--sweep", type=lambda v: [float(x) for x in v.split(",")],
+                    default=[0.02, 0.05, 0.1], help="success-only bundles of all successes "
+                    "trained for these --target-false-alarm rates (comma-separated; default "
+                    "0.02,0.05,0.1; empty with --quick)")
     args = ap.parse_args(argv)
     grid = dict(successes=(5, 10), failures=(0, 2), seeds=range(2), search=False,
                 max_test_failures=40) if args.quick else \
         dict(successes=lc.SUCCESSES, failures=lc.FAILURES, seeds=range(args.seeds))
+    if args.quick:
+        args.sweep = []
     results, lines = {}, []
     tasks = []
     if not args.no_dev and Path(args.data).is_dir():
         enc = dev_trials(args.data, args.cache)
-        if args.dev_trials:  # the test: a few trials of each kind
-            from rcbht_monitor.features.labels import label_of
-            enc = [e for e in enc if label_of(e.trial) == 0] + \
-                [e for e in enc if label_of(e.trial) == 1][:args.dev_trials]
         sim = [f for f in lc.success_folds(enc) if f.startswith("SIM")]
         tasks.append(("HIRO dev data (SIM)", load_config("online"), enc, sim))
     elif not args.no_dev:
@@ -100,6 +103,12 @@ def main(argv: list[str] | None = None) -> int:
                                 **grid)
         results[title] = res
         lines += lc.table(res, title) + [""] + lc.targets(res) + [""]
+        if args.sweep:
+            sweep = lc.target_sweep(enc, cfg, args.sweep, seeds=grid["seeds"], folds=folds,
+                                    progress=lambda s: print("  " + s, flush=True))
+            res["target_sweep"] = sweep
+            lines += [f"success-only, all successes, by target ({title}):", "",
+                      *lc.sweep_table(sweep), ""]
     print("\n".join(lines))
     if args.out:
         out = Path(args.out)

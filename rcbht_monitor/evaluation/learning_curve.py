@@ -108,9 +108,12 @@ def learning_curve(encoded: Sequence[EncodedTrial], cfg: TaxonomyConfig,
                    folds: Sequence[str] | None = None, search: bool = True,
                    max_test_failures: int | None = None,
                    train: Callable[..., ModelBundle] | None = None,
-                   progress: Callable[[str], None] = lambda s: None) -> dict[str, Any]:
+                   progress: Callable[[str], None] = lambda s: None,
+                   target: float | None = None) -> dict[str, Any]:
     """Every cell of the grid (successes x failures), pooled over folds and seeds: its
-    figures (:func:`cell_figures`) and the training counts it got (mean, min)."""
+    figures (:func:`cell_figures`) and the training counts it got (mean, min);
+    ``target``: the trial-level false-alarm rate the bundles are trained for (None: the
+    default of each kind, as ``rcbht train``)."""
     from rcbht_monitor.learn.training import train_bundle
 
     train = train or train_bundle
@@ -125,7 +128,7 @@ def learning_curve(encoded: Sequence[EncodedTrial], cfg: TaxonomyConfig,
                     labels = [label_of(e.trial) for e in tr]
                     counts.append((labels.count(0), sum(labels)))
                     bundle = train(tr, cfg, seed=seed, search=search, failure_classes=False,
-                                   anytime=False)
+                                   anytime=False, target_false_alarm=target)
                     recs += records(bundle, te, k)
             got = np.array(counts)
             key = f"{'all' if n_s is None else n_s}x{n_f}"
@@ -135,6 +138,31 @@ def learning_curve(encoded: Sequence[EncodedTrial], cfg: TaxonomyConfig,
                           "failures_mean": float(got[:, 1].mean()), **cell_figures(recs)}
             progress(f"{key}: " + format_cell(cells[key]))
     return {"folds": folds, "seeds": list(seeds), "cells": cells}
+
+
+def target_sweep(encoded: Sequence[EncodedTrial], cfg: TaxonomyConfig,
+                 targets: Sequence[float], successes: int | None = None,
+                 seeds: Sequence[int] = range(5), folds: Sequence[str] | None = None,
+                 progress: Callable[[str], None] = lambda s: None) -> dict[str, Any]:
+    """Success-only bundles (``successes`` successes, no failure) trained for each
+    trial-level false-alarm ``target`` (``rcbht train --target-false-alarm``): the
+    trade-off between failures alarmed and false alarms on held-out sessions."""
+    out = {}
+    for t in targets:
+        res = learning_curve(encoded, cfg, [successes], [0], seeds, folds, target=t)
+        out[str(t)] = next(iter(res["cells"].values()))
+        progress(f"target {t:g}: " + format_cell(out[str(t)]))
+    return out
+
+
+def sweep_table(sweep: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """A markdown table of a :func:`target_sweep`."""
+    lines = ["| --target-false-alarm | failures alarmed | false alarms | uncertain |",
+             "|---|---|---|---|"]
+    for t, c in sweep.items():
+        lines.append(f"| {t} | {_pct(c['alarmed_share'])} | {_pct(c['false_alarm_rate'])} | "
+                     f"{_pct(c['uncertain_share'])} |")
+    return lines
 
 
 def _pct(x: float | None) -> str:
