@@ -12,7 +12,8 @@ on the held-out session's successes and every failure it did not train on. The t
 latched alarm and the figures are those of :mod:`~rcbht_monitor.evaluation.operator`: false
 alarms on the held-out successes, failures alarmed, the uncertain share of the checkpoint
 verdicts, and when the alarm rises (median message time from the trial's first sample, and
-median fraction of the trial, over the failures it alarms).
+median fraction of the trial, over the failures it alarms); *flagged*: trials whose alarm
+rose or that had an uncertain (WARN) verdict, among failures and held-out successes.
 """
 
 from __future__ import annotations
@@ -91,15 +92,25 @@ def records(bundle: ModelBundle, test: Iterable[EncodedTrial], fold: int = -1
     return out
 
 
+def _flagged(r: TrialRecord) -> bool:
+    """Whether a trial's alarm rose or one of its verdicts was uncertain (WARN: "check
+    this assembly")."""
+    return r.outcome()["alarm"] or any(d.uncertain for d in r.decisions)
+
+
 def cell_figures(recs: Sequence[TrialRecord]) -> dict[str, Any]:
-    """The figures of one cell: :func:`summarise_records`' and the median alarm time (s)."""
+    """The figures of one cell: :func:`summarise_records`', the median alarm time (s), and
+    the trials flagged (:func:`_flagged`) among failures and successes."""
     s = summarise_records(recs)
     times = [o["alarm_t"] for r in recs if r.label == 1
              for o in [r.outcome()] if o["alarm"]]
+    flagged = {y: [_flagged(r) for r in recs if r.label == y] for y in (0, 1)}
     return {k: s[k] for k in ("successes", "failures", "false_alarms", "false_alarm_rate",
                               "alarmed", "alarmed_share", "uncertain_share",
                               "fraction_median")} | \
-        {"alarm_t_median": float(np.median(times)) if times else None}
+        {"alarm_t_median": float(np.median(times)) if times else None,
+         "failures_flagged": float(np.mean(flagged[1])) if flagged[1] else None,
+         "successes_flagged": float(np.mean(flagged[0])) if flagged[0] else None}
 
 
 def learning_curve(encoded: Sequence[EncodedTrial], cfg: TaxonomyConfig,
@@ -157,11 +168,12 @@ def target_sweep(encoded: Sequence[EncodedTrial], cfg: TaxonomyConfig,
 
 def sweep_table(sweep: Mapping[str, Mapping[str, Any]]) -> list[str]:
     """A markdown table of a :func:`target_sweep`."""
-    lines = ["| --target-false-alarm | failures alarmed | false alarms | uncertain |",
-             "|---|---|---|---|"]
+    lines = ["| --target-false-alarm | failures alarmed | false alarms | uncertain | "
+             "flagged: failures / successes |", "|---|---|---|---|---|"]
     for t, c in sweep.items():
         lines.append(f"| {t} | {_pct(c['alarmed_share'])} | {_pct(c['false_alarm_rate'])} | "
-                     f"{_pct(c['uncertain_share'])} |")
+                     f"{_pct(c['uncertain_share'])} | {_pct(c['failures_flagged'])} / "
+                     f"{_pct(c['successes_flagged'])} |")
     return lines
 
 
@@ -175,7 +187,8 @@ def format_cell(c: Mapping[str, Any]) -> str:
     return (f"{c['successes_mean']:.1f} successes, {c['failures_mean']:.1f} failures: "
             f"alarmed {_pct(c['alarmed_share'])} of {c['failures']}, false alarms "
             f"{_pct(c['false_alarm_rate'])} of {c['successes']}, uncertain "
-            f"{_pct(c['uncertain_share'])}, first alarm at "
+            f"{_pct(c['uncertain_share'])}, failures flagged {_pct(c['failures_flagged'])}, "
+            f"successes flagged {_pct(c['successes_flagged'])}, first alarm at "
             f"{'-' if t is None else f'{t:.2f} s'} (median)")
 
 
@@ -184,13 +197,15 @@ def table(result: Mapping[str, Any], title: str) -> list[str]:
     lines = [f"### {title}", "", f"held-out sessions {', '.join(result['folds'])}; seeds "
              f"{len(result['seeds'])}", "",
              "| successes | failures | failures alarmed | false alarms | uncertain | "
-             "first alarm (median s) |", "|---|---|---|---|---|---|"]
+             "flagged: failures / successes | first alarm (median s) |",
+             "|---|---|---|---|---|---|---|"]
     for c in result["cells"].values():
         t = c["alarm_t_median"]
         asked = "all" if c["successes_asked"] is None else c["successes_asked"]
         lines.append(f"| {asked} ({c['successes_mean']:.1f}) | {c['failures_asked']} | "
                      f"{_pct(c['alarmed_share'])} | {_pct(c['false_alarm_rate'])} | "
-                     f"{_pct(c['uncertain_share'])} | {'-' if t is None else f'{t:.2f}'} |")
+                     f"{_pct(c['uncertain_share'])} | {_pct(c['failures_flagged'])} / "
+                     f"{_pct(c['successes_flagged'])} | {'-' if t is None else f'{t:.2f}'} |")
     return lines
 
 
