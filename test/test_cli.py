@@ -251,7 +251,10 @@ def test_train_and_predict_on_labelled_bags_as_on_the_hiro_folders(data_dir, tmp
     for g, w in zip(got, want):
         assert (g["checkpoint"], g["verdict"], g["failure_class"]) == \
             (w["checkpoint"], w["verdict"], w["failure_class"])
-        assert g["p_failure"] == pytest.approx(w["p_failure"], abs=1e-6)
+        assert g["decision"] == w["decision"]
+        if w["decision"] == "supervised":  # a success-only score is calibrated across
+            # recording groups: the folders' sessions, the bags here (docs/first-day.md)
+            assert g["p_failure"] == pytest.approx(w["p_failure"], abs=1e-6)
     # --labels alone gives the same trials to predict; evaluate --model scores them
     assert _json(capsys, ["predict", "--task", str(task.path), "--labels", str(labels),
                           "--model", str(tmp_path / "bags.npz"), "--json"]) == got
