@@ -15,19 +15,20 @@ numpy alone (the training rows ship in the bundle), and it is the novelty the su
 verdicts already report. The log makes the distances of checkpoints with different feature
 counts and spreads comparable, so that one threshold on ``z`` serves every checkpoint.
 
-**Calibration** (:func:`fit_success_only`): each training success is scored *out of sample*:
-against the successes of the other recording groups only (:func:`trial_groups`: the session
-of a dated name, else the bag, else the trial itself), in the scale they alone give, so that
-near-duplicates of one session do not make the scores optimistic (one group only: leave one
-trial out). A trial's statistic is the largest ``z`` over the checkpoints it reaches: the
+**Calibration** (:func:`fit_success_only`): each training success is scored *out of sample*
+(:func:`out_of_group_scores`): against the successes of the other recording groups
+(:func:`trial_groups`: the session of a dated name, else the bag, else the trial itself), in
+the scale they alone give, so that near-duplicates of one session do not make the scores
+optimistic -- when those are at least half of the successes, a reference near the bundle's in
+size; else (one group, or one holding most successes) against all the others, leave one out. A trial's statistic is the largest ``z`` over the checkpoints it reaches: the
 latched alarm rises at the first checkpoint whose ``z`` passes the threshold, so the
 trial-level false-alarm rate is that of the maximum. The failure threshold on ``z`` is the
-larger of the split-conformal quantile of the calibration maxima (rank ``ceil((n + 1) (1 -
-target))``; with fewer than ``1 / target - 1`` successes it does not exist and the largest
-maximum stands in) and a normal tail fitted to them (``mean + z_(1 - target) sd``: with 20
-successes the conformal rank alone cannot reach 2 %); ``warn`` is the largest calibration
-maximum when it lies below: between the two a checkpoint is ``uncertain`` (``weak-evidence``:
-unlike every success, less than the rate vouches for).
+normal tail fitted to the calibration maxima (``mean + z_(1 - target) sd``: with 20 successes
+a conformal rank cannot reach 2 %), raised to their split-conformal quantile (rank ``ceil((n
++ 1) (1 - target))``) when at least two successes lie above that rank (from 99 successes at
+2 %); ``warn`` is the normal tail at 5 x the target (at most 20 %): between the two a
+checkpoint is ``uncertain`` (``weak-evidence``: unlike the successes, less than the rate
+vouches for).
 
 **Verdict** (:meth:`SuccessOnlyDecision.decide`): ``failure`` at ``z >= threshold``, else
 ``uncertain`` at ``z >= warn``, else ``success``; ``novelty`` is the distance ``s``;
@@ -54,7 +55,7 @@ KIND = "success-only-knn"
 MIN_SUCCESSES = 3
 K_SUCCESS = 1  # the nearest success: with 5 successes of 2 sessions, k = 3 reaches across
 SIGMA_FLOOR = 0.05  # of the log scores: a checkpoint whose successes all score alike
-WARN_FACTOR = 5  # uncertain above the tail at 5 x the target
+WARN_FACTOR, WARN_CAP = 5, 0.2  # uncertain above the tail at 5 x the target (at most 20 %)
 TARGET_SUCCESS_ONLY = 0.02  # the default trial-level false-alarm rate of a success-only bundle
 
 
@@ -92,16 +93,18 @@ def _log(s: np.ndarray | float) -> np.ndarray:
 
 def trial_threshold(maxima: np.ndarray, target: float) -> tuple[float, float]:
     """``(warn, threshold)`` on ``z`` from the calibration successes' maxima (module
-    docstring)."""
+    docstring): the normal tail at ``target``, raised to the split-conformal quantile when
+    at least two calibration successes lie above its rank (a quantile that is the largest
+    maximum would follow one stray success)."""
     t = np.sort(np.asarray(maxima, float))
     n = len(t)
     rank = math.ceil((n + 1) * (1 - target))
-    conformal = float(t[rank - 1]) if rank <= n else -math.inf
+    conformal = float(t[rank - 1]) if rank <= n - 1 else -math.inf
     sd = float(t.std(ddof=1)) if n > 1 else 0.0
     z = NormalDist().inv_cdf
     tail = float(t.mean()) + z(1 - target) * sd if target > 0 else math.inf
     threshold = max(conformal, tail)
-    warn = float(t.mean()) + z(1 - min(WARN_FACTOR * target, 0.5)) * sd
+    warn = float(t.mean()) + z(1 - min(WARN_FACTOR * target, WARN_CAP)) * sd
     return min(warn, threshold), threshold
 
 
