@@ -23,7 +23,7 @@ from rcbht_monitor.nodes.processes import ready_counts, stop_processes, wait_for
 NODES = ("primitive_segmenter", "behavior_composer", "anytime_composer", "failure_monitor")
 STATE_PATH = ("primitive_segmenter", "behavior_composer", "failure_monitor")
 KEYS = ("trial", "checkpoint", "verdict", "p_failure", "failure_class", "outcome", "novelty",
-        "uncertain_reason")
+        "uncertain_reason", "decision")
 PARAMS = monitor_params()
 
 
