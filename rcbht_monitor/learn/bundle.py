@@ -1,7 +1,9 @@
 """The model bundle: one classifier per checkpoint with its decision thresholds and novelty
 reference (:mod:`~rcbht_monitor.learn.uncertainty`: outcome success, failure or uncertain),
 the failure-pattern model and the anytime model as plain arrays, plus the feature layout, the
-taxonomy profile, versions and SHA-256s.
+taxonomy profile, versions and SHA-256s. A checkpoint may decide success-only instead
+(:mod:`~rcbht_monitor.learn.success_only`: no classifier, its successes' rows and thresholds;
+format :data:`FORMAT_SUCCESS_ONLY`); every verdict says which kind of decision made it.
 
 A bundle file is a zip of ``meta.json`` and one ``.npy`` array per fitted field (numpy's own
 format, read with ``allow_pickle=False``): loading runs no code, and scoring needs numpy alone
@@ -122,7 +124,7 @@ class ModelBundle:
         ``novelty`` and ``uncertain_reason`` (None unless uncertain), and ``decision``,
         which kind of decision made it: ``supervised`` (the checkpoint's classifier) or
         ``success-only`` (:mod:`~rcbht_monitor.learn.success_only`: "unlike every success";
-        its ``p_failure`` is a score, 0.5 at the most unlike calibration success)."""
+        its ``p_failure`` is a score, 0.5 where its uncertain band starts)."""
         name = self.model_for(checkpoint)
         x = self.spec(name).from_summary(summary)
         if name in self.success_only:

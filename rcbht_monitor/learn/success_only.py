@@ -20,9 +20,10 @@ counts and spreads comparable, so that one threshold on ``z`` serves every check
 (:func:`trial_groups`: the session of a dated name, else the bag, else the trial itself), in
 the scale they alone give, so that near-duplicates of one session do not make the scores
 optimistic -- when those are at least half of the successes, a reference near the bundle's in
-size; else (one group, or one holding most successes) against all the others, leave one out. A trial's statistic is the largest ``z`` over the checkpoints it reaches: the
-latched alarm rises at the first checkpoint whose ``z`` passes the threshold, so the
-trial-level false-alarm rate is that of the maximum. The failure threshold on ``z`` is the
+size; else (one group, or one holding most successes) against all the others, leave one out.
+A trial's statistic is the largest ``z`` over the checkpoints it reaches: the latched alarm
+rises at the first checkpoint whose ``z`` passes the threshold, so the trial-level
+false-alarm rate is that of the maximum. The failure threshold on ``z`` is the
 normal tail fitted to the calibration maxima (``mean + z_(1 - target) sd``: with 20 successes
 a conformal rank cannot reach 2 %), raised to their split-conformal quantile (rank ``ceil((n
 + 1) (1 - target))``) when at least two successes lie above that rank (from 99 successes at
@@ -33,7 +34,7 @@ vouches for).
 **Verdict** (:meth:`SuccessOnlyDecision.decide`): ``failure`` at ``z >= threshold``, else
 ``uncertain`` at ``z >= warn``, else ``success``; ``novelty`` is the distance ``s``;
 ``p_failure`` is ``1 / (1 + exp(warn - z))`` -- not a probability of failure (no failure was
-seen): 0.5 at the most unlike calibration success, so that ``p_failure >= 0.5`` means, as for
+seen): 0.5 where the uncertain band starts, so that ``p_failure >= 0.5`` means, as for
 a supervised verdict, "leans to failure". A success-only bundle has no anytime model.
 """
 
