@@ -245,8 +245,9 @@ def _success_only_lines(dec: dict) -> list[str]:
             f"{100 * dec['target_false_alarm']:g} %): per checkpoint the standardised log "
             f"distance z to the nearest training success (k = {dec['k']}); failure at z >= "
             f"{dec['threshold']:.3f}, uncertain at z >= {dec['warn']:.3f}",
-            f"    calibrated {dec['calibration']} ({dec['groups']} groups of "
-            f"{dec['successes']} successes): {oos['false_alarms']} of them would alarm, "
+            f"    calibrated out of sample on {dec['successes']} successes of "
+            f"{dec['groups']} recording groups ({dec['out_of_group']} against the other "
+            f"groups, the rest leave one out): {oos['false_alarms']} of them would alarm, "
             f"{oos['uncertain_trials']} be uncertain; no anytime alarm (held-out figures: "
             "benchmarks/learning_curve.py, docs/first-day.md)"]
 

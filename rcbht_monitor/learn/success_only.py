@@ -81,11 +81,18 @@ def out_of_group_scores(X: np.ndarray, groups: Sequence[str], k: int) -> np.ndar
     X = np.asarray(X, float)
     g = np.asarray(groups)
     out = NoveltyScorer.of(X, k).leave_one_out()
-    for name in sorted(set(g.tolist())):
+    for name in sorted(set(g[out_of_group(groups, k)].tolist())):
         mine = g == name
-        if (~mine).sum() >= max(len(X) / 2, k):
-            out[mine] = NoveltyScorer.of(X[~mine], k).scores(X[mine])
+        out[mine] = NoveltyScorer.of(X[~mine], k).scores(X[mine])
     return out
+
+
+def out_of_group(groups: Sequence[str], k: int) -> np.ndarray:
+    """Which rows :func:`out_of_group_scores` scores against the other groups (the rest:
+    leave one out)."""
+    g = np.asarray(groups)
+    others = np.array([(g != x).sum() for x in g.tolist()])
+    return others >= max(len(g) / 2, k)
 
 
 def _log(s: np.ndarray | float) -> np.ndarray:
@@ -244,8 +251,8 @@ def fit_success_only(raw: Mapping[str, tuple[np.ndarray, np.ndarray]], groups: S
     meta = {"kind": "success-only", "target_false_alarm": target, "k": k,
             "score": "z = (log kNN distance - mu) / sigma, per checkpoint",
             "warn": round(warn, 9), "threshold": round(thr, 9),
-            "calibration": "leave one group out" if n_groups > 1 else "leave one trial out",
             "groups": n_groups, "successes": len(groups),
+            "out_of_group": int(out_of_group(groups, k).sum()),
             "out_of_sample": {"false_alarms": int((maxima >= thr).sum()),
                               "uncertain_trials": int(((maxima >= warn) &
                                                        (maxima < thr)).sum())}}

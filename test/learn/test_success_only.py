@@ -64,7 +64,8 @@ def test_success_only_bundle_decides_unlike_every_success(success_only, cfg, tri
     assert set(b.success_only) == set(cfg.task.checkpoints) and not b.models
     assert b.anytime is None and b.failure_model is None
     assert b.meta["decision"]["kind"] == "success-only"
-    assert b.meta["decision"]["calibration"] == "leave one group out"  # two bags
+    assert b.meta["decision"]["groups"] == 2  # two bags of 6: each against the other
+    assert b.meta["decision"]["out_of_group"] == b.meta["decision"]["successes"] == 12
     path = tmp_path / "so.npz"
     b.save(path)
     with zipfile.ZipFile(path) as zf:
@@ -165,3 +166,35 @@ def test_trial_threshold_conformal_rank_and_normal_tail():
     many = rng.normal(size=2000)
     _, thr = trial_threshold(many, 0.02)
     assert np.mean(many >= thr) <= 0.02 + 1e-9
+
+
+def test_first_day_walkthrough_as_written(tmp_path, capsys):
+    """docs/first-day.md: the demo task's successes alone train a success-only bundle that
+    predict runs on both sessions; a labels file of failures only is refused."""
+    from rcbht_monitor import cli
+
+    demo = tmp_path / "demo"
+    assert cli.main(["demo-task", str(demo)]) == 0
+    rows = (demo / "labels.csv").read_text().splitlines()
+    (demo / "successes.csv").write_text("\n".join([rows[0]] + [r for r in rows[1:]
+                                                               if ",success" in r]) + "\n")
+    (demo / "failures.csv").write_text("\n".join([rows[0]] + [r for r in rows[1:]
+                                                              if ",failure" in r]) + "\n")
+    task = str(demo / "task.yaml")
+    capsys.readouterr()
+    assert cli.main(["train", "--task", task, "--labels", str(demo / "successes.csv"), "-o",
+                     str(demo / "day1.npz"), "--quiet"]) == 0
+    out, err = capsys.readouterr()
+    assert "note: no failure labelled: a success-only bundle" in err
+    assert "success-only: unlike every success" in out and "12 successes of 2" in out
+    assert cli.main(["predict", "--task", task, "--model", str(demo / "day1.npz"),
+                     str(demo / "bags"), "--json"]) == 0
+    verdicts = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    assert {v["decision"] for v in verdicts} == {"success-only"}
+    alarmed = {v["trial"] for v in verdicts if v["outcome"] == "failure"}
+    failures = {r.split(",")[0] for r in rows[1:] if ",failure" in r}
+    assert alarmed == failures  # the training successes never alarm; every failure does
+    assert cli.main(["train", "--task", task, "--labels", str(demo / "failures.csv"), "-o",
+                     str(demo / "x.npz"), "--quiet"]) == 2
+    assert "training needs successes: got 12 failures and no success" in \
+        capsys.readouterr().err
