@@ -88,6 +88,7 @@ def _check_classes(encoded: list, cfg) -> list[str]:
     from collections import Counter
 
     from rcbht_monitor.features.labels import label_of
+    from rcbht_monitor.learn.success_only import MIN_SUCCESSES
     from rcbht_monitor.learn.training import MIN_PER_CLASS, check_outcomes
 
     def counts(name: str) -> dict[str, int]:
@@ -105,8 +106,10 @@ def _check_classes(encoded: list, cfg) -> list[str]:
         if min(c.values()) < MIN_PER_CLASS:
             out.append(f"{name} ({c['success']} successes, {c['failure']} failures reach it)")
     if out:
+        how = ("decide success-only (too few failures for a classifier)"
+               if end["success"] >= MIN_SUCCESSES else "fall back to the end classifier")
         return [f"note: a checkpoint needs {MIN_PER_CLASS} trials of each class reaching it; "
-                f"these fall back to the end classifier: {'; '.join(out)}"]
+                f"these {how}: {'; '.join(out)}"]
     return []
 
 
@@ -194,7 +197,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         print("  " + anytime_policy_line(meta["anytime"]))
     dec = meta["decision"]
     lines = _success_only_lines(dec) if dec.get("kind") == "success-only" else \
-        _decision_lines(dec) + (_success_only_lines(dec["success_only"])
+        _decision_lines(dec) + (_success_only_lines(dec["success_only"], mixed=True)
                                 if dec.get("success_only") else [])
     for line in lines:
         print(line)
@@ -238,18 +241,20 @@ def _decision_lines(dec: dict) -> list[str]:
     return lines
 
 
-def _success_only_lines(dec: dict) -> list[str]:
-    """What ``rcbht train`` says about a success-only decision policy."""
+def _success_only_lines(dec: dict, mixed: bool = False) -> list[str]:
+    """What ``rcbht train`` says about a success-only decision policy (``mixed``: of the
+    checkpoints the labels do not support, beside supervised ones)."""
     oos = dec["out_of_sample"]
-    return [f"  success-only decisions (target trial-level false alarms "
+    which = f" of {', '.join(dec['checkpoints'])}" if mixed else ""
+    return [f"  success-only decisions{which} (target trial-level false alarms "
             f"{100 * dec['target_false_alarm']:g} %): per checkpoint the standardised log "
             f"distance z to the nearest training success (k = {dec['k']}); failure at z >= "
             f"{dec['threshold']:.3f}, uncertain at z >= {dec['warn']:.3f}",
             f"    calibrated out of sample on {dec['successes']} successes of "
             f"{dec['groups']} recording groups ({dec['out_of_group']} against the other "
             f"groups, the rest leave one out): {oos['false_alarms']} of them would alarm, "
-            f"{oos['uncertain_trials']} be uncertain; no anytime alarm (held-out figures: "
-            "benchmarks/learning_curve.py, docs/first-day.md)"]
+            f"{oos['uncertain_trials']} be uncertain{'' if mixed else '; no anytime alarm'} "
+            "(held-out figures: benchmarks/learning_curve.py, docs/first-day.md)"]
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:

@@ -241,7 +241,7 @@ def test_train_and_predict_on_labelled_bags_as_on_the_hiro_folders(data_dir, tmp
     assert cli.main(["train", "--task", str(task.path), "--labels", str(labels), "-o",
                      str(tmp_path / "bags.npz"), *fast]) == 0
     out = capsys.readouterr()
-    assert "failure patterns: " in out.out and "fall back to the end classifier" in out.err
+    assert "failure patterns: " in out.out and "these decide success-only" in out.err
     want = _json(capsys, ["predict", *map(str, (t.path for t in trials)), "--model",
                           str(tmp_path / "hiro.npz"), "--json"])
     got = _json(capsys, ["predict", str(bags), "--task", str(task.path), "--model",

@@ -229,17 +229,18 @@ def mix_success_only(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
     thresholds; the success-only decision, whose reference holds successes only): it turns
     success-only when that catches more of them than the supervised one by more than the
     noise (``sqrt`` of the failures reaching it). The success-only thresholds are then
-    calibrated over the checkpoints that use them, for the same trial-level ``target``.
-    Fewer than ``MIN_SUCCESSES`` successes: none."""
+    calibrated over the checkpoints that use them, for the same trial-level ``target``. A
+    checkpoint fewer than ``MIN_SUCCESSES`` successes reach keeps its supervised decision."""
     specs = specs or default_specs(cfg.task.checkpoints)
-    if sum(label_of(e.trial) == 0 for e in encoded) < MIN_SUCCESSES:
-        return {}
     raw, succ = _success_rows(encoded, cfg, specs)
+    able = [c for c in cfg.task.checkpoints if len(raw[c][1]) >= MIN_SUCCESSES]
+    if not able:
+        return {}
     groups = trial_groups([encoded[i].trial for i in succ])
-    trial_wide, _ = fit_success_only(raw, groups, target)
+    trial_wide, _ = fit_success_only({c: raw[c] for c in able}, groups, target)
     view, _ = training_view(encoded, models, info, anytime_oof)
     chosen, why = [], {}
-    for name in cfg.task.checkpoints:
+    for name in able:
         if info[name]["fallback"]:
             chosen.append(name)
             why[name] = "falls back: no out-of-fold support"
