@@ -4,7 +4,7 @@ successes held out by recording session (:mod:`rcbht_monitor.evaluation.learning
 on the HIRO dev data (SIM: its two sessions of 13 and 16 successes held out in turn; REAL
 has one session of successes, which cannot be held out by session) and on the synthetic
 press_fit_demo task (``rcbht demo-task``'s trials, generated here in memory: two sessions
-of 20 successes and 20 failures). Prints a table per task and the success-only target.
+of 30 successes and 30 failures). Prints a table per task and the success-only target.
 
     python benchmarks/learning_curve.py [DATA] [--seeds 5] [--quick] [--cache FILE]
                                         [--sweep 0.02,0.05,0.1] [--out DIR] [--no-dev]
@@ -94,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     elif not args.no_dev:
         print(f"no dev data at {args.data}: the synthetic task only", file=sys.stderr)
     if not args.no_synthetic:
-        cfg, enc = synthetic_trials(12 if args.quick else 40)
+        cfg, enc = synthetic_trials(12 if args.quick else 60)
         tasks.append(("synthetic press_fit_demo", cfg, enc, None))
     for title, cfg, enc, folds in tasks:
         print(f"== {title}", flush=True)
