@@ -78,7 +78,8 @@ def test_training_adds_the_copies_to_the_checkpoint_classifiers(few):
     assert bundle.meta["training"]["trials"] == len(few)
     for name, info in bundle.meta["checkpoints"].items():
         assert info["trained_on"] == plain.meta["checkpoints"][name]["trained_on"]
-        if not info["fallback"]:  # its trials' copies that reach the checkpoint
+        if not info["fallback"] and info.get("decision") != "success-only":
+            # its own classifier: its trials' copies that reach the checkpoint
             reach = [c for c in copies if name in c.checkpoints]
             assert info["augmented_rows"] == len(reach) > 0
     # same shape of model, other fitted numbers (the copies are training rows)
