@@ -460,3 +460,30 @@ def test_nice_applies_to_every_thread_of_the_process():
     bad = _spawn("failure_monitor", "-p", "realtime_priority:=120", domain=domain)
     out, _ = bad.communicate(timeout=30)
     assert bad.returncode != 0 and "realtime_priority" in out and "0-99" in out
+
+
+def test_success_only_bundle_over_dds(ros, data_dir, tmp_path):
+    """A bundle trained on successes alone (docs/first-day.md): the failure monitor runs it
+    unchanged, its verdicts equal predict's with `decision` success-only, and a failure unlike
+    every success latches the alarm."""
+    from rcbht_monitor.features.checkpoints import encode_trials
+    from rcbht_monitor.learn.bundle import load_bundle
+    from rcbht_monitor.learn.training import train_bundle
+    from rcbht_monitor.taxonomy import load_config
+
+    cfg = load_config("online")
+    successes = pick(data_dir, {"SIM_HIRO_ONE_SA_SUCCESS": 12})
+    path = tmp_path / "day1.npz"
+    train_bundle(encode_trials(successes, cfg), cfg).save(path)
+    folders = [successes[0], data_dir / "SIM_HIRO_ONE_SA_ERROR_CHARAC" / "XX+x0.0074"]
+    want = expected(load_bundle(path), folders)
+    got, alarms = listen(ros)
+    ros.add(*build(ros.context, {"wrench_player": {"trial": os.pathsep.join(map(str, folders)),
+                                                   "rate": 4.0, "start_delay": 0.5},
+                                 "failure_monitor": {"model": str(path)}}))
+    assert ros.spin_until(lambda: len(got) >= len(want), timeout=60), (len(got), len(want))
+    assert split(got) == split(want)
+    assert {v["decision"] for v in got} == {"success-only"}
+    assert any(v["outcome"] == "failure" for v in want if v["trial"].endswith("XX+x0.0074"))
+    ros.spin_until(lambda: bool(alarms) and alarms[-1], timeout=5)
+    assert alarms and alarms[-1]
