@@ -112,7 +112,8 @@ def trial_threshold(maxima: np.ndarray, target: float) -> tuple[float, float]:
     z = NormalDist().inv_cdf
     tail = float(t.mean()) + z(1 - target) * sd if target > 0 else math.inf
     threshold = max(conformal, tail)
-    warn = float(t.mean()) + z(1 - min(WARN_FACTOR * target, WARN_CAP)) * sd
+    q = min(WARN_FACTOR * target, WARN_CAP)
+    warn = float(t.mean()) + z(1 - q) * sd if q > 0 else math.inf
     return min(warn, threshold), threshold
 
 

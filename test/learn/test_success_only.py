@@ -5,6 +5,7 @@ them naming the format; the online cores give the verdicts predict gives."""
 from __future__ import annotations
 
 import json
+import math
 import re
 import zipfile
 
@@ -158,6 +159,7 @@ def test_out_of_group_scores_fall_back_to_leave_one_out_for_a_dominant_group():
 
 
 def test_trial_threshold_conformal_rank_and_normal_tail():
+    assert trial_threshold(np.arange(5.0), 0.0) == (math.inf, math.inf)  # never alarm
     rng = np.random.default_rng(1)
     few = rng.normal(size=20)  # too few for a 2 % conformal rank: the normal tail
     warn, thr = trial_threshold(few, 0.02)
