@@ -88,29 +88,33 @@ def _inputs(args: argparse.Namespace, paths: list[str], cfg, outcome: str | None
 
 def _check_classes(encoded: list, cfg) -> list[str]:
     """Lines saying which checkpoints fall back to the end classifier for too few trials of a
-    class. Raises ValueError when ``end`` lacks a class (nothing can be trained)."""
+    class, or that the bundle is success-only (no failure labelled). Raises ValueError when
+    nothing can be trained (no success, or no failure and too few successes)."""
     from collections import Counter
 
     from rcbht_monitor.features.labels import label_of
-    from rcbht_monitor.learn.training import MIN_PER_CLASS
+    from rcbht_monitor.learn.success_only import MIN_SUCCESSES
+    from rcbht_monitor.learn.training import MIN_PER_CLASS, check_outcomes
 
     def counts(name: str) -> dict[str, int]:
         c = Counter(label_of(e.trial) for e in encoded if name in e.checkpoints)
         return {"success": c[0], "failure": c[1]}
 
+    check_outcomes(encoded)
     end = counts("end")
-    if not min(end.values()):
-        raise ValueError(f"training needs at least one success and one failure trial; got "
-                         f"{end['success']} successes and {end['failure']} failures (label "
-                         "more trials)")
+    if not end["failure"]:
+        return [f"note: no failure labelled: a success-only bundle ({end['success']} "
+                "successes; a checkpoint unlike every success is a failure; no anytime alarm)"]
     out = []
     for name in cfg.task.states:
         c = counts(name)
         if min(c.values()) < MIN_PER_CLASS:
             out.append(f"{name} ({c['success']} successes, {c['failure']} failures reach it)")
     if out:
+        how = ("decide success-only (too few failures for a classifier)"
+               if end["success"] >= MIN_SUCCESSES else "fall back to the end classifier")
         return [f"note: a checkpoint needs {MIN_PER_CLASS} trials of each class reaching it; "
-                f"these fall back to the end classifier: {'; '.join(out)}"]
+                f"these {how}: {'; '.join(out)}"]
     return []
 
 

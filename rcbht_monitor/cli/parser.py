@@ -40,6 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
         SENSOR_FORCE_NOISE,
         SENSOR_MOMENT_NOISE,
     )
+    from rcbht_monitor.learn.success_only import TARGET_SUCCESS_ONLY
     from rcbht_monitor.learn.uncertainty import MIN_CONFIDENCE, TARGET_FALSE_ALARM
     from rcbht_monitor.taxonomy.calibration import RULES
 
@@ -142,12 +143,14 @@ def build_parser() -> argparse.ArgumentParser:
                          "trial (robustness to sensor noise and rate: "
                          f"rcbht_monitor/learn/augment.py; {COPIES} is what docs/evaluation.md "
                          "measures); default 0: none")
-    tr.add_argument("--target-false-alarm", type=float, default=TARGET_FALSE_ALARM,
+    tr.add_argument("--target-false-alarm", type=float, default=None,
                     metavar="RATE",
                     help="trial-level false-alarm rate the confident-failure thresholds are "
                          "fitted for, jointly over the checkpoints and the anytime alarm, on "
                          "out-of-fold scores of the training trials (default "
-                         f"{TARGET_FALSE_ALARM}); below the thresholds a verdict is uncertain")
+                         f"{TARGET_FALSE_ALARM}; a success-only bundle, trained without "
+                         f"failures: on leave-one-session-out scores, default "
+                         f"{TARGET_SUCCESS_ONLY}); below the thresholds a verdict is uncertain")
     tr.add_argument("--min-confidence", type=float, default=MIN_CONFIDENCE, metavar="P",
                     help="the lowest p_failure a confident failure verdict may have, whatever "
                          f"the fit gives (default {MIN_CONFIDENCE}; higher: more uncertain "
