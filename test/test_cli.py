@@ -239,7 +239,7 @@ def test_train_and_predict_on_labelled_bags_as_on_the_hiro_folders(data_dir, tmp
     assert cli.main(["train", "--task", str(task.path), "--labels", str(labels), "-o",
                      str(tmp_path / "bags.npz"), *fast]) == 0
     out = capsys.readouterr()
-    assert "failure patterns: " in out.out and "fall back to the end classifier" in out.err
+    assert "failure patterns: " in out.out and "these decide success-only" in out.err
     want = _json(capsys, ["predict", *map(str, (t.path for t in trials)), "--model",
                           str(tmp_path / "hiro.npz"), "--json"])
     got = _json(capsys, ["predict", str(bags), "--task", str(task.path), "--model",
@@ -249,7 +249,10 @@ def test_train_and_predict_on_labelled_bags_as_on_the_hiro_folders(data_dir, tmp
     for g, w in zip(got, want):
         assert (g["checkpoint"], g["verdict"], g["failure_class"]) == \
             (w["checkpoint"], w["verdict"], w["failure_class"])
-        assert g["p_failure"] == pytest.approx(w["p_failure"], abs=1e-6)
+        assert g["decision"] == w["decision"]
+        if w["decision"] == "supervised":  # a success-only score is calibrated across
+            # recording groups: the folders' sessions, the bags here (docs/first-day.md)
+            assert g["p_failure"] == pytest.approx(w["p_failure"], abs=1e-6)
     # --labels alone gives the same trials to predict; evaluate --model scores them
     assert _json(capsys, ["predict", "--task", str(task.path), "--labels", str(labels),
                           "--model", str(tmp_path / "bags.npz"), "--json"]) == got
@@ -284,8 +287,8 @@ def test_labels_template_and_training_errors(tmp_path, capsys):
         capsys.readouterr().err
     out.write_text("trial,outcome\nbags/run1#1,success\nbags/run1#3,success\n")
     assert cli.main([*train, "--labels", str(out)]) == 2
-    assert "training needs at least one success and one failure trial; got 2 successes and " \
-           "0 failures" in capsys.readouterr().err
+    assert "a success-only bundle (no failure labelled) needs at least 3 successes; got 2" \
+        in capsys.readouterr().err
     assert cli.main([*train, "--labels", str(out), str(tmp_path / "bags")]) == 2
     assert "found but not labelled" in capsys.readouterr().err
     assert cli.main(train) == 2

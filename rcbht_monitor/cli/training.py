@@ -43,7 +43,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     for name, info in meta["checkpoints"].items():
         c = info["trained_on"]
         how = ("falls back to the end classifier (too few trials of a class)"
-               if info["fallback"] else
+               if info["fallback"] else "success-only: unlike every success"
+               if info.get("decision") == "success-only" else
                f"{info['params'].get('svc__kernel')} SVM {info['params']}")
         print(f"  {name:<10} {c['success']:>4} successes {c['failure']:>4} failures  {how}")
     aug = meta["training"]["augment"]
@@ -55,7 +56,11 @@ def cmd_train(args: argparse.Namespace) -> int:
         print(f"  failure patterns: {len(meta['failure_classes']['classes'])} classes")
     if meta["anytime"]:
         print("  " + anytime_policy_line(meta["anytime"]))
-    for line in _decision_lines(meta["decision"]):
+    dec = meta["decision"]
+    lines = _success_only_lines(dec) if dec.get("kind") == "success-only" else \
+        _decision_lines(dec) + (_success_only_lines(dec["success_only"], mixed=True)
+                                if dec.get("success_only") else [])
+    for line in lines:
         print(line)
     print(f"wrote {args.output} (sha256 {sha})")
     return 0
@@ -95,6 +100,22 @@ def _decision_lines(dec: dict) -> list[str]:
                  f"{100 * oof['failures_alarmed']:.1f} % of {oof['failures']} (held-out figures: "
                  "benchmarks/uncertain.py, docs/evaluation.md)")
     return lines
+
+
+def _success_only_lines(dec: dict, mixed: bool = False) -> list[str]:
+    """What ``rcbht train`` says about a success-only decision policy (``mixed``: of the
+    checkpoints the labels do not support, beside supervised ones)."""
+    oos = dec["out_of_sample"]
+    which = f" of {', '.join(dec['checkpoints'])}" if mixed else ""
+    return [f"  success-only decisions{which} (target trial-level false alarms "
+            f"{100 * dec['target_false_alarm']:g} %): per checkpoint the standardised log "
+            f"distance z to the nearest training success (k = {dec['k']}); failure at z >= "
+            f"{dec['threshold']:.3f}, uncertain at z >= {dec['warn']:.3f}",
+            f"    calibrated out of sample on {dec['successes']} successes of "
+            f"{dec['groups']} recording groups ({dec['out_of_group']} against the other "
+            f"groups, the rest leave one out): {oos['false_alarms']} of them would alarm, "
+            f"{oos['uncertain_trials']} be uncertain{'' if mixed else '; no anytime alarm'} "
+            "(held-out figures: benchmarks/learning_curve.py, docs/first-day.md)"]
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:

@@ -5,6 +5,7 @@ anytime model, fitted with scikit-learn and exported as plain arrays
 from __future__ import annotations
 
 import hashlib
+import math
 import platform
 from collections import Counter
 from collections.abc import Callable, Iterable
@@ -20,11 +21,24 @@ from rcbht_monitor.features.labels import label_of
 from rcbht_monitor.features.prefix import prefix_tables
 from rcbht_monitor.features.stream import EVAL_PERIOD, grid_prefixes
 from rcbht_monitor.learn.augment import NoiseAugment, augmented
-from rcbht_monitor.learn.bundle import FORMAT, ModelBundle, feature_names_sha, taxonomy_fingerprint
+from rcbht_monitor.learn.bundle import (
+    FORMAT,
+    SUCCESS_ONLY,
+    ModelBundle,
+    feature_names_sha,
+    taxonomy_fingerprint,
+)
 from rcbht_monitor.learn.classifier import CheckpointClassifier
 from rcbht_monitor.learn.pattern_model import FailurePatternModel
 from rcbht_monitor.learn.prefix_model import PrefixModel
 from rcbht_monitor.learn.scoring import SvmScorer
+from rcbht_monitor.learn.success_only import (
+    MIN_SUCCESSES,
+    TARGET_SUCCESS_ONLY,
+    SuccessOnlyDecision,
+    fit_success_only,
+    trial_groups,
+)
 from rcbht_monitor.learn.uncertainty import (
     K_NEIGHBOURS,
     MARGIN_LOGIT,
@@ -143,17 +157,23 @@ def train_bundle(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int = 0
                  anytime_cache: str | Path | None = None,
                  progress: Callable[[Iterable], Iterable] = lambda it: it,
                  augment: NoiseAugment | None = None, n_jobs: int = 1,
-                 target_false_alarm: float = TARGET_FALSE_ALARM,
+                 target_false_alarm: float | None = None,
                  min_confidence: float = MIN_CONFIDENCE) -> ModelBundle:
     """Train every model of a bundle on ``encoded`` (see :func:`train_checkpoints`), and fit
     the decision thresholds for a trial-level false-alarm rate ``target_false_alarm``
-    (confident failures at ``p_failure >= min_confidence`` at least) on their out-of-fold
-    scores (:func:`fit_decision_policy`).
+    (None: ``TARGET_FALSE_ALARM``; confident failures at ``p_failure >= min_confidence`` at
+    least) on their out-of-fold scores (:func:`fit_decision_policy`). Without a failure
+    among ``encoded``: a success-only bundle (:func:`train_success_only`).
 
     ``augment``: the checkpoint classifiers also train on noisy copies of every trial
     (:mod:`~rcbht_monitor.learn.augment`, encoded over ``n_jobs`` processes); None or 0
     copies: on the trials only. The failure-pattern and anytime models never see copies.
     """
+    check_outcomes(encoded)
+    if not any(label_of(e.trial) for e in encoded):
+        return train_success_only(encoded, cfg, specs, target_false_alarm)
+    if target_false_alarm is None:
+        target_false_alarm = TARGET_FALSE_ALARM
     copies = augmented(encoded, cfg, augment, n_jobs) if augment and augment.copies else None
     models, info = train_checkpoints(encoded, cfg, seed, specs, search, progress, copies,
                                      augment.weight if copies else None)
@@ -163,26 +183,160 @@ def train_bundle(encoded: list[EncodedTrial], cfg: TaxonomyConfig, seed: int = 0
     anytime_oof = prefix_model.oof_alarm_ if prefix_model else np.zeros(len(encoded), bool)
     decisions, decision_meta = fit_decision_policy(encoded, models, info, anytime_oof,
                                                    target_false_alarm, min_confidence)
-    meta = {
+    success_only = mix_success_only(encoded, cfg, models, info, decisions, decision_meta,
+                                    anytime_oof, specs, target_false_alarm)
+    for name in success_only:
+        scorers.pop(name, None)
+        decisions.pop(name, None)
+    meta = _bundle_meta(encoded, cfg, info, decision_meta, seed,
+                        failure_model.summary() if failure_model else None,
+                        prefix_model.summary() if prefix_model else None,
+                        augment.to_dict() if copies else None)
+    return ModelBundle(meta, scorers, failure_model.scorer_ if failure_model else None,
+                       prefix_model.scorer_ if prefix_model else None, _config=cfg,
+                       decisions=decisions, success_only=success_only)
+
+
+def _success_rows(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
+                  specs: dict[str, FeatureSpec], only: Iterable[str] | None = None
+                  ) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], list[int]]:
+    """Per checkpoint (of ``only``, default all), the raw rows of the successes reaching it
+    and their indices among the successes; the successes' indices in ``encoded``."""
+    succ = [i for i, e in enumerate(encoded) if label_of(e.trial) == 0]
+    raw = {}
+    for name in (only if only is not None else cfg.task.checkpoints):
+        X, _, idx = _xy([encoded[i] for i in succ], name, specs[name])
+        raw[name] = (X.reshape(len(idx), -1), idx)
+    return raw, succ
+
+
+def _caught(outcomes: Iterable[str]) -> int:
+    return sum(o == "failure" for o in outcomes)
+
+
+def mix_success_only(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
+                     models: dict[str, CheckpointClassifier], info: dict[str, dict[str, Any]],
+                     decisions: dict[str, DecisionScorer], decision_meta: dict[str, Any],
+                     anytime_oof: np.ndarray, specs: dict[str, FeatureSpec] | None,
+                     target: float) -> dict[str, SuccessOnlyDecision]:
+    """Every label counts: the checkpoints whose supervised classifier the labels do not
+    support decide success-only instead (:mod:`~rcbht_monitor.learn.success_only`), and
+    their decisions; ``info`` and ``decision_meta`` are updated to say so.
+
+    A checkpoint that falls back to another's classifier (too few failures reach it) has no
+    out-of-fold support: success-only. Else the training failures reaching it are decided
+    both ways out of sample (the supervised classifier's inner-CV ``p_failure`` at its fitted
+    thresholds; the success-only decision, whose reference holds successes only): it turns
+    success-only when that catches more of them than the supervised one by more than the
+    noise (``sqrt`` of the failures reaching it). The success-only thresholds are then
+    calibrated over the checkpoints that use them, for the same trial-level ``target``. A
+    checkpoint fewer than ``MIN_SUCCESSES`` successes reach keeps its supervised decision."""
+    specs = specs or default_specs(cfg.task.checkpoints)
+    raw, succ = _success_rows(encoded, cfg, specs)
+    able = [c for c in cfg.task.checkpoints if len(raw[c][1]) >= MIN_SUCCESSES]
+    if not able:
+        return {}
+    groups = trial_groups([encoded[i].trial for i in succ])
+    trial_wide, _ = fit_success_only({c: raw[c] for c in able}, groups, target)
+    view, _ = training_view(encoded, models, info, anytime_oof)
+    chosen, why = [], {}
+    for name in able:
+        if info[name]["fallback"]:
+            chosen.append(name)
+            why[name] = "falls back: no out-of-fold support"
+            continue
+        fail = view.labels[view.rows[name]] == 1
+        X, _, _ = _xy(encoded, name, specs[name])
+        d = decisions[name].decision
+        sup = _caught(d.decide(float(p), float(n))[0] for p, n in
+                      zip(view.p[name][fail], view.novelty[name][fail]))
+        one = _caught(trial_wide[name].decide(x)[1] for x in X[fail])
+        why[name] = f"out of fold, failures caught: supervised {sup}, success-only {one}"
+        if one - sup > math.sqrt(max(int(fail.sum()), 1)):
+            chosen.append(name)
+    if not chosen:
+        return {}
+    raw, _ = _success_rows(encoded, cfg, specs, chosen)
+    mixed, meta = fit_success_only(raw, groups, target)
+    for name in chosen:
+        spec = specs[name]
+        info[name].update(spec=spec.to_dict(), fallback=None, decision=SUCCESS_ONLY,
+                          feature_names_sha256=feature_names_sha(spec.names(cfg.axes,
+                                                                            cfg.states)))
+        decision_meta["thresholds"].pop(name, None)
+    decision_meta["success_only"] = {**meta, "checkpoints": chosen, "why": why}
+    return mixed
+
+
+def _bundle_meta(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
+                 info: dict[str, dict[str, Any]], decision: dict[str, Any], seed: int,
+                 failure_classes: dict[str, Any] | None = None,
+                 anytime: dict[str, Any] | None = None,
+                 augment: dict[str, Any] | None = None) -> dict[str, Any]:
+    """A bundle's metadata: its task, taxonomy, checkpoints, models and training data."""
+    return {
         "format": FORMAT,
         "task": cfg.task.identity(),
         "taxonomy_profile": cfg.profile.name,
         "taxonomy_sha256": taxonomy_fingerprint(cfg),
         "axes": list(cfg.axes),
         "checkpoints": info,
-        "failure_classes": failure_model.summary() if failure_model else None,
-        "anytime": prefix_model.summary() if prefix_model else None,
-        "decision": decision_meta,
+        "failure_classes": failure_classes,
+        "anytime": anytime,
+        "decision": decision,
         "libraries": library_versions(),
         "training": {"trials": len(encoded),
                      "datasets": dict(sorted(Counter(e.trial.dataset for e in encoded).items())),
                      "outcomes": dict(sorted(Counter(e.trial.outcome for e in encoded).items())),
                      "seed": seed, "data_sha256": _fingerprint(encoded),
-                     "augment": augment.to_dict() if copies else None},
+                     "augment": augment},
     }
-    return ModelBundle(meta, scorers, failure_model.scorer_ if failure_model else None,
-                       prefix_model.scorer_ if prefix_model else None, _config=cfg,
-                       decisions=decisions)
+
+
+def check_outcomes(encoded: list[EncodedTrial]) -> None:
+    """Raises ``ValueError`` saying what is needed when ``encoded`` can train no bundle: no
+    success at all (only failures), or no failure and fewer than ``MIN_SUCCESSES``
+    successes (too few for a success-only bundle)."""
+    labels = [label_of(e.trial) for e in encoded]
+    n_fail = sum(labels)
+    n_succ = len(labels) - n_fail
+    if not n_succ:
+        raise ValueError(f"training needs successes: got {n_fail} failures and no success "
+                         f"(label at least {MIN_SUCCESSES} successful trials for a "
+                         "success-only bundle, or one success and one failure for a "
+                         "supervised one)")
+    if not n_fail and n_succ < MIN_SUCCESSES:
+        raise ValueError(f"a success-only bundle (no failure labelled) needs at least "
+                         f"{MIN_SUCCESSES} successes; got {n_succ} (record and label more "
+                         "successful trials, or label a failure too)")
+
+
+def train_success_only(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
+                       specs: dict[str, FeatureSpec] | None = None,
+                       target: float | None = None) -> ModelBundle:
+    """A success-only bundle (:mod:`~rcbht_monitor.learn.success_only`) from successes only:
+    per checkpoint "unlike every success", calibrated out of sample for a trial-level
+    false-alarm rate ``target`` (None: ``TARGET_SUCCESS_ONLY``); no anytime or failure-
+    pattern model. Raises ``ValueError`` for a failure among ``encoded`` or too few
+    successes (:func:`check_outcomes`)."""
+    check_outcomes(encoded)
+    if any(label_of(e.trial) for e in encoded):
+        raise ValueError("success-only training takes successes only")
+    target = TARGET_SUCCESS_ONLY if target is None else target
+    specs = specs or default_specs(cfg.task.checkpoints)
+    groups = trial_groups([e.trial for e in encoded])
+    raw, _ = _success_rows(encoded, cfg, specs)
+    info = {}
+    for name in cfg.task.checkpoints:
+        spec = specs[name]
+        info[name] = {"spec": spec.to_dict(),
+                      "trained_on": {"success": len(raw[name][1]), "failure": 0},
+                      "feature_names_sha256": feature_names_sha(spec.names(cfg.axes,
+                                                                           cfg.states)),
+                      "fallback": None, "decision": SUCCESS_ONLY}
+    decisions, meta = fit_success_only(raw, groups, target)
+    return ModelBundle(_bundle_meta(encoded, cfg, info, meta, 0), {}, _config=cfg,
+                       success_only=decisions)
 
 
 def training_view(encoded: list[EncodedTrial], models: dict[str, CheckpointClassifier],
