@@ -26,7 +26,8 @@ Printed:
 sample) with each axis then scaled by its own factor, drawn log-uniform in [0.1, 10] with
 ``--seed`` (forces and moments apart; the noise scales with its axis). Printed per rate: the
 calibrated thresholds over the true ones (factor x published; target within 15 %), and the
-check of ``rcbht calibrate`` (``evaluation.calibration_check``, ``--folds``): the uncalibrated
+check of ``rcbht calibrate`` (``evaluation.calibration_check``, ``--folds``, with
+``--augment-noise`` noise copies as ``rcbht train``): the uncalibrated
 and the calibrated model out of fold on the operator's figures (target: calibrated at least as
 good on every figure).
 
@@ -61,6 +62,7 @@ from rcbht_monitor.features.prefix import CONTACT_N
 from rcbht_monitor.io.sources import find_inputs
 from rcbht_monitor.io.synthetic import at_rate
 from rcbht_monitor.io.trials import Trial
+from rcbht_monitor.learn.augment import COPIES, NoiseAugment
 from rcbht_monitor.taxonomy.calibration import (
     DEFAULT_RULE,
     RULES,
@@ -216,7 +218,8 @@ def hidden(trials: Sequence[Trial], cfg: TaxonomyConfig, args: argparse.Namespac
         print(f"  {rate:g} Hz: calibrated / true thresholds {lo:.2f}-{hi:.2f} "
               f"({'within' if hit else 'NOT within'} 15 %): "
               + "  ".join(f"{ax} " + " ".join(f"{v:.2f}" for v in r[ax]) for ax in cfg.axes))
-        rows = check(st, cfg, cal, args.folds)
+        rows = check(st, cfg, cal, args.folds, augment=NoiseAugment(args.augment_noise),
+                     n_jobs=args.jobs)
         for line in table(rows, args.folds, f"profile {cfg.profile.name!r}, not calibrated"):
             print("    " + line)
         by = {row.name: row for row in rows}
@@ -251,6 +254,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="--hidden: trials per class (default 0: all)")
     ap.add_argument("--folds", type=int, default=FOLDS, help="--hidden: the check's folds")
     ap.add_argument("--seed", type=int, default=0, help="--hidden: scales and trial draw")
+    ap.add_argument("--augment-noise", type=int, default=COPIES, metavar="K",
+                    help=f"--hidden: the check's noise copies per trial, as rcbht train's "
+                         f"(default {COPIES}; 0: none)")
     args = ap.parse_args(argv)
     start = time.time()
     cfg = load_config("online")

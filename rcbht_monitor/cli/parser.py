@@ -173,6 +173,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help=f"folds of the check's CV by trial (default {FOLDS})")
     ca.add_argument("--no-check", action="store_true",
                     help="do not compare the proposal with the given thresholds out of fold")
+    ca.add_argument("--augment-noise", type=int, default=0, metavar="K",
+                    help="the check's classifiers train as `rcbht train --augment-noise K` "
+                         "does (default 0: no noisy copies)")
     ca.add_argument("--outcome", choices=("success", "failure"),
                     help="outcome of every trial given (overrides the dataset names)")
     ca.add_argument("--force", action="store_true", help="overwrite existing output files")

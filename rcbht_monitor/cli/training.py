@@ -126,8 +126,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     them down), and the trials' peak contact deviation gives contact_force. Then checks it:
     with labelled successes and failures, the model trained on the proposal, on the given
     task's thresholds and on the proposal x0.5 and x2 are compared out of fold (--folds-fold
-    CV by trial) on false alarms, failures alarmed, uncertain share and balanced accuracy;
-    the table is printed and written into the file, and the best is recommended. Writes a copy
+    CV by trial; --augment-noise as rcbht train's) on false alarms, failures alarmed,
+    uncertain share and balanced accuracy, paired trial by trial (a sign test); the table is
+    printed and written into the file, and the best is recommended. Writes a copy
     of the task file with the proposal (or the recommended scaling of it) as its default
     profile 'calibrated' (the other profiles unchanged) and a PNG of the slope histograms
     with the thresholds (docs/tasks.md, "Calibrating the thresholds")."""
@@ -147,6 +148,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     )
     from rcbht_monitor.io.labels import read_labels
     from rcbht_monitor.io.sources import find_inputs, nothing_found
+    from rcbht_monitor.learn.augment import NoiseAugment
     from rcbht_monitor.taxonomy import load_config
     from rcbht_monitor.taxonomy.calibration import pool, write_calibrated_task
     from rcbht_monitor.viz.calibration import plot_slopes
@@ -186,7 +188,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     if not args.no_check:
         try:
             rows = check(trials, cfg, cal, args.folds, progress=lambda name: print(
-                f"  ... checking {name}", file=sys.stderr, flush=True))
+                f"  ... checking {name}", file=sys.stderr, flush=True),
+                augment=NoiseAugment(args.augment_noise), n_jobs=2)
         except CheckError as e:
             notes = [f"not checked: {e}"]
         else:

@@ -3,12 +3,13 @@ the user's own labelled trials?
 
 Every candidate threshold set (the task's own profile, the proposal and a few scalings of
 it) encodes the same trials and is scored out of fold with the same stratified k-fold splits
-by trial (:func:`~rcbht_monitor.evaluation.operator.run_splits`: the checkpoint classifiers
+by trial (:func:`~rcbht_monitor.evaluation.operator.run_splits`: the checkpoint classifiers,
+with ``rcbht train``'s noise copies of each fold's training trials when ``augment`` is given,
 and the three-outcome decision policy, as ``rcbht train`` fits them, on each fold's training
-trials; without the hyper-parameter search, the anytime model and the noise copies, which
-cost the most and change every candidate alike). The figures are the operator's, of the
-latched alarm of each held-out trial: false alarms on successes, failures alarmed, the
-uncertain share of the checkpoint verdicts, and their balanced accuracy.
+trials; without the hyper-parameter search and the anytime model, which cost the most). The
+figures are the operator's, of the latched alarm of each held-out trial: false alarms on
+successes, failures alarmed, the uncertain share of the checkpoint verdicts, and their
+balanced accuracy.
 
 One such CV moves by a trial or two with any change of the thresholds (a proposal equal to
 the given thresholds within 2 % differed by one false alarm on 128 dev trials), so two
@@ -37,6 +38,7 @@ from rcbht_monitor.evaluation.operator import (
 )
 from rcbht_monitor.features.checkpoints import EncodedTrial
 from rcbht_monitor.io.trials import Trial
+from rcbht_monitor.learn.augment import NoiseAugment
 from rcbht_monitor.taxonomy.calibration import Calibration, calibrated_config, scaled
 from rcbht_monitor.taxonomy.config import TaxonomyConfig
 
@@ -110,14 +112,19 @@ def candidates(cfg: TaxonomyConfig, cal: Calibration, folder: Path,
 
 
 def score(trials: Sequence[Trial], cfg: TaxonomyConfig, name: str, folds: int,
-          seed: int = 0) -> Row:
+          seed: int = 0, augment: NoiseAugment | None = None, n_jobs: int = 1) -> Row:
     """``name``'s out-of-fold figures: ``trials`` encoded with ``cfg``, ``folds``-fold
     stratified CV by trial (the same splits for any ``cfg``: they depend on the labels and
-    ``seed`` only)."""
+    ``seed`` only); with ``augment``, each fold's classifiers also train on the noisy copies
+    of its training trials (encoded over ``n_jobs`` processes)."""
+    from rcbht_monitor.learn.augment import augmented
+
     encoded = [EncodedTrial.of(t, cfg) for t in trials]
     y = np.array([t.outcome == "failure" for t in trials], int)
+    copies = augmented(encoded, cfg, augment, n_jobs) if augment and augment.copies else None
     recs = run_splits(encoded, stratified_splits(y, folds, seed), None, cfg, seed,
-                      search=False)
+                      search=False, copies=copies,
+                      copy_weight=augment.weight if copies else None)
     s = summarise_records(recs)
     recs = sorted(recs, key=lambda r: r.trial)
     errors = tuple(bool(r.outcome()["alarm"]) != bool(r.label) for r in recs)
@@ -129,7 +136,8 @@ def score(trials: Sequence[Trial], cfg: TaxonomyConfig, name: str, folds: int,
 
 def check(trials: Sequence[Trial], cfg: TaxonomyConfig, cal: Calibration,
           folds: int = FOLDS, scalings: Sequence[float] = SCALINGS, seed: int = 0,
-          progress: Callable[[str], None] = lambda name: None) -> list[Row]:
+          progress: Callable[[str], None] = lambda name: None,
+          augment: NoiseAugment | None = None, n_jobs: int = 1) -> list[Row]:
     """Every candidate's figures (:func:`candidates`, :func:`score`) on the labelled
     ``trials``; ``progress(name)`` before each. Raises as :func:`labelled`, and
     ValueError for fewer than 2 folds."""
@@ -141,7 +149,7 @@ def check(trials: Sequence[Trial], cfg: TaxonomyConfig, cal: Calibration,
         rows = []
         for name, c in sets.items():
             progress(name)
-            rows.append(score(used, c, name, folds, seed))
+            rows.append(score(used, c, name, folds, seed, augment, n_jobs))
     return rows
 
 

@@ -226,14 +226,19 @@ def anytime_decisions(model: Any, ungated: Any, table: PrefixTable) -> list[Deci
 
 def fold_records(train: Sequence[EncodedTrial], test: Sequence[EncodedTrial],
                  tables: Mapping[str, PrefixTable] | None, cfg: TaxonomyConfig,
-                 seed: int = 0, search: bool = True, fold: int = -1) -> list[TrialRecord]:
+                 seed: int = 0, search: bool = True, fold: int = -1,
+                 copies: Copies | None = None, copy_weight: float | None = None
+                 ) -> list[TrialRecord]:
     """Train the checkpoint classifiers (and, with ``tables``, the anytime model and its
-    policy) on ``train`` only; the decisions of every ``test`` trial."""
+    policy) on ``train`` only (with ``copies``, noisy copies of ``train``'s trials, as
+    :func:`~rcbht_monitor.learn.training.train_checkpoints` takes them); the decisions of every
+    ``test`` trial."""
     from rcbht_monitor.evaluation.anytime import ungated_policy
     from rcbht_monitor.learn.prefix_model import PrefixModel
     from rcbht_monitor.learn.training import fit_decision_policy, train_checkpoints
 
-    models, info = train_checkpoints(list(train), cfg, seed, search=search)
+    models, info = train_checkpoints(list(train), cfg, seed, search=search, copies=copies,
+                                     copy_weight=copy_weight if copies else None)
     prefix = ungated = None
     if tables is not None:
         mine = [tables[e.trial.id] for e in train]
@@ -256,6 +261,7 @@ def fold_records(train: Sequence[EncodedTrial], test: Sequence[EncodedTrial],
 
 
 Splits = list[tuple[np.ndarray, np.ndarray]]
+Copies = tuple[list[EncodedTrial], list[int]]  # encoded copies, the index each copies
 
 
 def stratified_splits(labels: np.ndarray, folds: int, seed: int) -> Splits:
@@ -271,12 +277,20 @@ def stratified_splits(labels: np.ndarray, folds: int, seed: int) -> Splits:
 
 def run_splits(encoded: Sequence[EncodedTrial], splits: Splits,
                tables: Mapping[str, PrefixTable] | None, cfg: TaxonomyConfig, seed: int,
-               search: bool = True) -> list[TrialRecord]:
-    """Every trial's out-of-fold record over ``splits`` (each trial in one test fold)."""
+               search: bool = True, copies: Copies | None = None,
+               copy_weight: float | None = None) -> list[TrialRecord]:
+    """Every trial's out-of-fold record over ``splits`` (each trial in one test fold); with
+    ``copies`` (of ``encoded``'s trials: :func:`~rcbht_monitor.learn.augment.augmented`),
+    each fold also trains on the copies of its training trials."""
     out: list[TrialRecord] = []
     for f, (tr, te) in enumerate(splits):
+        mine = None
+        if copies:
+            at = {int(i): k for k, i in enumerate(tr)}
+            keep = [c for c, i in enumerate(copies[1]) if i in at]
+            mine = ([copies[0][c] for c in keep], [at[copies[1][c]] for c in keep])
         out += fold_records([encoded[i] for i in tr], [encoded[i] for i in te], tables, cfg,
-                            seed, search, f)
+                            seed, search, f, mine, copy_weight)
     return out
 
 

@@ -25,6 +25,7 @@ from rcbht_monitor.evaluation.calibration_check import (
 )
 from rcbht_monitor.features.calibration import calibrate_trials, rescaled, success_trials
 from rcbht_monitor.io.synthetic import at_rate, synthetic_trial, write_trial
+from rcbht_monitor.learn.augment import NoiseAugment
 from rcbht_monitor.taxonomy import load_config, load_task
 from rcbht_monitor.taxonomy.calibration import HIRO_LADDER, CalibrationError
 from rcbht_monitor.taxonomy.config import AXES
@@ -182,6 +183,9 @@ def test_the_check_scores_every_candidate_on_the_same_trials():
     cal, _ = calibrate_trials([t for t in trials if t.outcome == "success"], cfg)
     rows = check(trials, cfg, cal, folds=3, scalings=(0.01,))
     assert [r.name for r in rows] == [GIVEN, PROPOSAL, "proposal x0.01"]
+    noisy = check(trials, cfg, cal, folds=3, scalings=(),  # as rcbht train --augment-noise 1
+                  augment=NoiseAugment(1, rates=()))
+    assert [(r.successes, r.failures, len(r.errors)) for r in noisy] == [(6, 6, 12)] * 2
     assert all((r.successes, r.failures) == (6, 6) for r in rows)
     # 12 trials: no difference the sign test sees, so the proposal
     assert best(rows).name == PROPOSAL
