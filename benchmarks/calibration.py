@@ -21,15 +21,15 @@ Printed:
    and on the scaled trials with their calibrated thresholds and with the published ones.
 
 ``--hidden`` runs instead the case of a sensor this project has not seen: every trial (or
-``--trials N`` per class, drawn with ``--seed``) as a ``--rates`` sensor records it
-(``io.synthetic.at_rate``: interpolated, gaussian noise of FORCE_NOISE / MOMENT_NOISE per
-sample) with each axis then scaled by its own factor, drawn log-uniform in [0.1, 10] with
-``--seed`` (forces and moments apart; the noise scales with its axis). Printed per rate: the
-calibrated thresholds over the true ones (factor x published; target within 15 %), and the
-check of ``rcbht calibrate`` (``evaluation.calibration_check``, ``--folds``, with
-``--augment-noise`` noise copies as ``rcbht train``): the uncalibrated
-and the calibrated model out of fold on the operator's figures (target: calibrated at least as
-good on every figure).
+``--trials N`` per class, drawn with ``--seed``), each axis scaled by its own factor drawn
+log-uniform in [0.1, 10] with ``--seed`` (forces and moments apart), as a ``--rates`` sensor
+records it (``io.synthetic.at_rate``: interpolated, gaussian noise of FORCE_NOISE /
+MOMENT_NOISE per sample; ``--noise relative``: the noise scaled with its axis). Printed per
+rate: the calibrated thresholds over the true ones (factor x published; target within 15 %),
+and the check of ``rcbht calibrate`` (``evaluation.calibration_check``, ``--folds``; its
+classifiers as ``rcbht train --augment-noise K`` with ``--augment-noise``): the uncalibrated
+and the calibrated model out of fold on the operator's figures (target: calibrated at least
+as good on every figure).
 
 ``--shares`` prints only the constants of the rule (``HIRO_SHARES``, ``HIRO_CONTACT_SHARE``)
 as measured on DATA. About 2 min per threshold set and 5 CV repeats on 2 cores.
@@ -62,7 +62,7 @@ from rcbht_monitor.features.prefix import CONTACT_N
 from rcbht_monitor.io.sources import find_inputs
 from rcbht_monitor.io.synthetic import at_rate
 from rcbht_monitor.io.trials import Trial
-from rcbht_monitor.learn.augment import COPIES, NoiseAugment
+from rcbht_monitor.learn.augment import NoiseAugment
 from rcbht_monitor.taxonomy.calibration import (
     DEFAULT_RULE,
     RULES,
@@ -175,9 +175,14 @@ def axis_scales(seed: int, axes: Sequence[str]) -> np.ndarray:
     return 10.0 ** np.random.default_rng(seed).uniform(-1.0, 1.0, len(axes))
 
 
-def sensor(trials: Sequence[Trial], rate: float, scales: np.ndarray) -> list[Trial]:
-    """The trials as a ``rate`` Hz sensor with noise records them, each axis times its
-    scale (the noise too)."""
+def sensor(trials: Sequence[Trial], rate: float, scales: np.ndarray,
+           noise: str = "absolute") -> list[Trial]:
+    """The trials, each axis times its scale, as a ``rate`` Hz sensor with noise records
+    them: ``absolute``, the noise of ``at_rate`` whatever the scale; ``relative``, scaled with
+    its axis (the HIRO signal-to-noise ratio on every axis)."""
+    if noise == "absolute":
+        return [replace(at_rate(replace(t, wrench=t.wrench * scales), rate, seed=k),
+                        name=t.name) for k, t in enumerate(trials)]
     return [replace(z, name=t.name, wrench=z.wrench * scales)
             for k, t in enumerate(trials) for z in [at_rate(t, rate, seed=k)]]
 
@@ -206,10 +211,10 @@ def hidden(trials: Sequence[Trial], cfg: TaxonomyConfig, args: argparse.Namespac
     scales = axis_scales(args.seed, cfg.axes)
     used = subset(trials, args.trials, args.seed)
     ref, ok = published(cfg), True
-    print(f"hidden-like sensor: {len(used)} trials; axis scales "
+    print(f"hidden-like sensor: {len(used)} trials, {args.noise} noise; axis scales "
           + " ".join(f"{ax} x{s:.3g}" for ax, s in zip(cfg.axes, scales)))
     for rate in args.rates:
-        st = sensor(used, rate, scales)
+        st = sensor(used, rate, scales, args.noise)
         cal, meas = calibrate_trials(success_trials(st, cfg), cfg, args.rule)
         true = {ax: s * ref[ax] for ax, s in zip(cfg.axes, scales)}
         r = cal.ratios(true)
@@ -254,9 +259,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="--hidden: trials per class (default 0: all)")
     ap.add_argument("--folds", type=int, default=FOLDS, help="--hidden: the check's folds")
     ap.add_argument("--seed", type=int, default=0, help="--hidden: scales and trial draw")
-    ap.add_argument("--augment-noise", type=int, default=COPIES, metavar="K",
-                    help=f"--hidden: the check's noise copies per trial, as rcbht train's "
-                         f"(default {COPIES}; 0: none)")
+    ap.add_argument("--noise", choices=("absolute", "relative"), default="absolute",
+                    help="--hidden: the sensor noise the same on every axis whatever its scale "
+                         "(default) or scaled with it")
+    ap.add_argument("--augment-noise", type=int, default=0, metavar="K",
+                    help="--hidden: the check's classifiers train as rcbht train "
+                         "--augment-noise K (default 0, as rcbht train's)")
     args = ap.parse_args(argv)
     start = time.time()
     cfg = load_config("online")

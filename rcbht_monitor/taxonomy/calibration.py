@@ -18,8 +18,9 @@ the segments -- with ``|slope| >= T_k`` under the HIRO ``online`` profile, measu
 dev successes: :data:`HIRO_SHARES`):
 
 - ``scale``: the HIRO ladder (:data:`HIRO_LADDER`) times one factor per axis, the geometric
-  mean of the ``shares`` rule's four ratios ``T_k / ladder_k``: the ladder's proportions
-  (70 : 46 : 23 : 1) are kept, the shares only on average;
+  mean of the ``shares`` rule's ratios ``T_k / ladder_k`` of the three upper thresholds
+  (:data:`SCALE_FROM`): the ladder's proportions (70 : 46 : 23 : 1) are kept, the shares only
+  on average;
 - ``shares``: each ``T_k`` is the duration-weighted ``1 - c_k`` quantile of the axis's
   ``|slope|``, so every label class keeps its HIRO share of the calibration trials' time.
 
@@ -28,7 +29,10 @@ small noise slopes (a 500 Hz or 1 kHz sensor averaged to the task's period still
 ~0.01 N per sample, and the segmenter closes a window whenever R² drops); counted, those
 segments dilute every share and pull every threshold down (the fixed point's cut-off, which
 follows the thresholds, then lets even more noise segments through). The time they cover is
-the quiet stretch's, noisy or not.
+the quiet stretch's, noisy or not. Where the noise is large against the signal (a sensor
+whose noise does not shrink with its forces), the noise segments' own slopes cover the quiet
+time and raise the smallest threshold's quantile (spos): the ``scale`` rule's factor leaves
+it out.
 
 Both are equivariant: slopes ``a`` times larger give thresholds ``a`` times larger. The
 contact force (:func:`contact_force`) is proposed the same way, from the peak first-contact
@@ -72,6 +76,10 @@ HIRO_SHARES: dict[str, tuple[float, float, float, float]] = {
 # successes (features.prefix.contact_deviation; `benchmarks/calibration.py --shares`).
 HIRO_CONTACT_SHARE = 0.07711
 MIN_SEGMENTS = 50  # per axis: fewer slopes give no usable upper quantiles
+# the scale rule's factor comes from the upper thresholds (pimp, bpos, mpos) only: spos sits in
+# the noise floor (HIRO: 26-76 % of the time at or above it), where a noisier sensor's slopes
+# move its quantile up (module doc)
+SCALE_FROM = 3
 
 
 class CalibrationError(ValueError):
@@ -168,8 +176,9 @@ def axis_thresholds(slopes: np.ndarray, rule: str, shares: Sequence[float],
     if rule == "shares":
         return q
     if rule == "scale":
+        up = slice(0, SCALE_FROM)
         with np.errstate(divide="ignore"):
-            factor = float(np.exp(np.mean(np.log(q / np.asarray(ladder, float)))))
+            factor = float(np.exp(np.mean(np.log(q[up] / np.asarray(ladder, float)[up]))))
         return factor * np.asarray(ladder, float)
     raise ValueError(f"unknown calibration rule {rule!r}; one of {RULES}")
 

@@ -46,8 +46,8 @@ def test_scale_rule_keeps_the_ladder_proportions():
     for ratio in got.ratios(cal.HIRO_LADDER).values():
         np.testing.assert_allclose(ratio, ratio[0], rtol=1e-12)
     shares = cal.calibrate(_slopes(20_000), "shares")
-    for ax in AXES:  # the factor is the geometric mean of the shares rule's ratios
-        g = np.exp(np.mean(np.log(shares.ratios(cal.HIRO_LADDER)[ax])))
+    for ax in AXES:  # the factor: the geometric mean of the shares rule's upper three ratios
+        g = np.exp(np.mean(np.log(shares.ratios(cal.HIRO_LADDER)[ax][:cal.SCALE_FROM])))
         assert got.factors()[ax] == pytest.approx(g, rel=1e-12)
 
 
