@@ -90,7 +90,8 @@ def scaled(trials: Sequence[Trial], factor: float) -> list[Trial]:
 def run_calibration(measures: Sequence[TrialMeasures], cfg: TaxonomyConfig, rule: str,
                     shares: dict | None = None) -> Calibration:
     return calibrate(pool([m.slopes for m in measures], cfg.axes), rule, shares,
-                     contact_peaks=[m.contact_peak for m in measures])
+                     contact_peaks=[m.contact_peak for m in measures],
+                     durations=pool([m.durations for m in measures], cfg.axes))
 
 
 def published(cfg: TaxonomyConfig) -> dict[str, np.ndarray]:
@@ -119,8 +120,8 @@ def held_out(measures: Sequence[TrialMeasures], cfg: TaxonomyConfig, rule: str, 
             half = len(items) // 2
             a += [items[i] for i in order[:half]]
             b += [items[i] for i in order[half:]]
-        pa = pool([m.slopes for m in a], cfg.axes)
-        shares = {ax: tuple(exceedance(pa[ax], ref[ax])) for ax in cfg.axes}
+        pa, da = pool([m.slopes for m in a], cfg.axes), pool([m.durations for m in a], cfg.axes)
+        shares = {ax: tuple(exceedance(pa[ax], ref[ax], da[ax])) for ax in cfg.axes}
         r = run_calibration(b, cfg, rule, shares).ratios(ref)
         for ax in cfg.axes:
             lo[ax], hi[ax] = min(lo[ax], r[ax].min()), max(hi[ax], r[ax].max())
