@@ -288,7 +288,8 @@ def calibrated_task_text(task: Task, cal: Calibration, source: str, trials: str,
     rule_doc = {"shares": "each threshold at the |slope| quantile that gives its label class "
                           "the share of the segments' time it has in the HIRO online profile",
                 "scale": "the HIRO online ladder (70:46:23:1) times one factor per axis, "
-                         "matched to the HIRO label shares on average (geometric mean)"}
+                         "matched to the HIRO label shares of time on average (the geometric "
+                         "mean over pimp, bpos and mpos)"}
     head = (f"Calibrated copy of {source}, written by `rcbht calibrate --rule {cal.rule}`. "
             f"Profile '{profile}' (the default here): gradient thresholds from the "
             f"raw-segment slopes of {trials}. Rule '{cal.rule}': {rule_doc[cal.rule]} "
