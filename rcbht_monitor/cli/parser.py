@@ -160,7 +160,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     ca = sub.command(cmd_calibrate, "propose gradient thresholds from success trials: a "
                      "calibrated copy of the task file and a slope histogram")
-    input_args(ca, "trials", "calibrate on the success trials this file labels")
+    input_args(ca, "trials", "calibrate on the success trials this file labels (the check "
+               "uses its failures too)")
     task_arg(ca)
     output_arg(ca, "calibrated task file to write (.yaml)")
     ca.add_argument("--plot", metavar="PNG", help="slope histograms with the thresholds "
