@@ -6,7 +6,7 @@ SHARED ?= ../shared
 export ROS_LOG_DIR ?= $(CURDIR)/.ros_log
 export PYTHONDONTWRITEBYTECODE = 1
 
-.PHONY: setup demo test colcon test-oldstack lint params bench record-check model evaluate anytime operator calibrate-check learning-curve clean
+.PHONY: setup demo test test-fast colcon test-oldstack lint params bench record-check model evaluate anytime operator calibrate-check learning-curve clean
 
 # re-installed when a taxonomy source changes: pip compiles its rule layers with mypyc (setup.py)
 $(BIN)/.installed: setup.py pyproject.toml $(wildcard rcbht_monitor/taxonomy/*.py)
@@ -22,6 +22,10 @@ demo: setup
 
 test: setup
 	$(BIN)/python -m pytest
+
+# the edit-test loop: every ROS-free test but those marked slow (whole dev data, retraining)
+test-fast: setup
+	$(BIN)/python -m pytest -m "not ros and not slow" -q
 
 # colcon build + colcon test (a fast subset) in a temporary workspace, then nodes started from
 # its install space replay synthetic trials (.ci/colcon_check.sh; venv .venv-colcon)

@@ -145,3 +145,13 @@ def clock(monkeypatch):
     clk = Clock()
     monkeypatch.setattr(segmenter, "time", time_module(clk.monotonic))
     return clk
+
+
+# ------------------------------------------------------------------------------- markers
+def pytest_collection_modifyitems(config, items):
+    """A test over DDS (the ``ros`` fixture, or a file of test/nodes/) is marked ``ros``, so
+    ``make test-fast`` (``-m "not ros and not slow"``) leaves it to ``make test``."""
+    nodes = ROOT / "test" / "nodes"
+    for item in items:
+        if "ros" in getattr(item, "fixturenames", ()) or nodes in Path(item.fspath).parents:
+            item.add_marker(pytest.mark.ros)

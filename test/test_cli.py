@@ -207,6 +207,7 @@ def _json(capsys, argv: list[str]) -> list[dict]:
     return [json.loads(line) for line in capsys.readouterr().out.splitlines()]
 
 
+@pytest.mark.slow
 def test_train_and_predict_on_labelled_bags_as_on_the_hiro_folders(data_dir, tmp_path, capsys):
     """A handful of real trials as two bags (MCAP and sqlite3, other topic names, states in
     capitals), labelled with the outcome and failure class their HIRO names give: the bundle

@@ -14,6 +14,9 @@ from rcbht_monitor.io.synthetic import press_fit_trial, write_trial
 
 from conftest import next_domain
 
+pytestmark = pytest.mark.slow  # make test-fast leaves it to make test
+
+
 STATES = ("Reach", "PressFit", "Release")
 
 

@@ -7,7 +7,11 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from conftest import ROOT
+
+pytestmark = pytest.mark.slow  # make test-fast leaves it to make test
 
 
 def test_learning_curve_quick_on_the_synthetic_task(tmp_path):

@@ -10,6 +10,8 @@ import pytest
 
 from benchmarks.offline import main
 
+pytestmark = pytest.mark.slow  # make test-fast leaves it to make test
+
 
 def _run(capsys, *args: str) -> tuple[int, dict]:
     code = main([*args])

@@ -25,6 +25,9 @@ pytest.importorskip("mcap_ros2.reader", reason="mcap-ros2-support is not install
 
 from conftest import next_domain  # noqa: E402
 
+pytestmark = pytest.mark.slow  # make test-fast leaves it to make test
+
+
 TRIALS = 6  # in the played session (half successes)
 BY_TOPIC = 4  # labelled live; the rest by hand in LABELS.csv
 

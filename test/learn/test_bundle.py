@@ -56,6 +56,7 @@ def _rewrite(src, dst, meta=None, arrays=None, drop=()):
     return dst
 
 
+@pytest.mark.slow
 def test_bundle_round_trip_and_predict(small_set, bundle_file):
     bundle = load_bundle(bundle_file)
     # few failures reach insertion and mating: they decide success-only (issue #29)
@@ -87,6 +88,7 @@ def test_bundle_is_plain_arrays(bundle_file):
             assert a.dtype.kind in "fi", name
 
 
+@pytest.mark.slow
 def test_same_training_gives_the_same_file(small_set, bundle_file, tmp_path):
     again = train_bundle(small_set, load_config("online"), seed=0, search=False)
     again.save(tmp_path / "again.npz")

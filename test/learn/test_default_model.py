@@ -14,6 +14,9 @@ import pytest
 from rcbht_monitor.features.checkpoints import checkpoint_summary
 from rcbht_monitor.learn.bundle import default_model_path, load_bundle
 
+pytestmark = pytest.mark.slow  # make test-fast leaves it to make test
+
+
 TOL = 1e-9
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -38,6 +38,7 @@ def _close(got, want):
     {"svc__kernel": "rbf", "svc__C": 10.0, "svc__gamma": "scale"},
     {"svc__kernel": "rbf", "svc__C": 100.0, "svc__gamma": 0.01},
 ])
+@pytest.mark.slow
 def test_svm_scorer_equals_scikit_learn_on_every_dev_trial(small_set, all_encoded, checkpoint,
                                                             params):
     X, y = _xy(small_set, checkpoint)
@@ -60,6 +61,7 @@ def test_svm_scorer_round_trips_through_its_parts(small_set):
     assert np.array_equal(again.decision(X), scorer.decision(X))
 
 
+@pytest.mark.slow
 def test_anytime_scorer_equals_scikit_learn(small_set):
     tables = prefix_tables([e.trial for e in small_set[::2]], cache_dir=None, n_jobs=1)
     model = PrefixModel(seed=0).fit(tables)
@@ -80,6 +82,7 @@ def _rows_near_splits(thresholds, n_features, rng, n=200):
     return X
 
 
+@pytest.mark.slow
 def test_forest_scorer_equals_scikit_learn(small_set, all_encoded):
     """Exactly: the same class on every dev trial's pattern features and on rows placed on
     both sides of every split, and the same summed class fractions."""

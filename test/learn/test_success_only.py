@@ -170,6 +170,7 @@ def test_trial_threshold_conformal_rank_and_normal_tail():
     assert np.mean(many >= thr) <= 0.02 + 1e-9
 
 
+@pytest.mark.slow
 def test_first_day_walkthrough_as_written(tmp_path, capsys):
     """docs/first-day.md: the demo task's successes alone train a success-only bundle that
     predict runs on both sessions; a labels file of failures only is refused."""

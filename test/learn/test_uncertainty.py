@@ -117,6 +117,7 @@ def test_fitting_sees_the_training_trials_only(small_set, monkeypatch):
     assert set(thr) == set(bundle.models)
 
 
+@pytest.mark.slow
 def test_predict_outcomes_follow_the_thresholds(bundle, all_encoded):
     """Over every dev trial: a confident failure has p_failure at or above its checkpoint's
     threshold and is not novel; uncertain says why; success is below 0.5."""

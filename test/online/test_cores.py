@@ -71,6 +71,7 @@ def _some_trials(data_dir, n_per=3):
     return out
 
 
+@pytest.mark.slow
 def test_online_verdicts_equal_predict(data_dir, cores):
     bundle = cores[2].bundle
     for folder in _some_trials(data_dir):
@@ -80,6 +81,7 @@ def test_online_verdicts_equal_predict(data_dir, cores):
         assert online == offline, trial.id
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("rate", [1000.0, 500.0])
 def test_online_verdicts_equal_predict_at_sensor_rates(data_dir, cores, rate):
     """A 1 kHz or 500 Hz sensor (the dev trials interpolated, noise added): the segmenter's
@@ -94,6 +96,7 @@ def test_online_verdicts_equal_predict_at_sensor_rates(data_dir, cores, rate):
         assert online == offline, trial.id
 
 
+@pytest.mark.slow
 def test_online_anytime_scores_equal_offline_prefixes(data_dir, cores):
     """Every p_failure update equals the offline prefix model's score on the same grid; the
     alarm fires at the evaluation the offline policy picks (and only there)."""
@@ -337,6 +340,7 @@ def _tight_gate(bundle, table, p):
     return out, j
 
 
+@pytest.mark.slow
 def test_online_novelty_gated_alarm_equals_offline(data_dir, bundle):
     """With a gate that refuses the prefix the alarm would fire at, the monitor alarms where
     the offline gated policy (and `rcbht predict`) does, later or never, not at that

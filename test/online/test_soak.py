@@ -8,6 +8,8 @@ import math
 import tracemalloc
 from collections import defaultdict
 
+import pytest
+
 from rcbht_monitor.io.trials import load_trial
 
 from helpers.chain import KEYS, SIM_S, Chain, deliver, offline, publish
@@ -16,6 +18,7 @@ SOAK = {"SIM_HIRO_ONE_SA_SUCCESS": 3, "SIM_HIRO_ONE_SA_ERROR_CHARAC": 4,
         "REAL_HIRO_ONE_SA_SUCCESS": 2, "REAL_HIRO_ONE_SA_ERROR_CHARAC": 1}
 
 
+@pytest.mark.slow
 def test_soak_back_to_back(data_dir, bundle):
     """10 dev trials back to back, twice (20 trials), one player (sequence numbers run on):
     verdicts == states reached + ends, no sample lost or rejected, memory flat."""

@@ -62,6 +62,7 @@ def _dev_trials(per_dataset: int = 4) -> list[str]:
     return out
 
 
+@pytest.mark.slow
 def test_compiled_layers_equal_their_sources():
     """Every layer and summary of synthetic trials (and dev trials where the data is) is the
     same from the compiled modules and from the sources."""

@@ -69,6 +69,7 @@ def test_split_at_settled_row_cleans_the_same(rows_, data):
     assert split == whole
 
 
+@pytest.mark.slow
 @given(rows(80), st.lists(st.integers(1, 10), min_size=1, max_size=12), st.data())
 @cases(200)
 def test_growing_rows_with_settling_equal_scratch(rows_, steps, data):
@@ -120,6 +121,7 @@ def all_cycles(pairs, rotation_start):
     return mcs, llbs
 
 
+@pytest.mark.slow
 @given(rows(120), st.data())
 @cases(400)
 def test_cycles_stopped_at_a_fixed_point_give_what_every_cycle_gives(rows_, data):
