@@ -69,7 +69,7 @@ def connect_in_process(nodes: list) -> None:
         if isinstance(n, PrimitiveSegmenter) and composers:
             n.local_composers += [c.take_local for c in composers]
             for c in composers:
-                c.destroy_subscription(c.sub_primitives)
+                c.feed_directly()
 
 
 def _host(names: list[str] | None, argv: list[str]) -> int:

@@ -42,7 +42,8 @@ from .common import (
     run,
     to_json,
 )
-from .parameters import PRIORITY, Param, declare, executor_param, variant, watch
+from .lifecycle import Steps, flavour
+from .parameters import PRIORITY, Param, declare, executor_param, values, variant, watch
 from .task_params import input_topic, node_task
 
 PARAMS = (
@@ -71,35 +72,65 @@ ANYTIME_PARAMS = variant(PARAMS, {
 })
 
 
-class BehaviorComposer(Node):
+class BehaviorComposer(Steps, Node):
+    """The composer (managed: ``managed(BehaviorComposer)``, nodes/lifecycle.py)."""
+
     def __init__(self, name: str = "behavior_composer", params: tuple[Param, ...] = PARAMS,
                  **kwargs) -> None:
         super().__init__(name, **kwargs)
+        self.params = params
         p = declare(self, params)
         self.summaries, self.prefixes = bool(p["state_summaries"]), bool(p["anytime_features"])
+        # failure monitors hosted in this process take each state summary directly
+        self.local_monitors: list[Callable[[dict], None]] = []
+        self.fed_directly = False  # a segmenter in this process hands its messages over
+        self.layer_timer = None
+        self.period = float(p["publish_period"])
+        self.take_local = self.handed_over
+        self.handed = 0  # segmenter messages handed over in-process (see all_in_one)
+        watch(self, params, {"publish_period": self.set_period})
+        self.bring_up()
+
+    def setup(self) -> None:
+        """(configure) The task and its threshold profile."""
+        p = values(self, self.params)
         self.config = load_config(p["profile"] or None, node_task(self))
+
+    def forget(self) -> None:
+        self.config = self.core = None
+
+    def start(self) -> None:
+        """(activate) A fresh core (a trial running now is one it joins mid-way), the
+        outputs, the inputs, the layer timer."""
         self.core = ComposerCore(self.config, runs=Runs())
         self.checks = Inputs(self)
         guard = self.checks.guard
         self.dirty: set[str] = set()
-        # failure monitors hosted in this process take each state summary directly
-        self.local_monitors: list[Callable[[dict], None]] = []
         self.state = ""
         self.pub_mc = self.create_publisher(String, TOPICS["composites"], reliable(100))
         self.pub_llb = self.create_publisher(String, TOPICS["behaviors"], reliable(100))
         self.pub_sum = self.create_publisher(String, TOPICS["summary"], latched(20))
         self.pub_prefix = self.create_publisher(String, TOPICS["prefix"], reliable())
         self.checks.subscribe(String, TOPICS["runs"], self.on_run, latched(10))
-        self.sub_primitives = self.checks.subscribe(String, TOPICS["primitives"],
-                                                    self.on_primitive, reliable())
+        self.sub_primitives = None if self.fed_directly else self.checks.subscribe(
+            String, TOPICS["primitives"], self.on_primitive, reliable())
         self.take_local = guard(TOPICS["primitives"], self.handed_over)
-        self.handed = 0  # segmenter messages handed over in-process (see all_in_one)
         state = input_topic(self.config.task, "state")  # volatile: publishers of any durability
         self.checks.subscribe(String, state, self.on_state, reliable(10))
         self.published_at = 0.0
         self.layer_timer = None
-        self.set_period(p["publish_period"])
-        watch(self, params, {"publish_period": self.set_period})
+        self.set_period(self.period)
+
+    def close_inputs(self) -> None:
+        self.layer_timer = None  # (destroyed with the rest)
+
+    def feed_directly(self) -> None:
+        """A segmenter in this process hands its messages over (``take_local``): no copy
+        from the topic."""
+        self.fed_directly = True
+        if self.sub_primitives is not None:
+            self.destroy_subscription(self.sub_primitives)
+            self.sub_primitives = None
 
     def set_period(self, value: float) -> None:
         """The ``publish_period``: one axis per tick (a state summary never waits behind all
@@ -108,7 +139,7 @@ class BehaviorComposer(Node):
         if self.layer_timer is not None:
             self.destroy_timer(self.layer_timer)
             self.layer_timer = None
-        if self.period > 0 and not self.prefixes:
+        if self.period > 0 and not self.prefixes and self.active:
             self.layer_timer = self.create_timer(self.period / 6,
                                                  self.checks.guard("layers", self.on_timer))
 
@@ -125,6 +156,8 @@ class BehaviorComposer(Node):
         (see ``all_in_one``): no serialisation, no DDS, no check of a message this package
         built; the composer then takes no copy from the topic. A ``trial_start`` also
         announces its run (as ``rcbht/runs`` does)."""
+        if not self.active:
+            return  # a managed composer, inactive
         self.handed += 1
         if data.get("kind") == "trial_start":
             self.core.runs.announce(data)
@@ -181,14 +214,17 @@ class BehaviorComposer(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run(lambda: [BehaviorComposer()], args if args is not None else sys.argv)
+    """``behavior_composer [--managed]`` (``--managed``: a lifecycle node)."""
+    argv = args if args is not None else sys.argv
+    return run(lambda: [flavour(BehaviorComposer, argv)()], argv)
 
 
 def anytime_main(args: list[str] | None = None) -> int:
     """``anytime_composer``: the composer answering prefix messages only, at a lower CPU
-    priority (``nice`` 10 by default)."""
-    return run(lambda: [BehaviorComposer("anytime_composer", ANYTIME_PARAMS)],
-               args if args is not None else sys.argv)
+    priority (``nice`` 10 by default); ``--managed``: a lifecycle node."""
+    argv = args if args is not None else sys.argv
+    return run(lambda: [flavour(BehaviorComposer, argv)("anytime_composer", ANYTIME_PARAMS)],
+               argv)
 
 
 if __name__ == "__main__":

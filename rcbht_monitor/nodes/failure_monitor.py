@@ -20,7 +20,8 @@ from rcbht_monitor.online.validation import (
 )
 
 from .common import TOPICS, Inputs, latched, reliable, run, to_json
-from .parameters import PRIORITY, Param, declare, executor_param, watch
+from .lifecycle import Steps, flavour
+from .parameters import PRIORITY, Param, declare, executor_param, values, watch
 
 PARAMS = (
     Param("model", "", "model bundle path; \"\" = the bundle shipped with the package",
@@ -39,17 +40,38 @@ def model_id(bundle: ModelBundle) -> str:
     return f"{bundle.path} sha256:{bundle.file_sha256}"
 
 
-class FailureMonitor(Node):
+class FailureMonitor(Steps, Node):
+    """The monitor (managed: ``managed(FailureMonitor)``, nodes/lifecycle.py)."""
+
     def __init__(self, **kwargs) -> None:
         super().__init__("failure_monitor", **kwargs)
-        p = declare(self, PARAMS)
+        declare(self, PARAMS)
+        self.core: SwappingMonitor | None = None
+        self.bundle: ModelBundle | None = None  # the one the next activation starts with
+        self.handed = 0  # state summaries handed over in-process (see all_in_one)
+        watch(self, PARAMS, {"model": self.request_swap}, {"model": self.load_model})
+        self.bring_up()
+
+    def setup(self) -> None:
+        """(configure) The bundle, checked against this code and (given) the task."""
+        p = values(self, PARAMS)
         # refuses a bundle that does not fit this code, or (given) the task
         bundle = load_bundle(p["model"] or None, p["task"] or None)
-        self.model = model_id(bundle)
         bundle.warm_up()
-        # summaries composed before now (latched, of the trials before a restart) come
-        # flagged `reissued`
-        self.core = SwappingMonitor(bundle, announced=Runs(), started=time.time())
+        self.bundle = bundle
+        self.get_logger().info(f"model {model_id(bundle)}")
+        if bundle.anytime is None:
+            self.get_logger().warning("the bundle has no anytime model: verdicts at the end of "
+                                      "each state only, no rcbht/p_failure")
+
+    def forget(self) -> None:
+        self.bundle = self.core = None
+
+    def start(self) -> None:
+        """(activate) A fresh core (summaries composed before now come flagged
+        ``reissued``), the outputs and the inputs."""
+        self.model = model_id(self.bundle)
+        self.core = SwappingMonitor(self.bundle, announced=Runs(), started=time.time())
         self.checks = Inputs(self)
         self.dropped = 0  # held messages of runs never announced, reported
         self.pub_verdict = self.create_publisher(DiagnosticStatus, TOPICS["verdict"], latched(10))
@@ -60,24 +82,23 @@ class FailureMonitor(Node):
         self.checks.subscribe(String, TOPICS["summary"], self.on_summary, latched(20))
         self.checks.subscribe(String, TOPICS["prefix"], self.on_prefix, reliable())
         self.alarm: bool | None = None
-        self.handed = 0  # state summaries handed over in-process (see all_in_one)
-        self.get_logger().info(f"model {self.model}")
-        if bundle.anytime is None:
-            self.get_logger().warning("the bundle has no anytime model: verdicts at the end of "
-                                      "each state only, no rcbht/p_failure")
-        watch(self, PARAMS, {"model": self.request_swap}, {"model": self.load_model})
+
+    def finish(self, why: str) -> None:
+        """The bundle the next activation starts with: a pending swap's, else the current."""
+        if self.core is not None:
+            self.bundle = self.core.pending or self.core.current
+            self.core = None
 
     # ------------------------------------------------------------------ live model swap
     def load_model(self, path: str) -> ModelBundle:
         """(on-set ``model``) The bundle at ``path``, loaded and warmed up; raises
         ValueError with the reason when it does not load or does not fit what runs now (the
         ``task`` parameter, else the current bundle's task; its profile and anytime grid)."""
-        current = self.core.pending or self.core.current
+        current = (self.core.pending or self.core.current) if self.core else self.bundle
+        if current is None:  # unconfigured: configure loads it (checked here already)
+            return self._load(path, str(self.get_parameter("task").value) or None)
         task = str(self.get_parameter("task").value) or current.task
-        try:
-            bundle = load_bundle(path or None, task)
-        except (OSError, ValueError) as exc:  # ModelBundleError, TaskError are ValueErrors
-            raise ValueError(f"model not changed: {exc}") from None
+        bundle = self._load(path, task)
         if bundle.profile != current.profile:
             raise ValueError(f"model not changed: bundle {bundle.path} uses threshold profile "
                              f"{bundle.profile!r}, the running one {current.profile!r} (the "
@@ -90,8 +111,21 @@ class FailureMonitor(Node):
         bundle.warm_up()
         return bundle
 
+    @staticmethod
+    def _load(path: str, task: str | None) -> ModelBundle:
+        try:
+            return load_bundle(path or None, task)
+        except (OSError, ValueError) as exc:  # ModelBundleError, TaskError are ValueErrors
+            raise ValueError(f"model not changed: {exc}") from None
+
     def request_swap(self, bundle: ModelBundle) -> None:
-        """(post-set ``model``) Judge the trials that start from now on with ``bundle``."""
+        """(post-set ``model``) Judge the trials that start from now on with ``bundle`` (an
+        inactive node: from its next activation on)."""
+        if self.core is None:
+            if self.bundle is not None:
+                self.get_logger().info(f"model {model_id(bundle)}: from the next activation")
+                self.bundle = bundle
+            return
         old = self.core.current
         replaced = self.core.swap(bundle)
         note = f" (replaces the pending {model_id(replaced)})" if replaced is not None else ""
@@ -144,6 +178,8 @@ class FailureMonitor(Node):
     def handed_over(self, summary: dict) -> None:
         """A state summary that a composer in this process hands over as it is built (see
         ``all_in_one``); the topic's copy of it comes later and is skipped as judged."""
+        if not self.active:
+            return  # a managed monitor, inactive
         self.handed += 1
         self.judge(summary, time.time())
 
@@ -187,7 +223,9 @@ class FailureMonitor(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run(lambda: [FailureMonitor()], args if args is not None else sys.argv)
+    """``failure_monitor [--managed]`` (``--managed``: a lifecycle node)."""
+    argv = args if args is not None else sys.argv
+    return run(lambda: [flavour(FailureMonitor, argv)()], argv)
 
 
 if __name__ == "__main__":

@@ -179,3 +179,8 @@ def watch(node: Node, params: Sequence[Param], apply: Mapping[str, Callable[[Any
 
     node.add_on_set_parameters_callback(on_set)
     node.add_post_set_parameters_callback(after_set)
+
+
+def values(node: Node, params: Sequence[Param]) -> dict[str, Any]:
+    """The current values of the declared ``params`` (run-time changes included)."""
+    return {p.name: node.get_parameter(p.name).value for p in params}

@@ -25,7 +25,15 @@ from rcbht_monitor.nodes.common import (
     to_json,
     wrench_qos,
 )
-from rcbht_monitor.nodes.parameters import PRIORITY, Param, declare, executor_param, watch
+from rcbht_monitor.nodes.lifecycle import Steps, flavour
+from rcbht_monitor.nodes.parameters import (
+    PRIORITY,
+    Param,
+    declare,
+    executor_param,
+    values,
+    watch,
+)
 from rcbht_monitor.nodes.task_params import input_topic, node_task
 from rcbht_monitor.online.segmenter import STORM_STARTS, STORM_WINDOW, SegmenterCore
 from rcbht_monitor.online.validation import MAX_TRIAL_NAME, state_name, trial_name
@@ -63,20 +71,43 @@ PARAMS = (
 )
 
 
-class PrimitiveSegmenter(Node):
+class PrimitiveSegmenter(Steps, Node):
+    """The segmenter (managed: ``managed(PrimitiveSegmenter)``, nodes/lifecycle.py)."""
+
     def __init__(self, **kwargs) -> None:
         super().__init__("primitive_segmenter", **kwargs)
-        p = declare(self, PARAMS)
+        declare(self, PARAMS)
+        # composers hosted in this process take each message directly (see all_in_one)
+        self.local_composers: list[Callable[[dict], None]] = []
+        self.inputs: Node | None = None
+        self.poll_timer = None
+        self.checks: Inputs | None = None
+        watch(self, PARAMS, {"wrench_timeout": self.set_timeout,
+                             "poll_period": self.set_poll_period,
+                             "await_sample": self.set_await_sample})
+        self.bring_up()
+
+    def setup(self) -> None:
+        """(configure) The task and its threshold profile."""
+        p = values(self, PARAMS)
+        self.task = node_task(self)
+        self.config = load_config(p["profile"] or None, self.task)
+
+    def forget(self) -> None:
+        self.config = self.core = None
+
+    def start(self) -> None:
+        """(activate) A fresh core (what was latched before now is history), the outputs,
+        the input subscriptions (polled from an input node under the events executor) and
+        the timers."""
+        p = values(self, PARAMS)
+        task = self.task
         self.timeout = float(p["wrench_timeout"])
-        task = self.task = node_task(self)
         self.started_ns = time.time_ns()  # state/trial messages published before: history
-        self.core = SegmenterCore(load_config(p["profile"] or None, task),
-                                  int(p["reorder_samples"]),
+        self.core = SegmenterCore(self.config, int(p["reorder_samples"]),
                                   float(p["end_hold"]), float(p["eval_period"]),
                                   float(p["startup_hold"]), self.started_ns)
         self.out = self.create_publisher(String, TOPICS["primitives"], reliable())
-        # composers hosted in this process take each message directly (see all_in_one)
-        self.local_composers: list[Callable[[dict], None]] = []
         self.pub_diag = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], 10)
         self.reported_states: set[str] = set()
         self.pub_runs = self.create_publisher(String, TOPICS["runs"], latched(10))
@@ -118,12 +149,9 @@ class PrimitiveSegmenter(Node):
             # after the waiting messages are taken (as a poll does): a stalled executor does
             # not end a trial ahead of the samples still queued for it
             self.create_timer(0.02, guard("tick", self.take_then_tick), clock=steady)
-        watch(self, PARAMS, {"wrench_timeout": self.set_timeout,
-                             "poll_period": self.set_poll_period,
-                             "await_sample": self.set_await_sample})
 
     def set_timeout(self, value: float) -> None:
-        self.timeout = float(value)
+        self.timeout = float(value)  # (read again at activate)
 
     def set_poll_period(self, value: float) -> None:
         if self.poll_timer is not None:  # (executor single: no poll, nothing to change)
@@ -261,18 +289,29 @@ class PrimitiveSegmenter(Node):
         diag.header.stamp = self.get_clock().now().to_msg()
         self.pub_diag.publish(diag)
 
-    def close(self) -> None:
-        self.send(self.core.end("shutdown"))
+    def finish(self, why: str) -> None:
+        """End the running trial (its last checkpoints flagged ``interrupted:<why>``)."""
+        if self.core is not None:
+            self.send(self.core.end(why))
 
-    def destroy_node(self) -> None:
-        self.checks.release()
+    def close_inputs(self) -> None:
+        """Hand the borrowed event handlers back, then destroy the input node."""
+        if self.checks is not None:
+            self.checks.release()
         if self.inputs is not None:
             self.inputs.destroy_node()
+            self.inputs = None
+        self.poll_timer = None
+
+    def destroy_node(self) -> None:
+        self.close_inputs()
         super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:
-    return run(lambda: [PrimitiveSegmenter()], args if args is not None else sys.argv)
+    """``primitive_segmenter [--managed]`` (``--managed``: a lifecycle node)."""
+    argv = args if args is not None else sys.argv
+    return run(lambda: [flavour(PrimitiveSegmenter, argv)()], argv)
 
 
 if __name__ == "__main__":

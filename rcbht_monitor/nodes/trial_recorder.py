@@ -24,7 +24,8 @@ from rcbht_monitor.nodes.common import (
     take_message,
     wrench_qos,
 )
-from rcbht_monitor.nodes.parameters import Param, declare, watch
+from rcbht_monitor.nodes.lifecycle import Steps, flavour
+from rcbht_monitor.nodes.parameters import Param, declare, values, watch
 from rcbht_monitor.nodes.task_params import input_topic, node_task
 from rcbht_monitor.online.validation import MAX_TEXT, state_name
 
@@ -48,14 +49,33 @@ PARAMS = (
 CLOCK_SKEW_NS = 5_000_000_000  # a source timestamp further from this clock: arrival time used
 
 
-class TrialRecorderNode(Node):
+class TrialRecorderNode(Steps, Node):
+    """The recorder (managed: ``managed(TrialRecorderNode)``, nodes/lifecycle.py)."""
+
     def __init__(self, **kwargs) -> None:
         super().__init__("trial_recorder", **kwargs)
-        p = declare(self, PARAMS)
-        if not str(p["output"]):
+        declare(self, PARAMS)
+        self.checks: Inputs | None = None
+        self.inputs: Node | None = None
+        self.tick_timer = None
+        watch(self, PARAMS, {"tick_period": self.set_tick_period})
+        self.bring_up()
+
+    def setup(self) -> None:
+        """(configure) The output folder (required) and the task."""
+        if not str(self.get_parameter("output").value):
             raise ValueError("trial_recorder: parameter 'output' is empty (the folder to "
                              "record the trials into)")
-        task = node_task(self)
+        self.task = node_task(self)
+
+    def forget(self) -> None:
+        self.task = None
+
+    def start(self) -> None:
+        """(activate) The inputs (polled from an input node), the recorder core (the
+        running trial of the topics from now on), the tick."""
+        p = values(self, PARAMS)
+        task = self.task
         self.checks = Inputs(self)
         guard = self.checks.guard
         self.pub_diag = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], 10)
@@ -84,11 +104,12 @@ class TrialRecorderNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.tick_timer = self.create_timer(float(p["tick_period"]), guard("tick", self.on_tick),
                                             clock=steady)
-        watch(self, PARAMS, {"tick_period": self.set_tick_period})
         self.get_logger().info(f"recording task {task.name!r} ({wrench}, {state}) into "
                                f"{self.core.out}")
 
     def set_tick_period(self, value: float) -> None:
+        if self.tick_timer is None or not self.active:
+            return  # (read again at activate)
         self.tick_timer.timer_period_ns = round(float(value) * 1e9)
         self.tick_timer.reset()
 
@@ -162,21 +183,30 @@ class TrialRecorderNode(Node):
         arr.header.stamp = self.get_clock().now().to_msg()
         self.pub_diag.publish(arr)
 
-    def close(self) -> None:
+    def finish(self, why: str) -> None:
         """Record what is waiting and held; close the running trial's bag (incomplete)."""
         self.poll()
         self.core.stop()
         self.report_finished()
 
+    def close_inputs(self) -> None:
+        """Hand the borrowed event handlers back, then destroy the input node."""
+        if self.checks is not None:
+            self.checks.release()
+        if self.inputs is not None:
+            self.inputs.destroy_node()
+            self.inputs = None
+        self.tick_timer = None
 
     def destroy_node(self) -> None:
-        self.checks.release()
-        self.inputs.destroy_node()
+        self.close_inputs()
         super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:
-    return run(lambda: [TrialRecorderNode()], args if args is not None else sys.argv)
+    """``trial_recorder [--managed]`` (``--managed``: a lifecycle node)."""
+    argv = args if args is not None else sys.argv
+    return run(lambda: [flavour(TrialRecorderNode, argv)()], argv)
 
 
 if __name__ == "__main__":

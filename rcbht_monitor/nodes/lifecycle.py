@@ -1,0 +1,179 @@
+"""The processing nodes in steps, and their managed (lifecycle) flavour.
+
+Every processing node class builds itself in the steps of the ROS 2 node lifecycle
+(:class:`Steps`): ``setup`` reads the task, the profile and the bundle (configure), ``start``
+creates its publishers, subscriptions and timers (activate), ``finish(why)`` ends the running
+trial (deactivate, shutdown), and what ``start`` created is destroyed again on deactivate. An
+unmanaged node (the default) runs ``setup`` and ``start`` in its constructor; the same class
+started with ``--managed`` (:func:`flavour`) is a ``rclpy.lifecycle`` node (:class:`Managed`)
+that runs them on the lifecycle transitions, and says each transition on /diagnostics
+(``rcbht: lifecycle``: OK active, STALE inactive or unconfigured with the reason, ERROR a
+configure that failed, with the reason).
+"""
+
+from __future__ import annotations
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.utilities import remove_ros_args
+
+from rcbht_monitor.nodes.common import TOPICS
+
+MANAGED_FLAG = "--managed"
+STATUS = "rcbht: lifecycle"
+DEACTIVATED = "deactivated"  # the reason a running trial ends on deactivate (its flag's value)
+ENTITIES = ("publisher", "subscription", "timer")
+
+
+class Steps:
+    """The construction steps a processing node implements (mixed in before ``Node``).
+
+    ``setup()`` raises OSError or ValueError naming the cause (a missing file, a bad
+    parameter, task or bundle); ``start()`` creates the node's inputs and outputs;
+    ``finish(why)`` ends a running trial (its last verdicts flagged ``interrupted:<why>``);
+    ``close_inputs()`` releases what ``start`` created besides the node's own entities (an
+    input node); ``forget()`` drops what ``setup`` built.
+    """
+
+    active = False
+    kept: set[int] = set()
+
+    def setup(self) -> None:
+        raise NotImplementedError
+
+    def start(self) -> None:
+        raise NotImplementedError
+
+    def finish(self, why: str) -> None:
+        """End the running trial (nothing to do for a node that holds none)."""
+
+    def close_inputs(self) -> None:
+        """Release what ``start`` made beside the node's own entities."""
+
+    def forget(self) -> None:
+        """Drop what ``setup`` built."""
+
+    def bring_up(self) -> None:
+        """(constructor) Unmanaged: configure and activate at once."""
+        self.setup()
+        self.open()
+
+    def open(self) -> None:
+        """``start``; :meth:`shut` destroys every entity made from now on (by ``start`` or
+        later, e.g. a timer a parameter change re-creates)."""
+        self.kept = {id(e) for kind in ENTITIES for e in self._entities(kind)}
+        self.active = True
+        self.start()
+
+    def shut(self, why: str) -> None:
+        """End the running trial, then destroy what was made since :meth:`open`."""
+        if not self.active:
+            return
+        self.finish(why)
+        self.active = False
+        self.close_inputs()
+        for kind in reversed(ENTITIES):
+            for entity in self._entities(kind):
+                if id(entity) not in self.kept:
+                    getattr(self, f"destroy_{kind}")(entity)
+
+    def _entities(self, kind: str) -> list:
+        return list(getattr(self, f"{kind}s"))
+
+    def close(self) -> None:
+        """(process exit) End the running trial: its last verdicts say ``shutdown``."""
+        if self.active:
+            self.finish("shutdown")
+
+
+class Managed:
+    """The lifecycle transitions of a :class:`Steps` node (mixed in before it, with
+    ``LifecycleNode`` last: :func:`managed`)."""
+
+    def bring_up(self) -> None:
+        """(constructor) Nothing yet but the ``rcbht: lifecycle`` status publisher (not a
+        lifecycle one: it says why the node is inactive)."""
+        self.pub_lifecycle = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], 10)
+        self.configured = False
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            self.setup()
+        except (OSError, ValueError) as exc:  # the reason, logged and on /diagnostics
+            self.forget()
+            text = f"configure failed: {exc}"
+            self.get_logger().error(text)
+            self.say(DiagnosticStatus.ERROR, text, "unconfigured")
+            return TransitionCallbackReturn.FAILURE
+        self.configured = True
+        self.say(DiagnosticStatus.STALE, "configured, inactive: no verdicts until activated",
+                 "inactive")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            self.open()
+        except (OSError, ValueError) as exc:
+            self.get_logger().error(f"activate failed: {exc}")
+            self.shut("activate failed")
+            self.say(DiagnosticStatus.ERROR, f"activate failed: {exc}", "inactive")
+            return TransitionCallbackReturn.FAILURE
+        self.say(DiagnosticStatus.OK, "active", "active")
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.shut(DEACTIVATED)
+        self.say(DiagnosticStatus.STALE, "deactivated (lifecycle): no verdicts until "
+                 "activated again; a running trial ended interrupted", "inactive")
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.forget()
+        self.configured = False
+        self.say(DiagnosticStatus.STALE, "cleaned up (lifecycle): unconfigured, no verdicts",
+                 "unconfigured")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.shut("shutdown")
+        self.forget()
+        self.configured = False
+        self.say(DiagnosticStatus.STALE, "shut down (lifecycle): finalized, no verdicts",
+                 "finalized")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.shut("error")
+        self.forget()
+        self.configured = False
+        return TransitionCallbackReturn.SUCCESS
+
+    def say(self, level: bytes, text: str, state: str) -> None:
+        """The ``rcbht: lifecycle`` status: the node's state and why."""
+        st = DiagnosticStatus(level=level, name=STATUS, message=text,
+                              hardware_id=self.get_fully_qualified_name(),
+                              values=[KeyValue(key="state", value=state)])
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.pub_lifecycle.publish(arr)
+
+
+_FLAVOURS: dict[type, type] = {}
+
+
+def managed(cls: type) -> type:
+    """The managed flavour of a :class:`Steps` node class (one class per node class)."""
+    if cls not in _FLAVOURS:
+        _FLAVOURS[cls] = type(f"Managed{cls.__name__}", (Managed, cls, LifecycleNode),
+                              {"__doc__": f"{cls.__name__} as a managed (lifecycle) node."})
+    return _FLAVOURS[cls]
+
+
+def is_managed(argv: list[str] | None) -> bool:
+    """``--managed`` among the arguments (before ``--ros-args``)."""
+    return MANAGED_FLAG in remove_ros_args(list(argv or []))
+
+
+def flavour(cls: type, argv: list[str] | None) -> type:
+    """The node class ``cls``, managed when the command line says ``--managed``."""
+    return managed(cls) if is_managed(argv) else cls
