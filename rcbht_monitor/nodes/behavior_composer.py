@@ -85,6 +85,8 @@ class BehaviorComposer(Steps, Node):
         self.local_monitors: list[Callable[[dict], None]] = []
         self.fed_directly = False  # a segmenter in this process hands its messages over
         self.layer_timer = None
+        self.core: ComposerCore | None = None  # built at activate
+        self.sub_primitives = None
         self.period = float(p["publish_period"])
         self.take_local = self.handed_over
         self.handed = 0  # segmenter messages handed over in-process (see all_in_one)

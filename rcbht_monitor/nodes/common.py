@@ -9,6 +9,7 @@ import json
 import os
 import signal
 import sys
+import time
 import traceback
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -107,7 +108,8 @@ class Inputs:
     """A node's guard on what it takes: every subscription and timer callback runs through
     :meth:`guard`, so a message that fails its checks (:class:`InvalidMessageError`) is
     dropped and counted, and any other exception is logged with the topic and counted; the
-    node keeps running. Logs are rate-limited; the counts go to ``/diagnostics`` as the
+    node keeps running; nothing runs once the node is deactivated (a managed node, see
+    nodes/lifecycle.py). Logs are rate-limited; the counts go to ``/diagnostics`` as the
     ``rcbht: inputs`` status (WARN while rejections come, one OK after, then nothing)."""
 
     def __init__(self, node: Node, period: float = 1.0) -> None:
@@ -122,6 +124,8 @@ class Inputs:
         """``callback`` with the same signature (rclpy reads it), never raising."""
         @functools.wraps(callback)
         def call(*args: Any) -> None:
+            if not getattr(self.node, "active", True):
+                return  # a managed node deactivated (an event queued before it ran)
             try:
                 callback(*args)
             except InvalidMessageError as e:
@@ -321,7 +325,8 @@ def run(make_nodes: Callable[[], Sequence[Node]], args: list[str] | None = None,
         until: Callable[[], bool] | None = None) -> int:
     """Init rclpy without its signal handlers, set the process priority the nodes ask for
     (:func:`set_priority`), spin them on the executor they ask for (:func:`make_executor`)
-    until SIGINT/SIGTERM (or ``until()``), then shut down cleanly (exit within ~0.1 s).
+    until SIGINT/SIGTERM (or ``until()``, or every node a managed one shut down: finalized),
+    then shut down cleanly (exit within ~0.1 s).
     A node that cannot start (a missing file, a bad parameter, task or bundle) exits with 1
     after one error line naming the cause, no traceback."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -341,11 +346,21 @@ def run(make_nodes: Callable[[], Sequence[Node]], args: list[str] | None = None,
     for n in nodes:
         executor.add_node(n)
     try:
-        while not stop and rclpy.ok() and not (until and until()):
+        while not stop and rclpy.ok() and not (until and until()) and not finalized(nodes):
             executor.spin_once(timeout_sec=0.1)
     finally:
         teardown(executor, nodes)
     return 0
+
+
+FINAL_GRACE = 0.5  # s a process of finalized nodes still spins (the last replies go out)
+
+
+def finalized(nodes: Sequence[Node]) -> bool:
+    """Every node is a managed one shut down (``finalized`` the monotonic time it was) for
+    :data:`FINAL_GRACE` s."""
+    times = [getattr(n, "finalized", None) for n in nodes]
+    return all(times) and time.monotonic() - max(times) > FINAL_GRACE
 
 
 def teardown(executor, nodes: Sequence[Node], context=None) -> None:

@@ -13,7 +13,10 @@ configure that failed, with the reason).
 
 from __future__ import annotations
 
+import time
+
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.utilities import remove_ros_args
 
@@ -95,6 +98,29 @@ class Managed:
         lifecycle one: it says why the node is inactive)."""
         self.pub_lifecycle = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], 10)
         self.configured = False
+        self.finalized: float | None = None  # shut down at (monotonic): a process of
+        # managed nodes only then exits (common.run)
+        self._refuse_unknown_transitions()
+
+    def _refuse_unknown_transitions(self) -> None:
+        """A transition the current state has not (``activate`` while unconfigured) raises
+        RCLError in rclpy's change_state service callback, which ends the spin (the process);
+        refuse it instead: ``success: false`` and a warning naming the state."""
+        service = getattr(self, "_service_change_state", None)
+        if service is None:  # (no communication interface)
+            return
+        inner = service.callback
+
+        def change_state(request, response):
+            try:
+                return inner(request, response)
+            except _rclpy.RCLError as exc:
+                self.get_logger().warning(
+                    f"transition {request.transition.id} {request.transition.label!r} refused "
+                    f"in state {self._state_machine.current_state[1]!r}: {exc}")
+                response.success = False
+                return response
+        service.callback = change_state
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         try:
@@ -140,6 +166,7 @@ class Managed:
         self.configured = False
         self.say(DiagnosticStatus.STALE, "shut down (lifecycle): finalized, no verdicts",
                  "finalized")
+        self.finalized = time.monotonic()
         return TransitionCallbackReturn.SUCCESS
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:

@@ -81,6 +81,7 @@ class PrimitiveSegmenter(Steps, Node):
         self.local_composers: list[Callable[[dict], None]] = []
         self.inputs: Node | None = None
         self.poll_timer = None
+        self.core = None  # built at activate
         self.checks: Inputs | None = None
         watch(self, PARAMS, {"wrench_timeout": self.set_timeout,
                              "poll_period": self.set_poll_period,

@@ -55,6 +55,7 @@ class TrialRecorderNode(Steps, Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("trial_recorder", **kwargs)
         declare(self, PARAMS)
+        self.core = None  # built at activate
         self.checks: Inputs | None = None
         self.inputs: Node | None = None
         self.tick_timer = None
