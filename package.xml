@@ -17,6 +17,8 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>rcl_lifecycle</exec_depend>      <!-- managed nodes (rclpy.lifecycle, nodes/lifecycle.py) -->
+  <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>      <!-- parameter descriptors (nodes/parameters.py) -->
   <exec_depend>ament_index_python</exec_depend>  <!-- launch files, the installed config -->
   <exec_depend>launch</exec_depend>              <!-- launch/*.launch.py -->

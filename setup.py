@@ -63,7 +63,9 @@ setup(
                  "pyyaml>=6", "matplotlib>=3.7", "tqdm>=4.60", "rosbags>=0.9"],
         "ros": ["ros-jazzy-rclpy[fastrtps]==7.1.6", "ros-jazzy-geometry-msgs==5.3.6",
                 "ros-jazzy-std-msgs==5.3.6", "ros-jazzy-diagnostic-msgs==5.3.6",
-                "ros-jazzy-rosgraph-msgs==2.0.3"],
+                "ros-jazzy-rosgraph-msgs==2.0.3",
+                # managed nodes (rclpy.lifecycle; rclpy pulls them in, pinned here)
+                "ros-jazzy-rcl-lifecycle==9.2.8", "ros-jazzy-lifecycle-msgs==2.0.3"],
         # mcap + mcap-ros2-support: an independent reader of the bags the tests write
         "test": ["pytest>=7", "hypothesis>=6", "ruff>=0.4", "pytest-timeout>=2", "mcap>=1.1",
                  "mcap-ros2-support>=0.5"],

@@ -1,7 +1,7 @@
 """The four processing nodes beside a robot controller (real ROS 2 installs).
 
     ros2 launch rcbht_monitor monitor.launch.py [params_file:=...] [namespace:=...]
-        [container:=false] [task:=TASK.yaml] [model:=MODEL.npz] [record:=FOLDER]
+        [container:=false] [managed:=true] [task:=TASK.yaml] [model:=MODEL.npz] [record:=FOLDER]
 
 ``task`` (a task file: states, sample period, thresholds, topics) and ``model`` (a bundle
 trained for it), when given, override the parameters file for every node; unset: the
@@ -12,6 +12,9 @@ failure_monitor share one ``rcbht_container`` process: the composer takes each s
 message, and the monitor each state summary, straight from the node before it (the lowest
 state-to-verdict latency and CPU; docs/performance.md); the anytime_composer runs in a process
 of its own. ``container:=false`` runs every node as a process of its own.
+``managed:=true`` starts every node as a managed (lifecycle) node (``--managed``), each in a
+process of its own (``container`` is then ignored): they wait unconfigured for a lifecycle
+manager or ``ros2 lifecycle set`` (docs/internals.md, "Managed (lifecycle) nodes").
 ``record:=FOLDER`` adds a trial_recorder writing a bag per trial and LABELS.csv into FOLDER
 (docs/tasks.md, "Record your trials").
 """
@@ -38,17 +41,20 @@ def _nodes(context):
     if extra:
         params.append(extra)
     ns = LaunchConfiguration("namespace")
-    together = LaunchConfiguration("container")
+    managed = LaunchConfiguration("managed").perform(context).lower() in ("true", "1")
+    flag = ["--managed"] if managed else []
+    together = "false" if managed else LaunchConfiguration("container")
     record = LaunchConfiguration("record").perform(context)
     recorder = [Node(package="rcbht_monitor", executable="trial_recorder", name="trial_recorder",
-                     namespace=ns, parameters=[*params, {"output": record}], output="screen")
-                ] if record else []
+                     namespace=ns, parameters=[*params, {"output": record}], arguments=flag,
+                     output="screen")] if record else []
     return [
         *recorder,
         *[Node(package="rcbht_monitor", executable=name, name=name, namespace=ns,
-               parameters=params, output="screen") for name in ALWAYS],
+               parameters=params, arguments=flag, output="screen") for name in ALWAYS],
         *[Node(package="rcbht_monitor", executable=name, name=name, namespace=ns,
-               parameters=params, output="screen", condition=UnlessCondition(together))
+               parameters=params, arguments=flag, output="screen",
+               condition=UnlessCondition(together))
           for name in PAIRED],
         # no name: it would rename every node of the process
         Node(package="rcbht_monitor", executable="rcbht_container", arguments=list(PAIRED),
@@ -65,6 +71,8 @@ def generate_launch_description():
         DeclareLaunchArgument("namespace", default_value=""),
         DeclareLaunchArgument("container", default_value="true",
                               description="segmenter, composer and monitor in one process"),
+        DeclareLaunchArgument("managed", default_value="false",
+                              description="lifecycle nodes, one process each (no container)"),
         DeclareLaunchArgument("task", default_value="",
                               description="task file for every node ('': the parameters')"),
         DeclareLaunchArgument("model", default_value="",

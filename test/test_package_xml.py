@@ -22,16 +22,23 @@ KEYS = {
 }
 
 
-def imported_modules() -> set[str]:
-    """Top-level names imported anywhere in the package and its launch files."""
+# imported submodules whose own run-time dependencies need rosdep keys of their own
+SUBMODULE_KEYS = {"rclpy.lifecycle": ("rcl_lifecycle", "lifecycle_msgs")}
+
+
+def imported_modules(full: bool = False) -> set[str]:
+    """Top-level names (``full``: dotted names) imported anywhere in the package and its
+    launch files."""
     names = set()
     for path in [*(ROOT / "rcbht_monitor").rglob("*.py"), *(ROOT / "launch").glob("*.py")]:
         for node in ast.walk(ast.parse(path.read_text(), str(path))):
             if isinstance(node, ast.Import):
-                names |= {a.name.split(".")[0] for a in node.names}
+                names |= {a.name for a in node.names}
             elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                names.add(node.module.split(".")[0])
-    return names - set(sys.stdlib_module_names) - {"rcbht_monitor"}
+                names.add(node.module)
+    if full:
+        return names
+    return {n.split(".")[0] for n in names} - set(sys.stdlib_module_names) - {"rcbht_monitor"}
 
 
 def test_every_import_is_an_exec_depend():
@@ -41,4 +48,14 @@ def test_every_import_is_an_exec_depend():
     unknown = modules - set(KEYS)
     assert not unknown, f"imported but not mapped to a rosdep key here: {sorted(unknown)}"
     missing = {m: KEYS[m] for m in modules if KEYS[m] and KEYS[m] not in declared}
+    assert not missing, f"package.xml lacks <exec_depend> for {missing}"
+
+
+def test_submodules_bring_their_depends():
+    root = ET.parse(ROOT / "package.xml").getroot()
+    declared = {e.text.strip() for tag in ("exec_depend", "depend") for e in root.iter(tag)}
+    used = imported_modules(full=True)
+    missing = {m: keys for m, keys in SUBMODULE_KEYS.items()
+               if m in used and not set(keys) <= declared}
+    assert "rclpy.lifecycle" in used  # (nodes/lifecycle.py: the check checks something)
     assert not missing, f"package.xml lacks <exec_depend> for {missing}"
