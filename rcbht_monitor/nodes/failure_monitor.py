@@ -69,7 +69,13 @@ class FailureMonitor(Steps, Node):
 
     def start(self) -> None:
         """(activate) A fresh core (summaries composed before now come flagged
-        ``reissued``), the outputs and the inputs."""
+        ``reissued``) judging with the configured bundle, or after a deactivate the last
+        core's (its pending swap's, if any), the outputs and the inputs."""
+        if self.core is not None:
+            if self.core.pending is not None:
+                self.get_logger().info(f"model swapped at activation: {model_id(self.core.current)}"
+                                       f" -> {model_id(self.core.pending)}")
+            self.bundle = self.core.pending or self.core.current
         self.model = model_id(self.bundle)
         self.core = SwappingMonitor(self.bundle, announced=Runs(), started=time.time())
         self.checks = Inputs(self)
@@ -82,12 +88,6 @@ class FailureMonitor(Steps, Node):
         self.checks.subscribe(String, TOPICS["summary"], self.on_summary, latched(20))
         self.checks.subscribe(String, TOPICS["prefix"], self.on_prefix, reliable())
         self.alarm: bool | None = None
-
-    def finish(self, why: str) -> None:
-        """The bundle the next activation starts with: a pending swap's, else the current."""
-        if self.core is not None:
-            self.bundle = self.core.pending or self.core.current
-            self.core = None
 
     # ------------------------------------------------------------------ live model swap
     def load_model(self, path: str) -> ModelBundle:
@@ -121,9 +121,9 @@ class FailureMonitor(Steps, Node):
     def request_swap(self, bundle: ModelBundle) -> None:
         """(post-set ``model``) Judge the trials that start from now on with ``bundle`` (an
         inactive node: from its next activation on)."""
-        if self.core is None:
+        if self.core is None:  # configured, never activated yet (else: configure loads it)
             if self.bundle is not None:
-                self.get_logger().info(f"model {model_id(bundle)}: from the next activation")
+                self.get_logger().info(f"model {model_id(bundle)}: from the activation")
                 self.bundle = bundle
             return
         old = self.core.current

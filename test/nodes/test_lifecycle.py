@@ -295,3 +295,49 @@ def test_managed_console_scripts(ros, tmp_path):
     assert "configure failed: " in outs["failure_monitor"]
     assert "truncated or corrupt" in outs["failure_monitor"]
     assert "Traceback" not in "".join(outs.values()), outs
+
+
+def test_recorder_deactivated_mid_trial_closes_its_bag_incomplete(ros, tmp_path):
+    """``trial_recorder --managed`` deactivated during a trial: the bag is closed, readable,
+    marked incomplete; STALE with the reason; activated again it records on."""
+    import csv
+    import time
+
+    pytest.importorskip("mcap_ros2.reader", reason="mcap-ros2-support is not installed")
+    from benchmarks.record import TASK, Publisher, read_bag
+
+    out = tmp_path / "trials"
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros.domain_id))
+    proc = subprocess.Popen([str(BIN / "trial_recorder"), "--managed", "--ros-args", "-p",
+                             f"output:={out}", "-p", f"task:={TASK}"], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    _, life, _ = listen(ros)
+    pub = Publisher(ros.context)
+    try:
+        mgr = Manager(ros)
+        mgr.go(["trial_recorder"])
+        assert pub.wait_for_recorder()
+        time.sleep(1.0)
+        pub.start(8.0)  # into the first (10 s) trial
+        while len(pub.trials) < 1 or len(pub.trials[0].stamps) < 3000:
+            time.sleep(0.05)
+        assert mgr.change("trial_recorder", Transition.TRANSITION_DEACTIVATE)
+        assert ros.spin_until(lambda: (out / "LABELS.csv").is_file(), timeout=10)
+        assert mgr.change("trial_recorder", Transition.TRANSITION_ACTIVATE)
+        assert mgr.change("trial_recorder", Transition.TRANSITION_ACTIVE_SHUTDOWN)
+        output, _ = proc.communicate(timeout=20)
+    finally:
+        pub.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, output
+    (bag,) = [b for b in out.iterdir() if b.is_dir()]
+    got, sent = read_bag(bag), pub.trials[0]
+    assert 3000 <= len(got.stamps) < len(sent.stamps)
+    assert got.stamps == sent.stamps[:len(got.stamps)]
+    with (out / "LABELS.csv").open(newline="") as fh:
+        (row,) = csv.DictReader(fh)
+    assert row["trial"] == bag.name and row["note"].startswith("incomplete: the recorder stopped")
+    stale = [st for st in life if st.level == DiagnosticStatus.STALE]
+    assert any("deactivated" in st.message for st in stale), [st.message for st in life]
