@@ -23,6 +23,7 @@ from rclpy.utilities import remove_ros_args
 from rcbht_monitor.nodes.behavior_composer import ANYTIME_PARAMS, BehaviorComposer
 from rcbht_monitor.nodes.common import run
 from rcbht_monitor.nodes.failure_monitor import FailureMonitor
+from rcbht_monitor.nodes.lifecycle import MANAGED_FLAG
 from rcbht_monitor.nodes.primitive_segmenter import PrimitiveSegmenter
 from rcbht_monitor.nodes.wrench_player import WrenchPlayer
 
@@ -94,6 +95,10 @@ def container_main(args: list[str] | None = None) -> int:
     """``rcbht_container NODE... [--ros-args ...]``: the named nodes in this process."""
     argv = args if args is not None else sys.argv
     names = remove_ros_args(argv)[1:]
+    if MANAGED_FLAG in names:
+        print("rcbht_container hosts unmanaged nodes only: start managed nodes one per process "
+              f"(<node> {MANAGED_FLAG}; monitor.launch.py managed:=true)", file=sys.stderr)
+        return 2
     bad = [n for n in names if n not in FACTORIES]
     if not names or bad or len(set(names)) != len(names):
         print(f"usage: rcbht_container NODE... [--ros-args ...]; NODE one of {list(FACTORIES)}, "

@@ -13,7 +13,10 @@ configure that failed, with the reason).
 
 from __future__ import annotations
 
+import functools
 import time
+import traceback
+from collections.abc import Callable
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -89,6 +92,20 @@ class Steps:
             self.finish("shutdown")
 
 
+def logged(transition: Callable) -> Callable:
+    """A transition callback whose unexpected exception is logged with its traceback before
+    rclpy turns it into ERROR (and :meth:`Managed.on_error`) without a word."""
+    @functools.wraps(transition)
+    def call(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            return transition(self, state)
+        except Exception as exc:
+            self.get_logger().error(f"{transition.__name__}: {type(exc).__name__}: {exc}\n"
+                                    f"{traceback.format_exc(limit=6)[-2000:]}")
+            raise
+    return call
+
+
 class Managed:
     """The lifecycle transitions of a :class:`Steps` node (mixed in before it, with
     ``LifecycleNode`` last: :func:`managed`)."""
@@ -122,6 +139,7 @@ class Managed:
                 return response
         service.callback = change_state
 
+    @logged
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         try:
             self.setup()
@@ -136,6 +154,7 @@ class Managed:
                  "inactive")
         return TransitionCallbackReturn.SUCCESS
 
+    @logged
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         try:
             self.open()
@@ -147,12 +166,14 @@ class Managed:
         self.say(DiagnosticStatus.OK, "active", "active")
         return super().on_activate(state)
 
+    @logged
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.shut(DEACTIVATED)
         self.say(DiagnosticStatus.STALE, "deactivated (lifecycle): no verdicts until "
                  "activated again; a running trial ended interrupted", "inactive")
         return super().on_deactivate(state)
 
+    @logged
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.forget()
         self.configured = False
@@ -160,6 +181,7 @@ class Managed:
                  "unconfigured")
         return TransitionCallbackReturn.SUCCESS
 
+    @logged
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.shut("shutdown")
         self.forget()
@@ -170,9 +192,12 @@ class Managed:
         return TransitionCallbackReturn.SUCCESS
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """(a transition raised: logged by :func:`logged`) Release everything: unconfigured."""
         self.shut("error")
         self.forget()
         self.configured = False
+        self.say(DiagnosticStatus.ERROR, "a transition raised (see the log): unconfigured",
+                 "unconfigured")
         return TransitionCallbackReturn.SUCCESS
 
     def say(self, level: bytes, text: str, state: str) -> None:

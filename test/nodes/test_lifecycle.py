@@ -341,3 +341,9 @@ def test_recorder_deactivated_mid_trial_closes_its_bag_incomplete(ros, tmp_path)
     assert row["trial"] == bag.name and row["note"].startswith("incomplete: the recorder stopped")
     stale = [st for st in life if st.level == DiagnosticStatus.STALE]
     assert any("deactivated" in st.message for st in stale), [st.message for st in life]
+
+
+def test_the_container_refuses_managed_nodes():
+    proc = subprocess.run([str(BIN / "rcbht_container"), "--managed", "failure_monitor"],
+                          capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 2 and "one per process" in proc.stderr
