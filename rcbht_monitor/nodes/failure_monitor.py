@@ -129,8 +129,8 @@ class FailureMonitor(Steps, Node):
         old = self.core.current
         replaced = self.core.swap(bundle)
         note = f" (replaces the pending {model_id(replaced)})" if replaced is not None else ""
-        text = (f"model change {model_id(old)} -> {model_id(bundle)}: from the next trial"
-                f"{note}")
+        when = "the next trial" if self.active else "the activation"
+        text = f"model change {model_id(old)} -> {model_id(bundle)}: from {when}{note}"
         self.get_logger().info(text)
         self.report_model(old, bundle, "pending", text)
 
@@ -146,7 +146,8 @@ class FailureMonitor(Steps, Node):
 
     def report_model(self, old: ModelBundle, new: ModelBundle, state: str, text: str,
                      extra: dict[str, str] | None = None) -> None:
-        """The ``rcbht: model`` status on /diagnostics: both bundles, both SHA-256."""
+        """The ``rcbht: model`` status on /diagnostics: both bundles, both SHA-256 (an
+        inactive managed node: on its lifecycle status publisher)."""
         values = {"state": state, "old_model": str(old.path), "old_sha256": old.file_sha256,
                   "new_model": str(new.path), "new_sha256": new.file_sha256, **(extra or {})}
         st = DiagnosticStatus(level=DiagnosticStatus.OK, name="rcbht: model", message=text,
@@ -154,7 +155,7 @@ class FailureMonitor(Steps, Node):
                               values=[KeyValue(key=k, value=v) for k, v in values.items()])
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(arr)
+        (self.pub_diag if self.active else self.pub_lifecycle).publish(arr)
 
     def on_run(self, msg: String) -> None:
         """A run the segmenter announced: judge what waited for it; count what was dropped

@@ -347,3 +347,45 @@ def test_the_container_refuses_managed_nodes():
     proc = subprocess.run([str(BIN / "rcbht_container"), "--managed", "failure_monitor"],
                           capture_output=True, text=True, timeout=30)
     assert proc.returncode == 2 and "one per process" in proc.stderr
+
+
+def test_inactive_monitor_judges_nothing_and_activates_with_a_new_model(ros, data_dir, bundle,
+                                                                        tmp_path):
+    """A deactivated monitor publishes no verdict while a trial plays; a model set over DDS
+    meanwhile (checked at once) judges from its activation on: the next trial's verdicts
+    are the new bundle's `rcbht predict`, each naming it."""
+    from rcbht_monitor.learn.bundle import load_bundle
+
+    from helpers.decisions import with_thresholds
+    from helpers.params import set_remote
+
+    path = tmp_path / "never_confident.npz"
+    with_thresholds(bundle, fail=1.0, anytime=True).save(path)
+    chain(ros)
+    raw, life, probe = listen(ros)
+    mgr = Manager(ros)
+    mgr.go(CHAIN)
+    assert ros.spin_until(lambda: subscribers(probe, "summary") and subscribers(probe, "prefix"),
+                          timeout=20)
+    assert mgr.change("failure_monitor", Transition.TRANSITION_DEACTIVATE)
+    (res,) = set_remote(ros, mgr.node, "failure_monitor", model=str(path))
+    assert res.successful, res.reason
+    first = player(ros, data_dir / SIM_F)
+    assert ros.spin_until(first.done.is_set, timeout=60)
+    ros.spin_until(lambda: False, timeout=1.0)
+    assert not raw, "a verdict from an inactive monitor"
+    stale = [st for st in life if st.hardware_id == "/failure_monitor"
+             and st.level == DiagnosticStatus.STALE]
+    assert stale and "deactivated" in stale[-1].message
+    assert mgr.change("failure_monitor", Transition.TRANSITION_ACTIVATE)
+    assert ros.spin_until(lambda: subscribers(probe, "summary") == 1, timeout=20)
+    want = load_bundle(path).predict_trial(load_trial(data_dir / SIM_S))
+
+    def of_trial() -> list[DiagnosticStatus]:  # (the latched summaries of the first trial
+        # come again, flagged reissued, as after a restart)
+        return [st for st in raw if st.hardware_id == want[0]["trial"]]
+    player(ros, data_dir / SIM_S)
+    assert ros.spin_until(lambda: len(of_trial()) >= len(want), timeout=60)
+    assert split([parse_status(st) for st in of_trial()]) == split(want)
+    models = {kv.value for st in of_trial() for kv in st.values if kv.key == "model"}
+    assert len(models) == 1 and models.pop().startswith(str(path)), models
