@@ -19,6 +19,7 @@ VENV="${OLDSTACK_VENV:-$ROOT/.venv-oldstack}"
 DEFAULT_TESTS="test/online/test_cores.py
   test/learn/test_default_model.py::test_default_bundle_loads_and_describes_itself
   test/learn/test_bundle.py test/learn/test_scoring.py test/features/test_prefix.py test/learn/test_policy.py test/evaluation/test_anytime.py test/io/test_trials.py
+  test/learn/test_success_only.py test/online/test_segmenter.py
   test/taxonomy/test_encoder.py
   test/viz/test_trial_plot.py
   test/nodes/test_nodes.py::test_monitor_refuses_bad_model
