@@ -78,6 +78,7 @@ def _write(root: Path, kinds: dict[str, int]) -> Path:
     return root
 
 
+@pytest.mark.slow  # the check trains per fold and candidate
 def test_cli_writes_a_task_file_and_histogram_that_train_accepts(tmp_path, capsys):
     data = _write(tmp_path / "data", {"success": 6, "failure": 6})
     out = tmp_path / "cal.yaml"
@@ -174,6 +175,7 @@ def test_the_sign_test_needs_paired_items():
         sign_test([True, False], [True, False, True])
 
 
+@pytest.mark.slow  # the check trains per fold and candidate
 def test_the_check_scores_every_candidate_on_the_same_trials():
     """Trials 10x HIRO's forces: the given thresholds, the proposal and a scaling of it, each
     scored out of fold on all 12 trials, paired trial by trial."""
@@ -199,6 +201,7 @@ def test_the_check_needs_both_classes():
         labelled(_successes())
 
 
+@pytest.mark.slow  # the check trains per fold and candidate
 def test_cli_prints_and_writes_the_check(tmp_path, capsys):
     data = _write(tmp_path / "data", {"success": 6, "failure": 6})
     out = tmp_path / "cal.yaml"
