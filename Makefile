@@ -73,8 +73,8 @@ operator: setup
 	$(BIN)/rcbht evaluate $(SHARED)/data/hiro_snap --protocol operator --repeats 10 --out out/operator
 
 # rcbht calibrate validated on the dev trials: thresholds against the published ones, forces
-# x10 and x0.1, and the CV balanced accuracy with each threshold set (about 20 minutes); then
-# a hidden-like sensor (per-axis scales, 1 kHz and 500 Hz, noise) and its check (~3 minutes)
+# x10 and x0.1, and the CV balanced accuracy with each threshold set (about 10 minutes); then
+# a hidden-like sensor (per-axis scales, 1 kHz and 500 Hz, noise) and its check (~2 minutes)
 calibrate-check: setup
 	$(BIN)/python benchmarks/calibration.py $(SHARED)/data/hiro_snap --repeats 5
 	$(BIN)/python benchmarks/calibration.py $(SHARED)/data/hiro_snap --hidden --trials 64 --folds 3
