@@ -26,6 +26,9 @@ from rcbht_monitor.features.checkpoints import EncodedTrial
 from rcbht_monitor.io.synthetic import FORCE_NOISE, MOMENT_NOISE, at_rate
 from rcbht_monitor.io.trials import find_trials, load_trial
 from rcbht_monitor.learn.bundle import load_bundle
+from rcbht_monitor.online.composer import ComposerCore
+from rcbht_monitor.online.monitor import MonitorCore
+from rcbht_monitor.online.segmenter import segmenter_messages
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -45,16 +48,35 @@ def _verdicts(bundle, et: EncodedTrial) -> dict[str, tuple[float, str]]:
             for v in bundle.predict_trial(et, anytime=False)}
 
 
+def online_verdicts(bundle, trial) -> dict[str, tuple[float, str, bool, list[str]]]:
+    """Per checkpoint, what the nodes' cores (segmenter -> composer -> monitor, in one
+    process) publish for ``trial`` played at its own rate: p_failure, the outcome, whether
+    the verdict is complete, its flags (e.g. ``sparse-samples``)."""
+    import json
+
+    comp, mon = ComposerCore(bundle.config), MonitorCore(bundle)
+    out = {}
+    for m in segmenter_messages(trial, bundle.config):
+        if m["kind"] == "checkpoint":
+            v = mon.summary(json.loads(json.dumps(comp.checkpoint(m))))
+            if v:
+                out[v["checkpoint"]] = (v["p_failure"], v["outcome"], v["complete"],
+                                        v["flags"])
+        elif m["kind"] == "primitive":
+            comp.primitive(m)
+    return out
+
+
 def _agreement(rows: list, k: int) -> tuple[int, int, int, int, list[str]]:
     """Case ``k`` against the 200 Hz verdicts: checkpoints, same side of 0.5, same outcome,
     outcome success <-> failure (the others changed to or from uncertain), the changed
     ones."""
     n = side = outcome = opposite = 0
     flips = []
-    for tid, base, outs in rows:
+    for tid, base, outs, _ in rows:
         for cp, (p, o) in base.items():
             n += 1
-            q, qo = outs[k].get(cp, (None, None))
+            q, qo = outs[k].get(cp, (None, None))[:2]
             same_side = q is not None and (p >= 0.5) == (q >= 0.5)
             side += same_side
             outcome += qo == o
@@ -65,17 +87,63 @@ def _agreement(rows: list, k: int) -> tuple[int, int, int, int, list[str]]:
     return n, side, outcome, opposite, flips
 
 
+def _online_shares(rows: list, k: int) -> tuple[int, int, int, int]:
+    """Case ``k`` as the nodes publish it: checkpoints, those flagged ``sparse-samples``,
+    the confident verdicts (complete, outcome success or failure), the confident ones whose
+    outcome differs from the 200 Hz one."""
+    sparse = confident = wrong = 0
+    n = 0
+    for _, base, outs, _ in rows:
+        for cp, (_, o) in base.items():
+            n += 1
+            _, qo, complete, flags = outs[k].get(cp, (None, None, False, []))
+            sparse += any(f.startswith("sparse-samples") for f in flags)
+            if complete and qo in ("success", "failure"):
+                confident += 1
+                wrong += qo != o
+    return n, sparse, confident, wrong
+
+
 def _job(model, folder: Path, cases: list[tuple[float, bool, int]]):
-    """The 200 Hz verdicts of a trial and those of each ``(rate, noisy, seed)`` case."""
+    """The 200 Hz verdicts of a trial (``rcbht predict``'s), those the nodes publish for each
+    ``(rate, noisy, seed)`` case and how many of the latter differ from ``rcbht predict`` on
+    the same converted trial (p_failure or outcome: online == offline says 0)."""
     bundle = load_bundle(model)
     trial = load_trial(folder, task=bundle.task)
     base = _verdicts(bundle, EncodedTrial.of(trial, bundle.config))
-    out = []
+    out, differ = [], 0
     for rate, noisy, seed in cases:
         fn, mn = (FORCE_NOISE, MOMENT_NOISE) if noisy else (0.0, 0.0)
         z = at_rate(trial, rate, seed, force_noise=fn, moment_noise=mn)
-        out.append(_verdicts(bundle, EncodedTrial.of(z, bundle.config)))
-    return trial.id, base, out
+        online = online_verdicts(bundle, z)
+        offline = _verdicts(bundle, EncodedTrial.of(z, bundle.config))
+        differ += sum(online.get(cp, (None, None))[:2] != v for cp, v in offline.items())
+        out.append(online)
+    return trial.id, base, out, differ
+
+
+def held_out_models(folders: list[Path], folds: int, augment: int, tmp: Path,
+                    seed: int = 0) -> list[tuple[str, list[Path]]]:
+    """Bundles trained out of fold (``rcbht train``'s :func:`train_bundle` with
+    ``--augment-noise augment``, no anytime model) on stratified folds of ``folders``: per
+    fold, the bundle's file and its held-out trial folders."""
+    from rcbht_monitor.evaluation.operator import stratified_splits
+    from rcbht_monitor.features.labels import label_of
+    from rcbht_monitor.learn.augment import NoiseAugment
+    from rcbht_monitor.learn.training import train_bundle
+    from rcbht_monitor.taxonomy.config import load_config
+
+    cfg = load_config()
+    encoded = [EncodedTrial.of(load_trial(f, task=cfg.task), cfg) for f in folders]
+    y = np.array([label_of(e.trial) for e in encoded])
+    out = []
+    for k, (tr, te) in enumerate(stratified_splits(y, folds, seed)):
+        bundle = train_bundle([encoded[i] for i in tr], cfg, seed, anytime=False, n_jobs=2,
+                              augment=NoiseAugment(augment, seed=seed) if augment else None)
+        path = tmp / f"fold{k}.npz"
+        bundle.save(path)
+        out.append((str(path), [folders[i] for i in te]))
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -87,12 +155,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--no-clean", action="store_true", help="only the noisy cases")
     ap.add_argument("--flips", action="store_true", help="list every changed verdict")
+    ap.add_argument("--held-out", type=int, default=0, metavar="K",
+                    help="train K bundles out of fold on the picked trials (stratified) and "
+                         "judge each trial with the bundle that did not see it")
+    ap.add_argument("--augment-noise", type=int, default=4, metavar="K",
+                    help="with --held-out: rcbht train's --augment-noise (the shipped: 4)")
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args(argv)
 
+    import tempfile
+
     import joblib
 
-    bundle = load_bundle(args.model)
     data = Path(args.data)
     datasets = [p for p in sorted(data.iterdir()) if p.is_dir() and find_trials(p)[0]] or [data]
     folders = [f for ds in datasets for f in pick(ds, args.per_dataset)]
@@ -100,21 +174,37 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_clean:
         cases += [(r, False, 0) for r in args.rates]
     t0 = time.perf_counter()
-    rows = joblib.Parallel(n_jobs=args.jobs)(
-        joblib.delayed(_job)(args.model, f, cases) for f in folders)
+    with tempfile.TemporaryDirectory() as tmp:
+        if args.held_out:
+            plan = [(m, f) for m, fs in held_out_models(folders, args.held_out,
+                                                        args.augment_noise, Path(tmp))
+                    for f in fs]
+            what = (f"{args.held_out} bundles trained out of fold (--augment-noise "
+                    f"{args.augment_noise}, no anytime model), each trial held out")
+        else:
+            plan = [(args.model, f) for f in folders]
+            bundle = load_bundle(args.model)
+            what = f"model {bundle.path} (sha256 {bundle.file_sha256[:12]})"
+        rows = joblib.Parallel(n_jobs=args.jobs)(
+            joblib.delayed(_job)(m, f, cases) for m, f in plan)
     took = time.perf_counter() - t0
-    print(f"model {bundle.path} (sha256 {bundle.file_sha256[:12]}), {len(folders)} trials "
-          f"({args.per_dataset or 'all'} per dataset), {took:.0f} s")
-    print(f"noise: {FORCE_NOISE} N on forces, {MOMENT_NOISE} N·m on moments, per sample")
+    print(f"{what}, {len(folders)} trials ({args.per_dataset or 'all'} per dataset), "
+          f"{took:.0f} s")
+    print(f"noise: {FORCE_NOISE} N on forces, {MOMENT_NOISE} N·m on moments, per sample; "
+          "converted trials judged as the nodes publish them (online cores), online != "
+          f"offline: {sum(r[3] for r in rows)} verdicts")
     print(f"{'rate Hz':>8} {'noise':>6} {'seed':>5} {'checkpoints':>12} {'p side %':>9} "
-          f"{'outcome %':>10} {'opposite':>9}")
+          f"{'outcome %':>10} {'opposite':>9} {'sparse %':>9} {'confident':>10} "
+          f"{'conf. differ':>13}")
     shares: dict[tuple[float, bool], list[tuple[float, float]]] = {}
     for k, (rate, noisy, seed) in enumerate(cases):
         n, side, outcome, opposite, flips = _agreement(rows, k)
+        _, sparse, confident, wrong = _online_shares(rows, k)
         share = (side / n, outcome / n) if n else (float("nan"),) * 2
         shares.setdefault((rate, noisy), []).append(share)
         print(f"{rate:>8g} {'yes' if noisy else 'no':>6} {seed if noisy else '-':>5} "
-              f"{n:>12} {100 * share[0]:>9.1f} {100 * share[1]:>10.1f} {opposite:>9}")
+              f"{n:>12} {100 * share[0]:>9.1f} {100 * share[1]:>10.1f} {opposite:>9} "
+              f"{100 * sparse / max(n, 1):>9.1f} {confident:>10} {wrong:>13}")
         if args.flips and flips:
             print("\n".join(flips))
     ok = all(min(min(s) for s in v) >= 0.99 for v in shares.values())
@@ -124,6 +214,9 @@ def main(argv: list[str] | None = None) -> int:
                      f"({100 * min(s[i] for s in v):.1f})" for i in (0, 1))
         for (r, z), v in shares.items())
         + f"  -> {'meets' if ok else 'misses'} the >= 99 % acceptance at every seed")
+    print("sparse %: checkpoints the segmenter flags sparse-samples (WARN, incomplete, never "
+          "an alarm); confident: complete verdicts with outcome success or failure; conf. "
+          "differ: those whose outcome is not the 200 Hz one")
     return 0
 
 
