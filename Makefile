@@ -6,7 +6,7 @@ SHARED ?= ../shared
 export ROS_LOG_DIR ?= $(CURDIR)/.ros_log
 export PYTHONDONTWRITEBYTECODE = 1
 
-.PHONY: setup demo test test-fast colcon test-oldstack lint params bench record-check model evaluate anytime operator calibrate-check learning-curve clean
+.PHONY: setup demo test test-fast colcon test-oldstack lint params bench record-check model evaluate anytime operator calibrate-check learning-curve slow-sensor clean
 
 # re-installed when a taxonomy source changes: pip compiles its rule layers with mypyc (setup.py)
 $(BIN)/.installed: setup.py pyproject.toml $(wildcard rcbht_monitor/taxonomy/*.py)
@@ -81,6 +81,11 @@ calibrate-check: setup
 # successes held out by session; dev SIM and the synthetic task (about 30 minutes on 2 cores)
 learning-curve: setup
 	$(BIN)/python benchmarks/learning_curve.py $(SHARED)/data/hiro_snap --seeds 5 --out out/learning_curve
+
+# a 100 Hz sensor: the 10 ms task trained on 100 Hz trials against the 5 ms task at 200 Hz
+# (every SIM success and 30 SIM failures, out of fold; about 5 minutes on 2 cores)
+slow-sensor: setup
+	$(BIN)/python benchmarks/slow_sensor.py $(SHARED)/data/hiro_snap --failures 30 --repeats 3
 
 clean:
 	rm -rf $(VENV) .venv-colcon .venv-oldstack .ros_log .pytest_cache *.egg-info build *.so \
