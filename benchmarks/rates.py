@@ -1,18 +1,25 @@
-"""Verdict agreement across sensor rates (issue #16 item 2): the dev trials as a sensor at
-another rate records them (:func:`rcbht_monitor.io.synthetic.at_rate`: interpolated, with or
-without its per-sample noise of 0.02 N / 0.002 N·m), brought to the task's period as the
-segmenter does, get the verdicts of a bundle; printed: the share of checkpoints whose verdict
-equals the one of the original 200 Hz trial (acceptance: >= 99 %), both the classifier's side
-(``p_failure >= 0.5``) and the decision's outcome (success, failure or uncertain), and how
-many outcomes turned from success to failure or back ("opposite"; the other changes are to or
-from uncertain).
+"""Verdict agreement across sensor rates (issue #16 item 2, #32 item 3): the dev trials as a
+sensor at another rate records them (:func:`rcbht_monitor.io.synthetic.at_rate`:
+interpolated, with or without its per-sample noise of 0.02 N / 0.002 N·m), played through
+the nodes' cores (segmenter -> composer -> monitor, in one process; each verdict is also
+checked against ``rcbht predict`` on the same converted trial), get the verdicts of a
+bundle; printed: the share of checkpoints whose verdict equals the one of the original
+200 Hz trial (acceptance: >= 99 %), both the classifier's side (``p_failure >= 0.5``) and the
+decision's outcome (success, failure or uncertain), how many outcomes turned from success to
+failure or back ("opposite"; the other changes are to or from uncertain), the share of
+checkpoints the segmenter flags ``sparse-samples`` (a sensor slower than the task's period:
+WARN, incomplete, never an alarm), the confident verdicts (complete, success or failure) and
+how many of those differ from the 200 Hz outcome.
 
-    python benchmarks/rates.py [DATA] [--model M] [--per-dataset 10] [--rates 1000 500]
-                               [--seeds 0 1 2] [--flips] [--jobs 2]
+    python benchmarks/rates.py [DATA] [--model M] [--per-dataset 10] [--rates 1000 500 100]
+                               [--seeds 0 1 2] [--flips] [--held-out K] [--jobs 2]
 
 DATA: the HIRO dev data (default ../shared/data/hiro_snap); ``--per-dataset N`` trials of
 each dataset spread over its sorted folders (0: all). Checkpoint verdicts only (the anytime
-alarm is not compared). About 1 min for 10 per dataset, 3 seeds, on 2 cores."""
+alarm is not compared). About 1 min for 10 per dataset, 3 seeds, on 2 cores. The shipped
+bundle was trained on every dev trial; ``--held-out K`` trains K bundles on stratified
+folds of the picked trials instead (``rcbht train --augment-noise 4``, no anytime model) and
+judges each trial with the one that did not see it."""
 
 from __future__ import annotations
 

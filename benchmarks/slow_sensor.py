@@ -3,11 +3,11 @@ copies config/tasks/hiro_snap.yaml with ``sample_period: 0.01`` and trains on th
 trials. Here their trials are the dev trials as a 100 Hz sensor records them
 (:func:`rcbht_monitor.io.synthetic.at_rate`, with its per-sample noise of 0.02 N /
 0.002 N·m), encoded with that 10 ms task; the baseline is the same trials at 200 Hz with the
-5 ms task. Both get the same out-of-fold figures: repeated stratified 5-fold CV of the
-checkpoint classifiers (balanced accuracy at the first state's checkpoint, "early", and at
-the trial's end, "late", as ``rcbht evaluate --protocol cv``) and the operator's latched
-alarm from checkpoint verdicts (false alarms on successes, failures alarmed; no anytime
-model), as ``rcbht evaluate``'s operator part.
+5 ms task, as recorded and with the same noise added. All get the same out-of-fold
+figures: repeated stratified 5-fold CV of the checkpoint classifiers (balanced accuracy at
+the first state's checkpoint, "early", and at the trial's end, "late", as ``rcbht evaluate
+--protocol cv``) and the operator's latched alarm from checkpoint verdicts (false alarms on
+successes, failures alarmed; no anytime model), as ``rcbht evaluate``'s operator part.
 
     python benchmarks/slow_sensor.py [DATA] [--failures 30] [--repeats 3] [--no-search]
 
@@ -97,7 +97,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = {}
     with tempfile.TemporaryDirectory() as tmp:
         for label, period, rate in (("200 Hz, 5 ms task", 0.005, None),
-                                    (f"{SLOW_RATE:g} Hz, 10 ms task", 0.01, SLOW_RATE)):
+                                    ("200 Hz noisy, 5 ms", 0.005, 200.0),
+                                    (f"{SLOW_RATE:g} Hz noisy, 10 ms", 0.01, SLOW_RATE)):
             cfg = load_config(task=task_file(period, Path(tmp)))
             encoded = [EncodedTrial.of(at_rate(tr, rate, seed=k) if rate else tr, cfg)
                        for k, tr in enumerate(trials)]
@@ -106,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{len(trials)} SIM trials ({len(trials) - n_fail} successes, {n_fail} failures), "
           f"{args.repeats} repeat(s) of stratified 5-fold CV, search "
           f"{'off' if args.no_search else 'on'}, {time.perf_counter() - t0:.0f} s")
-    print("the 100 Hz trials: the dev trials interpolated, noise 0.02 N / 0.002 N·m per sample")
+    print("noisy: the dev trials interpolated to the rate, noise 0.02 N / 0.002 N·m per sample")
     print(f"{'input, task':<22} {'early bal. %':>13} {'late bal. %':>12} "
           f"{'false alarms %':>15} {'failures alarmed %':>19}   (mean, worst repeat)")
     for label, f in rows.items():

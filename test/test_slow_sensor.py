@@ -30,7 +30,7 @@ def test_rates_at_100_hz_flags_every_checkpoint(data_dir, capsys):
 def test_slow_sensor_quick(data_dir, capsys):
     assert slow_sensor.main([str(data_dir), "--quick"]) == 0
     out = capsys.readouterr().out
-    assert "200 Hz, 5 ms task" in out and "100 Hz, 10 ms task" in out
+    assert "200 Hz, 5 ms task" in out and "100 Hz noisy, 10 ms" in out
 
 
 def test_the_10_ms_task_file(tmp_path):
