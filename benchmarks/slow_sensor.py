@@ -9,10 +9,12 @@ the first state's checkpoint, "early", and at the trial's end, "late", as ``rcbh
 --protocol cv``) and the operator's latched alarm from checkpoint verdicts (false alarms on
 successes, failures alarmed; no anytime model), as ``rcbht evaluate``'s operator part.
 
-    python benchmarks/slow_sensor.py [DATA] [--failures 30] [--repeats 3] [--no-search]
+    python benchmarks/slow_sensor.py [DATA] [--domain SIM] [--failures 30] [--repeats 3]
+                                     [--no-search] [--quick]
 
-DATA: the HIRO dev data (default ../shared/data/hiro_snap). Trials: every SIM success and
-``--failures`` SIM failures spread over the sorted folders. ``--quick``: 8 + 8 trials, one
+DATA: the HIRO dev data (default ../shared/data/hiro_snap). Trials: every success of the
+``--domain`` (SIM by default, or REAL) and ``--failures`` of its failures spread over the
+sorted folders (0: all). ``--quick``: 8 + 8 trials, one
 repeat, no hyper-parameter search (a smoke run, not a figure). The 10 ms task file is
 written to a temporary folder, not shipped."""
 
@@ -54,10 +56,11 @@ def task_file(period: float, folder: Path) -> Path:
     return path
 
 
-def sim_trials(data: Path, successes: int, failures: int) -> list[Trial]:
-    """SIM successes (0: all) and SIM failures spread over their sorted folders."""
-    folders = (pick(data / "SIM_HIRO_ONE_SA_SUCCESS", successes)
-               + pick(data / "SIM_HIRO_ONE_SA_ERROR_CHARAC", failures))
+def dev_trials(data: Path, domain: str, successes: int, failures: int) -> list[Trial]:
+    """The successes (0: all) and failures (0: all) of a domain of the dev data (SIM or
+    REAL), spread over their sorted folders."""
+    folders = (pick(data / f"{domain}_HIRO_ONE_SA_SUCCESS", successes)
+               + pick(data / f"{domain}_HIRO_ONE_SA_ERROR_CHARAC", failures))
     return [load_trial(f) for f in folders]
 
 
@@ -83,8 +86,9 @@ def figures(encoded: list[EncodedTrial], cfg: TaxonomyConfig, repeats: int,
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("data", nargs="?", default=str(ROOT.parent / "shared/data/hiro_snap"))
-    ap.add_argument("--successes", type=int, default=0, help="SIM successes (0: all)")
-    ap.add_argument("--failures", type=int, default=30, help="SIM failures, spread")
+    ap.add_argument("--domain", choices=("SIM", "REAL"), default="SIM")
+    ap.add_argument("--successes", type=int, default=0, help="successes, spread (0: all)")
+    ap.add_argument("--failures", type=int, default=30, help="failures, spread (0: all)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--no-search", action="store_true", help="no hyper-parameter search")
     ap.add_argument("--quick", action="store_true", help="8 + 8 trials, 1 repeat, no search")
@@ -93,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         args.successes, args.failures, args.repeats, args.no_search = 8, 8, 1, True
 
     t0 = time.perf_counter()
-    trials = sim_trials(Path(args.data), args.successes, args.failures)
+    trials = dev_trials(Path(args.data), args.domain, args.successes, args.failures)
     rows = {}
     with tempfile.TemporaryDirectory() as tmp:
         for label, period, rate in (("200 Hz, 5 ms task", 0.005, None),
@@ -104,7 +108,8 @@ def main(argv: list[str] | None = None) -> int:
                        for k, tr in enumerate(trials)]
             rows[label] = figures(encoded, cfg, args.repeats, not args.no_search)
     n_fail = sum(tr.outcome == "failure" for tr in trials)
-    print(f"{len(trials)} SIM trials ({len(trials) - n_fail} successes, {n_fail} failures), "
+    print(f"{len(trials)} {args.domain} trials ({len(trials) - n_fail} successes, "
+          f"{n_fail} failures), "
           f"{args.repeats} repeat(s) of stratified 5-fold CV, search "
           f"{'off' if args.no_search else 'on'}, {time.perf_counter() - t0:.0f} s")
     print("noisy: the dev trials interpolated to the rate, noise 0.02 N / 0.002 N·m per sample")
