@@ -83,7 +83,7 @@ learning-curve: setup
 	$(BIN)/python benchmarks/learning_curve.py $(SHARED)/data/hiro_snap --seeds 5 --out out/learning_curve
 
 # a 100 Hz sensor: the 10 ms task trained on 100 Hz trials against the 5 ms task at 200 Hz
-# (every SIM success and 30 SIM failures, out of fold; about 5 minutes on 2 cores)
+# (every SIM success and 30 SIM failures, out of fold; about 3 minutes on 2 cores)
 slow-sensor: setup
 	$(BIN)/python benchmarks/slow_sensor.py $(SHARED)/data/hiro_snap --failures 30 --repeats 3
 
