@@ -12,6 +12,8 @@ and model. Prints JSON.
     .venv/bin/python benchmarks/latency.py ../shared/data/hiro_snap --separate  # a process each
     .venv/bin/python benchmarks/latency.py ../shared/data/hiro_snap --together behavior_composer \
         failure_monitor                                       # only these two in one process
+    .venv/bin/python benchmarks/latency.py ../shared/data/hiro_snap --sensor-rate 1000 --rates 1 \
+        --floor                 # and the CPU of an rclpy node that takes the input, does nothing
     .venv/bin/python benchmarks/latency.py ../shared/data/hiro_snap --sensor-rate 1000 --rates 1
                                 # real 1 kHz input: the trials interpolated, noise added
 """
@@ -37,6 +39,9 @@ def main() -> int:
                     help="play the trials as a sensor at HZ would have recorded them "
                          "(rcbht_monitor.io.synthetic.at_rate: interpolated, noise added; "
                          "written to a temporary folder), e.g. 1000")
+    ap.add_argument("--floor", action="store_true",
+                    help="also run an rclpy node that takes the wrench and states and does "
+                         "nothing (benchmarks/empty_node.py): the floor of the nodes' CPU")
     ap.add_argument("--set", nargs="*", default=[], metavar="NAME:=VALUE",
                     help="node parameters, e.g. eval_period:=0.0 (no anytime evaluation)")
     from benchmarks.ros_graph import add_layout_arguments
@@ -63,7 +68,7 @@ def main() -> int:
     results = []
     for k, rate in enumerate(args.rates):
         r = run_graph(trials, rate, args.domain + k, extra=args.set, alarms=n_alarms,
-                      **layout(args))
+                      floor=args.floor, **layout(args))
         r.update(compare(r.pop("got"), want))
         r.pop("memory_mib")
         results.append(r)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -20,6 +21,7 @@ from rcbht_monitor.nodes.paths import bindir as node_bindir
 from rcbht_monitor.nodes.paths import monitor_params
 from rcbht_monitor.nodes.processes import ready_counts, stop_processes, wait_for_graph
 
+FLOOR = "empty rclpy node (floor)"  # benchmarks/empty_node.py
 NODES = ("primitive_segmenter", "behavior_composer", "anytime_composer", "failure_monitor")
 STATE_PATH = ("primitive_segmenter", "behavior_composer", "failure_monitor")
 KEYS = ("trial", "checkpoint", "verdict", "p_failure", "failure_class", "outcome", "novelty",
@@ -62,13 +64,15 @@ def _pct(a: Sequence[float], q: float) -> float | None:
 def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = PARAMS,
               memory_every: float = 0.0, extra: Sequence[str] = (), repeat: int = 1,
               alarms: int = 0, per_node: dict[str, Sequence[str]] | None = None,
-              together: Sequence[str] = ()) -> dict:
+              together: Sequence[str] = (), floor: bool = False) -> dict:
     """Start the processing nodes, then the player on ``trials`` (``repeat`` times over); collect
     every verdict, alarm and end checkpoint until all verdicts and ``alarms`` alarms arrived
     (the anytime composer may lag behind on long trials); stop everything.
     ``memory_every`` > 0 samples each node's RSS that often (s). ``extra``: more
     ``-p name:=value`` for the nodes; ``per_node``: more for some of them, by node name;
-    ``together``: nodes hosted in one ``rcbht_container`` process (named ``a+b``)."""
+    ``together``: nodes hosted in one ``rcbht_container`` process (named ``a+b``);
+    ``floor``: also an rclpy node that takes the inputs and does nothing
+    (``benchmarks/empty_node.py``), whose CPU is the floor of the nodes'."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticStatus
     from rclpy.executors import SingleThreadedExecutor
@@ -90,6 +94,10 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
         [str(bindir / g[0]), *node_args, *own] if len(g) == 1 else
         [str(bindir / "rcbht_container"), *g, *node_args, *own],
         env=env, stderr=subprocess.DEVNULL) for g in groups}
+    if floor:
+        procs[FLOOR] = subprocess.Popen(
+            [sys.executable, str(Path(__file__).with_name("empty_node.py")), "--ros-args"],
+            env=env, stderr=subprocess.DEVNULL)
     expected, published, encodable, duration = 0, 0, 0, 0.0
     for t in trials:  # one at a time: an hour of trials does not fit in memory at once
         r = load_playback(t)
