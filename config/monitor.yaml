@@ -38,8 +38,8 @@
                                 # required [read-only]
     task: ""                    # task file: topics, states, end_states, idle_timeout ("" = the
                                 # shipped hiro_snap) [read-only]
-    wrench_qos: "sensor_data"   # wrench subscription, as the segmenter's: sensor_data (best effort)
-                                # | reliable [read-only] (one of: sensor_data, reliable)
+    wrench_qos: "sensor_data"   # wrench subscription: sensor_data (best effort) | reliable
+                                # [read-only] (one of: sensor_data, reliable)
     wrench_depth: 5000          # wrench subscription queue depth (samples buffered between two
                                 # polls) [read-only]
     reorder_window: 0.2         # s each message is held so both topics are recorded in publication

@@ -220,6 +220,15 @@ class Inputs:
         self.pub.publish(arr)
 
 
+def close_input_node(checks: Inputs | None, inputs: Node | None) -> None:
+    """Hand the event handlers ``checks`` borrowed back, then destroy the unspun input
+    node (the segmenter's and the recorder's); returns None, the node's new ``inputs``."""
+    if checks is not None:
+        checks.release()
+    if inputs is not None:
+        inputs.destroy_node()
+
+
 QOS_FIX = {
     "RELIABILITY": " (publish it reliable; for the wrench, or subscribe with wrench_qos: "
                    "sensor_data)",

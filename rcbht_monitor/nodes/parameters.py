@@ -101,6 +101,15 @@ def executor_param(description: str = "events (rclpy's events executor: less CPU
     return Param("executor", "events", description, choices=("events", "single"))
 
 
+def wrench_params(depth_help: str) -> tuple[Param, Param]:
+    """``wrench_qos`` and ``wrench_depth``, as every node that subscribes to the wrench has
+    them (:func:`~.common.wrench_qos` reads them); ``depth_help``: when samples queue up."""
+    return (Param("wrench_qos", "sensor_data", "wrench subscription: sensor_data (best effort) "
+                  "| reliable", choices=("sensor_data", "reliable")),
+            Param("wrench_depth", 5000, f"wrench subscription queue depth (samples buffered "
+                  f"{depth_help})", low=1))
+
+
 def declare(node: Node, params: Sequence[Param]) -> dict[str, Any]:
     """Declare ``params`` with their descriptors; return their values.
 

@@ -17,6 +17,7 @@ from rcbht_monitor.nodes.common import (
     TOPICS,
     Deduplicate,
     Inputs,
+    close_input_node,
     events_executor,
     latched,
     reliable,
@@ -33,6 +34,7 @@ from rcbht_monitor.nodes.parameters import (
     executor_param,
     values,
     watch,
+    wrench_params,
 )
 from rcbht_monitor.nodes.task_params import input_topic, node_task
 from rcbht_monitor.online.segmenter import STORM_STARTS, STORM_WINDOW, SegmenterCore
@@ -44,10 +46,7 @@ PARAMS = (
           "shipped hiro_snap)"),
     Param("profile", "", "threshold profile of the task (\"\" = its default_profile; "
           "hiro_snap: online)"),
-    Param("wrench_qos", "sensor_data", "wrench subscription: sensor_data (best effort) | "
-          "reliable", choices=("sensor_data", "reliable")),
-    Param("wrench_depth", 5000, "wrench subscription queue depth (samples buffered while "
-          "busy)", low=1),
+    *wrench_params("while busy"),
     Param("reorder_samples", 4, "samples held back so a late state message still lands "
           "exactly (4 ms at 1 kHz; each costs ~0.05 ms of encoding on the way of a state "
           "verdict)", low=0),
@@ -297,11 +296,7 @@ class PrimitiveSegmenter(Steps, Node):
 
     def close_inputs(self) -> None:
         """Hand the borrowed event handlers back, then destroy the input node."""
-        if self.checks is not None:
-            self.checks.release()
-        if self.inputs is not None:
-            self.inputs.destroy_node()
-            self.inputs = None
+        self.inputs = close_input_node(self.checks, self.inputs)
         self.poll_timer = None
 
     def destroy_node(self) -> None:

@@ -18,6 +18,7 @@ from rcbht_monitor.nodes.common import (
     TOPICS,
     Deduplicate,
     Inputs,
+    close_input_node,
     latched,
     reliable,
     run,
@@ -25,7 +26,7 @@ from rcbht_monitor.nodes.common import (
     wrench_qos,
 )
 from rcbht_monitor.nodes.lifecycle import Steps, flavour
-from rcbht_monitor.nodes.parameters import Param, declare, values, watch
+from rcbht_monitor.nodes.parameters import Param, declare, values, watch, wrench_params
 from rcbht_monitor.nodes.task_params import input_topic, node_task
 from rcbht_monitor.online.validation import MAX_TEXT, state_name
 
@@ -34,10 +35,7 @@ PARAMS = (
     Param("output", "", "folder of the bags (one per trial) and LABELS.csv; created; required"),
     Param("task", "", "task file: topics, states, end_states, idle_timeout (\"\" = the "
           "shipped hiro_snap)"),
-    Param("wrench_qos", "sensor_data", "wrench subscription, as the segmenter's: sensor_data "
-          "(best effort) | reliable", choices=("sensor_data", "reliable")),
-    Param("wrench_depth", 5000, "wrench subscription queue depth (samples buffered between "
-          "two polls)", low=1),
+    *wrench_params("between two polls"),
     Param("reorder_window", 0.2, "s each message is held so both topics are recorded in "
           "publication order", low=0.0),
     Param("prefix", "trial-", "bag names: <prefix><YYYYmmdd-HHMMSS-mmm>, the trial's start "
@@ -192,11 +190,7 @@ class TrialRecorderNode(Steps, Node):
 
     def close_inputs(self) -> None:
         """Hand the borrowed event handlers back, then destroy the input node."""
-        if self.checks is not None:
-            self.checks.release()
-        if self.inputs is not None:
-            self.inputs.destroy_node()
-            self.inputs = None
+        self.inputs = close_input_node(self.checks, self.inputs)
         self.tick_timer = None
 
     def destroy_node(self) -> None:
