@@ -78,8 +78,10 @@ def separate_processes(lib: Path, params: Path, trials: list[Path], want: list[d
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
 
-    from rcbht_monitor.nodes.common import TOPICS, latched, teardown
     from rcbht_monitor.nodes.processes import wait_for_graph
+    from rcbht_monitor.nodes.qos import latched
+    from rcbht_monitor.nodes.spinning import teardown
+    from rcbht_monitor.nodes.topics import TOPICS
     from rcbht_monitor.nodes.verdicts import parse_status
 
     domain = int(os.environ["ROS_DOMAIN_ID"])

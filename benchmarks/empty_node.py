@@ -15,7 +15,9 @@ def main() -> int:
     from geometry_msgs.msg import WrenchStamped
     from std_msgs.msg import String
 
-    from rcbht_monitor.nodes.common import TOPICS, latched, run, wrench_qos
+    from rcbht_monitor.nodes.qos import latched, wrench_qos
+    from rcbht_monitor.nodes.spinning import run
+    from rcbht_monitor.nodes.topics import TOPICS
 
     def make():
         import rclpy

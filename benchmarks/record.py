@@ -64,7 +64,7 @@ class Publisher:
         from rclpy.qos import qos_profile_sensor_data
         from std_msgs.msg import String
 
-        from rcbht_monitor.nodes.common import latched
+        from rcbht_monitor.nodes.qos import latched
         from rcbht_monitor.taxonomy.task import load_task
 
         self.task = load_task(task)

@@ -81,7 +81,8 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
 
     from benchmarks.offline import cpu_probe_ms
     from rcbht_monitor.io.loading import load_playback
-    from rcbht_monitor.nodes.common import TOPICS, latched, reliable
+    from rcbht_monitor.nodes.qos import latched, reliable
+    from rcbht_monitor.nodes.topics import TOPICS
     from rcbht_monitor.nodes.verdicts import parse_status
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")

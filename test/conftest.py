@@ -85,7 +85,7 @@ def ros():
             return True
 
     yield Ros()
-    from rcbht_monitor.nodes.common import teardown
+    from rcbht_monitor.nodes.spinning import teardown
 
     teardown(ex, nodes, ctx)
 

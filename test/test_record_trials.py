@@ -58,7 +58,9 @@ def recorded(demo):
     from std_msgs.msg import String
 
     from rcbht_monitor.nodes.all_in_one import build
-    from rcbht_monitor.nodes.common import TOPICS, reliable, teardown
+    from rcbht_monitor.nodes.qos import reliable
+    from rcbht_monitor.nodes.spinning import teardown
+    from rcbht_monitor.nodes.topics import TOPICS
     from rcbht_monitor.nodes.trial_recorder import LABEL_TOPIC, TrialRecorderNode
 
     out, task = demo / "recorded", str(demo / "task.yaml")

@@ -21,10 +21,10 @@ from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
 
 from rcbht_monitor.nodes.behavior_composer import ANYTIME_PARAMS, BehaviorComposer
-from rcbht_monitor.nodes.common import run
 from rcbht_monitor.nodes.failure_monitor import FailureMonitor
 from rcbht_monitor.nodes.lifecycle import MANAGED_FLAG
 from rcbht_monitor.nodes.primitive_segmenter import PrimitiveSegmenter
+from rcbht_monitor.nodes.spinning import run
 from rcbht_monitor.nodes.wrench_player import WrenchPlayer
 
 FACTORIES = {

@@ -34,17 +34,13 @@ from rcbht_monitor.online.validation import (
 )
 from rcbht_monitor.taxonomy import load_config
 
-from .common import (
-    TOPICS,
-    Inputs,
-    latched,
-    reliable,
-    run,
-    to_json,
-)
+from .inputs import Inputs
 from .lifecycle import Steps, flavour
 from .parameters import PRIORITY, Param, declare, executor_param, values, variant, watch
+from .qos import latched, reliable
+from .spinning import run
 from .task_params import input_topic, node_task
+from .topics import TOPICS, to_json
 
 PARAMS = (
     Param("task", "", "task file (\"\" = the shipped hiro_snap); must be the segmenter's"),

@@ -210,7 +210,8 @@ def _listen(trials: list[Path], warm: Path | None, procs: list[subprocess.Popen]
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Bool, String
 
-    from rcbht_monitor.nodes.common import TOPICS, latched, reliable
+    from rcbht_monitor.nodes.qos import latched, reliable
+    from rcbht_monitor.nodes.topics import TOPICS
     from rcbht_monitor.nodes.verdicts import parse_status
 
     expected = expected_verdicts(trials)

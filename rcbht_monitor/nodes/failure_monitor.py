@@ -19,9 +19,12 @@ from rcbht_monitor.online.validation import (
     summary_message,
 )
 
-from .common import TOPICS, Inputs, latched, reliable, run, to_json
+from .inputs import Inputs
 from .lifecycle import Steps, flavour
 from .parameters import PRIORITY, Param, declare, executor_param, values, watch
+from .qos import latched, reliable
+from .spinning import run
+from .topics import TOPICS, to_json
 
 PARAMS = (
     Param("model", "", "model bundle path; \"\" = the bundle shipped with the package",

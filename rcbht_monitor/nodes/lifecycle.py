@@ -23,7 +23,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.utilities import remove_ros_args
 
-from rcbht_monitor.nodes.common import TOPICS
+from rcbht_monitor.nodes.topics import TOPICS
 
 MANAGED_FLAG = "--managed"
 STATUS = "rcbht: lifecycle"
@@ -116,7 +116,7 @@ class Managed:
         self.pub_lifecycle = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], 10)
         self.configured = False
         self.finalized: float | None = None  # shut down at (monotonic): a process of
-        # managed nodes only then exits (common.run)
+        # managed nodes only then exits (spinning.run)
         self._refuse_unknown_transitions()
 
     def _refuse_unknown_transitions(self) -> None:

@@ -97,13 +97,13 @@ PRIORITY = (
 
 def executor_param(description: str = "events (rclpy's events executor: less CPU and "
                    "latency) | single (single-threaded)") -> Param:
-    """The ``executor`` parameter every node has (:func:`~.common.make_executor` reads it)."""
+    """The ``executor`` parameter every node has (:func:`~.spinning.make_executor` reads it)."""
     return Param("executor", "events", description, choices=("events", "single"))
 
 
 def wrench_params(depth_help: str) -> tuple[Param, Param]:
     """``wrench_qos`` and ``wrench_depth``, as every node that subscribes to the wrench has
-    them (:func:`~.common.wrench_qos` reads them); ``depth_help``: when samples queue up."""
+    them (:func:`~.qos.wrench_qos` reads them); ``depth_help``: when samples queue up."""
     return (Param("wrench_qos", "sensor_data", "wrench subscription: sensor_data (best effort) "
                   "| reliable", choices=("sensor_data", "reliable")),
             Param("wrench_depth", 5000, f"wrench subscription queue depth (samples buffered "

@@ -13,19 +13,7 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 from rcbht_monitor.nodes.cdr import CdrError, wrench_from_cdr
-from rcbht_monitor.nodes.common import (
-    TOPICS,
-    Deduplicate,
-    Inputs,
-    close_input_node,
-    events_executor,
-    latched,
-    reliable,
-    run,
-    take_message,
-    to_json,
-    wrench_qos,
-)
+from rcbht_monitor.nodes.inputs import Deduplicate, Inputs, close_input_node, take_message
 from rcbht_monitor.nodes.lifecycle import Steps, flavour
 from rcbht_monitor.nodes.parameters import (
     PRIORITY,
@@ -36,7 +24,10 @@ from rcbht_monitor.nodes.parameters import (
     watch,
     wrench_params,
 )
+from rcbht_monitor.nodes.qos import latched, reliable, wrench_qos
+from rcbht_monitor.nodes.spinning import events_executor, run
 from rcbht_monitor.nodes.task_params import input_topic, node_task
+from rcbht_monitor.nodes.topics import TOPICS, to_json
 from rcbht_monitor.online.segmenter import STORM_STARTS, STORM_WINDOW, SegmenterCore
 from rcbht_monitor.online.validation import MAX_TRIAL_NAME, state_name, trial_name
 from rcbht_monitor.taxonomy import load_config

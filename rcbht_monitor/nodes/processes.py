@@ -33,7 +33,7 @@ def wait_for_graph(node, timeout: float = 30.0, ready: dict[str, int] | None = N
     a node still joining when the player starts misses the start of the first trial, and
     its verdicts or alarm would be a fragment's. ``ready``: the fewest subscribers per topic
     key of ``TOPICS`` (default :data:`READY`). Seconds waited; None after ``timeout``."""
-    from rcbht_monitor.nodes.common import TOPICS
+    from rcbht_monitor.nodes.topics import TOPICS
 
     ready = READY if ready is None else ready
     t0 = time.monotonic()

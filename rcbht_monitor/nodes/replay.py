@@ -34,7 +34,9 @@ def replay(paths: list[str], model: str | None = None, rate: float = 3.0,
     from rclpy.executors import SingleThreadedExecutor
 
     from rcbht_monitor.nodes.all_in_one import build
-    from rcbht_monitor.nodes.common import TOPICS, latched, teardown
+    from rcbht_monitor.nodes.qos import latched
+    from rcbht_monitor.nodes.spinning import teardown
+    from rcbht_monitor.nodes.topics import TOPICS
     from rcbht_monitor.taxonomy.task import load_task
 
     states = load_task(task).states

@@ -14,20 +14,13 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
 from rcbht_monitor.io.recording import STATE, WRENCH, LabelRejectedError, Recorded, TrialRecorder
-from rcbht_monitor.nodes.common import (
-    TOPICS,
-    Deduplicate,
-    Inputs,
-    close_input_node,
-    latched,
-    reliable,
-    run,
-    take_message,
-    wrench_qos,
-)
+from rcbht_monitor.nodes.inputs import Deduplicate, Inputs, close_input_node, take_message
 from rcbht_monitor.nodes.lifecycle import Steps, flavour
 from rcbht_monitor.nodes.parameters import Param, declare, values, watch, wrench_params
+from rcbht_monitor.nodes.qos import latched, reliable, wrench_qos
+from rcbht_monitor.nodes.spinning import run
 from rcbht_monitor.nodes.task_params import input_topic, node_task
+from rcbht_monitor.nodes.topics import TOPICS
 from rcbht_monitor.online.validation import MAX_TEXT, state_name
 
 LABEL_TOPIC = "rcbht/label"

@@ -14,14 +14,11 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
 from rcbht_monitor.io.loading import load_playbacks
-from rcbht_monitor.nodes.common import (
-    TOPICS,
-    latched,
-    reliable,
-    run,
-)
 from rcbht_monitor.nodes.parameters import Param, declare, executor_param, watch
+from rcbht_monitor.nodes.qos import latched, reliable
+from rcbht_monitor.nodes.spinning import run
 from rcbht_monitor.nodes.task_params import input_topic, node_task
+from rcbht_monitor.nodes.topics import TOPICS
 
 NEXT = "from the next trial"
 PARAMS = (

@@ -36,7 +36,7 @@ BIN = bindir()  # beside the interpreter (pip) or in a colcon install space
 
 
 def _wire(msg: dict) -> dict:
-    """What crosses a std_msgs/String topic (the nodes' to_json/from_json)."""
+    """What crosses a std_msgs/String topic (the nodes' to_json)."""
     return json.loads(json.dumps(msg, allow_nan=True))
 
 

@@ -23,8 +23,9 @@ from test_nodes import GRAPH_READY, expected, listen  # noqa: E402
 from benchmarks.ros_graph import split  # noqa: E402
 from rcbht_monitor.io.trials import load_trial  # noqa: E402
 from rcbht_monitor.nodes.all_in_one import build  # noqa: E402
-from rcbht_monitor.nodes.common import TOPICS, latched, reliable  # noqa: E402
 from rcbht_monitor.nodes.processes import ready_counts, wait_for_graph  # noqa: E402
+from rcbht_monitor.nodes.qos import latched, reliable  # noqa: E402
+from rcbht_monitor.nodes.topics import TOPICS  # noqa: E402
 from rcbht_monitor.nodes.wrench_player import WrenchPlayer  # noqa: E402
 from rcbht_monitor.online.composer import ComposerCore  # noqa: E402
 from rcbht_monitor.online.segmenter import segmenter_messages  # noqa: E402

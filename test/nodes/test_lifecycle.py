@@ -23,11 +23,12 @@ from benchmarks.ros_graph import split  # noqa: E402
 from rcbht_monitor.io.trials import load_trial  # noqa: E402
 from rcbht_monitor.nodes.all_in_one import FACTORIES  # noqa: E402
 from rcbht_monitor.nodes.behavior_composer import ANYTIME_PARAMS, BehaviorComposer  # noqa: E402
-from rcbht_monitor.nodes.common import TOPICS, latched  # noqa: E402
 from rcbht_monitor.nodes.failure_monitor import FailureMonitor  # noqa: E402
 from rcbht_monitor.nodes.lifecycle import STATUS, managed  # noqa: E402
 from rcbht_monitor.nodes.paths import bindir  # noqa: E402
 from rcbht_monitor.nodes.primitive_segmenter import PrimitiveSegmenter  # noqa: E402
+from rcbht_monitor.nodes.qos import latched  # noqa: E402
+from rcbht_monitor.nodes.topics import TOPICS  # noqa: E402
 from rcbht_monitor.nodes.trial_recorder import TrialRecorderNode  # noqa: E402
 from rcbht_monitor.nodes.verdicts import parse_status  # noqa: E402
 

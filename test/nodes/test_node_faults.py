@@ -100,7 +100,8 @@ def _listen(ros):
     import rclpy
     from diagnostic_msgs.msg import DiagnosticStatus
 
-    from rcbht_monitor.nodes.common import TOPICS, latched
+    from rcbht_monitor.nodes.qos import latched
+    from rcbht_monitor.nodes.topics import TOPICS
     from rcbht_monitor.nodes.verdicts import parse_status
 
     got: list[dict] = []

@@ -20,9 +20,10 @@ from benchmarks.ros_graph import split  # noqa: E402
 from rcbht_monitor.io.loading import convert  # noqa: E402
 from rcbht_monitor.io.trials import find_trials, load_trial  # noqa: E402
 from rcbht_monitor.nodes.all_in_one import build  # noqa: E402
-from rcbht_monitor.nodes.common import TOPICS, latched  # noqa: E402
 from rcbht_monitor.nodes.paths import bindir  # noqa: E402
 from rcbht_monitor.nodes.processes import ready_counts, wait_for_graph  # noqa: E402
+from rcbht_monitor.nodes.qos import latched  # noqa: E402
+from rcbht_monitor.nodes.topics import TOPICS  # noqa: E402
 from rcbht_monitor.nodes.verdicts import parse_status  # noqa: E402
 
 from conftest import ROOT, next_domain  # noqa: E402
@@ -296,7 +297,7 @@ def test_layer_topics_from_either_composer(ros, data_dir, owner):
     import rclpy
     from std_msgs.msg import String
 
-    from rcbht_monitor.nodes.common import reliable
+    from rcbht_monitor.nodes.qos import reliable
 
     folder = data_dir / "SIM_HIRO_ONE_SA_ERROR_CHARAC" / "XX"
     got: dict[str, list[dict]] = {"composites": [], "behaviors": []}
@@ -330,9 +331,9 @@ def test_executor_parameter(ros, monkeypatch):
     from rclpy.parameter import Parameter
 
     from rcbht_monitor.nodes.behavior_composer import BehaviorComposer
-    from rcbht_monitor.nodes.common import make_executor
     from rcbht_monitor.nodes.failure_monitor import FailureMonitor
     from rcbht_monitor.nodes.primitive_segmenter import PrimitiveSegmenter
+    from rcbht_monitor.nodes.spinning import make_executor
 
     def node(cls, **params):
         return ros.add(cls(context=ros.context, parameter_overrides=[
@@ -372,8 +373,8 @@ def test_announcements_wake_the_poll(ros, durability):
     from rclpy.parameter import Parameter
     from std_msgs.msg import String
 
-    from rcbht_monitor.nodes.common import reliable, wrench_qos
     from rcbht_monitor.nodes.primitive_segmenter import PrimitiveSegmenter
+    from rcbht_monitor.nodes.qos import reliable, wrench_qos
 
     seg = ros.add(PrimitiveSegmenter(context=ros.context, parameter_overrides=[
         Parameter("poll_period", value=3600.0), Parameter("startup_hold", value=0.0)]))

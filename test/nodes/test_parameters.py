@@ -18,10 +18,11 @@ from rcbht_monitor import cli  # noqa: E402
 from rcbht_monitor.io.trials import load_trial  # noqa: E402
 from rcbht_monitor.learn.bundle import load_bundle  # noqa: E402
 from rcbht_monitor.nodes.all_in_one import build  # noqa: E402
-from rcbht_monitor.nodes.common import TOPICS, latched  # noqa: E402
 from rcbht_monitor.nodes.parameters import Param, watch  # noqa: E402
 from rcbht_monitor.nodes.params_file import node_params, yaml_text  # noqa: E402
 from rcbht_monitor.nodes.processes import ready_counts, stop_processes, wait_for_graph  # noqa: E402
+from rcbht_monitor.nodes.qos import latched  # noqa: E402
+from rcbht_monitor.nodes.topics import TOPICS  # noqa: E402
 from rcbht_monitor.nodes.verdicts import parse_status  # noqa: E402
 
 from conftest import ROOT  # noqa: E402
@@ -235,8 +236,8 @@ def test_wrench_timeout_applied_at_run_time(ros, client):
     from std_msgs.msg import String
 
     from rcbht_monitor.nodes.behavior_composer import BehaviorComposer
-    from rcbht_monitor.nodes.common import reliable, wrench_qos
     from rcbht_monitor.nodes.primitive_segmenter import PrimitiveSegmenter
+    from rcbht_monitor.nodes.qos import reliable, wrench_qos
 
     seg = ros.add(PrimitiveSegmenter(context=ros.context, parameter_overrides=[
         Parameter("wrench_timeout", value=3600.0), Parameter("startup_hold", value=0.0)]))
