@@ -128,8 +128,10 @@ def bundle():
 
 @pytest.fixture
 def clock(monkeypatch):
-    """A manual wall clock for the cores (``time.monotonic`` of rcbht_monitor.online.segmenter)."""
+    """A manual wall clock for the cores (``time.monotonic`` of rcbht_monitor.online.segmenter
+    and .writers)."""
     import rcbht_monitor.online.segmenter as segmenter
+    import rcbht_monitor.online.writers as writers
 
     from helpers.chain import time_module
 
@@ -144,6 +146,7 @@ def clock(monkeypatch):
 
     clk = Clock()
     monkeypatch.setattr(segmenter, "time", time_module(clk.monotonic))
+    monkeypatch.setattr(writers, "time", time_module(clk.monotonic))
     return clk
 
 

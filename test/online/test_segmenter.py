@@ -1,39 +1,16 @@
-"""The segmenter core's own rules, one at a time: telling writers apart, the start-up hold,
-the anytime grid in a gap, samples before the first state, flags. (Whole trials against the
-offline verdicts: test_cores.py and the fault files.)"""
+"""The segmenter core's own rules, one at a time: the start-up hold, the anytime grid in a gap,
+samples before the first state, flags. (Telling writers apart: test_writers.py; whole trials
+against the offline verdicts: test_cores.py and the fault files.)"""
 
 from __future__ import annotations
 
 import pytest
 
 import rcbht_monitor.online.segmenter as segmenter
-from rcbht_monitor.online.segmenter import SegmenterCore, Writers
+from rcbht_monitor.online.segmenter import SegmenterCore
 from rcbht_monitor.taxonomy import load_config
 
 P = 5_000_000  # the HIRO task's period, ns
-
-
-def test_writers_one_publisher_numbers_on():
-    w = Writers()
-    assert w.which(1) == (1, 0)
-    assert w.which(2) == (1, 0)
-    assert w.which(6) == (1, 3)  # 3 lost
-    assert w.which(None) == (0, 0)  # no number: the latched history
-
-
-def test_writers_a_restarted_or_second_publisher_is_a_new_writer():
-    w = Writers()
-    for k in range(1, 1000):
-        w.which(k)
-    assert w.which(1)[0] == 2  # far behind the first: a new writer (no loss counted)
-    assert w.which(995)[0] == 1  # within SLACK behind writer 1: its repeated message
-
-
-def test_writers_silent_ones_are_forgotten(clock):
-    w = Writers()
-    w.which(1)
-    clock.advance(2.0)
-    assert w.forget(1.0) and not w.last
 
 
 def _core(**kw) -> SegmenterCore:

@@ -1,5 +1,5 @@
 """The checks on every message a node takes (ROS-free): limits, schemas, announced runs,
-writers told apart, flapping input, spoofed summaries."""
+flapping input, spoofed summaries."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 from rcbht_monitor.io.trials import load_trial
 from rcbht_monitor.online import validation as v
 from rcbht_monitor.online.composer import ComposerCore
-from rcbht_monitor.online.segmenter import Writers, segmenter_messages
+from rcbht_monitor.online.segmenter import segmenter_messages
 
 from helpers.chain import SIM_F, SIM_S, Chain, deliver, offline, publish
 
@@ -90,17 +90,6 @@ def test_runs_in_order():
         runs.known({"trial": "other", "run": "cd-1-z"})
     with pytest.raises(v.InvalidMessageError, match="bad-run"):
         runs.announce({"trial": "a", "run": "no-number-x"})
-
-
-def test_writers_told_apart_by_sequence_numbers():
-    w = Writers()
-    assert w.which(None) == (0, 0)
-    a = [w.which(s, s) for s in range(1, 201)]
-    assert {k for k, _ in a} == {1} and all(lost == 0 for _, lost in a)
-    assert w.which(1, 300) == (2, 0)  # a second writer starts at 1
-    assert w.which(203, 301) == (1, 2)  # the first goes on (two lost)
-    assert w.which(2, 302) == (2, 0)
-    assert w.which(200, 303) == (1, 0)  # a repeat of the first: its stamp is rejected
 
 
 def test_input_stats_warn_then_clear(monkeypatch):
