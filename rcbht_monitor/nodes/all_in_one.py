@@ -16,18 +16,22 @@ highest ``realtime_priority`` of its nodes.
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable, Sequence
+from typing import Any
 
+from rclpy.context import Context
 from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
 
 from rcbht_monitor.nodes.behavior_composer import ANYTIME_PARAMS, BehaviorComposer
+from rcbht_monitor.nodes.contract import PackageNode, Receiver
 from rcbht_monitor.nodes.failure_monitor import FailureMonitor
 from rcbht_monitor.nodes.lifecycle import MANAGED_FLAG
 from rcbht_monitor.nodes.primitive_segmenter import PrimitiveSegmenter
 from rcbht_monitor.nodes.spinning import run
 from rcbht_monitor.nodes.wrench_player import WrenchPlayer
 
-FACTORIES = {
+FACTORIES: dict[str, Callable[..., PackageNode]] = {
     "primitive_segmenter": PrimitiveSegmenter,
     "behavior_composer": BehaviorComposer,
     "anytime_composer": lambda **kw: BehaviorComposer("anytime_composer", ANYTIME_PARAMS, **kw),
@@ -36,15 +40,24 @@ FACTORIES = {
 }
 
 
-def build(context=None, overrides: dict[str, dict] | None = None, with_player: bool = True,
-          names: list[str] | None = None):
-    """The node graph (or its ``names`` nodes); ``overrides`` maps node name ->
-    {param: value}."""
+def build(context: Context | None = None, overrides: dict[str, dict[str, Any]] | None = None,
+          with_player: bool = True, names: list[str] | None = None) -> list[PackageNode]:
+    """The node graph, its nodes connected in process (:func:`connect_in_process`).
+
+    Args:
+        context: the rclpy context of the nodes (None: the default one).
+        overrides: parameter values by node name (``{node: {param: value}}``).
+        with_player: with the wrench_player (only when ``names`` is None).
+        names: the nodes to build, by their :data:`FACTORIES` name (None: all).
+
+    Returns:
+        The nodes, in the order of ``names`` (or of :data:`FACTORIES`).
+    """
     overrides = overrides or {}
     if names is None:
         names = [n for n in FACTORIES if with_player or n != "wrench_player"]
 
-    def kw(name: str) -> dict:
+    def kw(name: str) -> dict[str, Any]:
         out = {"parameter_overrides": [Parameter(k, value=v) for k, v in
                                        overrides.get(name, {}).items()]}
         if context is not None:
@@ -56,14 +69,14 @@ def build(context=None, overrides: dict[str, dict] | None = None, with_player: b
     return nodes
 
 
-def connect_in_process(nodes: list) -> None:
+def connect_in_process(nodes: Sequence[PackageNode]) -> None:
     """Hand each message of a segmenter in this process straight to the composers in it, and
     each state summary of a composer straight to the failure monitor in it: no
     serialisation, no executor round, no primitives queued in between. The topics still
     carry them, for everyone else; a composer fed directly takes no copy from the topic
     (it drops its subscription), a monitor skips the copies it judged."""
-    monitors = [n for n in nodes if isinstance(n, FailureMonitor)]
-    composers = [n for n in nodes if isinstance(n, BehaviorComposer)]
+    monitors: list[Receiver] = [n for n in nodes if isinstance(n, FailureMonitor)]
+    composers: list[BehaviorComposer] = [n for n in nodes if isinstance(n, BehaviorComposer)]
     for n in nodes:
         if isinstance(n, BehaviorComposer) and n.summaries:
             n.local_monitors += [m.handed_over for m in monitors]
@@ -74,9 +87,9 @@ def connect_in_process(nodes: list) -> None:
 
 
 def _host(names: list[str] | None, argv: list[str]) -> int:
-    holder: list = []
+    holder: list[PackageNode] = []
 
-    def make():
+    def make() -> list[PackageNode]:
         holder.extend(build(with_player=_player_requested(argv), names=names))
         return holder
 

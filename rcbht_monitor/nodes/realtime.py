@@ -7,8 +7,7 @@ import gc
 import os
 from collections.abc import Sequence
 
-from rclpy.node import Node
-
+from rcbht_monitor.nodes.contract import HostedNode
 from rcbht_monitor.nodes.parameters import PRIORITY
 
 GC_THRESHOLD = (50_000, 20, 100)  # a layer rebuild allocates tens of thousands of objects
@@ -24,7 +23,7 @@ def quiet_gc() -> None:
     gc.set_threshold(*GC_THRESHOLD)
 
 
-def set_priority(nodes: Sequence[Node]) -> None:
+def set_priority(nodes: Sequence[HostedNode]) -> None:
     """Apply the nodes' ``nice`` and ``realtime_priority`` to every thread of their process
     (DDS's included; threads started later inherit them); nodes sharing a process give it
     the lowest nice and the highest realtime priority among them. A priority the process

@@ -11,16 +11,16 @@ from collections.abc import Callable, Sequence
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from rcbht_monitor.nodes.contract import HostedNode
 from rcbht_monitor.nodes.realtime import quiet_gc, set_priority
 
 EXECUTORS = ("events", "single")
 FINAL_GRACE = 0.5  # s a process of finalized nodes still spins (the last replies go out)
 
 
-def make_executor(nodes: Sequence[Node], context=None):
+def make_executor(nodes: Sequence[HostedNode], context=None):
     """The executor the nodes' ``executor`` parameters ask for: ``events`` (rclpy's C++
     events executor; docs/performance.md compares the two) only when every node asks for it,
     else ``single``; ``single`` where rclpy has no events executor (older Jazzy)."""
@@ -46,7 +46,7 @@ def events_executor():
     return EventsExecutor
 
 
-def run(make_nodes: Callable[[], Sequence[Node]], args: list[str] | None = None,
+def run(make_nodes: Callable[[], Sequence[HostedNode]], args: list[str] | None = None,
         until: Callable[[], bool] | None = None) -> int:
     """Init rclpy without its signal handlers, set the process priority the nodes ask for
     (:func:`set_priority`), spin them on the executor they ask for (:func:`make_executor`)
@@ -78,15 +78,16 @@ def run(make_nodes: Callable[[], Sequence[Node]], args: list[str] | None = None,
     return 0
 
 
-def finalized(nodes: Sequence[Node]) -> bool:
+def finalized(nodes: Sequence[HostedNode]) -> bool:
     """Every node is a managed one shut down (``finalized`` the monotonic time it was) for
     :data:`FINAL_GRACE` s."""
     times = [getattr(n, "finalized", None) for n in nodes]
     return all(times) and time.monotonic() - max(times) > FINAL_GRACE
 
 
-def teardown(executor, nodes: Sequence[Node], context=None) -> None:
-    """Close the nodes (``close()`` where they have one), stop the executor, shut rclpy down."""
+def teardown(executor, nodes: Sequence[HostedNode], context=None) -> None:
+    """Close the nodes (``close()`` where they have one: a
+    :class:`~.contract.PackageNode`), stop the executor, shut rclpy down."""
     for n in nodes:
         close = getattr(n, "close", None)
         if close:
