@@ -35,10 +35,9 @@ from rcbht_monitor.online.validation import (
 from rcbht_monitor.taxonomy import load_config
 
 from .inputs import Inputs
-from .lifecycle import Steps, flavour
+from .lifecycle import Steps, run_node
 from .parameters import PRIORITY, Param, declare, executor_param, values, variant, watch
 from .qos import latched, reliable
-from .spinning import run
 from .task_params import input_topic, node_task
 from .topics import TOPICS, to_json
 
@@ -213,16 +212,13 @@ class BehaviorComposer(Steps, Node):
 
 def main(args: list[str] | None = None) -> int:
     """``behavior_composer [--managed]`` (``--managed``: a lifecycle node)."""
-    argv = args if args is not None else sys.argv
-    return run(lambda: [flavour(BehaviorComposer, argv)()], argv)
+    return run_node(BehaviorComposer, args)
 
 
 def anytime_main(args: list[str] | None = None) -> int:
     """``anytime_composer``: the composer answering prefix messages only, at a lower CPU
     priority (``nice`` 10 by default); ``--managed``: a lifecycle node."""
-    argv = args if args is not None else sys.argv
-    return run(lambda: [flavour(BehaviorComposer, argv)("anytime_composer", ANYTIME_PARAMS)],
-               argv)
+    return run_node(BehaviorComposer, args, "anytime_composer", ANYTIME_PARAMS)
 
 
 if __name__ == "__main__":

@@ -20,10 +20,9 @@ from rcbht_monitor.online.validation import (
 )
 
 from .inputs import Inputs
-from .lifecycle import Steps, flavour
+from .lifecycle import Steps, run_node
 from .parameters import PRIORITY, Param, declare, executor_param, values, watch
 from .qos import latched, reliable
-from .spinning import run
 from .topics import TOPICS, to_json
 
 PARAMS = (
@@ -228,8 +227,7 @@ class FailureMonitor(Steps, Node):
 
 def main(args: list[str] | None = None) -> int:
     """``failure_monitor [--managed]`` (``--managed``: a lifecycle node)."""
-    argv = args if args is not None else sys.argv
-    return run(lambda: [flavour(FailureMonitor, argv)()], argv)
+    return run_node(FailureMonitor, args)
 
 
 if __name__ == "__main__":

@@ -14,15 +14,18 @@ configure that failed, with the reason).
 from __future__ import annotations
 
 import functools
+import sys
 import time
 import traceback
 from collections.abc import Callable
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.utilities import remove_ros_args
 
+from rcbht_monitor.nodes.spinning import run
 from rcbht_monitor.nodes.topics import TOPICS
 
 MANAGED_FLAG = "--managed"
@@ -91,6 +94,12 @@ class Steps:
         if self.active:
             self.finish("shutdown")
 
+    def destroy_node(self) -> None:
+        """Release what ``start`` made beside the node's entities (:meth:`close_inputs`),
+        then destroy the node."""
+        self.close_inputs()
+        super().destroy_node()
+
 
 def logged(transition: Callable) -> Callable:
     """A transition callback whose unexpected exception is logged with its traceback before
@@ -145,75 +154,95 @@ class Managed:
             self.setup()
         except (OSError, ValueError) as exc:  # the reason, logged and on /diagnostics
             self.forget()
-            text = f"configure failed: {exc}"
-            self.get_logger().error(text)
-            self.say(DiagnosticStatus.ERROR, text, "unconfigured")
-            return TransitionCallbackReturn.FAILURE
+            return self.failed("configure", exc, "unconfigured")
         self.configured = True
-        self.say(DiagnosticStatus.STALE, "configured, inactive: no verdicts until activated",
-                 "inactive")
-        return TransitionCallbackReturn.SUCCESS
+        return self.say(DiagnosticStatus.STALE, "configured, inactive: no verdicts until "
+                        "activated", "inactive")
 
     @logged
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         try:
             self.open()
         except (OSError, ValueError) as exc:
-            self.get_logger().error(f"activate failed: {exc}")
             self.shut("activate failed")
-            self.say(DiagnosticStatus.ERROR, f"activate failed: {exc}", "inactive")
-            return TransitionCallbackReturn.FAILURE
-        self.say(DiagnosticStatus.OK, "active", "active")
-        return super().on_activate(state)
+            return self.failed("activate", exc, "inactive")
+        return self.say(DiagnosticStatus.OK, "active", "active", super().on_activate(state))
 
     @logged
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.shut(DEACTIVATED)
-        self.say(DiagnosticStatus.STALE, "deactivated (lifecycle): no verdicts until "
-                 "activated again; a running trial ended interrupted", "inactive")
-        return super().on_deactivate(state)
+        return self.say(DiagnosticStatus.STALE, "deactivated (lifecycle): no verdicts until "
+                        "activated again; a running trial ended interrupted", "inactive",
+                        super().on_deactivate(state))
 
     @logged
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.forget()
-        self.configured = False
-        self.say(DiagnosticStatus.STALE, "cleaned up (lifecycle): unconfigured, no verdicts",
-                 "unconfigured")
-        return TransitionCallbackReturn.SUCCESS
+        self.unconfigure()
+        return self.say(DiagnosticStatus.STALE, "cleaned up (lifecycle): unconfigured, no "
+                        "verdicts", "unconfigured")
 
     @logged
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.shut("shutdown")
-        self.forget()
-        self.configured = False
-        self.say(DiagnosticStatus.STALE, "shut down (lifecycle): finalized, no verdicts",
-                 "finalized")
+        self.unconfigure()
         self.finalized = time.monotonic()
-        return TransitionCallbackReturn.SUCCESS
+        return self.say(DiagnosticStatus.STALE, "shut down (lifecycle): finalized, no verdicts",
+                        "finalized")
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
         """(a transition raised: logged by :func:`logged`) Release everything: unconfigured."""
         self.shut("error")
+        self.unconfigure()
+        return self.say(DiagnosticStatus.ERROR, "a transition raised (see the log): "
+                        "unconfigured", "unconfigured")
+
+    def unconfigure(self) -> None:
+        """Drop what configure built."""
         self.forget()
         self.configured = False
-        self.say(DiagnosticStatus.ERROR, "a transition raised (see the log): unconfigured",
-                 "unconfigured")
-        return TransitionCallbackReturn.SUCCESS
 
-    def say(self, level: bytes, text: str, state: str) -> None:
-        """The ``rcbht: lifecycle`` status: the node's state and why."""
+    def failed(self, transition: str, exc: Exception, state: str) -> TransitionCallbackReturn:
+        """A transition that could not be made: its reason on the log and on /diagnostics.
+
+        Args:
+            transition: the transition's name (``configure``, ``activate``).
+            exc: what made it fail (an OSError or ValueError naming the cause).
+            state: the state the node stays in.
+
+        Returns:
+            ``FAILURE``.
+        """
+        text = f"{transition} failed: {exc}"
+        self.get_logger().error(text)
+        return self.say(DiagnosticStatus.ERROR, text, state, TransitionCallbackReturn.FAILURE)
+
+    def say(self, level: bytes, text: str, state: str,
+            result: TransitionCallbackReturn = TransitionCallbackReturn.SUCCESS
+            ) -> TransitionCallbackReturn:
+        """Publish the ``rcbht: lifecycle`` status: the node's state and why.
+
+        Args:
+            level: the status level (``DiagnosticStatus.OK``, ``STALE`` or ``ERROR``).
+            text: why the node is in ``state`` (the status's message).
+            state: the lifecycle state it is in now (its ``state`` value).
+            result: what the transition callback that says it returns.
+
+        Returns:
+            ``result``.
+        """
         st = DiagnosticStatus(level=level, name=STATUS, message=text,
                               hardware_id=self.get_fully_qualified_name(),
                               values=[KeyValue(key="state", value=state)])
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()
         self.pub_lifecycle.publish(arr)
+        return result
 
 
-_FLAVOURS: dict[type, type] = {}
+_FLAVOURS: dict[type[Steps], type[Steps]] = {}
 
 
-def managed(cls: type) -> type:
+def managed(cls: type[Steps]) -> type[Steps]:
     """The managed flavour of a :class:`Steps` node class (one class per node class)."""
     if cls not in _FLAVOURS:
         _FLAVOURS[cls] = type(f"Managed{cls.__name__}", (Managed, cls, LifecycleNode),
@@ -226,6 +255,22 @@ def is_managed(argv: list[str] | None) -> bool:
     return MANAGED_FLAG in remove_ros_args(list(argv or []))
 
 
-def flavour(cls: type, argv: list[str] | None) -> type:
+def flavour(cls: type[Steps], argv: list[str] | None) -> type[Steps]:
     """The node class ``cls``, managed when the command line says ``--managed``."""
     return managed(cls) if is_managed(argv) else cls
+
+
+def run_node(cls: type[Steps], args: list[str] | None = None, *init: Any) -> int:
+    """``<node> [--managed] [--ros-args ...]``: a process of one node of class ``cls``, a
+    lifecycle node given ``--managed``.
+
+    Args:
+        cls: the node class.
+        args: the command line (None: ``sys.argv``).
+        *init: the class's positional arguments (the anytime composer's name and table).
+
+    Returns:
+        The exit status (:func:`.spinning.run`).
+    """
+    argv = args if args is not None else sys.argv
+    return run(lambda: [flavour(cls, argv)(*init)], argv)

@@ -14,7 +14,7 @@ from std_msgs.msg import String
 
 from rcbht_monitor.nodes.cdr import CdrError, wrench_from_cdr
 from rcbht_monitor.nodes.inputs import Deduplicate, Inputs, close_input_node, take_message
-from rcbht_monitor.nodes.lifecycle import Steps, flavour
+from rcbht_monitor.nodes.lifecycle import Steps, run_node
 from rcbht_monitor.nodes.parameters import (
     PRIORITY,
     Param,
@@ -25,7 +25,7 @@ from rcbht_monitor.nodes.parameters import (
     wrench_params,
 )
 from rcbht_monitor.nodes.qos import latched, reliable, wrench_qos
-from rcbht_monitor.nodes.spinning import events_executor, run
+from rcbht_monitor.nodes.spinning import events_executor
 from rcbht_monitor.nodes.task_params import input_topic, node_task
 from rcbht_monitor.nodes.topics import TOPICS, to_json
 from rcbht_monitor.online.segmenter import STORM_STARTS, STORM_WINDOW, SegmenterCore
@@ -290,15 +290,10 @@ class PrimitiveSegmenter(Steps, Node):
         self.inputs = close_input_node(self.checks, self.inputs)
         self.poll_timer = None
 
-    def destroy_node(self) -> None:
-        self.close_inputs()
-        super().destroy_node()
-
 
 def main(args: list[str] | None = None) -> int:
     """``primitive_segmenter [--managed]`` (``--managed``: a lifecycle node)."""
-    argv = args if args is not None else sys.argv
-    return run(lambda: [flavour(PrimitiveSegmenter, argv)()], argv)
+    return run_node(PrimitiveSegmenter, args)
 
 
 if __name__ == "__main__":

@@ -15,10 +15,9 @@ from std_msgs.msg import String
 
 from rcbht_monitor.io.recording import STATE, WRENCH, LabelRejectedError, Recorded, TrialRecorder
 from rcbht_monitor.nodes.inputs import Deduplicate, Inputs, close_input_node, take_message
-from rcbht_monitor.nodes.lifecycle import Steps, flavour
+from rcbht_monitor.nodes.lifecycle import Steps, run_node
 from rcbht_monitor.nodes.parameters import Param, declare, values, watch, wrench_params
 from rcbht_monitor.nodes.qos import latched, reliable, wrench_qos
-from rcbht_monitor.nodes.spinning import run
 from rcbht_monitor.nodes.task_params import input_topic, node_task
 from rcbht_monitor.nodes.topics import TOPICS
 from rcbht_monitor.online.validation import MAX_TEXT, state_name
@@ -186,15 +185,10 @@ class TrialRecorderNode(Steps, Node):
         self.inputs = close_input_node(self.checks, self.inputs)
         self.tick_timer = None
 
-    def destroy_node(self) -> None:
-        self.close_inputs()
-        super().destroy_node()
-
 
 def main(args: list[str] | None = None) -> int:
     """``trial_recorder [--managed]`` (``--managed``: a lifecycle node)."""
-    argv = args if args is not None else sys.argv
-    return run(lambda: [flavour(TrialRecorderNode, argv)()], argv)
+    return run_node(TrialRecorderNode, args)
 
 
 if __name__ == "__main__":
