@@ -37,7 +37,14 @@ class ComposerCore:
 
     With ``runs`` (the node's: the runs the segmenter announced on ``rcbht/runs``), a
     message of another run than the last ``trial_start``'s is taken only for an announced
-    run (a composer restarted mid-trial), else refused (:class:`InvalidMessageError`)."""
+    run (a composer restarted mid-trial), else refused (:class:`InvalidMessageError`).
+
+    Args:
+        config: the task and threshold profile (the segmenter's).
+        settle: keep the settled rows between checkpoints (False: rebuild everything at
+            each one).
+        runs: the announced runs (None: runs are not checked).
+    """
 
     def __init__(self, config: TaxonomyConfig, settle: bool = True, runs: Runs | None = None
                  ) -> None:
@@ -103,8 +110,18 @@ class ComposerCore:
         return mcs, behaviors(mcs, cfg.llb)
 
     def checkpoint(self, msg: dict[str, Any], received: float | None = None) -> dict[str, Any]:
-        """The state summary for a checkpoint message (``received``: the wall time it
-        arrived, for the latency stages)."""
+        """The state summary for a checkpoint message.
+
+        Args:
+            msg: the checkpoint message.
+            received: the wall time it arrived, for the latency stages (None: now).
+
+        Returns:
+            The ``rcbht/state_summary`` message.
+
+        Raises:
+            InvalidMessageError: a message of a run never announced.
+        """
         received = received or time.time()
         flags, complete, key = self._check(msg)
         if key != self._last_key:  # the end checkpoint repeats the last state's inputs
@@ -119,7 +136,19 @@ class ComposerCore:
 
     def prefix(self, msg: dict[str, Any], received: float | None = None) -> dict[str, Any]:
         """The anytime features of a prefix message (the trial so far at grid time ``t``);
-        its encoding stays in ``last_prefix`` (the node publishes its layers from it)."""
+        its encoding stays in ``last_prefix`` (the node publishes its layers from it).
+
+        Args:
+            msg: the prefix message.
+            received: the wall time it arrived, for the latency stages (None: now).
+
+        Returns:
+            The ``rcbht/prefix`` message.
+
+        Raises:
+            InvalidMessageError: a message of a run never announced.
+        """
+
         received = received or time.time()
         flags, complete, _ = self._check(msg)
         enc = self.last_prefix = self._encoding(msg)
@@ -199,7 +228,12 @@ class ComposerCore:
 
     def _other_run(self, msg: dict[str, Any]) -> bool:
         """The message is of an announced run other than the current one (it becomes the
-        current run); raises :class:`InvalidMessageError` for a run never announced."""
+        current run).
+
+        Raises:
+            InvalidMessageError: a run never announced (``unannounced-run``).
+        """
+
         if self.runs is None or msg.get("run") == self.run:
             return False
         if not self.runs.known(msg):

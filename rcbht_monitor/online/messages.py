@@ -80,10 +80,18 @@ class Flags:
 
 def stage_walls(sent: float | None, start: float | None, emitted: float | None, received: float
            ) -> list[float] | None:
-    """The wall stamps of a summary's or prefix-features' way so far: the state message's
-    publication (its DDS source timestamp; its arrival when unknown) and arrival at the
-    segmenter (for a prefix: both its emission), the checkpoint's emission, its arrival at
-    the composer, and now (the composer's answer is built)."""
+    """The wall stamps of a summary's or prefix-features' way so far.
+
+    Args:
+        sent: the state message's publication (its DDS source timestamp), if known.
+        start: its arrival at the segmenter (for a prefix: the prefix's emission).
+        emitted: the checkpoint's (or prefix's) emission by the segmenter.
+        received: its arrival at the composer.
+
+    Returns:
+        ``[sent or start, start, emitted, received, now]`` (now: the composer's answer is
+        built), or None when the segmenter did not stamp its message.
+    """
     if not (start and emitted):
         return None  # a segmenter that does not stamp its messages
     return [sent or start, start, emitted, received, time.time()]
@@ -98,8 +106,16 @@ def sent_wall(source_ns: int, arrived: float) -> float | None:
 
 def latency_stages(walls: list[float] | None, received: float, now: float
                    ) -> dict[str, float] | None:
-    """Milliseconds per stage (:data:`STAGES`) from a message's ``walls`` plus its arrival at
-    the monitor and the verdict time; they add up to ``latency_ms``."""
+    """Milliseconds per stage (:data:`STAGES`); they add up to ``latency_ms``.
+
+    Args:
+        walls: the message's wall stamps (:func:`stage_walls`).
+        received: its arrival at the monitor (wall).
+        now: the verdict's time (wall).
+
+    Returns:
+        Stage name -> ms, or None without (complete) ``walls``.
+    """
     if not walls or len(walls) != len(STAGES) - 1:
         return None
     marks = [*walls, received, now]
@@ -108,8 +124,16 @@ def latency_stages(walls: list[float] | None, received: float, now: float
 
 def add_latency(out: dict[str, Any], start: float | None, walls: list[float] | None,
            received: float) -> None:
-    """Add ``latency_ms`` (wall time since the first of the ``walls``, else since ``start``)
-    and ``stages_ms`` to a verdict, now."""
+    """Add ``latency_ms`` and ``stages_ms`` to a verdict, now.
+
+    Args:
+        out: the verdict (changed in place).
+        start: the state message's arrival at the segmenter (wall), used without ``walls``.
+        walls: the message's wall stamps (:func:`stage_walls`); latency counts from the
+            first.
+        received: its arrival at the monitor (wall).
+    """
+
     now = time.time()
     start = walls[0] if walls else start
     if start:

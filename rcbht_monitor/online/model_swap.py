@@ -37,7 +37,12 @@ class SwappingMonitor(MonitorCore):
 
     def swap(self, bundle: Any) -> Any:
         """Judge the runs announced from now on with ``bundle`` (replaces a swap still
-        waiting for its run); returns the bundle it replaced as pending, or None."""
+        waiting for its run).
+
+        Returns:
+            The bundle it replaced as pending, or None.
+        """
+
         replaced, self.pending = self.pending, bundle
         return replaced
 

@@ -59,7 +59,13 @@ class MonitorCore:
 
     A summary composed before ``started`` (wall time: a restarted monitor gets the latched
     summaries of the trials before) is judged again, its verdict flagged :data:`REISSUED`;
-    one of a run older than the newest announced never touches the alarm."""
+    one of a run older than the newest announced never touches the alarm.
+
+    Args:
+        bundle: the model bundle that judges.
+        announced: the announced runs (None: provenance is not checked).
+        started: when the node started (wall; None: nothing is reissued).
+    """
 
     KEEP = 4
     HOLD = 32
@@ -77,9 +83,15 @@ class MonitorCore:
         self.dropped = 0  # held messages whose run was never announced
 
     def announce(self, msg: dict[str, Any]) -> list[tuple[str, dict, float]]:
-        """A ``trial_start`` from ``rcbht/runs``; returns the held messages of its run, to
-        judge now (``(kind, msg, received)``, kind ``summary`` or ``prefix``). Raises
-        :class:`InvalidMessageError` for a replayed announcement."""
+        """A ``trial_start`` from ``rcbht/runs``.
+
+        Returns:
+            The held messages of its run, to judge now: ``(kind, msg, received)``, kind
+            ``summary`` or ``prefix``.
+
+        Raises:
+            InvalidMessageError: a replayed announcement.
+        """
         runs = self.announced
         if runs is None or not runs.announce(msg):
             return []
@@ -91,9 +103,13 @@ class MonitorCore:
         return out
 
     def _admit(self, kind: str, msg: dict[str, Any], received: float) -> bool:
-        """The message's run was announced (else it is held); raises
-        :class:`InvalidMessageError` for a run announced for another trial or older than
-        the current one."""
+        """The message's run was announced (else it is held).
+
+        Raises:
+            InvalidMessageError: a run announced for another trial (``run-mismatch``), or
+                older than the current one (``stale-run``).
+        """
+
         runs = self.announced
         if runs is None:
             return True
@@ -143,8 +159,20 @@ class MonitorCore:
 
     def summary(self, msg: dict[str, Any], received: float | None = None
                 ) -> dict[str, Any] | None:
-        """The verdict of a state summary (``received``: its arrival, wall time), or None
-        for a checkpoint already judged."""
+        """The verdict of a state summary; latches the alarm on a confident failure.
+
+        Args:
+            msg: the ``rcbht/state_summary`` message.
+            received: its arrival (wall; None: now).
+
+        Returns:
+            The verdict, or None for a checkpoint already judged or a message held for its
+            run's announcement.
+
+        Raises:
+            InvalidMessageError: a run announced for another trial, or older than the
+                current one.
+        """
         received = received or time.time()
         if not self._admit("summary", msg, received):
             return None
@@ -185,8 +213,22 @@ class MonitorCore:
 
     def prefix(self, msg: dict[str, Any], received: float | None = None
                ) -> tuple[dict | None, dict | None]:
-        """``(p_failure update, alarm verdict or None)`` for a prefix-features message;
-        ``(None, None)`` without an anytime model or for a repeated grid time."""
+        """Score a prefix-features message.
+
+        Args:
+            msg: the ``rcbht/prefix`` message.
+            received: its arrival (wall; None: now).
+
+        Returns:
+            ``(p_failure update, alarm verdict or None)``; ``(None, None)`` without an
+            anytime model, for a repeated grid time or a message held for its run's
+            announcement.
+
+        Raises:
+            InvalidMessageError: a run announced for another trial, or older than the
+                current one.
+        """
+
         received = received or time.time()
         if not self._admit("prefix", msg, received):
             return None, None

@@ -121,8 +121,19 @@ class SegmenterCore:
     announcement takes effect once a sample published after it has arrived (samples of one
     writer arrive in order), or once no sample has arrived for ``hold`` s (the end of a
     stream); samples wait in a queue of ``reorder`` samples for announcements that arrive
-    late. A state or trial message published before ``started_ns`` (wall, ns: the node's
-    start) is latched history (:meth:`history`).
+    late. A state or trial message published before ``started_ns`` is latched history
+    (:meth:`history`).
+
+    Args:
+        config: the task and threshold profile.
+        reorder: samples held back for announcements that arrive late.
+        hold: s without a later sample before an announcement is applied.
+        eval_period: s of message time between anytime prefix messages (0: none).
+        startup_hold: s after the start that samples wait for the latched history.
+        started_ns: the node's start (wall, ns; 0: no message is history).
+
+    Raises:
+        ValueError: ``eval_period`` is negative.
     """
 
     def __init__(self, config: TaxonomyConfig, reorder: int = 4, hold: float = 0.05,
@@ -178,8 +189,18 @@ class SegmenterCore:
     # ----------------------------------------------------------------------- input
     def wrench(self, stamp_ns: int, values: list[float], source_ns: int = 0,
                seq: int | None = None) -> list[dict]:
-        """One WrenchStamped sample (stamp in ns; ``seq``: the publisher's sequence number,
-        used to count samples lost on the way)."""
+        """Take one WrenchStamped sample.
+
+        Args:
+            stamp_ns: its header stamp, ns.
+            values: force x, y, z, torque x, y, z.
+            source_ns: its DDS source timestamp, ns (0: unknown).
+            seq: the publisher's sequence number (counts the samples lost on the way;
+                None: unknown).
+
+        Returns:
+            The messages to send now (closed primitives, checkpoints, prefixes).
+        """
         self.last_wall = time.monotonic()
         writer, lost = self.writers["wrench"].which(seq, source_ns)
         if self.trial is None or self.trial.writer in (None, writer):
@@ -191,8 +212,16 @@ class SegmenterCore:
         return self._drain()
 
     def state(self, name: str, source_ns: int = 0, seq: int | None = None) -> list[dict]:
-        """One controller-state message (a state of the task, or one that ends a trial;
-        ``seq``: the publisher's sequence number, which tells a second writer apart)."""
+        """Take one controller-state message.
+
+        Args:
+            name: a state of the task, or one that ends a trial.
+            source_ns: its DDS source timestamp, ns (0: unknown, applied at once).
+            seq: the publisher's sequence number (tells a second writer apart).
+
+        Returns:
+            The messages to send now.
+        """
         if self._is_history(source_ns):
             return self.history("state", name)
         out = self._resume() if self.hold_until is not None else []  # live: in sync now
@@ -210,7 +239,15 @@ class SegmenterCore:
         return known
 
     def set_trial_name(self, name: str, source_ns: int = 0) -> list[dict]:
-        """A new trial is announced (the player's ``rcbht/trial`` topic)."""
+        """A new trial is announced (the player's ``rcbht/trial`` topic).
+
+        Args:
+            name: the trial's name ("": the next trial's is generated).
+            source_ns: its DDS source timestamp, ns (0: unknown).
+
+        Returns:
+            The messages to send now.
+        """
         if self._is_history(source_ns):
             return self.history("trial", name)
         out = self._resume() if self.hold_until is not None else []
@@ -283,8 +320,14 @@ class SegmenterCore:
         return self.hold_until is not None and time.monotonic() < self.hold_until
 
     def tick(self, timeout: float) -> list[dict]:
-        """Call periodically: applies held announcements, ends a trial after ``timeout`` s
-        (wall) without a sample."""
+        """Call periodically: applies held announcements, ends a trial without samples.
+
+        Args:
+            timeout: s (wall) without a sample of the trial's writer that end it.
+
+        Returns:
+            The messages to send now.
+        """
         out: list[dict] = []
         now = time.monotonic()
         if self.pending and now - max(self.last_wall, self.pending[0].arrived) > self.hold:
@@ -304,7 +347,18 @@ class SegmenterCore:
 
     def end(self, why: str, flush: bool = True, wall: float | None = None,
             sent: float | None = None) -> list[dict]:
-        """End the trial: checkpoints of the running state and of the trial end."""
+        """End the trial: checkpoints of the running state and of the trial end.
+
+        Args:
+            why: the reason (``state <end state>``; any other flags the trial
+                ``interrupted:<why>``).
+            flush: encode the queued samples first.
+            wall: when the ending message arrived (wall; None: now).
+            sent: when it was published (wall), if known.
+
+        Returns:
+            The messages to send now.
+        """
         out: list[dict] = []
         if flush:
             while self.queue:
@@ -651,9 +705,18 @@ class SegmenterCore:
 
 def segmenter_messages(trial: Trial | Playback, cfg: TaxonomyConfig,
                        eval_period: float = 0.0) -> list[dict]:
-    """What the segmenter core sends for a trial played as the wrench player plays it (its
-    :class:`~rcbht_monitor.io.playback.Playback`: states just before their first sample,
-    ``end`` after the last), as the JSON that crosses DDS."""
+    """What the segmenter core sends for a trial played as the wrench player plays it.
+
+    Args:
+        trial: the trial, or its :class:`~rcbht_monitor.io.playback.Playback` (states just
+            before their first sample, ``end`` after the last).
+        cfg: the task and threshold profile.
+        eval_period: s of message time between anytime prefix messages (0: none).
+
+    Returns:
+        The messages, as the JSON that crosses DDS gives them back.
+    """
+
     import json
 
     play = trial if isinstance(trial, Playback) else playback_of(trial)

@@ -216,8 +216,17 @@ def _schema(data: dict[str, Any], schema: str) -> None:
 
 
 def segmenter_message(text_: Any) -> dict[str, Any]:
-    """A ``rcbht/primitives`` (or ``rcbht/runs``) message: schema ``rcbht.primitive/3``, a
-    known kind, its fields. Raises :class:`InvalidMessageError`."""
+    """A ``rcbht/primitives`` (or ``rcbht/runs``) message, checked.
+
+    Args:
+        text_: the ``std_msgs/String`` payload.
+
+    Returns:
+        The message: schema ``rcbht.primitive/3``, a known kind, its fields.
+
+    Raises:
+        InvalidMessageError: it fails a check (``reason`` names which).
+    """
     data = parse_json(text_)
     _schema(data, PRIMITIVE_SCHEMA)
     check = KINDS.get(data.get("kind"))  # type: ignore[arg-type]
@@ -228,8 +237,11 @@ def segmenter_message(text_: Any) -> dict[str, Any]:
 
 
 def run_announcement(text_: Any) -> dict[str, Any]:
-    """A ``rcbht/runs`` message: a segmenter ``trial_start``. Raises
-    :class:`InvalidMessageError`."""
+    """A ``rcbht/runs`` message, checked: a segmenter ``trial_start``.
+
+    Raises:
+        InvalidMessageError: it fails a check, or is another kind (``not-trial-start``).
+    """
     data = segmenter_message(text_)
     if data["kind"] != "trial_start":
         raise InvalidMessageError("not-trial-start", str(data["kind"])[:40])
@@ -237,7 +249,11 @@ def run_announcement(text_: Any) -> dict[str, Any]:
 
 
 def summary_message(text_: Any) -> dict[str, Any]:
-    """A ``rcbht/state_summary`` message. Raises :class:`InvalidMessageError`."""
+    """A ``rcbht/state_summary`` message, checked.
+
+    Raises:
+        InvalidMessageError: it fails a check (``reason`` names which).
+    """
     data = parse_json(text_)
     _schema(data, SUMMARY_SCHEMA)
     SUMMARY(data, "")
@@ -245,7 +261,11 @@ def summary_message(text_: Any) -> dict[str, Any]:
 
 
 def prefix_message(text_: Any) -> dict[str, Any]:
-    """A ``rcbht/prefix`` message. Raises :class:`InvalidMessageError`."""
+    """A ``rcbht/prefix`` message, checked.
+
+    Raises:
+        InvalidMessageError: it fails a check (``reason`` names which).
+    """
     data = parse_json(text_)
     _schema(data, PREFIX_SCHEMA)
     PREFIX(data, "")
@@ -253,16 +273,24 @@ def prefix_message(text_: Any) -> dict[str, Any]:
 
 
 def state_name(text_: Any) -> str:
-    """A ``controller_state`` payload (at most :data:`MAX_STATE_NAME` characters once
-    stripped). Raises :class:`InvalidMessageError` (``name-too-long``)."""
+    """A ``controller_state`` payload, stripped.
+
+    Raises:
+        InvalidMessageError: not a string, or longer than :data:`MAX_STATE_NAME`
+            characters once stripped (``name-too-long``).
+    """
     name = text_.strip() if isinstance(text_, str) else text_
     STATE(name, "state")
     return name
 
 
 def trial_name(text_: str) -> tuple[str, bool]:
-    """A ``rcbht/trial`` payload stripped and cut to :data:`MAX_TRIAL_NAME` characters;
-    whether it was cut."""
+    """A ``rcbht/trial`` payload.
+
+    Returns:
+        ``(name, cut)``: the name stripped and cut to :data:`MAX_TRIAL_NAME` characters,
+        and whether it was cut.
+    """
     name = text_.strip()
     return name[:MAX_TRIAL_NAME], len(name) > MAX_TRIAL_NAME
 
@@ -282,8 +310,15 @@ class Runs:
         self.announced = 0
 
     def announce(self, msg: dict[str, Any]) -> bool:
-        """Learn a run from its ``trial_start``; False when it was known already. Raises
-        :class:`InvalidMessageError` (``replayed-run``, ``bad-run``)."""
+        """Learn a run from its ``trial_start``.
+
+        Returns:
+            False when it was known already.
+
+        Raises:
+            InvalidMessageError: a run not after its segmenter's last (``replayed-run``),
+                or a malformed run id (``bad-run``).
+        """
         run = msg["run"]
         if run in self.trials:  # the latched copy again, or the run renamed before a sample
             self.trials[run] = msg["trial"]
@@ -306,8 +341,11 @@ class Runs:
         return self.order.get(run, 0)  # type: ignore[arg-type]
 
     def known(self, msg: dict[str, Any]) -> bool:
-        """The message's run was announced, for the trial it names. Raises
-        :class:`InvalidMessageError` (``run-mismatch``) when the run is another trial's."""
+        """The message's run was announced, for the trial it names.
+
+        Raises:
+            InvalidMessageError: the run is another trial's (``run-mismatch``).
+        """
         trial = self.trials.get(msg.get("run"))  # type: ignore[arg-type]
         if trial is not None and trial != msg.get("trial"):
             raise InvalidMessageError("run-mismatch", f"run {msg.get('run')} is trial {trial!r}")
@@ -315,8 +353,12 @@ class Runs:
 
 
 def run_order(run: str) -> tuple[str, int]:
-    """``(instance, n)`` of a run id ``<instance>-<n>-<token>``. Raises
-    :class:`InvalidMessageError` (``bad-run``)."""
+    """``(instance, n)`` of a run id ``<instance>-<n>-<token>``.
+
+    Raises:
+        InvalidMessageError: the id is not of that form (``bad-run``).
+    """
+
     parts = run.split("-")
     if len(parts) != 3 or not parts[1].isdigit():
         raise InvalidMessageError("bad-run", run[:64])
