@@ -135,20 +135,9 @@ class ComposerCore:
                                 received)}
 
     def prefix(self, msg: dict[str, Any], received: float | None = None) -> dict[str, Any]:
-        """The anytime features of a prefix message (the trial so far at grid time ``t``);
-        its encoding stays in ``last_prefix`` (the node publishes its layers from it).
-
-        Args:
-            msg: the prefix message.
-            received: the wall time it arrived, for the latency stages (None: now).
-
-        Returns:
-            The ``rcbht/prefix`` message.
-
-        Raises:
-            InvalidMessageError: a message of a run never announced.
-        """
-
+        """The ``rcbht/prefix`` message (anytime features) of a prefix message, the trial
+        so far at grid time ``t`` (arguments and errors as :meth:`checkpoint`); its
+        encoding stays in ``last_prefix`` (the node publishes its layers from it)."""
         received = received or time.time()
         flags, complete, _ = self._check(msg)
         enc = self.last_prefix = self._encoding(msg)
@@ -233,7 +222,6 @@ class ComposerCore:
         Raises:
             InvalidMessageError: a run never announced (``unannounced-run``).
         """
-
         if self.runs is None or msg.get("run") == self.run:
             return False
         if not self.runs.known(msg):

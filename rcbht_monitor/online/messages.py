@@ -133,7 +133,6 @@ def add_latency(out: dict[str, Any], start: float | None, walls: list[float] | N
             first.
         received: its arrival at the monitor (wall).
     """
-
     now = time.time()
     start = walls[0] if walls else start
     if start:

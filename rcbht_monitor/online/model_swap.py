@@ -42,7 +42,6 @@ class SwappingMonitor(MonitorCore):
         Returns:
             The bundle it replaced as pending, or None.
         """
-
         replaced, self.pending = self.pending, bundle
         return replaced
 

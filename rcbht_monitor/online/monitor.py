@@ -109,7 +109,6 @@ class MonitorCore:
             InvalidMessageError: a run announced for another trial (``run-mismatch``), or
                 older than the current one (``stale-run``).
         """
-
         runs = self.announced
         if runs is None:
             return True
@@ -213,22 +212,13 @@ class MonitorCore:
 
     def prefix(self, msg: dict[str, Any], received: float | None = None
                ) -> tuple[dict | None, dict | None]:
-        """Score a prefix-features message.
-
-        Args:
-            msg: the ``rcbht/prefix`` message.
-            received: its arrival (wall; None: now).
+        """Score a ``rcbht/prefix`` message (arguments and errors as :meth:`summary`).
 
         Returns:
             ``(p_failure update, alarm verdict or None)``; ``(None, None)`` without an
             anytime model, for a repeated grid time or a message held for its run's
             announcement.
-
-        Raises:
-            InvalidMessageError: a run announced for another trial, or older than the
-                current one.
         """
-
         received = received or time.time()
         if not self._admit("prefix", msg, received):
             return None, None

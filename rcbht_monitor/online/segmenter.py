@@ -716,7 +716,6 @@ def segmenter_messages(trial: Trial | Playback, cfg: TaxonomyConfig,
     Returns:
         The messages, as the JSON that crosses DDS gives them back.
     """
-
     import json
 
     play = trial if isinstance(trial, Playback) else playback_of(trial)

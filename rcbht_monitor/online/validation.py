@@ -215,6 +215,14 @@ def _schema(data: dict[str, Any], schema: str) -> None:
         raise InvalidMessageError("schema", f"{str(data.get('schema'))[:40]!r}, expected {schema}")
 
 
+def _message(text_: Any, schema: str, check: Check) -> dict[str, Any]:
+    """A message of ``schema``: parsed, its schema and its fields checked."""
+    data = parse_json(text_)
+    _schema(data, schema)
+    check(data, "")
+    return data
+
+
 def segmenter_message(text_: Any) -> dict[str, Any]:
     """A ``rcbht/primitives`` (or ``rcbht/runs``) message, checked.
 
@@ -254,22 +262,12 @@ def summary_message(text_: Any) -> dict[str, Any]:
     Raises:
         InvalidMessageError: it fails a check (``reason`` names which).
     """
-    data = parse_json(text_)
-    _schema(data, SUMMARY_SCHEMA)
-    SUMMARY(data, "")
-    return data
+    return _message(text_, SUMMARY_SCHEMA, SUMMARY)
 
 
 def prefix_message(text_: Any) -> dict[str, Any]:
-    """A ``rcbht/prefix`` message, checked.
-
-    Raises:
-        InvalidMessageError: it fails a check (``reason`` names which).
-    """
-    data = parse_json(text_)
-    _schema(data, PREFIX_SCHEMA)
-    PREFIX(data, "")
-    return data
+    """A ``rcbht/prefix`` message, checked (as :func:`summary_message`)."""
+    return _message(text_, PREFIX_SCHEMA, PREFIX)
 
 
 def state_name(text_: Any) -> str:
@@ -358,7 +356,6 @@ def run_order(run: str) -> tuple[str, int]:
     Raises:
         InvalidMessageError: the id is not of that form (``bad-run``).
     """
-
     parts = run.split("-")
     if len(parts) != 3 or not parts[1].isdigit():
         raise InvalidMessageError("bad-run", run[:64])
