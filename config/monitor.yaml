@@ -62,8 +62,8 @@
     wrench_depth: 5000          # wrench subscription queue depth (samples buffered while busy)
                                 # [read-only]
     reorder_samples: 4          # samples held back so a late state message still lands exactly (4
-                                # ms at 1 kHz; each costs ~0.05 ms of encoding on the way of a state
-                                # verdict) [read-only]
+                                # ms at 1 kHz; each is encoded on the way of a state verdict)
+                                # [read-only]
     wrench_timeout: 1.0         # s (wall) without a wrench sample that end the running trial [run
                                 # time: applied at the next tick (also to the running trial)]
     end_hold: 0.05              # s without a later sample before an announcement (e.g. end) is

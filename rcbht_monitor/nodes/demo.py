@@ -168,7 +168,14 @@ class Verdicts:
 
 def _spin_until(ex, done: Callable[[], bool], procs: Sequence[subprocess.Popen],
                 timeout: float) -> bool:
-    """Spin until ``done()``; False on timeout. Raises RuntimeError when a process fails."""
+    """Spin until ``done()``.
+
+    Returns:
+        False on timeout.
+
+    Raises:
+        RuntimeError: a node process exited with an error.
+    """
     deadline = time.monotonic() + timeout
     while not done():
         if time.monotonic() > deadline:

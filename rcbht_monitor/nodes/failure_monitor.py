@@ -93,9 +93,13 @@ class FailureMonitor(Steps, Node):
 
     # ------------------------------------------------------------------ live model swap
     def load_model(self, path: str) -> ModelBundle:
-        """(on-set ``model``) The bundle at ``path``, loaded and warmed up; raises
-        ValueError with the reason when it does not load or does not fit what runs now (the
-        ``task`` parameter, else the current bundle's task; its profile and anytime grid)."""
+        """(on-set ``model``) The bundle at ``path``, loaded and warmed up.
+
+        Raises:
+            ValueError: it does not load, or does not fit what runs now (the ``task``
+                parameter, else the current bundle's task; its profile and anytime grid);
+                the message says why.
+        """
         current = (self.core.pending or self.core.current) if self.core else self.bundle
         if current is None:  # unconfigured: configure loads it (checked here already)
             return self._load(path, str(self.get_parameter("task").value) or None)

@@ -46,7 +46,12 @@ class Inputs:
     dropped and counted, and any other exception is logged with the topic and counted; the
     node keeps running; nothing runs once the node is deactivated (a managed node, see
     nodes/lifecycle.py). Logs are rate-limited; the counts go to ``/diagnostics`` as the
-    ``rcbht: inputs`` status (WARN while rejections come, one OK after, then nothing)."""
+    ``rcbht: inputs`` status (WARN while rejections come, one OK after, then nothing).
+
+    Args:
+        node: the node it guards (it publishes the statuses).
+        period: s between two looks at whether a status is due.
+    """
 
     def __init__(self, node: Node, period: float = 1.0) -> None:
         self.node = node
@@ -57,7 +62,15 @@ class Inputs:
         node.create_timer(period, self.guard("diagnostics", self.report))
 
     def guard(self, topic: str, callback: Callable) -> Callable:
-        """``callback`` with the same signature (rclpy reads it), never raising."""
+        """``callback`` run through the guard.
+
+        Args:
+            topic: what the counts and logs name (a topic, or e.g. ``tick``).
+            callback: a subscription or timer callback.
+
+        Returns:
+            A callback with the same signature (rclpy reads it) that never raises.
+        """
         @functools.wraps(callback)
         def call(*args: Any) -> None:
             if not getattr(self.node, "active", True):
@@ -76,11 +89,24 @@ class Inputs:
     def subscribe(self, msg_type: Any, topic: str, callback: Callable, qos: QoSProfile,
                   owner: Node | None = None, raw: bool = False,
                   expected: tuple[str, ...] = ()):
-        """A subscription of ``owner`` (default: the node) whose callback runs through
-        :meth:`guard` and whose incompatible-QoS events the node reports
-        (:meth:`qos_incompatible`; but for the ``expected`` policies, e.g. ``DURABILITY`` on
-        the latched one of a topic's two subscriptions), also when ``owner`` is an input
-        node no executor spins (its event handlers are then waited on by this node)."""
+        """A subscription whose callback runs through :meth:`guard` and whose
+        incompatible-QoS events the node reports (:meth:`qos_incompatible`), also when
+        ``owner`` is an input node no executor spins (its event handlers are then waited on
+        by this node).
+
+        Args:
+            msg_type: the message type.
+            topic: the topic name.
+            callback: the message callback.
+            qos: the subscription's QoS profile.
+            owner: the node that subscribes (None: the guarded node).
+            raw: take the serialised bytes.
+            expected: the QoS policies whose incompatibility is not reported (e.g.
+                ``DURABILITY`` on the latched one of a topic's two subscriptions).
+
+        Returns:
+            The subscription.
+        """
         owner = owner or self.node
 
         def incompatible(info: Any) -> None:
@@ -125,7 +151,14 @@ class Inputs:
         self.pub.publish(arr)
 
     def reject(self, topic: str, reason: str, detail: str = "", n: int = 1) -> None:
-        """Count ``n`` messages of ``topic`` dropped for ``reason`` (logged rate-limited)."""
+        """Count messages dropped (logged rate-limited).
+
+        Args:
+            topic: the topic they came on.
+            reason: why they were dropped (a short token).
+            detail: what the log says (default: ``reason``).
+            n: how many.
+        """
         for _ in range(n - 1):
             self.stats.count(topic, reason)
         if self.stats.count(topic, reason):
@@ -158,7 +191,11 @@ class Inputs:
 
 def close_input_node(checks: Inputs | None, inputs: Node | None) -> None:
     """Hand the event handlers ``checks`` borrowed back, then destroy the unspun input
-    node (the segmenter's and the recorder's); returns None, the node's new ``inputs``."""
+    node (the segmenter's and the recorder's).
+
+    Returns:
+        None, the node's new ``inputs``.
+    """
     if checks is not None:
         checks.release()
     if inputs is not None:
@@ -166,8 +203,12 @@ def close_input_node(checks: Inputs | None, inputs: Node | None) -> None:
 
 
 def take_message(sub) -> bool:
-    """Take one message of a subscription no executor spins and run its callback with the
-    message info; False when none waits (polled inputs: the segmenter, the recorder)."""
+    """Take one message of a subscription no executor spins (polled inputs: the segmenter,
+    the recorder) and run its callback with the message info.
+
+    Returns:
+        False when no message waits.
+    """
     with sub.handle:
         got = sub.handle.take_message(sub.msg_type, sub.raw)
     if got is None:

@@ -41,7 +41,8 @@ class Steps:
     parameter, task or bundle); ``start()`` creates the node's inputs and outputs;
     ``finish(why)`` ends a running trial (its last verdicts flagged ``interrupted:<why>``);
     ``close_inputs()`` releases what ``start`` created besides the node's own entities (an
-    input node); ``forget()`` drops what ``setup`` built.
+    input node); ``forget()`` drops what ``setup`` built. With :meth:`close` and
+    :meth:`destroy_node` a Steps node keeps :class:`~.contract.PackageNode`.
     """
 
     active = False

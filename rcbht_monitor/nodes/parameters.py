@@ -67,7 +67,11 @@ class Param:
         return f"{self.description} [{how}]"
 
     def check(self, value: Any) -> None:
-        """Raises ValueError naming the choices when ``value`` is not one of them."""
+        """Refuse a value not among the choices.
+
+        Raises:
+            ValueError: ``value`` is not one of them (the message names them).
+        """
         if self.choices and value not in self.choices:
             raise ValueError(f"parameter {self.name!r} must be one of "
                              f"{', '.join(self.choices)}; got {value!r}")
@@ -84,7 +88,15 @@ def _bound(x: float | None, unbounded: float) -> float:
 
 def variant(params: Sequence[Param], changes: Mapping[str, tuple[Any, str | None]]
             ) -> tuple[Param, ...]:
-    """``params`` with other defaults (and descriptions): ``name -> (default, description)``."""
+    """A parameter table for a variant node.
+
+    Args:
+        params: the table.
+        changes: ``name -> (default, description)`` of the parameters that differ.
+
+    Returns:
+        ``params`` with those defaults and descriptions.
+    """
     return tuple(p.with_default(*changes[p.name]) if p.name in changes else p for p in params)
 
 
@@ -148,10 +160,16 @@ def _fmt(x: float | None) -> str:
 def watch(node: Node, params: Sequence[Param], apply: Mapping[str, Callable[[Any], None]],
           check: Mapping[str, Callable[[Any], Any]] | None = None) -> None:
     """Handle run-time changes of ``params`` (read-only ones rclpy refuses itself): the
-    on-set callback checks the choices, then ``check[name](value)`` (raises ValueError with
-    the reason to refuse; returns what ``apply`` gets, default the value); the post-set
-    callback calls ``apply[name]`` with it. Parameters of other owners (``use_sim_time``)
-    pass through.
+    on-set callback checks the choices, then ``check[name]``; the post-set callback calls
+    ``apply[name]``. Parameters of other owners (``use_sim_time``) pass through.
+
+    Args:
+        node: the node that declared them.
+        params: its table.
+        apply: per run-time parameter, what applies a new value.
+        check: per parameter, what checks a new value before it is accepted: it raises
+            ValueError with the reason to refuse, and returns what ``apply`` gets
+            (default: the value).
 
     Raises:
         ValueError: a parameter that is not read-only has no ``apply`` (it would be

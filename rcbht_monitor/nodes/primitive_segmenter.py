@@ -39,8 +39,7 @@ PARAMS = (
           "hiro_snap: online)"),
     *wrench_params("while busy"),
     Param("reorder_samples", 4, "samples held back so a late state message still lands "
-          "exactly (4 ms at 1 kHz; each costs ~0.05 ms of encoding on the way of a state "
-          "verdict)", low=0),
+          "exactly (4 ms at 1 kHz; each is encoded on the way of a state verdict)", low=0),
     Param("wrench_timeout", 1.0, "s (wall) without a wrench sample that end the running "
           "trial", runtime="applied at the next tick (also to the running trial)", low=0.001),
     Param("end_hold", 0.05, "s without a later sample before an announcement (e.g. end) is "

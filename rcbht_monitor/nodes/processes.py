@@ -17,9 +17,14 @@ READY = {"wrench": 1, "state": 3, "primitives": 3, "summary": 1, "prefix": 1}
 
 def ready_counts(together: Sequence[str], ready: dict[str, int] | None = None
                  ) -> dict[str, int]:
-    """``ready`` (default :data:`READY`) for a layout hosting the ``together`` nodes in one
+    """The fewest subscribers per topic of a layout hosting the ``together`` nodes in one
     process: composers beside the segmenter take its messages directly, not from the
-    primitives topic."""
+    primitives topic.
+
+    Args:
+        together: the names of the nodes that share a process.
+        ready: the counts of separate processes (None: :data:`READY`).
+    """
     ready = READY if ready is None else ready
     if "primitive_segmenter" not in together:
         return dict(ready)
@@ -29,10 +34,18 @@ def ready_counts(together: Sequence[str], ready: dict[str, int] | None = None
 
 def wait_for_graph(node, timeout: float = 30.0, ready: dict[str, int] | None = None
                    ) -> float | None:
-    """Wait until every node of the graph subscribes to its inputs (seen from ``node``):
-    a node still joining when the player starts misses the start of the first trial, and
-    its verdicts or alarm would be a fragment's. ``ready``: the fewest subscribers per topic
-    key of ``TOPICS`` (default :data:`READY`). Seconds waited; None after ``timeout``."""
+    """Wait until every node of the graph subscribes to its inputs: a node still joining
+    when the player starts misses the start of the first trial, and its verdicts or alarm
+    would be a fragment's.
+
+    Args:
+        node: the node that looks.
+        timeout: s to wait at the most.
+        ready: the fewest subscribers per topic key of ``TOPICS`` (None: :data:`READY`).
+
+    Returns:
+        The seconds waited, or None after ``timeout``.
+    """
     from rcbht_monitor.nodes.topics import TOPICS
 
     ready = READY if ready is None else ready

@@ -29,7 +29,15 @@ def reliable(depth: int = 10000) -> QoSProfile:
 
 
 def wrench_qos(kind: str, depth: int) -> QoSProfile:
-    """``sensor_data`` (best effort, the default for F/T streams) or ``reliable``."""
+    """The QoS of a wrench subscription.
+
+    Args:
+        kind: ``sensor_data`` (best effort, the default for F/T streams) or ``reliable``.
+        depth: the history depth.
+
+    Raises:
+        ValueError: another ``kind``.
+    """
     if kind == "reliable":
         return reliable(depth)
     if kind != "sensor_data":

@@ -27,7 +27,11 @@ def set_priority(nodes: Sequence[HostedNode]) -> None:
     """Apply the nodes' ``nice`` and ``realtime_priority`` to every thread of their process
     (DDS's included; threads started later inherit them); nodes sharing a process give it
     the lowest nice and the highest realtime priority among them. A priority the process
-    may not take (no CAP_SYS_NICE, no rtprio limit) is a warning; scheduling stays normal."""
+    may not take (no CAP_SYS_NICE, no rtprio limit) is a warning; scheduling stays normal.
+
+    Raises:
+        ValueError: a ``realtime_priority`` outside 0-99.
+    """
     asked = [{k.name: int(n.get_parameter(k.name).value) for k in PRIORITY
               if n.has_parameter(k.name)}
              for n in nodes]

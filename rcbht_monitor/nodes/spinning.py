@@ -23,7 +23,11 @@ FINAL_GRACE = 0.5  # s a process of finalized nodes still spins (the last replie
 def make_executor(nodes: Sequence[HostedNode], context=None):
     """The executor the nodes' ``executor`` parameters ask for: ``events`` (rclpy's C++
     events executor; docs/performance.md compares the two) only when every node asks for it,
-    else ``single``; ``single`` where rclpy has no events executor (older Jazzy)."""
+    else ``single``; ``single`` where rclpy has no events executor (older Jazzy).
+
+    Raises:
+        ValueError: an ``executor`` parameter names neither.
+    """
     kinds = {str(n.get_parameter("executor").value) for n in nodes if n.has_parameter("executor")}
     bad = kinds - set(EXECUTORS)
     if bad:
@@ -48,12 +52,21 @@ def events_executor():
 
 def run(make_nodes: Callable[[], Sequence[HostedNode]], args: list[str] | None = None,
         until: Callable[[], bool] | None = None) -> int:
-    """Init rclpy without its signal handlers, set the process priority the nodes ask for
-    (:func:`set_priority`), spin them on the executor they ask for (:func:`make_executor`)
-    until SIGINT/SIGTERM (or ``until()``, or every node a managed one shut down: finalized),
-    then shut down cleanly (exit within ~0.1 s).
-    A node that cannot start (a missing file, a bad parameter, task or bundle) exits with 1
-    after one error line naming the cause, no traceback."""
+    """Host nodes in this process: init rclpy without its signal handlers, set the process
+    priority the nodes ask for (:func:`set_priority`), spin them on the executor they ask
+    for (:func:`make_executor`) until SIGINT/SIGTERM (or ``until()``, or every node a
+    managed one shut down: :func:`finalized`), then shut down cleanly (the loop wakes every
+    0.1 s).
+
+    Args:
+        make_nodes: builds the nodes, once rclpy is up.
+        args: the command line (its first item names the process in an error line).
+        until: True when the process is done (e.g. the player's last trial).
+
+    Returns:
+        The exit status: 0, or 1 when a node cannot start (a missing file, a bad parameter,
+        task or bundle), after one error line naming the cause, no traceback.
+    """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop: list[int] = []
     for sig in (signal.SIGINT, signal.SIGTERM):

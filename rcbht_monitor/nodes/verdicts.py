@@ -26,9 +26,14 @@ def _number(x: float | None) -> str:
 
 
 def status(v: dict, model: str) -> DiagnosticStatus:
-    """One REP 107 status per checkpoint (and for the anytime alarm, name ``rcbht: alarm``):
-    its level (:func:`level_of`), the outcome as the message, the values of
-    docs/messages.md."""
+    """The REP 107 status of one verdict (name ``rcbht: <checkpoint>``; the anytime alarm's
+    is ``rcbht: alarm``): its level (:func:`level_of`), the outcome as the message, the
+    values of docs/messages.md.
+
+    Args:
+        v: the verdict (the ``rcbht predict`` schema).
+        model: the bundle that judged it (its ``model`` value).
+    """
     outcome = v.get("outcome", v["verdict"])
     values = {"outcome": outcome, "verdict": v["verdict"], "p_failure": _number(v["p_failure"]),
               "novelty": _number(v.get("novelty")),
