@@ -46,8 +46,8 @@
                                 # order [read-only]
     prefix: "trial-"            # bag names: <prefix><YYYYmmdd-HHMMSS-mmm>, the trial's start (local
                                 # time) [read-only]
-    labels: true                # take live labels from rcbht/label (success | failure[:class])
-                                # [read-only]
+    labels: true                # take live labels from rcbht/label (success | failure[:class],
+                                # [@trial]: a named trial) [read-only]
     tick_period: 0.01           # s between polls of the inputs (each records what the window
                                 # released) [run time: applied at once]
 

@@ -23,8 +23,10 @@ trials").
   hand between two changes stay.
 - **Live labels** (:meth:`TrialRecorder.label`): ``success``, ``failure`` or
   ``failure:<class>`` fills in the outcome of the last trial that ended -- also while the
-  next one runs -- once; a second label for it, a malformed one, one before any trial ended
-  or for a row already filled in by hand raises :class:`LabelRejectedError`.
+  next one runs -- once; ``<label>@<trial>`` that of the named trial this recorder wrote
+  instead. A second label for a trial, a malformed one, one before any trial ended, for a
+  trial not written (yet) or for a row already filled in by hand raises
+  :class:`LabelRejectedError`.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ from rcbht_monitor.taxonomy.task import MAX_NAME, Task
 LABELS_FILE = "LABELS.csv"
 STATE, WRENCH = 0, 1  # message kinds; among equal record times a state goes first
 STOPPED = "stopped"
+TRIAL_SEP = "@"  # <label>@<trial>: a label for a named trial
 
 
 class LabelRejectedError(ValueError):
@@ -54,6 +57,18 @@ class LabelRejectedError(ValueError):
     def __init__(self, reason: str, detail: str) -> None:
         super().__init__(detail)
         self.reason = reason
+
+
+def split_label(text: str) -> tuple[str, str | None]:
+    """``"failure:jammed @ trial-1"`` -> ``("failure:jammed ", "trial-1")`` (at the first
+    ``@``: a failure class holds none); no ``@`` -> ``(text, None)``. Raises
+    :class:`LabelRejectedError` (``malformed``) for an empty trial name."""
+    words, sep, trial = text.partition(TRIAL_SEP)
+    if not sep:
+        return text, None
+    if not trial.strip():
+        raise LabelRejectedError("malformed", f"{text[:80]!r}: no trial name after {TRIAL_SEP}")
+    return words, trial.strip()
 
 
 def parse_label(text: str) -> tuple[str, str | None]:
@@ -68,8 +83,9 @@ def parse_label(text: str) -> tuple[str, str | None]:
         why = f"{text[:80]!r}: an empty failure class"
     elif fclass and outcome != "failure":
         why = f"{text[:80]!r}: a failure class is for failures only"
-    elif len(fclass) > MAX_NAME or not fclass.isprintable():
-        why = f"{text[:80]!r}: a failure class is at most {MAX_NAME} printable characters"
+    elif len(fclass) > MAX_NAME or not fclass.isprintable() or TRIAL_SEP in fclass:
+        why = f"{text[:80]!r}: a failure class is at most {MAX_NAME} printable characters, " \
+              f"no {TRIAL_SEP}"
     if why:
         raise LabelRejectedError("malformed", why)
     return outcome, fclass or None
@@ -122,6 +138,7 @@ class TrialRecorder:
         self.last_wrench: float | None = None  # arrival of the newest sample
         self.bag: _Bag | None = None
         self.last: Recorded | None = None
+        self.written: dict[str, Recorded] = {}  # every trial written, by its row
         self.finished: list[Recorded] = []  # ended since the caller last cleared it
         self.counts = {"samples": 0, "states": 0, "outside": 0, "late": 0, "empty": 0}
 
@@ -213,7 +230,7 @@ class TrialRecorder:
         rows = self._read_rows()
         rows.append([rec.row, "", "", rec.note])
         self._write_rows(rows)
-        self.last = rec
+        self.last = self.written[rec.row] = rec
         self.finished.append(rec)
 
     def _note(self, trial: OpenTrial, unknown: list[str]) -> str:
@@ -230,27 +247,43 @@ class TrialRecorder:
 
     # -------------------------------------------------------------------- labels
     def label(self, text: str) -> Recorded:
-        """Write a live label (``success|failure[:class]``) into the row of the last trial
-        that ended. Raises :class:`LabelRejectedError` (module docstring)."""
-        outcome, fclass = parse_label(text)
-        rec = self.last
-        if rec is None:
-            raise LabelRejectedError("no-trial", f"label {text.strip()!r}: no trial has ended yet")
+        """Write a live label (``success|failure[:class][@trial]``) into the row of the last
+        trial that ended, or of the named one. Raises :class:`LabelRejectedError` (module
+        docstring)."""
+        words, named = split_label(text)
+        outcome, fclass = parse_label(words)
+        shown = text.strip()
+        rec = self._labelled_trial(named, shown)
         if rec.label is not None:
-            raise LabelRejectedError("twice", f"label {text.strip()!r}: {rec.row} is labelled "
+            raise LabelRejectedError("twice", f"label {shown!r}: {rec.row} is labelled "
                                 f"{rec.label!r} already (a trial takes one label; edit "
                                 f"{self.csv} to change it)")
         rows = self._read_rows()
         row = next((r for r in rows if r[0] == rec.row), None)
         if row is None:
-            raise LabelRejectedError("no-row", f"label {text.strip()!r}: {self.csv} has no row "
+            raise LabelRejectedError("no-row", f"label {shown!r}: {self.csv} has no row "
                                 f"{rec.row} any more")
         if row[1]:
-            raise LabelRejectedError("labelled-in-csv", f"label {text.strip()!r}: {rec.row} is "
+            raise LabelRejectedError("labelled-in-csv", f"label {shown!r}: {rec.row} is "
                                 f"labelled {row[1]!r} in {self.csv} already")
         row[1], row[2] = outcome, fclass or ""
         self._write_rows(rows)
         rec.label = f"{outcome}:{fclass}" if fclass else outcome
+        return rec
+
+    def _labelled_trial(self, named: str | None, shown: str) -> Recorded:
+        """The trial a label is for: the named one, else the last that ended."""
+        if named is None:
+            if self.last is None:
+                raise LabelRejectedError("no-trial", f"label {shown!r}: no trial has ended yet")
+            return self.last
+        rec = self.written.get(named)
+        if rec is None:
+            running = f"; {self.bag.path.name} is running (labelled once it ended)" \
+                if self.bag is not None else ""
+            raise LabelRejectedError("no-row", f"label {shown!r}: this recorder wrote no "
+                                     f"trial {named[:80]!r}{running} (an earlier session's: "
+                                     f"edit {self.csv})")
         return rec
 
     # ----------------------------------------------------------------- the CSV

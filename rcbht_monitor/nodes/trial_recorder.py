@@ -40,7 +40,8 @@ PARAMS = (
           "publication order", low=0.0),
     Param("prefix", "trial-", "bag names: <prefix><YYYYmmdd-HHMMSS-mmm>, the trial's start "
           "(local time)"),
-    Param("labels", True, "take live labels from rcbht/label (success | failure[:class])"),
+    Param("labels", True, "take live labels from rcbht/label (success | failure[:class], "
+          "[@trial]: a named trial)"),
     Param("tick_period", 0.01, "s between polls of the inputs (each records what the window "
           "released)", runtime="applied at once", low=0.0001),
 )

@@ -202,3 +202,27 @@ def test_a_trial_without_samples_leaves_no_bag(tmp_path):
     assert rec.counts["empty"] == 1 and len(rec.finished) == 1
     assert len([p for p in rec.out.iterdir() if p.is_dir()]) == 1
     assert CELL_STATES[0] in rec.finished[0].states
+
+
+def test_a_label_may_name_the_trial_it_is_for(tmp_path):
+    rec, _ = _recorder(tmp_path)
+    _feed(rec, _stream([("Reach", 10), ("done", 0), ("Reach", 10), ("done", 0),
+                        ("Reach", 5)]))
+    rec.clock.now += 0.5
+    rec.tick()
+    first, second = (r.row for r in rec.finished)
+    assert rec.label(f"failure:jammed @ {first}").row == first  # not the last that ended
+    assert rec.label("success").row == second  # the last one still takes its own
+    with pytest.raises(LabelRejectedError, match=f"{first} is labelled 'failure:jammed'") as e:
+        rec.label(f"success@{first}")
+    assert e.value.reason == "twice"
+    running = rec.bag.path.name
+    with pytest.raises(LabelRejectedError, match=f"{running} is running") as e:
+        rec.label(f"success@{running}")
+    assert e.value.reason == "no-row"
+    for bad in ("success@", "failure:a@", "@" + first):
+        with pytest.raises(LabelRejectedError) as e:
+            rec.label(bad)
+        assert e.value.reason == "malformed"
+    rows = {r[0]: r for r in _rows(rec)[1:]}
+    assert rows[first][1:3] == ["failure", "jammed"] and rows[second][1:3] == ["success", ""]
