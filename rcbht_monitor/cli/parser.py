@@ -8,6 +8,7 @@ import inspect
 from rcbht_monitor import __version__
 from rcbht_monitor.cli.encoding import cmd_convert, cmd_encode, cmd_plot
 from rcbht_monitor.cli.evaluating import cmd_evaluate
+from rcbht_monitor.cli.live import cmd_label, cmd_set_model, cmd_watch
 from rcbht_monitor.cli.predicting import cmd_predict, cmd_replay
 from rcbht_monitor.cli.recording import cmd_demo_task, cmd_labels, cmd_record
 from rcbht_monitor.cli.training import cmd_calibrate, cmd_train
@@ -246,6 +247,27 @@ def build_parser() -> argparse.ArgumentParser:
                     "session may reuse one: nothing is overwritten)")
     task_arg(rc)
     rc.add_argument("--no-labels", action="store_true", help="ignore rcbht/label")
+
+    la = sub.command(cmd_label, "label the last recorded trial live (rcbht/label)",
+                     profile=None)
+    la.add_argument("label", metavar="LABEL", help="success, failure or failure:CLASS")
+    la.add_argument("--trial", metavar="NAME", help="the recorded trial to label (its "
+                    "LABELS.csv row, e.g. trial-20260101-120000-000; default: the last that "
+                    "ended)")
+    la.add_argument("--timeout", type=float, default=10.0, metavar="S", help="s to wait for "
+                    "the recorder and its answer (default 10)")
+
+    sm = sub.command(cmd_set_model, "swap the running monitor's model bundle (its model "
+                     "parameter)", profile=None)
+    sm.add_argument("model", metavar="MODEL", help="bundle file (.npz), or 'default': the "
+                    "shipped one")
+    sm.add_argument("--node", default="failure_monitor", help="the monitor node (default "
+                    "failure_monitor; with a namespace: /NS/failure_monitor)")
+    sm.add_argument("--timeout", type=float, default=10.0, metavar="S", help="s to wait for "
+                    "the node and its answer (default 10)")
+
+    sub.command(cmd_watch, "print the running cell's verdicts, alarm, recorded trials, "
+                "labels and model swaps", profile=None)
 
     cv = sub.command(cmd_convert, "write a trial as a rosbag2 MCAP bag", profile=None)
     trial_args(cv)
