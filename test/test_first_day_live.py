@@ -153,7 +153,7 @@ def test_the_live_walkthrough_as_written(tmp_path):
         player = sh.start(play, "t4.log")
         cell = tmp_path / "demo" / "cell" / "LABELS.csv"
         for k, outcome in enumerate(truth):  # each trial labelled as it ends
-            _wait(lambda: len(_rows(cell)) > k, 120, f"trial {k + 1} recorded", terminals)
+            _wait(lambda k=k: len(_rows(cell)) > k, 120, f"trial {k + 1} recorded", terminals)
             done = sh.run(label_ok if outcome == "success" else label_bad, timeout=60)
             assert done.returncode == 0, done.stderr
             assert f"{_rows(cell)[k]['trial']} labelled {outcome}" in done.stdout
@@ -184,6 +184,7 @@ def test_the_live_walkthrough_as_written(tmp_path):
     before, after = watched[:seen], watched[seen:]
     verdicts = [line for line in after.splitlines() if f" {first} " in line]
     assert verdicts and all("model day2.npz" in line for line in verdicts)
+    assert any(" supervised " in line for line in verdicts)  # the labels trained a classifier
     assert "model day1.npz" in before and "ERROR" in before  # the day-1 alarms
     assert "rcbht: model: model swapped at trial" in after
     assert sum("rcbht: labels:" in line and "labelled" in line
