@@ -71,6 +71,15 @@ def _session(name: str) -> Iterator[_Session]:
         rclpy.try_shutdown(context=ctx)
 
 
+def _recorders(node: Node, label_topic: str, diag_topic: str) -> set[str]:
+    """The nodes subscribing to ``label_topic`` that publish on ``diag_topic`` (the
+    recorders, who answer there); none while a subscriber's name is not known yet."""
+    subs = _names(node.get_subscriptions_info_by_topic(label_topic))
+    if None in subs:
+        return set()
+    return {n for n in subs & _names(node.get_publishers_info_by_topic(diag_topic)) if n}
+
+
 def _names(endpoints) -> set[str | None]:
     """The fully qualified node names of graph endpoints (None: a node whose name is not
     known yet, as Fast DDS reports an endpoint before its node's name)."""
@@ -102,14 +111,12 @@ def send_label(text: str, timeout: float) -> list[Answer]:
         diag = s.node.create_subscription(DiagnosticArray, TOPICS["diagnostics"], on_diag,
                                           reliable(100))
         deadline = time.monotonic() + timeout
-        recorders: set[str | None] = set()
+        recorders: set[str] = set()
 
         def matched() -> bool:
             recorders.clear()
-            recorders.update(_names(s.node.get_subscriptions_info_by_topic(pub.topic_name)))
-            heard = _names(s.node.get_publishers_info_by_topic(diag.topic_name))
-            return bool(recorders) and None not in recorders and recorders <= heard and \
-                pub.get_subscription_count() >= len(recorders)
+            recorders.update(_recorders(s.node, pub.topic_name, diag.topic_name))
+            return bool(recorders) and pub.get_subscription_count() >= len(recorders)
 
         if not s.spin_until(matched, deadline):
             raise TimeoutError(f"no trial recorder subscribes to {pub.topic_name} on ROS "
