@@ -4,7 +4,7 @@ without the ``ros2`` CLI."""
 from __future__ import annotations
 
 import argparse
-import contextlib
+import signal
 import sys
 from pathlib import Path
 
@@ -77,6 +77,8 @@ def cmd_watch(args: argparse.Namespace) -> int:
     0)."""
     from rcbht_monitor.nodes.live import watch
 
-    with contextlib.suppress(KeyboardInterrupt):
-        watch(lambda line: print(line, flush=True))
+    stop: list[int] = []
+    for sig in (signal.SIGINT, signal.SIGTERM):  # a clean stop, also as a background job
+        signal.signal(sig, lambda *_: stop.append(1))
+    watch(lambda line: print(line, flush=True), stop=lambda: bool(stop))
     return 0
