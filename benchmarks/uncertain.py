@@ -1,4 +1,4 @@
-"""Out-of-fold figures of the decision policy (issue #18 items 3 and 5): repeated stratified
+"""Out-of-fold figures of the decision policy (the uncertain outcome): repeated stratified
 5-fold CV by trial; in each fold a bundle is trained on the other folds (`rcbht train`: its
 thresholds fitted there by inner CV, never on the held-out trials) and decides on the held-out
 ones. Printed: per checkpoint the share of uncertain outcomes (by reason); trial-level false
@@ -22,12 +22,14 @@ import json
 import pickle
 import sys
 from collections import Counter
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from sklearn.model_selection import StratifiedKFold
 
+from rcbht_monitor.evaluation import formatting
 from rcbht_monitor.features.checkpoints import EncodedTrial, encode_trials
 from rcbht_monitor.features.labels import label_of
 from rcbht_monitor.features.stream import EVAL_PERIOD
@@ -128,8 +130,7 @@ def _tally(per: dict, trials: Counter, label: int, d: dict, per_checkpoint: Coun
 
 def _figures(per: dict, trials: Counter, below: int, noisy: Counter, repeats: int,
              target: float) -> dict[str, Any]:
-    def share(a: float, b: float) -> float | None:
-        return round(a / b, 6) if b else None
+    share = partial(formatting.share, digits=6)  # the shares in uncertain.json, rounded
 
     n_all = sum(c["n"] for c in per.values())
     out: dict[str, Any] = {"repeats": repeats, "target_false_alarm": target, "checkpoints": {
@@ -160,9 +161,7 @@ def _figures(per: dict, trials: Counter, below: int, noisy: Counter, repeats: in
 
 def report(fig: dict[str, Any]) -> str:
     """The figures as text (percentages)."""
-    def pct(v: float | None) -> str:
-        return "-" if v is None else f"{100 * v:.1f} %"
-
+    pct = partial(formatting.percent, missing="-")
     lines = [f"out of fold, {fig['repeats']} x 5-fold CV, target false-alarm rate "
              f"{pct(fig['target_false_alarm'])}, minimum confidence {fig['min_confidence']}",
              f"{'checkpoint':<11}{'n':>6}{'uncertain':>11}{WEAK:>15}{NOVEL:>13}"]

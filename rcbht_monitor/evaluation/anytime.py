@@ -1,6 +1,6 @@
 """The anytime protocol: repeated stratified 5-fold CV by trial of the prefix model and its
 alarm policy, per domain (the scored trial is never in its model's training set), the contact
-ceiling, the targets, and the report.
+ceiling and the targets; :mod:`.anytime_report` writes the report.
 
 Domains (:func:`split_domains`): when every trial comes from a HIRO dataset (``SIM_*`` /
 ``REAL_*`` names), SIM and REAL separately, as the HIRO results are reported; any other input
@@ -10,8 +10,9 @@ first-contact force (``contact_force``) are the task's.
 The grid and the prefix features are :mod:`rcbht_monitor.features.prefix`, the model
 :mod:`rcbht_monitor.learn.prefix_model`, the policies :mod:`rcbht_monitor.learn.policy`: the
 shipped contact-gated, per-state one (what the monitor runs) and, for comparison on the same
-models and folds, the ungated k-of-threshold one (shipped up to bundle format
-``rcbht.model/3``)."""
+models and folds, the ungated k-of-threshold one
+(:class:`~rcbht_monitor.learn.policy.AlarmPolicy`) and the shipped one without its novelty
+gate."""
 
 from __future__ import annotations
 
@@ -25,6 +26,7 @@ from typing import Any
 import numpy as np
 from sklearn.model_selection import StratifiedKFold
 
+from rcbht_monitor.evaluation.formatting import finite, quantile, share
 from rcbht_monitor.features.labels import DOMAINS, domain_of, label_of
 from rcbht_monitor.features.prefix import (
     DEFAULT_CACHE,
@@ -66,19 +68,6 @@ STATED = (("SIM median delay after first contact (stated)", "SIM", "delay_contac
           ("REAL median delay after first contact (stated)", "REAL", "delay_contact/median"))
 MIN_PER_CLASS = 2  # trials of each class a domain needs (stratified CV: two folds at least)
 SINGLE_DOMAIN = "all"  # the one domain of inputs that are not all HIRO datasets (default name)
-
-
-def _finite(v: float) -> float | None:
-    return float(v) if v is not None and math.isfinite(v) else None
-
-
-def _q(v: Sequence[float], q: float) -> float | None:
-    """Quantile with misses as +inf (None when it lands on a miss or there is no value)."""
-    if not len(v):
-        return None
-    big = 1e300  # a miss, finite: inf would turn "lands exactly next to a miss" into nan
-    x = float(np.quantile(np.minimum(np.asarray(v, float), big), q))
-    return None if x >= big / 10 else x
 
 
 Policy = AlarmPolicy | ContactStatePolicy
@@ -139,9 +128,9 @@ def _summary(results: list[dict]) -> dict:
     fail = [r for r in results if r["label"] == 1]
     out: dict[str, Any] = {"successes": len(succ), "failures": len(fail)}
     out["false_alarms"] = sum(r["alarm"] for r in succ)
-    out["false_alarm_rate"] = out["false_alarms"] / len(succ) if succ else None
+    out["false_alarm_rate"] = share(out["false_alarms"], len(succ))
     out["alarmed"] = sum(r["alarm"] for r in fail)
-    out["alarmed_share"] = out["alarmed"] / len(fail) if fail else None
+    out["alarmed_share"] = share(out["alarmed"], len(fail))
     with_contact = [r for r in fail if r["contact"] is not None]
     out["failures_with_contact"] = len(with_contact)
     pre = [r for r in with_contact if r["alarm"] and r["delay_contact"] < 0]
@@ -149,17 +138,17 @@ def _summary(results: list[dict]) -> dict:
     able = [r for r in fail if r["alarmable"]]
     out["alarmable"] = len(able)
     out["alarmed_of_alarmable"] = sum(r["alarm"] for r in able)
-    out["alarmable_share"] = out["alarmed_of_alarmable"] / len(able) if able else None
+    out["alarmable_share"] = share(out["alarmed_of_alarmable"], len(able))
     missed = [r.get("miss_reason") for r in able if not r["alarm"]]
     out["alarmable_missed_by_reason"] = {m: missed.count(m) for m in MISS_REASONS}
-    out["alarmable_delay_contact_median"] = _q(
+    out["alarmable_delay_contact_median"] = quantile(
         [r["delay_contact"] if r["alarm"] else math.inf for r in able], 0.5)
     for key in ("delay_start", "delay_contact", "fraction"):
         pool = with_contact if key == "delay_contact" else fail
         allv = [r[key] if r["alarm"] else math.inf for r in pool]
         hit = [r[key] for r in pool if r["alarm"]]
-        out[key] = {"median": _q(allv, 0.5), "p90": _q(allv, 0.9),
-                    "median_alarmed": _q(hit, 0.5), "p90_alarmed": _q(hit, 0.9)}
+        out[key] = {"median": quantile(allv, 0.5), "p90": quantile(allv, 0.9),
+                    "median_alarmed": quantile(hit, 0.5), "p90_alarmed": quantile(hit, 0.9)}
     return out
 
 
@@ -285,7 +274,7 @@ def domain_protocol(tables: Sequence[PrefixTable], repeats: int, seed: int = 0,
                 tb.contact is not None and bool((tb.times >= tb.contact).any())
                 for tb in tables if tb.label),
             "contact_ceiling": contact_ceiling(tables),
-            "median_contact_s": _finite(float(np.median(
+            "median_contact_s": finite(float(np.median(
                 [tb.contact - tb.t0 for tb in tables if tb.contact is not None]))) if any(
                 tb.contact is not None for tb in tables) else None,
             "median_duration_s": {c: float(np.median([tb.duration for tb in tables
@@ -324,17 +313,17 @@ def contact_ceiling(tables: Sequence[PrefixTable], short: float = 0.3) -> dict:
         after = tb.times >= tb.contact if tb.contact is not None else np.zeros(0, bool)
         frac.append((tb.times[int(np.argmax(after))] - tb.t0) / tb.duration if after.any()
                     else math.inf)
-    share = (lambda xs: float(np.mean(xs)) if len(xs) else None)  # noqa: E731
-    faster = {str(p): share([tb.contact is not None and bool(
+    rate = (lambda xs: share(np.count_nonzero(xs), len(xs)))  # noqa: E731
+    faster = {str(p): rate([tb.contact is not None and bool(
         (grid_times(tb.t0, tb.t_end, p) >= tb.contact).any()) for tb in fail])
         for p in FASTER_GRIDS}
-    return {"oracle_alarmed_share": share(np.isfinite(frac)) if fail else None,
+    return {"oracle_alarmed_share": rate(np.isfinite(frac)) if fail else None,
             "oracle_alarmed_share_by_grid": faster,
-            "oracle_fraction_median": _q(frac, 0.5),
-            "contact_after_half_share": share([(tb.contact - tb.t0) / tb.duration > 0.5
-                                               for tb in touched]),
-            "end_soon_after_contact_share": share([tb.t_end - tb.contact <= short
-                                                   for tb in touched]),
+            "oracle_fraction_median": quantile(frac, 0.5),
+            "contact_after_half_share": rate([(tb.contact - tb.t0) / tb.duration > 0.5
+                                              for tb in touched]),
+            "end_soon_after_contact_share": rate([tb.t_end - tb.contact <= short
+                                                  for tb in touched]),
             "end_soon_s": short}
 
 

@@ -5,7 +5,6 @@ runs the protocol (:mod:`.anytime`) and writes it."""
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -18,44 +17,34 @@ from rcbht_monitor.evaluation.anytime import (
     SINGLE_DOMAIN,
     anytime_protocol,
 )
+from rcbht_monitor.evaluation.formatting import jsonable, number, percent
 from rcbht_monitor.features.stream import EVAL_PERIOD
 from rcbht_monitor.taxonomy.task import Task
 from rcbht_monitor.viz.anytime import plot_alarm_curve, plot_examples
 
 
-def _comparison_rows(metrics: dict, doms: Sequence[str], rows: Sequence[tuple],
-                     part: str) -> list[str]:
-    """Table rows of a comparison policy's summary (``part`` of each domain's metrics)."""
+def _figure(v: float | None, pct: bool = False, unit: str = "") -> str:
+    """A share as a percentage (``pct``), else a number with ``unit``."""
+    return percent(v) if pct else number(v, unit)
+
+
+def _summary_rows(metrics: dict, doms: Sequence[str], rows: Sequence[tuple],
+                  part: str | None = None) -> list[str]:
+    """Table rows of each domain's summary (``part``: a comparison policy's instead): per row
+    ``(key, name, pct, unit)`` the mean over repeats [min, max] per domain."""
     lines = []
     for key, name, pct, unit in rows:
         cells = []
         for d in doms:
-            s = metrics["domains"][d][part]["summary"][key]
-            txt = f"{_fmt(s['mean'], pct, unit)} [{_fmt(s['min'], pct)}, {_fmt(s['max'], pct)}]"
+            res = metrics["domains"][d]
+            s = (res[part] if part else res)["summary"][key]
+            txt = (f"{_figure(s['mean'], pct, unit)} [{_figure(s['min'], pct)}, "
+                   f"{_figure(s['max'], pct)}]")
             if s["undefined"]:
                 txt += f" (n/a in {s['undefined']} repeats)"
             cells.append(txt)
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return lines
-
-def _fmt(v, pct: bool = False, unit: str = "") -> str:
-    if v is None:
-        return "n/a"
-    return f"{100 * v:.1f} %" if pct else f"{v:.2f}{unit}"
-
-
-def _clean(o):
-    if isinstance(o, dict):
-        return {str(k): _clean(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_clean(v) for v in o]
-    if isinstance(o, (np.floating, float)):
-        return float(o) if math.isfinite(o) else None
-    if isinstance(o, np.integer):
-        return int(o)
-    if isinstance(o, np.bool_):
-        return bool(o)
-    return o
 
 
 def write_anytime_report(metrics: dict, out_dir: str | Path) -> Path:
@@ -63,7 +52,7 @@ def write_anytime_report(metrics: dict, out_dir: str | Path) -> Path:
     ``anytime_examples_<DOMAIN>.png`` per domain; returns the path of ``anytime.md``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    metrics = _clean(metrics)
+    metrics = jsonable(metrics)
     (out / "anytime.json").write_text(json.dumps(metrics, indent=1, sort_keys=True))
     plot_alarm_curve(metrics, out / "anytime_curve.png")
     lines = ["# Anytime failure detection", "",
@@ -106,8 +95,8 @@ def write_anytime_report(metrics: dict, out_dir: str | Path) -> Path:
         lines[-2:] = ["None: the targets are stated for the HIRO domains (SIM, REAL) only."]
     yes = {True: "yes", False: "**no**", None: "(stated)"}
     for t in metrics["targets"]:
-        mean = f"mean {_fmt(t['mean'])}, " if t.get("mean") is not None else ""
-        lines.append(f"| {t['target']} | {mean}{t['statistic']} {_fmt(t['measured'])} | "
+        mean = f"mean {number(t['mean'])}, " if t.get("mean") is not None else ""
+        lines.append(f"| {t['target']} | {mean}{t['statistic']} {number(t['measured'])} | "
                      f"{yes[t['met']]} | {yes[t.get('met_by_mean')]} |")
     lines += ["", "## Per domain", ""]
     rows = (("false_alarm_rate", "false-alarm rate on successes", True, ""),
@@ -138,39 +127,31 @@ def write_anytime_report(metrics: dict, out_dir: str | Path) -> Path:
                  r["failures_scored_after_contact"],
                  100 * r["failures_scored_after_contact"] / max(r["failures"], 1))),
             ("oracle alarming at the first evaluation at/after contact: median alarm time "
-             "/ duration", lambda r: _fmt(r["contact_ceiling"]["oracle_fraction_median"])),
+             "/ duration", lambda r: number(r["contact_ceiling"]["oracle_fraction_median"])),
             ("contact ceiling on a 0.1 / 0.05 / 0.02 s grid (share of failures with an "
              "evaluation at/after contact)", lambda r: " / ".join(
-                 _fmt(r["contact_ceiling"]["oracle_alarmed_share_by_grid"][str(p)], True)
+                 percent(r["contact_ceiling"]["oracle_alarmed_share_by_grid"][str(p)])
                  for p in FASTER_GRIDS)),
             ("failures whose contact comes after half the trial",
-             lambda r: _fmt(r["contact_ceiling"]["contact_after_half_share"], True)),
+             lambda r: percent(r["contact_ceiling"]["contact_after_half_share"])),
             ("failures whose recording ends within 0.3 s of contact",
-             lambda r: _fmt(r["contact_ceiling"]["end_soon_after_contact_share"], True)),
+             lambda r: percent(r["contact_ceiling"]["end_soon_after_contact_share"])),
             ("median duration success / failure", lambda r: "{:.1f} s / {:.1f} s".format(
                 r["median_duration_s"]["success"], r["median_duration_s"]["failure"])),
-            ("median first contact", lambda r: _fmt(r["median_contact_s"], unit=" s"))]
+            ("median first contact", lambda r: number(r["median_contact_s"], " s"))]
     for name, fn in info:
         lines.append(f"| {name} | " + " | ".join(fn(metrics["domains"][d]) for d in doms) + " |")
-    for key, name, pct, unit in rows:
-        cells = []
-        for d in doms:
-            s = metrics["domains"][d]["summary"][key]
-            txt = f"{_fmt(s['mean'], pct, unit)} [{_fmt(s['min'], pct)}, {_fmt(s['max'], pct)}]"
-            if s["undefined"]:
-                txt += f" (n/a in {s['undefined']} repeats)"
-            cells.append(txt)
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += _summary_rows(metrics, doms, rows)
     lines.append("| contact-alarmable failures missed, per repeat: blocked by the novelty gate / "
                  "after contact in the first state / after contact in later states only | "
                  + " | ".join(" / ".join(
-                     _fmt(metrics["domains"][d]["summary"][f"alarmable_missed_by_reason/{m}"]
-                          ["mean"]) for m in MISS_REASONS) for d in doms) + " |")
+                     number(metrics["domains"][d]["summary"][f"alarmable_missed_by_reason/{m}"]
+                            ["mean"]) for m in MISS_REASONS) for d in doms) + " |")
     lines += ["", "## For comparison: without the novelty gate", "",
               "The same models, folds and policies, the novelty gate left out (the policy of "
               "bundle format rcbht.model/4).", "",
               "| | " + " | ".join(doms) + " |", "|---" * (len(doms) + 1) + "|"]
-    lines += _comparison_rows(metrics, doms, rows[:5], "no_novelty_gate")
+    lines += _summary_rows(metrics, doms, rows[:5], "no_novelty_gate")
     lines += ["", "## For comparison: the ungated policy", "",
               "The same models and folds; alarm at k consecutive evaluations >= one "
               "threshold, contact or not (shipped up to bundle format rcbht.model/3), chosen "
@@ -178,7 +159,7 @@ def write_anytime_report(metrics: dict, out_dir: str | Path) -> Path:
               f"floor({metrics.get('fa_tolerance', 0):.3g} n) false alarms on the n training "
               f"successes, + {metrics['margin_logit']} in logit.", "",
               "| | " + " | ".join(doms) + " |", "|---" * (len(doms) + 1) + "|"]
-    lines += _comparison_rows(metrics, doms, rows[:5], "ungated_policy")
+    lines += _summary_rows(metrics, doms, rows[:5], "ungated_policy")
     lines += ["", "## Policies chosen on the training folds", ""]
     for d in doms:
         r = metrics["domains"][d]

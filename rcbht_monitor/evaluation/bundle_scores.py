@@ -6,6 +6,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Sequence
 from typing import TYPE_CHECKING, Any
 
+from rcbht_monitor.evaluation.formatting import NEVER, number, percent, share
 from rcbht_monitor.evaluation.operator import ALARM, Decision, TrialRecord, summarise_records
 from rcbht_monitor.features.labels import label_of
 
@@ -15,6 +16,7 @@ if TYPE_CHECKING:
     from rcbht_monitor.taxonomy.config import TaxonomyConfig
 
 Verdicts = list[dict[str, Any]]
+SHARE_DIGITS = 6  # the shares in metrics.json, rounded
 COLUMNS = ("n", "success", "failure", "accuracy", "balanced_accuracy", "success_recall",
            "failure_recall")
 
@@ -29,10 +31,6 @@ def bundle_verdicts(bundle: ModelBundle, encoded: Iterable[EncodedTrial]
     return [(label_of(et.trial), bundle.predict_trial(et)) for et in encoded]
 
 
-def _share(hits: float, n: int) -> float | None:
-    return round(hits / n, 6) if n else None
-
-
 def binary_scores(pairs: Sequence[tuple[int, int]]) -> dict[str, Any]:
     """Scores of ``(label, predicted)`` pairs (1 = failure): counts, accuracy, each class's
     recall (None without trials of the class) and balanced accuracy (mean of the recalls
@@ -43,9 +41,10 @@ def binary_scores(pairs: Sequence[tuple[int, int]]) -> dict[str, Any]:
     recall = {name: sum(y == p == cls for y, p in pairs) / count
               for cls, (name, count) in enumerate(counts.items()) if count}
     return {"n": n, "success": n - fail, "failure": fail,
-            "accuracy": _share(sum(y == p for y, p in pairs), n),
-            "balanced_accuracy": _share(sum(recall.values()), len(recall)),
-            **{name: _share(recall[name], 1) if name in recall else None for name in counts}}
+            "accuracy": share(sum(y == p for y, p in pairs), n, SHARE_DIGITS),
+            "balanced_accuracy": share(sum(recall.values()), len(recall), SHARE_DIGITS),
+            **{name: share(recall[name], 1, SHARE_DIGITS) if name in recall else None
+               for name in counts}}
 
 
 def checkpoint_scores(rows: Sequence[tuple[int, Verdicts]], order: Sequence[str] = ()
@@ -73,7 +72,7 @@ def latched_alarms(rows: Sequence[tuple[int, Verdicts]]) -> dict[str, dict[str, 
         alarmed = sum(any(Decision.from_verdict(v, 0.0).alarms() for v in vs) for vs in mine)
         anytime = sum(any(v["checkpoint"] == "alarm" for v in vs) for vs in mine)
         out[name] = {"n": len(mine), "alarmed": alarmed, "anytime": anytime,
-                     "rate": _share(alarmed, len(mine))}
+                     "rate": share(alarmed, len(mine), SHARE_DIGITS)}
     return out
 
 
@@ -113,9 +112,7 @@ def score_bundle(bundle: ModelBundle, encoded: Iterable[EncodedTrial],
 
 
 def _cell(v: Any) -> str:
-    if v is None:
-        return "-"
-    return f"{100 * v:.1f}" if isinstance(v, float) else str(v)
+    return percent(v, "-", sign="") if v is None or isinstance(v, float) else str(v)
 
 
 def format_scores(scores: dict[str, Any]) -> str:
@@ -128,13 +125,13 @@ def format_scores(scores: dict[str, Any]) -> str:
     lines.append("latched alarm per trial (a failure verdict at any checkpoint, or the "
                  "anytime alarm):")
     for name, t in scores["trials"].items():
-        rate = "-" if t["rate"] is None else f"{100 * t['rate']:.1f} %"
-        lines.append(f"  {name} trials alarmed: {t['alarmed']} of {t['n']} ({rate}); "
+        lines.append(f"  {name} trials alarmed: {t['alarmed']} of {t['n']} "
+                     f"({percent(t['rate'], '-')}); "
                      f"by the anytime alarm: {t['anytime']}")
     op = scores.get("operator")
     if op and op["failures"]:
         half, med = op["by_fraction"]["0.5"], op["delay_contact_median"]
-        lines.append(f"  failures alarmed by half the trial: {100 * half:.1f} %; median delay "
-                     "after first contact: " + ("never" if med is None else f"{med:.2f} s")
+        lines.append(f"  failures alarmed by half the trial: {percent(half)}; median delay "
+                     "after first contact: " + number(med, " s", NEVER)
                      + f" (over the {op['failures_with_contact']} with a contact)")
     return "\n".join(lines)

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from rcbht_monitor.evaluation.formatting import percent
 from rcbht_monitor.evaluation.operator import Decision, TrialRecord, summarise_records
 from rcbht_monitor.features.checkpoints import EncodedTrial
 from rcbht_monitor.features.labels import domain_of, label_of, sessions
@@ -178,7 +179,7 @@ def sweep_table(sweep: Mapping[str, Mapping[str, Any]]) -> list[str]:
 
 
 def _pct(x: float | None) -> str:
-    return "-" if x is None else f"{100 * x:.1f} %"
+    return percent(x, "-")
 
 
 def format_cell(c: Mapping[str, Any]) -> str:
@@ -210,7 +211,8 @@ def table(result: Mapping[str, Any], title: str) -> list[str]:
 
 
 def targets(result: Mapping[str, Any]) -> list[str]:
-    """The issue's target for success-only training, met or not, per result."""
+    """Whether the success-only target (:data:`TARGETS`: failures alarmed and false alarms
+    of a bundle trained on successes alone) is met, per result."""
     t = TARGETS["success_only"]
     c = result["cells"].get(f"{t['successes']}x{t['failures']}")
     if c is None:

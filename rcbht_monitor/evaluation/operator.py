@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from rcbht_monitor.evaluation.formatting import quantile, share
 from rcbht_monitor.features.checkpoints import EncodedTrial
 from rcbht_monitor.features.labels import domain_of, label_of
 from rcbht_monitor.features.prefix import PrefixTable
@@ -28,10 +29,10 @@ from rcbht_monitor.learn.policy import checkpoint_alarms
 from rcbht_monitor.taxonomy.config import TaxonomyConfig
 
 ALARM = "alarm"  # the checkpoint name of an anytime alarm (as ``rcbht predict`` prints it)
-# the alarm the ungated k-of-threshold policy (shipped up to bundle format rcbht.model/3)
-# would raise: kept beside the monitor's own, counted only when a summary asks for it
+# the alarm the ungated k-of-threshold policy (learn.policy.AlarmPolicy) would raise: kept
+# beside the monitor's own, counted only when a summary asks for it
 ALARM_UNGATED = "alarm:ungated"
-# the monitor's contact-gated alarm without its novelty gate (bundle format rcbht.model/4)
+# the monitor's contact-gated alarm without its novelty gate, kept and counted likewise
 ALARM_NO_NOVELTY = "alarm:no-novelty-gate"
 ALARMS = (ALARM, ALARM_UNGATED, ALARM_NO_NOVELTY)
 UNCERTAIN = "uncertain"
@@ -125,18 +126,6 @@ class TrialRecord:
         return cls(**{**d, "decisions": [Decision(**x) for x in d["decisions"]]})
 
 
-def _median(v: Sequence[float]) -> float | None:
-    """Median with +inf for misses; None when it lands on a miss or there is no value."""
-    if not len(v):
-        return None
-    x = float(np.quantile(np.minimum(np.asarray(v, float), 1e300), 0.5))
-    return None if x >= 1e299 else x
-
-
-def _share(k: float, n: int) -> float | None:
-    return k / n if n else None
-
-
 def summarise_records(records: Sequence[TrialRecord], threshold: float | None = None,
                       alarm: str | None = ALARM) -> dict[str, Any]:
     """Trial-level figures of the latched alarm over ``records``.
@@ -156,21 +145,21 @@ def summarise_records(records: Sequence[TrialRecord], threshold: float | None = 
     out: dict[str, Any] = {
         "successes": len(succ), "failures": len(fail),
         "false_alarms": sum(o["alarm"] for o in so),
-        "false_alarm_rate": _share(sum(o["alarm"] for o in so), len(succ)),
+        "false_alarm_rate": share(sum(o["alarm"] for o in so), len(succ)),
         "false_alarms_by_anytime": sum(o["by"] in ALARMS for o in so),
         "alarmed": sum(o["alarm"] for o in fo),
-        "alarmed_share": _share(sum(o["alarm"] for o in fo), len(fail)),
+        "alarmed_share": share(sum(o["alarm"] for o in fo), len(fail)),
         "alarmed_by_anytime_first": sum(o["by"] in ALARMS for o in fo),
-        "by_fraction": {str(f): _share(sum(o["fraction"] <= f for o in fo), len(fail))
+        "by_fraction": {str(f): share(sum(o["fraction"] <= f for o in fo), len(fail))
                         for f in FRACTIONS},
-        "fraction_median": _median([o["fraction"] for o in fo]),
+        "fraction_median": quantile([o["fraction"] for o in fo], 0.5),
         "failures_with_contact": len(touched),
         "alarms_before_contact": sum(o["delay_contact"] < 0 for o in touched),
-        "by_contact_delay": {str(s): _share(sum(o["delay_contact"] <= s for o in touched),
+        "by_contact_delay": {str(s): share(sum(o["delay_contact"] <= s for o in touched),
                                             len(touched)) for s in CONTACT_DELAYS},
-        "delay_contact_median": _median([o["delay_contact"] for o in touched]),
-        "uncertain_share": _share(sum(d.uncertain for d in cps), len(cps)),
-        "uncertain_share_failures": _share(sum(d.uncertain for d in fail_cps), len(fail_cps)),
+        "delay_contact_median": quantile([o["delay_contact"] for o in touched], 0.5),
+        "uncertain_share": share(sum(d.uncertain for d in cps), len(cps)),
+        "uncertain_share_failures": share(sum(d.uncertain for d in fail_cps), len(fail_cps)),
     }
     return out
 

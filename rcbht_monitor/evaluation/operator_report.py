@@ -3,10 +3,11 @@ boundary): tables for report.md, the targets, and their figures."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from rcbht_monitor.evaluation.formatting import NEVER, number, percent
 from rcbht_monitor.viz.operator import plot_calibration, plot_tradeoff
 
 TARGETS = (  # (protocol key, domain, summary key, op, bound, text)
@@ -26,15 +27,13 @@ NAMES = {"operator": "stratified 5-fold CV", "session": "leave one session out",
          "thesis_operator": "thesis 50/50 split"}
 
 
-def _pct(v: float | None) -> str:
-    return "n/a" if v is None else f"{100 * v:.1f} %"
-
-
 def _s(v: float | None) -> str:
-    return "never" if v is None else f"{v:.2f}"
+    """A figure with two decimals (its unit in the column's name); ``never`` for None."""
+    return number(v, missing=NEVER)
 
 
-def _mw(agg: Mapping[str, Any], key: str, fmt=_pct) -> str:
+def _mw(agg: Mapping[str, Any], key: str, fmt: Callable[[float | None], str] = percent
+        ) -> str:
     a = agg[key]
     return f"{fmt(a['mean'])} ({fmt(a['worst'])})"
 
@@ -78,7 +77,7 @@ def _headline(metrics: Mapping[str, Any]) -> list[str]:
             for label, where, a, n in rows:
                 lines.append(f"| {NAMES[proto]}{label} | {where} | {n['successes']} | "
                              f"{_mw(a, 'false_alarm_rate')} | {n['failures']} | "
-                             + _when(a) + f" | {_pct(a['uncertain_share']['mean'])} |")
+                             + _when(a) + f" | {percent(a['uncertain_share']['mean'])} |")
     return lines
 
 
@@ -132,11 +131,11 @@ def _boundary(res: Mapping[str, Any]) -> list[str]:
              "median p_failure | verdicts with p < 0.9 |", "|---" * 10 + "|"]
     for dom, r in res["domains"].items():
         for b, v in r["magnitude"].items():
-            lines.append(f"| {dom} | {b} | {v['trials']} | {_pct(v['alarmed_share'])} | "
+            lines.append(f"| {dom} | {b} | {v['trials']} | {percent(v['alarmed_share'])} | "
                          f"{_s(v['fraction_median'])} | {_s(v['delay_contact_median'])} | "
-                         f"{_pct(v['confident_failure_share'])} | "
-                         f"{_pct(v['uncertain_share'])} | {v['p_failure_median']:.3f} | "
-                         f"{_pct(v['p_failure_below_0_9'])} |")
+                         f"{percent(v['confident_failure_share'])} | "
+                         f"{percent(v['uncertain_share'])} | {v['p_failure_median']:.3f} | "
+                         f"{percent(v['p_failure_below_0_9'])} |")
     lines += ["", "Calibration (out of fold; `calibration.png`): expected calibration error "
               "(the n-weighted mean of |mean p − share of failures| over 10 bins of p):", ""]
     for dom, r in res["domains"].items():
@@ -162,7 +161,7 @@ def operator_lines(metrics: Mapping[str, Any], out: Path) -> list[str]:
     if rows:
         lines += ["### Targets", "", "| target | mean | worst repeat | met (mean) | "
                   "met (worst) |", "|---|---|---|---|---|"]
-        lines += [f"| {r['target']} | {_pct(r['mean'])} | {_pct(r['worst'])} | "
+        lines += [f"| {r['target']} | {percent(r['mean'])} | {percent(r['worst'])} | "
                   f"{r['met_mean']} | {r['met_worst']} |" for r in rows]
         lines.append("")
     sweep, curves = _sweep(metrics)

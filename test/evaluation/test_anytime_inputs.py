@@ -12,7 +12,7 @@ import pytest
 
 from rcbht_monitor import cli
 from rcbht_monitor.evaluation.anytime import anytime_protocol
-from rcbht_monitor.evaluation.anytime_report import _clean
+from rcbht_monitor.evaluation.formatting import jsonable
 from rcbht_monitor.features.prefix import first_contact
 from rcbht_monitor.features.stream import grid_times
 from rcbht_monitor.io.trials import iter_trials
@@ -132,7 +132,7 @@ def test_anytime_on_hiro_folders_keeps_its_figures(data_dir, tmp_path, capsys):
                 assert got[key] == pytest.approx(v), (dom, key)
     # the former loader (HIRO folders only), the same protocol: every figure equal
     old = anytime_protocol(list(iter_trials(paths, report=lambda w: None)), repeats=1)
-    assert json.loads(json.dumps(_without_timing(_clean(old)))) == _without_timing(m)
+    assert json.loads(json.dumps(_without_timing(jsonable(old)))) == _without_timing(m)
 
 
 def _table(dataset: str, label: int, contact: float | None, t_end: float = 4.0):
