@@ -42,11 +42,20 @@ from rcbht_monitor.learn.uncertainty import DecisionScorer
 from rcbht_monitor.taxonomy.config import TaxonomyConfig, load_config
 from rcbht_monitor.taxonomy.task import Task, TaskError, load_task, task_from_identity
 
-FORMAT = "rcbht.model/5"  # /5: the anytime policy has a novelty gate ('anytime.novelty')
-# a bundle with success-only checkpoints ('success-only/<checkpoint>'): a reader of FORMAT
-# alone refuses it, naming this format; supervised bundles keep FORMAT (and their bytes)
+FORMAT = "rcbht.model/5"  # the formats and what each added: _read
+# a bundle with success-only checkpoints; supervised bundles keep FORMAT (and their bytes)
 FORMAT_SUCCESS_ONLY = FORMAT + "+success-only"
 FORMATS = (FORMAT, FORMAT_SUCCESS_ONLY)
+# what a refused format lacks, and what this version reads instead (its refusal's words)
+_REFUSED = {
+    "rcbht.model/2": ("which has no field 'decision' (the uncertain outcome's thresholds and "
+                      "novelty reference)", ""),
+    "rcbht.model/3": ("whose field 'scorers.anytime.policy' is the ungated k-of-threshold "
+                      "alarm policy", " (a contact-gated policy with 'threshold_first_state', "
+                      "'threshold_later' and 'k')"),
+    "rcbht.model/4": ("which has no field 'scorers.anytime.novelty' (the anytime alarm's "
+                      "novelty gate and its reference rows)", ""),
+}
 SUPERVISED, SUCCESS_ONLY, ANYTIME = "supervised", "success-only", "anytime"  # 'decision'
 DEFAULT_MODEL = "default_model.npz"
 META = "meta.json"
@@ -308,7 +317,33 @@ def load_bundle(path: str | Path | None = None, task: str | Path | Task | None =
 
 
 def _read(path: Path, raw: bytes) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    """The metadata and arrays of a bundle file, their integrity checked."""
+    """The metadata and arrays of a bundle file, their integrity checked.
+
+    The bundle formats (``meta.json`` ``format``), what each added, and whether this version
+    reads it; a refused one is named with what it lacks (``_REFUSED``):
+
+    ==============================  ==================================================  ====
+    format                          added                                               read
+    ==============================  ==================================================  ====
+    ``rcbht.model/1``               the first bundle, a pickle                          no
+    ``rcbht.model/2``               plain arrays: a zip of ``meta.json`` and ``.npy``   no
+    ``rcbht.model/3``               ``decision``: the uncertain outcome's thresholds    no
+                                    and novelty reference
+    ``rcbht.model/4``               ``scorers.anytime.policy`` the contact-gated,       no
+                                    per-state policy (``threshold_first_state``,
+                                    ``threshold_later``, ``k``)
+    ``rcbht.model/5``               ``scorers.anytime.novelty``: the anytime alarm's    yes
+                                    novelty gate and its reference rows
+    ``rcbht.model/5+success-only``  success-only checkpoints                            yes
+                                    (``success-only/<checkpoint>``); a reader of
+                                    ``rcbht.model/5`` alone refuses it, naming it
+    ==============================  ==================================================  ====
+
+    Raises:
+        ModelBundleError: a pickle, a refused or unknown format, a file that is no zip of
+            ``meta.json`` and plain arrays, one that unpacks to more than ``MAX_BYTES``, or
+            arrays whose SHA-256 differs from the metadata's.
+    """
     if raw[:1] == b"\x80" or raw[:2] in (b"x\x9c", b"x\x01", b"x\xda"):
         raise ModelBundleError(f"{path} is a pickled bundle of an older rcbht_monitor (format "
                                f"rcbht.model/1); this version reads {FORMAT} (plain arrays, "
@@ -331,22 +366,11 @@ def _read(path: Path, raw: bytes) -> tuple[dict[str, Any], dict[str, np.ndarray]
     except (KeyError, ValueError) as exc:
         raise ModelBundleError(f"{path} is not an rcbht model bundle: no readable {META} "
                                f"({type(exc).__name__}); train one with `rcbht train`") from None
-    if isinstance(meta, dict) and meta.get("format") == "rcbht.model/2":
-        raise ModelBundleError(f"model bundle {path} is of format rcbht.model/2, which has no "
-                               "field 'decision' (the uncertain outcome's thresholds and "
-                               f"novelty reference); this version reads {FORMAT}: retrain it "
-                               "with `rcbht train`")
-    if isinstance(meta, dict) and meta.get("format") == "rcbht.model/3":
-        raise ModelBundleError(f"model bundle {path} is of format rcbht.model/3, whose field "
-                               "'scorers.anytime.policy' is the ungated k-of-threshold alarm "
-                               "policy; this version reads " + FORMAT + " (a contact-gated "
-                               "policy with 'threshold_first_state', 'threshold_later' and "
-                               "'k'): retrain it with `rcbht train`")
-    if isinstance(meta, dict) and meta.get("format") == "rcbht.model/4":
-        raise ModelBundleError(f"model bundle {path} is of format rcbht.model/4, which has no "
-                               "field 'scorers.anytime.novelty' (the anytime alarm's novelty "
-                               f"gate and its reference rows); this version reads {FORMAT}: "
-                               "retrain it with `rcbht train`")
+    if isinstance(meta, dict) and meta.get("format") in _REFUSED:
+        lacks, instead = _REFUSED[meta["format"]]
+        raise ModelBundleError(f"model bundle {path} is of format {meta['format']}, {lacks}; "
+                               f"this version reads {FORMAT}{instead}: retrain it with "
+                               "`rcbht train`")
     if not isinstance(meta, dict) or meta.get("format") not in FORMATS:
         found = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
         raise ModelBundleError(f"{path} is not an rcbht model bundle of format {FORMAT} "

@@ -27,13 +27,12 @@ Online, :meth:`ContactStatePolicy.start` gives a per-trial :class:`ContactAlarmS
 feature row, for the gate); offline, :meth:`ContactStatePolicy.first_alarm` runs that same
 state over a trial's sequences.
 
-**The ungated policy** (:class:`AlarmPolicy`, :func:`choose_policy`; shipped up to bundle
-format ``rcbht.model/3``, now a comparison in ``rcbht evaluate`` only): ``p_failure >=
-threshold`` for ``k`` consecutive evaluations, contact or not; for each ``k`` the smallest
-threshold giving at most ``floor(FA_TOLERANCE * n)`` false alarms on the ``n`` training
-successes (default 0), plus the margin, then the k alarming most training failures. One
-atypical training success (the 2012 SIM success, rotation at 2.65 s instead of 3.77 s) pins
-its SIM threshold near the cap in most folds (docs/anytime.md).
+**The ungated policy** (:class:`AlarmPolicy`, :func:`choose_policy`; a comparison in
+``rcbht evaluate`` only): ``p_failure >= threshold`` for ``k`` consecutive evaluations,
+contact or not; for each ``k`` the smallest threshold giving at most
+``floor(FA_TOLERANCE * n)`` false alarms on the ``n`` training successes (default 0), plus
+the margin, then the k alarming most training failures (how one atypical training success
+pins it: docs/anytime.md).
 """
 
 from __future__ import annotations
