@@ -195,7 +195,13 @@ def domain_protocol(tables: Sequence[PrefixTable], repeats: int, seed: int = 0,
                     folds: int = 5, max_rows: int = MAX_ROWS,
                     progress: Callable = lambda it, **kw: it) -> dict:
     """Repeated stratified k-fold CV of the prefix model + its (contact-gated) policy on one
-    domain's tables; the ungated policy chosen on the same out-of-fold p, for comparison."""
+    domain's tables; the ungated policy chosen on the same out-of-fold p, for comparison.
+
+    Args:
+        tables: the domain's prefix tables.
+        repeats, seed, folds, max_rows: as :func:`anytime_protocol`.
+        progress: wraps the repeats for a progress bar (``tqdm``-like).
+    """
     tables = list(tables)
     y = np.array([tb.label for tb in tables])
     k = min(folds, int(np.bincount(y, minlength=2).min()))
@@ -303,9 +309,18 @@ FASTER_GRIDS = (0.1, 0.05, 0.02)  # s: the contact ceiling on a grid this fine
 def contact_ceiling(tables: Sequence[PrefixTable], short: float = 0.3) -> dict:
     """What an alarm that waits for evidence of contact can reach on the failure trials: an
     oracle alarming at the first grid evaluation at or after first contact. Its alarmed share
-    and median alarm time / trial duration bound every such detector; also the share of
-    failures whose contact comes after half the trial and whose recording ends within
-    ``short`` s of contact (misses count as +inf in the median, as in the summary)."""
+    and median alarm time / trial duration bound every such detector (misses count as +inf
+    in the median, as in the summary).
+
+    Args:
+        tables: the prefix tables (the failures' are used).
+        short: s after contact: a recording that ends within it counts as ending soon.
+
+    Returns:
+        The oracle's figures, also on the finer grids (:data:`FASTER_GRIDS`), and the
+        shares of failures whose contact comes after half the trial and whose recording
+        ends within ``short`` s of contact.
+    """
     fail = [tb for tb in tables if tb.label == 1]
     touched = [tb for tb in fail if tb.contact is not None]
     frac = []
@@ -334,9 +349,13 @@ def all_hiro(items: Sequence[Any]) -> bool:
 
 
 def split_domains(items: Sequence[Any], single: str = SINGLE_DOMAIN) -> dict[str, list]:
-    """``items`` (trials or prefix tables: anything with a ``dataset``) per domain, in input
-    order: SIM and REAL when :func:`all_hiro`, else all of them in one domain named
-    ``single``."""
+    """``items`` per domain, in input order: SIM and REAL when :func:`all_hiro`, else all of
+    them in one domain.
+
+    Args:
+        items: trials or prefix tables (anything with a ``dataset``).
+        single: the name of the one domain of items that are not all HIRO trials.
+    """
     if not all_hiro(items):
         return {single: list(items)} if items else {}
     out: dict[str, list] = {}
@@ -392,13 +411,24 @@ def anytime_protocol(encoded_or_trials: Sequence[Any], repeats: int = 3, seed: i
                      folds: int = 5, max_rows: int = MAX_ROWS, progress: bool = False,
                      task: Task | str | Path | None = None,
                      domain: str = SINGLE_DOMAIN) -> dict:
-    """Repeated stratified CV of anytime detection, per domain (:func:`split_domains`; the
-    one domain of non-HIRO inputs is named ``domain``).
+    """Repeated stratified CV of anytime detection, per domain (:func:`split_domains`).
 
-    ``encoded_or_trials``: :class:`Trial` or ``EncodedTrial`` objects (only ``.trial`` is
-    used; the prefixes are re-encoded on the grid with ``task``'s ``profile`` (None: its
-    default) and ``contact_force``, cached in ``cache_dir``). Returns a JSON-able dict (see
-    :func:`write_anytime_report`).
+    Args:
+        encoded_or_trials: :class:`Trial` or ``EncodedTrial`` objects (only ``.trial`` is
+            used: the prefixes are re-encoded on the grid).
+        repeats, seed, folds: the CV's repeats, first seed and folds.
+        profile: the taxonomy profile (None: ``task``'s default).
+        eval_period: the grid's period (s of message time).
+        cache_dir: where the prefix tables are cached (None: not cached).
+        n_jobs: processes encoding the prefixes.
+        max_rows: training rows per model at the most (subsampled above).
+        progress: show progress bars.
+        task: the task whose states and ``contact_force`` are used (None: the default).
+        domain: the name of the one domain of non-HIRO inputs.
+
+    Returns:
+        The metrics as a JSON-able dict (what
+        :func:`~rcbht_monitor.evaluation.anytime_report.write_anytime_report` writes).
 
     Raises:
         ValueError: a domain with too few trials of a class (:func:`check_classes`) or too few

@@ -196,9 +196,17 @@ def run_anytime(trials: Sequence[Any], out: str | Path, task: Task | str | Path 
                 profile: str | None = None, repeats: int = 3, seed: int = 0,
                 progress: bool = False, eval_period: float = EVAL_PERIOD,
                 domain: str = SINGLE_DOMAIN) -> dict:
-    """Run :func:`anytime_protocol` on ``trials`` (loaded as every protocol loads its inputs:
-    ``rcbht evaluate``; on the grid of ``eval_period``, with ``task``), write the report to
-    ``out``; returns the metrics (what ``rcbht evaluate --protocol anytime`` calls).
+    """Run :func:`anytime_protocol` and write its report (``rcbht evaluate --protocol
+    anytime``).
+
+    Args:
+        trials: the trials, loaded as every protocol loads its inputs (``rcbht evaluate``).
+        out: the report's folder (created).
+        task, profile, repeats, seed, progress, eval_period, domain: as
+            :func:`anytime_protocol`.
+
+    Returns:
+        The metrics.
 
     Raises:
         ValueError: no trials, or as :func:`anytime_protocol`.

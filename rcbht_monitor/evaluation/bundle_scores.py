@@ -97,9 +97,17 @@ def trial_record(et: EncodedTrial, label: int, verdicts: Verdicts,
 
 def score_bundle(bundle: ModelBundle, encoded: Iterable[EncodedTrial],
                  progress: Callable[[Iterable], Iterable] = iter) -> dict[str, Any]:
-    """Score ``bundle`` on ``encoded`` trials: ``{"checkpoints": ..., "trials": ...,
-    "operator": ...}`` as :func:`checkpoint_scores`, :func:`latched_alarms` and
-    :func:`~rcbht_monitor.evaluation.operator.summarise_records` give them.
+    """Score a bundle on labelled trials.
+
+    Args:
+        bundle: the model bundle.
+        encoded: the trials, encoded with the bundle's taxonomy.
+        progress: wraps the trials for a progress bar (``tqdm``-like).
+
+    Returns:
+        ``{"checkpoints": ..., "trials": ..., "operator": ...}`` as
+        :func:`checkpoint_scores`, :func:`latched_alarms` and
+        :func:`~rcbht_monitor.evaluation.operator.summarise_records` give them.
 
     Raises:
         ValueError: a trial has no known outcome.

@@ -113,10 +113,19 @@ def candidates(cfg: TaxonomyConfig, cal: Calibration, folder: Path,
 
 def score(trials: Sequence[Trial], cfg: TaxonomyConfig, name: str, folds: int,
           seed: int = 0, augment: NoiseAugment | None = None, n_jobs: int = 1) -> Row:
-    """``name``'s out-of-fold figures: ``trials`` encoded with ``cfg``, ``folds``-fold
-    stratified CV by trial (the same splits for any ``cfg``: they depend on the labels and
-    ``seed`` only); with ``augment``, each fold's classifiers also train on the noisy copies
-    of its training trials (encoded over ``n_jobs`` processes)."""
+    """Out-of-fold figures of one configuration by stratified CV by trial (the same splits
+    for any ``cfg``: they depend on the labels and ``seed`` only).
+
+    Args:
+        trials: the labelled trials.
+        cfg: the taxonomy they are encoded with.
+        name: the row's name.
+        folds: the CV's folds.
+        seed: the splits' and the training's seed.
+        augment: the noisy copies each fold's classifiers also train on, of its training
+            trials (None: none).
+        n_jobs: processes encoding the trials.
+    """
     from rcbht_monitor.learn.augment import augmented
 
     encoded = [EncodedTrial.of(t, cfg) for t in trials]
@@ -138,9 +147,20 @@ def check(trials: Sequence[Trial], cfg: TaxonomyConfig, cal: Calibration,
           folds: int = FOLDS, scalings: Sequence[float] = SCALINGS, seed: int = 0,
           progress: Callable[[str], None] = lambda name: None,
           augment: NoiseAugment | None = None, n_jobs: int = 1) -> list[Row]:
-    """Every candidate's figures (:func:`candidates`, :func:`score`) on the labelled
-    ``trials``; ``progress(name)`` before each. Raises as :func:`labelled`, and
-    ValueError for fewer than 2 folds."""
+    """Every candidate's figures (:func:`candidates`, :func:`score`) on the labelled trials.
+
+    Args:
+        trials: the trials (those without an outcome are left out: :func:`labelled`).
+        cfg: the task's taxonomy (the candidate ``given``).
+        cal: the calibration whose proposal and its ``scalings`` are the other candidates.
+        folds, seed, augment, n_jobs: as :func:`score`.
+        scalings: the factors the proposal's thresholds are scaled by.
+        progress: called with each candidate's name before it is scored.
+
+    Raises:
+        ValueError: fewer than 2 folds.
+        CheckError: as :func:`labelled`.
+    """
     if folds < 2:
         raise ValueError(f"the check needs 2 folds or more, got {folds}")
     used = labelled(trials)
@@ -155,10 +175,16 @@ def check(trials: Sequence[Trial], cfg: TaxonomyConfig, cal: Calibration,
 
 def sign_test(a: Sequence[float], b: Sequence[float], alpha: float = ALPHA
               ) -> tuple[int, int, float]:
-    """Paired ``a`` and ``b`` (how bad each item is; True: bad): ``(sign, differing, p)``,
-    sign +1 when ``a`` is worse than ``b`` on significantly fewer items than the reverse
-    (exact two-sided sign test on the items where they differ, p < ``alpha``), -1 when on
-    more, 0 when the test cannot tell.
+    """Exact two-sided sign test of two paired results on the items where they differ.
+
+    Args:
+        a, b: how bad each item is (True: bad), item by item.
+        alpha: the significance level.
+
+    Returns:
+        ``(sign, differing, p)``: sign +1 when ``a`` is worse than ``b`` on significantly
+        fewer items than the reverse (p < ``alpha``), -1 when on more, 0 when the test
+        cannot tell; the count of items where they differ; the test's p.
 
     Raises:
         ValueError: ``a`` and ``b`` of different lengths (not paired).
@@ -176,8 +202,16 @@ def sign_test(a: Sequence[float], b: Sequence[float], alpha: float = ALPHA
 
 
 def compare(a: Row, b: Row, alpha: float = ALPHA) -> tuple[int, str]:
-    """+1 when ``a`` is better than ``b`` (:func:`sign_test` on the wrong trials, then on
-    the uncertain verdicts), -1 when worse, 0 when the check cannot tell; and why."""
+    """Whether configuration ``a`` is better than ``b``: :func:`sign_test` on the wrong
+    trials, then on the uncertain verdicts.
+
+    Args:
+        a, b: the two configurations' rows (the same trials, the same splits).
+        alpha: as :func:`sign_test`.
+
+    Returns:
+        +1 when ``a`` is better, -1 when worse, 0 when the check cannot tell; and why.
+    """
     sign, n, p = sign_test(a.errors, b.errors, alpha)
     if sign:
         return sign, f"{'fewer' if sign > 0 else 'more'} wrong trials ({n} differ, p = {p:.2g})"

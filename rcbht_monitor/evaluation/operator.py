@@ -62,9 +62,13 @@ class Decision:
 
     def alarms(self, threshold: float | None = None, alarm: str | None = ALARM) -> bool:
         """Whether this decision raises the latched alarm: a confident failure verdict or
-        the anytime alarm of kind ``alarm`` (None: no anytime alarm counts); ``threshold``
-        re-decides a checkpoint verdict as ``p_failure >= threshold`` (a trade-off sweep;
-        the alarm stays as it is)."""
+        the anytime alarm of kind ``alarm``.
+
+        Args:
+            threshold: re-decide a checkpoint verdict as ``p_failure >= threshold`` (a
+                trade-off sweep; an anytime alarm stays as it is); None: its verdict.
+            alarm: the kind of anytime alarm that counts (:data:`ALARMS`); None: none.
+        """
         if self.checkpoint in ALARMS:
             return self.checkpoint == alarm
         if self.uncertain:
@@ -83,9 +87,16 @@ class Decision:
 
 def latch(decisions: Iterable[Decision], threshold: float | None = None,
           alarm: str | None = ALARM) -> Decision | None:
-    """The decision that raises the trial's latched alarm (the earliest that alarms; at a
-    tie the first given), or None: the trial never alarms (``threshold``, ``alarm``: as
-    :meth:`Decision.alarms`)."""
+    """The decision that raises the trial's latched alarm.
+
+    Args:
+        decisions: the trial's decisions, in any order.
+        threshold, alarm: as :meth:`Decision.alarms`.
+
+    Returns:
+        The earliest decision that alarms (at a tie the first given), or None: the trial
+        never alarms.
+    """
     first = None
     for d in decisions:
         if d.alarms(threshold, alarm) and (first is None or d.t < first.t):
@@ -130,11 +141,17 @@ def summarise_records(records: Sequence[TrialRecord], threshold: float | None = 
                       alarm: str | None = ALARM) -> dict[str, Any]:
     """Trial-level figures of the latched alarm over ``records``.
 
-    ``false_alarm_rate``: successes alarmed; ``alarmed_share``: failures alarmed by their
-    end; ``by_fraction``/``by_contact_delay``: failures alarmed by that fraction of the
-    trial / within that delay after first contact; medians count a miss as never; the
-    uncertain shares count checkpoint decisions (every failure verdict is confident until
-    the model gives an ``outcome``)."""
+    Args:
+        records: the trials' records.
+        threshold, alarm: as :meth:`Decision.alarms`.
+
+    Returns:
+        ``false_alarm_rate``: successes alarmed; ``alarmed_share``: failures alarmed by
+        their end; ``by_fraction``/``by_contact_delay``: failures alarmed by that fraction of
+        the trial / within that delay after first contact; medians count a miss as never;
+        the uncertain shares count checkpoint decisions (every failure verdict is confident
+        until the model gives an ``outcome``). A share without trials of its kind is None.
+    """
     succ = [r for r in records if r.label == 0]
     fail = [r for r in records if r.label == 1]
     so = [r.outcome(threshold, alarm) for r in succ]
@@ -169,12 +186,18 @@ def summarise_records(records: Sequence[TrialRecord], threshold: float | None = 
 def checkpoint_decisions(models: Mapping[str, Any], info: Mapping[str, Mapping[str, Any]],
                          e: EncodedTrial, decisions: Mapping[str, Any] | None = None
                          ) -> list[Decision]:
-    """The verdict of every checkpoint ``e`` reaches, from fitted classifiers (``models``,
-    ``info`` as :func:`~rcbht_monitor.learn.training.train_checkpoints` returns them; a
-    fallback checkpoint uses its fallback's classifier and layout), each at the time of the
-    checkpoint's last sample; with ``decisions`` (the decision scorers fitted on the same
-    training trials, :func:`~rcbht_monitor.learn.training.fit_decision_policy`) each carries
-    the monitor's three-outcome ``outcome``."""
+    """The verdict of every checkpoint a trial reaches, each at the time of the checkpoint's
+    last sample.
+
+    Args:
+        models, info: the fitted classifiers and their metadata, as
+            :func:`~rcbht_monitor.learn.training.train_checkpoints` returns them (a fallback
+            checkpoint uses its fallback's classifier and layout).
+        e: the trial.
+        decisions: the decision scorers fitted on the same training trials
+            (:func:`~rcbht_monitor.learn.training.fit_decision_policy`): each verdict then
+            carries the monitor's three-outcome ``outcome``; None: verdicts only.
+    """
     from rcbht_monitor.features.counts import FeatureSpec
 
     t0 = float(e.trial.t[0])
@@ -218,10 +241,22 @@ def fold_records(train: Sequence[EncodedTrial], test: Sequence[EncodedTrial],
                  seed: int = 0, search: bool = True, fold: int = -1,
                  copies: Copies | None = None, copy_weight: float | None = None
                  ) -> list[TrialRecord]:
-    """Train the checkpoint classifiers (and, with ``tables``, the anytime model and its
-    policy) on ``train`` only (with ``copies``, noisy copies of ``train``'s trials, as
-    :func:`~rcbht_monitor.learn.training.train_checkpoints` takes them); the decisions of every
-    ``test`` trial."""
+    """Train on ``train`` only and give the decisions of every ``test`` trial.
+
+    Args:
+        train, test: the fold's training and test trials.
+        tables: every trial's prefix table by trial id: the anytime model and its policy are
+            trained too; None: checkpoint verdicts only.
+        cfg: the taxonomy the trials were encoded with.
+        seed: the training seed.
+        search: pick the SVM hyper-parameters by inner CV (else linear, C=1).
+        fold: the fold number each record carries.
+        copies, copy_weight: noisy copies of ``train``'s trials and their weight, as
+            :func:`~rcbht_monitor.learn.training.train_checkpoints` takes them.
+
+    Returns:
+        One record per ``test`` trial, in order.
+    """
     from rcbht_monitor.evaluation.anytime import ungated_policy
     from rcbht_monitor.learn.prefix_model import PrefixModel
     from rcbht_monitor.learn.training import fit_decision_policy, train_checkpoints
@@ -268,9 +303,16 @@ def run_splits(encoded: Sequence[EncodedTrial], splits: Splits,
                tables: Mapping[str, PrefixTable] | None, cfg: TaxonomyConfig, seed: int,
                search: bool = True, copies: Copies | None = None,
                copy_weight: float | None = None) -> list[TrialRecord]:
-    """Every trial's out-of-fold record over ``splits`` (each trial in one test fold); with
-    ``copies`` (of ``encoded``'s trials: :func:`~rcbht_monitor.learn.augment.augmented`),
-    each fold also trains on the copies of its training trials."""
+    """Every trial's out-of-fold record over ``splits`` (each trial in one test fold).
+
+    Args:
+        encoded: the trials the splits index.
+        splits: ``(train, test)`` index arrays per fold (:func:`stratified_splits`).
+        tables, cfg, seed, search, copy_weight: as :func:`fold_records`.
+        copies: noisy copies of ``encoded``'s trials and the index of the trial each copies
+            (:func:`~rcbht_monitor.learn.augment.augmented`): each fold also trains on the
+            copies of its training trials.
+    """
     out: list[TrialRecord] = []
     for f, (tr, te) in enumerate(splits):
         mine = None
@@ -334,8 +376,20 @@ def repeated(make_splits: Callable[[int], Splits], encoded: Sequence[EncodedTria
              tables: Mapping[str, PrefixTable] | None, cfg: TaxonomyConfig, repeats: int,
              seed: int = 0, search: bool = True,
              progress: Callable = lambda it, **kw: it, desc: str = "") -> dict[str, Any]:
-    """Repeat :func:`run_splits` (``make_splits(repeat seed)``); per repeat the summary,
-    their aggregate, the checkpoint-threshold sweep and every record."""
+    """Repeat :func:`run_splits` with new splits each time.
+
+    Args:
+        make_splits: the splits of a repeat, given its seed (``seed`` + the repeat).
+        encoded, tables, cfg, search: as :func:`run_splits`.
+        repeats: how many repeats.
+        seed: the first repeat's seed.
+        progress, desc: a progress bar over the repeats (``tqdm``-like) and its label.
+
+    Returns:
+        Per repeat the summary (``runs``), their aggregate (``summary``), the alarm
+        variants', the checkpoint-threshold sweep and every record; ``{"skipped": ...}``
+        when a repeat has no splits (fewer than 2 trials of a class).
+    """
     per_repeat: list[list[TrialRecord]] = []
     for r in progress(range(repeats), desc=desc, unit="rep"):
         splits = make_splits(seed + r)
@@ -369,7 +423,15 @@ def operator_cv(encoded: Sequence[EncodedTrial], tables: Mapping[str, PrefixTabl
                 search: bool = True, progress: Callable = lambda it, **kw: it
                 ) -> dict[str, Any]:
     """The latched alarm under repeated stratified k-fold CV by trial, per domain (one
-    model set per fold: checkpoint classifiers, anytime model and policy)."""
+    model set per fold: checkpoint classifiers, anytime model and policy) and, with more
+    than one domain, for one model set over all of them (its figures per domain in
+    ``parts``).
+
+    Args:
+        encoded, tables, cfg, search: as :func:`run_splits`.
+        repeats, seed, progress: as :func:`repeated`.
+        folds: k (capped by the smaller class).
+    """
     out: dict[str, Any] = {"protocol": "stratified CV by trial", "domains": {}}
     groups = by_domain(encoded)
     if len(groups) > 1:  # one model set for every domain, as the shipped bundle

@@ -166,8 +166,15 @@ def thesis_curves(t: Task, search: bool = True, repetitions: int = 100, seed: in
 
     PT (preset training): per repetition one random 1:4 order of the training half, and the
     training sets are its growing prefixes (nested). RT (random training): at every size an
-    independent random draw with the same 1:4 ratio. The SVM hyper-parameters are chosen once
-    by inner CV on the training half (never on the test half) and used at every size.
+    independent random draw with the same 1:4 ratio.
+
+    Args:
+        t: the task's features and labels.
+        search: choose the SVM hyper-parameters once by inner CV on the training half
+            (never on the test half), used at every size; else linear, C=1.
+        repetitions: PT orders and RT draws.
+        seed: the split's and the draws' seed.
+        progress: wraps the repetitions for a progress bar (``tqdm``-like).
     """
     tr_idx, te_idx = thesis_split(t.y, seed)
     params = CheckpointClassifier(seed, search).fit(t.X[tr_idx], t.y[tr_idx]).params_

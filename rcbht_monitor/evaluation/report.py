@@ -139,7 +139,16 @@ def _headline(metrics: dict) -> list[str]:
 
 
 def write_report(metrics: dict, out: str | Path, command: str) -> Path:
-    """Write report.md, metrics.json and the PNGs under ``out``; returns report.md."""
+    """Write report.md, metrics.json and the PNGs.
+
+    Args:
+        metrics: the protocols' metrics (``rcbht evaluate``).
+        out: the folder (created).
+        command: the command that made them, quoted in the report.
+
+    Returns:
+        The path of report.md.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1))

@@ -45,9 +45,18 @@ CALIBRATION_BINS = 10
 
 def session_splits(session: Sequence[str | None], labels: np.ndarray, strata: Sequence[str],
                    seed: int) -> tuple[Splits, list[str], list[str]]:
-    """Leave-one-session-out splits: ``(splits, the session of each split, the sessions
-    left out because training would lack a class)``. Trials without a session are dealt
-    round the folds by stratum (shuffled with ``seed``)."""
+    """Leave-one-session-out splits.
+
+    Args:
+        session: each trial's recording session (None: undated).
+        labels: each trial's label (1 = failure).
+        strata: each trial's stratum: the undated trials are dealt round the folds by it.
+        seed: shuffles that dealing.
+
+    Returns:
+        ``(splits, the session of each split, the sessions left out because their training
+        or test trials would lack a class)``.
+    """
     names = sorted({s for s in session if s is not None})
     rng = np.random.default_rng(seed)
     free = [i for i, s in enumerate(session) if s is None]
@@ -160,7 +169,12 @@ def session_protocol(encoded: Sequence[Any], tables: Mapping[str, Any] | None, c
                      repeats: int = 10, seed: int = 0, search: bool = True,
                      progress: Any = lambda it, **kw: it) -> dict[str, Any]:
     """Leave one recording session out, per domain (module doc): the latched figures on
-    the left-out sessions' trials, per repeat of the dealing of the undated trials."""
+    the left-out sessions' trials, per repeat of the dealing of the undated trials.
+
+    Args:
+        encoded, tables, cfg, search: as :func:`~rcbht_monitor.evaluation.operator.run_splits`.
+        repeats, seed, progress: as :func:`~rcbht_monitor.evaluation.operator.repeated`.
+    """
     from rcbht_monitor.evaluation.operator import by_domain, repeated
     from rcbht_monitor.features.labels import failure_class_of, label_of
 
