@@ -127,13 +127,21 @@ class ModelBundle:
 
     # ------------------------------------------------------------------ predict
     def predict_summary(self, checkpoint: str, summary: dict[str, Any]) -> dict[str, Any]:
-        """Verdict for one checkpoint from its summary (see :func:`checkpoint_summary`):
-        ``verdict`` the classifier's side (``p_failure >= 0.5``), ``outcome`` the decision
-        (success, failure or uncertain: :mod:`~rcbht_monitor.learn.uncertainty`), its
-        ``novelty`` and ``uncertain_reason`` (None unless uncertain), and ``decision``,
-        which kind of decision made it: ``supervised`` (the checkpoint's classifier) or
-        ``success-only`` (:mod:`~rcbht_monitor.learn.success_only`: "unlike every success";
-        its ``p_failure`` is a score, 0.5 where its uncertain band starts)."""
+        """Verdict for one checkpoint.
+
+        Args:
+            checkpoint: the checkpoint's name.
+            summary: its summary (:func:`checkpoint_summary`).
+
+        Returns:
+            ``verdict`` the classifier's side (``p_failure >= 0.5``), ``outcome`` the
+            decision (success, failure or uncertain: :mod:`~rcbht_monitor.learn.uncertainty`),
+            its ``novelty`` and ``uncertain_reason`` (None unless uncertain), and
+            ``decision``, which kind of decision made it: ``supervised`` (the checkpoint's
+            classifier) or ``success-only`` (:mod:`~rcbht_monitor.learn.success_only`:
+            "unlike every success"; its ``p_failure`` is a score, 0.5 where its uncertain
+            band starts).
+        """
         name = self.model_for(checkpoint)
         x = self.spec(name).from_summary(summary)
         if name in self.success_only:
@@ -179,9 +187,14 @@ class ModelBundle:
 
     def predict_trial(self, trial: Trial | EncodedTrial, anytime: bool = True
                       ) -> list[dict[str, Any]]:
-        """One verdict per checkpoint reached, in time order (``end`` last); with
-        ``anytime`` (and an anytime model in the bundle) the trial's alarm, if one fires, as a
-        record of its own (``"checkpoint": "alarm"``, message time ``t``) placed by time."""
+        """One verdict per checkpoint reached, in time order (``end`` last).
+
+        Args:
+            trial: the trial (encoded with the bundle's taxonomy when it is a :class:`Trial`).
+            anytime: with an anytime model in the bundle, also the trial's alarm, if one
+                fires, as a record of its own (``"checkpoint": "alarm"``, message time ``t``)
+                placed by time.
+        """
         et = trial if isinstance(trial, EncodedTrial) else EncodedTrial.of(trial, self.config)
         out = []
         for name, cp in et.checkpoints.items():
@@ -265,8 +278,14 @@ def _payload_sha(blobs: Mapping[str, bytes]) -> str:
 
 def alarm_record(trial: str, t: float, p: float, novelty: float | None = None
                  ) -> dict[str, Any]:
-    """An anytime alarm in the ``rcbht predict`` schema (``t``: message time of the alarm,
-    seconds from the trial's first sample; ``novelty``: its prefix's, from the gate)."""
+    """An anytime alarm in the ``rcbht predict`` schema.
+
+    Args:
+        trial: the trial's id.
+        t: message time of the alarm, s from the trial's first sample.
+        p: its ``p_failure``.
+        novelty: its prefix's novelty, from the gate (None: no gate).
+    """
     return {"trial": trial, "checkpoint": "alarm", "verdict": "failure",
             "p_failure": round(p, 6), "failure_class": None, "outcome": "failure",
             "novelty": novelty, "uncertain_reason": None, "decision": ANYTIME,
@@ -289,12 +308,16 @@ def bundle_task(meta: dict[str, Any]) -> Task:
 
 def load_bundle(path: str | Path | None = None, task: str | Path | Task | None = None
                 ) -> ModelBundle:
-    """Load and validate a bundle (``None``: the shipped default); with ``task``, check that
-    the bundle was trained for it.
+    """Load and validate a bundle.
 
-    Raises :class:`ModelBundleError` for a bundle that is missing, corrupt, of another
-    schema, of another task, or does not fit this code; the message names the check or
-    field and how to fix it.
+    Args:
+        path: the bundle file (None: the shipped default).
+        task: check that the bundle was trained for this task (None: no check).
+
+    Raises:
+        ModelBundleError: a bundle that is missing, corrupt, of another format, of another
+            task, or does not fit this code; the message names the check or field and how
+            to fix it.
     """
     path = Path(path) if path else default_model_path()
     if not path.is_file():

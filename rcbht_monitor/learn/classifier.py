@@ -61,15 +61,16 @@ def _folds(y: np.ndarray, seed: int, most: int = INNER_FOLDS, groups: np.ndarray
 class CheckpointClassifier(BaseEstimator, ClassifierMixin):
     """Binary failure classifier: inner-CV SVM + balanced Platt scaling (1 = failure).
 
-    ``params`` fixes the SVM hyper-parameters (no search); otherwise they come from a grid
-    search by inner stratified CV on the training data (``search``), or are linear C=1 when
-    the training set is too small for inner CV. ``fit(..., groups=)`` keeps the rows of a
-    group (a trial and its noisy copies: :mod:`~rcbht_monitor.learn.augment`) in one inner
-    fold, for the search and for the out-of-fold values the Platt sigmoid is fitted on;
-    ``sample_weight`` weighs the rows in the SVM and the Platt fits (not in the search's
-    score). ``oof_p_``: the out-of-fold ``p_failure`` of each training row (the Platt sigmoid
-    of the inner folds' decision values; in-sample without inner CV), which the decision
-    policy (:mod:`~rcbht_monitor.learn.uncertainty`) is fitted on.
+    ``oof_p_``: the out-of-fold ``p_failure`` of each training row (the Platt sigmoid of the
+    inner folds' decision values; in-sample without inner CV), which the decision policy
+    (:mod:`~rcbht_monitor.learn.uncertainty`) is fitted on.
+
+    Args:
+        seed: the inner folds' and the SVM's seed.
+        search: the SVM hyper-parameters from a grid search by inner stratified CV on the
+            training data; without it, or when the training set is too small for inner CV,
+            linear C=1.
+        params: fixed SVM hyper-parameters (no search).
     """
 
     def __init__(self, seed: int = 0, search: bool = True, params: dict | None = None) -> None:
@@ -79,6 +80,19 @@ class CheckpointClassifier(BaseEstimator, ClassifierMixin):
 
     def fit(self, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None = None,
             sample_weight: np.ndarray | None = None) -> CheckpointClassifier:
+        """Fit on the training rows.
+
+        Args:
+            X, y: the rows and their labels (1 = failure).
+            groups: each row's group (a trial and its noisy copies:
+                :mod:`~rcbht_monitor.learn.augment`), kept in one inner fold for the search
+                and for the out-of-fold values the Platt sigmoid is fitted on.
+            sample_weight: each row's weight in the SVM and the Platt fits (not in the
+                search's score).
+
+        Raises:
+            ValueError: ``y`` does not hold both classes.
+        """
         X, y = np.asarray(X, float), np.asarray(y, int)
         if len(np.unique(y)) != 2:
             raise ValueError("a checkpoint classifier needs both successes and failures")

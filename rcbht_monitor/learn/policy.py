@@ -134,10 +134,19 @@ def choose_policy(success_p: Sequence[np.ndarray], failure_p: Sequence[np.ndarra
                   failure_times: Sequence[np.ndarray], ks: Sequence[int] = K_CHOICES,
                   margin: float = MARGIN_LOGIT, tolerance: float | None = None
                   ) -> tuple[AlarmPolicy, list[dict]]:
-    """The policy from (out-of-fold) training p sequences; also the table of candidates.
+    """The ungated policy from (out-of-fold) training p sequences.
 
-    ``tolerance``: share of training successes allowed to alarm (``floor(tolerance * n)``
-    of them; default ``FA_TOLERANCE``, 0: none)."""
+    Args:
+        success_p, failure_p: each training success's and failure's p sequence.
+        failure_times: each failure's grid times (for its alarm time).
+        ks: the candidate ``k``.
+        margin: added to each threshold, in logit.
+        tolerance: share of training successes allowed to alarm (``floor(tolerance * n)``
+            of them; None: ``FA_TOLERANCE``; 0: none).
+
+    Returns:
+        The policy and the table of candidates.
+    """
     tolerance = FA_TOLERANCE if tolerance is None else tolerance
     allowed = int(math.floor(tolerance * len(success_p) + 1e-9))
     rows = []
@@ -185,9 +194,18 @@ class ContactStatePolicy:
     def first_alarm(self, p: Sequence[float], state: Sequence[int],
                     contact_seen: Sequence[bool], X: np.ndarray | None = None,
                     novelty: Sequence[float] | None = None) -> int | None:
-        """Index of the evaluation at which the (single) alarm fires, or None: the online
-        state stepped over the sequences (for the gate, ``X``: the prefix feature rows, or
-        ``novelty``: their scores, e.g. leave-one-trial-out ones of a training trial)."""
+        """The online state stepped over a trial's sequences.
+
+        Args:
+            p, state, contact_seen: per evaluation, as :meth:`ContactAlarmState.step` takes
+                them.
+            X: the prefix feature rows, for the gate.
+            novelty: their novelty scores instead (e.g. leave-one-trial-out ones of a
+                training trial).
+
+        Returns:
+            The index of the evaluation at which the (single) alarm fires, or None.
+        """
         st = self.start()
         for j, (v, s, c) in enumerate(zip(p, state, contact_seen)):
             x = None if X is None else X[j]
@@ -240,10 +258,19 @@ class ContactAlarmState:
 
     def step(self, p: float, state_index: int, contact_seen: bool,
              x: np.ndarray | None = None, novelty: float | None = None) -> bool:
-        """Feed the next evaluation: its ``p_failure``, the index of the state it is in,
-        whether first contact was detected by its grid time and, with a novelty gate, its
-        prefix feature row ``x`` (or its score ``novelty``). True exactly once, at the
-        evaluation that alarms; :attr:`novelty` is the score when the gate computed one."""
+        """Feed the next evaluation.
+
+        Args:
+            p: its ``p_failure``.
+            state_index: the index of the state it is in.
+            contact_seen: whether first contact was detected by its grid time.
+            x: its prefix feature row, for a novelty gate.
+            novelty: its novelty score instead of ``x``.
+
+        Returns:
+            True exactly once, at the evaluation that alarms; :attr:`novelty` is then the
+            score when the gate computed one.
+        """
         self.steps += 1
         self.novelty = None
         if self.fired:
@@ -287,9 +314,18 @@ def _masked(tb, p: np.ndarray, first: bool) -> np.ndarray:
 def choose_contact_policy(tables: Sequence, p: Sequence[np.ndarray],
                           ks: Sequence[int] = K_CHOICES, margin: float = MARGIN_LOGIT
                           ) -> tuple[ContactStatePolicy, list[dict]]:
-    """The policy from the training ``tables`` (prefix tables: ``label``, ``times``,
-    ``state``, ``contact``, ``t0``) and their out-of-fold ``p`` (module doc); also the
-    table of candidates, one per ``k``."""
+    """The contact-gated, per-state policy (module doc) from training trials.
+
+    Args:
+        tables: the training prefix tables (``label``, ``times``, ``state``, ``contact``,
+            ``t0``).
+        p: their out-of-fold p sequences.
+        ks: the candidate ``k``.
+        margin: added to each threshold, in logit.
+
+    Returns:
+        The policy and the table of candidates, one per ``k``.
+    """
     succ = [(tb, q) for tb, q in zip(tables, p) if tb.label == 0]
     fail = [(tb, q) for tb, q in zip(tables, p) if tb.label == 1]
     rows, best, key = [], None, None
