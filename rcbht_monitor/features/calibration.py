@@ -92,7 +92,14 @@ def propose(measures: Sequence[TrialMeasures], cfg: TaxonomyConfig,
 def rescaled(cal: Calibration, measures: Sequence[TrialMeasures], factor: float,
              axes: Sequence[str]) -> Calibration:
     """``cal`` times ``factor`` (:func:`~rcbht_monitor.taxonomy.calibration.scaled`), its
-    shares measured again on the same segments."""
+    shares measured again on the same segments.
+
+    Args:
+        cal: the calibration.
+        measures: the segments' measures it was made from (:func:`calibrate_trials`).
+        factor: the thresholds' factor.
+        axes: the axes measured.
+    """
     out = scaled(cal, factor)
     slopes = pool([m.slopes for m in measures], axes)
     dur = pool([m.durations for m in measures], axes)
@@ -120,10 +127,22 @@ def calibrate_trials(trials: Sequence[Trial], cfg: TaxonomyConfig, rule: str = D
     The fixed point: an axis's cut-off ``c`` must equal the taxonomy's ``ss_cutoff`` times
     the square of the threshold factor (:meth:`Calibration.factors`) its slopes give when
     segmented with ``c``. Each axis segments on its own, so each is solved on its own, in
-    ``log c``: a plain step first (from the profile's cut-offs), then secant steps, until every
-    axis is consistent within ``tol`` in its factor or after ``max_iterations``
-    segmentations. Returns the calibration (with the cut-offs its slopes came from) and its
-    measures. Raises as :func:`propose`."""
+    ``log c``: a plain step first (from the profile's cut-offs), then secant steps.
+
+    Args:
+        trials: the success trials.
+        cfg: the taxonomy whose profile gives the first cut-offs.
+        rule: the thresholds' rule (:data:`~rcbht_monitor.taxonomy.calibration.RULES`).
+        tol: stop once every axis is consistent within this in its factor.
+        max_iterations: stop after this many segmentations at the most (1: segment once
+            with the profile's cut-offs).
+
+    Returns:
+        The calibration (with the cut-offs its slopes came from) and its measures.
+
+    Raises:
+        ValueError, CalibrationError: as :func:`~rcbht_monitor.taxonomy.calibration.calibrate`.
+    """
     base = float(cfg.prim["ss_cutoff"])
     trials = [at_period(t, cfg.task.sample_period) for t in trials]
     x = {ax: math.log((cfg.profile.ss_cutoff or {}).get(ax, base)) for ax in cfg.axes}

@@ -49,8 +49,14 @@ class EncodedTrial:
     @classmethod
     def of(cls, trial: Trial, cfg: TaxonomyConfig, period: float | None = None
            ) -> EncodedTrial:
-        """Encode ``trial`` (brought to the task's sample period first: :func:`at_period`);
-        with ``period``, also its anytime prefixes on that grid."""
+        """Encode ``trial``, brought to the task's sample period first (:func:`at_period`).
+
+        Args:
+            trial: the trial.
+            cfg: the taxonomy (its task gives the period and the states).
+            period: also encode its anytime prefixes on a grid of this period (s); None: no
+                prefixes.
+        """
         trial = at_period(trial, cfg.task.sample_period)
         cps: list[Checkpoint] = []
 
@@ -78,12 +84,24 @@ def encode_trials(paths: Iterable[str | Path], cfg: TaxonomyConfig, outcome: str
                   period: float | None = None, n_jobs: int = 1, labels: Labels | None = None,
                   wrench_topic: str | None = None, state_topic: str | None = None,
                   require_outcome: bool = False) -> list[EncodedTrial]:
-    """Load and encode every trial under ``paths`` (HIRO trials, datasets, bags, folders of
-    them: :func:`~rcbht_monitor.io.sources.find_inputs`, with ``labels`` and the bags' topic
-    names; ``require_outcome``: every labelled trial has an outcome), in order, over ``n_jobs``
-    processes; with ``period``, their anytime prefix
-    tables too (:meth:`EncodedTrial.of`). ``outcome`` overrides every trial's. Each trial's
-    warnings go to ``report``. Raises as :func:`~rcbht_monitor.io.sources.find_inputs`."""
+    """Load and encode every trial under ``paths``, in order.
+
+    Args:
+        paths: HIRO trials, datasets, bags, folders of them
+            (:func:`~rcbht_monitor.io.sources.find_inputs`).
+        cfg: the taxonomy.
+        outcome: overrides every trial's outcome (None: each trial's own).
+        report: receives each trial's warnings (None: printed).
+        progress: show a progress bar.
+        period: also their anytime prefixes on this grid (:meth:`EncodedTrial.of`).
+        n_jobs: processes encoding them.
+        labels, wrench_topic, state_topic, require_outcome: as
+            :func:`~rcbht_monitor.io.sources.find_inputs`.
+
+    Raises:
+        FileNotFoundError, NotADirectoryError, BagError, LabelError: as
+            :func:`~rcbht_monitor.io.sources.find_inputs`.
+    """
     from tqdm import tqdm
 
     refs = find_inputs(paths, cfg.task, labels, wrench_topic, state_topic, report or print,

@@ -118,10 +118,18 @@ class ContactDetector:
 def first_contact(trial: Trial, threshold: float = CONTACT_N, period: float | None = None,
                   base: float = CONTACT_BASE, smooth: float = CONTACT_SMOOTH,
                   warmup: float = WARMUP) -> float | None:
-    """Time of the first contact (:class:`ContactDetector` over the samples of ``trial``,
-    the moving mean over ``period`` s samples: default the trial's period, else its median
-    sample step), or None when there is none. Give it the trial at the task's period
-    (:func:`~rcbht_monitor.io.trials.at_period`) for what the online segmenter finds."""
+    """Time of the first contact: :class:`ContactDetector` over the samples of ``trial``.
+
+    Args:
+        trial: the trial; at the task's period
+            (:func:`~rcbht_monitor.io.trials.at_period`) for what the online segmenter finds.
+        period: the sample period the moving mean counts its samples with (None: the
+            trial's period, else its median sample step).
+        threshold, base, smooth, warmup: as :class:`ContactDetector`.
+
+    Returns:
+        The time of the first contact, or None when there is none.
+    """
     if period is None:
         period = trial.period or (float(np.median(np.diff(trial.t))) if len(trial.t) > 1
                                   else smooth)
@@ -141,10 +149,15 @@ def trial_contact(trial: Trial, cfg: TaxonomyConfig) -> float | None:
 
 def contact_deviation(trial: Trial, base: float = CONTACT_BASE,
                       smooth: float = CONTACT_SMOOTH) -> np.ndarray:
-    """Per sample, how far the ``smooth`` s causal moving mean of ``|F|`` is from its median
-    over the first ``base`` s (N): what :func:`first_contact` compares with its threshold
-    (vectorised, for statistics over whole trials; the contact time itself is always
-    :class:`ContactDetector`'s)."""
+    """Per sample, how far (N) the causal moving mean of ``|F|`` is from its start level:
+    what :func:`first_contact` compares with its threshold (vectorised, for statistics over
+    whole trials; the contact time itself is always :class:`ContactDetector`'s).
+
+    Args:
+        trial: the trial.
+        base: s; the start level is the median ``|F|`` over the first ``base`` s.
+        smooth: s, the moving mean's window.
+    """
     t, f = trial.t, np.linalg.norm(trial.wrench[:, :3], axis=1)
     t0 = float(t[0])
     level = float(np.median(f[t <= t0 + base]))
@@ -327,8 +340,20 @@ def prefix_tables(trials: Sequence[Trial], profile: str = "online",
                   period: float = EVAL_PERIOD, cache_dir: str | Path | None = DEFAULT_CACHE,
                   n_jobs: int = 2, progress: bool = False,
                   task: Task | None = None) -> list[PrefixTable]:
-    """:func:`prefix_table` of many trials, longest first over ``n_jobs`` processes, with
-    ``task``'s profile (None: the default task's)."""
+    """:func:`prefix_table` of many trials, longest first over processes.
+
+    Args:
+        trials: the trials.
+        profile: the taxonomy profile of ``task`` they are encoded with.
+        period: the grid's period (s).
+        cache_dir: where the tables are cached (None: not cached).
+        n_jobs: processes (1: in this one).
+        progress: show a progress bar.
+        task: the task (None: the default task).
+
+    Returns:
+        The tables, in the order of ``trials``.
+    """
     from tqdm import tqdm
 
     order = sorted(range(len(trials)), key=lambda i: -len(trials[i].t))
