@@ -97,6 +97,12 @@ def read_messages(path: Path, wrench_topic: str = WRENCH_TOPIC,
                   ) -> BagMessages:
     """Read the wrench, state and ``/rcbht/trial`` messages of a bag.
 
+    Args:
+        path: a bag folder or its storage file.
+        wrench_topic: the wrench topic (``geometry_msgs/msg/WrenchStamped``).
+        state_topic: the controller-state topic (``std_msgs/msg/String``; None: none read).
+        need_state: the state topic must be in the bag.
+
     Raises:
         BagError: the bag cannot be opened; it has no wrench topic (or no state topic, with
             ``need_state``; the message lists the topics it has), a topic of another type, or
@@ -157,10 +163,15 @@ def _find(conns: dict, topic: str, msgtype: str, path: Path, required: bool = Tr
 
 def read_bag(path: str | Path, task: Task | str | Path | None = None,
              wrench_topic: str | None = None, state_topic: str | None = None) -> Playback:
-    """A bag of one trial as a playback, on ``task``'s topics (or those given) and by its
-    states and end states (:func:`read_bag_trials`); a bag without the state topic as one
-    playback of every sample, no state announced (the segmenter takes it as the task's
-    first state; a ``bag-no-states`` warning).
+    """A bag of one trial as a playback, by the task's states and end states
+    (:func:`read_bag_trials`); a bag without the state topic as one playback of every
+    sample, no state announced (the segmenter takes it as the task's first state; a
+    ``bag-no-states`` warning).
+
+    Args:
+        path: a bag folder or its storage file.
+        task: the task (None: the default task).
+        wrench_topic, state_topic: topic names instead of the task's.
 
     Raises:
         BagError: as :func:`read_messages`; a bag holding no trial or several (the message

@@ -79,6 +79,11 @@ def load_playbacks(path: str | Path, task: TaskLike = None, wrench_topic: str | 
     """Every trial under ``path`` as playbacks, in the order every command finds them; the
     finder's warnings (skipped folders, bag notes) on the first.
 
+    Args:
+        path: a trial folder, dataset, bag, or a folder of them.
+        task: the task (None: the default task).
+        wrench_topic, state_topic: the bags' topic names instead of the task's.
+
     Raises:
         FileNotFoundError, NotADirectoryError: ``path`` is no input or holds no trial.
         BagError: as :func:`~.bags.read_bag_trials`.

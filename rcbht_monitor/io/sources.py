@@ -165,9 +165,15 @@ def find_inputs(paths: Iterable[str | Path], task: Task | str | Path | None = No
                 require_outcome: bool = False) -> list[TrialRef]:
     """Every trial under ``paths`` (in order, each once), labelled by ``labels``.
 
-    With ``labels`` and no ``paths``: the labelled trials. With both: the trials under
-    ``paths``, every one of which must be labelled (with ``require_outcome``: with an
-    outcome). Warnings (skipped folders, bag notes) go to ``report``.
+    Args:
+        paths: trial folders, datasets, bags, folders of them (none: with ``labels``, the
+            labelled trials).
+        task: the task whose states and topics split the bags (None: the default task).
+        labels: the labels file's rows: with ``paths``, every trial under them must be
+            labelled.
+        wrench_topic, state_topic: the bags' topic names instead of the task's.
+        report: receives the warnings (skipped folders, bag notes); None: printed.
+        require_outcome: every labelled trial must have an outcome.
 
     Raises:
         FileNotFoundError, NotADirectoryError: a path that is no input (as
@@ -245,9 +251,13 @@ def _unique(refs: list[TrialRef]) -> list[TrialRef]:
 
 
 def template_rows(refs: list[TrialRef], base: Path) -> list[tuple[str, str | None, str | None]]:
-    """Rows of a labels template for ``refs`` in a file in ``base``: outcome and failure
-    class prefilled where the trial's name gives them (HIRO dataset names, SIM deviation
-    names), else empty."""
+    """Rows of a labels template: outcome and failure class prefilled where the trial's
+    name gives them (HIRO dataset names, SIM deviation names), else empty.
+
+    Args:
+        refs: the trials.
+        base: the folder of the labels file (the rows' paths are relative to it).
+    """
     rows = []
     for r in refs:
         outcome = r.named_outcome()

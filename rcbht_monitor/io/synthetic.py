@@ -40,11 +40,17 @@ def piecewise_linear(breaks: Sequence[float], slopes: Sequence[float], y0: float
                      seed: int | None = 0) -> tuple[np.ndarray, np.ndarray]:
     """A continuous piecewise-linear signal on ``t = 0, 1/rate, ... , breaks[-1]``.
 
-    ``breaks`` are the *end* times of the pieces (strictly increasing, > 0) and ``slopes`` their
-    slopes (units per second), one per piece: piece ``k`` spans ``[breaks[k-1], breaks[k]]``
-    (piece 0 starts at 0) and the signal starts at ``y0``. ``noise`` is the standard deviation
-    of gaussian noise added to every sample, drawn from ``numpy.random.default_rng(seed)``
-    (``seed=None``: not reproducible). Returns ``(t, y)``.
+    Args:
+        breaks: the *end* times of the pieces (strictly increasing, > 0): piece ``k`` spans
+            ``[breaks[k-1], breaks[k]]`` (piece 0 starts at 0).
+        slopes: their slopes (units per second), one per piece.
+        y0: the signal's start value.
+        rate: samples per second.
+        noise: the standard deviation of gaussian noise added to every sample.
+        seed: the noise's seed (``numpy.random.default_rng``; None: not reproducible).
+
+    Returns:
+        ``(t, y)``.
     """
     b = np.asarray(breaks, dtype=float).reshape(-1)
     s = np.asarray(slopes, dtype=float).reshape(-1)
@@ -118,9 +124,14 @@ def synthetic_trial(kind: str = "success", seed: int = 0, duration: float | None
     ``kind="failure"`` (~4.5 s): never leaves approach (``state_entries == [0.0]``); an early
     strong contact at ~1.5 s (Fx ~8.5 N, Fz ~12 N) then a strongly wobbling My moment.
 
-    ``duration`` stretches the whole profile (states included) to that length in seconds.
-    Deterministic for a given ``seed``: knot values are jittered by ±10 %, the state times by
-    ±50 ms (on the 5 ms sample grid), and gaussian noise is added to every axis.
+    Knot values are jittered by ±10 %, the state times by ±50 ms (on the 5 ms sample grid),
+    and gaussian noise is added to every axis.
+
+    Args:
+        kind: ``success`` or ``failure``.
+        seed: the jitter's and the noise's seed (the same seed, the same trial).
+        duration: stretch the whole profile (states included) to this length in s (None:
+            the kind's own, as above).
     """
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
@@ -175,10 +186,17 @@ FORCE_NOISE, MOMENT_NOISE = 0.02, 0.002  # N, N·m: sensor noise added by :func:
 def at_rate(trial: Trial, rate: float, seed: int = 0, force_noise: float = FORCE_NOISE,
             moment_noise: float = MOMENT_NOISE) -> Trial:
     """``trial`` as a sensor at ``rate`` Hz would have recorded it: the signal linearly
-    interpolated onto ``t0 + k / rate`` (integer ns stamps), gaussian noise added (standard
-    deviation ``force_noise`` on the forces, ``moment_noise`` on the moments; seeded). States
+    interpolated onto ``t0 + k / rate`` (integer ns stamps), gaussian noise added. States
     start at the same times; the recording ends at the last sample or the first stamp after
-    it. The name gets ``@<rate>Hz``."""
+    it. The name gets ``@<rate>Hz``.
+
+    Args:
+        trial: the trial.
+        rate: the sensor's rate (Hz).
+        seed: the noise's seed.
+        force_noise, moment_noise: the noise's standard deviation on the forces (N) and the
+            moments (N·m).
+    """
     if not (np.isfinite(rate) and rate > 0):
         raise ValueError(f"rate must be a positive number of Hz, got {rate}")
     t0, t1 = float(trial.t[0]), float(trial.t[-1])
@@ -218,8 +236,15 @@ def write_press_fit_demo(folder: str | Path, trials: int = 12, seed: int = 0) ->
     """Write the ``press_fit_demo`` task as a new user would bring it: ``task.yaml``, two
     recording sessions as rosbag2 bags of back-to-back trials on the task's topics
     (``bags/session-1``: MCAP, a controller publishing its state latched; ``bags/session-2``:
-    sqlite3, default QoS) with ``trials`` trials each (half successes, in random order), and
-    ``labels.csv``, the outcomes an operator noted. Returns the paths written.
+    sqlite3, default QoS), and ``labels.csv``, the outcomes an operator noted.
+
+    Args:
+        folder: where to write (created; an empty one will do).
+        trials: trials per session (half successes, in random order).
+        seed: the trials' seed.
+
+    Returns:
+        The paths written, by name.
 
     Raises:
         FileExistsError: ``folder`` exists and is not empty.

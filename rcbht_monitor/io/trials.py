@@ -313,9 +313,13 @@ def require_folder(path: Path, expected: str = TRIAL_FOLDER) -> None:
 
 def load_trial(path: str | Path, dataset: str | None = None, outcome: str | None = None,
                task: Task | None = None) -> Trial:
-    """Load a trial folder (the k-th line of its state file starts the k-th state of
-    ``task``, default the default task). ``outcome`` overrides the one taken from the
-    dataset name.
+    """Load a trial folder (the k-th line of its state file starts the k-th state).
+
+    Args:
+        path: the trial folder.
+        dataset: its dataset's name (None: the parent folder's).
+        outcome: overrides the one taken from the dataset name.
+        task: the task whose states the state file starts (None: the default task).
 
     Raises:
         FileNotFoundError, NotADirectoryError: ``path`` is no folder, or has no R_Torques.dat.
