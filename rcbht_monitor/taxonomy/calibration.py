@@ -188,10 +188,17 @@ def calibrate(slopes: Mapping[str, np.ndarray], rule: str = DEFAULT_RULE,
               ladder: Mapping[str, Sequence[float]] | None = None,
               contact_peaks: Sequence[float] = (),
               durations: Mapping[str, np.ndarray] | None = None) -> Calibration:
-    """Thresholds for every axis of ``slopes`` (raw-segment slopes of success trials, pooled
-    per axis) by ``rule``; with ``contact_peaks`` (one per trial), a contact force too. With
-    ``durations`` (the segments' durations, as ``slopes``) the shares are shares of time (as
-    :data:`HIRO_SHARES`), else of the segment count (``shares`` must then be count shares).
+    """Thresholds for every axis of ``slopes``.
+
+    Args:
+        slopes: raw-segment slopes of success trials, pooled per axis.
+        rule: the thresholds' rule (:data:`RULES`).
+        shares: the reference shares per axis (None: :data:`HIRO_SHARES`).
+        ladder: the reference thresholds per axis (None: :data:`HIRO_LADDER`).
+        contact_peaks: one per trial: a contact force too (none: no contact force).
+        durations: the segments' durations, as ``slopes``: the shares are shares of time (as
+            :data:`HIRO_SHARES`); None: of the segment count (``shares`` must then be count
+            shares).
 
     Raises:
         ValueError: an unknown rule, or an axis without reference shares.
@@ -280,11 +287,18 @@ def _block(value: object, indent: int) -> list[str]:
 
 def calibrated_task_text(task: Task, cal: Calibration, source: str, trials: str,
                          profile: str = PROFILE, notes: Sequence[str] = ()) -> str:
-    """A copy of ``task`` as YAML with ``cal``'s thresholds as
-    profile ``profile`` (its default profile) and, if proposed, its contact force; the other
-    profiles are kept. ``source`` names the task file it was made from, ``trials`` the
-    calibration trials (both go into comments and the profile's description); ``notes``:
-    comment lines after the head (e.g. the check's table)."""
+    """A copy of ``task`` as YAML with ``cal``'s thresholds as a profile (its default one)
+    and, if proposed, its contact force; the other profiles are kept.
+
+    Args:
+        task: the task.
+        cal: the calibration.
+        source: names the task file it was made from (in comments and the profile's
+            description).
+        trials: names the calibration trials (likewise).
+        profile: the new profile's name.
+        notes: comment lines after the head (e.g. the check's table).
+    """
     rule_doc = {"shares": "each threshold at the |slope| quantile that gives its label class "
                           "the share of the segments' time it has in the HIRO online profile",
                 "scale": "the HIRO online ladder (70:46:23:1) times one factor per axis, "

@@ -117,9 +117,18 @@ def pair_primitives(prims: list[Primitive], cfg: Mapping[str, Any]) -> list[Moti
 
 def walk_pairs(prims: list[Primitive], cfg: Mapping[str, Any], start: int = 0,
                stop: int | None = None) -> tuple[list[MotionComposite], int]:
-    """The pairing walk from primitive ``start``: its MCs and where it stopped. With
-    ``stop`` it takes only the steps that read no primitive at or after ``stop`` (so they
-    stay the same whatever follows ``prims[:stop]``)."""
+    """The pairing walk over the cleaned primitives.
+
+    Args:
+        prims: the cleaned primitives.
+        cfg: the profile's motion-composite settings.
+        start: the primitive the walk starts at.
+        stop: take only the steps that read no primitive at or after this one (so they stay
+            the same whatever follows ``prims[:stop]``); None: walk to the end.
+
+    Returns:
+        The walk's MCs and the primitive where it stopped.
+    """
     out: list[MotionComposite] = []
     idx, n = start, len(prims)
     while idx < n and (stop is None or idx + 1 < stop):

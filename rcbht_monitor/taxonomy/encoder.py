@@ -336,8 +336,18 @@ def build_encoding(raw: dict[str, list[Primitive]], thresholds: dict[str, tuple]
     """Every layer above the raw segments (labelled per axis), and the HLB vector.
 
     The streaming encoder's snapshot and the online composer node both end here, so they
-    cannot disagree. The composer passes what it has ``settled`` of each axis (updated
-    here) and how many of each axis's rows are closed segments (``n_final``).
+    cannot disagree.
+
+    Args:
+        raw: the raw segments per axis.
+        thresholds: each axis's labelling thresholds.
+        states: ``(name, start time)`` of each state entered.
+        n: the samples encoded.
+        t_first, t_last: the first and the last sample's time.
+        config: the taxonomy.
+        finished: the trial has ended (else a snapshot of one going on).
+        settled: what the composer has settled of each axis (updated here).
+        n_final: how many of each axis's rows are closed segments (with ``settled``).
     """
     cfg = config
     sd = state_vector(states, t_first, t_last, n)

@@ -55,10 +55,17 @@ class Primitive:
 def chunk_stats(ts: Sequence, ys: Sequence, maximum, minimum) -> tuple:
     """Sums of one chunk of ``W`` samples, relative to the chunk's first time.
 
-    ``ts``/``ys`` are ``W`` columns, each a float or an array (one entry per chunk and axis).
     The same expression order serves scalars and numpy arrays, so online (sample by sample)
     and offline (blocks) encodings are bit-identical.
-    Returns ``(t_first, t_last, st, stt, sy, syy, sty, ymax, ymin, y_last)``.
+
+    Args:
+        ts, ys: ``W`` columns of times and values, each a float or an array (one entry per
+            chunk and axis).
+        maximum, minimum: the max and min of two such columns (``max``/``min`` for floats,
+            ``numpy.maximum``/``numpy.minimum`` for arrays).
+
+    Returns:
+        ``(t_first, t_last, st, stt, sy, syy, sty, ymax, ymin, y_last)``.
     """
     t0 = ts[0]
     dts = [t - t0 for t in ts]
@@ -344,14 +351,19 @@ def clean_primitives(raw: list[Primitive], amp_window: Sequence[float],
 def settled_rows(rows: list[Primitive], n_final: int, amp_window: Sequence[float],
                  dur_window: Sequence[float]) -> int:
     """The largest ``j`` such that cleaning ``rows`` gives ``clean(rows[:j]) +
-    clean(rows[j:])`` whatever rows come after the first ``n_final`` (which never change);
-    0 if there is none.
+    clean(rows[j:])`` whatever rows come after the first ``n_final``; 0 if there is none.
 
     A split at the start ``j`` of a label run holds when the run before it is not merged
     with the run at ``j`` by the duration pass. That needs both runs complete: they end
     before the last of the ``n_final`` rows (whose run may still grow). Whether a run
     absorbs its right neighbour depends only on the two and on whether it was itself
-    absorbed, so the flags are settled from the left."""
+    absorbed, so the flags are settled from the left.
+
+    Args:
+        rows: the labelled segments.
+        n_final: how many of them are closed (they never change).
+        amp_window, dur_window: the clean-up's amplitude and duration windows.
+    """
     starts = [k for k in range(n_final) if k == 0 or rows[k].label != rows[k - 1].label]
     runs = [merge_label_runs(rows[a:b])[0] for a, b in zip(starts, starts[1:])]
     best, absorbed = 0, False

@@ -33,9 +33,15 @@ class SettledAxis:
 
     def advance(self, rows: list[Primitive], n_final: int, thresholds: tuple,
                 prim_cfg: Mapping[str, Any], mc_cfg: Mapping[str, Any]) -> None:
-        """Settle what the first ``n_final`` of ``rows`` (labelled segments that never
-        change, labelled with ``thresholds``) fix for good. Called when idle, it takes that
-        work off the path of the next snapshot."""
+        """Settle what the closed segments fix for good. Called when idle, it takes that
+        work off the path of the next snapshot.
+
+        Args:
+            rows: the axis's labelled segments.
+            n_final: how many of them are closed (they never change).
+            thresholds: the labelling thresholds they were labelled with.
+            prim_cfg, mc_cfg: the profile's primitive and motion-composite settings.
+        """
         if not self._valid(n_final, thresholds):
             self._restart(thresholds)
         amp, dur = prim_cfg["merge_amp_ratio"], prim_cfg["merge_dur_ratio"]
@@ -55,10 +61,13 @@ class SettledAxis:
     def lower_layers(self, rows: list[Primitive], n_final: int, thresholds: tuple,
                      prim_cfg: Mapping[str, Any], mc_cfg: Mapping[str, Any]
                      ) -> tuple[list[Primitive], list[MotionComposite]]:
-        """The cleaned primitives and the paired MCs of ``rows`` (labelled with
-        ``thresholds``; the first ``n_final`` are closed segments), from what is settled
-        plus the rows after it. The MCs are new objects (the clean-up modifies them); the
-        primitives are shared with later calls (read only)."""
+        """The cleaned primitives and the paired MCs of ``rows``, from what is settled plus
+        the rows after it. The MCs are new objects (the clean-up modifies them); the
+        primitives are shared with later calls (read only).
+
+        Args:
+            rows, n_final, thresholds, prim_cfg, mc_cfg: as :meth:`advance`.
+        """
         if not self._valid(n_final, thresholds):
             return SettledAxis(thresholds).lower_layers(rows, 0, thresholds, prim_cfg, mc_cfg)
         amp, dur = prim_cfg["merge_amp_ratio"], prim_cfg["merge_dur_ratio"]
