@@ -13,6 +13,14 @@ __all__ = ["_config", "_load", "build_parser", "main"]
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one ``rcbht`` command.
+
+    Args:
+        argv: the command line after ``rcbht`` (None: ``sys.argv[1:]``).
+
+    Returns:
+        The exit code: 0, or 2 for an input error (printed as ``rcbht CMD: error: ...``).
+    """
     args = build_parser().parse_args(argv)
     _warn.verbose = args.verbose
     try:
