@@ -1,4 +1,4 @@
-"""Validation of ``rcbht calibrate`` (issue #17 item 3) on the HIRO dev trials, where the
+"""Validation of ``rcbht calibrate`` on the HIRO dev trials, where the
 answer is known: the published thresholds, and forces scaled by a known factor.
 
     python benchmarks/calibration.py [DATA] [--rule shares|scale] [--repeats 5]

@@ -1,4 +1,4 @@
-"""A sensor slower than the HIRO task's period (issue #32 item 3): a user with a 100 Hz sensor
+"""A sensor slower than the HIRO task's period: a user with a 100 Hz sensor
 copies config/tasks/hiro_snap.yaml with ``sample_period: 0.01`` and trains on their own
 trials. Here their trials are the dev trials as a 100 Hz sensor records them
 (:func:`rcbht_monitor.io.synthetic.at_rate`, with its per-sample noise of 0.02 N /

@@ -1,4 +1,4 @@
-"""The uncertain share against the false alarms for other decision settings (issue #18):
+"""The uncertain share against the false alarms for other decision settings:
 ``NOVELTY_QUANTILE`` x ``MIN_CONFIDENCE``, out of fold, with the operator protocol's folds
 (`rcbht evaluate --protocol operator`: stratified 5-fold CV per domain and leave one SIM
 session out, repeat ``r`` seeded ``r``). Each fold's models (checkpoint classifiers, anytime

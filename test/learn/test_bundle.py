@@ -59,7 +59,7 @@ def _rewrite(src, dst, meta=None, arrays=None, drop=()):
 @pytest.mark.slow
 def test_bundle_round_trip_and_predict(small_set, bundle_file):
     bundle = load_bundle(bundle_file)
-    # few failures reach insertion and mating: they decide success-only (issue #29)
+    # few failures reach insertion and mating: they decide success-only
     assert bundle.meta["format"] == (FORMAT_SUCCESS_ONLY if bundle.success_only else FORMAT)
     assert bundle.meta["taxonomy_profile"] == "online"
     assert set(bundle.meta["checkpoints"]) == {"approach", "rotation", "insertion", "mating",
