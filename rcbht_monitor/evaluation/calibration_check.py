@@ -11,14 +11,14 @@ figures are the operator's, of the latched alarm of each held-out trial: false a
 successes, failures alarmed, the uncertain share of the checkpoint verdicts, and their
 balanced accuracy.
 
-One such CV moves by a trial or two with any change of the thresholds (a proposal equal to
-the given thresholds within 2 % differed by one false alarm on 128 dev trials), so two
-candidates are compared paired, on the same trials (:func:`compare`): the one with fewer
-wrong trials (a false alarm or a missed failure) is better only when an exact sign test on
-the trials where they differ says so (p < :data:`ALPHA`); when their errors do not differ so,
-the one with fewer uncertain checkpoint verdicts per trial, by the same test (the trial is
-the unit: a trial's verdicts are not independent). The proposal is
-recommended unless another candidate is better than it (:func:`best`).
+One such CV moves by a trial or two with any change of the thresholds, even for a proposal
+all but equal to the given ones, so two candidates are compared paired, on the same trials
+(:func:`compare`): the one with fewer wrong trials (a false alarm or a missed failure) is
+better only when an exact sign test on the trials where they differ says so (p <
+:data:`ALPHA`); when their errors do not differ so, the one with fewer uncertain checkpoint
+verdicts per trial, by the same test (the trial is the unit: a trial's verdicts are not
+independent). The proposal is recommended unless another candidate is better than it
+(:func:`best`).
 """
 
 from __future__ import annotations

@@ -77,8 +77,8 @@ HIRO_SHARES: dict[str, tuple[float, float, float, float]] = {
 HIRO_CONTACT_SHARE = 0.07711
 MIN_SEGMENTS = 50  # per axis: fewer slopes give no usable upper quantiles
 # the scale rule's factor comes from the upper thresholds (pimp, bpos, mpos) only: spos sits in
-# the noise floor (HIRO: 26-76 % of the time at or above it), where a noisier sensor's slopes
-# move its quantile up (module doc)
+# the noise floor (HIRO_SHARES' last column), where a noisier sensor's slopes move its
+# quantile up (module doc)
 SCALE_FROM = 3
 
 
