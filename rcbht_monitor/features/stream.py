@@ -74,13 +74,20 @@ def grid_prefixes(t: np.ndarray, period: float = EVAL_PERIOD) -> tuple[np.ndarra
 
 def walk(trial: Trial, cfg: TaxonomyConfig, period: float | None = None,
          checkpoints: bool = True) -> Iterator[tuple[str, object, int, Encoding]]:
-    """Snapshots of one encoder fed ``trial``'s samples in order.
+    """Snapshots of one encoder fed ``trial``'s samples in order, in sample order (a grid
+    prefix before a checkpoint of the same sample count). A checkpoint's encoding equals the
+    offline encoding of its prefix.
 
-    Yields ``("prefix", grid time, samples, encoding)`` at every grid time (with ``period``)
-    and, with ``checkpoints``, ``("checkpoint", Checkpoint, samples, encoding)`` at the end of
-    every reached state and at ``end``, in sample order (a grid prefix before a checkpoint of
-    the same sample count). A checkpoint's encoding equals the offline encoding of its prefix.
-    The trial is brought to the task's sample period first (:func:`at_period`).
+    Args:
+        trial: the trial, brought to the task's sample period first (:func:`at_period`).
+        cfg: the taxonomy.
+        period: the grid's period (s); None: no grid prefixes.
+        checkpoints: also the checkpoints.
+
+    Yields:
+        ``("prefix", grid time, samples, encoding)`` at every grid time and
+        ``("checkpoint", Checkpoint, samples, encoding)`` at the end of every reached state
+        and at ``end``.
     """
     trial = at_period(trial, cfg.task.sample_period)
     t, w = trial.t, trial.wrench

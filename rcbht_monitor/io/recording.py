@@ -127,8 +127,14 @@ class TrialRecorder:
 
     # ------------------------------------------------------------------ messages
     def take(self, kind: int, log_ns: int, data: bytes, text: str | None = None) -> None:
-        """A message as received: ``kind`` :data:`STATE` (with its ``text``) or
-        :data:`WRENCH`, its publication time ``log_ns`` and its serialised bytes."""
+        """A message as received.
+
+        Args:
+            kind: :data:`STATE` or :data:`WRENCH`.
+            log_ns: its publication time (ns).
+            data: its serialised bytes.
+            text: a state message's text.
+        """
         now = self.clock()
         self.seq += 1
         heapq.heappush(self.held, (log_ns, kind, self.seq, now, data, text))
