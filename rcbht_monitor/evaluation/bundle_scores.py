@@ -43,7 +43,7 @@ def binary_scores(pairs: Sequence[tuple[int, int]]) -> dict[str, Any]:
     return {"n": n, "success": n - fail, "failure": fail,
             "accuracy": share(sum(y == p for y, p in pairs), n, SHARE_DIGITS),
             "balanced_accuracy": share(sum(recall.values()), len(recall), SHARE_DIGITS),
-            **{name: share(recall[name], 1, SHARE_DIGITS) if name in recall else None
+            **{name: round(recall[name], SHARE_DIGITS) if name in recall else None
                for name in counts}}
 
 
