@@ -79,8 +79,15 @@ def latched_alarms(rows: Sequence[tuple[int, Verdicts]]) -> dict[str, dict[str, 
 def trial_record(et: EncodedTrial, label: int, verdicts: Verdicts,
                  cfg: TaxonomyConfig | None = None) -> TrialRecord:
     """A trial's verdicts as an operator-level record: each checkpoint verdict at its last
-    sample, the alarm at its ``t`` (s from the first sample), first contact (as the
-    monitor finds it with ``cfg``'s task; None: the default task's)."""
+    sample, the alarm at its ``t`` (s from the first sample), first contact as the monitor
+    finds it.
+
+    Args:
+        et: the encoded trial.
+        label: its label (1 = failure).
+        verdicts: its verdicts (:func:`bundle_verdicts`).
+        cfg: the taxonomy whose task finds the contact (None: the default task's).
+    """
     from rcbht_monitor.features.labels import domain_of
     from rcbht_monitor.features.prefix import trial_contact
     from rcbht_monitor.taxonomy.config import load_config

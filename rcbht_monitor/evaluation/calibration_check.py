@@ -232,8 +232,13 @@ def best(rows: Sequence[Row], alpha: float = ALPHA) -> Row:
 
 
 def table(rows: Sequence[Row], folds: int, given: str) -> list[str]:
-    """The check's table and verdict, line by line (``given``: what the given thresholds
-    are, e.g. ``profile 'online' of hiro_snap.yaml``)."""
+    """The check's table and verdict, line by line.
+
+    Args:
+        rows: the candidates' rows (:func:`check`).
+        folds: the CV's folds, as the table states them.
+        given: what the given thresholds are, e.g. ``profile 'online' of hiro_snap.yaml``.
+    """
     r0 = rows[0]
     lines = [f"check: {folds}-fold stratified CV by trial on {r0.successes} successes and "
              f"{r0.failures} failures (out of fold; the latched alarm of the checkpoint "

@@ -79,11 +79,19 @@ def success_trials(trials: Sequence[Trial], cfg: TaxonomyConfig) -> list[Trial]:
 
 def propose(measures: Sequence[TrialMeasures], cfg: TaxonomyConfig,
             rule: str = DEFAULT_RULE) -> Calibration:
-    """The thresholds (and contact force) ``rule`` proposes from the measures of success
-    trials, each label class at its HIRO share of the segments' time (not of their count:
-    sensor noise splits a quiet stretch into many short segments of small slopes, which
-    would pull every count quantile down; the time they cover stays the same). Raises as
-    :func:`~rcbht_monitor.taxonomy.calibration.calibrate`."""
+    """The thresholds (and contact force) a rule proposes, each label class at its HIRO
+    share of the segments' time (not of their count: sensor noise splits a quiet stretch
+    into many short segments of small slopes, which would pull every count quantile down;
+    the time they cover stays the same).
+
+    Args:
+        measures: the measures of the success trials.
+        cfg: the taxonomy whose axes are calibrated.
+        rule: the thresholds' rule (:data:`~rcbht_monitor.taxonomy.calibration.RULES`).
+
+    Raises:
+        ValueError, CalibrationError: as :func:`~rcbht_monitor.taxonomy.calibration.calibrate`.
+    """
     return calibrate(pool([m.slopes for m in measures], cfg.axes), rule,
                      contact_peaks=[m.contact_peak for m in measures],
                      durations=pool([m.durations for m in measures], cfg.axes))

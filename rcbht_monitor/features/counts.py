@@ -142,9 +142,18 @@ class FeatureSpec:
 
 def window_counts(enc: Encoding, layers: Iterable[str], w0: list[float], w1: list[float]
                   ) -> tuple[dict[str, list[list[list[int]]]], list[list[float]]]:
-    """Label counts of ``layers`` (``[layer][window][axis][label]``) and the segments' signal
-    range (``[axis][window]``) in the windows ``[w0[k], w1[k]]``, every axis's rows counted
-    in all windows at once (compiled loops: :mod:`~.taxonomy.windows`)."""
+    """Label counts and signal range in many windows, every axis's rows counted in all
+    windows at once (compiled loops: :mod:`~.taxonomy.windows`).
+
+    Args:
+        enc: the encoding.
+        layers: the layers counted.
+        w0, w1: the windows' start and end times: window ``k`` is ``[w0[k], w1[k]]``.
+
+    Returns:
+        The label counts of ``layers`` (``[layer][window][axis][label]``) and the segments'
+        signal range (``[axis][window]``).
+    """
     axes = list(enc.axes.values())
     counts = {}
     for layer in layers:

@@ -55,9 +55,19 @@ def recorded_at(name: str) -> datetime | None:
 
 def sessions(names: Sequence[str], domains: Sequence[str],
              gap_h: float = SESSION_GAP_H) -> list[str | None]:
-    """Each trial's session label (``DOMAIN:`` and the stamp of the session's first trial,
-    e.g. ``SIM:20160729-2221``; an undated bag trial's: ``DOMAIN:<bag>``), or None for
-    another name without a date."""
+    """Each trial's recording session: the dated trials of a domain, in time order, each
+    within ``gap_h`` of the one before it.
+
+    Args:
+        names: the trials' names (the date and time in them).
+        domains: their domains.
+        gap_h: hours; a trial later than this after the one before it starts a new session.
+
+    Returns:
+        Per trial, ``DOMAIN:`` and the stamp of the session's first trial (e.g.
+        ``SIM:20160729-2221``; an undated bag trial's: ``DOMAIN:<bag>``), or None for
+        another name without a date.
+    """
     stamps = [recorded_at(n) for n in names]
     out: list[str | None] = [None] * len(names)
     for dom in sorted(set(domains)):

@@ -392,7 +392,13 @@ def find_trials(root: str | Path) -> tuple[list[Path], list[TrialWarning]]:
 
 def iter_trials(paths: list[str | Path], outcome: str | None = None,
                 report=None) -> Iterator[Trial]:
-    """Load the trials of every path (a trial or a dataset folder); warnings go to ``report``."""
+    """Load the trials of every path.
+
+    Args:
+        paths: trial or dataset folders.
+        outcome: overrides every trial's outcome (None: from the dataset names).
+        report: receives the warnings (None: issued as Python warnings).
+    """
     report = report or (lambda w: _warnings.warn(str(w), stacklevel=3))
     for p in paths:
         folders, skipped = find_trials(p)
