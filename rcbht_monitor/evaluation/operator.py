@@ -216,11 +216,16 @@ def checkpoint_decisions(models: Mapping[str, Any], info: Mapping[str, Mapping[s
 
 
 def anytime_decisions(model: Any, ungated: Any, table: PrefixTable) -> list[Decision]:
-    """The anytime alarm of a trial under a fitted prefix model and its (contact- and
-    novelty-gated) policy, the one the ``ungated`` policy would raise
-    (:data:`ALARM_UNGATED`) and the one of the policy without its novelty gate
-    (:data:`ALARM_NO_NOVELTY`); none, one or more. Each carries its prefix row's novelty
-    (None without a gate)."""
+    """The anytime alarms of a trial, none, one or more: the monitor's, the ungated
+    policy's (:data:`ALARM_UNGATED`) and the one of the policy without its novelty gate
+    (:data:`ALARM_NO_NOVELTY`). Each carries its prefix row's novelty (None without a gate).
+
+    Args:
+        model: the fitted prefix model (:class:`~rcbht_monitor.learn.prefix_model.
+            PrefixModel`) with its contact- and novelty-gated policy.
+        ungated: the ungated policy chosen on the same training trials.
+        table: the trial's prefix table.
+    """
     p = model.p_table(table)
     policy = model.policy
     gate = policy.novelty_gate
@@ -460,7 +465,12 @@ def _parts(records: Sequence[Sequence[Mapping[str, Any]]]) -> dict[str, dict[str
 def operator_thesis(encoded: Sequence[EncodedTrial], tables: Mapping[str, PrefixTable] | None,
                     cfg: TaxonomyConfig, seed: int = 0, search: bool = True) -> dict[str, Any]:
     """The latched alarm on the thesis protocol's fixed SIM test half, every model trained
-    on the whole training half (one repeat)."""
+    on the whole training half (one repeat).
+
+    Args:
+        encoded, tables, cfg, search: as :func:`run_splits`.
+        seed: the split's and the training's seed.
+    """
     from rcbht_monitor.evaluation.protocols import thesis_split
 
     sim = by_domain(encoded).get("SIM") or list(encoded)

@@ -49,8 +49,15 @@ def task(encoded: list[EncodedTrial], checkpoint: str, spec: FeatureSpec, name: 
 
 
 def raw_signal_task(encoded: list[EncodedTrial], checkpoint: str, n_points: int = 50) -> Task:
-    """Rodriguez et al. 2010 style: each axis of the checkpoint's state window (``approach``)
-    or of the whole trial (``end``) resampled to ``n_points``, concatenated."""
+    """The raw-signal baseline task (Rodriguez et al. 2010 style): each axis of the
+    checkpoint's state window (``approach``) or of the whole trial (``end``) resampled,
+    concatenated.
+
+    Args:
+        encoded: the trials.
+        checkpoint: ``approach`` or ``end``.
+        n_points: the samples each axis is resampled to.
+    """
     X, y, ids = [], [], []
     for e in encoded:
         if checkpoint not in e.checkpoints:
@@ -233,7 +240,15 @@ def pattern_cv(encoded: list[EncodedTrial], repeats: int = 5, folds: int = 5,
 
 def cv_protocol(encoded: list[EncodedTrial], repeats: int = 10, seed: int = 0,
                 search: bool = True, progress: Callable = lambda it, **kw: it) -> dict:
-    """Repeated stratified 5-fold CV per domain, SIM→REAL transfer, and the baselines."""
+    """Repeated stratified 5-fold CV per domain, SIM→REAL transfer, and the baselines.
+
+    Args:
+        encoded: the trials.
+        repeats: the CV's repeats.
+        seed: the splits' and the classifiers' seed.
+        search: the SVM hyper-parameters by inner CV (else linear, C=1).
+        progress: a progress bar (``tqdm``-like), advanced by each domain done.
+    """
     make = svm_factory(search)
     domains: dict[str, list[EncodedTrial]] = {}
     for e in encoded:
@@ -290,7 +305,12 @@ def _transfer(train: list[EncodedTrial], test: list[EncodedTrial], make: Factory
 def thesis_protocol(encoded: list[EncodedTrial], repetitions: int = 100, seed: int = 0,
                     search: bool = True, progress: Callable = lambda it, **kw: it) -> dict:
     """The thesis protocol on the SIM trials: early (Approach, primitive labels) and late
-    (whole trial: our per-state layers, and the thesis's LLB counts)."""
+    (whole trial: our per-state layers, and the thesis's LLB counts).
+
+    Args:
+        encoded: the trials (the SIM ones are used).
+        repetitions, seed, search, progress: as :func:`thesis_curves`.
+    """
     sim = [e for e in encoded if domain_of(e.trial.dataset) == "SIM"] or encoded
     specs = _specs(sim)
     first = next(iter(specs))

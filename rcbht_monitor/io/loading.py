@@ -66,6 +66,9 @@ def load_playback(path: str | Path, task: TaskLike = None, wrench_topic: str | N
     """The one trial at ``path`` as a playback (:func:`load_trial_input`); a bag without the
     state topic as one playback of every sample (:func:`~.bags.read_bag`).
 
+    Args:
+        path, task, wrench_topic, state_topic: as :func:`load_trial_input`.
+
     Raises: as :func:`load_trial_input` and :func:`~.bags.read_bag`.
     """
     p = Path(path)
@@ -97,10 +100,18 @@ def load_playbacks(path: str | Path, task: TaskLike = None, wrench_topic: str | 
 
 
 def convert(trial_path: str | Path, out: str | Path, task: TaskLike = None) -> Path:
-    """Write one trial (:func:`load_playback`) as a rosbag2 MCAP bag that ``ros2 bag play``
-    and every command read back with the same task: the task's wrench and state topics
-    (``/wrench``, ``/controller_state`` for the default task), its first end state after
-    the last sample, and ``/rcbht/trial``; stamps are the recorded times.
+    """Write one trial as a rosbag2 MCAP bag that ``ros2 bag play`` and every command read
+    back with the same task: the task's wrench and state topics (``/wrench``,
+    ``/controller_state`` for the default task), its first end state after the last sample,
+    and ``/rcbht/trial``; stamps are the recorded times.
+
+    Args:
+        trial_path: the trial (:func:`load_playback`).
+        out: the bag folder to create.
+        task: the task (None: the default task).
+
+    Returns:
+        The bag's path.
 
     Raises: as :func:`load_playback` and :func:`~.bags.write_bag`.
     """

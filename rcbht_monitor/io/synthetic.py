@@ -216,9 +216,14 @@ PRESS_FIT_SCALE = 10.0  # its forces and moments, relative to the HIRO-like tria
 
 def press_fit_trial(kind: str = "success", seed: int = 0, rate: float = 1000.0) -> Trial:
     """A trial of the synthetic ``press_fit_demo`` task (config/tasks/press_fit_demo.yaml):
-    :func:`synthetic_trial` ten times stronger, recorded at ``rate`` Hz (:func:`at_rate`,
+    :func:`synthetic_trial` ten times stronger, recorded at another rate (:func:`at_rate`,
     noise scaled alike), with the task's states: a success runs Reach, PressFit (the spike
     when the part seats) and Release; a failure jams in PressFit soon after the contact.
+
+    Args:
+        kind: ``success`` or ``failure``.
+        seed: the trial's seed.
+        rate: the sensor's rate (Hz).
     """
     base = synthetic_trial(kind, seed)
     scaled = Trial(base.name, base.dataset, None, base.t, base.wrench * PRESS_FIT_SCALE,
