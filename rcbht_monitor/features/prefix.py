@@ -293,7 +293,14 @@ def table_of(trial: Trial, cfg: TaxonomyConfig, period: float,
 
 def prefix_table(trial: Trial, cfg: TaxonomyConfig, period: float = EVAL_PERIOD,
                  cache_dir: str | Path | None = DEFAULT_CACHE) -> PrefixTable:
-    """The :class:`PrefixTable` of a trial (streamed snapshots), cached on disk by content."""
+    """The :class:`PrefixTable` of a trial (streamed snapshots), cached on disk by content.
+
+    Args:
+        trial: the trial.
+        cfg: the taxonomy.
+        period: the grid's period (s).
+        cache_dir: where the table is cached (None: not cached).
+    """
     path = None
     if cache_dir is not None:
         path = Path(cache_dir) / f"{_cache_key(trial, cfg, period)}.npz"

@@ -7,8 +7,8 @@ out of training. Before contact the part is still in free motion and the force s
 failing trial is physically the same as that of a succeeding one: labelling those prefixes
 "failure" would only teach the model recording differences between the datasets (start
 transient, sensor offset) and make it alarm on successes that share them. A failure with no
-contact at all contributes nothing. (2 N: the SIM approach drifts by less than 0.3 N, the REAL
-one by up to 1.7 N before contact, and contact forces reach 10-60 N.)
+contact at all contributes nothing. (The task's ``contact_force`` lies above the drift of the
+approach before contact and well below the contact forces.)
 
 **Model.** Standardised features, a class-balanced L2 logistic regression, and a Platt
 sigmoid (class-balanced) fitted on out-of-fold decision values of an inner 3-fold split *by
@@ -92,7 +92,15 @@ def _fit_scorer(tables: Sequence[PrefixTable], seed: int, max_rows: int) -> Pipe
 
 
 class PrefixModel:
-    """Scores a prefix: ``p_failure`` of the trial so far, plus its default alarm policy."""
+    """Scores a prefix: ``p_failure`` of the trial so far, plus its default alarm policy.
+
+    Args:
+        seed: the inner split's and the subsampling's seed.
+        max_rows: training rows at the most (subsampled above).
+        profile, eval_period: the taxonomy profile and the grid's period (s) the tables are
+            made with, recorded in the scorer.
+        novelty_gate: fit the policy's novelty gate.
+    """
 
     def __init__(self, seed: int = 0, max_rows: int = MAX_ROWS, profile: str = "online",
                  eval_period: float = EVAL_PERIOD, novelty_gate: bool = True) -> None:
