@@ -19,9 +19,9 @@ segment, motion-composite and low-level-behaviour layers per axis over three win
 plus the signal range (max - min of the segment lines) per axis in each window, the current
 state one-hot, and ``log(1 + time in the current state)``. The first ``warmup`` seconds (0.5
 s) of a trial are outside every window (elements overlapping them only partly still count):
-the SIM sensor starts with a 0.2 s ramp from 0 to ~2.5 N in the successes and in about half
-of the failures but not in the others, a recording artefact that would otherwise separate the
-classes before anything has happened.
+the SIM sensor starts with a short ramp from 0 in the successes and in some of the failures
+but not in the others, a recording artefact that would otherwise separate the classes before
+anything has happened.
 
 **First contact** (:func:`first_contact`): the first sample, after the warm-up, where the
 50 ms causal moving mean of ``|F|`` differs by more than the task's ``contact_force`` (HIRO:

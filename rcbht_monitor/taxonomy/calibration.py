@@ -26,7 +26,7 @@ dev successes: :data:`HIRO_SHARES`):
 
 **Why time, not count.** Sensor noise splits a quiet stretch into many short segments with
 small noise slopes (a 500 Hz or 1 kHz sensor averaged to the task's period still leaves
-~0.01 N per sample, and the segmenter closes a window whenever R² drops); counted, those
+noise on every sample, and the segmenter closes a window whenever R² drops); counted, those
 segments dilute every share and pull every threshold down (the fixed point's cut-off, which
 follows the thresholds, then lets even more noise segments through). The time they cover is
 the quiet stretch's, noisy or not. Where the noise is large against the signal (a sensor
