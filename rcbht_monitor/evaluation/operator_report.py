@@ -149,7 +149,12 @@ def _boundary(res: Mapping[str, Any]) -> list[str]:
 
 
 def operator_lines(metrics: Mapping[str, Any], out: Path) -> list[str]:
-    """The operator-level sections of report.md (and their figures in ``out``)."""
+    """The operator-level sections of report.md.
+
+    Args:
+        metrics: the protocols' metrics (those of the operator-level protocols are used).
+        out: the report's folder, where their figures are written.
+    """
     if not any(k in metrics for k in NAMES):
         return []
     lines = ["## The operator's alarm (latched: first failure verdict or anytime alarm)", "",

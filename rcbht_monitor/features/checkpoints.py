@@ -23,8 +23,13 @@ from rcbht_monitor.taxonomy.config import TaxonomyConfig
 
 def checkpoint_summary(enc, pattern) -> dict[str, Any]:
     """Everything a bundle needs to decide at a checkpoint, as JSON types: the label-count
-    summary plus the failure-pattern features (the online composer sends exactly this; its
-    ``pattern`` None means: those of the trial run's previous summary)."""
+    summary plus the failure-pattern features (the online composer sends exactly this).
+
+    Args:
+        enc: the checkpoint's (prefix) encoding.
+        pattern: the failure-pattern features (None, from the composer: those of the trial
+            run's previous summary).
+    """
     return {**summarise(enc),
             "pattern": None if pattern is None else [float(v) for v in pattern]}
 

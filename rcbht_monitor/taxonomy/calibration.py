@@ -114,8 +114,12 @@ class Calibration:
 def trial_segments(t: np.ndarray, wrench: np.ndarray, cfg: TaxonomyConfig
                    ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """The slopes and durations (s) of a trial's raw segments per axis (the whole trial;
-    independent of the profile's thresholds, see the module doc). ``t`` should be at the
-    task's period."""
+    independent of the profile's thresholds, see the module doc).
+
+    Args:
+        t, wrench: the trial's samples, at the task's period.
+        cfg: the taxonomy whose profile segments them.
+    """
     enc = Encoder(cfg)
     enc.push_block(t, wrench)
     opened = enc.open_segments()
@@ -146,8 +150,13 @@ def _weights(slopes: np.ndarray, weights: np.ndarray | None) -> np.ndarray:
 
 def exceedance(slopes: np.ndarray, thresholds: Sequence[float],
                weights: np.ndarray | None = None) -> np.ndarray:
-    """The share of ``|slopes|`` (weighted by ``weights``, e.g. the segments' durations;
-    None: counted) at or above each threshold."""
+    """The share of ``|slopes|`` at or above each threshold.
+
+    Args:
+        slopes: the segments' slopes.
+        thresholds: the thresholds.
+        weights: each slope's weight, e.g. its segment's duration (None: counted).
+    """
     mag = np.abs(np.asarray(slopes, float))
     w = _weights(mag, weights)
     total = w.sum()
@@ -157,8 +166,13 @@ def exceedance(slopes: np.ndarray, thresholds: Sequence[float],
 
 def share_thresholds(slopes: np.ndarray, shares: Sequence[float],
                      weights: np.ndarray | None = None) -> np.ndarray:
-    """The ``1 - c`` quantiles of ``|slopes|`` (weighted as :func:`exceedance`) for each
-    share ``c`` (the ``shares`` rule)."""
+    """The ``shares`` rule's thresholds: the ``1 - c`` quantile of ``|slopes|`` for each
+    share ``c``.
+
+    Args:
+        slopes, weights: as :func:`exceedance`.
+        shares: the shares ``c``.
+    """
     mag = np.abs(np.asarray(slopes, float))
     w = _weights(mag, weights)
     if weights is None:
@@ -171,7 +185,14 @@ def share_thresholds(slopes: np.ndarray, shares: Sequence[float],
 
 def axis_thresholds(slopes: np.ndarray, rule: str, shares: Sequence[float],
                     ladder: Sequence[float], weights: np.ndarray | None = None) -> np.ndarray:
-    """One axis's thresholds by ``rule`` (module doc), not yet checked."""
+    """One axis's thresholds by a rule (module doc), not yet checked.
+
+    Args:
+        slopes, weights: as :func:`exceedance`.
+        rule: one of :data:`RULES`.
+        shares: the axis's reference shares.
+        ladder: the axis's reference thresholds (the ``scale`` rule scales them).
+    """
     q = share_thresholds(slopes, shares, weights)
     if rule == "shares":
         return q
@@ -380,6 +401,10 @@ def write_calibrated_task(out: Path, task: Task, cal: Calibration, source: str,
                           trials: str, notes: Sequence[str] = ()) -> None:
     """Write :func:`calibrated_task_text` to ``out`` only once it loads as every command and
     node will read it (else nothing is written).
+
+    Args:
+        out: the task file to write.
+        task, cal, source, trials, notes: as :func:`calibrated_task_text`.
 
     Raises:
         TaskError, ValueError: the calibrated task does not load.

@@ -109,8 +109,11 @@ def _constants(path: str) -> dict[str, Any]:
 
 def load_config(profile: str | None = None, task: str | Path | Task | None = None
                 ) -> TaxonomyConfig:
-    """The taxonomy constants with the task's named threshold profile (default: the task's
-    ``default_profile``); ``task`` a task file or :class:`~.task.Task` (None: the default).
+    """The taxonomy constants with one of the task's threshold profiles.
+
+    Args:
+        profile: the profile's name (None: the task's ``default_profile``).
+        task: a task file or :class:`~.task.Task` (None: the default task).
 
     Raises:
         TaskError: the task has no such profile, or a profile lacks an axis.

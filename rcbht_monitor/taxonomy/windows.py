@@ -35,8 +35,14 @@ def _add(label: str, s: float, e: float, columns: dict[str, int], w0: list[float
 
 def count_primitives(rows: list[Primitive], columns: dict[str, int], w0: list[float],
                      w1: list[float], out: list[list[int]]) -> None:
-    """Add each row (segment or primitive) to ``out[k][column of its label]`` of every
-    window ``k`` it counts in (labels not in ``columns`` are not counted)."""
+    """Add each row to the counts of every window it counts in.
+
+    Args:
+        rows: the segments or primitives.
+        columns: each counted label's column (labels not in it are not counted).
+        w0, w1: the windows' start and end times: window ``k`` is ``[w0[k], w1[k]]``.
+        out: the counts, ``out[k][column]`` of window ``k`` (added to).
+    """
     for p in rows:
         _add(p.label, p.t_start, p.t_end, columns, w0, w1, out)
 
