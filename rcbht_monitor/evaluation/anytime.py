@@ -1,6 +1,6 @@
 """The anytime protocol: repeated stratified 5-fold CV by trial of the prefix model and its
 alarm policy, per domain (the scored trial is never in its model's training set), the contact
-ceiling, the targets, and the report.
+ceiling and the targets; :mod:`.anytime_report` writes the report.
 
 Domains (:func:`split_domains`): when every trial comes from a HIRO dataset (``SIM_*`` /
 ``REAL_*`` names), SIM and REAL separately, as the HIRO results are reported; any other input
@@ -10,8 +10,9 @@ first-contact force (``contact_force``) are the task's.
 The grid and the prefix features are :mod:`rcbht_monitor.features.prefix`, the model
 :mod:`rcbht_monitor.learn.prefix_model`, the policies :mod:`rcbht_monitor.learn.policy`: the
 shipped contact-gated, per-state one (what the monitor runs) and, for comparison on the same
-models and folds, the ungated k-of-threshold one (shipped up to bundle format
-``rcbht.model/3``)."""
+models and folds, the ungated k-of-threshold one
+(:class:`~rcbht_monitor.learn.policy.AlarmPolicy`) and the shipped one without its novelty
+gate."""
 
 from __future__ import annotations
 
@@ -25,6 +26,7 @@ from typing import Any
 import numpy as np
 from sklearn.model_selection import StratifiedKFold
 
+from rcbht_monitor.evaluation.formatting import finite, quantile, share
 from rcbht_monitor.features.labels import DOMAINS, domain_of, label_of
 from rcbht_monitor.features.prefix import (
     DEFAULT_CACHE,
@@ -66,19 +68,6 @@ STATED = (("SIM median delay after first contact (stated)", "SIM", "delay_contac
           ("REAL median delay after first contact (stated)", "REAL", "delay_contact/median"))
 MIN_PER_CLASS = 2  # trials of each class a domain needs (stratified CV: two folds at least)
 SINGLE_DOMAIN = "all"  # the one domain of inputs that are not all HIRO datasets (default name)
-
-
-def _finite(v: float) -> float | None:
-    return float(v) if v is not None and math.isfinite(v) else None
-
-
-def _q(v: Sequence[float], q: float) -> float | None:
-    """Quantile with misses as +inf (None when it lands on a miss or there is no value)."""
-    if not len(v):
-        return None
-    big = 1e300  # a miss, finite: inf would turn "lands exactly next to a miss" into nan
-    x = float(np.quantile(np.minimum(np.asarray(v, float), big), q))
-    return None if x >= big / 10 else x
 
 
 Policy = AlarmPolicy | ContactStatePolicy
@@ -139,9 +128,9 @@ def _summary(results: list[dict]) -> dict:
     fail = [r for r in results if r["label"] == 1]
     out: dict[str, Any] = {"successes": len(succ), "failures": len(fail)}
     out["false_alarms"] = sum(r["alarm"] for r in succ)
-    out["false_alarm_rate"] = out["false_alarms"] / len(succ) if succ else None
+    out["false_alarm_rate"] = share(out["false_alarms"], len(succ))
     out["alarmed"] = sum(r["alarm"] for r in fail)
-    out["alarmed_share"] = out["alarmed"] / len(fail) if fail else None
+    out["alarmed_share"] = share(out["alarmed"], len(fail))
     with_contact = [r for r in fail if r["contact"] is not None]
     out["failures_with_contact"] = len(with_contact)
     pre = [r for r in with_contact if r["alarm"] and r["delay_contact"] < 0]
@@ -149,17 +138,17 @@ def _summary(results: list[dict]) -> dict:
     able = [r for r in fail if r["alarmable"]]
     out["alarmable"] = len(able)
     out["alarmed_of_alarmable"] = sum(r["alarm"] for r in able)
-    out["alarmable_share"] = out["alarmed_of_alarmable"] / len(able) if able else None
+    out["alarmable_share"] = share(out["alarmed_of_alarmable"], len(able))
     missed = [r.get("miss_reason") for r in able if not r["alarm"]]
     out["alarmable_missed_by_reason"] = {m: missed.count(m) for m in MISS_REASONS}
-    out["alarmable_delay_contact_median"] = _q(
+    out["alarmable_delay_contact_median"] = quantile(
         [r["delay_contact"] if r["alarm"] else math.inf for r in able], 0.5)
     for key in ("delay_start", "delay_contact", "fraction"):
         pool = with_contact if key == "delay_contact" else fail
         allv = [r[key] if r["alarm"] else math.inf for r in pool]
         hit = [r[key] for r in pool if r["alarm"]]
-        out[key] = {"median": _q(allv, 0.5), "p90": _q(allv, 0.9),
-                    "median_alarmed": _q(hit, 0.5), "p90_alarmed": _q(hit, 0.9)}
+        out[key] = {"median": quantile(allv, 0.5), "p90": quantile(allv, 0.9),
+                    "median_alarmed": quantile(hit, 0.5), "p90_alarmed": quantile(hit, 0.9)}
     return out
 
 
@@ -206,7 +195,13 @@ def domain_protocol(tables: Sequence[PrefixTable], repeats: int, seed: int = 0,
                     folds: int = 5, max_rows: int = MAX_ROWS,
                     progress: Callable = lambda it, **kw: it) -> dict:
     """Repeated stratified k-fold CV of the prefix model + its (contact-gated) policy on one
-    domain's tables; the ungated policy chosen on the same out-of-fold p, for comparison."""
+    domain's tables; the ungated policy chosen on the same out-of-fold p, for comparison.
+
+    Args:
+        tables: the domain's prefix tables.
+        repeats, seed, folds, max_rows: as :func:`anytime_protocol`.
+        progress: wraps the repeats for a progress bar (``tqdm``-like).
+    """
     tables = list(tables)
     y = np.array([tb.label for tb in tables])
     k = min(folds, int(np.bincount(y, minlength=2).min()))
@@ -285,7 +280,7 @@ def domain_protocol(tables: Sequence[PrefixTable], repeats: int, seed: int = 0,
                 tb.contact is not None and bool((tb.times >= tb.contact).any())
                 for tb in tables if tb.label),
             "contact_ceiling": contact_ceiling(tables),
-            "median_contact_s": _finite(float(np.median(
+            "median_contact_s": finite(float(np.median(
                 [tb.contact - tb.t0 for tb in tables if tb.contact is not None]))) if any(
                 tb.contact is not None for tb in tables) else None,
             "median_duration_s": {c: float(np.median([tb.duration for tb in tables
@@ -314,9 +309,18 @@ FASTER_GRIDS = (0.1, 0.05, 0.02)  # s: the contact ceiling on a grid this fine
 def contact_ceiling(tables: Sequence[PrefixTable], short: float = 0.3) -> dict:
     """What an alarm that waits for evidence of contact can reach on the failure trials: an
     oracle alarming at the first grid evaluation at or after first contact. Its alarmed share
-    and median alarm time / trial duration bound every such detector; also the share of
-    failures whose contact comes after half the trial and whose recording ends within
-    ``short`` s of contact (misses count as +inf in the median, as in the summary)."""
+    and median alarm time / trial duration bound every such detector (misses count as +inf
+    in the median, as in the summary).
+
+    Args:
+        tables: the prefix tables (the failures' are used).
+        short: s after contact: a recording that ends within it counts as ending soon.
+
+    Returns:
+        The oracle's figures, also on the finer grids (:data:`FASTER_GRIDS`), and the
+        shares of failures whose contact comes after half the trial and whose recording
+        ends within ``short`` s of contact.
+    """
     fail = [tb for tb in tables if tb.label == 1]
     touched = [tb for tb in fail if tb.contact is not None]
     frac = []
@@ -324,17 +328,17 @@ def contact_ceiling(tables: Sequence[PrefixTable], short: float = 0.3) -> dict:
         after = tb.times >= tb.contact if tb.contact is not None else np.zeros(0, bool)
         frac.append((tb.times[int(np.argmax(after))] - tb.t0) / tb.duration if after.any()
                     else math.inf)
-    share = (lambda xs: float(np.mean(xs)) if len(xs) else None)  # noqa: E731
-    faster = {str(p): share([tb.contact is not None and bool(
+    rate = (lambda xs: share(np.count_nonzero(xs), len(xs)))  # noqa: E731
+    faster = {str(p): rate([tb.contact is not None and bool(
         (grid_times(tb.t0, tb.t_end, p) >= tb.contact).any()) for tb in fail])
         for p in FASTER_GRIDS}
-    return {"oracle_alarmed_share": share(np.isfinite(frac)) if fail else None,
+    return {"oracle_alarmed_share": rate(np.isfinite(frac)) if fail else None,
             "oracle_alarmed_share_by_grid": faster,
-            "oracle_fraction_median": _q(frac, 0.5),
-            "contact_after_half_share": share([(tb.contact - tb.t0) / tb.duration > 0.5
-                                               for tb in touched]),
-            "end_soon_after_contact_share": share([tb.t_end - tb.contact <= short
-                                                   for tb in touched]),
+            "oracle_fraction_median": quantile(frac, 0.5),
+            "contact_after_half_share": rate([(tb.contact - tb.t0) / tb.duration > 0.5
+                                              for tb in touched]),
+            "end_soon_after_contact_share": rate([tb.t_end - tb.contact <= short
+                                                  for tb in touched]),
             "end_soon_s": short}
 
 
@@ -345,9 +349,13 @@ def all_hiro(items: Sequence[Any]) -> bool:
 
 
 def split_domains(items: Sequence[Any], single: str = SINGLE_DOMAIN) -> dict[str, list]:
-    """``items`` (trials or prefix tables: anything with a ``dataset``) per domain, in input
-    order: SIM and REAL when :func:`all_hiro`, else all of them in one domain named
-    ``single``."""
+    """``items`` per domain, in input order: SIM and REAL when :func:`all_hiro`, else all of
+    them in one domain.
+
+    Args:
+        items: trials or prefix tables (anything with a ``dataset``).
+        single: the name of the one domain of items that are not all HIRO trials.
+    """
     if not all_hiro(items):
         return {single: list(items)} if items else {}
     out: dict[str, list] = {}
@@ -403,13 +411,24 @@ def anytime_protocol(encoded_or_trials: Sequence[Any], repeats: int = 3, seed: i
                      folds: int = 5, max_rows: int = MAX_ROWS, progress: bool = False,
                      task: Task | str | Path | None = None,
                      domain: str = SINGLE_DOMAIN) -> dict:
-    """Repeated stratified CV of anytime detection, per domain (:func:`split_domains`; the
-    one domain of non-HIRO inputs is named ``domain``).
+    """Repeated stratified CV of anytime detection, per domain (:func:`split_domains`).
 
-    ``encoded_or_trials``: :class:`Trial` or ``EncodedTrial`` objects (only ``.trial`` is
-    used; the prefixes are re-encoded on the grid with ``task``'s ``profile`` (None: its
-    default) and ``contact_force``, cached in ``cache_dir``). Returns a JSON-able dict (see
-    :func:`write_anytime_report`).
+    Args:
+        encoded_or_trials: :class:`Trial` or ``EncodedTrial`` objects (only ``.trial`` is
+            used: the prefixes are re-encoded on the grid).
+        repeats, seed, folds: the CV's repeats, first seed and folds.
+        profile: the taxonomy profile (None: ``task``'s default).
+        eval_period: the grid's period (s of message time).
+        cache_dir: where the prefix tables are cached (None: not cached).
+        n_jobs: processes encoding the prefixes.
+        max_rows: training rows per model at the most (subsampled above).
+        progress: show progress bars.
+        task: the task whose states and ``contact_force`` are used (None: the default).
+        domain: the name of the one domain of non-HIRO inputs.
+
+    Returns:
+        The metrics as a JSON-able dict (what
+        :func:`~rcbht_monitor.evaluation.anytime_report.write_anytime_report` writes).
 
     Raises:
         ValueError: a domain with too few trials of a class (:func:`check_classes`) or too few

@@ -313,9 +313,13 @@ def require_folder(path: Path, expected: str = TRIAL_FOLDER) -> None:
 
 def load_trial(path: str | Path, dataset: str | None = None, outcome: str | None = None,
                task: Task | None = None) -> Trial:
-    """Load a trial folder (the k-th line of its state file starts the k-th state of
-    ``task``, default the default task). ``outcome`` overrides the one taken from the
-    dataset name.
+    """Load a trial folder (the k-th line of its state file starts the k-th state).
+
+    Args:
+        path: the trial folder.
+        dataset: its dataset's name (None: the parent folder's).
+        outcome: overrides the one taken from the dataset name.
+        task: the task whose states the state file starts (None: the default task).
 
     Raises:
         FileNotFoundError, NotADirectoryError: ``path`` is no folder, or has no R_Torques.dat.
@@ -388,7 +392,13 @@ def find_trials(root: str | Path) -> tuple[list[Path], list[TrialWarning]]:
 
 def iter_trials(paths: list[str | Path], outcome: str | None = None,
                 report=None) -> Iterator[Trial]:
-    """Load the trials of every path (a trial or a dataset folder); warnings go to ``report``."""
+    """Load the trials of every path.
+
+    Args:
+        paths: trial or dataset folders.
+        outcome: overrides every trial's outcome (None: from the dataset names).
+        report: receives the warnings (None: issued as Python warnings).
+    """
     report = report or (lambda w: _warnings.warn(str(w), stacklevel=3))
     for p in paths:
         folders, skipped = find_trials(p)

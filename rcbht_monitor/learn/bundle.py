@@ -42,11 +42,20 @@ from rcbht_monitor.learn.uncertainty import DecisionScorer
 from rcbht_monitor.taxonomy.config import TaxonomyConfig, load_config
 from rcbht_monitor.taxonomy.task import Task, TaskError, load_task, task_from_identity
 
-FORMAT = "rcbht.model/5"  # /5: the anytime policy has a novelty gate ('anytime.novelty')
-# a bundle with success-only checkpoints ('success-only/<checkpoint>'): a reader of FORMAT
-# alone refuses it, naming this format; supervised bundles keep FORMAT (and their bytes)
+FORMAT = "rcbht.model/5"  # the formats and what each added: _read
+# a bundle with success-only checkpoints; supervised bundles keep FORMAT (and their bytes)
 FORMAT_SUCCESS_ONLY = FORMAT + "+success-only"
 FORMATS = (FORMAT, FORMAT_SUCCESS_ONLY)
+# what a refused format lacks, and what this version reads instead (its refusal's words)
+_REFUSED = {
+    "rcbht.model/2": ("which has no field 'decision' (the uncertain outcome's thresholds and "
+                      "novelty reference)", ""),
+    "rcbht.model/3": ("whose field 'scorers.anytime.policy' is the ungated k-of-threshold "
+                      "alarm policy", " (a contact-gated policy with 'threshold_first_state', "
+                      "'threshold_later' and 'k')"),
+    "rcbht.model/4": ("which has no field 'scorers.anytime.novelty' (the anytime alarm's "
+                      "novelty gate and its reference rows)", ""),
+}
 SUPERVISED, SUCCESS_ONLY, ANYTIME = "supervised", "success-only", "anytime"  # 'decision'
 DEFAULT_MODEL = "default_model.npz"
 META = "meta.json"
@@ -118,13 +127,21 @@ class ModelBundle:
 
     # ------------------------------------------------------------------ predict
     def predict_summary(self, checkpoint: str, summary: dict[str, Any]) -> dict[str, Any]:
-        """Verdict for one checkpoint from its summary (see :func:`checkpoint_summary`):
-        ``verdict`` the classifier's side (``p_failure >= 0.5``), ``outcome`` the decision
-        (success, failure or uncertain: :mod:`~rcbht_monitor.learn.uncertainty`), its
-        ``novelty`` and ``uncertain_reason`` (None unless uncertain), and ``decision``,
-        which kind of decision made it: ``supervised`` (the checkpoint's classifier) or
-        ``success-only`` (:mod:`~rcbht_monitor.learn.success_only`: "unlike every success";
-        its ``p_failure`` is a score, 0.5 where its uncertain band starts)."""
+        """Verdict for one checkpoint.
+
+        Args:
+            checkpoint: the checkpoint's name.
+            summary: its summary (:func:`checkpoint_summary`).
+
+        Returns:
+            ``verdict`` the classifier's side (``p_failure >= 0.5``), ``outcome`` the
+            decision (success, failure or uncertain: :mod:`~rcbht_monitor.learn.uncertainty`),
+            its ``novelty`` and ``uncertain_reason`` (None unless uncertain), and
+            ``decision``, which kind of decision made it: ``supervised`` (the checkpoint's
+            classifier) or ``success-only`` (:mod:`~rcbht_monitor.learn.success_only`:
+            "unlike every success"; its ``p_failure`` is a score, 0.5 where its uncertain
+            band starts).
+        """
         name = self.model_for(checkpoint)
         x = self.spec(name).from_summary(summary)
         if name in self.success_only:
@@ -170,9 +187,14 @@ class ModelBundle:
 
     def predict_trial(self, trial: Trial | EncodedTrial, anytime: bool = True
                       ) -> list[dict[str, Any]]:
-        """One verdict per checkpoint reached, in time order (``end`` last); with
-        ``anytime`` (and an anytime model in the bundle) the trial's alarm, if one fires, as a
-        record of its own (``"checkpoint": "alarm"``, message time ``t``) placed by time."""
+        """One verdict per checkpoint reached, in time order (``end`` last).
+
+        Args:
+            trial: the trial (encoded with the bundle's taxonomy when it is a :class:`Trial`).
+            anytime: with an anytime model in the bundle, also the trial's alarm, if one
+                fires, as a record of its own (``"checkpoint": "alarm"``, message time ``t``)
+                placed by time.
+        """
         et = trial if isinstance(trial, EncodedTrial) else EncodedTrial.of(trial, self.config)
         out = []
         for name, cp in et.checkpoints.items():
@@ -256,8 +278,14 @@ def _payload_sha(blobs: Mapping[str, bytes]) -> str:
 
 def alarm_record(trial: str, t: float, p: float, novelty: float | None = None
                  ) -> dict[str, Any]:
-    """An anytime alarm in the ``rcbht predict`` schema (``t``: message time of the alarm,
-    seconds from the trial's first sample; ``novelty``: its prefix's, from the gate)."""
+    """An anytime alarm in the ``rcbht predict`` schema.
+
+    Args:
+        trial: the trial's id.
+        t: message time of the alarm, s from the trial's first sample.
+        p: its ``p_failure``.
+        novelty: its prefix's novelty, from the gate (None: no gate).
+    """
     return {"trial": trial, "checkpoint": "alarm", "verdict": "failure",
             "p_failure": round(p, 6), "failure_class": None, "outcome": "failure",
             "novelty": novelty, "uncertain_reason": None, "decision": ANYTIME,
@@ -280,12 +308,16 @@ def bundle_task(meta: dict[str, Any]) -> Task:
 
 def load_bundle(path: str | Path | None = None, task: str | Path | Task | None = None
                 ) -> ModelBundle:
-    """Load and validate a bundle (``None``: the shipped default); with ``task``, check that
-    the bundle was trained for it.
+    """Load and validate a bundle.
 
-    Raises :class:`ModelBundleError` for a bundle that is missing, corrupt, of another
-    schema, of another task, or does not fit this code; the message names the check or
-    field and how to fix it.
+    Args:
+        path: the bundle file (None: the shipped default).
+        task: check that the bundle was trained for this task (None: no check).
+
+    Raises:
+        ModelBundleError: a bundle that is missing, corrupt, of another format, of another
+            task, or does not fit this code; the message names the check or field and how
+            to fix it.
     """
     path = Path(path) if path else default_model_path()
     if not path.is_file():
@@ -308,7 +340,33 @@ def load_bundle(path: str | Path | None = None, task: str | Path | Task | None =
 
 
 def _read(path: Path, raw: bytes) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    """The metadata and arrays of a bundle file, their integrity checked."""
+    """The metadata and arrays of a bundle file, their integrity checked.
+
+    The bundle formats (``meta.json`` ``format``), what each added, and whether this version
+    reads it; a refused one is named with what it lacks (``_REFUSED``):
+
+    ==============================  ==================================================  ====
+    format                          added                                               read
+    ==============================  ==================================================  ====
+    ``rcbht.model/1``               the first bundle, a pickle                          no
+    ``rcbht.model/2``               plain arrays: a zip of ``meta.json`` and ``.npy``   no
+    ``rcbht.model/3``               ``decision``: the uncertain outcome's thresholds    no
+                                    and novelty reference
+    ``rcbht.model/4``               ``scorers.anytime.policy`` the contact-gated,       no
+                                    per-state policy (``threshold_first_state``,
+                                    ``threshold_later``, ``k``)
+    ``rcbht.model/5``               ``scorers.anytime.novelty``: the anytime alarm's    yes
+                                    novelty gate and its reference rows
+    ``rcbht.model/5+success-only``  success-only checkpoints                            yes
+                                    (``success-only/<checkpoint>``); a reader of
+                                    ``rcbht.model/5`` alone refuses it, naming it
+    ==============================  ==================================================  ====
+
+    Raises:
+        ModelBundleError: a pickle, a refused or unknown format, a file that is no zip of
+            ``meta.json`` and plain arrays, one that unpacks to more than ``MAX_BYTES``, or
+            arrays whose SHA-256 differs from the metadata's.
+    """
     if raw[:1] == b"\x80" or raw[:2] in (b"x\x9c", b"x\x01", b"x\xda"):
         raise ModelBundleError(f"{path} is a pickled bundle of an older rcbht_monitor (format "
                                f"rcbht.model/1); this version reads {FORMAT} (plain arrays, "
@@ -331,22 +389,11 @@ def _read(path: Path, raw: bytes) -> tuple[dict[str, Any], dict[str, np.ndarray]
     except (KeyError, ValueError) as exc:
         raise ModelBundleError(f"{path} is not an rcbht model bundle: no readable {META} "
                                f"({type(exc).__name__}); train one with `rcbht train`") from None
-    if isinstance(meta, dict) and meta.get("format") == "rcbht.model/2":
-        raise ModelBundleError(f"model bundle {path} is of format rcbht.model/2, which has no "
-                               "field 'decision' (the uncertain outcome's thresholds and "
-                               f"novelty reference); this version reads {FORMAT}: retrain it "
-                               "with `rcbht train`")
-    if isinstance(meta, dict) and meta.get("format") == "rcbht.model/3":
-        raise ModelBundleError(f"model bundle {path} is of format rcbht.model/3, whose field "
-                               "'scorers.anytime.policy' is the ungated k-of-threshold alarm "
-                               "policy; this version reads " + FORMAT + " (a contact-gated "
-                               "policy with 'threshold_first_state', 'threshold_later' and "
-                               "'k'): retrain it with `rcbht train`")
-    if isinstance(meta, dict) and meta.get("format") == "rcbht.model/4":
-        raise ModelBundleError(f"model bundle {path} is of format rcbht.model/4, which has no "
-                               "field 'scorers.anytime.novelty' (the anytime alarm's novelty "
-                               f"gate and its reference rows); this version reads {FORMAT}: "
-                               "retrain it with `rcbht train`")
+    if isinstance(meta, dict) and meta.get("format") in _REFUSED:
+        lacks, instead = _REFUSED[meta["format"]]
+        raise ModelBundleError(f"model bundle {path} is of format {meta['format']}, {lacks}; "
+                               f"this version reads {FORMAT}{instead}: retrain it with "
+                               "`rcbht train`")
     if not isinstance(meta, dict) or meta.get("format") not in FORMATS:
         found = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
         raise ModelBundleError(f"{path} is not an rcbht model bundle of format {FORMAT} "

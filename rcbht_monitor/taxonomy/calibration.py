@@ -26,7 +26,7 @@ dev successes: :data:`HIRO_SHARES`):
 
 **Why time, not count.** Sensor noise splits a quiet stretch into many short segments with
 small noise slopes (a 500 Hz or 1 kHz sensor averaged to the task's period still leaves
-~0.01 N per sample, and the segmenter closes a window whenever R² drops); counted, those
+noise on every sample, and the segmenter closes a window whenever R² drops); counted, those
 segments dilute every share and pull every threshold down (the fixed point's cut-off, which
 follows the thresholds, then lets even more noise segments through). The time they cover is
 the quiet stretch's, noisy or not. Where the noise is large against the signal (a sensor
@@ -77,8 +77,8 @@ HIRO_SHARES: dict[str, tuple[float, float, float, float]] = {
 HIRO_CONTACT_SHARE = 0.07711
 MIN_SEGMENTS = 50  # per axis: fewer slopes give no usable upper quantiles
 # the scale rule's factor comes from the upper thresholds (pimp, bpos, mpos) only: spos sits in
-# the noise floor (HIRO: 26-76 % of the time at or above it), where a noisier sensor's slopes
-# move its quantile up (module doc)
+# the noise floor (HIRO_SHARES' last column), where a noisier sensor's slopes move its
+# quantile up (module doc)
 SCALE_FROM = 3
 
 
@@ -114,8 +114,12 @@ class Calibration:
 def trial_segments(t: np.ndarray, wrench: np.ndarray, cfg: TaxonomyConfig
                    ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """The slopes and durations (s) of a trial's raw segments per axis (the whole trial;
-    independent of the profile's thresholds, see the module doc). ``t`` should be at the
-    task's period."""
+    independent of the profile's thresholds, see the module doc).
+
+    Args:
+        t, wrench: the trial's samples, at the task's period.
+        cfg: the taxonomy whose profile segments them.
+    """
     enc = Encoder(cfg)
     enc.push_block(t, wrench)
     opened = enc.open_segments()
@@ -146,8 +150,13 @@ def _weights(slopes: np.ndarray, weights: np.ndarray | None) -> np.ndarray:
 
 def exceedance(slopes: np.ndarray, thresholds: Sequence[float],
                weights: np.ndarray | None = None) -> np.ndarray:
-    """The share of ``|slopes|`` (weighted by ``weights``, e.g. the segments' durations;
-    None: counted) at or above each threshold."""
+    """The share of ``|slopes|`` at or above each threshold.
+
+    Args:
+        slopes: the segments' slopes.
+        thresholds: the thresholds.
+        weights: each slope's weight, e.g. its segment's duration (None: counted).
+    """
     mag = np.abs(np.asarray(slopes, float))
     w = _weights(mag, weights)
     total = w.sum()
@@ -157,8 +166,13 @@ def exceedance(slopes: np.ndarray, thresholds: Sequence[float],
 
 def share_thresholds(slopes: np.ndarray, shares: Sequence[float],
                      weights: np.ndarray | None = None) -> np.ndarray:
-    """The ``1 - c`` quantiles of ``|slopes|`` (weighted as :func:`exceedance`) for each
-    share ``c`` (the ``shares`` rule)."""
+    """The ``shares`` rule's thresholds: the ``1 - c`` quantile of ``|slopes|`` for each
+    share ``c``.
+
+    Args:
+        slopes, weights: as :func:`exceedance`.
+        shares: the shares ``c``.
+    """
     mag = np.abs(np.asarray(slopes, float))
     w = _weights(mag, weights)
     if weights is None:
@@ -171,7 +185,14 @@ def share_thresholds(slopes: np.ndarray, shares: Sequence[float],
 
 def axis_thresholds(slopes: np.ndarray, rule: str, shares: Sequence[float],
                     ladder: Sequence[float], weights: np.ndarray | None = None) -> np.ndarray:
-    """One axis's thresholds by ``rule`` (module doc), not yet checked."""
+    """One axis's thresholds by a rule (module doc), not yet checked.
+
+    Args:
+        slopes, weights: as :func:`exceedance`.
+        rule: one of :data:`RULES`.
+        shares: the axis's reference shares.
+        ladder: the axis's reference thresholds (the ``scale`` rule scales them).
+    """
     q = share_thresholds(slopes, shares, weights)
     if rule == "shares":
         return q
@@ -188,10 +209,17 @@ def calibrate(slopes: Mapping[str, np.ndarray], rule: str = DEFAULT_RULE,
               ladder: Mapping[str, Sequence[float]] | None = None,
               contact_peaks: Sequence[float] = (),
               durations: Mapping[str, np.ndarray] | None = None) -> Calibration:
-    """Thresholds for every axis of ``slopes`` (raw-segment slopes of success trials, pooled
-    per axis) by ``rule``; with ``contact_peaks`` (one per trial), a contact force too. With
-    ``durations`` (the segments' durations, as ``slopes``) the shares are shares of time (as
-    :data:`HIRO_SHARES`), else of the segment count (``shares`` must then be count shares).
+    """Thresholds for every axis of ``slopes``.
+
+    Args:
+        slopes: raw-segment slopes of success trials, pooled per axis.
+        rule: the thresholds' rule (:data:`RULES`).
+        shares: the reference shares per axis (None: :data:`HIRO_SHARES`).
+        ladder: the reference thresholds per axis (None: :data:`HIRO_LADDER`).
+        contact_peaks: one per trial: a contact force too (none: no contact force).
+        durations: the segments' durations, as ``slopes``: the shares are shares of time (as
+            :data:`HIRO_SHARES`); None: of the segment count (``shares`` must then be count
+            shares).
 
     Raises:
         ValueError: an unknown rule, or an axis without reference shares.
@@ -280,11 +308,18 @@ def _block(value: object, indent: int) -> list[str]:
 
 def calibrated_task_text(task: Task, cal: Calibration, source: str, trials: str,
                          profile: str = PROFILE, notes: Sequence[str] = ()) -> str:
-    """A copy of ``task`` as YAML with ``cal``'s thresholds as
-    profile ``profile`` (its default profile) and, if proposed, its contact force; the other
-    profiles are kept. ``source`` names the task file it was made from, ``trials`` the
-    calibration trials (both go into comments and the profile's description); ``notes``:
-    comment lines after the head (e.g. the check's table)."""
+    """A copy of ``task`` as YAML with ``cal``'s thresholds as a profile (its default one)
+    and, if proposed, its contact force; the other profiles are kept.
+
+    Args:
+        task: the task.
+        cal: the calibration.
+        source: names the task file it was made from (in comments and the profile's
+            description).
+        trials: names the calibration trials (likewise).
+        profile: the new profile's name.
+        notes: comment lines after the head (e.g. the check's table).
+    """
     rule_doc = {"shares": "each threshold at the |slope| quantile that gives its label class "
                           "the share of the segments' time it has in the HIRO online profile",
                 "scale": "the HIRO online ladder (70:46:23:1) times one factor per axis, "
@@ -366,6 +401,10 @@ def write_calibrated_task(out: Path, task: Task, cal: Calibration, source: str,
                           trials: str, notes: Sequence[str] = ()) -> None:
     """Write :func:`calibrated_task_text` to ``out`` only once it loads as every command and
     node will read it (else nothing is written).
+
+    Args:
+        out: the task file to write.
+        task, cal, source, trials, notes: as :func:`calibrated_task_text`.
 
     Raises:
         TaskError, ValueError: the calibrated task does not load.
