@@ -4,7 +4,8 @@ successes held out by recording session (:mod:`rcbht_monitor.evaluation.learning
 on the HIRO dev data (SIM: its two sessions of 13 and 16 successes held out in turn; REAL
 has one session of successes, which cannot be held out by session) and on the synthetic
 press_fit_demo task (``rcbht demo-task``'s trials, generated here in memory: two sessions
-of 30 successes and 30 failures). Prints a table per task and the success-only target.
+of 30 successes and 30 failures), and the issue's first week (4 successes, 16 failures).
+Prints a table per task and the issue's targets, met or not.
 
     python benchmarks/learning_curve.py [DATA] [--seeds 5] [--quick] [--cache FILE]
                                         [--sweep 0.02,0.05,0.1] [--out DIR] [--no-dev]
@@ -13,8 +14,9 @@ of 30 successes and 30 failures). Prints a table per task and the success-only t
 DATA: the HIRO dev data (default ../shared/data/hiro_snap). ``--cache FILE``: the encoded dev
 trials are kept there (a local pickle, not a bundle) for the next run. ``--sweep``: the
 success-only trade-off, all successes trained for other false-alarm rates. ``--quick``: 2 seeds,
-5 / 10 successes x 0 / 2 failures, at most 40 test failures per cell, the inner-CV search
-off (the test runs it). About 30 minutes on 2 cores in full once encoded (encoding: 3 min)."""
+5 / 10 successes x 0 / 2 failures (no first-week cell), at most 40 test failures per cell, the
+inner-CV search off (the test runs it). About 30 minutes on 2 cores in full once encoded
+(encoding: 3 min)."""
 
 from __future__ import annotations
 
@@ -82,7 +84,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     grid = dict(successes=(5, 10), failures=(0, 2), seeds=range(2), search=False,
                 max_test_failures=40) if args.quick else \
-        dict(successes=lc.SUCCESSES, failures=lc.FAILURES, seeds=range(args.seeds))
+        dict(successes=lc.SUCCESSES, failures=lc.FAILURES, seeds=range(args.seeds),
+             extra=lc.EXTRA_CELLS)
     if args.quick:
         args.sweep = []
     results, lines = {}, []

@@ -31,8 +31,11 @@ from rcbht_monitor.taxonomy.config import TaxonomyConfig
 
 SUCCESSES = (5, 10, 20, None)  # None: all the fold offers
 FAILURES = (0, 2, 5, 10, 20)
+EXTRA_CELLS = ((4, 16),)  # (successes, failures) outside the grid: a first week's 20 labels
 TARGETS = {"success_only": {"successes": 20, "failures": 0, "alarmed_share": 0.90,
-                            "false_alarm_rate": 0.02}}
+                            "false_alarm_rate": 0.02},
+           "first_week": {"successes": 4, "failures": 16, "alarmed_share": 0.95,
+                          "false_alarm_rate": 0.02, "uncertain_share": 0.15}}
 
 
 def session_labels(encoded: Sequence[EncodedTrial]) -> list[str | None]:
@@ -120,34 +123,35 @@ def learning_curve(encoded: Sequence[EncodedTrial], cfg: TaxonomyConfig,
                    max_test_failures: int | None = None,
                    train: Callable[..., ModelBundle] | None = None,
                    progress: Callable[[str], None] = lambda s: None,
-                   target: float | None = None) -> dict[str, Any]:
-    """Every cell of the grid (successes x failures), pooled over folds and seeds: its
-    figures (:func:`cell_figures`) and the training counts it got (mean, min);
-    ``target``: the trial-level false-alarm rate the bundles are trained for (None: the
-    default of each kind, as ``rcbht train``)."""
+                   target: float | None = None,
+                   extra: Sequence[tuple[int | None, int]] = ()) -> dict[str, Any]:
+    """Every cell of the grid (successes x failures, then the ``extra`` cells), pooled over
+    folds and seeds: its figures (:func:`cell_figures`) and the training counts it got
+    (mean, min); ``target``: the trial-level false-alarm rate the bundles are trained for
+    (None: the default of each kind, as ``rcbht train``)."""
     from rcbht_monitor.learn.training import train_bundle
 
     train = train or train_bundle
     folds = list(folds) if folds is not None else success_folds(encoded)
+    grid = [(n_s, n_f) for n_s in successes for n_f in failures]
     cells = {}
-    for n_s in successes:
-        for n_f in failures:
-            recs, counts = [], []
-            for k, held in enumerate(folds):
-                for seed in seeds:
-                    tr, te = draw(encoded, held, n_s, n_f, 1000 * k + seed, max_test_failures)
-                    labels = [label_of(e.trial) for e in tr]
-                    counts.append((labels.count(0), sum(labels)))
-                    bundle = train(tr, cfg, seed=seed, search=search, failure_classes=False,
-                                   anytime=False, target_false_alarm=target)
-                    recs += records(bundle, te, k)
-            got = np.array(counts)
-            key = f"{'all' if n_s is None else n_s}x{n_f}"
-            cells[key] = {"successes_asked": n_s, "failures_asked": n_f,
-                          "successes_mean": float(got[:, 0].mean()),
-                          "successes_min": int(got[:, 0].min()),
-                          "failures_mean": float(got[:, 1].mean()), **cell_figures(recs)}
-            progress(f"{key}: " + format_cell(cells[key]))
+    for n_s, n_f in grid + [c for c in extra if c not in grid]:
+        recs, counts = [], []
+        for k, held in enumerate(folds):
+            for seed in seeds:
+                tr, te = draw(encoded, held, n_s, n_f, 1000 * k + seed, max_test_failures)
+                labels = [label_of(e.trial) for e in tr]
+                counts.append((labels.count(0), sum(labels)))
+                bundle = train(tr, cfg, seed=seed, search=search, failure_classes=False,
+                               anytime=False, target_false_alarm=target)
+                recs += records(bundle, te, k)
+        got = np.array(counts)
+        key = f"{'all' if n_s is None else n_s}x{n_f}"
+        cells[key] = {"successes_asked": n_s, "failures_asked": n_f,
+                      "successes_mean": float(got[:, 0].mean()),
+                      "successes_min": int(got[:, 0].min()),
+                      "failures_mean": float(got[:, 1].mean()), **cell_figures(recs)}
+        progress(f"{key}: " + format_cell(cells[key]))
     return {"folds": folds, "seeds": list(seeds), "cells": cells}
 
 
@@ -210,14 +214,22 @@ def table(result: Mapping[str, Any], title: str) -> list[str]:
 
 
 def targets(result: Mapping[str, Any]) -> list[str]:
-    """The issue's target for success-only training, met or not, per result."""
-    t = TARGETS["success_only"]
-    c = result["cells"].get(f"{t['successes']}x{t['failures']}")
-    if c is None:
-        return []
-    ok = (c["alarmed_share"] or 0) >= t["alarmed_share"] and \
-        (c["false_alarm_rate"] or 0) <= t["false_alarm_rate"]
-    return [f"target: {t['successes']} successes (got {c['successes_mean']:.1f} on average), "
-            f"no failure: failures alarmed {_pct(c['alarmed_share'])} (>= "
-            f"{_pct(t['alarmed_share'])}), false alarms {_pct(c['false_alarm_rate'])} (<= "
-            f"{_pct(t['false_alarm_rate'])}): {'met' if ok else 'NOT met'}"]
+    """The issue's targets (:data:`TARGETS`: success-only training, a first week's labels),
+    met or not, for the cells ``result`` has."""
+    out = []
+    for t in TARGETS.values():
+        c = result["cells"].get(f"{t['successes']}x{t['failures']}")
+        if c is None:
+            continue
+        ok = (c["alarmed_share"] or 0) >= t["alarmed_share"] and \
+            (c["false_alarm_rate"] or 0) <= t["false_alarm_rate"] and \
+            (c["uncertain_share"] or 0) <= t.get("uncertain_share", 1.0)
+        bound = f", uncertain {_pct(c['uncertain_share'])} (<= " \
+            f"{_pct(t['uncertain_share'])})" if "uncertain_share" in t else ""
+        out.append(f"target: {t['successes']} successes (got {c['successes_mean']:.1f} on "
+                   f"average), {t['failures'] or 'no'} failure{'s' if t['failures'] else ''}: "
+                   f"failures alarmed {_pct(c['alarmed_share'])} (>= "
+                   f"{_pct(t['alarmed_share'])}), false alarms "
+                   f"{_pct(c['false_alarm_rate'])} (<= {_pct(t['false_alarm_rate'])}){bound}: "
+                   f"{'met' if ok else 'NOT met'}")
+    return out
