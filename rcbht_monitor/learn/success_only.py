@@ -2,18 +2,25 @@
 recorded successes only, with thresholds calibrated out of sample for a trial-level
 false-alarm rate.
 
-**Score** (:class:`SuccessOnlyDecision`): at each checkpoint, the novelty score of the
-supervised path (:class:`~rcbht_monitor.learn.uncertainty.NoveltyScorer`: RMS distance, each
-feature in units of its training standard deviation, to the ``k``-th nearest training
-success) on the checkpoint's own features (the supervised layout,
-:func:`~rcbht_monitor.learn.training.default_specs`), standardised per checkpoint as
-``z = (log s - mu) / sigma`` with ``mu``, ``sigma`` the mean and standard deviation of the
-log calibration scores there. Why this score: the successes of one task form a few tight
-clusters (one per session and robot), which a nearest-neighbour distance follows without a
-density model or a covariance that 20 trials cannot estimate in 144-552 features; it needs
-numpy alone (the training rows ship in the bundle), and it is the novelty the supervised
-verdicts already report. The log makes the distances of checkpoints with different feature
-counts and spreads comparable, so that one threshold on ``z`` serves every checkpoint.
+**Score** (:class:`SuccessOnlyDecision`): at each checkpoint, on the checkpoint's own
+features (the supervised layout, :func:`~rcbht_monitor.learn.training.default_specs`), the
+RMS distance to the nearest training success (:class:`~rcbht_monitor.learn.uncertainty.
+NoveltyScorer`, ``k = 1``) of the *square roots* of the label counts, in units of 1/2, and
+of the other features (the signal ranges) in units of their standard deviation over the
+training successes (:func:`score_scale`); standardised per checkpoint as ``z = (log s -
+mu) / sigma`` with ``mu``, ``sigma`` the mean and standard deviation of the log calibration
+scores there. Why the roots: a taxonomy label count varies like a Poisson count (over the
+successes of both the HIRO and the synthetic task its variance grows in proportion to its
+mean), and the square root of a Poisson count has a standard deviation of about 1/2
+whatever its mean, so every count weighs alike without a standard deviation estimated from
+5-20 trials per feature (the distance between two trials' counts is then their Hellinger
+distance); raw counts standardised by those estimates let the few large counts and the
+labels one small sample happened not to show decide the distance. Why a nearest neighbour:
+the successes of one task form a few tight clusters (one per session and robot), which it
+follows without a density model or a covariance that 20 trials cannot estimate in 144-552
+features; numpy scores it from the training rows the bundle ships. The log makes the
+distances of checkpoints with different feature counts comparable, so that one threshold on
+``z`` serves every checkpoint.
 
 **Calibration** (:func:`fit_success_only`): each training success is scored *out of sample*
 (:func:`out_of_group_scores`): against the successes of the other recording groups
@@ -23,13 +30,15 @@ optimistic -- when those are at least half of the successes, a reference near th
 size; else (one group, or one holding most successes) against all the others, leave one out.
 A trial's statistic is the largest ``z`` over the checkpoints it reaches: the latched alarm
 rises at the first checkpoint whose ``z`` passes the threshold, so the trial-level
-false-alarm rate is that of the maximum. The failure threshold on ``z`` is the
-normal tail fitted to the calibration maxima (``mean + z_(1 - target) sd``: with 20 successes
-a conformal rank cannot reach 2 %), raised to their split-conformal quantile (rank ``ceil((n
-+ 1) (1 - target))``) when at least two successes lie above that rank (from 99 successes at
-2 %); ``warn`` is the normal tail at 5 x the target (at most 20 %): between the two a
-checkpoint is ``uncertain`` (``weak-evidence``: unlike the successes, less than the rate
-vouches for).
+false-alarm rate is that of the maximum. The failure threshold on ``z`` is the normal
+*prediction bound* of the calibration maxima at the target (:func:`prediction_bound`:
+``mean + t_(n-1) sd sqrt(1 + 1/n)``, which a new success exceeds at the target rate when the
+maxima are normal, where the plug-in ``mean + z sd`` of 20 or fewer successes is exceeded
+more often; with 20 successes a conformal rank cannot reach 2 %), raised to their
+split-conformal quantile (rank ``ceil((n + 1) (1 - target))``) when at least two successes
+lie above that rank (from 99 successes at 2 %); ``warn`` is the bound at 5 x the target (at
+most 20 %): between the two a checkpoint is ``uncertain`` (``weak-evidence``: unlike the
+successes, less than the rate vouches for).
 
 **Verdict** (:meth:`SuccessOnlyDecision.decide`): ``failure`` at ``z >= threshold``, else
 ``uncertain`` at ``z >= warn``, else ``success``; ``novelty`` is the distance ``s``;
@@ -43,18 +52,20 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from statistics import NormalDist
 from typing import Any
 
 import numpy as np
 
+from rcbht_monitor.features.counts import FeatureSpec
 from rcbht_monitor.features.labels import domain_of, sessions
 from rcbht_monitor.io.trials import Trial
-from rcbht_monitor.learn.uncertainty import WEAK, NoveltyScorer
+from rcbht_monitor.learn.uncertainty import WEAK, NoveltyScorer, novelty_scale
 
-KIND = "success-only-knn"
+KIND = "success-only-root-knn"  # reference rows with rooted counts ('counts': which)
+OLD_KINDS = ("success-only-knn",)  # raw standardised features, a plug-in normal tail
 MIN_SUCCESSES = 3
 K_SUCCESS = 1  # the nearest success: with 5 successes of 2 sessions, k = 3 reaches across
+ROOT_SD = 0.5  # the standard deviation of the square root of a Poisson count, about
 SIGMA_FLOOR = 0.05  # of the log scores: a checkpoint whose successes all score alike
 WARN_FACTOR, WARN_CAP = 5, 0.2  # uncertain above the tail at 5 x the target (at most 20 %)
 TARGET_SUCCESS_ONLY = 0.02  # the default trial-level false-alarm rate of a success-only bundle
@@ -73,17 +84,23 @@ def trial_groups(trials: Sequence[Trial]) -> list[str]:
     return out
 
 
-def out_of_group_scores(X: np.ndarray, groups: Sequence[str], k: int) -> np.ndarray:
-    """Each row's novelty as if it came from a new session: against the rows of the other
-    groups, in the scale they alone give, when they are at least half of the rows (a
-    reference as large as the bundle's, near enough); else -- its group is most of the
-    successes, or there is one group -- against every other row (leave one out)."""
+def out_of_group_scores(X: np.ndarray, groups: Sequence[str], k: int,
+                        counts: np.ndarray | None = None) -> np.ndarray:
+    """Each row's score (rows in score space, :func:`rooted`; ``counts``: which columns are
+    rooted counts, default none) as if it came from a new session: against the rows of the
+    other groups, in the scale they alone give (:func:`score_scale`), when they are at least
+    half of the rows (a reference as large as the bundle's, near enough); else -- its group
+    is most of the successes, or there is one group -- against every other row (leave one
+    out)."""
     X = np.asarray(X, float)
     g = np.asarray(groups)
-    out = NoveltyScorer.of(X, k).leave_one_out()
-    for name in sorted(set(g[out_of_group(groups, k)].tolist())):
-        mine = g == name
-        out[mine] = NoveltyScorer.of(X[~mine], k).scores(X[mine])
+    counts = np.zeros(X.shape[1], bool) if counts is None else np.asarray(counts, bool)
+    apart = out_of_group(groups, k)
+    out = np.full(len(X), math.inf)
+    for i in range(len(X)):
+        ref = X[(g != g[i]) if apart[i] else (np.arange(len(X)) != i)]
+        if len(ref):
+            out[i] = scorer(ref, counts, k).scores(X[i])[0]
     return out
 
 
@@ -95,34 +112,79 @@ def out_of_group(groups: Sequence[str], k: int) -> np.ndarray:
     return others >= max(len(g) / 2, k)
 
 
+def count_columns(spec: FeatureSpec, axes: Sequence[str], states: Sequence[str]
+                  ) -> np.ndarray:
+    """Which features of a checkpoint's layout are label counts (``normalise`` ``count``;
+    not the signal ranges)."""
+    names = spec.names(axes, states)
+    return np.array([spec.normalise == "count" and n.split(":")[-2] != "range"
+                     for n in names], bool)
+
+
+def rooted(X: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Rows in score space: the square root of the count columns (``counts``), the other
+    columns as they are."""
+    X = np.array(X, float, ndmin=2)
+    X[:, counts] = np.sqrt(np.maximum(X[:, counts], 0.0))
+    return X
+
+
+def score_scale(reference: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Per feature of score space, its unit: ``ROOT_SD`` for a rooted count, else the
+    reference rows' standard deviation (floored as the supervised novelty's,
+    :func:`~rcbht_monitor.learn.uncertainty.novelty_scale`)."""
+    return np.where(counts, ROOT_SD, novelty_scale(reference))
+
+
+def scorer(reference: np.ndarray, counts: np.ndarray, k: int) -> NoveltyScorer:
+    """The nearest-success distance to ``reference`` (rows in score space)."""
+    reference = np.asarray(reference, float)
+    return NoveltyScorer(reference, k, score_scale(reference, counts))
+
+
 def _log(s: np.ndarray | float) -> np.ndarray:
     return np.log(np.maximum(np.asarray(s, float), 1e-12))
 
 
+def prediction_bound(t: np.ndarray, rate: float) -> float:
+    """The normal prediction bound a new value of the sample ``t`` exceeds with probability
+    ``rate``: ``mean + t_(n - 1)(1 - rate) sd sqrt(1 + 1 / n)`` (exact for a normal sample,
+    where the plug-in ``mean + z(1 - rate) sd`` is exceeded more often the fewer values
+    estimate it); with one value, that value (no spread to go by)."""
+    from scipy.stats import t as student
+
+    n = len(t)
+    if rate <= 0:
+        return math.inf
+    if n < 2:
+        return float(t[0]) if n else math.inf
+    q = float(student.ppf(1 - rate, n - 1))
+    return float(t.mean()) + q * float(t.std(ddof=1)) * math.sqrt(1 + 1 / n)
+
+
 def trial_threshold(maxima: np.ndarray, target: float) -> tuple[float, float]:
     """``(warn, threshold)`` on ``z`` from the calibration successes' maxima (module
-    docstring): the normal tail at ``target``, raised to the split-conformal quantile when
-    at least two calibration successes lie above its rank (a quantile that is the largest
-    maximum would follow one stray success)."""
+    docstring): the normal prediction bound at ``target`` (:func:`prediction_bound`),
+    raised to the split-conformal quantile when at least two calibration successes lie
+    above its rank (a quantile that is the largest maximum would follow one stray success);
+    ``warn`` the bound at ``WARN_FACTOR x target`` (at most ``WARN_CAP``)."""
     t = np.sort(np.asarray(maxima, float))
     n = len(t)
     rank = math.ceil((n + 1) * (1 - target))
     conformal = float(t[rank - 1]) if rank <= n - 1 else -math.inf
-    sd = float(t.std(ddof=1)) if n > 1 else 0.0
-    z = NormalDist().inv_cdf
-    tail = float(t.mean()) + z(1 - target) * sd if target > 0 else math.inf
-    threshold = max(conformal, tail)
-    q = min(WARN_FACTOR * target, WARN_CAP)
-    warn = float(t.mean()) + z(1 - q) * sd if q > 0 else math.inf
+    threshold = max(conformal, prediction_bound(t, target))
+    warn = prediction_bound(t, min(WARN_FACTOR * target, WARN_CAP))
     return min(warn, threshold), threshold
 
 
 @dataclass(frozen=True)
 class SuccessOnlyDecision:
-    """One checkpoint's success-only decision: the successes' rows (``novelty``), the
-    standardisation of their log scores and the thresholds on ``z`` (module docstring)."""
+    """One checkpoint's success-only decision: the successes' rows in score space
+    (``novelty``, :func:`scorer`; ``counts``: the rooted columns), the standardisation of
+    their log scores and the thresholds on ``z`` (module docstring)."""
 
     novelty: NoveltyScorer
+    counts: np.ndarray
     mu: float
     sigma: float
     warn: float
@@ -139,7 +201,7 @@ class SuccessOnlyDecision:
     def decide(self, x: np.ndarray) -> tuple[float, str, str | None, float]:
         """``(p_failure, outcome, uncertain_reason, novelty)`` of a raw feature row, rounded
         to 6 digits as published."""
-        s = round(float(self.novelty.scores(x)[0]), 6)
+        s = round(float(self.novelty.scores(rooted(x, self.counts))[0]), 6)
         z = self.z(s)
         if not z < self.threshold:  # NaN counts as unlike
             outcome, reason = "failure", None
@@ -155,13 +217,18 @@ class SuccessOnlyDecision:
                 "warn": self.warn, "threshold": self.threshold}
 
     def parts(self, prefix: str) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-        return self.to_dict(), {f"{prefix}/reference": self.novelty.reference}
+        return self.to_dict(), {f"{prefix}/reference": self.novelty.reference,
+                                f"{prefix}/counts": self.counts.astype(np.uint8)}
 
     @classmethod
     def from_parts(cls, params: Any, arrays: Mapping[str, np.ndarray], prefix: str,
                    n_features: int) -> SuccessOnlyDecision:
         """Raises ``ValueError`` naming the field that is missing or malformed."""
-        if not isinstance(params, Mapping) or params.get("kind") != KIND:
+        kind = params.get("kind") if isinstance(params, Mapping) else None
+        if kind in OLD_KINDS:
+            raise ValueError(f"{prefix}: a {kind} decision (an earlier success-only score); "
+                             f"this version reads {KIND}: retrain the bundle")
+        if kind != KIND:
             raise ValueError(f"field {prefix!r} is missing or not a {KIND} decision")
         k = params.get("k")
         if isinstance(k, bool) or not isinstance(k, int) or k < 1:
@@ -181,7 +248,12 @@ class SuccessOnlyDecision:
                 not np.isfinite(ref).all() or ref.shape[1] != n_features:
             raise ValueError(f"field {prefix + '/reference'!r} must be a non-empty finite "
                              f"float array of {n_features} columns")
-        return cls(NoveltyScorer.of(ref, k), *vals)
+        counts = np.asarray(arrays.get(f"{prefix}/counts", np.empty(0)))
+        if counts.shape != (n_features,) or counts.dtype.kind not in "ub" or \
+                not np.isin(counts, (0, 1)).all():
+            raise ValueError(f"field {prefix + '/counts'!r} must be {n_features} flags 0/1")
+        counts = counts.astype(bool)
+        return cls(scorer(ref, counts, k), counts, *vals)
 
 
 @dataclass(frozen=True)
@@ -213,22 +285,35 @@ class Calibration:
 
 
 def calibrate(raw: Mapping[str, tuple[np.ndarray, np.ndarray]], groups: Sequence[str],
-              k: int = K_SUCCESS) -> Calibration:
-    """The calibration of success rows ``raw[c] = (X, trial indices)`` grouped by
-    ``groups`` (one per trial)."""
+              k: int = K_SUCCESS, counts: Mapping[str, np.ndarray] | None = None
+              ) -> Calibration:
+    """The calibration of raw success rows ``raw[c] = (X, trial indices)`` grouped by
+    ``groups`` (one per trial); ``counts[c]``: checkpoint ``c``'s count columns
+    (:func:`count_columns`; default none)."""
     rows, scores = {}, {}
     for c, (X, idx) in raw.items():
         rows[c] = np.asarray(idx, int)
-        scores[c] = out_of_group_scores(X, [groups[i] for i in rows[c]], k)
+        cols = _counts(counts, c, X)
+        scores[c] = out_of_group_scores(rooted(X, cols), [groups[i] for i in rows[c]], k,
+                                        cols)
     return Calibration(len(groups), rows, scores, list(groups))
 
 
+def _counts(counts: Mapping[str, np.ndarray] | None, c: str, X: np.ndarray) -> np.ndarray:
+    cols = np.zeros(np.shape(X)[1], bool) if counts is None else np.asarray(counts[c], bool)
+    if cols.shape != (np.shape(X)[1],):
+        raise ValueError(f"{c}: {cols.shape[0]} count flags for {np.shape(X)[1]} features")
+    return cols
+
+
 def fit_success_only(raw: Mapping[str, tuple[np.ndarray, np.ndarray]], groups: Sequence[str],
-                     target: float = TARGET_SUCCESS_ONLY, k: int = K_SUCCESS
+                     target: float = TARGET_SUCCESS_ONLY, k: int = K_SUCCESS,
+                     counts: Mapping[str, np.ndarray] | None = None
                      ) -> tuple[dict[str, SuccessOnlyDecision], dict[str, Any]]:
     """Every checkpoint's success-only decision from the training successes' raw rows
-    (``raw[c] = (X, trial indices)``, the successes grouped by ``groups``) for a trial-level
-    false-alarm rate ``target``, and what the bundle's metadata says about it.
+    (``raw[c] = (X, trial indices)``, the successes grouped by ``groups``; ``counts[c]``:
+    the count columns, :func:`count_columns`) for a trial-level false-alarm rate
+    ``target``, and what the bundle's metadata says about it.
 
     Raises:
         ValueError: fewer than :data:`MIN_SUCCESSES` successes reach a checkpoint, or the
@@ -240,17 +325,18 @@ def fit_success_only(raw: Mapping[str, tuple[np.ndarray, np.ndarray]], groups: S
     if short:
         raise ValueError(f"success-only training needs at least {MIN_SUCCESSES} successes "
                          f"reaching every checkpoint; got {short} (record more successes)")
-    cal = calibrate(raw, groups, k)
+    cal = calibrate(raw, groups, k, counts)
     maxima = cal.maxima()
     warn, thr = trial_threshold(maxima[np.isfinite(maxima)], target)
     out = {}
     for c, (X, _) in raw.items():
         mu, sigma, _ = cal.standardised(c)
-        out[c] = SuccessOnlyDecision(NoveltyScorer.of(X, k), round(mu, 9), round(sigma, 9),
-                                     round(warn, 9), round(thr, 9))
+        cols = _counts(counts, c, X)
+        out[c] = SuccessOnlyDecision(scorer(rooted(X, cols), cols, k), cols, round(mu, 9),
+                                     round(sigma, 9), round(warn, 9), round(thr, 9))
     n_groups = len(set(groups))
     meta = {"kind": "success-only", "target_false_alarm": target, "k": k,
-            "score": "z = (log kNN distance - mu) / sigma, per checkpoint",
+            "score": "z = (log kNN distance, counts rooted - mu) / sigma, per checkpoint",
             "warn": round(warn, 9), "threshold": round(thr, 9),
             "groups": n_groups, "successes": len(groups),
             "out_of_group": int(out_of_group(groups, k).sum()),

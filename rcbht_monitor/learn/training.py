@@ -36,6 +36,7 @@ from rcbht_monitor.learn.success_only import (
     MIN_SUCCESSES,
     TARGET_SUCCESS_ONLY,
     SuccessOnlyDecision,
+    count_columns,
     fit_success_only,
     trial_groups,
 )
@@ -210,6 +211,12 @@ def _success_rows(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
     return raw, succ
 
 
+def _count_columns(cfg: TaxonomyConfig, specs: dict[str, FeatureSpec]
+                   ) -> dict[str, np.ndarray]:
+    """Each checkpoint's count columns (what a success-only score roots)."""
+    return {c: count_columns(spec, cfg.axes, cfg.states) for c, spec in specs.items()}
+
+
 def _caught(outcomes: Iterable[str]) -> int:
     return sum(o == "failure" for o in outcomes)
 
@@ -237,7 +244,8 @@ def mix_success_only(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
     if not able:
         return {}
     groups = trial_groups([encoded[i].trial for i in succ])
-    trial_wide, _ = fit_success_only({c: raw[c] for c in able}, groups, target)
+    counts = _count_columns(cfg, specs)
+    trial_wide, _ = fit_success_only({c: raw[c] for c in able}, groups, target, counts=counts)
     view, _ = training_view(encoded, models, info, anytime_oof)
     chosen, why = [], {}
     for name in able:
@@ -257,7 +265,7 @@ def mix_success_only(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
     if not chosen:
         return {}
     raw, _ = _success_rows(encoded, cfg, specs, chosen)
-    mixed, meta = fit_success_only(raw, groups, target)
+    mixed, meta = fit_success_only(raw, groups, target, counts=counts)
     for name in chosen:
         spec = specs[name]
         info[name].update(spec=spec.to_dict(), fallback=None, decision=SUCCESS_ONLY,
@@ -334,7 +342,7 @@ def train_success_only(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
                       "feature_names_sha256": feature_names_sha(spec.names(cfg.axes,
                                                                            cfg.states)),
                       "fallback": None, "decision": SUCCESS_ONLY}
-    decisions, meta = fit_success_only(raw, groups, target)
+    decisions, meta = fit_success_only(raw, groups, target, counts=_count_columns(cfg, specs))
     return ModelBundle(_bundle_meta(encoded, cfg, info, meta, 0), {}, _config=cfg,
                        success_only=decisions)
 

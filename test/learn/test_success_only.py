@@ -24,11 +24,15 @@ from rcbht_monitor.learn.bundle import (
 )
 from rcbht_monitor.learn.success_only import (
     MIN_SUCCESSES,
+    count_columns,
     out_of_group_scores,
+    rooted,
+    score_scale,
+    scorer,
     trial_groups,
     trial_threshold,
 )
-from rcbht_monitor.learn.training import train_bundle
+from rcbht_monitor.learn.training import FIRST_SPEC, train_bundle
 from rcbht_monitor.taxonomy import load_config
 from rcbht_monitor.taxonomy.task import default_task_path
 
@@ -158,16 +162,55 @@ def test_out_of_group_scores_fall_back_to_leave_one_out_for_a_dominant_group():
     assert np.allclose(half[5:], NoveltyScorer.of(X[:5], 1).scores(X[5:]))
 
 
-def test_trial_threshold_conformal_rank_and_normal_tail():
+def test_trial_threshold_prediction_bound_holds_the_rate_and_conformal_rank():
     assert trial_threshold(np.arange(5.0), 0.0) == (math.inf, math.inf)  # never alarm
     rng = np.random.default_rng(1)
-    few = rng.normal(size=20)  # too few for a 2 % conformal rank: the normal tail
-    warn, thr = trial_threshold(few, 0.02)
-    assert thr == pytest.approx(few.mean() + 2.0537 * few.std(ddof=1), abs=1e-3)
+    few = rng.normal(size=(4000, 21))  # 20 calibration maxima and a new success, 4000 times
+    exceeded = [row[20] >= trial_threshold(row[:20], 0.02)[1] for row in few]
+    plug_in = [row[20] >= row[:20].mean() + 2.0537 * row[:20].std(ddof=1) for row in few]
+    assert abs(np.mean(exceeded) - 0.02) < 0.007  # the normal prediction bound: the rate
+    assert np.mean(plug_in) > np.mean(exceeded)  # the plug-in tail of 20 is exceeded more
+    warn, thr = trial_threshold(few[0, :20], 0.02)
     assert warn < thr
     many = rng.normal(size=2000)
     _, thr = trial_threshold(many, 0.02)
     assert np.mean(many >= thr) <= 0.02 + 1e-9
+
+
+def test_counts_are_rooted_in_units_of_one_half():
+    """A count's square root, whatever its mean, in units of 1/2; a signal range in units
+    of its spread over the successes."""
+    spec = FIRST_SPEC  # counts of the first state, then its signal ranges
+    cfg = load_config("online")
+    counts = count_columns(spec, cfg.axes, cfg.states)
+    names = spec.names(cfg.axes, cfg.states)
+    assert [n for n, c in zip(names, counts) if not c] == [f"range:{a}" for a in cfg.axes]
+    X = np.array([[0.0, 4.0, 1.0], [1.0, 9.0, 3.0]])
+    cols = np.array([True, True, False])
+    assert np.array_equal(rooted(X, cols), [[0.0, 2.0, 1.0], [1.0, 3.0, 3.0]])
+    assert np.allclose(score_scale(rooted(X, cols), cols), [0.5, 0.5, 1.0])
+    # 1 -> 4 counts as far as 100 -> 121: one unit of 1/2 in square roots
+    ref = rooted(np.array([[1.0, 100.0]]), np.array([True, True]))
+    assert np.allclose(scorer(ref, np.array([True, True]), 1).scores(
+        rooted(np.array([[4.0, 121.0]]), np.array([True, True]))), 2.0)
+
+
+def test_a_bundle_of_the_earlier_success_only_score_is_refused_naming_it(success_only,
+                                                                         tmp_path):
+    path = tmp_path / "so.npz"
+    success_only.save(path)
+    old = tmp_path / "old.npz"
+    with zipfile.ZipFile(path) as zf, zipfile.ZipFile(old, "w") as out:
+        for item in zf.namelist():
+            data = zf.read(item)
+            if item == "meta.json":
+                meta = json.loads(data)
+                for v in meta["scorers"].values():
+                    v["kind"] = "success-only-knn"
+                data = json.dumps(meta).encode()
+            out.writestr(item, data)
+    with pytest.raises(ModelBundleError, match="success-only-knn decision .*retrain"):
+        load_bundle(old)
 
 
 @pytest.mark.slow
