@@ -8,7 +8,7 @@ of 30 successes and 30 failures), and the issue's first week (4 successes, 16 fa
 Prints a table per task and the issue's targets, met or not.
 
     python benchmarks/learning_curve.py [DATA] [--seeds 5] [--quick] [--cache FILE]
-                                        [--sweep 0.02,0.05,0.1] [--out DIR] [--no-dev]
+                                        [--sweep 0.01,0.02,0.05,0.1] [--out DIR] [--no-dev]
                                         [--no-synthetic]
 
 DATA: the HIRO dev data (default ../shared/data/hiro_snap). ``--cache FILE``: the encoded dev
@@ -78,9 +78,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-dev", action="store_true")
     ap.add_argument("--no-synthetic", action="store_true")
     ap.add_argument("--sweep", type=lambda v: [float(x) for x in v.split(",")],
-                    default=[0.02, 0.05, 0.1], help="success-only bundles of all successes "
+                    default=[0.01, 0.02, 0.05, 0.1], help="success-only bundles of all successes "
                     "trained for these --target-false-alarm rates (comma-separated; default "
-                    "0.02,0.05,0.1; empty with --quick)")
+                    "0.01,0.02,0.05,0.1; empty with --quick)")
     args = ap.parse_args(argv)
     grid = dict(successes=(5, 10), failures=(0, 2), seeds=range(2), search=False,
                 max_test_failures=40) if args.quick else \
