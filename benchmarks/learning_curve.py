@@ -15,8 +15,8 @@ DATA: the HIRO dev data (default ../shared/data/hiro_snap). ``--cache FILE``: th
 trials are kept there (a local pickle, not a bundle) for the next run. ``--sweep``: the
 success-only trade-off, all successes trained for other false-alarm rates. ``--quick``: 2 seeds,
 5 / 10 successes x 0 / 2 failures (no first-week cell), at most 40 test failures per cell, the
-inner-CV search off (the test runs it). About 30 minutes on 2 cores in full once encoded
-(encoding: 3 min)."""
+inner-CV search off (the test runs it). About 8 minutes on 2 cores in full, encoding
+included."""
 
 from __future__ import annotations
 

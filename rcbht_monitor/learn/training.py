@@ -230,8 +230,9 @@ def mix_success_only(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
     support decide success-only instead (:mod:`~rcbht_monitor.learn.success_only`), and
     their decisions; ``info`` and ``decision_meta`` are updated to say so.
 
-    A checkpoint that falls back to another's classifier (too few failures reach it) has no
-    out-of-fold support: success-only. Else the training failures reaching it are decided
+    A checkpoint that falls back to another's classifier, or whose own is trained on fewer
+    than ``MIN_PER_CLASS`` failures (``end``, which never falls back), has no out-of-fold
+    support: success-only. Else the training failures reaching it are decided
     both ways out of sample (the supervised classifier's inner-CV ``p_failure`` at its fitted
     thresholds; the success-only decision, whose reference holds successes only): it turns
     success-only when that catches more of them than the supervised one by more than the
@@ -249,9 +250,10 @@ def mix_success_only(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
     view, _ = training_view(encoded, models, info, anytime_oof)
     chosen, why = [], {}
     for name in able:
-        if info[name]["fallback"]:
+        if info[name]["fallback"] or min(info[name]["trained_on"].values()) < MIN_PER_CLASS:
             chosen.append(name)
-            why[name] = "falls back: no out-of-fold support"
+            why[name] = f"falls back or fewer than {MIN_PER_CLASS} failures: no out-of-fold " \
+                "support"
             continue
         fail = view.labels[view.rows[name]] == 1
         X, _, _ = _xy(encoded, name, specs[name])
