@@ -217,8 +217,8 @@ def _count_columns(cfg: TaxonomyConfig, specs: dict[str, FeatureSpec]
     return {c: count_columns(spec, cfg.axes, cfg.states) for c, spec in specs.items()}
 
 
-def _caught(outcomes: Iterable[str]) -> int:
-    return sum(o == "failure" for o in outcomes)
+def _caught(outcomes: Iterable[str]) -> np.ndarray:
+    return np.array([o == "failure" for o in outcomes], bool)
 
 
 def mix_success_only(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
@@ -261,8 +261,10 @@ def mix_success_only(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
         sup = _caught(d.decide(float(p), float(n))[0] for p, n in
                       zip(view.p[name][fail], view.novelty[name][fail]))
         one = _caught(trial_wide[name].decide(x)[1] for x in X[fail])
-        why[name] = f"out of fold, failures caught: supervised {sup}, success-only {one}"
-        if one - sup > math.sqrt(max(int(fail.sum()), 1)):
+        b, c = int((one & ~sup).sum()), int((sup & ~one).sum())
+        why[name] = (f"out of fold, failures caught: supervised {int(sup.sum())}, success-only "
+                     f"{int(one.sum())} ({b} by success-only alone, {c} by supervised alone)")
+        if b - c > math.sqrt(b + c):  # more than a paired comparison's noise
             chosen.append(name)
     if not chosen:
         return {}
