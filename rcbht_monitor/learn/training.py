@@ -5,7 +5,6 @@ anytime model, fitted with scikit-learn and exported as plain arrays
 from __future__ import annotations
 
 import hashlib
-import math
 import platform
 from collections import Counter
 from collections.abc import Callable, Iterable
@@ -235,8 +234,9 @@ def mix_success_only(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
     support: success-only. Else the training failures reaching it are decided
     both ways out of sample (the supervised classifier's inner-CV ``p_failure`` at its fitted
     thresholds; the success-only decision, whose reference holds successes only): it turns
-    success-only when that catches more of them than the supervised one by more than the
-    noise (``sqrt`` of the failures reaching it). The success-only thresholds are then
+    success-only when more of them are caught by the success-only decision alone than by
+    the supervised one alone (both out of sample on the same failures; a tie keeps the
+    supervised classifier). The success-only thresholds are then
     calibrated over the checkpoints that use them, for the same trial-level ``target``. A
     checkpoint fewer than ``MIN_SUCCESSES`` successes reach keeps its supervised decision."""
     specs = specs or default_specs(cfg.task.checkpoints)
@@ -264,7 +264,7 @@ def mix_success_only(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
         b, c = int((one & ~sup).sum()), int((sup & ~one).sum())
         why[name] = (f"out of fold, failures caught: supervised {int(sup.sum())}, success-only "
                      f"{int(one.sum())} ({b} by success-only alone, {c} by supervised alone)")
-        if b - c > math.sqrt(b + c):  # more than a paired comparison's noise
+        if b > c:  # ties keep the supervised classifier
             chosen.append(name)
     if not chosen:
         return {}
