@@ -124,12 +124,14 @@ def test_bad_labels_say_what_is_needed(trials, cfg):
 
 
 def test_every_label_counts_checkpoints_without_support_decide_success_only(trials, cfg):
-    """Two failures: no checkpoint has 3 of them, so every checkpoint but ``end`` falls back;
-    those decide success-only, each verdict says which decision made it."""
-    train = [e for s in (1, 2) for e in trials[s] if e.trial.outcome == "success"] + \
-        [e for e in trials[1] if e.trial.outcome == "failure"][:2]
-    b = train_bundle(train, cfg, search=False, anytime=False)
-    assert set(b.success_only) >= set(cfg.task.states)
+    """Two failures: no checkpoint has 3 of them, so every checkpoint but ``end`` falls back
+    and ``end`` is trained on 2: all decide success-only, each verdict says which decision
+    made it."""
+    succ = [e for s in (1, 2) for e in trials[s] if e.trial.outcome == "success"]
+    fail = [e for e in trials[1] if e.trial.outcome == "failure"]
+    b = train_bundle(succ + fail[:2], cfg, search=False, anytime=False)
+    assert set(b.success_only) == set(cfg.task.checkpoints)
+    assert "fewer than 3 failures" in b.meta["decision"]["success_only"]["why"]["end"]
     assert b.meta["decision"]["success_only"]["checkpoints"]
     kinds = {v["decision"] for e in trials[2] for v in b.predict_trial(e)}
     assert "success-only" in kinds
