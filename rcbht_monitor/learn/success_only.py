@@ -65,9 +65,9 @@ KIND = "success-only-root-knn"  # reference rows with rooted counts ('counts': w
 OLD_KINDS = ("success-only-knn",)  # raw standardised features, a plug-in normal tail
 MIN_SUCCESSES = 3
 K_SUCCESS = 1  # the nearest success: with 5 successes of 2 sessions, k = 3 reaches across
-ROOT_SD = 0.5  # the standard deviation of the square root of a Poisson count, about
+ROOT_SD = 0.5  # about the standard deviation of a Poisson count's square root, any mean
 SIGMA_FLOOR = 0.05  # of the log scores: a checkpoint whose successes all score alike
-WARN_FACTOR, WARN_CAP = 5, 0.2  # uncertain above the tail at 5 x the target (at most 20 %)
+WARN_FACTOR, WARN_CAP = 5, 0.2  # uncertain above the bound at 5 x the target (at most 20 %)
 TARGET_SUCCESS_ONLY = 0.02  # the default trial-level false-alarm rate of a success-only bundle
 
 
