@@ -218,7 +218,7 @@ class SuccessOnlyDecision:
 
     def parts(self, prefix: str) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         return self.to_dict(), {f"{prefix}/reference": self.novelty.reference,
-                                f"{prefix}/counts": self.counts.astype(np.uint8)}
+                                f"{prefix}/counts": self.counts.astype(np.int8)}
 
     @classmethod
     def from_parts(cls, params: Any, arrays: Mapping[str, np.ndarray], prefix: str,
@@ -249,7 +249,7 @@ class SuccessOnlyDecision:
             raise ValueError(f"field {prefix + '/reference'!r} must be a non-empty finite "
                              f"float array of {n_features} columns")
         counts = np.asarray(arrays.get(f"{prefix}/counts", np.empty(0)))
-        if counts.shape != (n_features,) or counts.dtype.kind not in "ub" or \
+        if counts.shape != (n_features,) or counts.dtype.kind not in "iu" or \
                 not np.isin(counts, (0, 1)).all():
             raise ValueError(f"field {prefix + '/counts'!r} must be {n_features} flags 0/1")
         counts = counts.astype(bool)
