@@ -80,7 +80,7 @@ calibrate-check: setup
 	$(BIN)/python benchmarks/calibration.py $(SHARED)/data/hiro_snap --hidden --trials 64 --folds 3
 
 # a new team's learning curve: 5/10/20/all successes x 0/2/5/10/20 failures, 5 seeds, the
-# successes held out by session; dev SIM and the synthetic task (about 30 minutes on 2 cores)
+# successes held out by session; dev SIM and the synthetic task (5-8 minutes on 2 cores)
 learning-curve: setup
 	$(BIN)/python benchmarks/learning_curve.py $(SHARED)/data/hiro_snap --seeds 5 --out out/learning_curve
 

@@ -5,7 +5,6 @@ anytime model, fitted with scikit-learn and exported as plain arrays
 from __future__ import annotations
 
 import hashlib
-import math
 import platform
 from collections import Counter
 from collections.abc import Callable, Iterable
@@ -36,6 +35,7 @@ from rcbht_monitor.learn.success_only import (
     MIN_SUCCESSES,
     TARGET_SUCCESS_ONLY,
     SuccessOnlyDecision,
+    count_columns,
     fit_success_only,
     trial_groups,
 )
@@ -210,8 +210,14 @@ def _success_rows(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
     return raw, succ
 
 
-def _caught(outcomes: Iterable[str]) -> int:
-    return sum(o == "failure" for o in outcomes)
+def _count_columns(cfg: TaxonomyConfig, specs: dict[str, FeatureSpec]
+                   ) -> dict[str, np.ndarray]:
+    """Each checkpoint's count columns (what a success-only score roots)."""
+    return {c: count_columns(spec, cfg.axes, cfg.states) for c, spec in specs.items()}
+
+
+def _caught(outcomes: Iterable[str]) -> np.ndarray:
+    return np.array([o == "failure" for o in outcomes], bool)
 
 
 def mix_success_only(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
@@ -223,12 +229,14 @@ def mix_success_only(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
     support decide success-only instead (:mod:`~rcbht_monitor.learn.success_only`), and
     their decisions; ``info`` and ``decision_meta`` are updated to say so.
 
-    A checkpoint that falls back to another's classifier (too few failures reach it) has no
-    out-of-fold support: success-only. Else the training failures reaching it are decided
+    A checkpoint that falls back to another's classifier, or whose own is trained on fewer
+    than ``MIN_PER_CLASS`` failures (``end``, which never falls back), has no out-of-fold
+    support: success-only. Else the training failures reaching it are decided
     both ways out of sample (the supervised classifier's inner-CV ``p_failure`` at its fitted
     thresholds; the success-only decision, whose reference holds successes only): it turns
-    success-only when that catches more of them than the supervised one by more than the
-    noise (``sqrt`` of the failures reaching it). The success-only thresholds are then
+    success-only when more of them are caught by the success-only decision alone than by
+    the supervised one alone (both out of sample on the same failures; a tie keeps the
+    supervised classifier). The success-only thresholds are then
     calibrated over the checkpoints that use them, for the same trial-level ``target``. A
     checkpoint fewer than ``MIN_SUCCESSES`` successes reach keeps its supervised decision."""
     specs = specs or default_specs(cfg.task.checkpoints)
@@ -237,13 +245,15 @@ def mix_success_only(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
     if not able:
         return {}
     groups = trial_groups([encoded[i].trial for i in succ])
-    trial_wide, _ = fit_success_only({c: raw[c] for c in able}, groups, target)
+    counts = _count_columns(cfg, specs)
+    trial_wide, _ = fit_success_only({c: raw[c] for c in able}, groups, target, counts=counts)
     view, _ = training_view(encoded, models, info, anytime_oof)
     chosen, why = [], {}
     for name in able:
-        if info[name]["fallback"]:
+        if info[name]["fallback"] or min(info[name]["trained_on"].values()) < MIN_PER_CLASS:
             chosen.append(name)
-            why[name] = "falls back: no out-of-fold support"
+            why[name] = f"falls back or fewer than {MIN_PER_CLASS} failures: no out-of-fold " \
+                "support"
             continue
         fail = view.labels[view.rows[name]] == 1
         X, _, _ = _xy(encoded, name, specs[name])
@@ -251,13 +261,15 @@ def mix_success_only(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
         sup = _caught(d.decide(float(p), float(n))[0] for p, n in
                       zip(view.p[name][fail], view.novelty[name][fail]))
         one = _caught(trial_wide[name].decide(x)[1] for x in X[fail])
-        why[name] = f"out of fold, failures caught: supervised {sup}, success-only {one}"
-        if one - sup > math.sqrt(max(int(fail.sum()), 1)):
+        b, c = int((one & ~sup).sum()), int((sup & ~one).sum())
+        why[name] = (f"out of fold, failures caught: supervised {int(sup.sum())}, success-only "
+                     f"{int(one.sum())} ({b} by success-only alone, {c} by supervised alone)")
+        if b > c:  # ties keep the supervised classifier
             chosen.append(name)
     if not chosen:
         return {}
     raw, _ = _success_rows(encoded, cfg, specs, chosen)
-    mixed, meta = fit_success_only(raw, groups, target)
+    mixed, meta = fit_success_only(raw, groups, target, counts=counts)
     for name in chosen:
         spec = specs[name]
         info[name].update(spec=spec.to_dict(), fallback=None, decision=SUCCESS_ONLY,
@@ -334,7 +346,7 @@ def train_success_only(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
                       "feature_names_sha256": feature_names_sha(spec.names(cfg.axes,
                                                                            cfg.states)),
                       "fallback": None, "decision": SUCCESS_ONLY}
-    decisions, meta = fit_success_only(raw, groups, target)
+    decisions, meta = fit_success_only(raw, groups, target, counts=_count_columns(cfg, specs))
     return ModelBundle(_bundle_meta(encoded, cfg, info, meta, 0), {}, _config=cfg,
                        success_only=decisions)
 
