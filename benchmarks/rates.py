@@ -33,6 +33,7 @@ from rcbht_monitor.features.checkpoints import EncodedTrial
 from rcbht_monitor.io.synthetic import FORCE_NOISE, MOMENT_NOISE, at_rate
 from rcbht_monitor.io.trials import find_trials, load_trial
 from rcbht_monitor.learn.bundle import load_bundle
+from rcbht_monitor.learn.uncertainty import NOVEL
 from rcbht_monitor.online.composer import ComposerCore
 from rcbht_monitor.online.monitor import MonitorCore
 from rcbht_monitor.online.segmenter import segmenter_messages
@@ -49,16 +50,17 @@ def pick(dataset: Path, n: int) -> list[Path]:
     return [folders[i] for i in sorted(set(idx))]
 
 
-def _verdicts(bundle, et: EncodedTrial) -> dict[str, tuple[float, str]]:
-    """Per checkpoint: p_failure and the outcome."""
-    return {v["checkpoint"]: (v["p_failure"], v["outcome"])
+def _verdicts(bundle, et: EncodedTrial) -> dict[str, tuple[float, str, str | None]]:
+    """Per checkpoint: p_failure, the outcome and its uncertain reason."""
+    return {v["checkpoint"]: (v["p_failure"], v["outcome"], v["uncertain_reason"])
             for v in bundle.predict_trial(et, anytime=False)}
 
 
-def online_verdicts(bundle, trial) -> dict[str, tuple[float, str, bool, list[str]]]:
+def online_verdicts(bundle, trial) -> dict[str, tuple[float, str, str | None, bool,
+                                                      list[str]]]:
     """Per checkpoint, what the nodes' cores (segmenter -> composer -> monitor, in one
-    process) publish for ``trial`` played at its own rate: p_failure, the outcome, whether
-    the verdict is complete, its flags (e.g. ``sparse-samples``)."""
+    process) publish for ``trial`` played at its own rate: p_failure, the outcome, its
+    uncertain reason, whether the verdict is complete, its flags (e.g. ``sparse-samples``)."""
     import json
 
     comp, mon = ComposerCore(bundle.config), MonitorCore(bundle)
@@ -67,31 +69,32 @@ def online_verdicts(bundle, trial) -> dict[str, tuple[float, str, bool, list[str
         if m["kind"] == "checkpoint":
             v = mon.summary(json.loads(json.dumps(comp.checkpoint(m))))
             if v:
-                out[v["checkpoint"]] = (v["p_failure"], v["outcome"], v["complete"],
-                                        v["flags"])
+                out[v["checkpoint"]] = (v["p_failure"], v["outcome"], v["uncertain_reason"],
+                                        v["complete"], v["flags"])
         elif m["kind"] == "primitive":
             comp.primitive(m)
     return out
 
 
-def _agreement(rows: list, k: int) -> tuple[int, int, int, int, list[str]]:
+def _agreement(rows: list, k: int) -> tuple[int, int, int, int, int, list[str]]:
     """Case ``k`` against the 200 Hz verdicts: checkpoints, same side of 0.5, same outcome,
-    outcome success <-> failure (the others changed to or from uncertain), the changed
-    ones."""
-    n = side = outcome = opposite = 0
+    outcome success <-> failure (the others changed to or from uncertain), outcomes the
+    novelty gate changed (``novel-input`` on one side only), the changed ones."""
+    n = side = outcome = opposite = novel = 0
     flips = []
     for tid, base, outs, _ in rows:
-        for cp, (p, o) in base.items():
+        for cp, (p, o, why) in base.items():
             n += 1
-            q, qo = outs[k].get(cp, (None, None))[:2]
+            q, qo, qwhy = outs[k].get(cp, (None, None, None))[:3]
             same_side = q is not None and (p >= 0.5) == (q >= 0.5)
             side += same_side
             outcome += qo == o
             opposite += {o, qo} == {"success", "failure"}
+            novel += qo != o and (why == NOVEL) != (qwhy == NOVEL)
             if not same_side or qo != o:
-                flips.append(f"    {tid} {cp}: p_failure {p:.3f} {o} -> "
-                             f"{'missing' if q is None else f'{q:.3f} {qo}'}")
-    return n, side, outcome, opposite, flips
+                flips.append(f"    {tid} {cp}: p_failure {p:.3f} {o} ({why}) -> "
+                             f"{'missing' if q is None else f'{q:.3f} {qo} ({qwhy})'}")
+    return n, side, outcome, opposite, novel, flips
 
 
 def _online_shares(rows: list, k: int) -> tuple[int, int, int, int]:
@@ -101,9 +104,9 @@ def _online_shares(rows: list, k: int) -> tuple[int, int, int, int]:
     sparse = confident = wrong = 0
     n = 0
     for _, base, outs, _ in rows:
-        for cp, (_, o) in base.items():
+        for cp, (_, o, _) in base.items():
             n += 1
-            _, qo, complete, flags = outs[k].get(cp, (None, None, False, []))
+            _, qo, _, complete, flags = outs[k].get(cp, (None, None, None, False, []))
             sparse += any(f.startswith("sparse-samples") for f in flags)
             if complete and qo in ("success", "failure"):
                 confident += 1
@@ -124,7 +127,7 @@ def _job(model, folder: Path, cases: list[tuple[float, bool, int]]):
         z = at_rate(trial, rate, seed, force_noise=fn, moment_noise=mn)
         online = online_verdicts(bundle, z)
         offline = _verdicts(bundle, EncodedTrial.of(z, bundle.config))
-        differ += sum(online.get(cp, (None, None))[:2] != v for cp, v in offline.items())
+        differ += sum(online.get(cp, (None,) * 3)[:3] != v for cp, v in offline.items())
         out.append(online)
     return trial.id, base, out, differ
 
@@ -201,17 +204,17 @@ def main(argv: list[str] | None = None) -> int:
           "converted trials judged as the nodes publish them (online cores), online != "
           f"offline: {sum(r[3] for r in rows)} verdicts")
     print(f"{'rate Hz':>8} {'noise':>6} {'seed':>5} {'checkpoints':>12} {'p side %':>9} "
-          f"{'outcome %':>10} {'opposite':>9} {'sparse %':>9} {'confident':>10} "
-          f"{'conf. differ':>13}")
+          f"{'outcome %':>10} {'opposite':>9} {'novelty':>8} {'sparse %':>9} "
+          f"{'confident':>10} {'conf. differ':>13}")
     shares: dict[tuple[float, bool], list[tuple[float, float]]] = {}
     for k, (rate, noisy, seed) in enumerate(cases):
-        n, side, outcome, opposite, flips = _agreement(rows, k)
+        n, side, outcome, opposite, novel, flips = _agreement(rows, k)
         _, sparse, confident, wrong = _online_shares(rows, k)
         share = (side / n, outcome / n) if n else (float("nan"),) * 2
         shares.setdefault((rate, noisy), []).append(share)
         print(f"{rate:>8g} {'yes' if noisy else 'no':>6} {seed if noisy else '-':>5} "
               f"{n:>12} {100 * share[0]:>9.1f} {100 * share[1]:>10.1f} {opposite:>9} "
-              f"{100 * sparse / max(n, 1):>9.1f} {confident:>10} {wrong:>13}")
+              f"{novel:>8} {100 * sparse / max(n, 1):>9.1f} {confident:>10} {wrong:>13}")
         if args.flips and flips:
             print("\n".join(flips))
     ok = all(min(min(s) for s in v) >= 0.99 for v in shares.values())
@@ -221,9 +224,11 @@ def main(argv: list[str] | None = None) -> int:
                      f"({100 * min(s[i] for s in v):.1f})" for i in (0, 1))
         for (r, z), v in shares.items())
         + f"  -> {'meets' if ok else 'misses'} the >= 99 % acceptance at every seed")
-    print("sparse %: checkpoints the segmenter flags sparse-samples (WARN, incomplete, never "
-          "an alarm); confident: complete verdicts with outcome success or failure; conf. "
-          "differ: those whose outcome is not the 200 Hz one")
+    print("novelty: changed outcomes the novelty gate made (novel-input on one side only; "
+          "the others crossed p_failure 0.5 or the confident-failure threshold); sparse %: "
+          "checkpoints the segmenter flags sparse-samples (WARN, incomplete, never an alarm); "
+          "confident: complete verdicts with outcome success or failure; conf. differ: those "
+          "whose outcome is not the 200 Hz one")
     return 0
 
 

@@ -22,9 +22,10 @@ def test_rates_at_100_hz_flags_every_checkpoint(data_dir, capsys):
     out = capsys.readouterr().out
     assert "online != offline: 0 verdicts" in out
     slow, fast = _row(out, "100"), _row(out, "1000")
-    # rate noise seed checkpoints p-side outcome opposite sparse% confident differ
-    assert int(slow[3]) > 0 and float(slow[7]) == 100.0 and slow[8:] == ["0", "0"]
-    assert float(fast[7]) == 0.0 and int(fast[8]) > 0
+    # rate noise seed checkpoints p-side outcome opposite novelty sparse% confident differ
+    assert int(slow[3]) > 0 and float(slow[8]) == 100.0 and slow[9:] == ["0", "0"]
+    assert float(fast[8]) == 0.0 and int(fast[9]) > 0
+    assert int(fast[7]) <= int(fast[3]) - round(float(fast[5]) * int(fast[3]) / 100)
 
 
 def test_slow_sensor_quick(data_dir, capsys):
