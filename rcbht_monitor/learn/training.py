@@ -234,9 +234,11 @@ def mix_success_only(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
     support: success-only. Else the training failures reaching it are decided
     both ways out of sample (the supervised classifier's inner-CV ``p_failure`` at its fitted
     thresholds; the success-only decision, whose reference holds successes only): it turns
-    success-only when more of them are caught by the success-only decision alone than by
-    the supervised one alone (both out of sample on the same failures; a tie keeps the
-    supervised classifier). The success-only thresholds are then
+    success-only when the failures caught by the success-only decision alone outnumber those
+    caught by the supervised one alone by more than the square root of the failures reaching
+    it (the noise of a count of them: a classifier that has its labels' support keeps its
+    checkpoint unless the success-only decision clearly catches more). The success-only
+    thresholds are then
     calibrated over the checkpoints that use them, for the same trial-level ``target``. A
     checkpoint fewer than ``MIN_SUCCESSES`` successes reach keeps its supervised decision."""
     specs = specs or default_specs(cfg.task.checkpoints)
@@ -264,7 +266,7 @@ def mix_success_only(encoded: list[EncodedTrial], cfg: TaxonomyConfig,
         b, c = int((one & ~sup).sum()), int((sup & ~one).sum())
         why[name] = (f"out of fold, failures caught: supervised {int(sup.sum())}, success-only "
                      f"{int(one.sum())} ({b} by success-only alone, {c} by supervised alone)")
-        if b > c:  # ties keep the supervised classifier
+        if b - c > np.sqrt(int(fail.sum())):  # beyond the count's noise: Poisson sd
             chosen.append(name)
     if not chosen:
         return {}
