@@ -1,4 +1,4 @@
-"""Success-only bundles (issue #29): trained on successes alone they decide "unlike every
+"""Success-only bundles: trained on successes alone they decide "unlike every
 success", calibrated out of sample; every verdict names its decision; old readers refuse
 them naming the format; the online cores give the verdicts predict gives."""
 
@@ -246,3 +246,19 @@ def test_first_day_walkthrough_as_written(tmp_path, capsys):
                      str(demo / "x.npz"), "--quiet"]) == 2
     assert "training needs successes: got 12 failures and no success" in \
         capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_classifiers_with_many_labels_keep_their_checkpoints(all_encoded):
+    """Two thirds of the dev trials (about 200 failures): success-only may catch a few
+    training failures the classifiers miss (rotation 7 against 5, end 5 against 0 on this
+    fold), which is within a count's noise; no checkpoint may switch. Without the margin
+    these bundles' held-out verdicts lost their steadiness under sensor noise."""
+    from rcbht_monitor.evaluation.operator import stratified_splits
+    from rcbht_monitor.features.labels import label_of
+
+    y = np.array([label_of(e.trial) for e in all_encoded])
+    train, _ = next(iter(stratified_splits(y, 3, 0)))
+    bundle = train_bundle([all_encoded[i] for i in train], load_config("online"), 0,
+                          anytime=False, n_jobs=2)
+    assert not bundle.success_only, bundle.meta["decision"].get("success_only", {}).get("why")
