@@ -1,5 +1,5 @@
 """docs/first-day.md, "Live: the first day in the cell", run as written over real DDS on a
-private ROS domain: each terminal's command a process; the demo's session 2 played into the
+private ROS domain: each terminal's command a process; the demo's bags/session-2 played into the
 monitor (day-1 bundle) and the recorder; each trial labelled with `rcbht label` as it ends
 (the outcome from demo/labels.csv); retrained on the recorded LABELS.csv; swapped in with
 `rcbht set-model` (taken; the shipped bundle refused, exit 1); the next trial's verdicts named
