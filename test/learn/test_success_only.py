@@ -252,8 +252,7 @@ def test_first_day_walkthrough_as_written(tmp_path, capsys):
 def test_classifiers_with_many_labels_keep_their_checkpoints(all_encoded):
     """Two thirds of the dev trials (about 200 failures): success-only may catch a few
     training failures the classifiers miss (rotation 7 against 5, end 5 against 0 on this
-    fold), which is within a count's noise; no checkpoint may switch. Without the margin
-    these bundles' held-out verdicts lost their steadiness under sensor noise."""
+    fold), which is within a count's noise; no checkpoint may switch."""
     from rcbht_monitor.evaluation.operator import stratified_splits
     from rcbht_monitor.features.labels import label_of
 
