@@ -185,7 +185,8 @@ def test_the_live_walkthrough_as_written(tmp_path):
     verdicts = [line for line in after.splitlines() if f" {first} " in line]
     assert verdicts and all("model day2.npz" in line for line in verdicts)
     assert any(" supervised " in line for line in verdicts)  # the labels trained a classifier
-    assert "model day1.npz" in before and "ERROR" in before  # the day-1 alarms
+    assert any(line.startswith("ERROR") and " FAILURE " in line and "model day1.npz" in line
+               for line in before.splitlines())  # the day-1 bundle's confident failures
     assert "rcbht: model: model swapped at trial" in after
     assert sum("rcbht: labels:" in line and "labelled" in line
                for line in watched.splitlines()) >= len(truth)

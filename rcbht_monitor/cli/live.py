@@ -22,13 +22,10 @@ def cmd_label(args: argparse.Namespace) -> int:
     with --trial NAME of that trial (a bag this recorder wrote: its LABELS.csv row), once.
     Exit 0 when taken; 1 when rejected, or no recorder answered (the message says whether
     the label was sent). On the ROS domain of ROS_DOMAIN_ID (default 0)."""
-    from rcbht_monitor.io.recording import TRIAL_SEP, LabelRejectedError, parse_label, split_label
+    from rcbht_monitor.io.recording import TRIAL_SEP, parse_label, split_label
 
-    try:
-        words, named = split_label(args.label)
-        parse_label(words)  # refused here, before any node starts
-    except LabelRejectedError as exc:
-        raise ValueError(str(exc)) from None
+    words, named = split_label(args.label)  # a LabelRejectedError (a ValueError): exit 2
+    parse_label(words)  # refused here, before any node starts
     if named and args.trial:
         raise ValueError(f"{args.label!r} names its trial already; drop --trial")
     text = f"{words.strip()}{TRIAL_SEP}{args.trial.strip()}" if args.trial else \

@@ -21,6 +21,7 @@ from pathlib import Path
 
 from rcbht_monitor.nodes.paths import bindir as node_bindir
 from rcbht_monitor.nodes.paths import monitor_params
+from rcbht_monitor.nodes.verdicts import why
 
 DEMO_TRIALS = ("SIM_HIRO_ONE_SA_ERROR_CHARAC/XX+x0.0074",
                "SIM_HIRO_ONE_SA_SUCCESS/20160911-2207-SideApproach-S")
@@ -139,14 +140,9 @@ class Verdicts:
             self.warm.append(v)
             return
         self.got.append(v)
-        why = f"  why: {v['failure_class']}" if v["failure_class"] else ""
-        if v.get("uncertain_reason"):
-            why = f"  {v['uncertain_reason']} (leans {v['verdict']}){why}"
-        if v["checkpoint"] == "alarm":
-            why = f"  anytime alarm at t={v['t']:.2f} s, inside the state"
         self.out(f"verdict  {v['trial']:<54} {v['checkpoint']:<10} "
                  f"{v.get('outcome', v['verdict']).upper():<9} "
-                 f"p_failure={v['p_failure']:.3f}  ({v.get('latency_ms', 0):.1f} ms){why}")
+                 f"p_failure={v['p_failure']:.3f}  ({v.get('latency_ms', 0):.1f} ms){why(v)}")
 
     def update(self) -> None:
         """An anytime evaluation arrived."""

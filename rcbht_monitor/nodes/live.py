@@ -6,6 +6,7 @@ ROS domain of ``ROS_DOMAIN_ID`` (default 0)."""
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections.abc import Callable, Iterator
@@ -24,8 +25,7 @@ from std_msgs.msg import Bool, String
 
 from rcbht_monitor.nodes.qos import latched, reliable
 from rcbht_monitor.nodes.topics import TOPICS
-from rcbht_monitor.nodes.trial_recorder import LABEL_TOPIC
-from rcbht_monitor.nodes.verdicts import parse_status
+from rcbht_monitor.nodes.verdicts import parse_status, why
 
 LEVELS = {DiagnosticStatus.OK: "OK", DiagnosticStatus.WARN: "WARN",
           DiagnosticStatus.ERROR: "ERROR", DiagnosticStatus.STALE: "STALE"}
@@ -46,6 +46,7 @@ class _Session:
 
     def __init__(self, ctx: Context, node: Node) -> None:
         self.node = node
+        self.domain = ctx.get_domain_id()
         self.executor = SingleThreadedExecutor(context=ctx)
         self.executor.add_node(node)
 
@@ -108,7 +109,7 @@ def send_label(text: str, timeout: float) -> list[Answer]:
                                                            st.level == DiagnosticStatus.OK,
                                                            st.message))
 
-        pub = s.node.create_publisher(String, LABEL_TOPIC, reliable(10))
+        pub = s.node.create_publisher(String, TOPICS["label"], reliable(10))
         diag = s.node.create_subscription(DiagnosticArray, TOPICS["diagnostics"], on_diag,
                                           reliable(100))
         deadline = time.monotonic() + timeout
@@ -121,7 +122,7 @@ def send_label(text: str, timeout: float) -> list[Answer]:
 
         if not s.spin_until(matched, deadline):
             raise TimeoutError(f"no trial recorder subscribes to {pub.topic_name} on ROS "
-                               f"domain {_domain()} within {timeout:g} s (is rcbht record, "
+                               f"domain {s.domain} within {timeout:g} s (is rcbht record, "
                                "or trial_recorder with labels true, running on this domain?); "
                                "nothing sent")
         pub.publish(String(data=text))
@@ -146,7 +147,7 @@ def set_model(path: str, node_name: str, timeout: float) -> Answer:
         client = AsyncParameterClient(s.node, node_name)
         if not client.wait_for_services(timeout_sec=timeout):
             raise TimeoutError(f"no node {client.remote_node_name!r} answers its parameter "
-                               f"services on ROS domain {_domain()} within {timeout:g} s "
+                               f"services on ROS domain {s.domain} within {timeout:g} s "
                                "(is the monitor running on this domain? --node names it)")
         future = client.set_parameters([Parameter("model", value=path)])
         if not s.spin_until(future.done, deadline):
@@ -182,28 +183,19 @@ def watch(out: Callable[[str], None], stop: Callable[[], bool] | None = None) ->
         s.node.create_subscription(Bool, TOPICS["alarm"],
                                    lambda m: out(f"alarm  rcbht/failure_alarm = {m.data}"),
                                    latched(1))
-        out(f"watching ROS domain {_domain()} (Ctrl-C stops)")
-        stop = stop or (lambda: False)
-        while not stop():
-            s.executor.spin_once(timeout_sec=0.1)
+        out(f"watching ROS domain {s.domain} (Ctrl-C stops)")
+        s.spin_until(stop or (lambda: False), math.inf)
 
 
 def verdict_line(v: dict, level: str, model: str) -> str:
     """One verdict as ``watch`` prints it: level, trial, checkpoint, outcome, p_failure,
     decision, why, and the bundle that judged it (file name and SHA-256 prefix of
     ``model``, the verdict's ``PATH sha256:HEX``)."""
-    why = f"  why: {v['failure_class']}" if v["failure_class"] else ""
-    if v.get("uncertain_reason"):
-        why = f"  {v['uncertain_reason']} (leans {v['verdict']}){why}"
     path, _, sha = model.partition(" sha256:")
     return (f"{level:<5}  {v['trial']:<24} {v['checkpoint']:<9} {v['outcome'].upper():<9} "
             f"p_failure={v['p_failure']:.3f}  {v.get('decision') or '-':<12}  "
-            f"model {os.path.basename(path)} {sha[:12]}{why}")
+            f"model {os.path.basename(path)} {sha[:12]}{why(v)}")
 
 
 def _is_verdict(st: DiagnosticStatus) -> bool:
     return any(kv.key == "outcome" for kv in st.values)
-
-
-def _domain() -> int:
-    return int(os.environ.get("ROS_DOMAIN_ID") or 0)

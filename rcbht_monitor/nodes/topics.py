@@ -21,6 +21,7 @@ TOPICS = {
     "p_failure": "rcbht/p_failure",
     "verdict": "rcbht/verdict",
     "alarm": "rcbht/failure_alarm",
+    "label": "rcbht/label",
     "diagnostics": "/diagnostics",
 }
 

@@ -22,7 +22,7 @@ from rcbht_monitor.nodes.task_params import input_topic, node_task
 from rcbht_monitor.nodes.topics import TOPICS
 from rcbht_monitor.online.validation import MAX_TEXT, state_name
 
-LABEL_TOPIC = "rcbht/label"
+LABEL_TOPIC = TOPICS["label"]
 PARAMS = (
     Param("output", "", "folder of the bags (one per trial) and LABELS.csv; created; required"),
     Param("task", "", "task file: topics, states, end_states, idle_timeout (\"\" = the "

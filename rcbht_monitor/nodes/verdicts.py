@@ -21,6 +21,18 @@ def level_of(v: dict) -> int:
     return DiagnosticStatus.ERROR if outcome == "failure" else DiagnosticStatus.OK
 
 
+def why(v: dict) -> str:
+    """What a printed verdict line adds after its figures: the anytime alarm's time, else
+    the uncertain reason (and the side it leans to) and the failure class; empty for a plain
+    verdict."""
+    if v["checkpoint"] == "alarm":
+        return f"  anytime alarm at t={v['t']:.2f} s, inside the state"
+    out = f"  why: {v['failure_class']}" if v["failure_class"] else ""
+    if v.get("uncertain_reason"):
+        out = f"  {v['uncertain_reason']} (leans {v['verdict']}){out}"
+    return out
+
+
 def _number(x: float | None) -> str:
     return "" if x is None else "nan" if math.isnan(x) else f"{x:.6f}"
 

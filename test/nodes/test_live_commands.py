@@ -5,6 +5,7 @@ error paths (no recorder, no monitor, a bad label, a missing file); the CLI with
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 import threading
@@ -46,7 +47,7 @@ def test_the_cli_without_rclpy():
             "cli.main(['--help'])\n")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
-    assert all(c in done.stdout for c in ("label", "set-model", "watch"))
+    assert all(re.search(rf"^\s+{c}\s", done.stdout, re.M) for c in ("label", "set-model", "watch"))
     assert "'succes' is not success, failure or failure:<class>" in done.stderr
     assert "model bundle not found:" in done.stderr and "missing.npz" in done.stderr
 
@@ -105,7 +106,8 @@ def test_a_label_taken_and_rejected_by_the_recorder(ros, domain, tmp_path, capsy
             capsys.readouterr().err
     _one_trial(recorder.core)  # the node's tick records it (after the reorder window)
     with spinning(ros):
-        while not recorder.core.written:
+        deadline = time.monotonic() + 30
+        while not recorder.core.written and time.monotonic() < deadline:
             time.sleep(0.05)
         (name,) = recorder.core.written
         assert cli.main(["label", "failure:jammed"]) == 0
@@ -130,8 +132,10 @@ def test_a_model_taken_and_refused_by_the_monitor(ros, domain, tmp_path, capsys)
         assert err.startswith("failure_monitor: refused: model not changed:") and \
             str(corrupt) in err
         assert monitor.get_parameter("model").value == ""  # the old one stays
+        assert monitor.core.pending is None
         assert cli.main(["set-model", "default"]) == 0
         assert "failure_monitor: model (the shipped bundle) taken" in capsys.readouterr().out
+        assert monitor.core.pending is not None  # a swap requested, for the next trial
         assert cli.main(["set-model", "default", "--node", "/ns/failure_monitor",
                          "--timeout", "1"]) == 1
         assert "no node '/ns/failure_monitor' answers" in capsys.readouterr().err
