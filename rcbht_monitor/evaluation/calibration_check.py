@@ -9,7 +9,9 @@ and the three-outcome decision policy, as ``rcbht train`` fits them, on each fol
 trials; without the hyper-parameter search and the anytime model, which cost the most). The
 figures are the operator's, of the latched alarm of each held-out trial: false alarms on
 successes, failures alarmed, the uncertain share of the checkpoint verdicts, and their
-balanced accuracy.
+balanced accuracy. The classifiers are out of fold; the candidate thresholds are not: the
+proposal is calibrated on every success given, a fold's held-out ones included (as the
+thresholds a user then trains with), which favours it a little over the given thresholds.
 
 One such CV moves by a trial or two with any change of the thresholds, even for a proposal
 all but equal to the given ones, so two candidates are compared paired, on the same trials
@@ -241,8 +243,8 @@ def table(rows: Sequence[Row], folds: int, given: str) -> list[str]:
     """
     r0 = rows[0]
     lines = [f"check: {folds}-fold stratified CV by trial on {r0.successes} successes and "
-             f"{r0.failures} failures (out of fold; the latched alarm of the checkpoint "
-             "verdicts)",
+             f"{r0.failures} failures (classifiers out of fold, the proposal calibrated on "
+             "every success; the latched alarm of the checkpoint verdicts)",
              f"  {'thresholds':<16} {'false alarms':>14} {'failures alarmed':>17} "
              f"{'uncertain':>10} {'balanced acc':>13}"]
     for r in rows:
