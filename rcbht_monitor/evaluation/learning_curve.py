@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from rcbht_monitor.evaluation.formatting import percent
+from rcbht_monitor.evaluation.formatting import number, percent
 from rcbht_monitor.evaluation.operator import Decision, TrialRecord, summarise_records
 from rcbht_monitor.features.checkpoints import EncodedTrial
 from rcbht_monitor.features.labels import domain_of, label_of, sessions
@@ -194,7 +194,7 @@ def format_cell(c: Mapping[str, Any]) -> str:
             f"{_pct(c['false_alarm_rate'])} of {c['successes']}, uncertain "
             f"{_pct(c['uncertain_share'])}, failures flagged {_pct(c['failures_flagged'])}, "
             f"successes flagged {_pct(c['successes_flagged'])}, first alarm at "
-            f"{'-' if t is None else f'{t:.2f} s'} (median)")
+            f"{number(t, ' s', '-')} (median)")
 
 
 def table(result: Mapping[str, Any], title: str) -> list[str]:
@@ -210,7 +210,7 @@ def table(result: Mapping[str, Any], title: str) -> list[str]:
         lines.append(f"| {asked} ({c['successes_mean']:.1f}) | {c['failures_asked']} | "
                      f"{_pct(c['alarmed_share'])} | {_pct(c['false_alarm_rate'])} | "
                      f"{_pct(c['uncertain_share'])} | {_pct(c['failures_flagged'])} / "
-                     f"{_pct(c['successes_flagged'])} | {'-' if t is None else f'{t:.2f}'} |")
+                     f"{_pct(c['successes_flagged'])} | {number(t, missing='-')} |")
     return lines
 
 
