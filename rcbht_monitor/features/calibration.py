@@ -152,6 +152,7 @@ def calibrate_trials(trials: Sequence[Trial], cfg: TaxonomyConfig, rule: str = D
         ValueError, CalibrationError: as :func:`~rcbht_monitor.taxonomy.calibration.calibrate`.
     """
     base = float(cfg.prim["ss_cutoff"])
+    floor = cfg.profile.noise_floor  # the sensor's, in its units: kept as it is
     trials = [at_period(t, cfg.task.sample_period) for t in trials]
     x = {ax: math.log((cfg.profile.ss_cutoff or {}).get(ax, base)) for ax in cfg.axes}
     last: dict[str, tuple[float, float]] = {}  # axis -> previous (x, h)
@@ -161,11 +162,12 @@ def calibrate_trials(trials: Sequence[Trial], cfg: TaxonomyConfig, rule: str = D
         cal = propose(measures, cfg, rule)
         h = {ax: math.log(c) - x[ax] for ax, c in cutoffs(cal, base).items()}
         if max(abs(v) for v in h.values()) <= 2 * tol:  # cut-off ~ factor²: 2 tol in log
-            return replace(cal, ss_cutoff=cut, iterations=k), measures
+            return replace(cal, ss_cutoff=cut, noise_floor=floor, iterations=k), measures
         step = {ax: _step(x[ax], h[ax], last.get(ax)) for ax in cfg.axes}
         last = {ax: (x[ax], h[ax]) for ax in cfg.axes}
         x = {ax: x[ax] + step[ax] for ax in cfg.axes}
-    return replace(cal, ss_cutoff=cut, iterations=max_iterations, converged=False), measures
+    return (replace(cal, ss_cutoff=cut, noise_floor=floor, iterations=max_iterations,
+                    converged=False), measures)
 
 
 def _step(x: float, h: float, prev: tuple[float, float] | None, limit: float = 3.0) -> float:

@@ -259,6 +259,8 @@ def _cache_key(trial: Trial, cfg: TaxonomyConfig, period: float) -> str:
             "states": trial.reached_states()}
     if cfg.profile.ss_cutoff is not None:  # only then: the keys of other profiles unchanged
         blob["ss_cutoff"] = cfg.profile.ss_cutoff
+    if cfg.profile.noise_floor is not None:
+        blob["noise_floor"] = cfg.profile.noise_floor
     h.update(json.dumps(blob, sort_keys=True, default=list).encode())
     h.update(np.ascontiguousarray(trial.t).tobytes())
     h.update(np.ascontiguousarray(trial.wrench).tobytes())

@@ -75,6 +75,8 @@ def taxonomy_fingerprint(cfg: TaxonomyConfig) -> str:
             "switch": prof.domain_switch.__dict__ if prof.domain_switch else None}
     if prof.ss_cutoff is not None:  # only then: the fingerprints of other profiles unchanged
         blob["ss_cutoff"] = prof.ss_cutoff
+    if prof.noise_floor is not None:
+        blob["noise_floor"] = prof.noise_floor
     return hashlib.sha256(json.dumps(blob, sort_keys=True, default=list).encode()).hexdigest()
 
 

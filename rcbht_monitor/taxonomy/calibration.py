@@ -97,6 +97,7 @@ class Calibration:
     shares: dict[str, tuple[float, float, float, float]]  # |slope| >= T_k on those segments
     contact_force: float | None = None
     ss_cutoff: dict[str, float] | None = None  # the segmentation's cut-offs (fixed point)
+    noise_floor: dict[str, float] | None = None  # the segmentation's noise floor (as given)
     iterations: int = 1  # segmentations until the fixed point
     converged: bool = True
 
@@ -362,6 +363,11 @@ def calibrated_task_text(task: Task, cal: Calibration, source: str, trials: str,
                             f"HIRO's ({state} after {cal.iterations} segmentation(s))", 4),
                   "    ss_cutoff: {" + ", ".join(f"{ax}: {number(v)}"
                                                  for ax, v in cal.ss_cutoff.items()) + "}"]
+    if cal.noise_floor:
+        lines += [*_comment("the segmenter's noise floor per axis, the source profile's (a "
+                            "property of the sensor, not calibrated)", 4),
+                  "    noise_floor: {" + ", ".join(f"{ax}: {number(v)}"
+                                                   for ax, v in cal.noise_floor.items()) + "}"]
     for name, prof in task.profiles.items():
         if name != profile:
             lines += _block({name: prof}, 2)

@@ -39,6 +39,7 @@ class Profile:
     domain_switch: DomainSwitch | None = None
     description: str = ""
     ss_cutoff: dict[str, float] | None = None
+    noise_floor: dict[str, float] | None = None
 
     @property
     def causal(self) -> bool:
@@ -87,17 +88,18 @@ def _profile(name: str, raw: dict[str, Any]) -> Profile:
                           int(switch.get("order_statistic", 4)),
                           tuple(float(m) for m in switch.get("margins", (1.02, 0.98))))
     return Profile(name, thresholds, ds, str(raw.get("description", "")).strip(),
-                   _cutoffs(name, raw.get("ss_cutoff")))
+                   _per_axis(name, "ss_cutoff", raw.get("ss_cutoff")),
+                   _per_axis(name, "noise_floor", raw.get("noise_floor")))
 
 
-def _cutoffs(name: str, raw: Any) -> dict[str, float] | None:
+def _per_axis(name: str, key: str, raw: Any) -> dict[str, float] | None:
     if raw is None:
         return None
     ok = isinstance(raw, dict) and all(
         isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0
         for v in raw.values())
     if not ok:
-        raise ValueError(f"profile {name!r}: ss_cutoff must map axes to positive numbers, got "
+        raise ValueError(f"profile {name!r}: {key} must map axes to positive numbers, got "
                          f"{raw!r}")
     return {str(ax): float(v) for ax, v in raw.items()}
 
@@ -133,9 +135,10 @@ def _config(name: str, t: Task) -> TaxonomyConfig:
     missing = [ax for ax in axes if ax not in prof.thresholds]
     if missing:
         raise TaskError(f"{t.path}: profile {name!r} has no thresholds for axes {missing}")
-    stray = sorted(set(prof.ss_cutoff or {}) - set(axes))
-    if stray:
-        raise TaskError(f"{t.path}: profile {name!r}: ss_cutoff for unknown axes {stray}")
+    for key in ("ss_cutoff", "noise_floor"):
+        stray = sorted(set(getattr(prof, key) or {}) - set(axes))
+        if stray:
+            raise TaskError(f"{t.path}: profile {name!r}: {key} for unknown axes {stray}")
     return TaxonomyConfig(prof, axes, raw["primitives"], raw["composites"], raw["behaviors"], t)
 
 

@@ -147,8 +147,10 @@ class Encoder:
         self.axes = cfg.axes
         self.w = cfg.window
         cut = cfg.profile.ss_cutoff or {}
+        floor = cfg.profile.noise_floor or {}
         self._segs = [AxisSegmenter(self.w, float(cfg.prim["r2_threshold"]),
-                                    float(cut.get(ax, cfg.prim["ss_cutoff"])))
+                                    float(cut.get(ax, cfg.prim["ss_cutoff"])),
+                                    float(floor.get(ax, 0.0)))
                       for ax in self.axes]
         switch = cfg.profile.domain_switch
         self._order = _OrderStats(switch.order_statistic, len(self.axes)) if switch else None

@@ -103,13 +103,18 @@ class Fit:
 class AxisSegmenter:
     """Growing-window segmenter of one axis, fed one chunk of ``W`` samples at a time."""
 
-    __slots__ = ("w", "thr", "cut", "segments", "ta", "n", "sx", "sxx", "sy", "syy",
-                 "sxy", "wmax", "wmin", "first", "last_t", "last_y", "origin")
+    __slots__ = ("w", "thr", "cut", "floor2", "segments", "ta", "n", "sx", "sxx", "sy",
+                 "syy", "sxy", "wmax", "wmin", "first", "last_t", "last_y", "origin")
 
-    def __init__(self, window: int, r2_threshold: float, ss_cutoff: float) -> None:
+    def __init__(self, window: int, r2_threshold: float, ss_cutoff: float,
+                 noise_floor: float = 0.0) -> None:
+        """A window's sums of squares below ``max(ss_cutoff, n * noise_floor**2)`` (``n``
+        its samples) count as 0: a line that fits to within the noise floor's RMS is a
+        perfect fit (0: the original's fixed cut-off)."""
         self.w = window
         self.thr = r2_threshold
         self.cut = ss_cutoff
+        self.floor2 = noise_floor * noise_floor
         self.segments: list[Primitive] = []
         self.n = 0
         self.first = True
@@ -138,9 +143,10 @@ class AxisSegmenter:
         sstot = syy - sy * sy / n
         slope = div(sxy_c, sxx_c)
         ssres = sstot - slope * sxy_c
-        if ssres < self.cut:
+        cut = max(self.cut, n * self.floor2)
+        if ssres < cut:
             ssres = 0.0
-        if sstot < self.cut:
+        if sstot < cut:
             sstot = 0.0
         r2 = 1.0 - div(ssres, sstot)
         if r2 != r2 or math.isinf(r2):
@@ -156,7 +162,7 @@ class AxisSegmenter:
 
         This is the hot loop: the window sums live in locals, the fit is inlined.
         """
-        k, thr, cut = self.w, self.thr, self.cut
+        k, thr, cut0, floor2 = self.w, self.thr, self.cut, self.floor2
         n, sx, sxx, ssy, ssyy, sxy = self.n, self.sx, self.sxx, self.sy, self.syy, self.sxy
         ta, wmax, wmin, first = self.ta, self.wmax, self.wmin, self.first
         last_t, last_y = self.last_t, self.last_y
@@ -186,6 +192,9 @@ class AxisSegmenter:
                 sstot = ssyy - ssy * ssy / n
                 slope = sxy_c / sxx_c if sxx_c != 0.0 else div(sxy_c, sxx_c)
                 ssres = sstot - slope * sxy_c
+                cut = n * floor2
+                if cut < cut0:
+                    cut = cut0
                 if ssres < cut:
                     ssres = 0.0
                 if sstot < cut:

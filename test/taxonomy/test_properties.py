@@ -150,15 +150,17 @@ def test_boundaries_near_true_breaks(case):
 # An independent, literal implementation of spec §2.1 (O(n²), refits every window with numpy)
 # shows that the late breaks above are the algorithm, not the port.
 
-def _naive_fit(t: np.ndarray, y: np.ndarray) -> tuple[float, float, bool]:
+def _naive_fit(t: np.ndarray, y: np.ndarray, floor: float = 0.0
+               ) -> tuple[float, float, bool]:
     x = t - t[0]
     xc, yc = x - x.mean(), y - y.mean()
     sxx, sxy, sstot = float(xc @ xc), float(xc @ yc), float(yc @ yc)
     slope = sxy / sxx
     ssres = float(((yc - slope * xc) ** 2).sum())
-    near = abs(ssres - SS_CUT) < 1e-9 or abs(sstot - SS_CUT) < 1e-9
-    ssres = 0.0 if ssres < SS_CUT else ssres
-    sstot = 0.0 if sstot < SS_CUT else sstot
+    cut = max(SS_CUT, len(t) * floor**2)  # the profile's noise floor (0: the original)
+    near = abs(ssres - cut) < 1e-9 or abs(sstot - cut) < 1e-9
+    ssres = 0.0 if ssres < cut else ssres
+    sstot = 0.0 if sstot < cut else sstot
     if sstot == 0.0:
         r2 = 1.0  # 0/0 or x/0: NaN or -inf, replaced by 1 (spec §2.1)
     else:
@@ -166,14 +168,16 @@ def _naive_fit(t: np.ndarray, y: np.ndarray) -> tuple[float, float, bool]:
     return slope, r2, near or abs(r2 - R2_THR) < 1e-9
 
 
-def naive_segments(t: np.ndarray, y: np.ndarray) -> tuple[list[tuple[float, float, float]], bool]:
-    """``(t_start, t_end, slope)`` per segment, spec §2.1 word by word (0-based indices)."""
+def naive_segments(t: np.ndarray, y: np.ndarray, floor: float = 0.0
+                   ) -> tuple[list[tuple[float, float, float]], bool]:
+    """``(t_start, t_end, slope)`` per segment, spec §2.1 word by word (0-based indices), with
+    the sums of squares below ``max(ss_cutoff, n floor²)`` as 0."""
     n, out, ws, i, tie = len(t), [], 0, 0, False
     while i < n - 1:
         j, last = i + W, False
         if j > n - 1:
             j, last = n - 1, True
-        slope, r2, near = _naive_fit(t[ws:j + 1], y[ws:j + 1])
+        slope, r2, near = _naive_fit(t[ws:j + 1], y[ws:j + 1], floor)
         tie = tie or near
         if r2 > R2_THR:
             i += W
@@ -187,22 +191,23 @@ def naive_segments(t: np.ndarray, y: np.ndarray) -> tuple[list[tuple[float, floa
         if last:
             i = n - 1
     if n - 1 > ws:
-        out.append((ws, n - 1, _naive_fit(t[ws:], y[ws:])[0]))
+        out.append((ws, n - 1, _naive_fit(t[ws:], y[ws:], floor)[0]))
     # tStart == tEnd -> tEnd += tEnd/20 (spec §2.1 "effectively unreachable": see the tiling test)
     return [(t[a], t[b] if b > a else t[b] + t[b] / 20, s) for a, b, s in out], tie
 
 
 @given(n_pieces=st.integers(1, 5), seed=st.integers(0, 2**31),
-       noise=st.sampled_from([0.0, 1e-3, 0.05]))
+       noise=st.sampled_from([0.0, 1e-3, 0.01, 0.05]), profile=st.sampled_from(PROFILES))
 @cases(300)
-def test_segments_equal_literal_spec(n_pieces, seed, noise):
+def test_segments_equal_literal_spec(n_pieces, seed, noise, profile):
     rng = np.random.default_rng(seed)
     samples = rng.integers(5, 120, n_pieces)
     slopes = rng.choice([-1.0, 1.0], n_pieces) * 10 ** rng.uniform(-2, 2.5, n_pieces)
     t, y = piecewise_linear(np.cumsum(samples) * DT, slopes, noise=noise, seed=seed)
-    want, tie = naive_segments(t, y)
+    floor = (load_config(profile).profile.noise_floor or {}).get("Fx", 0.0)
+    want, tie = naive_segments(t, y, floor)
     assume(not tie)
-    got = encode(t, one_axis(t, y, "Fx"), profile="online").axes["Fx"].segments
+    got = encode(t, one_axis(t, y, "Fx"), profile=profile).axes["Fx"].segments
     assert [(s.t_start, s.t_end) for s in got] == [(a, b) for a, b, _ in want]
     for s, (_, _, slope) in zip(got, want):
         assert math.isclose(s.gradient, slope, rel_tol=1e-6, abs_tol=1e-9)
@@ -211,7 +216,7 @@ def test_segments_equal_literal_spec(n_pieces, seed, noise):
 def test_knee_is_found_late_as_specified():
     """Slope 30 then 0.5 N/s (a knee), break at 1 s: the boundary comes 0.6 s late, per spec."""
     t, y = piecewise_linear([1.0, 2.0], [30.0, 0.5])
-    segs = encode(t, one_axis(t, y, "Fx")).axes["Fx"].segments
+    segs = encode(t, one_axis(t, y, "Fx"), profile="reference").axes["Fx"].segments
     want, _ = naive_segments(t, y)
     assert [(s.t_start, s.t_end) for s in segs] == [(a, b) for a, b, _ in want]
     assert seg_edges(segs) == [pytest.approx(1.6)]
