@@ -62,8 +62,9 @@ profiles:
       The online thresholds with a noise floor, for a sensor with noise on every sample
       (e.g. 1 kHz or 500 Hz at 0.02 N / 0.002 N·m per sample): a segmenter window whose line
       fits its samples to within 0.03 N (forces) or 0.003 N·m (moments) RMS is a perfect fit,
-      so noise does not cut quiet stretches into short segments (docs/tasks.md, "A noisy
-      sensor").
+      so noise does not cut quiet stretches into short segments. It also merges what lies
+      below the floor on a quiet sensor: HIRO's own 200 Hz sensor stays on online
+      (docs/tasks.md, "A noisy sensor").
     thresholds: *online
     # per axis, in the axis's units (N, N·m): about 3 times the sensor's noise sd per sample
     # once averaged to the sample period

@@ -33,7 +33,7 @@ warnings.simplefilter("ignore")
 trials = [synthetic_trial(kind, seed) for kind in ("success", "failure") for seed in range(3)]
 trials += [load_trial(p) for p in sys.argv[1:]]
 h = hashlib.sha256()
-for profile in ("online", None):
+for profile in ("online", "noisy"):
     cfg = load_config(profile)
     for tr in trials:
         for cp in trial_checkpoints(tr, cfg):

@@ -21,7 +21,7 @@ def _sample(data_dir, dataset):
 
 
 @pytest.mark.parametrize("dataset", DATASETS)
-@pytest.mark.parametrize("profile", ["online", "reference"])
+@pytest.mark.parametrize("profile", ["online", "reference", "noisy"])
 def test_snapshots_equal_offline_prefixes(data_dir, dataset, profile):
     for folder in _sample(data_dir, dataset):
         trial = load_trial(folder)
