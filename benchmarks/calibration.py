@@ -54,6 +54,7 @@ from rcbht_monitor.features.calibration import (
     calibrate_trials,
     describe,
     measure,
+    pooled,
     success_trials,
 )
 from rcbht_monitor.features.checkpoints import EncodedTrial
@@ -70,7 +71,6 @@ from rcbht_monitor.taxonomy.calibration import (
     calibrate,
     calibrated_config,
     exceedance,
-    pool,
 )
 from rcbht_monitor.taxonomy.config import TaxonomyConfig, load_config
 
@@ -89,9 +89,9 @@ def scaled(trials: Sequence[Trial], factor: float) -> list[Trial]:
 
 def run_calibration(measures: Sequence[TrialMeasures], cfg: TaxonomyConfig, rule: str,
                     shares: dict | None = None) -> Calibration:
-    return calibrate(pool([m.slopes for m in measures], cfg.axes), rule, shares,
-                     contact_peaks=[m.contact_peak for m in measures],
-                     durations=pool([m.durations for m in measures], cfg.axes))
+    slopes, durations = pooled(measures, cfg.axes)
+    return calibrate(slopes, rule, shares, contact_peaks=[m.contact_peak for m in measures],
+                     durations=durations)
 
 
 def published(cfg: TaxonomyConfig) -> dict[str, np.ndarray]:
@@ -120,7 +120,7 @@ def held_out(measures: Sequence[TrialMeasures], cfg: TaxonomyConfig, rule: str, 
             half = len(items) // 2
             a += [items[i] for i in order[:half]]
             b += [items[i] for i in order[half:]]
-        pa, da = pool([m.slopes for m in a], cfg.axes), pool([m.durations for m in a], cfg.axes)
+        pa, da = pooled(a, cfg.axes)
         shares = {ax: tuple(exceedance(pa[ax], ref[ax], da[ax])) for ax in cfg.axes}
         r = run_calibration(b, cfg, rule, shares).ratios(ref)
         for ax in cfg.axes:
@@ -160,8 +160,7 @@ def cv_scores(encoded: Sequence[EncodedTrial], repeats: int, seed: int = 0
 
 
 def print_shares(measures: Sequence[TrialMeasures], cfg: TaxonomyConfig) -> None:
-    ref, slopes = published(cfg), pool([m.slopes for m in measures], cfg.axes)
-    dur = pool([m.durations for m in measures], cfg.axes)
+    ref, (slopes, dur) = published(cfg), pooled(measures, cfg.axes)
     print(f"HIRO_SHARES ({describe(measures)}, profile {cfg.profile.name!r}; shares of time):")
     for ax in cfg.axes:
         c = exceedance(slopes[ax], ref[ax], dur[ax])
@@ -297,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
                                     args.rule, **its)
             print(f"  {dom} successes only ({len(part)})  {ratio_line(c, ref)}")
     base = float(cfg.prim["ss_cutoff"])
-    segs = {ax: len(v) for ax, v in pool([m.slopes for m in meas], cfg.axes).items()}
+    segs = {ax: len(v) for ax, v in pooled(meas, cfg.axes)[0].items()}
     scaled_sets = {}
     for a in args.scales:
         st = scaled(trials, a)

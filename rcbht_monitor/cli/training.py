@@ -138,11 +138,13 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         CheckError,
         best,
         check,
+        factor_of,
         table,
     )
     from rcbht_monitor.features.calibration import (
         calibrate_trials,
         describe,
+        pooled,
         rescaled,
         success_trials,
     )
@@ -150,7 +152,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     from rcbht_monitor.io.sources import find_inputs, nothing_found
     from rcbht_monitor.learn.augment import NoiseAugment
     from rcbht_monitor.taxonomy import load_config
-    from rcbht_monitor.taxonomy.calibration import pool, write_calibrated_task
+    from rcbht_monitor.taxonomy.calibration import write_calibrated_task
     from rcbht_monitor.viz.calibration import plot_slopes
 
     cfg = load_config(None, args.task)
@@ -198,13 +200,13 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             if top == GIVEN:
                 notes.append(f"written: the proposal; keep training with {source}")
             elif top != PROPOSAL:
-                cal = rescaled(cal, measures, float(top.rsplit("x", 1)[1]), cfg.axes)
+                cal = rescaled(cal, measures, factor_of(top), cfg.axes)
                 notes.append(f"written: the {top} thresholds")
     for line in notes:
         print(line)
     write_calibrated_task(out, cfg.task, cal, source, describe(measures), notes)
-    plot_slopes(pool([m.slopes for m in measures], cfg.axes), cal, png, ref,
-                f"{cfg.task.name}: rule '{cal.rule}', {describe(measures)}",
-                pool([m.durations for m in measures], cfg.axes))
+    slopes, durations = pooled(measures, cfg.axes)
+    plot_slopes(slopes, cal, png, ref, f"{cfg.task.name}: rule '{cal.rule}', "
+                f"{describe(measures)}", durations)
     print(f"wrote {out} (default profile 'calibrated') and {png}")
     return 0

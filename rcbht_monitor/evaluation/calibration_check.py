@@ -104,12 +104,33 @@ def labelled(trials: Sequence[Trial]) -> list[Trial]:
     return out
 
 
+def scaled_name(factor: float) -> str:
+    """The candidate name of the proposal scaled by ``factor`` (``proposal x2``)."""
+    return f"{PROPOSAL} x{factor:g}"
+
+
+def factor_of(name: str) -> float | None:
+    """The proposal's factor in a candidate (1 for the proposal, None for ``given``).
+
+    Raises:
+        ValueError: not a candidate name (:func:`candidates`).
+    """
+    if name == GIVEN:
+        return None
+    if name == PROPOSAL:
+        return 1.0
+    head, _, factor = name.rpartition(" x")
+    if head != PROPOSAL:
+        raise ValueError(f"not a calibration candidate: {name!r}")
+    return float(factor)
+
+
 def candidates(cfg: TaxonomyConfig, cal: Calibration, folder: Path,
                scalings: Sequence[float] = SCALINGS) -> dict[str, TaxonomyConfig]:
     """The threshold sets checked: the task's profile, the proposal, its ``scalings``."""
     out = {GIVEN: cfg, PROPOSAL: calibrated_config(cfg.task, cal, folder)}
     for s in scalings:
-        out[f"{PROPOSAL} x{s:g}"] = calibrated_config(cfg.task, scaled(cal, s), folder)
+        out[scaled_name(s)] = calibrated_config(cfg.task, scaled(cal, s), folder)
     return out
 
 

@@ -77,6 +77,13 @@ def success_trials(trials: Sequence[Trial], cfg: TaxonomyConfig) -> list[Trial]:
     return ok
 
 
+def pooled(measures: Sequence[TrialMeasures], axes: Sequence[str]
+           ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """The slopes and the durations of every trial's raw segments, pooled per axis."""
+    return (pool([m.slopes for m in measures], axes),
+            pool([m.durations for m in measures], axes))
+
+
 def propose(measures: Sequence[TrialMeasures], cfg: TaxonomyConfig,
             rule: str = DEFAULT_RULE) -> Calibration:
     """The thresholds (and contact force) a rule proposes, each label class at its HIRO
@@ -92,9 +99,9 @@ def propose(measures: Sequence[TrialMeasures], cfg: TaxonomyConfig,
     Raises:
         ValueError, CalibrationError: as :func:`~rcbht_monitor.taxonomy.calibration.calibrate`.
     """
-    return calibrate(pool([m.slopes for m in measures], cfg.axes), rule,
-                     contact_peaks=[m.contact_peak for m in measures],
-                     durations=pool([m.durations for m in measures], cfg.axes))
+    slopes, durations = pooled(measures, cfg.axes)
+    return calibrate(slopes, rule, contact_peaks=[m.contact_peak for m in measures],
+                     durations=durations)
 
 
 def rescaled(cal: Calibration, measures: Sequence[TrialMeasures], factor: float,
@@ -109,8 +116,7 @@ def rescaled(cal: Calibration, measures: Sequence[TrialMeasures], factor: float,
         axes: the axes measured.
     """
     out = scaled(cal, factor)
-    slopes = pool([m.slopes for m in measures], axes)
-    dur = pool([m.durations for m in measures], axes)
+    slopes, dur = pooled(measures, axes)
     return replace(out, shares={ax: tuple(float(v) for v in exceedance(
         slopes[ax], out.thresholds[ax], dur[ax])) for ax in axes})
 

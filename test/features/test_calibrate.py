@@ -18,6 +18,7 @@ from rcbht_monitor.evaluation.calibration_check import (
     Row,
     best,
     check,
+    factor_of,
     labelled,
     sign_test,
     table,
@@ -185,6 +186,9 @@ def test_the_check_scores_every_candidate_on_the_same_trials():
     cal, _ = calibrate_trials([t for t in trials if t.outcome == "success"], cfg)
     rows = check(trials, cfg, cal, folds=3, scalings=(0.01,))
     assert [r.name for r in rows] == [GIVEN, PROPOSAL, "proposal x0.01"]
+    assert [factor_of(r.name) for r in rows] == [None, 1.0, 0.01]
+    with pytest.raises(ValueError, match="not a calibration candidate"):
+        factor_of("thresholds x2")
     noisy = check(trials, cfg, cal, folds=3, scalings=(),  # as rcbht train --augment-noise 1
                   augment=NoiseAugment(1, rates=()))
     assert [(r.successes, r.failures, len(r.errors)) for r in noisy] == [(6, 6, 12)] * 2
