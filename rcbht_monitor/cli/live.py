@@ -33,7 +33,7 @@ def cmd_label(args: argparse.Namespace) -> int:
     from rcbht_monitor.nodes.live import send_label
 
     try:
-        answers = send_label(text, args.timeout)
+        answers = send_label(text, args.timeout, args.namespace)
     except TimeoutError as exc:
         return _error("label", exc)
     for a in answers:
@@ -55,7 +55,7 @@ def cmd_set_model(args: argparse.Namespace) -> int:
     from rcbht_monitor.nodes.live import set_model
 
     try:
-        answer = set_model(path, args.node, args.timeout)
+        answer = set_model(path, args.node, args.timeout, args.namespace)
     except TimeoutError as exc:
         return _error("set-model", exc)
     if not answer.ok:
@@ -77,5 +77,6 @@ def cmd_watch(args: argparse.Namespace) -> int:
     stop: list[int] = []
     for sig in (signal.SIGINT, signal.SIGTERM):  # a clean stop, also as a background job
         signal.signal(sig, lambda *_: stop.append(1))
-    watch(lambda line: print(line, flush=True), stop=lambda: bool(stop))
+    watch(lambda line: print(line, flush=True), stop=lambda: bool(stop),
+          namespace=args.namespace)
     return 0

@@ -94,6 +94,11 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--state-topic", metavar="TOPIC", help="the bags' controller-state "
                         "topic (std_msgs/msg/String; default: the task's topics.state)")
 
+    def namespace_arg(sp):
+        sp.add_argument("--namespace", default="", metavar="NS", help="the cell's ROS "
+                        "namespace: where its nodes run (launch namespace:=NS); rcbht/* topics "
+                        "and node names resolve in it (default: the root)")
+
     def profile_arg(sp):
         task_arg(sp)
         sp.add_argument("--profile", help="gradient-threshold profile of the task (hiro_snap: "
@@ -257,18 +262,21 @@ def build_parser() -> argparse.ArgumentParser:
                     "ended)")
     la.add_argument("--timeout", type=float, default=10.0, metavar="S", help="s to wait for "
                     "the recorder and its answer (default 10)")
+    namespace_arg(la)
 
     sm = sub.command(cmd_set_model, "swap the running monitor's model bundle (its model "
                      "parameter)", profile=None)
     sm.add_argument("model", metavar="MODEL", help="bundle file (.npz), or 'default': the "
                     "shipped one")
     sm.add_argument("--node", default="failure_monitor", help="the monitor node (default "
-                    "failure_monitor; with a namespace: /NS/failure_monitor)")
+                    "failure_monitor, in --namespace; or absolute: /NS/failure_monitor)")
     sm.add_argument("--timeout", type=float, default=10.0, metavar="S", help="s to wait for "
                     "the node and its answer (default 10)")
+    namespace_arg(sm)
 
-    sub.command(cmd_watch, "print the running cell's verdicts, alarm, recorded trials, "
-                "labels and model swaps", profile=None)
+    wa = sub.command(cmd_watch, "print the running cell's verdicts, alarm, recorded trials, "
+                     "labels and model swaps", profile=None)
+    namespace_arg(wa)
 
     cv = sub.command(cmd_convert, "write a trial as a rosbag2 MCAP bag", profile=None)
     trial_args(cv)

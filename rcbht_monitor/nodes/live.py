@@ -58,11 +58,12 @@ class _Session:
 
 
 @contextmanager
-def _session(name: str) -> Iterator[_Session]:
-    """A node named ``name_<pid>`` (its parameter services off), torn down after use."""
+def _session(name: str, namespace: str = "") -> Iterator[_Session]:
+    """A node named ``name_<pid>`` in ``namespace`` (its parameter services off; the cell's
+    relative topic and node names resolve in that namespace), torn down after use."""
     ctx = Context()
     rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node(f"{name}_{os.getpid()}", context=ctx,
+    node = rclpy.create_node(f"{name}_{os.getpid()}", context=ctx, namespace=namespace,
                              start_parameter_services=False)
     s = _Session(ctx, node)
     try:
@@ -89,16 +90,17 @@ def _names(endpoints) -> set[str | None]:
             f"{e.node_namespace.rstrip('/')}/{e.node_name}" for e in endpoints}
 
 
-def send_label(text: str, timeout: float) -> list[Answer]:
-    """Publish ``text`` once on ``rcbht/label`` (as the trial recorder subscribes it), once
-    every recorder subscribing to it is matched and heard on /diagnostics; returns each
-    recorder's acknowledgement (its ``rcbht: labels`` status: taken, or rejected and why).
+def send_label(text: str, timeout: float, namespace: str = "") -> list[Answer]:
+    """Publish ``text`` once on ``rcbht/label`` (as the trial recorder subscribes it; in
+    ``namespace``), once every recorder subscribing to it is matched and heard on
+    /diagnostics; returns each recorder's acknowledgement (its ``rcbht: labels`` status:
+    taken, or rejected and why).
 
     Raises:
         TimeoutError: no recorder within ``timeout`` s (nothing published), or one did not
             acknowledge within it (published: check its LABELS.csv).
     """
-    with _session("rcbht_label") as s:
+    with _session("rcbht_label", namespace) as s:
         acks: dict[str, Answer] = {}
         sent: list[bool] = []
 
@@ -135,33 +137,38 @@ def send_label(text: str, timeout: float) -> list[Answer]:
         return [acks[r] for r in sorted(recorders)]
 
 
-def set_model(path: str, node_name: str, timeout: float) -> Answer:
-    """Set the ``model`` parameter of ``node_name`` (a failure monitor) through its
-    SetParameters service; returns whether it was taken, and the node's reason if not.
+def set_model(path: str, node_name: str, timeout: float, namespace: str = "") -> Answer:
+    """Set the ``model`` parameter of ``node_name`` (a failure monitor; a relative name is
+    in ``namespace``) through its SetParameters service; returns whether it was taken, and
+    the node's reason if not.
 
     Raises:
         TimeoutError: no node of that name answered within ``timeout`` s.
     """
-    with _session("rcbht_set_model") as s:
+    with _session("rcbht_set_model", namespace) as s:
         deadline = time.monotonic() + timeout
         client = AsyncParameterClient(s.node, node_name)
+        who = node_name
+        if not node_name.startswith("/") and s.node.get_namespace() != "/":
+            who = f"{s.node.get_namespace()}/{node_name}"
         if not client.wait_for_services(timeout_sec=timeout):
-            raise TimeoutError(f"no node {client.remote_node_name!r} answers its parameter "
-                               f"services on ROS domain {s.domain} within {timeout:g} s "
-                               "(is the monitor running on this domain? --node names it)")
+            raise TimeoutError(f"no node {who!r} answers its parameter services on ROS domain "
+                               f"{s.domain} within {timeout:g} s (is the monitor running on "
+                               "this domain? --node and --namespace name it)")
         future = client.set_parameters([Parameter("model", value=path)])
         if not s.spin_until(future.done, deadline):
-            raise TimeoutError(f"{client.remote_node_name} did not answer within {timeout:g} s")
+            raise TimeoutError(f"{who} did not answer within {timeout:g} s")
         result = future.result().results[0]
-        return Answer(client.remote_node_name, bool(result.successful), result.reason)
+        return Answer(who, bool(result.successful), result.reason)
 
 
-def watch(out: Callable[[str], None], stop: Callable[[], bool] | None = None) -> None:
-    """Print the cell as it runs: every verdict (``rcbht/verdict``), the failure alarm, and
-    the ``/diagnostics`` statuses of the recorder (a trial written, a label taken or
-    rejected) and of the monitor's model swaps, plus any other status when it changes (from
-    OK at first); until ``stop()`` (or Ctrl-C)."""
-    with _session("rcbht_watch") as s:
+def watch(out: Callable[[str], None], stop: Callable[[], bool] | None = None,
+          namespace: str = "") -> None:
+    """Print the cell as it runs: every verdict (``rcbht/verdict``, in ``namespace``), the
+    failure alarm, and the ``/diagnostics`` statuses of the recorder (a trial written, a
+    label taken or rejected) and of the monitor's model swaps, plus any other status when it
+    changes (from OK at first); until ``stop()`` (or Ctrl-C)."""
+    with _session("rcbht_watch", namespace) as s:
         def on_verdict(st: DiagnosticStatus) -> None:
             model = next((kv.value for kv in st.values if kv.key == "model"), "")
             out(verdict_line(parse_status(st), LEVELS.get(st.level, "?"), model))
@@ -183,7 +190,9 @@ def watch(out: Callable[[str], None], stop: Callable[[], bool] | None = None) ->
         s.node.create_subscription(Bool, TOPICS["alarm"],
                                    lambda m: out(f"alarm  rcbht/failure_alarm = {m.data}"),
                                    latched(1))
-        out(f"watching ROS domain {s.domain} (Ctrl-C stops)")
+        where = s.node.get_namespace()
+        out(f"watching ROS domain {s.domain}" + (f", namespace {where}" if where != "/" else "")
+            + " (Ctrl-C stops)")
         s.spin_until(stop or (lambda: False), math.inf)
 
 

@@ -139,3 +139,25 @@ def test_a_model_taken_and_refused_by_the_monitor(ros, domain, tmp_path, capsys)
         assert cli.main(["set-model", "default", "--node", "/ns/failure_monitor",
                          "--timeout", "1"]) == 1
         assert "no node '/ns/failure_monitor' answers" in capsys.readouterr().err
+
+
+def test_a_cell_in_a_namespace(ros, domain, tmp_path, capsys):
+    """A recorder and a monitor in namespace ``cell1`` (launch namespace:=cell1): found and
+    answered with --namespace cell1, not on the root namespace."""
+    from rclpy.parameter import Parameter
+
+    from rcbht_monitor.nodes.failure_monitor import FailureMonitor
+    from rcbht_monitor.nodes.trial_recorder import TrialRecorderNode
+
+    ros.add(TrialRecorderNode(context=ros.context, namespace="cell1", parameter_overrides=[
+        Parameter("output", value=str(tmp_path / "trials"))]))
+    ros.add(FailureMonitor(context=ros.context, namespace="cell1"))
+    with spinning(ros):
+        assert cli.main(["label", "success", "--timeout", "1"]) == 1
+        assert "no trial recorder subscribes to /rcbht/label" in capsys.readouterr().err
+        assert cli.main(["label", "success", "--namespace", "cell1"]) == 1
+        assert "/cell1/trial_recorder: rejected: label 'success': no trial has ended yet" in \
+            capsys.readouterr().err
+        assert cli.main(["set-model", "default", "--namespace", "cell1"]) == 0
+        assert "/cell1/failure_monitor: model (the shipped bundle) taken" in \
+            capsys.readouterr().out
