@@ -17,7 +17,7 @@ from itertools import islice
 import numpy as np
 
 from rcbht_monitor.io.trials import Trial, iter_trials
-from rcbht_monitor.taxonomy.config import load_config
+from rcbht_monitor.taxonomy.config import TaxonomyConfig, load_config
 from rcbht_monitor.taxonomy.encoder import Encoder, Encoding, encode
 
 
@@ -33,14 +33,19 @@ def encodings_equal(a: Encoding, b: Encoding) -> bool:
     return True
 
 
-def stream_checkpoints(trial: Trial, profile: str | None = None,
+def _config(profile: str | TaxonomyConfig | None) -> TaxonomyConfig:
+    return profile if isinstance(profile, TaxonomyConfig) else load_config(profile)
+
+
+def stream_checkpoints(trial: Trial, profile: str | TaxonomyConfig | None = None,
                        timings: list[int] | None = None) -> list[tuple[int, int, Encoding]]:
     """Stream a trial sample by sample; snapshot just before each state start and at the end.
 
     Returns ``(n_samples, n_states, snapshot)`` per checkpoint. Per-sample push times (ns) are
-    appended to ``timings`` when given.
+    appended to ``timings`` when given. ``profile``: a profile of the default task, or a
+    configuration.
     """
-    cfg = load_config(profile)
+    cfg = _config(profile)
     enc = Encoder(cfg)
     states = trial.reached_states()
     out = []
@@ -64,12 +69,12 @@ def stream_checkpoints(trial: Trial, profile: str | None = None,
     return out
 
 
-def check_online_offline(trial: Trial, profile: str | None = None,
+def check_online_offline(trial: Trial, profile: str | TaxonomyConfig | None = None,
                          timings: list[int] | None = None) -> bool:
     """True when every streaming checkpoint equals the offline encoding of its prefix."""
-    cfg = load_config(profile)
+    cfg = _config(profile)
     states = trial.reached_states()
-    for n, j, snap in stream_checkpoints(trial, profile, timings):
+    for n, j, snap in stream_checkpoints(trial, cfg, timings):
         offline = encode(trial.t[:n], trial.wrench[:n], states[:j], config=cfg)
         if not encodings_equal(snap, offline):
             return False

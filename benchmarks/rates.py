@@ -12,7 +12,7 @@ WARN, incomplete, never an alarm), the confident verdicts (complete, success or 
 how many of those differ from the 200 Hz outcome.
 
     python benchmarks/rates.py [DATA] [--model M] [--per-dataset 10] [--rates 1000 500 100]
-                               [--seeds 0 1 2] [--flips] [--held-out K [--profile P]]
+                               [--seeds 0 1 2] [--flips] [--held-out K [--task T]]
                                [--jobs 2]
 
 DATA: the HIRO dev data (default ../shared/data/hiro_snap); ``--per-dataset N`` trials of
@@ -20,8 +20,8 @@ each dataset spread over its sorted folders (0: all). Checkpoint verdicts only (
 alarm is not compared). About 1 min for 10 per dataset, 3 seeds, on 2 cores. The shipped
 bundle was trained on every dev trial; ``--held-out K`` trains K bundles on stratified
 folds of the picked trials instead (``rcbht train --augment-noise 4``, no anytime model) and
-judges each trial with the one that did not see it (``--profile``: trained with that
-profile of the task, e.g. ``noisy``, the online thresholds with a noise floor)."""
+judges each trial with the one that did not see it (``--task``: trained for that task, e.g.
+``config/tasks/hiro_snap_noisy.yaml``, the online thresholds with a noise floor)."""
 
 from __future__ import annotations
 
@@ -135,18 +135,18 @@ def _job(model, folder: Path, cases: list[tuple[float, bool, int]]):
 
 
 def held_out_models(folders: list[Path], folds: int, augment: int, tmp: Path,
-                    seed: int = 0, profile: str | None = None) -> list[tuple[str, list[Path]]]:
+                    seed: int = 0, task: str | None = None) -> list[tuple[str, list[Path]]]:
     """Bundles trained out of fold (``rcbht train``'s :func:`train_bundle` with
-    ``--augment-noise augment``, no anytime model; the default task's ``profile``, None: its
-    default) on stratified folds of ``folders``: per fold, the bundle's file and its
-    held-out trial folders."""
+    ``--augment-noise augment``, no anytime model; for ``task``, None: the default one) on
+    stratified folds of ``folders``: per fold, the bundle's file and its held-out trial
+    folders."""
     from rcbht_monitor.evaluation.operator import stratified_splits
     from rcbht_monitor.features.labels import label_of
     from rcbht_monitor.learn.augment import NoiseAugment
     from rcbht_monitor.learn.training import train_bundle
     from rcbht_monitor.taxonomy.config import load_config
 
-    cfg = load_config(profile)
+    cfg = load_config(None, task)
     encoded = [EncodedTrial.of(load_trial(f, task=cfg.task), cfg) for f in folders]
     y = np.array([label_of(e.trial) for e in encoded])
     out = []
@@ -173,9 +173,9 @@ def main(argv: list[str] | None = None) -> int:
                          "judge each trial with the bundle that did not see it")
     ap.add_argument("--augment-noise", type=int, default=4, metavar="K",
                     help="with --held-out: rcbht train's --augment-noise (the shipped: 4)")
-    ap.add_argument("--profile", default=None,
-                    help="with --held-out: the task's profile the bundles are trained with "
-                         "(default: its default_profile; hiro_snap's 'noisy' has a noise floor)")
+    ap.add_argument("--task", default=None,
+                    help="with --held-out: the task file the bundles are trained for (default: "
+                         "hiro_snap; config/tasks/hiro_snap_noisy.yaml has a noise floor)")
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args(argv)
 
@@ -194,11 +194,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.held_out:
             plan = [(m, f) for m, fs in held_out_models(folders, args.held_out,
                                                         args.augment_noise, Path(tmp),
-                                                        profile=args.profile)
+                                                        task=args.task)
                     for f in fs]
             what = (f"{args.held_out} bundles trained out of fold (--augment-noise "
-                    f"{args.augment_noise}, no anytime model, profile "
-                    f"{args.profile or 'the default'}), each trial held out")
+                    f"{args.augment_noise}, no anytime model, task "
+                    f"{args.task or 'hiro_snap'}), each trial held out")
         else:
             plan = [(args.model, f) for f in folders]
             bundle = load_bundle(args.model)

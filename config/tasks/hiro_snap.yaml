@@ -50,24 +50,12 @@ profiles:
     description: >-
       Causal fixed thresholds: forces 70/46/23/1, moments 7/4.6/2.3/0.1 (the scale the
       reference rule picks for most trials of the dev data, see docs/taxonomy.md, "Profiles").
-    thresholds: &online
+    thresholds:
       Fx: [70, 46, 23, 1]
       Fy: [70, 46, 23, 1]
       Fz: [70, 46, 23, 1]
       Mx: [7, 4.6, 2.3, 0.1]
       My: [7, 4.6, 2.3, 0.1]
       Mz: [7, 4.6, 2.3, 0.1]
-  noisy:
-    description: >-
-      The online thresholds with a noise floor, for a sensor with noise on every sample
-      (e.g. 1 kHz or 500 Hz at 0.02 N / 0.002 N·m per sample): a segmenter window whose line
-      fits its samples to within 0.03 N (forces) or 0.003 N·m (moments) RMS is a perfect fit,
-      so noise does not cut quiet stretches into short segments. It also merges what lies
-      below the floor on a quiet sensor: HIRO's own 200 Hz sensor stays on online
-      (docs/tasks.md, "A noisy sensor").
-    thresholds: *online
-    # per axis, in the axis's units (N, N·m): about 3 times the sensor's noise sd per sample
-    # once averaged to the sample period
-    noise_floor: {Fx: 0.03, Fy: 0.03, Fz: 0.03, Mx: 0.003, My: 0.003, Mz: 0.003}
 
 default_profile: online

@@ -103,9 +103,8 @@ def build_parser() -> argparse.ArgumentParser:
         task_arg(sp)
         sp.add_argument("--profile", help="gradient-threshold profile of the task (hiro_snap: "
                         "'reference' reproduces the original, moment scale chosen from the "
-                        "whole trial; 'online' is causal; 'noisy' is online with a noise "
-                        "floor, for a sensor with noise on every sample; default: the task's "
-                        "default_profile, online for hiro_snap)")
+                        "whole trial; 'online' is causal; default: the task's default_profile, "
+                        "online for hiro_snap)")
 
     e = sub.command(cmd_encode, "encode a trial into the taxonomy layers")
     trial_args(e)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.context import Context
+from rclpy.exceptions import InvalidNamespaceException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -63,8 +64,14 @@ def _session(name: str, namespace: str = "") -> Iterator[_Session]:
     relative topic and node names resolve in that namespace), torn down after use."""
     ctx = Context()
     rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node(f"{name}_{os.getpid()}", context=ctx, namespace=namespace,
-                             start_parameter_services=False)
+    try:
+        node = rclpy.create_node(f"{name}_{os.getpid()}", context=ctx, namespace=namespace,
+                                 start_parameter_services=False)
+    except InvalidNamespaceException:
+        rclpy.try_shutdown(context=ctx)
+        raise ValueError(f"--namespace {namespace!r} is not a ROS namespace (names of letters, "
+                         "digits and '_', not starting with a digit, joined by '/': e.g. "
+                         "cell1 or /plant/cell1)") from None
     s = _Session(ctx, node)
     try:
         yield s

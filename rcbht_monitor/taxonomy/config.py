@@ -93,7 +93,7 @@ def _profile(name: str, raw: dict[str, Any]) -> Profile:
 
 
 def _per_axis(name: str, key: str, raw: Any) -> dict[str, float] | None:
-    if raw is None:
+    if raw is None or raw == {}:
         return None
     ok = isinstance(raw, dict) and all(
         isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0

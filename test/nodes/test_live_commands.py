@@ -161,3 +161,5 @@ def test_a_cell_in_a_namespace(ros, domain, tmp_path, capsys):
         assert cli.main(["set-model", "default", "--namespace", "cell1"]) == 0
         assert "/cell1/failure_monitor: model (the shipped bundle) taken" in \
             capsys.readouterr().out
+    assert cli.main(["watch", "--namespace", "cell1/"]) == 2
+    assert "--namespace 'cell1/' is not a ROS namespace" in capsys.readouterr().err

@@ -158,7 +158,7 @@ def test_task_contact_force_and_cutoff_are_checked(tmp_path):
         with pytest.raises(TaskError, match="contact_force"):
             load_task(path)
     online = "      Mz: [7, 4.6, 2.3, 0.1]\n"
-    assert online in src
+    assert src.endswith(online + "\ndefault_profile: online\n")
     for cut, error in (("{Fx: -1}", "positive"), ("{Tx: 1.0}", "unknown axes")):
         path = tmp_path / f"cut{len(cut)}.yaml"
         path.write_text(src.replace(online, online + f"    ss_cutoff: {cut}\n"))

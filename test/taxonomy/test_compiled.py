@@ -19,6 +19,7 @@ from rcbht_monitor.taxonomy import compiled
 from conftest import DATA
 
 FOLDER = Path(taxonomy.__file__).parent
+NOISY = Path(__file__).resolve().parents[2] / "config" / "tasks" / "hiro_snap_noisy.yaml"
 # every layer and the state summary of every checkpoint of some trials, as one digest
 DIGEST = r"""
 import hashlib, json, sys, warnings
@@ -31,10 +32,9 @@ from rcbht_monitor.io.trials import load_trial
 
 warnings.simplefilter("ignore")
 trials = [synthetic_trial(kind, seed) for kind in ("success", "failure") for seed in range(3)]
-trials += [load_trial(p) for p in sys.argv[1:]]
+trials += [load_trial(p) for p in sys.argv[2:]]
 h = hashlib.sha256()
-for profile in ("online", "noisy"):
-    cfg = load_config(profile)
+for cfg in (load_config("online"), load_config(None, sys.argv[1])):  # without, with a floor
     for tr in trials:
         for cp in trial_checkpoints(tr, cfg):
             h.update(json.dumps([encoding_dict(cp.encoding), summarise(cp.encoding)],
@@ -45,7 +45,7 @@ print(json.dumps({"compiled": COMPILED, "digest": h.hexdigest()}))
 
 def _digest(pure: bool, trials: list[str]) -> dict:
     env = dict(os.environ, RCBHT_PURE="1" if pure else "0")
-    out = subprocess.run([sys.executable, "-c", DIGEST, *trials], env=env, check=True,
+    out = subprocess.run([sys.executable, "-c", DIGEST, str(NOISY), *trials], env=env, check=True,
                          capture_output=True, text=True, timeout=600)
     return json.loads(out.stdout)
 

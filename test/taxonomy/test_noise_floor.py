@@ -18,6 +18,7 @@ from rcbht_monitor.taxonomy.primitives import AxisSegmenter, chunk_stats
 
 ONLINE = "      Mz: [7, 4.6, 2.3, 0.1]\n"
 FLOOR = "{Fx: 0.03, Fy: 0.03, Fz: 0.03, Mx: 0.003, My: 0.003, Mz: 0.003}"
+NOISY_TASK = Path(__file__).resolve().parents[2] / "config" / "tasks" / "hiro_snap_noisy.yaml"
 
 
 def _task(tmp_path: Path, floor: str | None = FLOOR, name: str = "floor.yaml") -> Path:
@@ -60,7 +61,7 @@ def test_the_floor_keeps_the_breaks_of_a_signal_above_it(tmp_path):
     assert [s.t_start for s in floored.axes["Fx"].segments] == starts[:3]
 
 
-def test_a_profile_without_a_floor_segments_as_the_original(tmp_path):
+def test_a_floor_far_below_the_cutoff_changes_nothing(tmp_path):
     t, y = piecewise_linear([1.0, 2.0], [3.0, -1.0], noise=0.02, seed=2)
     w = np.column_stack([y] * 6)
     plain = encode(t, w, config=load_config(None, _task(tmp_path, None, "plain.yaml")))
@@ -86,6 +87,9 @@ def test_the_floor_is_checked_and_fingerprinted(tmp_path):
                                        **dict.fromkeys(AXES[3:], 0.003)}
     plain = load_config(None, _task(tmp_path, None, "plain.yaml"))
     assert taxonomy_fingerprint(cfg) != taxonomy_fingerprint(plain)
+    empty = load_config(None, _task(tmp_path, "{}", "empty.yaml"))
+    assert empty.profile.noise_floor is None
+    assert taxonomy_fingerprint(empty) == taxonomy_fingerprint(plain)
     for bad, error in (("{Fx: -1}", "noise_floor must map axes to positive"),
                        ("{Fx: .nan}", "positive"), ("{Tx: 0.1}", "noise_floor for unknown axes")):
         with pytest.raises(ValueError, match=error):
@@ -100,3 +104,17 @@ def test_a_calibrated_task_keeps_the_sensors_floor(tmp_path):
     out = tmp_path / "calibrated.yaml"
     cal.write_calibrated_task(out, task, got, "floor.yaml", "6 success trials")
     assert load_config(None, load_task(out)).profile.noise_floor == cfg.profile.noise_floor
+
+
+def test_the_noisy_hiro_task_is_hiro_snap_with_a_floor():
+    """config/tasks/hiro_snap_noisy.yaml: hiro_snap's states, period, topics and online
+    thresholds, its own name and a noise floor on every axis."""
+    hiro, noisy = load_task(), load_task(NOISY_TASK)
+    for field in ("states", "end_states", "sample_period", "topics", "idle_timeout",
+                  "contact_force"):
+        assert getattr(noisy, field) == getattr(hiro, field), field
+    assert noisy.name == "hiro_snap_noisy" != hiro.name
+    cfg, online = load_config(None, noisy), load_config("online")
+    assert cfg.profile.thresholds == online.profile.thresholds
+    assert set(cfg.profile.noise_floor) == set(AXES)
+    assert cfg.profile.noise_floor != online.profile.noise_floor

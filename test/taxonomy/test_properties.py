@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,7 +27,9 @@ ONLINE = load_config("online").profile.thresholds
 DT = 0.005
 CFG = load_config("online").prim
 R2_THR, SS_CUT, W = float(CFG["r2_threshold"]), float(CFG["ss_cutoff"]), int(CFG["window"])
-PROFILES = ("online", "reference", "noisy")
+PROFILES = ("online", "reference")
+NOISY = load_config(None, Path(__file__).resolve().parents[2] / "config" / "tasks"
+                    / "hiro_snap_noisy.yaml")  # online with a noise floor
 # RCBHT_PROPERTY_SCALE=10 runs 10x more examples (a deeper hunt than the default ~15 s)
 SCALE = max(1, int(os.environ.get("RCBHT_PROPERTY_SCALE", "1")))
 SLOW_OK = [HealthCheck.too_slow, HealthCheck.data_too_large]
@@ -197,17 +200,18 @@ def naive_segments(t: np.ndarray, y: np.ndarray, floor: float = 0.0
 
 
 @given(n_pieces=st.integers(1, 5), seed=st.integers(0, 2**31),
-       noise=st.sampled_from([0.0, 1e-3, 0.01, 0.05]), profile=st.sampled_from(PROFILES))
+       noise=st.sampled_from([0.0, 1e-3, 0.01, 0.05]),
+       cfg=st.sampled_from([*(load_config(p) for p in PROFILES), NOISY]))
 @cases(300)
-def test_segments_equal_literal_spec(n_pieces, seed, noise, profile):
+def test_segments_equal_literal_spec(n_pieces, seed, noise, cfg):
     rng = np.random.default_rng(seed)
     samples = rng.integers(5, 120, n_pieces)
     slopes = rng.choice([-1.0, 1.0], n_pieces) * 10 ** rng.uniform(-2, 2.5, n_pieces)
     t, y = piecewise_linear(np.cumsum(samples) * DT, slopes, noise=noise, seed=seed)
-    floor = (load_config(profile).profile.noise_floor or {}).get("Fx", 0.0)
+    floor = (cfg.profile.noise_floor or {}).get("Fx", 0.0)
     want, tie = naive_segments(t, y, floor)
     assume(not tie)
-    got = encode(t, one_axis(t, y, "Fx"), profile=profile).axes["Fx"].segments
+    got = encode(t, one_axis(t, y, "Fx"), config=cfg).axes["Fx"].segments
     assert [(s.t_start, s.t_end) for s in got] == [(a, b) for a, b, _ in want]
     for s, (_, _, slope) in zip(got, want):
         assert math.isclose(s.gradient, slope, rel_tol=1e-6, abs_tol=1e-9)
@@ -432,12 +436,13 @@ def _layers(enc):
              for ax, lay in enc.axes.items()}, enc.hlb, enc.state_vector, enc.n_samples)
 
 
-@given(profile=st.sampled_from(PROFILES), n=st.integers(2, 400), seed=st.integers(0, 2**31),
-       cuts=st.lists(st.integers(1, 399), max_size=12, unique=True),
+@given(profile=st.sampled_from([*PROFILES, "noisy"]), n=st.integers(2, 400),
+       seed=st.integers(0, 2**31), cuts=st.lists(st.integers(1, 399), max_size=12, unique=True),
        n_states=st.integers(0, 4))
 @example(profile="reference", n=106, seed=202, cuts=[1], n_states=0)  # a 1-sample first block
 @cases(300)
 def test_streaming_equals_blocks(profile, n, seed, cuts, n_states):
+    cfg = NOISY if profile == "noisy" else load_config(profile)
     rng = np.random.default_rng(seed)
     t = 0.005 * np.arange(n)
     w = np.cumsum(rng.normal(0, 1, (n, 6)) * [0.5, 0.5, 0.5, 0.05, 0.05, 0.05], axis=0)
@@ -446,7 +451,7 @@ def test_streaming_equals_blocks(profile, n, seed, cuts, n_states):
     if states:
         states[0] = (STATES[0], 0.0)
     bounds = [0, *sorted(c for c in cuts if c < n), n]
-    one, blocks = Encoder(profile=profile), Encoder(profile=profile)
+    one, blocks = Encoder(cfg), Encoder(cfg)
     for name, ts in states:
         one.push_state(name, ts)
         blocks.push_state(name, ts)
@@ -459,7 +464,7 @@ def test_streaming_equals_blocks(profile, n, seed, cuts, n_states):
         if b >= 2:  # every prefix agrees, not just the end
             assert _layers(one.snapshot()) == _layers(blocks.snapshot())
     assert _layers(one.finish()) == _layers(blocks.finish())
-    assert _layers(encode(t, w, states, profile=profile)) == _layers(blocks.snapshot())
+    assert _layers(encode(t, w, states, config=cfg)) == _layers(blocks.snapshot())
 
 
 # -------------------------------------------------------------------------- synthetic.py
