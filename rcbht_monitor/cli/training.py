@@ -186,6 +186,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
           "segmenter ss_cutoff " + " ".join(f"{ax} {v:.3g}" for ax, v in cal.ss_cutoff.items())
           + f" after {cal.iterations} segmentations"
           + ("" if cal.converged else " (NOT converged: the thresholds still move)"))
+    if cal.noise_floor:
+        print("  noise_floor (the sensor's, kept as given) "
+              + " ".join(f"{ax} {v:.3g}" for ax, v in cal.noise_floor.items()))
     notes = ["not checked (--no-check)"]
     if not args.no_check:
         try:
