@@ -168,7 +168,7 @@ def build_parser() -> argparse.ArgumentParser:
                      "calibrated copy of the task file and a slope histogram")
     input_args(ca, "trials", "calibrate on the success trials this file labels (the check "
                "uses its failures too)")
-    task_arg(ca)
+    profile_arg(ca)
     output_arg(ca, "calibrated task file to write (.yaml)")
     ca.add_argument("--plot", metavar="PNG", help="slope histograms with the thresholds "
                     "(default: the output's name with .png)")

@@ -131,7 +131,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     printed and written into the file, and the best is recommended. Writes a copy
     of the task file with the proposal (or the recommended scaling of it) as its default
     profile 'calibrated' (the other profiles unchanged) and a PNG of the slope histograms
-    with the thresholds (docs/tasks.md, "Calibrating the thresholds")."""
+    with the thresholds (docs/tasks.md, "Calibrating the thresholds"). The task's profile
+    (--profile, default its default_profile) is the given thresholds, and its noise_floor, if
+    any, is kept (the sensor's)."""
     from rcbht_monitor.evaluation.calibration_check import (
         GIVEN,
         PROPOSAL,
@@ -155,7 +157,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     from rcbht_monitor.taxonomy.calibration import write_calibrated_task
     from rcbht_monitor.viz.calibration import plot_slopes
 
-    cfg = load_config(None, args.task)
+    cfg = load_config(args.profile, args.task)
     out = Path(args.output)
     png = Path(args.plot) if args.plot else out.with_suffix(".png")
     for path in (out, png):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 from dataclasses import dataclass, field
 from functools import lru_cache
 from importlib import resources
@@ -120,11 +121,21 @@ def load_task(path: str | Path | Task | None = None) -> Task:
     """
     if isinstance(path, Task):
         return path
-    return _load(str(Path(path).resolve()) if path else str(default_task_path()))
+    where = str(Path(path).resolve()) if path else str(default_task_path())
+    return _load(where, _stamp(where))
+
+
+def _stamp(path: str) -> tuple[int, int] | None:
+    """When and how large the file is: a file written again is read again."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return st.st_mtime_ns, st.st_size
 
 
 @lru_cache(maxsize=16)
-def _load(path: str) -> Task:
+def _load(path: str, stamp: tuple[int, int] | None = None) -> Task:
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"{p}: no such task file (a YAML file like "

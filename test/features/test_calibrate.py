@@ -32,6 +32,7 @@ from rcbht_monitor.taxonomy.calibration import HIRO_LADDER, CalibrationError
 from rcbht_monitor.taxonomy.config import AXES
 
 DEMO_TASK = Path(__file__).resolve().parents[2] / "config" / "tasks" / "press_fit_demo.yaml"
+NOISY_TASK = Path(__file__).resolve().parents[2] / "config" / "tasks" / "hiro_snap_noisy.yaml"
 
 
 def _successes(n: int = 6, factor: float = 1.0):
@@ -107,6 +108,21 @@ def test_cli_writes_a_task_file_and_histogram_that_train_accepts(tmp_path, capsy
     bundle = load_bundle(model, out)
     assert bundle.profile == "calibrated"
     assert cli.main(["predict", str(data), "--task", str(out), "--model", str(model)]) == 0
+
+
+def test_cli_starts_from_the_profile_given_and_keeps_its_floor(tmp_path, capsys):
+    data = _write(tmp_path / "data", {"success": 6})
+    out = tmp_path / "cal.yaml"
+    assert cli.main(["calibrate", str(data), "-o", str(out), "--no-check", "--profile",
+                     "reference"]) == 0
+    assert "their ratio to profile 'reference' of hiro_snap.yaml" in capsys.readouterr().out
+    assert load_config(None, out).profile.noise_floor is None
+    noisy = tmp_path / "noisy.yaml"
+    assert cli.main(["calibrate", str(data), "-o", str(noisy), "--no-check", "--task",
+                     str(NOISY_TASK)]) == 0
+    assert "noise_floor (the sensor's, kept as given) Fx 0.03" in capsys.readouterr().out
+    floor = load_config(None, NOISY_TASK).profile.noise_floor
+    assert load_config(None, noisy).profile.noise_floor == floor
 
 
 def test_cli_errors(tmp_path, capsys):

@@ -185,3 +185,15 @@ def test_the_default_task_keeps_its_identity():
     bundle = load_bundle()
     assert bundle.task.sha256 == load_task().sha256
     assert "contact_force" not in load_task().identity()
+
+
+def test_a_task_file_written_again_is_read_again(tmp_path):
+    """load_task caches by path, size and time: a file rewritten in the same process (e.g.
+    rcbht calibrate --force, then a command reading it) is read again."""
+    src = Path(load_task().path).read_text(encoding="utf-8")
+    path = tmp_path / "task.yaml"
+    path.write_text(src)
+    assert load_task(path).name == "hiro_snap"
+    path.write_text(src.replace("name: hiro_snap", "name: hiro_snap_again"))
+    assert load_task(path).name == "hiro_snap_again"
+    assert load_config(None, path).task.name == "hiro_snap_again"
