@@ -1,4 +1,4 @@
-"""Verdict agreement across sensor rates (issue #16 item 2, #32 item 3): the dev trials as a
+"""Verdict agreement across sensor rates: the dev trials as a
 sensor at another rate records them (:func:`rcbht_monitor.io.synthetic.at_rate`:
 interpolated, with or without its per-sample noise of 0.02 N / 0.002 N·m), played through
 the nodes' cores (segmenter -> composer -> monitor, in one process; each verdict is also
