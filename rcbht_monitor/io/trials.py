@@ -162,7 +162,8 @@ class Trial:
 
 def at_period(trial: Trial, period: float) -> Trial:
     """``trial`` brought to the sample ``period`` (s) as the online segmenter does it
-    (:mod:`rcbht_monitor.taxonomy.resample`: bins broken where a reached state starts); its
+    (:mod:`rcbht_monitor.taxonomy.resample`: bins broken where a reached state starts,
+    :meth:`~rcbht_monitor.taxonomy.resample.Resampler.break_bin`); its
     samples unchanged when it is at the period already (one sample per bin). The result
     records ``period``: bringing it to the period again returns it as is.
 
@@ -183,7 +184,7 @@ def at_period(trial: Trial, period: float) -> Trial:
     out: list[tuple[int, list[float]]] = []
     for k in range(len(ns)):
         if k in breaks:
-            out += rs.flush()
+            out += rs.break_bin()
         out += rs.push(int(ns[k]), trial.wrench[k].tolist())
     out += rs.flush()
     t = np.array([s for s, _ in out], dtype=np.int64) / 1e9

@@ -457,7 +457,7 @@ class SegmenterCore:
             return out
         if late:
             tr.flags.add("state-late", value)
-        out += self._bins(tr.resampler.flush())  # the old state's last samples: a bin of theirs
+        out += self._bins(tr.resampler.break_bin())  # the old state's last samples
         tr.stated = True
         tr.state_wall, tr.state_sent = wall, sent
         if tr.current is not None and not tr.pending:

@@ -26,9 +26,13 @@ sample ``t0`` of the trial (``P`` the period). What follows from that:
 * a sensor slower than the period (one sample every few bins) passes through unchanged: no
   sample is invented; the taxonomy's windows then span more time than its constants assume
   (:attr:`Resampler.gaps` counts such steps, so a node can warn);
-* a state change breaks the bin that runs at that moment: the samples before it form a last
-  (shorter) bin of the old state, those after it the first of the new one, so no sample of
-  one state is averaged into another's.
+* a state change breaks the bin that runs at that moment (:meth:`Resampler.break_bin`): the
+  samples before it form a last (shorter) bin of the old state, and those after it join the
+  *next* bin, the first of the new one (up to two periods long). So no sample of one state
+  is averaged into another's, and the stream keeps the sample count a sensor at the period
+  gives: a split bin counted as two would add a sample at every state change and shift every
+  later growing window of the segmenter by one sample, which changes verdicts (docs/tasks.md,
+  "Other sensor rates").
 
 Stamps must increase strictly and values be finite and in range (as the encoder requires);
 a sample that is not is refused with :class:`~.encoder.EncoderInputError` before it touches a
@@ -60,6 +64,7 @@ class Resampler:
         self.sum_t = 0  # their stamps (ns from base)
         self.sum_y: list[float] = []
         self.gaps = 0  # steps of more than one period between samples
+        self.next_bin = 0  # the least bin index a sample may open (after a break: the next)
 
     def check(self, stamp_ns: int, values: Sequence[float]) -> list[float]:
         """The sample's values as floats.
@@ -89,7 +94,7 @@ class Resampler:
         if self.base is None:
             self.base = stamp_ns
         rel = stamp_ns - self.base
-        j = (rel + self.period // 2) // self.period
+        j = max((rel + self.period // 2) // self.period, self.next_bin)
         if self.count and j != self.bin:
             out.append(self._close())
             if j > self.bin + 1:
@@ -104,8 +109,16 @@ class Resampler:
         return out
 
     def flush(self) -> list[Sample]:
-        """Close the open bin (a state change or the end of the trial)."""
+        """Close the open bin (the end of the trial)."""
         return [self._close()] if self.count else []
+
+    def break_bin(self) -> list[Sample]:
+        """Close the open bin at a state change; the samples that would still fall in it
+        open the next bin instead (see the module doc)."""
+        if not self.count:
+            return []
+        self.next_bin = self.bin + 1
+        return [self._close()]
 
     def _close(self) -> Sample:
         n, base = self.count, self.base or 0

@@ -21,7 +21,7 @@ def run(stamps, rows, breaks=()) -> list[tuple[int, list[float]]]:
     out = []
     for k, (s, y) in enumerate(zip(stamps, rows)):
         if k in breaks:
-            out += rs.flush()
+            out += rs.break_bin()
         out += rs.push(int(s), y)
     return out + rs.flush()
 
@@ -60,10 +60,19 @@ def test_gaps_bursts_and_slow_sensors():
     assert [s for s, _ in slow] == [k * 3 * P for k in range(5)]  # 66 Hz: unchanged
 
 
-def test_a_state_break_splits_the_bin():
-    stamps = [k * 1_000_000 for k in range(10)]
-    out = run(stamps, [[float(k)] * 6 for k in range(10)], breaks={4})
-    assert [s for s, _ in out] == [1_000_000, 3_000_000, 5_500_000, 8_500_000]
+def test_a_state_break_closes_the_bin_and_its_rest_joins_the_next():
+    """1 kHz, bins 0-2, 3-7, 8-12 ms; a state starts at 4 ms: 3 ms closes the old state's
+    last bin, 4-7 ms join the next bin (the new state's first), so 0-12 ms are still three
+    samples, as at the period."""
+    stamps = [k * 1_000_000 for k in range(13)]
+    rows = [[float(k)] * 6 for k in range(13)]
+    out = run(stamps, rows, breaks={4})
+    assert [s for s, _ in out] == [1_000_000, 3_000_000, 8_000_000]
+    assert [y[0] for _, y in out] == [1.0, 3.0, 8.0]
+    assert len(run(stamps, rows)) == 3
+    at_period_rate = run([k * P for k in range(6)], [[float(k)] * 6 for k in range(6)],
+                         breaks={2, 3})
+    assert [s for s, _ in at_period_rate] == [k * P for k in range(6)]  # nothing merged
 
 
 @pytest.mark.parametrize("stamp, value, why", [(0, 1.0, "does not increase"),
