@@ -8,8 +8,9 @@ bundle; printed: the share of checkpoints whose verdict equals the one of the or
 decision's outcome (success, failure or uncertain), how many outcomes turned from success to
 failure or back ("opposite"; the other changes are to or from uncertain), the share of
 checkpoints the segmenter flags ``sparse-samples`` (a sensor slower than the task's period:
-WARN, incomplete, never an alarm), the confident verdicts (complete, success or failure) and
-how many of those differ from the 200 Hz outcome.
+WARN, incomplete, never an alarm), the confident verdicts (complete, success or failure),
+how many of those differ from the 200 Hz outcome, and the trials whose latched alarm from
+checkpoint verdicts (a confident failure at any checkpoint) differs from the 200 Hz one.
 
     python benchmarks/rates.py [DATA] [--model M] [--per-dataset 10] [--rates 1000 500 100]
                                [--seeds 0 1 2] [--flips] [--held-out K [--task T]]
@@ -35,6 +36,7 @@ from rcbht_monitor.features.checkpoints import EncodedTrial
 from rcbht_monitor.io.synthetic import FORCE_NOISE, MOMENT_NOISE, at_rate
 from rcbht_monitor.io.trials import find_trials, load_trial
 from rcbht_monitor.learn.bundle import load_bundle
+from rcbht_monitor.learn.policy import checkpoint_alarms
 from rcbht_monitor.learn.uncertainty import NOVEL
 from rcbht_monitor.online.composer import ComposerCore
 from rcbht_monitor.online.monitor import MonitorCore
@@ -97,6 +99,17 @@ def _agreement(rows: list, k: int) -> tuple[int, int, int, int, int, list[str]]:
                 flips.append(f"    {tid} {cp}: p_failure {p:.3f} {o} ({why}) -> "
                              f"{'missing' if q is None else f'{q:.3f} {qo} ({qwhy})'}")
     return n, side, outcome, opposite, novel, flips
+
+
+def _alarms_differ(rows: list, k: int) -> int:
+    """Case ``k``: the trials whose latched alarm from checkpoint verdicts (a confident
+    failure at any checkpoint, :func:`checkpoint_alarms`) is not the one at 200 Hz."""
+    differ = 0
+    for _, base, outs, _ in rows:
+        was = any(o == "failure" for _, o, _ in base.values())
+        now = any(checkpoint_alarms(v[1], v[4]) for v in outs[k].values())
+        differ += was != now
+    return differ
 
 
 def _online_shares(rows: list, k: int) -> tuple[int, int, int, int]:
@@ -213,7 +226,7 @@ def main(argv: list[str] | None = None) -> int:
           f"offline: {sum(r[3] for r in rows)} verdicts")
     print(f"{'rate Hz':>8} {'noise':>6} {'seed':>5} {'checkpoints':>12} {'p side %':>9} "
           f"{'outcome %':>10} {'opposite':>9} {'novelty':>8} {'sparse %':>9} "
-          f"{'confident':>10} {'conf. differ':>13}")
+          f"{'confident':>10} {'conf. differ':>13} {'alarm differs':>14}")
     shares: dict[tuple[float, bool], list[tuple[float, float]]] = {}
     for k, (rate, noisy, seed) in enumerate(cases):
         n, side, outcome, opposite, novel, flips = _agreement(rows, k)
@@ -222,7 +235,8 @@ def main(argv: list[str] | None = None) -> int:
         shares.setdefault((rate, noisy), []).append(share)
         print(f"{rate:>8g} {'yes' if noisy else 'no':>6} {seed if noisy else '-':>5} "
               f"{n:>12} {100 * share[0]:>9.1f} {100 * share[1]:>10.1f} {opposite:>9} "
-              f"{novel:>8} {100 * sparse / max(n, 1):>9.1f} {confident:>10} {wrong:>13}")
+              f"{novel:>8} {100 * sparse / max(n, 1):>9.1f} {confident:>10} {wrong:>13} "
+              f"{_alarms_differ(rows, k):>14}")
         if args.flips and flips:
             print("\n".join(flips))
     ok = all(min(min(s) for s in v) >= 0.99 for v in shares.values())
@@ -236,7 +250,9 @@ def main(argv: list[str] | None = None) -> int:
           "the others crossed p_failure 0.5 or the confident-failure threshold); sparse %: "
           "checkpoints the segmenter flags sparse-samples (WARN, incomplete, never an alarm); "
           "confident: complete verdicts with outcome success or failure; conf. differ: those "
-          "whose outcome is not the 200 Hz one")
+          "whose outcome is not the 200 Hz one; alarm differs: trials (of "
+          f"{len(rows)}) whose latched alarm from checkpoint verdicts (a confident failure "
+          "anywhere) is not the one at 200 Hz")
     return 0
 
 

@@ -99,3 +99,16 @@ def test_offline_at_period_matches_the_stream_and_breaks_at_states():
     hiro = synthetic_trial("success", seed=3)
     same = at_period(hiro, 0.005)  # already at the period: the same samples
     assert same.t is hiro.t and same.wrench is hiro.wrench and same.period == 0.005
+
+
+@pytest.mark.parametrize("rate", [1000.0, 500.0])
+def test_a_faster_sensor_keeps_the_sample_count_at_every_state(rate):
+    """Brought to the period, a faster sensor's trial has the samples of the trial at the
+    period, and each state starts within one sample of where it does there: a state change
+    adds no sample (which would shift every later growing window)."""
+    hiro = synthetic_trial("success", seed=3)
+    down = at_period(at_rate(hiro, rate, seed=1), 0.005)
+    assert len(down.t) == len(hiro.t)
+    starts = [int(np.searchsorted(t.t, v)) for t in (hiro, down) for _, v in t.reached_states()]
+    n = len(hiro.reached_states())
+    assert n == 4 and all(abs(a - b) <= 1 for a, b in zip(starts[:n], starts[n:]))
