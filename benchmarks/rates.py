@@ -103,10 +103,12 @@ def _agreement(rows: list, k: int) -> tuple[int, int, int, int, int, list[str]]:
 
 def _alarms_differ(rows: list, k: int) -> int:
     """Case ``k``: the trials whose latched alarm from checkpoint verdicts (a confident
-    failure at any checkpoint, :func:`checkpoint_alarms`) is not the one at 200 Hz."""
+    failure at any checkpoint on input that may alarm, :func:`checkpoint_alarms`; the 200 Hz
+    trials have no input flags) is not the one at 200 Hz. At a sensor slower than the period
+    no verdict may alarm (``sparse-samples``), so every trial alarmed at 200 Hz counts."""
     differ = 0
     for _, base, outs, _ in rows:
-        was = any(o == "failure" for _, o, _ in base.values())
+        was = any(checkpoint_alarms(o) for _, o, _ in base.values())
         now = any(checkpoint_alarms(v[1], v[4]) for v in outs[k].values())
         differ += was != now
     return differ

@@ -186,13 +186,14 @@ def run_graph(trials: Sequence[Path], rate: float, domain: int, params: Path = P
 
 def samples_at_period(play, period: float = 0.005) -> int:
     """How many samples the segmenter encodes of a playback once it is brought to the task's
-    ``period`` (:mod:`rcbht_monitor.taxonomy.resample`, bins broken at each state)."""
+    ``period`` (:mod:`rcbht_monitor.taxonomy.resample`, bins broken at each state as the
+    segmenter breaks them: :meth:`~rcbht_monitor.taxonomy.resample.Resampler.break_bin`)."""
     from rcbht_monitor.taxonomy.resample import Resampler
 
     rs, n = Resampler(int(round(period * 1e9))), 0
     for k, names in play.events():
         if names:
-            n += len(rs.flush())
+            n += len(rs.break_bin())
         n += len(rs.push(round(float(play.t[k]) * 1e9), play.wrench[k]))
     return n + len(rs.flush())
 

@@ -76,9 +76,12 @@ def decide(bundle: ModelBundle, e: EncodedTrial) -> dict[str, Any]:
 
 
 def _below_threshold(bundle: ModelBundle, verdicts: list[dict]) -> int:
-    return sum(v["outcome"] == "failure" and v["p_failure"] <
-               bundle.decisions[bundle.model_for(v["checkpoint"])].decision.fail_threshold
-               for v in verdicts)
+    """Confident failures of the checkpoint classifiers below their threshold (a checkpoint
+    decided success-only, where a fold's training trials have too few failures, has no
+    such threshold: its score is not a probability)."""
+    return sum(v["outcome"] == "failure" and name in bundle.decisions
+               and v["p_failure"] < bundle.decisions[name].decision.fail_threshold
+               for v in verdicts for name in [bundle.model_for(v["checkpoint"])])
 
 
 def run(enc: list, copies: list | None, repeats: int, target: float,

@@ -32,7 +32,8 @@ sample ``t0`` of the trial (``P`` the period). What follows from that:
   is averaged into another's, and the stream keeps the sample count a sensor at the period
   gives: a split bin counted as two would add a sample at every state change and shift every
   later growing window of the segmenter by one sample, which changes verdicts (docs/tasks.md,
-  "Other sensor rates").
+  "Any sensor rate"). A second state change inside the same bin of the stream does add a
+  bin (so no bin spans more than two periods).
 
 Stamps must increase strictly and values be finite and in range (as the encoder requires);
 a sample that is not is refused with :class:`~.encoder.EncoderInputError` before it touches a
@@ -65,6 +66,7 @@ class Resampler:
         self.sum_y: list[float] = []
         self.gaps = 0  # steps of more than one period between samples
         self.next_bin = 0  # the least bin index a sample may open (after a break: the next)
+        self.natural = 0  # the bin the last sample's stamp falls in
 
     def check(self, stamp_ns: int, values: Sequence[float]) -> list[float]:
         """The sample's values as floats.
@@ -94,7 +96,8 @@ class Resampler:
         if self.base is None:
             self.base = stamp_ns
         rel = stamp_ns - self.base
-        j = max((rel + self.period // 2) // self.period, self.next_bin)
+        self.natural = (rel + self.period // 2) // self.period
+        j = max(self.natural, self.next_bin)
         if self.count and j != self.bin:
             out.append(self._close())
             if j > self.bin + 1:
@@ -117,7 +120,7 @@ class Resampler:
         open the next bin instead (see the module doc)."""
         if not self.count:
             return []
-        self.next_bin = self.bin + 1
+        self.next_bin = self.natural + 1  # not beyond: a second break in one bin adds a bin
         return [self._close()]
 
     def _close(self) -> Sample:

@@ -73,6 +73,8 @@ def test_a_state_break_closes_the_bin_and_its_rest_joins_the_next():
     at_period_rate = run([k * P for k in range(6)], [[float(k)] * 6 for k in range(6)],
                          breaks={2, 3})
     assert [s for s, _ in at_period_rate] == [k * P for k in range(6)]  # nothing merged
+    twice = run(stamps, rows, breaks={4, 5})  # two states inside one bin: no wider bin
+    assert [s for s, _ in twice] == [1_000_000, 3_000_000, 4_000_000, 8_500_000]
 
 
 @pytest.mark.parametrize("stamp, value, why", [(0, 1.0, "does not increase"),
