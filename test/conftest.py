@@ -11,6 +11,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("RCBHT_SHARED", ROOT.parent / "shared"))
 DATA = SHARED / "data" / "hiro_snap"
 GOLDEN = SHARED / "golden"
+NOISY_TASK = ROOT / "config" / "tasks" / "hiro_snap_noisy.yaml"  # hiro_snap with a noise floor
 
 
 def _need(path: Path, what: str) -> Path:

@@ -66,7 +66,6 @@ class Resampler:
         self.sum_y: list[float] = []
         self.gaps = 0  # steps of more than one period between samples
         self.next_bin = 0  # the least bin index a sample may open (after a break: the next)
-        self.natural = 0  # the bin the last sample's stamp falls in
 
     def check(self, stamp_ns: int, values: Sequence[float]) -> list[float]:
         """The sample's values as floats.
@@ -96,8 +95,7 @@ class Resampler:
         if self.base is None:
             self.base = stamp_ns
         rel = stamp_ns - self.base
-        self.natural = (rel + self.period // 2) // self.period
-        j = max(self.natural, self.next_bin)
+        j = max(self._bin_of(rel), self.next_bin)
         if self.count and j != self.bin:
             out.append(self._close())
             if j > self.bin + 1:
@@ -120,8 +118,13 @@ class Resampler:
         open the next bin instead (see the module doc)."""
         if not self.count:
             return []
-        self.next_bin = self.natural + 1  # not beyond: a second break in one bin adds a bin
+        # the bin after the last sample's own, not beyond: a second break in one bin adds one
+        self.next_bin = self._bin_of(self.last - (self.base or 0)) + 1
         return [self._close()]
+
+    def _bin_of(self, rel: int) -> int:
+        """The bin a stamp ``rel`` ns after the first sample falls in."""
+        return (rel + self.period // 2) // self.period
 
     def _close(self) -> Sample:
         n, base = self.count, self.base or 0

@@ -31,8 +31,9 @@ from rcbht_monitor.taxonomy import load_config, load_task
 from rcbht_monitor.taxonomy.calibration import HIRO_LADDER, CalibrationError
 from rcbht_monitor.taxonomy.config import AXES
 
+from conftest import NOISY_TASK
+
 DEMO_TASK = Path(__file__).resolve().parents[2] / "config" / "tasks" / "press_fit_demo.yaml"
-NOISY_TASK = Path(__file__).resolve().parents[2] / "config" / "tasks" / "hiro_snap_noisy.yaml"
 
 
 def _successes(n: int = 6, factor: float = 1.0):

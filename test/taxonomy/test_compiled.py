@@ -16,10 +16,9 @@ import pytest
 import rcbht_monitor.taxonomy as taxonomy
 from rcbht_monitor.taxonomy import compiled
 
-from conftest import DATA
+from conftest import DATA, NOISY_TASK
 
 FOLDER = Path(taxonomy.__file__).parent
-NOISY = Path(__file__).resolve().parents[2] / "config" / "tasks" / "hiro_snap_noisy.yaml"
 # every layer and the state summary of every checkpoint of some trials, as one digest
 DIGEST = r"""
 import hashlib, json, sys, warnings
@@ -45,8 +44,8 @@ print(json.dumps({"compiled": COMPILED, "digest": h.hexdigest()}))
 
 def _digest(pure: bool, trials: list[str]) -> dict:
     env = dict(os.environ, RCBHT_PURE="1" if pure else "0")
-    out = subprocess.run([sys.executable, "-c", DIGEST, str(NOISY), *trials], env=env, check=True,
-                         capture_output=True, text=True, timeout=600)
+    out = subprocess.run([sys.executable, "-c", DIGEST, str(NOISY_TASK), *trials], env=env,
+                         check=True, capture_output=True, text=True, timeout=600)
     return json.loads(out.stdout)
 
 

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -11,10 +9,11 @@ from benchmarks.offline import check_online_offline, encodings_equal, stream_che
 from rcbht_monitor.io.trials import find_trials, load_trial
 from rcbht_monitor.taxonomy import Encoder, encode, load_config
 
+from conftest import NOISY_TASK
+
 DATASETS = ("SIM_HIRO_ONE_SA_SUCCESS", "SIM_HIRO_ONE_SA_ERROR_CHARAC",
             "REAL_HIRO_ONE_SA_SUCCESS", "REAL_HIRO_ONE_SA_ERROR_CHARAC")
 PER_DATASET = 6
-NOISY = Path(__file__).resolve().parents[2] / "config" / "tasks" / "hiro_snap_noisy.yaml"
 
 
 def _sample(data_dir, dataset):
@@ -26,7 +25,7 @@ def _sample(data_dir, dataset):
 @pytest.mark.parametrize("dataset", DATASETS)
 @pytest.mark.parametrize("profile", ["online", "reference", "noisy"])
 def test_snapshots_equal_offline_prefixes(data_dir, dataset, profile):
-    cfg = load_config(None, NOISY) if profile == "noisy" else load_config(profile)
+    cfg = load_config(None, NOISY_TASK) if profile == "noisy" else load_config(profile)
     for folder in _sample(data_dir, dataset):
         trial = load_trial(folder)
         assert check_online_offline(trial, cfg), f"{trial.id} ({profile})"

@@ -16,9 +16,10 @@ from rcbht_monitor.taxonomy import calibration as cal
 from rcbht_monitor.taxonomy.config import AXES
 from rcbht_monitor.taxonomy.primitives import AxisSegmenter, chunk_stats
 
+from conftest import NOISY_TASK
+
 ONLINE = "      Mz: [7, 4.6, 2.3, 0.1]\n"
 FLOOR = "{Fx: 0.03, Fy: 0.03, Fz: 0.03, Mx: 0.003, My: 0.003, Mz: 0.003}"
-NOISY_TASK = Path(__file__).resolve().parents[2] / "config" / "tasks" / "hiro_snap_noisy.yaml"
 
 
 def _task(tmp_path: Path, floor: str | None = FLOOR, name: str = "floor.yaml") -> Path:

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import math
 import os
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,6 +20,8 @@ from rcbht_monitor.taxonomy import Encoder, encode, load_config, load_task
 from rcbht_monitor.taxonomy.encoder import EncoderInputError
 from rcbht_monitor.taxonomy.primitives import gradient_label
 
+from conftest import NOISY_TASK
+
 STATES = load_task().states
 AXES = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
 ONLINE = load_config("online").profile.thresholds
@@ -28,8 +29,7 @@ DT = 0.005
 CFG = load_config("online").prim
 R2_THR, SS_CUT, W = float(CFG["r2_threshold"]), float(CFG["ss_cutoff"]), int(CFG["window"])
 PROFILES = ("online", "reference")
-NOISY = load_config(None, Path(__file__).resolve().parents[2] / "config" / "tasks"
-                    / "hiro_snap_noisy.yaml")  # online with a noise floor
+NOISY = load_config(None, NOISY_TASK)  # online with a noise floor
 # RCBHT_PROPERTY_SCALE=10 runs 10x more examples (a deeper hunt than the default ~15 s)
 SCALE = max(1, int(os.environ.get("RCBHT_PROPERTY_SCALE", "1")))
 SLOW_OK = [HealthCheck.too_slow, HealthCheck.data_too_large]
