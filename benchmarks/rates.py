@@ -11,6 +11,11 @@ checkpoints the segmenter flags ``sparse-samples`` (a sensor slower than the tas
 WARN, incomplete, never an alarm), the confident verdicts (complete, success or failure),
 how many of those differ from the 200 Hz outcome, and the trials whose latched alarm from
 checkpoint verdicts (a confident failure at any checkpoint) differs from the 200 Hz one.
+For every noisy case of a faster sensor, two *noise twins* of each trial
+(:func:`rcbht_monitor.io.synthetic.noise_twin`: the 200 Hz trial with the noise the sensor's
+samples keep after averaging to the period, i.e. the same noise and no rate conversion) give
+the outcome agreement at equal noise ("vs twin": the rate conversion's own effect) and its
+ceiling ("twins": two noise draws at 200 Hz, what the noise alone changes).
 
     python benchmarks/rates.py [DATA] [--model M] [--per-dataset 10] [--rates 1000 500 100]
                                [--seeds 0 1 2] [--flips] [--held-out K [--task T]]
@@ -33,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from rcbht_monitor.features.checkpoints import EncodedTrial
-from rcbht_monitor.io.synthetic import FORCE_NOISE, MOMENT_NOISE, at_rate
+from rcbht_monitor.io.synthetic import FORCE_NOISE, MOMENT_NOISE, at_rate, noise_twin
 from rcbht_monitor.io.trials import find_trials, load_trial
 from rcbht_monitor.learn.bundle import load_bundle
 from rcbht_monitor.learn.policy import checkpoint_alarms
@@ -43,6 +48,7 @@ from rcbht_monitor.online.monitor import MonitorCore
 from rcbht_monitor.online.segmenter import segmenter_messages
 
 ROOT = Path(__file__).resolve().parents[1]
+TWIN_SEED = 1_000_003  # the noise twins' seeds: TWIN_SEED * k + the case's seed
 
 
 def pick(dataset: Path, n: int) -> list[Path]:
@@ -86,7 +92,7 @@ def _agreement(rows: list, k: int) -> tuple[int, int, int, int, int, list[str]]:
     novelty gate changed (``novel-input`` on one side only), the changed ones."""
     n = side = outcome = opposite = novel = 0
     flips = []
-    for tid, base, outs, _ in rows:
+    for tid, base, outs, *_ in rows:
         for cp, (p, o, why) in base.items():
             n += 1
             q, qo, qwhy = outs[k].get(cp, (None, None, None))[:3]
@@ -107,11 +113,22 @@ def _alarms_differ(rows: list, k: int) -> int:
     trials have no input flags) is not the one at 200 Hz. At a sensor slower than the period
     no verdict may alarm (``sparse-samples``), so every trial alarmed at 200 Hz counts."""
     differ = 0
-    for _, base, outs, _ in rows:
+    for _, base, outs, *_ in rows:
         was = any(checkpoint_alarms(o) for _, o, _ in base.values())
         now = any(checkpoint_alarms(v[1], v[4]) for v in outs[k].values())
         differ += was != now
     return differ
+
+
+def _twin_cells(rows: list, k: int, into: dict[float, list[tuple[float, float]]],
+                rate: float) -> str:
+    """The two equal-noise cells of case ``k`` (``-`` without twins), recorded in ``into``."""
+    got = _twin_agreement(rows, k)
+    if not got or not got[0]:
+        return f"{'-':>10} {'-':>8}"
+    n, vs_twin, twins = got
+    into.setdefault(rate, []).append((vs_twin / n, twins / n))
+    return f"{100 * vs_twin / n:>10.1f} {100 * twins / n:>8.1f}"
 
 
 def _online_shares(rows: list, k: int) -> tuple[int, int, int, int]:
@@ -120,7 +137,7 @@ def _online_shares(rows: list, k: int) -> tuple[int, int, int, int]:
     outcome differs from the 200 Hz one."""
     sparse = confident = wrong = 0
     n = 0
-    for _, base, outs, _ in rows:
+    for _, base, outs, *_ in rows:
         for cp, (_, o, _) in base.items():
             n += 1
             _, qo, _, complete, flags = outs[k].get(cp, (None, None, None, False, []))
@@ -133,12 +150,15 @@ def _online_shares(rows: list, k: int) -> tuple[int, int, int, int]:
 
 def _job(model, folder: Path, cases: list[tuple[float, bool, int]]):
     """The 200 Hz verdicts of a trial (``rcbht predict``'s), those the nodes publish for each
-    ``(rate, noisy, seed)`` case and how many of the latter differ from ``rcbht predict`` on
-    the same converted trial (p_failure or outcome: online == offline says 0)."""
+    ``(rate, noisy, seed)`` case, how many of the latter differ from ``rcbht predict`` on
+    the same converted trial (p_failure or outcome: online == offline says 0) and, per noisy
+    case of a faster sensor, the verdicts of two noise twins
+    (:func:`~rcbht_monitor.io.synthetic.noise_twin`: the 200 Hz trial with that sensor's
+    noise after averaging, other seeds; None for the other cases)."""
     bundle = load_bundle(model)
     trial = load_trial(folder, task=bundle.task)
     base = _verdicts(bundle, EncodedTrial.of(trial, bundle.config))
-    out, differ = [], 0
+    out, twins, differ = [], [], 0
     for rate, noisy, seed in cases:
         fn, mn = (FORCE_NOISE, MOMENT_NOISE) if noisy else (0.0, 0.0)
         z = at_rate(trial, rate, seed, force_noise=fn, moment_noise=mn)
@@ -146,7 +166,26 @@ def _job(model, folder: Path, cases: list[tuple[float, bool, int]]):
         offline = _verdicts(bundle, EncodedTrial.of(z, bundle.config))
         differ += sum(online.get(cp, (None,) * 3)[:3] != v for cp, v in offline.items())
         out.append(online)
-    return trial.id, base, out, differ
+        faster = noisy and rate * bundle.config.task.sample_period >= 1
+        twins.append(tuple(_verdicts(bundle, EncodedTrial.of(
+            noise_twin(trial, rate, TWIN_SEED * k + seed), bundle.config)) for k in (1, 2))
+            if faster else None)
+    return trial.id, base, out, differ, twins
+
+
+def _twin_agreement(rows: list, k: int) -> tuple[int, int, int] | None:
+    """Case ``k`` at equal noise: checkpoints, those whose outcome equals the one of a noise
+    twin (the 200 Hz trial with the same noise per period: the rate conversion's own
+    effect), those whose two twins agree (noise alone, no rate change); None without twins."""
+    if any(r[4][k] is None for r in rows):
+        return None
+    n = vs_twin = twins = 0
+    for _, base, outs, _, tw in rows:
+        for cp in base:
+            n += 1
+            vs_twin += outs[k].get(cp, (None,) * 2)[1] == tw[k][0][cp][1]
+            twins += tw[k][0][cp][1] == tw[k][1][cp][1]
+    return n, vs_twin, twins
 
 
 def held_out_models(folders: list[Path], folds: int, augment: int, tmp: Path,
@@ -228,8 +267,10 @@ def main(argv: list[str] | None = None) -> int:
           f"offline: {sum(r[3] for r in rows)} verdicts")
     print(f"{'rate Hz':>8} {'noise':>6} {'seed':>5} {'checkpoints':>12} {'p side %':>9} "
           f"{'outcome %':>10} {'opposite':>9} {'novelty':>8} {'sparse %':>9} "
-          f"{'confident':>10} {'conf. differ':>13} {'alarm differs':>14}")
+          f"{'confident':>10} {'conf. differ':>13} {'alarm differs':>14} {'vs twin %':>10} "
+          f"{'twins %':>8}")
     shares: dict[tuple[float, bool], list[tuple[float, float]]] = {}
+    twin_shares: dict[float, list[tuple[float, float]]] = {}
     for k, (rate, noisy, seed) in enumerate(cases):
         n, side, outcome, opposite, novel, flips = _agreement(rows, k)
         _, sparse, confident, wrong = _online_shares(rows, k)
@@ -238,7 +279,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{rate:>8g} {'yes' if noisy else 'no':>6} {seed if noisy else '-':>5} "
               f"{n:>12} {100 * share[0]:>9.1f} {100 * share[1]:>10.1f} {opposite:>9} "
               f"{novel:>8} {100 * sparse / max(n, 1):>9.1f} {confident:>10} {wrong:>13} "
-              f"{_alarms_differ(rows, k):>14}")
+              f"{_alarms_differ(rows, k):>14} {_twin_cells(rows, k, twin_shares, rate)}")
         if args.flips and flips:
             print("\n".join(flips))
     ok = all(min(min(s) for s in v) >= 0.99 for v in shares.values())
@@ -248,6 +289,11 @@ def main(argv: list[str] | None = None) -> int:
                      f"({100 * min(s[i] for s in v):.1f})" for i in (0, 1))
         for (r, z), v in shares.items())
         + f"  -> {'meets' if ok else 'misses'} the >= 99 % acceptance at every seed")
+    if twin_shares:
+        print("at equal noise, outcome agreement mean (worst seed): " + ", ".join(
+            f"{r:g} Hz vs its noise twin " + ", two twins ".join(
+                f"{100 * np.mean([v[i] for v in vs]):.1f} % ({100 * min(v[i] for v in vs):.1f})"
+                for i in (0, 1)) for r, vs in twin_shares.items()))
     print("novelty: changed outcomes the novelty gate made (novel-input on one side only; "
           "the others crossed p_failure 0.5 or the confident-failure threshold); sparse %: "
           "checkpoints the segmenter flags sparse-samples (WARN, incomplete, never an alarm); "
@@ -255,6 +301,10 @@ def main(argv: list[str] | None = None) -> int:
           "whose outcome is not the 200 Hz one; alarm differs: trials (of "
           f"{len(rows)}) whose latched alarm from checkpoint verdicts (a confident failure "
           "anywhere) is not the one at 200 Hz")
+    print("vs twin %: outcomes equal to those of the trial's noise twin (the 200 Hz trial with "
+          "the noise the sensor's samples keep after averaging to the period, another seed: "
+          "what the rate conversion changes at equal noise); twins %: two such twins agree "
+          "(what the noise alone changes, no rate conversion: the ceiling of vs twin %)")
     return 0
 
 

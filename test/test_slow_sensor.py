@@ -23,9 +23,12 @@ def test_rates_at_100_hz_flags_every_checkpoint(data_dir, capsys):
     assert "online != offline: 0 verdicts" in out
     slow, fast = _row(out, "100"), _row(out, "1000")
     # rate noise seed checkpoints p-side outcome opposite novelty sparse% confident differ
-    # alarm-differs: at 100 Hz no verdict may alarm, so every trial alarmed at 200 Hz differs
+    # alarm-differs vs-twin twins: at 100 Hz no verdict may alarm, so every trial alarmed at
+    # 200 Hz differs; a slower sensor has no noise twin (no equal-noise 200 Hz reference)
     assert int(slow[3]) > 0 and float(slow[8]) == 100.0 and slow[9:11] == ["0", "0"]
-    assert int(slow[11]) > 0
+    assert int(slow[11]) > 0 and slow[12:14] == ["-", "-"]
+    assert 0 <= float(fast[12]) <= 100 and 0 <= float(fast[13]) <= 100
+    assert "1000 Hz vs its noise twin" in out
     assert float(fast[8]) == 0.0 and int(fast[9]) > 0
     assert int(fast[7]) <= int(fast[3]) - round(float(fast[5]) * int(fast[3]) / 100)
 

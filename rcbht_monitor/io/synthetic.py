@@ -14,6 +14,7 @@ Both are deterministic for a given seed (a :class:`numpy.random.Generator`). The
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -208,6 +209,31 @@ def at_rate(trial: Trial, rate: float, seed: int = 0, force_noise: float = FORCE
     wrench += np.random.default_rng(seed).normal(0.0, 1.0, wrench.shape) * sd
     return Trial(f"{trial.name}@{rate:g}Hz", trial.dataset, None, t, wrench,
                  list(trial.state_entries), trial.outcome, state_names=trial.state_names)
+
+
+def noise_twin(trial: Trial, rate: float, seed: int = 0, force_noise: float = FORCE_NOISE,
+               moment_noise: float = MOMENT_NOISE) -> Trial:
+    """``trial`` at its own rate with the noise a ``rate`` Hz sensor's samples keep once
+    averaged to that period (per-sample sd over ``sqrt(rate * period)``), and no other
+    change: what :func:`at_rate` brought back to the period differs from it by the rate
+    conversion alone, so comparing the two separates the rate's effect on verdicts from the
+    noise's. The name gets ``~noise-of-<rate>Hz``.
+
+    Args:
+        trial: the trial (its period: the one it was brought to, else its median sample
+            step).
+        rate: the sensor's rate (Hz), at least the trial's own.
+        seed: the noise's seed.
+        force_noise, moment_noise: the sensor's per-sample noise sd (N, N·m).
+    """
+    period = trial.period or (float(np.median(np.diff(trial.t))) if len(trial.t) > 1
+                              else 1.0 / RATE)
+    if not (np.isfinite(rate) and rate * period >= 1 - 1e-9):
+        raise ValueError(f"rate must be at least the trial's own {1 / period:g} Hz, got {rate}")
+    sd = np.array([force_noise] * 3 + [moment_noise] * 3) / np.sqrt(rate * period)
+    wrench = trial.wrench + np.random.default_rng(seed).normal(0.0, 1.0, trial.wrench.shape) * sd
+    return replace(trial, name=f"{trial.name}~noise-of-{rate:g}Hz", path=None, wrench=wrench,
+                   warnings=[])
 
 
 PRESS_FIT_TASK = "press_fit_demo"  # config/tasks/press_fit_demo.yaml

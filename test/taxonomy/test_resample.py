@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rcbht_monitor.io.synthetic import at_rate, synthetic_trial
+from rcbht_monitor.io.synthetic import at_rate, noise_twin, synthetic_trial
 from rcbht_monitor.io.trials import at_period
 from rcbht_monitor.taxonomy.encoder import EncoderInputError
 from rcbht_monitor.taxonomy.resample import Resampler
@@ -114,3 +114,19 @@ def test_a_faster_sensor_keeps_the_sample_count_at_every_state(rate):
     starts = [int(np.searchsorted(t.t, v)) for t in (hiro, down) for _, v in t.reached_states()]
     n = len(hiro.reached_states())
     assert n == 4 and all(abs(a - b) <= 1 for a, b in zip(starts[:n], starts[n:]))
+
+
+@pytest.mark.parametrize("rate", [1000.0, 500.0])
+def test_a_noise_twin_has_the_noise_a_faster_sensor_keeps_at_the_period(rate):
+    """The noise twin (benchmarks/rates.py's equal-noise reference) is the trial at its own
+    samples with the noise per sample that the faster sensor's trial has once brought to the
+    period; a sensor slower than the trial has no twin."""
+    hiro = synthetic_trial("success", seed=3)
+    noisy = at_period(at_rate(hiro, rate, seed=1), 0.005)
+    clean = at_period(at_rate(hiro, rate, seed=1, force_noise=0.0, moment_noise=0.0), 0.005)
+    twin = noise_twin(hiro, rate, seed=2)
+    assert np.array_equal(twin.t, hiro.t) and twin.state_entries == hiro.state_entries
+    np.testing.assert_allclose((twin.wrench - hiro.wrench).std(axis=0),
+                               (noisy.wrench - clean.wrench).std(axis=0), rtol=0.1)
+    with pytest.raises(ValueError, match="at least the trial's own 200 Hz"):
+        noise_twin(hiro, 100.0)
