@@ -120,17 +120,6 @@ def _alarms_differ(rows: list, k: int) -> int:
     return differ
 
 
-def _twin_cells(rows: list, k: int, into: dict[float, list[tuple[float, float]]],
-                rate: float) -> str:
-    """The two equal-noise cells of case ``k`` (``-`` without twins), recorded in ``into``."""
-    got = _twin_agreement(rows, k)
-    if not got or not got[0]:
-        return f"{'-':>10} {'-':>8}"
-    n, vs_twin, twins = got
-    into.setdefault(rate, []).append((vs_twin / n, twins / n))
-    return f"{100 * vs_twin / n:>10.1f} {100 * twins / n:>8.1f}"
-
-
 def _online_shares(rows: list, k: int) -> tuple[int, int, int, int]:
     """Case ``k`` as the nodes publish it: checkpoints, those flagged ``sparse-samples``,
     the confident verdicts (complete, outcome success or failure), the confident ones whose
@@ -276,10 +265,15 @@ def main(argv: list[str] | None = None) -> int:
         _, sparse, confident, wrong = _online_shares(rows, k)
         share = (side / n, outcome / n) if n else (float("nan"),) * 2
         shares.setdefault((rate, noisy), []).append(share)
+        twin, cells = _twin_agreement(rows, k), f"{'-':>10} {'-':>8}"
+        if twin and twin[0]:
+            vs_twin, twins = twin[1] / twin[0], twin[2] / twin[0]
+            twin_shares.setdefault(rate, []).append((vs_twin, twins))
+            cells = f"{100 * vs_twin:>10.1f} {100 * twins:>8.1f}"
         print(f"{rate:>8g} {'yes' if noisy else 'no':>6} {seed if noisy else '-':>5} "
               f"{n:>12} {100 * share[0]:>9.1f} {100 * share[1]:>10.1f} {opposite:>9} "
               f"{novel:>8} {100 * sparse / max(n, 1):>9.1f} {confident:>10} {wrong:>13} "
-              f"{_alarms_differ(rows, k):>14} {_twin_cells(rows, k, twin_shares, rate)}")
+              f"{_alarms_differ(rows, k):>14} {cells}")
         if args.flips and flips:
             print("\n".join(flips))
     ok = all(min(min(s) for s in v) >= 0.99 for v in shares.values())

@@ -230,10 +230,19 @@ def noise_twin(trial: Trial, rate: float, seed: int = 0, force_noise: float = FO
                               else 1.0 / RATE)
     if not (np.isfinite(rate) and rate * period >= 1 - 1e-9):
         raise ValueError(f"rate must be at least the trial's own {1 / period:g} Hz, got {rate}")
-    sd = np.array([force_noise] * 3 + [moment_noise] * 3) / np.sqrt(rate * period)
-    wrench = trial.wrench + np.random.default_rng(seed).normal(0.0, 1.0, trial.wrench.shape) * sd
-    return replace(trial, name=f"{trial.name}~noise-of-{rate:g}Hz", path=None, wrench=wrench,
-                   warnings=[])
+    scale = np.sqrt(rate * period)
+    return with_noise(trial, force_noise / scale, moment_noise / scale,
+                      np.random.default_rng(seed), f"{trial.name}~noise-of-{rate:g}Hz")
+
+
+def with_noise(trial: Trial, force_sd: float, moment_sd: float, rng: np.random.Generator,
+               name: str) -> Trial:
+    """``trial`` named ``name``, with gaussian noise of ``force_sd`` (N) / ``moment_sd``
+    (N·m) drawn from ``rng`` on every sample, and nothing else changed (no path, no
+    warnings)."""
+    sd = np.array([force_sd] * 3 + [moment_sd] * 3)
+    wrench = trial.wrench + rng.normal(0.0, 1.0, trial.wrench.shape) * sd
+    return replace(trial, name=name, path=None, wrench=wrench, warnings=[])
 
 
 PRESS_FIT_TASK = "press_fit_demo"  # config/tasks/press_fit_demo.yaml

@@ -94,17 +94,14 @@ class NoiseAugment:
         ``<name>~noise<k>`` at the period, then ``<name>~<rate>Hz<k>`` (at the period too)."""
         import numpy as np
 
-        from rcbht_monitor.io.synthetic import at_rate
+        from rcbht_monitor.io.synthetic import at_rate, with_noise
         from rcbht_monitor.io.trials import at_period
 
         period = period or trial.period
         out = []
         for k, (fsd, msd) in enumerate(self.levels(), start=1):
-            rng = np.random.default_rng([self.seed, index, k])
-            sd = np.array([fsd] * 3 + [msd] * 3)
-            wrench = trial.wrench + rng.normal(0.0, 1.0, trial.wrench.shape) * sd
-            out.append(replace(trial, name=f"{trial.name}~noise{k}", path=None, wrench=wrench,
-                               warnings=[]))
+            out.append(with_noise(trial, fsd, msd, np.random.default_rng([self.seed, index, k]),
+                                  f"{trial.name}~noise{k}"))
         for k in range(1, self.copies + 1) if self.rates else ():
             rate = self.rates[k % len(self.rates)]
             seed = int(np.random.SeedSequence([self.seed, index, k, 1]).generate_state(1)[0])
